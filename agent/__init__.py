@@ -1,0 +1,1 @@
+"""What a robot thinks: formations, the control law, kinematics, metrics, and the agent process."""

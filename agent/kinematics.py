@@ -1,0 +1,59 @@
+"""Unicycle kinematics (eq. 1-4): the control-point transform, its inverse, saturation, exact integration.
+
+Used by the simulators and by the bridge, so a simulated TurtleBot3 and a real one are driven alike.
+Poses are ``(x, y, theta)`` in m, m, rad; ``L`` (m) is the control point's offset ahead of the axle.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agent.law import FloatArray
+
+
+def control_point(pose: FloatArray, L: float) -> FloatArray:
+    """Control point ``p = (x + L cos th, y + L sin th)`` (eq. 2) of poses (..., 3) -> (..., 2)."""
+    th = pose[..., 2]
+    return np.stack((pose[..., 0] + L * np.cos(th), pose[..., 1] + L * np.sin(th)), axis=-1)
+
+
+def axle_from_control_point(p: FloatArray, theta: FloatArray, L: float) -> FloatArray:
+    """Pose (..., 3) whose control point is ``p`` (..., 2) at heading ``theta`` (...)."""
+    return np.stack((p[..., 0] - L * np.cos(theta), p[..., 1] - L * np.sin(theta), theta), axis=-1)
+
+
+def unicycle_command(
+    u: FloatArray, theta: FloatArray, L: float, v_max: float | None = None, w_max: float | None = None
+) -> tuple[FloatArray, FloatArray]:
+    """Linear ``v`` (m/s) and angular ``w`` (rad/s) that move the control point at ``u`` (eq. 4).
+
+    ``v = cos th u_x + sin th u_y``, ``w = (-sin th u_x + cos th u_y) / L``, each then clipped to
+    ``|v| <= v_max`` and ``|w| <= w_max`` when given (the paper's saturation for real robots).
+    """
+    if L == 0.0:
+        raise ValueError("L must be non-zero: the control point transform is singular at the axle")
+    c, s = np.cos(theta), np.sin(theta)
+    v = c * u[..., 0] + s * u[..., 1]
+    w = (-s * u[..., 0] + c * u[..., 1]) / L
+    if v_max is not None:
+        v = np.clip(v, -v_max, v_max)
+    if w_max is not None:
+        w = np.clip(w, -w_max, w_max)
+    return np.asarray(v), np.asarray(w)
+
+
+def control_point_velocity(v: FloatArray, w: FloatArray, theta: FloatArray, L: float) -> FloatArray:
+    """Velocity (..., 2) of the control point for commands ``v``, ``w`` (eq. 3)."""
+    c, s = np.cos(theta), np.sin(theta)
+    return np.stack((c * v - L * s * w, s * v + L * c * w), axis=-1)
+
+
+def integrate_unicycle(pose: FloatArray, v: FloatArray, w: FloatArray, dt: float) -> FloatArray:
+    """Exact pose after ``dt`` seconds of constant ``v``, ``w`` (an arc, or a line when ``w`` ~ 0)."""
+    x, y, th = pose[..., 0], pose[..., 1], pose[..., 2]
+    th1 = th + w * dt
+    small = np.abs(w * dt) < 1e-9
+    w_safe = np.where(small, 1.0, w)
+    dx = np.where(small, v * dt * np.cos(th + 0.5 * w * dt), v / w_safe * (np.sin(th1) - np.sin(th)))
+    dy = np.where(small, v * dt * np.sin(th + 0.5 * w * dt), -v / w_safe * (np.cos(th1) - np.cos(th)))
+    return np.stack((x + dx, y + dy, np.arctan2(np.sin(th1), np.cos(th1))), axis=-1)

@@ -1,0 +1,238 @@
+"""The control law of Hernandez-Venegas et al. (Algorithms 2025, 18(1), 45), eq. 5-16.
+
+Everything here is pure numpy over arrays of *relative* vectors ``l_ij = p_i - p_j`` and has no I/O.
+One agent, a whole fleet and a batch of fleets all go through the same two primitives,
+:func:`pair_term` and :func:`area_term`; :func:`fleet_field` only gathers the relative vectors each
+agent would measure and sums the primitives per agent, exactly as an agent does alone.
+
+Units: positions in metres, velocities in m/s (the law is a velocity field), ``delta`` and ``k`` in m,
+areas in m^2.
+
+Note on eq. 15: the extracted text shows ``U_Ci = -sum K (Z - Z*) S l_jk`` without the factor 1/2
+that the appendix carries. This module uses the exact gradient ``dZ_ijk/dp_i = 1/2 S l_jk`` so that
+the field is precisely ``-grad Phi`` (checked by finite differences in the tests).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+def pair_coefficient(dist: FloatArray, k: FloatArray, delta: float, alpha: FloatArray) -> FloatArray:
+    """Scalar weight ``w`` of the vertex-tension term, so that its velocity is ``-w * l_ij``.
+
+    ``w = alpha (1 - csch^2((|l| - delta)/k) / (k |l|))`` (eq. 14). Negative below the desired
+    distance (repulsion), positive above it (attraction). Elementwise; valid for ``|l| > delta``.
+    """
+    s = np.sinh((dist - delta) / k)
+    return alpha * (1.0 - 1.0 / (s * s * k * dist))
+
+
+def pair_term(l_ij: FloatArray, k: FloatArray, delta: float, alpha: FloatArray) -> FloatArray:
+    """Velocity contribution ``-dV_i/dp_i`` of neighbours at relative vectors ``l_ij`` (shape (..., 2))."""
+    dist = np.hypot(l_ij[..., 0], l_ij[..., 1])
+    return -pair_coefficient(dist, k, delta, alpha)[..., None] * l_ij
+
+
+def signed_area(l_ij: FloatArray, l_ik: FloatArray) -> FloatArray:
+    """Signed area ``Z_ijk = 1/2 l_ij^T S l_ik`` (eq. 16); positive when i, j, k run anticlockwise."""
+    return 0.5 * (l_ij[..., 0] * l_ik[..., 1] - l_ij[..., 1] * l_ik[..., 0])
+
+
+def area_term(l_ij: FloatArray, l_ik: FloatArray, gain: FloatArray, z_star: FloatArray) -> FloatArray:
+    """Velocity contribution ``-dV_Ci/dp_i`` of triplets (i, j, k) seen from i (eq. 15, exact gradient).
+
+    ``-K (Z - Z*) 1/2 S l_jk`` with ``l_jk = l_ik - l_ij`` and ``S v = (v_y, -v_x)``.
+    """
+    err = signed_area(l_ij, l_ik) - z_star
+    l_jk = l_ik - l_ij
+    s_ljk = np.stack((l_jk[..., 1], -l_jk[..., 0]), axis=-1)
+    out: FloatArray = -(0.5 * gain * err)[..., None] * s_ljk
+    return out
+
+
+def agent_velocity(
+    l_nbr: FloatArray,
+    k: FloatArray,
+    alpha: FloatArray,
+    delta: float,
+    l_ij: FloatArray,
+    l_ik: FloatArray,
+    gain: FloatArray,
+    z_star: FloatArray,
+) -> FloatArray:
+    """``pdot_i = U_Ni + U_Ci`` (eq. 13) for one agent, from what it measures.
+
+    ``l_nbr`` (n, 2): ``p_i - p_j`` for each neighbour; ``l_ij``, ``l_ik`` (m, 2): the two relative
+    vectors of each triplet in ``C_i``. Works in any frame (the field is rotation-equivariant).
+    Returns the control point's desired velocity (2,) in m/s, in the frame of the inputs.
+    """
+    u: FloatArray = pair_term(l_nbr, k, delta, alpha).sum(axis=-2)
+    if l_ij.shape[-2]:
+        u = u + area_term(l_ij, l_ik, gain, z_star).sum(axis=-2)
+    return u
+
+
+@dataclass(frozen=True)
+class LawGraph:
+    """The law's parameters as flat arrays, built once from a formation.
+
+    ``pair_src``/``pair_dst`` list each edge in both directions (an agent's view of each neighbour);
+    ``tri_i, tri_j, tri_k`` list each triplet in its three cyclic rotations (each vertex's view).
+    """
+
+    n_agents: int
+    delta: float
+    edges: IntArray
+    edge_k: FloatArray
+    edge_alpha: FloatArray
+    triplets: IntArray
+    tri_gain: FloatArray
+    tri_area: FloatArray
+
+    @property
+    def pair_src(self) -> IntArray:
+        return np.concatenate((self.edges[:, 0], self.edges[:, 1]))
+
+    @property
+    def pair_dst(self) -> IntArray:
+        return np.concatenate((self.edges[:, 1], self.edges[:, 0]))
+
+    def rotations(self) -> tuple[IntArray, IntArray, IntArray]:
+        t = self.triplets
+        return (
+            np.concatenate((t[:, 0], t[:, 1], t[:, 2])),
+            np.concatenate((t[:, 1], t[:, 2], t[:, 0])),
+            np.concatenate((t[:, 2], t[:, 0], t[:, 1])),
+        )
+
+
+@dataclass(frozen=True)
+class FieldPlan:
+    """Precomputed gather/scatter arrays for :func:`fleet_field` (build with :func:`plan`)."""
+
+    graph: LawGraph
+    pair_src: IntArray
+    pair_dst: IntArray
+    pair_k: FloatArray
+    pair_alpha: FloatArray
+    rot_i: IntArray
+    rot_j: IntArray
+    rot_k: IntArray
+    rot_gain: FloatArray
+    rot_area: FloatArray
+    pair_scatter: FloatArray
+    rot_scatter: FloatArray
+    use_area: bool
+
+
+def plan(graph: LawGraph, *, use_area: bool = True) -> FieldPlan:
+    """Precompute what :func:`fleet_field` needs; ``use_area=False`` drops the triplet terms (baseline)."""
+    n = graph.n_agents
+    src, dst = graph.pair_src, graph.pair_dst
+    ri, rj, rk = graph.rotations()
+    pair_scatter = np.zeros((n, src.size))
+    pair_scatter[src, np.arange(src.size)] = 1.0
+    rot_scatter = np.zeros((n, ri.size))
+    rot_scatter[ri, np.arange(ri.size)] = 1.0
+    return FieldPlan(
+        graph=graph,
+        pair_src=src,
+        pair_dst=dst,
+        pair_k=np.concatenate((graph.edge_k, graph.edge_k)),
+        pair_alpha=np.concatenate((graph.edge_alpha, graph.edge_alpha)),
+        rot_i=ri,
+        rot_j=rj,
+        rot_k=rk,
+        rot_gain=np.tile(graph.tri_gain, 3),
+        rot_area=np.tile(graph.tri_area, 3),
+        pair_scatter=pair_scatter,
+        rot_scatter=rot_scatter,
+        use_area=use_area,
+    )
+
+
+def fleet_field(p: FloatArray, fp: FieldPlan) -> FloatArray:
+    """Every agent's ``pdot_i`` for positions ``p`` of shape (..., N, 2) (any leading batch shape).
+
+    Each agent's value is :func:`pair_term` and :func:`area_term` on the relative vectors it would
+    measure, summed per agent: the same computation an agent process does alone.
+    """
+    l_pair = p[..., fp.pair_src, :] - p[..., fp.pair_dst, :]
+    u = fp.pair_scatter @ pair_term(l_pair, fp.pair_k, fp.graph.delta, fp.pair_alpha)
+    if fp.use_area and fp.rot_i.size:
+        pi = p[..., fp.rot_i, :]
+        l_ij = pi - p[..., fp.rot_j, :]
+        l_ik = pi - p[..., fp.rot_k, :]
+        u = u + fp.rot_scatter @ area_term(l_ij, l_ik, fp.rot_gain, fp.rot_area)
+    return u
+
+
+def edge_lengths(p: FloatArray, graph: LawGraph) -> FloatArray:
+    """Lengths |l_ij| of every edge, shape (..., M)."""
+    d = p[..., graph.edges[:, 0], :] - p[..., graph.edges[:, 1], :]
+    return np.hypot(d[..., 0], d[..., 1])
+
+
+def potential(p: FloatArray, graph: LawGraph, *, use_area: bool = True) -> FloatArray:
+    """Phi: each edge's ``alpha [coth((|l|-delta)/k) + |l|^2/2]`` and each triplet's ``K/2 (Z-Z*)^2``, once.
+
+    The constant ``V^min`` offsets are omitted (they do not enter the gradient). Shape (...,).
+    """
+    d = edge_lengths(p, graph)
+    phi = (graph.edge_alpha * (1.0 / np.tanh((d - graph.delta) / graph.edge_k) + 0.5 * d * d)).sum(-1)
+    if use_area and graph.triplets.size:
+        t = graph.triplets
+        pi = p[..., t[:, 0], :]
+        z = signed_area(pi - p[..., t[:, 1], :], pi - p[..., t[:, 2], :])
+        phi = phi + (0.5 * graph.tri_gain * (z - graph.tri_area) ** 2).sum(-1)
+    return np.asarray(phi)
+
+
+def min_edge_gap(p: FloatArray, graph: LawGraph) -> FloatArray:
+    """Smallest ``|l_ij| - delta`` over edges, shape (...,): positive inside the law's domain."""
+    return np.asarray(edge_lengths(p, graph).min(axis=-1) - graph.delta)
+
+
+def _pair_min_residual(dist: float, k: float, delta: float) -> float:
+    """Zero at the pair term's minimum: ``k |l| sinh^2((|l|-delta)/k) - 1``."""
+    x = (dist - delta) / k
+    if x > 350.0:
+        return float("inf")
+    return float(k * dist * np.sinh(x) ** 2 - 1.0)
+
+
+def distance_from_k(k: float, delta: float) -> float:
+    """Desired distance (m) encoded by ``k``: where ``|l| = csch^2((|l|-delta)/k) / k``."""
+    from scipy.optimize import brentq
+
+    if not k > 0.0:
+        raise ValueError(f"k must be positive, got {k}")
+    lo, hi = delta * (1.0 + 1e-12) + 1e-15, delta + max(k, 1e-3)
+    while _pair_min_residual(hi, k, delta) < 0.0:
+        hi = delta + 2.0 * (hi - delta)
+    return float(brentq(_pair_min_residual, lo, hi, args=(k, delta), xtol=1e-14, rtol=1e-13))
+
+
+def k_from_distance(dist: float, delta: float) -> float:
+    """The ``k`` whose pair term is minimal at ``dist`` (m); ``dist`` must exceed ``delta``."""
+    from scipy.optimize import brentq
+
+    if not dist > delta:
+        raise ValueError(f"distance {dist} must exceed delta {delta}")
+
+    def f(log_k: float) -> float:
+        return _pair_min_residual(dist, float(np.exp(log_k)), delta)
+
+    lo, hi = np.log(1e-6), np.log(1.0)
+    while f(hi) > 0.0:
+        hi += 2.0
+    while f(lo) < 0.0:
+        lo -= 2.0
+    return float(np.exp(brentq(f, lo, hi, xtol=1e-15, rtol=1e-14)))
