@@ -7,7 +7,7 @@ Format: ``shared/contracts/scenario.example.yaml``. Start positions are the robo
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -20,6 +20,9 @@ from agent.kinematics import control_point
 from agent.law import FloatArray, edge_lengths
 
 Method = Literal["proposed", "conventional"]
+Outcome = Literal["formed", "out_of_order", "reflected", "folded", "not_formed", "left_domain"]
+"""How a run ends: in order; right shape with agents in other slots; the mirror image; every edge length met
+in a wrong shape; none of these (stuck); or outside the law's domain."""
 
 
 class RobotSpec(BaseModel):
@@ -83,6 +86,9 @@ class ScenarioSpec(BaseModel):
     baseline: BaselineSpec = BaselineSpec()
     shape_tolerance: float | None = Field(default=None, gt=0.0, description="m; default 5% of the target RMS radius")
     description: str = ""
+    expect: dict[Method, Outcome | list[Outcome]] = Field(
+        default_factory=dict, description="what the paper reports per method"
+    )
 
 
 @dataclass(frozen=True)
@@ -100,6 +106,7 @@ class Scenario:
     shape_tolerance: float | None
     source: str
     description: str = ""
+    expect: dict[Method, Outcome | list[Outcome]] = field(default_factory=dict)
 
     @property
     def start_points(self) -> FloatArray:
@@ -214,6 +221,7 @@ def build_scenario(data: Any, source: str, base: Path | None = None) -> Scenario
         shape_tolerance=spec.shape_tolerance,
         source=source,
         description=spec.description,
+        expect=spec.expect,
     )
     check_in_domain(sc.start_points, formation, f"{source}: start")
     return sc
