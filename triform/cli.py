@@ -35,22 +35,10 @@ def main() -> None:
     """Run the CLI; a :class:`TriformError` prints its lines to stderr and exits with code 2."""
     _register()
     try:
-        app(standalone_mode=False)
+        app()
     except TriformError as err:
         for line in str(err).splitlines():
             print(f"error: {line}", file=sys.stderr)
         sys.exit(EXIT_DOMAIN_ERROR)
-    except typer.Abort:
-        print("aborted", file=sys.stderr)
-        sys.exit(130)
     except KeyboardInterrupt:
         sys.exit(130)
-    except Exception as exc:  # click's usage errors come through here in non-standalone mode
-        import click
-
-        if isinstance(exc, click.exceptions.Exit):
-            sys.exit(exc.exit_code)
-        if isinstance(exc, click.ClickException):
-            exc.show()
-            sys.exit(exc.exit_code)
-        raise

@@ -1,0 +1,71 @@
+"""The ``triform`` command as a user runs it: real subprocesses, exit codes, files written."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def triform(*args: str, optimize: bool = False, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    cmd = [sys.executable, *(["-O"] if optimize else []), "-m", "triform", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=240, cwd=cwd)
+
+
+@pytest.mark.parametrize("optimize", [False, True])
+def test_a_broken_formation_file_gives_one_line_per_problem_and_exit_2(tmp_path: Path, optimize: bool) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nagents: 4\nedges:\n  - {pair: [0, 9], k: 0.5}\n  - {pair: [1, 2], k: -1}\ntriplets: []\n")
+    r = triform("formation", "check", str(bad), optimize=optimize)
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert lines == [f"error: {bad}: edges[1].k: Input should be greater than 0"]
+    bad.write_text("name: x\nagents: 4\nedges:\n  - {pair: [0, 9], k: 0.5}\ntriplets: []\n")
+    lines = triform("formation", "check", str(bad), optimize=optimize).stderr.strip().splitlines()
+    assert lines == [f"error: {bad}: edges[0].pair: agent 9 is not one of 0..3"]
+
+
+def test_formation_check_and_show(tmp_path: Path) -> None:
+    r = triform("formation", "check", str(ROOT / "configs" / "formations" / "hexagon.yaml"))
+    assert r.returncode == 0, r.stderr
+    assert "edge 3-5: k = 0.4764, distance = 0.8000 m" in r.stdout
+    png = tmp_path / "hex.png"
+    r = triform("formation", "show", str(ROOT / "configs" / "formations" / "hexagon.yaml"), "--out", str(png))
+    assert r.returncode == 0 and png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_sim_writes_the_summary_contract(tmp_path: Path) -> None:
+    r = triform("sim", "fig8-square-line", "--out", str(tmp_path), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((tmp_path / "summary.json").read_text())
+    keys = {
+        "scenario", "method", "robot_model", "converged", "convergence_time_s", "final_shape_error",
+        "max_distance_error", "max_area_error", "min_pair_distance", "final_positions", "duration_s",
+    }
+    assert keys <= set(s)
+    assert s["converged"] is True and s["robot_model"] == "unicycle" and len(s["final_positions"]) == 4
+    import numpy as np
+
+    npz = np.load(tmp_path / "trajectory.npz")
+    assert npz["points"].shape == (3001, 4, 2)
+    assert (tmp_path / "trajectory.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_unknown_scenario_and_bad_option_fail_cleanly(tmp_path: Path) -> None:
+    r = triform("sim", "no-such-scenario")
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "no-such-scenario" in r.stderr
+    r = triform("sim", "fig8-square-line", "--method", "magic")
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "magic" in r.stderr
+
+
+def test_a_start_inside_delta_is_refused(tmp_path: Path) -> None:
+    sc = tmp_path / "s.yaml"
+    sc.write_text("name: s\nformation: square\nstart: {positions: [[0, 0], [0.1, 0], [1, 1], [0, 1]]}\n")
+    r = triform("sim", str(sc))
+    assert r.returncode == 2 and "outside the law's domain" in r.stderr and "Traceback" not in r.stderr
