@@ -116,6 +116,14 @@ def report_markdown(rows: list[Row], out: Path) -> str:
             f"(final shape error {r.summary.final_shape_error:.3f} m, in any slot order "
             f"{r.summary.unordered_shape_error:.3f} m)."
         )
+        plain = [q for q in rows if q.scenario.name == r.scenario.name and q.variant == NO_RELABEL]
+        if r.variant == "conventional" and plain and r.paper and plain[0].summary.outcome in r.paper:
+            lines.append(
+                f"  Without relabeling the baseline ends `{plain[0].summary.outcome}`, as the paper reports, so the "
+                "difference lies in the relabeling step, whose exact rule the paper does not give: this "
+                "reconstruction reassigns slots by anticlockwise order, which here swaps two agents' slots and so "
+                "resolves the ambiguity that the paper's relabeling left in place."
+            )
     close = [r for r in rows if r.summary.min_pair_distance < r.scenario.formation.delta]
     if close:
         lines += ["", "## Close approaches", ""]
