@@ -1,0 +1,270 @@
+"""The ``dds`` backend: a stock TurtleBot3 reached straight over DDS, with no Zenoh on the robot.
+
+One Cyclone DDS participant per robot, in the robot's ROS 2 domain (``LinkSettings.ros_domain_id``, or the
+fleet file's ``options.domain_id``). ROS 2's ``/<ns>/cmd_vel`` is the DDS topic ``rt/<ns>/cmd_vel`` of type
+``geometry_msgs::msg::dds_::Twist_`` (Humble) or ``...TwistStamped_`` (Jazzy); ``/<ns>/odom`` is
+``rt/<ns>/odom`` of ``nav_msgs::msg::dds_::Odometry_``. Both use the QoS turtlebot3_node declares
+(reliable, keep last 10, volatile), so its subscription matches our writer and our reader its writer.
+
+Cyclone serializes the :mod:`bridge.dds_types` structs itself; their CDR equals rosbags' (pinned in the
+tests). Odometry is taken on a thread of the link's own (a wait set, not a Cyclone listener: a listener
+runs on Cyclone's receive thread, where writing, as a handler may do, can deadlock).
+
+``cyclonedds`` is optional (``pip install triform[dds]``); without it :func:`open_link` raises a
+:class:`~bridge.errors.LinkError` that says so, and the rest of the package still imports.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Any
+
+from bridge.ddsconfig import check_domain, require_cyclonedds
+from bridge.errors import LinkError
+from bridge.link import LinkSettings, LinkStats, OdometryHandler, OdometrySample, VelocityCommand
+
+log = logging.getLogger(__name__)
+
+HISTORY_DEPTH = 10
+"""turtlebot3_node's ``rclcpp::QoS(rclcpp::KeepLast(10))`` on ``cmd_vel`` and ``odom``."""
+_WAIT_S = 0.2
+
+
+def ros_qos() -> Any:
+    """Reliable, keep last 10, volatile: what turtlebot3_node declares (rclcpp's defaults with depth 10)."""
+    from cyclonedds.core import Policy, Qos
+    from cyclonedds.util import duration
+
+    return Qos(
+        Policy.Reliability.Reliable(max_blocking_time=duration(milliseconds=100)),
+        Policy.History.KeepLast(HISTORY_DEPTH),
+        Policy.Durability.Volatile,
+    )
+
+
+def delete_entities(*entities: Any) -> None:
+    """Delete Cyclone entities now, children first (Cyclone otherwise deletes them when Python collects them)."""
+    for entity in entities:
+        if entity is None:
+            continue
+        try:
+            entity.__del__()
+        except Exception:  # a handle Cyclone already deleted with its parent
+            log.debug("entity already deleted", exc_info=True)
+
+
+def odometry_sample(msg: Any, received_ns: int) -> OdometrySample | None:
+    """An :class:`OdometrySample` from a ``dds_types.Odometry``, or ``None`` when a number is not finite."""
+    pose = msg.pose.pose
+    twist = msg.twist.twist
+    yaw = pose.orientation.yaw()
+    values = (pose.position.x, pose.position.y, yaw, twist.linear.x, twist.angular.z)
+    if not all(math.isfinite(v) for v in values):
+        return None
+    return OdometrySample(
+        x=float(pose.position.x),
+        y=float(pose.position.y),
+        yaw=float(yaw),
+        linear_x=float(twist.linear.x),
+        angular_z=float(twist.angular.z),
+        stamp_ns=msg.header.stamp.to_ns(),
+        received_ns=received_ns,
+        frame_id=msg.header.frame_id,
+        child_frame_id=msg.child_frame_id,
+    )
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """A reader or writer seen through DDS discovery: its topic, DDS type name and reliability."""
+
+    topic: str
+    type_name: str
+    reliable: bool
+
+
+class DdsLink:
+    """A :class:`~bridge.link.RobotLink` over plain DDS (see the module docstring)."""
+
+    def __init__(self, settings: LinkSettings) -> None:
+        require_cyclonedds()
+        from cyclonedds.core import GuardCondition, InstanceState, ReadCondition, SampleState, ViewState, WaitSet
+        from cyclonedds.domain import DomainParticipant
+        from cyclonedds.pub import DataWriter
+        from cyclonedds.sub import DataReader
+        from cyclonedds.topic import Topic
+
+        from bridge import dds_types
+
+        self._settings = settings
+        self._types = dds_types
+        self._stats = LinkStats()
+        self._handler: OdometryHandler | None = None
+        self._lock = threading.Lock()
+        self._closed = False
+        domain = settings.options.get("domain_id", settings.ros_domain_id)
+        if not isinstance(domain, int):
+            raise LinkError(f"{settings.robot}: options.domain_id must be an integer, got {domain!r}")
+        self.domain_id = check_domain(domain, f"{settings.robot}: domain_id")
+        cmd_type = dds_types.CMD_VEL_TYPES.get(settings.cmd_vel_type)
+        if cmd_type is None:
+            raise LinkError(
+                f"{settings.robot}: cmd_vel_type must be Twist or TwistStamped, got {settings.cmd_vel_type!r}"
+            )
+        self._stamped = settings.cmd_vel_type == "TwistStamped"
+        self.cmd_topic = dds_types.ros_topic(settings.robot, "cmd_vel")
+        self.odom_topic = dds_types.ros_topic(settings.robot, "odom")
+        qos = ros_qos()
+        try:
+            self._participant = DomainParticipant(self.domain_id)
+        except Exception as exc:
+            raise LinkError(
+                f"{settings.robot}: cannot create a DDS participant in domain {self.domain_id}: {exc}"
+            ) from None
+        self._cmd_t = Topic(self._participant, self.cmd_topic, cmd_type, qos=qos)
+        self._odom_t = Topic(self._participant, self.odom_topic, dds_types.Odometry, qos=qos)
+        self._writer: Any = DataWriter(self._participant, self._cmd_t, qos=qos)
+        self._reader: Any = DataReader(self._participant, self._odom_t, qos=qos)
+        self._ready = ReadCondition(self._reader, SampleState.NotRead | ViewState.Any | InstanceState.Any)
+        self._stop = GuardCondition(self._participant)
+        self._waitset = WaitSet(self._participant)
+        self._waitset.attach(self._ready)
+        self._waitset.attach(self._stop)
+        self._thread = threading.Thread(target=self._take_loop, name=f"dds-odom-{settings.robot}", daemon=True)
+        self._thread.start()
+
+    @property
+    def robot(self) -> str:
+        return self._settings.robot
+
+    @property
+    def stats(self) -> LinkStats:
+        return self._stats
+
+    def send_velocity(self, cmd: VelocityCommand) -> None:
+        """Write one ``cmd_vel`` sample now; a non-finite command is replaced by zero velocity (and logged)."""
+        t = self._types
+        lin, ang = cmd.linear_x, cmd.angular_z
+        if not (math.isfinite(lin) and math.isfinite(ang)):
+            log.warning("%s: non-finite command (%r, %r) replaced by zero velocity", self.robot, lin, ang)
+            lin, ang = 0.0, 0.0
+        twist = t.twist_command(lin, ang)
+        msg: Any = twist
+        if self._stamped:
+            stamp = cmd.stamp_ns or time.time_ns()
+            msg = t.TwistStamped(header=t.Header(stamp=t.Time.from_ns(stamp), frame_id=cmd.frame_id), twist=twist)
+        with self._lock:
+            if self._closed:
+                return
+            self._writer.write(msg)
+        self._stats.add(cmd_sent=1)
+
+    def set_odometry_handler(self, handler: OdometryHandler | None) -> None:
+        self._handler = handler
+
+    def matched_subscribers(self) -> int:
+        """How many DDS readers of ``cmd_vel`` (same topic, type and compatible QoS) our writer reaches now."""
+        return int(self._writer.get_publication_matched_status().current_count)
+
+    def matched_publishers(self) -> int:
+        """How many DDS writers of ``odom`` our reader is matched with now."""
+        return int(self._reader.get_subscription_matched_status().current_count)
+
+    def discovered(self, timeout_s: float = 1.0) -> tuple[list[Endpoint], list[Endpoint]]:
+        """Readers of ``cmd_vel`` and writers of ``odom`` seen through discovery, *whatever their type*.
+
+        A robot whose ``cmd_vel`` subscription has another type than ours (Twist vs TwistStamped) never
+        matches; this is how the doctor sees it.
+        """
+        from cyclonedds.builtin import BuiltinDataReader, BuiltinTopicDcpsPublication, BuiltinTopicDcpsSubscription
+
+        readers: list[Endpoint] = []
+        writers: list[Endpoint] = []
+        subs = BuiltinDataReader(self._participant, BuiltinTopicDcpsSubscription)
+        pubs = BuiltinDataReader(self._participant, BuiltinTopicDcpsPublication)
+        own = self._participant.guid
+        try:
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                time.sleep(0.1)
+            for sample in subs.take(N=256):
+                if getattr(sample, "topic_name", None) == self.cmd_topic and sample.participant_key != own:
+                    readers.append(Endpoint(sample.topic_name, sample.type_name, _is_reliable(sample.qos)))
+            for sample in pubs.take(N=256):
+                if getattr(sample, "topic_name", None) == self.odom_topic and sample.participant_key != own:
+                    writers.append(Endpoint(sample.topic_name, sample.type_name, _is_reliable(sample.qos)))
+        finally:
+            delete_entities(subs, pubs)
+        return readers, writers
+
+    def _take_loop(self) -> None:
+        odometry_type = self._types.Odometry
+        while not self._closed:
+            try:
+                self._waitset.wait(int(_WAIT_S * 1e9))
+                if self._closed:
+                    return
+                with self._lock:
+                    if self._closed:
+                        return
+                    samples = self._reader.take(N=32)
+            except Exception:
+                if self._closed:
+                    return
+                self._stats.add(odom_malformed=1)
+                log.debug("%s: undecodable odometry sample", self.robot, exc_info=True)
+                continue
+            now = time.monotonic_ns()
+            for msg in samples:
+                if not isinstance(msg, odometry_type):
+                    continue  # an instance-state notice (a writer went away), not data
+                sample = odometry_sample(msg, now)
+                handler = self._handler
+                if sample is None:
+                    self._stats.add(odom_malformed=1)
+                elif handler is not None:
+                    self._stats.add(odom_received=1)
+                    try:
+                        handler(sample)
+                    except Exception:
+                        log.exception("%s: odometry handler failed", self.robot)
+
+    def close(self) -> None:
+        """Stop the odometry thread and delete the participant and everything in it; safe to call twice."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        self._stop.set(True)
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+        with self._lock:
+            delete_entities(self._waitset, self._ready, self._stop, self._reader, self._writer)
+            delete_entities(self._odom_t, self._cmd_t, self._participant)
+
+    def __enter__(self) -> DdsLink:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+def _is_reliable(qos: Any) -> bool:
+    from cyclonedds.core import Policy
+
+    try:
+        return isinstance(qos[Policy.Reliability], Policy.Reliability.Reliable)
+    except Exception:
+        return False
+
+
+def open_link(settings: LinkSettings) -> DdsLink:
+    """The ``dds`` backend's factory (see :data:`bridge.link.BACKEND_MODULES`)."""
+    return DdsLink(settings)

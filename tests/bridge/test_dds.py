@@ -1,0 +1,212 @@
+"""The ``dds`` backend over real Cyclone DDS on loopback, against TurtleBot3 stand-ins in their own domain."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+from bridge.ddsconfig import unused_domain_id, use_loopback
+
+use_loopback()
+pytest.importorskip("cyclonedds")
+
+from agent import codec  # noqa: E402
+from bridge import dds_types as msgs  # noqa: E402
+from bridge.dds import DdsLink, open_link  # noqa: E402
+from bridge.errors import LinkError  # noqa: E402
+from bridge.link import LinkSettings, OdometrySample, VelocityCommand  # noqa: E402
+from simfleet.dds_robots import DdsFleet, StandInSpec  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+
+# Golden CDR (little-endian XCDR1, with its 4-byte encapsulation header), as a ROS 2 node puts it on DDS.
+TWIST_HEX = (
+    "00010000"  # encapsulation: CDR little-endian
+    "9a9999999999c93f"  # linear.x 0.2
+    "0000000000000000"  # linear.y
+    "0000000000000000"  # linear.z
+    "0000000000000000"  # angular.x
+    "0000000000000000"  # angular.y
+    "000000000000e0bf"  # angular.z -0.5
+)
+TWIST_STAMPED_HEX = (
+    "00010000"  # encapsulation
+    "0c000000"  # header.stamp.sec 12
+    "2d010000"  # header.stamp.nanosec 301
+    "0a000000"  # frame_id length 10
+    "626173655f6c696e6b00"  # "base_link" + NUL
+    "0000"  # padding to 8
+    "9a9999999999c93f"  # twist.linear.x 0.2
+    "0000000000000000"
+    "0000000000000000"
+    "0000000000000000"
+    "0000000000000000"
+    "000000000000e0bf"  # twist.angular.z -0.5
+)
+
+
+def wait_for(cond: Callable[[], bool], timeout: float = 20.0, what: str = "condition") -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+
+
+@pytest.fixture
+def domain() -> int:
+    return unused_domain_id()
+
+
+@pytest.fixture
+def standins(domain: int) -> Iterator[DdsFleet]:
+    specs = [
+        StandInSpec("tb3_0", domain, "TwistStamped", "waffle_pi"),
+        StandInSpec("tb3_1", domain, "Twist", "burger"),
+    ]
+    with DdsFleet(specs) as fleet:
+        yield fleet
+
+
+def test_idl_types_serialize_to_the_golden_cdr_and_match_the_codec() -> None:
+    twist = msgs.twist_command(0.2, -0.5)
+    stamped = msgs.TwistStamped(
+        header=msgs.Header(stamp=msgs.Time(sec=12, nanosec=301), frame_id="base_link"), twist=twist
+    )
+    assert twist.serialize().hex() == TWIST_HEX
+    assert stamped.serialize().hex() == TWIST_STAMPED_HEX
+    assert codec.encode_cmd_vel("Twist", 0.2, -0.5).hex() == TWIST_HEX
+    assert codec.encode_cmd_vel("TwistStamped", 0.2, -0.5, 12_000_000_301, "base_link").hex() == TWIST_STAMPED_HEX
+    odom = codec.Odometry2D(
+        x=1.5,
+        y=-0.25,
+        yaw=0.3,
+        linear_x=0.1,
+        angular_z=-0.2,
+        stamp_ns=3_000_000_007,
+        frame_id="tb3_0/odom",
+        child_frame_id="tb3_0/base_footprint",
+    )
+    raw = codec.encode_odometry(odom)
+    msg = msgs.Odometry.deserialize(raw)
+    assert msg.serialize() == raw
+    assert msg.header.stamp.to_ns() == 3_000_000_007 and msg.child_frame_id == "tb3_0/base_footprint"
+    assert math.isclose(msg.pose.pose.orientation.yaw(), 0.3, abs_tol=1e-12)
+    assert msg.pose.pose.position.x == 1.5 and msg.twist.twist.angular.z == -0.2
+
+
+def test_type_names_are_the_ros2_dds_names() -> None:
+    assert msgs.Twist.__idl_typename__ == "geometry_msgs::msg::dds_::Twist_"
+    assert msgs.TwistStamped.__idl_typename__ == "geometry_msgs::msg::dds_::TwistStamped_"
+    assert msgs.Odometry.__idl_typename__ == "nav_msgs::msg::dds_::Odometry_"
+    assert msgs.dds_type_name(codec.ODOMETRY) == msgs.Odometry.__idl_typename__
+    assert msgs.ros_topic("/tb3_0/", "cmd_vel") == "rt/tb3_0/cmd_vel" and msgs.ros_topic("", "odom") == "rt/odom"
+
+
+def test_commands_reach_each_robot_in_its_type_and_odometry_comes_back(standins: DdsFleet, domain: int) -> None:
+    received: list[OdometrySample] = []
+    with (
+        open_link(LinkSettings(robot="tb3_0", cmd_vel_type="TwistStamped", ros_domain_id=domain)) as l0,
+        open_link(LinkSettings(robot="tb3_1", cmd_vel_type="Twist", ros_domain_id=domain)) as l1,
+    ):
+        assert isinstance(l0, DdsLink) and isinstance(l1, DdsLink)
+        l0.set_odometry_handler(received.append)
+        wait_for(lambda: l0.matched_subscribers() == 1 and l1.matched_subscribers() == 1, what="cmd_vel matched")
+        wait_for(lambda: l0.matched_publishers() == 1, what="odom matched")
+        for _ in range(10):
+            l0.send_velocity(VelocityCommand(0.15, 0.4, stamp_ns=time.time_ns(), frame_id="tb3_0/base_link"))
+            l1.send_velocity(VelocityCommand(-0.1, 1.0))
+            time.sleep(0.02)
+        wait_for(
+            lambda: standins["tb3_0"].commands.received == 10 and standins["tb3_1"].commands.received == 10,
+            what="commands at the stand-ins",
+        )
+        assert standins["tb3_0"].commands.last == (0.15, 0.4)
+        assert standins["tb3_1"].commands.last == (-0.1, 1.0)
+        wait_for(lambda: len(received) > 5 and received[-1].linear_x > 0, what="odometry with the new twist")
+        last = received[-1]
+        assert last.frame_id == "tb3_0/odom" and last.child_frame_id == "tb3_0/base_footprint"
+        assert last.linear_x == pytest.approx(0.15) and last.angular_z == pytest.approx(0.4)
+        assert abs(last.stamp_ns - time.time_ns()) < 5e9
+        assert l0.stats.cmd_sent == 10 and l0.stats.odom_received == len(received)
+        assert l1.stats.odom_received == 0  # no handler installed: dropped
+
+
+def test_a_twist_writer_does_not_match_a_jazzy_robot_and_discovery_shows_why(standins: DdsFleet, domain: int) -> None:
+    with open_link(LinkSettings(robot="tb3_0", cmd_vel_type="Twist", ros_domain_id=domain)) as link:
+        assert isinstance(link, DdsLink)
+        readers, writers = link.discovered(timeout_s=1.0)
+        assert [r.type_name for r in readers] == ["geometry_msgs::msg::dds_::TwistStamped_"]
+        assert [w.type_name for w in writers] == ["nav_msgs::msg::dds_::Odometry_"] and writers[0].reliable
+        link.send_velocity(VelocityCommand(0.1, 0.0))
+        time.sleep(0.5)
+        assert link.matched_subscribers() == 0
+        assert standins["tb3_0"].commands.received == 0
+
+
+def test_non_finite_odometry_is_counted_and_dropped(domain: int) -> None:
+    from cyclonedds.domain import DomainParticipant
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.topic import Topic
+
+    from bridge.dds import delete_entities, ros_qos
+
+    got: list[OdometrySample] = []
+    participant = DomainParticipant(domain)
+    topic = Topic(participant, "rt/tb3_5/odom", msgs.Odometry, qos=ros_qos())
+    writer = DataWriter(participant, topic, qos=ros_qos())
+    try:
+        with open_link(LinkSettings(robot="tb3_5", ros_domain_id=domain)) as link:
+            assert isinstance(link, DdsLink)
+            link.set_odometry_handler(got.append)
+            wait_for(lambda: link.matched_publishers() == 1, what="odom matched")
+            bad = msgs.Odometry()
+            bad.pose.pose.position.x = float("nan")
+            writer.write(bad)
+            writer.write(msgs.Odometry())
+            wait_for(lambda: link.stats.odom_malformed == 1 and link.stats.odom_received == 1, what="both samples")
+            assert len(got) == 1 and got[0].x == 0.0
+    finally:
+        delete_entities(writer, topic, participant)
+
+
+def test_non_finite_command_goes_out_as_zero(standins: DdsFleet, domain: int) -> None:
+    with open_link(LinkSettings(robot="tb3_1", cmd_vel_type="Twist", ros_domain_id=domain)) as link:
+        assert isinstance(link, DdsLink)
+        wait_for(lambda: link.matched_subscribers() == 1, what="cmd_vel matched")
+        link.send_velocity(VelocityCommand(float("inf"), 0.3))
+        wait_for(lambda: standins["tb3_1"].commands.received == 1, what="the command")
+        assert standins["tb3_1"].commands.last == (0.0, 0.0)
+
+
+def test_bad_domain_and_type_are_link_errors() -> None:
+    with pytest.raises(LinkError, match=r"tb3_0: domain_id: domain id 300 is outside 0\.\.232"):
+        open_link(LinkSettings(robot="tb3_0", ros_domain_id=300))
+    with pytest.raises(LinkError, match=r"tb3_0: options\.domain_id must be an integer"):
+        open_link(LinkSettings(robot="tb3_0", options={"domain_id": "seven"}))
+
+
+def test_without_cyclonedds_the_package_imports_and_the_dds_backend_says_how_to_install() -> None:
+    script = (
+        "import sys\n"
+        "sys.modules['cyclonedds'] = None\n"  # makes `import cyclonedds` raise ImportError
+        "import bridge, bridge.link, bridge.dds, bridge.ddsconfig, simfleet.dds_robots, triform.cli\n"
+        "from bridge.link import LinkSettings, open_link\n"
+        "from bridge.errors import LinkError\n"
+        "try:\n"
+        "    open_link('dds', LinkSettings(robot='tb3_0'))\n"
+        "except LinkError as e:\n"
+        "    print('LinkError:', e)\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    out = subprocess.run([sys.executable, "-c", script], cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "LinkError: the dds backend needs the cyclonedds package: pip install 'triform[dds]'" in out.stdout
