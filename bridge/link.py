@@ -79,19 +79,23 @@ OdometryHandler = Callable[[OdometrySample], None]
 
 @dataclass
 class LinkStats:
-    """What a link has done: commands sent, odometry samples delivered, samples dropped as malformed."""
+    """What a link has done: commands sent, odometry samples delivered, dropped as malformed, dropped unhandled."""
 
     cmd_sent: int = 0
     odom_received: int = 0
     odom_malformed: int = 0
+    odom_unhandled: int = 0
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
 
-    def add(self, *, cmd_sent: int = 0, odom_received: int = 0, odom_malformed: int = 0) -> None:
+    def add(
+        self, *, cmd_sent: int = 0, odom_received: int = 0, odom_malformed: int = 0, odom_unhandled: int = 0
+    ) -> None:
         """Thread-safe increment (links count from receive threads)."""
         with self._lock:
             self.cmd_sent += cmd_sent
             self.odom_received += odom_received
             self.odom_malformed += odom_malformed
+            self.odom_unhandled += odom_unhandled
 
     def snapshot(self) -> dict[str, int]:
         with self._lock:
@@ -99,6 +103,7 @@ class LinkStats:
                 "cmd_sent": self.cmd_sent,
                 "odom_received": self.odom_received,
                 "odom_malformed": self.odom_malformed,
+                "odom_unhandled": self.odom_unhandled,
             }
 
 
@@ -126,8 +131,8 @@ class RobotLink(Protocol):
     - :meth:`send_velocity` publishes one command now (encoded per ``LinkSettings.cmd_vel_type``) and
       counts it in :attr:`stats`; it must not block for long (the bridge calls it at its command rate).
     - :meth:`set_odometry_handler` installs the callback given every valid odometry sample; samples
-      arriving before a handler is installed are counted and dropped. Malformed or non-finite samples are
-      counted in ``stats.odom_malformed`` and never reach the handler.
+      arriving before a handler is installed are counted in ``stats.odom_unhandled`` and dropped.
+      Malformed or non-finite samples are counted in ``stats.odom_malformed`` and never reach the handler.
     - :meth:`close` (also ``__exit__``) undeclares everything; calling it twice is harmless.
     """
 

@@ -27,4 +27,4 @@ def test_stats_count_across_threads() -> None:
         t.start()
     for t in threads:
         t.join()
-    assert stats.snapshot() == {"cmd_sent": 8000, "odom_received": 4000, "odom_malformed": 0}
+    assert stats.snapshot() == {"cmd_sent": 8000, "odom_received": 4000, "odom_malformed": 0, "odom_unhandled": 0}
