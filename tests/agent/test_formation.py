@@ -55,7 +55,8 @@ def test_paper_hexagon_targets_match_the_notes_coordinates() -> None:
 @pytest.mark.parametrize(
     ("change", "expected"),
     [
-        ({"edges": [{"pair": [0, 1], "k": 0.8}, {"pair": [1, 7], "k": 0.8}]}, "edges[1].pair: agent 7 is not one of 0..2"),
+        ({"edges": [{"pair": [0, 1], "k": 0.8}, {"pair": [1, 7], "k": 0.8}]},
+         "edges[1].pair: agent 7 is not one of 0..2"),
         ({"edges": [{"pair": [0, 1], "k": 0.8}, {"pair": [1, 0], "k": 0.8}]}, "edges[1].pair: duplicate of edges[0]"),
         ({"edges": [{"pair": [0, 0], "k": 0.8}]}, "edges[0].pair: an edge joins two different agents"),
         ({"edges": [{"pair": [0, 1], "k": -1.0}]}, "edges[0].k: Input should be greater than 0"),
@@ -65,7 +66,8 @@ def test_paper_hexagon_targets_match_the_notes_coordinates() -> None:
                     {"pair": [0, 2], "distance": 1.0}]}, "edges[0]: k = 0.852 encodes distance 1.0001 m, inconsistent"),
         ({"triplets": [{"nodes": [0, 1, 2], "area": 0.0}]}, "triplets[0].area: a triplet needs a non-zero signed area"),
         ({"triplets": [{"nodes": [0, 1, 1], "area": 0.4}]}, "triplets[0].nodes: three different agents needed"),
-        ({"edges": [{"pair": [0, 1], "k": 0.8}, {"pair": [1, 2], "k": 0.8}]}, "triplets[0].nodes: side 2-0 is not an edge"),
+        ({"edges": [{"pair": [0, 1], "k": 0.8}, {"pair": [1, 2], "k": 0.8}]},
+         "triplets[0].nodes: side 2-0 is not an edge"),
         ({"agents": 4}, "triplets: agent 3 is in no triplet"),
         ({"agents": 4}, "edges: the graph is not connected"),
         ({"colour": "red"}, "colour: Extra inputs are not permitted"),

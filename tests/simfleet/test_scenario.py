@@ -50,7 +50,7 @@ def test_random_start_keeps_pairs_apart_and_is_seeded() -> None:
 
 def test_start_inside_the_domain_boundary_is_refused() -> None:
     spec = scenario(start={"positions": [[0, 0], [0.1, 0], [1, 1], [0, 1]]})
-    with pytest.raises(DomainError, match="agents 0 and 1 are 0.1 m apart, not above delta"):
+    with pytest.raises(DomainError, match=r"agents 0 and 1 are 0\.1 m apart, not above delta"):
         build_scenario(spec, "s.yaml")
 
 
