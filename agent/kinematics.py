@@ -11,15 +11,29 @@ import numpy as np
 from agent.law import FloatArray
 
 
+def control_point_xy(
+    x: FloatArray, y: FloatArray, cos_th: FloatArray, sin_th: FloatArray, L: float
+) -> tuple[FloatArray, FloatArray]:
+    """Components of the control point (eq. 2) from the pose's; elementwise (compiled kernels use it too)."""
+    return x + L * cos_th, y + L * sin_th
+
+
 def control_point(pose: FloatArray, L: float) -> FloatArray:
     """Control point ``p = (x + L cos th, y + L sin th)`` (eq. 2) of poses (..., 3) -> (..., 2)."""
     th = pose[..., 2]
-    return np.stack((pose[..., 0] + L * np.cos(th), pose[..., 1] + L * np.sin(th)), axis=-1)
+    return np.stack(control_point_xy(pose[..., 0], pose[..., 1], np.cos(th), np.sin(th), L), axis=-1)
 
 
 def axle_from_control_point(p: FloatArray, theta: FloatArray, L: float) -> FloatArray:
     """Pose (..., 3) whose control point is ``p`` (..., 2) at heading ``theta`` (...)."""
     return np.stack((p[..., 0] - L * np.cos(theta), p[..., 1] - L * np.sin(theta), theta), axis=-1)
+
+
+def body_velocity(
+    ux: FloatArray, uy: FloatArray, cos_th: FloatArray, sin_th: FloatArray, L: float
+) -> tuple[FloatArray, FloatArray]:
+    """Unsaturated ``v`` (m/s), ``w`` (rad/s) that move the control point at ``(ux, uy)`` (eq. 4); elementwise."""
+    return cos_th * ux + sin_th * uy, (-sin_th * ux + cos_th * uy) / L
 
 
 def unicycle_command(
@@ -32,9 +46,7 @@ def unicycle_command(
     """
     if L == 0.0:
         raise ValueError("L must be non-zero: the control point transform is singular at the axle")
-    c, s = np.cos(theta), np.sin(theta)
-    v = c * u[..., 0] + s * u[..., 1]
-    w = (-s * u[..., 0] + c * u[..., 1]) / L
+    v, w = body_velocity(u[..., 0], u[..., 1], np.cos(theta), np.sin(theta), L)
     if v_max is not None:
         v = np.clip(v, -v_max, v_max)
     if w_max is not None:

@@ -3,7 +3,10 @@
 Everything here is pure numpy over arrays of *relative* vectors ``l_ij = p_i - p_j`` and has no I/O.
 One agent, a whole fleet and a batch of fleets all go through the same two primitives,
 :func:`pair_term` and :func:`area_term`; :func:`fleet_field` only gathers the relative vectors each
-agent would measure and sums the primitives per agent, exactly as an agent does alone.
+agent would measure and sums the primitives per agent, exactly as an agent does alone. Their formulas
+live in the elementwise functions :func:`pair_distance`, :func:`pair_sinh`, :func:`pair_coefficient_from_sinh`,
+:func:`signed_area_xy` and :func:`area_coefficient`, which take scalars or arrays alike, so the compiled batch
+kernels (``simfleet.kernels``) compile these very functions instead of restating them.
 
 Units: positions in metres, velocities in m/s (the law is a velocity field), ``delta`` and ``k`` in m,
 areas in m^2.
@@ -24,25 +27,68 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 
+def pair_sinh(dist: FloatArray, k: FloatArray, delta: float) -> FloatArray:
+    """``sinh((|l| - delta) / k)``, the one transcendental of the pair term; elementwise."""
+    return np.sinh((dist - delta) / k)
+
+
+def pair_coefficient_from_sinh(s: FloatArray, dist: FloatArray, k: FloatArray, alpha: FloatArray) -> FloatArray:
+    """:func:`pair_coefficient` given ``s = pair_sinh(dist, k, delta)``; elementwise."""
+    return alpha * (1.0 - 1.0 / (s * s * k * dist))
+
+
 def pair_coefficient(dist: FloatArray, k: FloatArray, delta: float, alpha: FloatArray) -> FloatArray:
     """Scalar weight ``w`` of the vertex-tension term, so that its velocity is ``-w * l_ij``.
 
     ``w = alpha (1 - csch^2((|l| - delta)/k) / (k |l|))`` (eq. 14). Negative below the desired
     distance (repulsion), positive above it (attraction). Elementwise; valid for ``|l| > delta``.
     """
-    s = np.sinh((dist - delta) / k)
-    return alpha * (1.0 - 1.0 / (s * s * k * dist))
+    return pair_coefficient_from_sinh(pair_sinh(dist, k, delta), dist, k, alpha)
+
+
+def pair_stiffness(s: FloatArray, w: FloatArray, k: FloatArray, alpha: FloatArray) -> FloatArray:
+    """Bound (1/s) on the pair term's Jacobian: ``|alpha (1 + 2 cosh x / (k^2 sinh^3 x))| + |w|``; elementwise.
+
+    Along the edge the pair potential's second derivative, across it the coefficient ``w``; ``s`` is
+    :func:`pair_sinh` and ``w`` :func:`pair_coefficient`. Integrators bound their steps with it
+    (``h * lambda`` inside their stability interval) because the term is stiff near ``delta``.
+    """
+    return np.abs(alpha * (1.0 + 2.0 * np.sqrt(1.0 + s * s) / (s * s * s * k * k))) + np.abs(w)
+
+
+def area_stiffness(ljk_x: FloatArray, ljk_y: FloatArray, gain: FloatArray) -> FloatArray:
+    """Bound (1/s) on one triplet rotation's Jacobian seen from i: ``K |l_jk|^2 / 4``; elementwise."""
+    return 0.25 * gain * (ljk_x * ljk_x + ljk_y * ljk_y)
+
+
+def pair_distance(x: FloatArray, y: FloatArray) -> FloatArray:
+    """Length ``|l|`` (m) of relative vectors given by their components; elementwise.
+
+    ``sqrt(x^2 + y^2)`` rather than ``hypot``: equal to within an ulp at any distance a fleet sees,
+    and it compiles to a vector instruction in the batch kernels.
+    """
+    return np.sqrt(x * x + y * y)
 
 
 def pair_term(l_ij: FloatArray, k: FloatArray, delta: float, alpha: FloatArray) -> FloatArray:
     """Velocity contribution ``-dV_i/dp_i`` of neighbours at relative vectors ``l_ij`` (shape (..., 2))."""
-    dist = np.hypot(l_ij[..., 0], l_ij[..., 1])
+    dist = pair_distance(l_ij[..., 0], l_ij[..., 1])
     return -pair_coefficient(dist, k, delta, alpha)[..., None] * l_ij
+
+
+def signed_area_xy(ax: FloatArray, ay: FloatArray, bx: FloatArray, by: FloatArray) -> FloatArray:
+    """``1/2 a^T S b`` from the components of ``a = l_ij`` and ``b = l_ik``; elementwise (scalars too)."""
+    return 0.5 * (ax * by - ay * bx)
 
 
 def signed_area(l_ij: FloatArray, l_ik: FloatArray) -> FloatArray:
     """Signed area ``Z_ijk = 1/2 l_ij^T S l_ik`` (eq. 16); positive when i, j, k run anticlockwise."""
-    return 0.5 * (l_ij[..., 0] * l_ik[..., 1] - l_ij[..., 1] * l_ik[..., 0])
+    return signed_area_xy(l_ij[..., 0], l_ij[..., 1], l_ik[..., 0], l_ik[..., 1])
+
+
+def area_coefficient(z: FloatArray, gain: FloatArray, z_star: FloatArray) -> FloatArray:
+    """Scalar weight ``c = K (Z - Z*) / 2`` of the triplet term, whose velocity is ``-c * S l_jk``; elementwise."""
+    return 0.5 * gain * (z - z_star)
 
 
 def area_term(l_ij: FloatArray, l_ik: FloatArray, gain: FloatArray, z_star: FloatArray) -> FloatArray:
@@ -50,10 +96,10 @@ def area_term(l_ij: FloatArray, l_ik: FloatArray, gain: FloatArray, z_star: Floa
 
     ``-K (Z - Z*) 1/2 S l_jk`` with ``l_jk = l_ik - l_ij`` and ``S v = (v_y, -v_x)``.
     """
-    err = signed_area(l_ij, l_ik) - z_star
+    coef = area_coefficient(signed_area(l_ij, l_ik), gain, z_star)
     l_jk = l_ik - l_ij
     s_ljk = np.stack((l_jk[..., 1], -l_jk[..., 0]), axis=-1)
-    out: FloatArray = -(0.5 * gain * err)[..., None] * s_ljk
+    out: FloatArray = -coef[..., None] * s_ljk
     return out
 
 
