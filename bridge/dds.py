@@ -27,6 +27,7 @@ from typing import Any
 from bridge.ddsconfig import check_domain, require_cyclonedds
 from bridge.errors import LinkError
 from bridge.link import LinkSettings, LinkStats, OdometryHandler, OdometrySample, VelocityCommand
+from bridge.rosnames import dds_topic
 
 log = logging.getLogger(__name__)
 
@@ -117,8 +118,8 @@ class DdsLink:
                 f"{settings.robot}: cmd_vel_type must be Twist or TwistStamped, got {settings.cmd_vel_type!r}"
             )
         self._stamped = settings.cmd_vel_type == "TwistStamped"
-        self.cmd_topic = dds_types.ros_topic(settings.robot, "cmd_vel")
-        self.odom_topic = dds_types.ros_topic(settings.robot, "odom")
+        self.cmd_topic = dds_topic(settings.robot, "cmd_vel")
+        self.odom_topic = dds_topic(settings.robot, "odom")
         qos = ros_qos()
         try:
             self._participant = DomainParticipant(self.domain_id)
@@ -227,7 +228,9 @@ class DdsLink:
                 handler = self._handler
                 if sample is None:
                     self._stats.add(odom_malformed=1)
-                elif handler is not None:
+                elif handler is None:
+                    self._stats.add(odom_unhandled=1)
+                else:
                     self._stats.add(odom_received=1)
                     try:
                         handler(sample)

@@ -21,12 +21,6 @@ TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
 ODOMETRY = "nav_msgs/msg/Odometry"
 
 
-def dds_type_name(ros_type: str) -> str:
-    """``pkg/msg/Name`` -> ``pkg::msg::dds_::Name_``, the name ROS 2 gives the type on DDS (and rmw_zenoh keys)."""
-    pkg, kind, name = ros_type.split("/")
-    return f"{pkg}::{kind}::dds_::{name}_"
-
-
 @dataclass
 class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
     sec: int32 = 0
@@ -126,9 +120,3 @@ CMD_VEL_TYPES: dict[str, type[Twist] | type[TwistStamped]] = {"Twist": Twist, "T
 
 def twist_command(linear_x: float, angular_z: float) -> Twist:
     return Twist(linear=Vector3(x=float(linear_x)), angular=Vector3(z=float(angular_z)))
-
-
-def ros_topic(namespace: str, name: str) -> str:
-    """The DDS topic of the ROS 2 topic ``/<namespace>/<name>``: ``rt/<namespace>/<name>`` (``rt/<name>`` bare)."""
-    ns = namespace.strip("/")
-    return f"rt/{ns}/{name}" if ns else f"rt/{name}"

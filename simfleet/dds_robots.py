@@ -28,13 +28,13 @@ from typing import Any, Literal
 
 import numpy as np
 
+from agent.fleetfile import MODEL_LIMITS
 from agent.kinematics import integrate_unicycle
 from bridge.dds import delete_entities, ros_qos
 from bridge.ddsconfig import check_domain, require_cyclonedds
+from bridge.rosnames import dds_topic
 
 Model = Literal["burger", "waffle_pi"]
-MODEL_LIMITS: dict[str, tuple[float, float]] = {"waffle_pi": (0.26, 1.82), "burger": (0.22, 2.84)}
-"""Board limits per model: (|v| m/s, |w| rad/s), as turtlebot3_node's firmware clamps them."""
 
 PHYSICS_HZ = 100.0
 ODOM_PERIOD_S = 0.05
@@ -96,8 +96,8 @@ class DdsTurtleBot:
         qos = ros_qos()
         self._participant = DomainParticipant(spec.domain_id)
         cmd_type = dds_types.CMD_VEL_TYPES[spec.cmd_vel_type]
-        self._cmd_t = Topic(self._participant, dds_types.ros_topic(spec.name, "cmd_vel"), cmd_type, qos=qos)
-        self._odom_t = Topic(self._participant, dds_types.ros_topic(spec.name, "odom"), dds_types.Odometry, qos=qos)
+        self._cmd_t = Topic(self._participant, dds_topic(spec.name, "cmd_vel"), cmd_type, qos=qos)
+        self._odom_t = Topic(self._participant, dds_topic(spec.name, "odom"), dds_types.Odometry, qos=qos)
         self._reader: Any = DataReader(self._participant, self._cmd_t, qos=qos)
         self._writer: Any = DataWriter(self._participant, self._odom_t, qos=qos)
         self._cmd_type = cmd_type

@@ -22,34 +22,11 @@ from bridge import dds_types as msgs  # noqa: E402
 from bridge.dds import DdsLink, open_link  # noqa: E402
 from bridge.errors import LinkError  # noqa: E402
 from bridge.link import LinkSettings, OdometrySample, VelocityCommand  # noqa: E402
+from bridge.rosnames import dds_topic, dds_type_name  # noqa: E402
 from simfleet.dds_robots import DdsFleet, StandInSpec  # noqa: E402
+from tests.bridge.golden import ODOMETRY_FIELDS, ODOMETRY_HEX, TWIST_HEX, TWIST_STAMPED_HEX  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
-
-# Golden CDR (little-endian XCDR1, with its 4-byte encapsulation header), as a ROS 2 node puts it on DDS.
-TWIST_HEX = (
-    "00010000"  # encapsulation: CDR little-endian
-    "9a9999999999c93f"  # linear.x 0.2
-    "0000000000000000"  # linear.y
-    "0000000000000000"  # linear.z
-    "0000000000000000"  # angular.x
-    "0000000000000000"  # angular.y
-    "000000000000e0bf"  # angular.z -0.5
-)
-TWIST_STAMPED_HEX = (
-    "00010000"  # encapsulation
-    "0c000000"  # header.stamp.sec 12
-    "2d010000"  # header.stamp.nanosec 301
-    "0a000000"  # frame_id length 10
-    "626173655f6c696e6b00"  # "base_link" + NUL
-    "0000"  # padding to 8
-    "9a9999999999c93f"  # twist.linear.x 0.2
-    "0000000000000000"
-    "0000000000000000"
-    "0000000000000000"
-    "0000000000000000"
-    "000000000000e0bf"  # twist.angular.z -0.5
-)
 
 
 def wait_for(cond: Callable[[], bool], timeout: float = 20.0, what: str = "condition") -> None:
@@ -85,30 +62,22 @@ def test_idl_types_serialize_to_the_golden_cdr_and_match_the_codec() -> None:
     assert stamped.serialize().hex() == TWIST_STAMPED_HEX
     assert codec.encode_cmd_vel("Twist", 0.2, -0.5).hex() == TWIST_HEX
     assert codec.encode_cmd_vel("TwistStamped", 0.2, -0.5, 12_000_000_301, "base_link").hex() == TWIST_STAMPED_HEX
-    odom = codec.Odometry2D(
-        x=1.5,
-        y=-0.25,
-        yaw=0.3,
-        linear_x=0.1,
-        angular_z=-0.2,
-        stamp_ns=3_000_000_007,
-        frame_id="tb3_0/odom",
-        child_frame_id="tb3_0/base_footprint",
-    )
-    raw = codec.encode_odometry(odom)
+    raw = bytes.fromhex(ODOMETRY_HEX)
     msg = msgs.Odometry.deserialize(raw)
-    assert msg.serialize() == raw
+    assert msg.serialize() == raw == codec.encode_odometry(codec.Odometry2D(**ODOMETRY_FIELDS))
     assert msg.header.stamp.to_ns() == 3_000_000_007 and msg.child_frame_id == "tb3_0/base_footprint"
-    assert math.isclose(msg.pose.pose.orientation.yaw(), 0.3, abs_tol=1e-12)
+    assert msg.pose.pose.orientation.yaw() == 0.0
     assert msg.pose.pose.position.x == 1.5 and msg.twist.twist.angular.z == -0.2
+    turned = msgs.Odometry(pose=msgs.PoseWithCovariance(pose=msgs.Pose(orientation=msgs.Quaternion.from_yaw(0.3))))
+    assert math.isclose(codec.decode_odometry(turned.serialize()).yaw, 0.3, abs_tol=1e-12)
 
 
 def test_type_names_are_the_ros2_dds_names() -> None:
     assert msgs.Twist.__idl_typename__ == "geometry_msgs::msg::dds_::Twist_"
     assert msgs.TwistStamped.__idl_typename__ == "geometry_msgs::msg::dds_::TwistStamped_"
     assert msgs.Odometry.__idl_typename__ == "nav_msgs::msg::dds_::Odometry_"
-    assert msgs.dds_type_name(codec.ODOMETRY) == msgs.Odometry.__idl_typename__
-    assert msgs.ros_topic("/tb3_0/", "cmd_vel") == "rt/tb3_0/cmd_vel" and msgs.ros_topic("", "odom") == "rt/odom"
+    assert dds_type_name(codec.ODOMETRY) == msgs.Odometry.__idl_typename__
+    assert dds_topic("/tb3_0/", "cmd_vel") == "rt/tb3_0/cmd_vel" and dds_topic("", "odom") == "rt/odom"
 
 
 def test_commands_reach_each_robot_in_its_type_and_odometry_comes_back(standins: DdsFleet, domain: int) -> None:
@@ -137,7 +106,8 @@ def test_commands_reach_each_robot_in_its_type_and_odometry_comes_back(standins:
         assert last.linear_x == pytest.approx(0.15) and last.angular_z == pytest.approx(0.4)
         assert abs(last.stamp_ns - time.time_ns()) < 5e9
         assert l0.stats.cmd_sent == 10 and l0.stats.odom_received == len(received)
-        assert l1.stats.odom_received == 0  # no handler installed: dropped
+        assert l1.stats.odom_received == 0  # no handler installed: dropped and counted
+        wait_for(lambda: l1.stats.odom_unhandled > 0, what="unhandled odometry counted")
 
 
 def test_a_twist_writer_does_not_match_a_jazzy_robot_and_discovery_shows_why(standins: DdsFleet, domain: int) -> None:

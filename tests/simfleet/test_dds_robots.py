@@ -17,6 +17,7 @@ pytest.importorskip("cyclonedds")
 
 from bridge import dds_types as msgs  # noqa: E402
 from bridge.dds import delete_entities, ros_qos  # noqa: E402
+from bridge.rosnames import dds_topic  # noqa: E402
 from simfleet.dds_robots import DdsFleet, StandInSpec, board_velocity  # noqa: E402
 
 
@@ -39,8 +40,8 @@ class RosNode:
         from cyclonedds.topic import Topic
 
         self.p = DomainParticipant(domain)
-        self.cmd_t = Topic(self.p, msgs.ros_topic(ns, "cmd_vel"), cmd_type, qos=ros_qos())
-        self.odom_t = Topic(self.p, msgs.ros_topic(ns, "odom"), msgs.Odometry, qos=ros_qos())
+        self.cmd_t = Topic(self.p, dds_topic(ns, "cmd_vel"), cmd_type, qos=ros_qos())
+        self.odom_t = Topic(self.p, dds_topic(ns, "odom"), msgs.Odometry, qos=ros_qos())
         self.writer = DataWriter(self.p, self.cmd_t, qos=ros_qos())
         self.reader: Any = DataReader(self.p, self.odom_t, qos=ros_qos())
         self.odom: list[tuple[float, Any]] = []

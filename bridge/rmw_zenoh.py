@@ -1,0 +1,337 @@
+"""The ``rmw_zenoh`` backend: a ROS 2 (Jazzy+) robot running ``RMW_IMPLEMENTATION=rmw_zenoh_cpp``.
+
+Everything here follows ros2/rmw_zenoh's ``docs/design.md``, so the robot's ROS graph sees this link as an
+ordinary node ``/<robot>/triform_bridge`` with a publisher on ``cmd_vel`` and a subscription on ``odom``
+(``ros2 topic info /tb3_0/cmd_vel`` lists it):
+
+- data keys ``<domain_id>/<fully qualified name without its leading />/<DDS type name>/<RIHS01 type hash>``,
+  e.g. ``0/tb3_0/cmd_vel/geometry_msgs::msg::dds_::TwistStamped_/RIHS01_5f0f...``; the hash comes from the
+  rosbags typestore (:func:`agent.codec.rihs01`);
+- payloads are the CDR of the message with its 4-byte encapsulation header (:mod:`agent.codec`);
+- every sample carries the 33-byte attachment: int64 sequence number (from 1), int64 source timestamp
+  (ns since the Unix epoch), both little-endian, the byte 16, and the publisher's 16-byte GID;
+- liveliness tokens, one for the node and one per publisher and subscription::
+
+    @ros2_lv/<domain>/<session id>/<node id>/<node id>/NN/<enclave>/<namespace>/<node name>
+    @ros2_lv/<domain>/<session id>/<node id>/<entity id>/MP|MS/<enclave>/<namespace>/<node name>/
+        <topic>/<DDS type name>/<RIHS01 hash>/<qos>
+
+  where names are mangled (``/`` -> ``%``; an empty enclave or namespace is ``%``) and ``<qos>`` is
+  rmw_zenoh's compact form: fields equal to its defaults (reliable, volatile, keep last 42, infinite
+  deadline, lifespan and lease, automatic liveliness) are left empty, so turtlebot3_node's keep-last-10
+  reliable volatile profile is ``::,10:,:,:,,``.
+
+rmw_zenoh_cpp derives an entity's GID from a hash (XXH3-128) of its token; here it is a BLAKE2b-128 of the
+token: equally stable and unique, and no subscriber recomputes it. Incoming odometry must carry a well-formed
+attachment, as rmw_zenoh's own publishers always send; a sample without one is counted malformed and dropped.
+Gaps in a publisher's sequence numbers are counted as lost samples.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import math
+import struct
+import threading
+import time
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Any, Literal
+
+from agent import codec
+from agent.errors import CodecError
+from bridge.errors import LinkError
+from bridge.link import LinkSettings, LinkStats, OdometryHandler, OdometrySample, RobotLink, VelocityCommand
+from bridge.rosnames import dds_type_name, fully_qualified, mangle
+
+ADMIN_SPACE = "@ros2_lv"
+GID_SIZE = 16
+ATTACHMENT = struct.Struct("<qqB16s")
+"""sequence number, source timestamp (ns), GID length (16), GID: 33 bytes."""
+EntityKind = Literal["NN", "MP", "MS", "SS", "SC"]
+DEFAULT_DEPTH = 42
+"""rmw_zenoh's history depth when a profile asks for the system default; a depth equal to it is left out."""
+NODE_NAME = "triform_bridge"
+NODE_ID, PUBLISHER_ID, SUBSCRIPTION_ID = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class QosProfile:
+    """The QoS fields rmw_zenoh encodes in a token (ROS 2 enum values: reliable 1, best effort 2; etc.)."""
+
+    reliable: bool = True
+    transient_local: bool = False
+    keep_all: bool = False
+    depth: int = 10
+
+    def token(self) -> str:
+        """``<reliability>:<durability>:<history>,<depth>:<deadline s>,<ns>:<lifespan s>,<ns>:<liveliness>,<s>,<ns>``
+        with every field at rmw_zenoh's default left empty."""
+        reliability = "" if self.reliable else "2"
+        durability = "1" if self.transient_local else ""
+        history = "2" if self.keep_all else ""
+        depth = "" if self.depth == DEFAULT_DEPTH else str(self.depth)
+        return f"{reliability}:{durability}:{history},{depth}:,:,:,,"
+
+
+TURTLEBOT3_QOS = QosProfile(reliable=True, depth=10)
+"""What turtlebot3_node uses on cmd_vel and odom: ``rclcpp::QoS(rclcpp::KeepLast(10))``."""
+
+
+def data_key(domain_id: int, topic: str, ros_type: str, type_hash: str) -> str:
+    """``<domain>/<topic without leading or trailing />/<DDS type name>/<hash>`` (design.md's topic mapping)."""
+    return f"{domain_id}/{topic.strip('/')}/{dds_type_name(ros_type)}/{type_hash}"
+
+
+def node_token(
+    domain_id: int, session_id: str, node_id: int, namespace: str, node_name: str, enclave: str = "/"
+) -> str:
+    """The liveliness token of a node (kind ``NN``); ``namespace`` like ``/tb3_0`` (``/`` for none)."""
+    return "/".join(
+        (ADMIN_SPACE, str(domain_id), session_id, str(node_id), str(node_id), "NN", _mangled(enclave),
+         _mangled(namespace), node_name)
+    )  # fmt: skip
+
+
+def entity_token(
+    domain_id: int,
+    session_id: str,
+    node_id: int,
+    entity_id: int,
+    kind: EntityKind,
+    namespace: str,
+    node_name: str,
+    topic: str,
+    ros_type: str,
+    type_hash: str,
+    qos: QosProfile,
+    enclave: str = "/",
+) -> str:
+    """The liveliness token of a publisher (``MP``), subscription (``MS``) or service entity on ``topic``."""
+    return "/".join(
+        (ADMIN_SPACE, str(domain_id), session_id, str(node_id), str(entity_id), kind, _mangled(enclave),
+         _mangled(namespace), node_name, mangle(topic), dds_type_name(ros_type), type_hash, qos.token())
+    )  # fmt: skip
+
+
+def _mangled(name: str) -> str:
+    """A namespace or enclave as it appears in a token: mangled, and ``%`` when empty (``/``)."""
+    return mangle(name) if name not in ("", "/") else "%"
+
+
+def entity_gid(token: str) -> bytes:
+    """A 16-byte GID for the entity of ``token`` (stable: the same token always gives the same GID)."""
+    return hashlib.blake2b(token.encode(), digest_size=GID_SIZE).digest()
+
+
+@dataclass(frozen=True)
+class Attachment:
+    """rmw_zenoh's per-sample attachment: sequence number, source timestamp (ns since the epoch), publisher GID."""
+
+    sequence_number: int
+    source_timestamp_ns: int
+    gid: bytes
+
+    def pack(self) -> bytes:
+        if len(self.gid) != GID_SIZE:
+            raise ValueError(f"a GID has {GID_SIZE} bytes, not {len(self.gid)}")
+        return ATTACHMENT.pack(self.sequence_number, self.source_timestamp_ns, GID_SIZE, self.gid)
+
+    @classmethod
+    def unpack(cls, raw: bytes) -> Attachment:
+        """Parse an attachment; :class:`CodecError` unless it is exactly the 33-byte form with a 16-byte GID."""
+        if len(raw) != ATTACHMENT.size:
+            raise CodecError(f"rmw_zenoh attachment: {len(raw)} bytes, expected {ATTACHMENT.size}")
+        seq, stamp, n, gid = ATTACHMENT.unpack(raw)
+        if n != GID_SIZE:
+            raise CodecError(f"rmw_zenoh attachment: GID length byte is {n}, expected {GID_SIZE}")
+        return cls(seq, stamp, gid)
+
+
+class RmwZenohLink:
+    """A :class:`~bridge.link.RobotLink` speaking rmw_zenoh on the bridge's Zenoh session (see the module docstring).
+
+    ``settings.options`` may hold ``domain_id`` (overrides ``ros_domain_id``) and ``node_name``.
+    """
+
+    def __init__(self, settings: LinkSettings) -> None:
+        import zenoh
+
+        if settings.session is None:
+            raise LinkError(f"{settings.robot}: the rmw_zenoh link needs a Zenoh session")
+        domain = settings.options.get("domain_id", settings.ros_domain_id)
+        if not isinstance(domain, int) or not 0 <= domain <= 232:
+            raise LinkError(f"{settings.robot}: domain_id must be an integer 0..232, got {domain!r}")
+        kind = settings.cmd_vel_type
+        if kind not in codec.CMD_VEL_TYPENAMES:
+            raise LinkError(f"{settings.robot}: cmd_vel_type must be Twist or TwistStamped, got {kind!r}")
+        node_name = str(settings.options.get("node_name", NODE_NAME))
+        self._settings = settings
+        self._stats = LinkStats()
+        self._handler: OdometryHandler | None = None
+        self._lock = threading.Lock()
+        self._closed = False
+        self._seq = 1
+        self._last_seq: dict[bytes, int] = {}
+        self.lost = 0
+        """Odometry samples missing from a publisher's sequence numbers."""
+        self.domain_id = domain
+        self.namespace = "/" + settings.robot
+        self.cmd_vel_type = codec.CMD_VEL_TYPENAMES[kind]
+        self.cmd_topic = fully_qualified(settings.robot, "cmd_vel")
+        self.odom_topic = fully_qualified(settings.robot, "odom")
+        self.cmd_key = data_key(domain, self.cmd_topic, self.cmd_vel_type, codec.rihs01(self.cmd_vel_type))
+        self.odom_key = data_key(domain, self.odom_topic, codec.ODOMETRY, codec.rihs01(codec.ODOMETRY))
+        session = settings.session
+        zid = str(session.zid())
+        self.tokens = {
+            "node": node_token(domain, zid, NODE_ID, self.namespace, node_name),
+            "publisher": entity_token(domain, zid, NODE_ID, PUBLISHER_ID, "MP", self.namespace, node_name,
+                                      self.cmd_topic, self.cmd_vel_type, codec.rihs01(self.cmd_vel_type),
+                                      TURTLEBOT3_QOS),
+            "subscription": entity_token(domain, zid, NODE_ID, SUBSCRIPTION_ID, "MS", self.namespace, node_name,
+                                         self.odom_topic, codec.ODOMETRY, codec.rihs01(codec.ODOMETRY),
+                                         TURTLEBOT3_QOS),
+        }  # fmt: skip
+        self.gid = entity_gid(self.tokens["publisher"])
+        self._declared: list[Any] = []
+        try:
+            self._pub: Any = session.declare_publisher(
+                self.cmd_key,
+                encoding=zenoh.Encoding.APPLICATION_CDR,
+                congestion_control=zenoh.CongestionControl.DROP,
+                reliability=zenoh.Reliability.RELIABLE,
+                express=True,
+            )
+            self._declared.append(self._pub)
+            self._declared.append(session.declare_subscriber(self.odom_key, self._on_odom))
+            for token in self.tokens.values():
+                self._declared.append(session.liveliness().declare_token(token))
+        except Exception as exc:
+            self._undeclare()
+            raise LinkError(f"{settings.robot}: cannot declare the rmw_zenoh entities: {exc}") from None
+
+    @property
+    def robot(self) -> str:
+        return self._settings.robot
+
+    @property
+    def stats(self) -> LinkStats:
+        return self._stats
+
+    def send_velocity(self, cmd: VelocityCommand) -> None:
+        """Put one ``cmd_vel`` sample with its attachment; a non-finite command goes out as zero velocity."""
+        lin, ang = cmd.linear_x, cmd.angular_z
+        if not (math.isfinite(lin) and math.isfinite(ang)):
+            lin, ang = 0.0, 0.0
+        now = time.time_ns()
+        stamp = cmd.stamp_ns or now
+        raw = codec.encode_cmd_vel(self._settings.cmd_vel_type, lin, ang, stamp, cmd.frame_id)
+        with self._lock:
+            if self._closed:
+                return
+            attachment = Attachment(self._seq, now, self.gid).pack()
+            self._seq += 1
+            self._pub.put(raw, attachment=attachment)
+        self._stats.add(cmd_sent=1)
+
+    def set_odometry_handler(self, handler: OdometryHandler | None) -> None:
+        self._handler = handler
+
+    def _on_odom(self, sample: Any) -> None:
+        rx = time.monotonic_ns()
+        try:
+            if sample.attachment is None:
+                raise CodecError("rmw_zenoh sample without an attachment")
+            att = Attachment.unpack(sample.attachment.to_bytes())
+        except CodecError:
+            self._stats.add(odom_malformed=1)
+            return
+        with self._lock:
+            last = self._last_seq.get(att.gid)
+            if last is not None and att.sequence_number > last + 1:
+                self.lost += att.sequence_number - last - 1
+            self._last_seq[att.gid] = att.sequence_number
+        try:
+            o = codec.decode_odometry(sample.payload.to_bytes())
+        except CodecError:
+            self._stats.add(odom_malformed=1)
+            return
+        handler = self._handler
+        if handler is None:
+            self._stats.add(odom_unhandled=1)
+            return
+        self._stats.add(odom_received=1)
+        handler(OdometrySample(o.x, o.y, o.yaw, o.linear_x, o.angular_z, o.stamp_ns, rx, o.frame_id, o.child_frame_id))
+
+    def _undeclare(self) -> None:
+        for entity in reversed(self._declared):
+            with contextlib.suppress(Exception):  # the session may be closing already
+                entity.undeclare()
+        self._declared.clear()
+
+    def close(self) -> None:
+        """Undeclare the publisher, the subscriber and the liveliness tokens; safe to call twice."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        self._undeclare()
+
+    def __enter__(self) -> RobotLink:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+@dataclass(frozen=True)
+class GraphEntity:
+    """One entity of a robot's ROS graph, parsed from its rmw_zenoh liveliness token."""
+
+    domain_id: int
+    session_id: str
+    kind: str
+    namespace: str
+    node_name: str
+    topic: str | None = None
+    type_name: str | None = None
+    type_hash: str | None = None
+    qos: str | None = None
+
+
+def parse_token(key: str) -> GraphEntity | None:
+    """A :class:`GraphEntity` from a ``@ros2_lv/...`` token, or ``None`` if ``key`` is not of that form."""
+    parts = key.split("/")
+    if len(parts) < 9 or parts[0] != ADMIN_SPACE or parts[5] not in ("NN", "MP", "MS", "SS", "SC"):
+        return None
+    try:
+        domain = int(parts[1])
+    except ValueError:
+        return None
+    ns = "/" if parts[7] == "%" else parts[7].replace("%", "/")
+    if parts[5] == "NN":
+        return GraphEntity(domain, parts[2], parts[5], ns, parts[8])
+    if len(parts) != 13:
+        return None
+    return GraphEntity(domain, parts[2], parts[5], ns, parts[8], parts[9].replace("%", "/"), parts[10], parts[11],
+                       parts[12])  # fmt: skip
+
+
+def graph(session: Any, domain_id: int, timeout_s: float = 2.0) -> list[GraphEntity]:
+    """Every entity of ROS domain ``domain_id`` reachable from ``session`` (a liveliness query, as rmw_zenoh does)."""
+    out: list[GraphEntity] = []
+    for reply in session.liveliness().get(f"{ADMIN_SPACE}/{domain_id}/**", timeout=timeout_s):
+        with contextlib.suppress(Exception):
+            entity = parse_token(str(reply.ok.key_expr))
+            if entity is not None:
+                out.append(entity)
+    return out
+
+
+def open_link(settings: LinkSettings) -> RobotLink:
+    """The ``rmw_zenoh`` backend's factory (see :data:`bridge.link.BACKEND_MODULES`)."""
+    return RmwZenohLink(settings)

@@ -1,0 +1,56 @@
+"""Real Zenoh routers and sessions on loopback for tests: free ports, no multicast, closed on exit."""
+
+from __future__ import annotations
+
+import socket
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from agent.zconfig import Mode, TlsSettings, build_config
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def wait_for(cond: Callable[[], bool], timeout: float = 20.0, what: str = "condition") -> None:
+    """Poll ``cond`` until true; fail naming ``what`` after ``timeout`` s (generous: the machine may be loaded)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+
+
+@contextmanager
+def zenoh_session(
+    mode: Mode,
+    *,
+    connect: list[str] | None = None,
+    listen: list[str] | None = None,
+    tls: TlsSettings | None = None,
+    access_control: dict[str, Any] | None = None,
+) -> Iterator[Any]:
+    """An open Zenoh session (a router when ``mode == "router"``), closed when the block ends."""
+    import zenoh
+
+    config = build_config(mode, connect=connect, listen=listen, tls=tls, access_control=access_control)
+    session: Any = zenoh.open(config)
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+@contextmanager
+def router_and_client(port: int | None = None) -> Iterator[tuple[Any, Any, str]]:
+    """A router on a free loopback port and one client session connected to it: ``(router, client, endpoint)``."""
+    endpoint = f"tcp/127.0.0.1:{port or free_port()}"
+    with zenoh_session("router", listen=[endpoint]) as router, zenoh_session("client", connect=[endpoint]) as client:
+        yield router, client, endpoint
