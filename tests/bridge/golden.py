@@ -5,6 +5,8 @@ Written out field by field from the ROS 2 message layouts, not computed by the c
 
 from __future__ import annotations
 
+from typing import Any
+
 TWIST_HEX = (
     "00010000"  # encapsulation: CDR little-endian
     "9a9999999999c93f"  # linear.x 0.2
@@ -65,7 +67,7 @@ ODOMETRY_HEX = "".join(
 )
 """nav_msgs/msg/Odometry as turtlebot3_node in namespace tb3_0 sends it: at (1.5, -0.25), yaw 0, 0.1 m/s, -0.2 rad/s."""
 
-ODOMETRY_FIELDS = {
+ODOMETRY_FIELDS: dict[str, Any] = {
     "x": 1.5,
     "y": -0.25,
     "yaw": 0.0,
