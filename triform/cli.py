@@ -25,9 +25,12 @@ EXIT_DOMAIN_ERROR = 2
 
 def _register() -> None:
     from agent import cli as agent_cli
+    from agent import runtime_cli
+    from bridge import cli as bridge_cli
     from simfleet import cli as simfleet_cli
+    from simfleet import fleet_cli
 
-    for module in (agent_cli, simfleet_cli):
+    for module in (agent_cli, simfleet_cli, runtime_cli, bridge_cli, fleet_cli):
         module.register(app)
 
 

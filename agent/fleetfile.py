@@ -1,0 +1,293 @@
+"""The fleet file (``configs/fleets/*.yaml``): robots, formation, rates, timeouts, Zenoh endpoints, network faults.
+
+Robot ``i`` in ``robots`` plays agent ``i`` of the formation. A robot's ``start`` is the pose (x m, y m,
+heading rad) of its axle midpoint in the *fleet frame* when its odometry reads zero: a TurtleBot3's
+odometry restarts at (0, 0, 0) on every boot, so this is how the bridge places it in the fleet frame.
+
+The speed limits a bridge applies are the tighter of the robot model's (Burger 0.22 m/s, 2.84 rad/s;
+Waffle Pi 0.26 m/s, 1.82 rad/s) and the fleet's ``control`` limits (the paper's 0.2 m/s, 0.9 rad/s).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from agent.codec import NAME_RE
+from agent.errors import ConfigError, FormationError
+from agent.formation import Formation, build_formation, load_formation
+from agent.kinematics import control_point
+from agent.law import FloatArray, edge_lengths
+from agent.zconfig import ZenohSettings
+
+RobotModel = Literal["burger", "waffle_pi"]
+MODEL_LIMITS: dict[str, tuple[float, float]] = {"burger": (0.22, 2.84), "waffle_pi": (0.26, 1.82)}
+"""TurtleBot3 limits per model: (|v| m/s, |w| rad/s)."""
+
+
+def _robot_name(v: str) -> str:
+    if not NAME_RE.match(v):
+        raise ValueError(f"{v!r} is not a robot name (a letter, then letters, digits or _; like tb3_0)")
+    return v
+
+
+class RobotEntry(BaseModel):
+    """One robot: its name (its ROS namespace), model, start pose in the fleet frame, cmd_vel type, ROS path."""
+
+    model_config = ConfigDict(extra="forbid")
+    name: str
+    model: RobotModel = "burger"
+    start: tuple[float, float, float] = Field(description="x (m), y (m), heading (rad) in the fleet frame")
+    cmd_vel: Literal["Twist", "TwistStamped"] = Field(
+        default="TwistStamped", description="Twist on Humble, TwistStamped on Jazzy and later"
+    )
+    backend: Literal["ros2dds", "rmw_zenoh", "dds"] = "ros2dds"
+    ros_domain_id: int = Field(default=0, ge=0, le=232)
+    options: dict[str, Any] = Field(default_factory=dict, description="backend-specific settings")
+
+    @field_validator("name")
+    @classmethod
+    def _check_name(cls, v: str) -> str:
+        return _robot_name(v)
+
+
+class ControlSpec(BaseModel):
+    """The control point offset ``L`` (m) and the fleet's speed limits (m/s, rad/s; none = the model's)."""
+
+    model_config = ConfigDict(extra="forbid")
+    L: float = Field(default=0.05, gt=0.0)
+    v_max: float | None = Field(default=0.2, gt=0.0)
+    w_max: float | None = Field(default=0.9, gt=0.0)
+
+
+class RatesSpec(BaseModel):
+    """Rates (Hz): the agent's law, the bridge's watchdog tick, simulated odometry, status messages."""
+
+    model_config = ConfigDict(extra="forbid")
+    agent_hz: float = Field(default=20.0, gt=0.0, le=1000.0)
+    bridge_hz: float = Field(default=20.0, gt=0.0, le=1000.0)
+    odom_hz: float = Field(default=20.0, gt=0.0, le=1000.0)
+    status_hz: float = Field(default=2.0, gt=0.0, le=100.0)
+
+
+class TimeoutsSpec(BaseModel):
+    """Ages (s) beyond which an input is stale and the robot is stopped.
+
+    ``neighbour_s``: a neighbour's relative position (agent outputs zero); ``pose_s``: the agent's own
+    control point; ``command_s``: the agent's command at the bridge; ``odom_s``: odometry at the bridge.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+    neighbour_s: float = Field(default=0.5, gt=0.0)
+    pose_s: float = Field(default=0.5, gt=0.0)
+    command_s: float = Field(default=0.5, gt=0.0)
+    odom_s: float = Field(default=0.5, gt=0.0)
+
+
+class LinkFault(BaseModel):
+    """Faults on one directed link: loss and duplication probabilities, delay (s) and its spread, reordering."""
+
+    model_config = ConfigDict(extra="forbid")
+    loss: float = Field(default=0.0, ge=0.0, le=1.0)
+    latency_s: float = Field(default=0.0, ge=0.0, le=10.0)
+    jitter_s: float = Field(default=0.0, ge=0.0, le=10.0)
+    duplicate: float = Field(default=0.0, ge=0.0, le=1.0)
+    reorder: float = Field(default=0.0, ge=0.0, le=1.0)
+
+
+class LinkOverride(LinkFault):
+    """Faults of the link ``from`` -> ``to`` (robot names), replacing the default for it."""
+
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+    from_: str = Field(alias="from")
+    to: str
+
+
+class NetworkSpec(BaseModel):
+    """The agents' network. ``emulated``: relayed by the simulated fleet's emulator (with these faults);
+    otherwise agents listen to each other directly (real robots). ``seed`` makes the faults reproducible."""
+
+    model_config = ConfigDict(extra="forbid")
+    emulated: bool = True
+    seed: int = 0
+    default: LinkFault = LinkFault()
+    links: list[LinkOverride] = Field(default_factory=list)
+
+
+class RunSpec(BaseModel):
+    """When ``triform fleet up`` stops: the formation held for ``hold_s`` seconds, or ``timeout_s`` passed."""
+
+    model_config = ConfigDict(extra="forbid")
+    timeout_s: float = Field(default=60.0, gt=0.0)
+    hold_s: float = Field(default=2.0, ge=0.0)
+    shape_tolerance: float | None = Field(default=None, gt=0.0, description="m; default 5% of the target RMS radius")
+
+
+class FleetSpec(BaseModel):
+    """The fleet file as written."""
+
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field(description="the fleet's name: the first chunk of every fleet key")
+    frame: str = Field(default="fleet", description="the fleet frame's id in every message header")
+    scenario: str | None = Field(default=None, description="the `triform sim` scenario this fleet mirrors")
+    formation: str | dict[str, Any]
+    robots: list[RobotEntry]
+    control: ControlSpec = ControlSpec()
+    rates: RatesSpec = RatesSpec()
+    timeouts: TimeoutsSpec = TimeoutsSpec()
+    zenoh: ZenohSettings = ZenohSettings()
+    network: NetworkSpec = NetworkSpec()
+    run: RunSpec = RunSpec()
+    description: str = ""
+
+    @field_validator("name", "frame")
+    @classmethod
+    def _check_names(cls, v: str) -> str:
+        return _robot_name(v)
+
+    @model_validator(mode="after")
+    def _unique(self) -> FleetSpec:
+        names = [r.name for r in self.robots]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"robots: names must be unique, repeated: {', '.join(dup)}")
+        known = set(names)
+        for n, link in enumerate(self.network.links):
+            for end in (link.from_, link.to):
+                if end not in known:
+                    raise ValueError(f"network.links[{n}]: {end!r} is not one of the robots")
+        return self
+
+
+@dataclass(frozen=True)
+class Fleet:
+    """A validated fleet file with its formation resolved."""
+
+    spec: FleetSpec
+    formation: Formation
+    source: str
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
+    def robot_names(self) -> list[str]:
+        return [r.name for r in self.spec.robots]
+
+    def robot(self, name: str) -> RobotEntry:
+        for r in self.spec.robots:
+            if r.name == name:
+                return r
+        raise ConfigError(self.source, [f"robots: no robot named {name!r} (robots: {', '.join(self.robot_names)})"])
+
+    def index(self, name: str) -> int:
+        return self.robot_names.index(self.robot(name).name)
+
+    def neighbours(self, name: str) -> list[str]:
+        """Names of the robots connected to ``name`` in the formation graph."""
+        names = self.robot_names
+        return [names[j] for j in self.formation.neighbours(self.index(name))]
+
+    def limits(self, name: str) -> tuple[float, float]:
+        """(|v| m/s, |w| rad/s) for ``name``: the tighter of its model's and the fleet's."""
+        v_model, w_model = MODEL_LIMITS[self.robot(name).model]
+        c = self.spec.control
+        return (min(v_model, c.v_max or v_model), min(w_model, c.w_max or w_model))
+
+    @property
+    def start_pose(self) -> FloatArray:
+        """Start poses (N, 3) in the fleet frame, robot order."""
+        return np.array([r.start for r in self.spec.robots], dtype=np.float64)
+
+    @property
+    def start_points(self) -> FloatArray:
+        """Start control points (N, 2) in the fleet frame."""
+        return control_point(self.start_pose, self.spec.control.L)
+
+
+def configs_dir() -> Path:
+    """The ``configs/`` folder: ``$TRIFORM_CONFIGS``, else the repository's, else ``./configs``."""
+    env = os.environ.get("TRIFORM_CONFIGS")
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve().parents[1] / "configs"
+    return here if here.is_dir() else Path.cwd() / "configs"
+
+
+def find_fleet_file(name_or_path: str) -> Path | None:
+    """A path as given, else ``configs/fleets/<name>.yaml``, else ``None``."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    cand = configs_dir() / "fleets" / f"{name_or_path}.yaml"
+    return cand if cand.is_file() else None
+
+
+def _problems(err: ValidationError) -> list[str]:
+    out = []
+    for e in err.errors():
+        loc = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in e["loc"]).lstrip(".")
+        out.append(f"{loc or '<root>'}: {e['msg']}")
+    return out
+
+
+def build_fleet(data: Any, source: str, base: Path | None = None) -> Fleet:
+    """Validate a fleet mapping; a ``formation`` path is relative to ``base`` (the file's folder)."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(source, ["a fleet file is a mapping"])
+    try:
+        spec = FleetSpec.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(source, _problems(err)) from None
+    try:
+        if isinstance(spec.formation, str):
+            fpath = Path(spec.formation)
+            if not fpath.is_absolute() and base is not None and (base / fpath).is_file():
+                fpath = base / fpath
+            if not fpath.is_file():
+                fpath = configs_dir() / "formations" / f"{spec.formation}.yaml"
+            formation = load_formation(fpath)
+        else:
+            formation = build_formation(spec.formation, f"{source} (formation)")
+    except FormationError as err:
+        raise ConfigError(source, [f"formation: {p}" for p in str(err).splitlines()]) from None
+    problems = []
+    if len(spec.robots) != formation.n_agents:
+        problems.append(f"robots: {len(spec.robots)} robots for a formation of {formation.n_agents} agents")
+    if not np.isfinite(np.array([r.start for r in spec.robots], dtype=float)).all():
+        problems.append("robots: every start coordinate and heading must be finite")
+    if problems:
+        raise ConfigError(source, problems)
+    fleet = Fleet(spec=spec, formation=formation, source=source)
+    d = edge_lengths(fleet.start_points, formation.law_graph())
+    bad = np.flatnonzero(~(d > formation.delta))
+    if bad.size:
+        a, b = (fleet.robot_names[int(x)] for x in formation.edges[bad[0]])
+        raise ConfigError(
+            source,
+            [f"robots: {a} and {b} start {d[bad[0]]:.4g} m apart, not above delta = {formation.delta:g} m"],
+        )
+    return fleet
+
+
+def load_fleet(name_or_path: str) -> Fleet:
+    """A fleet from a path, or by name from ``configs/fleets``; :class:`ConfigError` naming the file and field."""
+    path = find_fleet_file(name_or_path)
+    if path is None:
+        known = sorted(q.stem for q in (configs_dir() / "fleets").glob("*.yaml"))
+        raise ConfigError(name_or_path, [f"no such file, nor a fleet in configs/fleets (known: {', '.join(known)})"])
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ConfigError(str(path), [f"cannot read: {exc.strerror}"]) from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(str(path), [f"not valid YAML: {exc}".replace("\n", " ")]) from None
+    return build_fleet(data, str(path), path.parent)

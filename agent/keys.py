@@ -1,0 +1,146 @@
+"""Every Zenoh key expression of the fleet, in one place.
+
+``FLEET`` is the fleet's name (the fleet file's ``name``), ``ROBOT`` and ``SENDER`` are robot names
+(``tb3_0``). Every payload is CDR (see :mod:`agent.codec`); the message type of each key is in
+:func:`typename_for`.
+
+========================================  ======================  ===============================================
+key                                       type                    who publishes -> who subscribes
+========================================  ======================  ===============================================
+``ROBOT/odom``                            nav_msgs/Odometry       robot (turtlebot3_node behind
+                                                                  zenoh-bridge-ros2dds, or simfleet) -> bridge
+``ROBOT/cmd_vel``                         Twist | TwistStamped    bridge -> robot
+``FLEET/ROBOT/pose``                      ControlPoint            bridge -> its own agent (a local key)
+``FLEET/ROBOT/u``                         ControlVelocity         agent -> its own bridge (a local key)
+``FLEET/ROBOT/rel/out``                   RelativePosition        agent -> the network (its neighbours)
+``FLEET/ROBOT/rel/in/SENDER``             RelativePosition        network emulator -> agent ROBOT (simulation)
+``FLEET/ROBOT/status``                    AgentStatus             agent -> anyone watching
+``FLEET/ROBOT/bridge/status``             BridgeStatus            bridge -> anyone watching
+``FLEET/_sim/network``                    NetworkStatus           network emulator -> anyone watching
+``FLEET/ROBOT/alive/agent``               liveliness token        agent (presence)
+``FLEET/ROBOT/alive/bridge``              liveliness token        bridge (presence)
+``FLEET/_sim/alive/sim``                  liveliness token        simulated fleet (presence)
+========================================  ======================  ===============================================
+
+The ROS keys are exactly those of a TurtleBot3 launched in namespace ``ROBOT`` behind zenoh-bridge-ros2dds
+(``/tb3_0/cmd_vel`` <-> ``tb3_0/cmd_vel``), so the bridge cannot tell a simulated robot from a real one.
+
+Neighbour messages: an agent always *publishes* on its own ``rel/out``. Where it *listens* depends on
+the fleet file's ``network.emulated``: in simulation each agent listens on ``FLEET/ROBOT/rel/in/SENDER``
+for each configured neighbour and the emulator relays ``rel/out`` there (with loss, latency, ...); on real
+robots an agent listens straight on each neighbour's ``FLEET/SENDER/rel/out``. Either way an agent
+subscribes only to keys naming its configured neighbours: it never sees anyone else's messages.
+"""
+
+from __future__ import annotations
+
+from agent.codec import (
+    ODOMETRY,
+    AgentStatus,
+    BridgeStatus,
+    ControlPoint,
+    ControlVelocity,
+    NetworkStatus,
+    RelativePosition,
+)
+
+SIM = "_sim"
+_LOCAL_TYPES = {"pose": ControlPoint.TYPENAME, "u": ControlVelocity.TYPENAME, "status": AgentStatus.TYPENAME}
+
+
+def odom(robot: str) -> str:
+    return f"{robot}/odom"
+
+
+def cmd_vel(robot: str) -> str:
+    return f"{robot}/cmd_vel"
+
+
+def pose(fleet: str, robot: str) -> str:
+    return f"{fleet}/{robot}/pose"
+
+
+def command(fleet: str, robot: str) -> str:
+    return f"{fleet}/{robot}/u"
+
+
+def rel_out(fleet: str, robot: str) -> str:
+    return f"{fleet}/{robot}/rel/out"
+
+
+def rel_in(fleet: str, robot: str, sender: str) -> str:
+    return f"{fleet}/{robot}/rel/in/{sender}"
+
+
+def neighbour_source(fleet: str, robot: str, sender: str, emulated: bool) -> str:
+    """Where ``robot``'s agent listens for ``sender``: the emulator's relay, or the sender's own key."""
+    return rel_in(fleet, robot, sender) if emulated else rel_out(fleet, sender)
+
+
+def agent_status(fleet: str, robot: str) -> str:
+    return f"{fleet}/{robot}/status"
+
+
+def bridge_status(fleet: str, robot: str) -> str:
+    return f"{fleet}/{robot}/bridge/status"
+
+
+def network_status(fleet: str) -> str:
+    return f"{fleet}/{SIM}/network"
+
+
+def agent_alive(fleet: str, robot: str) -> str:
+    return f"{fleet}/{robot}/alive/agent"
+
+
+def bridge_alive(fleet: str, robot: str) -> str:
+    return f"{fleet}/{robot}/alive/bridge"
+
+
+def sim_alive(fleet: str) -> str:
+    return f"{fleet}/{SIM}/alive/sim"
+
+
+def all_rel_out(fleet: str) -> str:
+    """Every agent's outgoing relative position (what the emulator relays)."""
+    return f"{fleet}/*/rel/out"
+
+
+def all_fleet(fleet: str) -> str:
+    """Every fleet key (what a recorder or monitor subscribes to)."""
+    return f"{fleet}/**"
+
+
+def all_alive(fleet: str) -> str:
+    return f"{fleet}/*/alive/*"
+
+
+def typename_for(key: str, cmd_vel_typename: str | None = None) -> str | None:
+    """The ROS type name carried on ``key`` (``None`` for a key that is none of the fleet's).
+
+    ``cmd_vel`` keys carry Twist or TwistStamped per robot, so their type must be given.
+    """
+    parts = key.split("/")
+    if len(parts) == 2 and parts[1] == "odom":
+        return ODOMETRY
+    if len(parts) == 2 and parts[1] == "cmd_vel":
+        return cmd_vel_typename
+    if len(parts) == 3 and parts[1] == SIM and parts[2] == "network":
+        return NetworkStatus.TYPENAME
+    if len(parts) == 3 and parts[2] in _LOCAL_TYPES:
+        return _LOCAL_TYPES[parts[2]]
+    if len(parts) == 4 and parts[2:] == ["rel", "out"]:
+        return RelativePosition.TYPENAME
+    if len(parts) == 4 and parts[2:] == ["bridge", "status"]:
+        return BridgeStatus.TYPENAME
+    if len(parts) == 5 and parts[2:4] == ["rel", "in"]:
+        return RelativePosition.TYPENAME
+    return None
+
+
+def sender_of_rel_out(key: str) -> str | None:
+    """``ROBOT`` of a ``FLEET/ROBOT/rel/out`` key, else ``None``."""
+    parts = key.split("/")
+    if len(parts) == 4 and parts[2:] == ["rel", "out"]:
+        return parts[1]
+    return None

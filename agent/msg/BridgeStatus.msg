@@ -1,0 +1,17 @@
+# A bridge's health, a few times a second: its state, counters and command latency.
+uint8 STATE_STARTING=0  # no odometry yet
+uint8 STATE_DRIVING=1   # commands from the agent go to the robot
+uint8 STATE_AGENT_STALE=2  # the agent's command is older than the timeout: zero velocity sent
+uint8 STATE_ODOM_STALE=3   # odometry is older than the timeout: zero velocity sent
+std_msgs/Header header
+string robot
+uint8 state
+uint64 odom_received
+uint64 odom_malformed
+uint64 commands_received
+uint64 commands_malformed
+uint64 cmd_sent         # cmd_vel samples sent (zeros included)
+uint64 zero_sent        # of which zero velocity from the watchdog
+uint64 published        # messages this bridge published on fleet keys (pose, status)
+float64 latency_p50     # s, odometry in -> cmd_vel out, over the last window
+float64 latency_p99     # s

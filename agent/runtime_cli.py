@@ -1,0 +1,102 @@
+"""``triform agent`` (one robot's controller process) and ``triform router`` (the fleet's Zenoh router)."""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+
+def _stop_on_signals() -> threading.Event:
+    stop = threading.Event()
+
+    def handler(signum: int, frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+    return stop
+
+
+def run_agent(fleet_name: str, robot: str, connect: list[str] | None, report: Path | None) -> None:
+    """Load the fleet file, cut this robot's :class:`LocalView` from it, and run until SIGTERM/SIGINT."""
+    from agent.fleetfile import load_fleet
+    from agent.node import AgentNode, LocalView, write_report
+    from agent.transport import Transport
+    from agent.zconfig import node_config
+
+    fleet = load_fleet(fleet_name)
+    view = LocalView.from_fleet(fleet, robot)
+    cfg = node_config(fleet.spec.zenoh, connect, source=fleet.source)
+    del fleet  # the agent keeps its local view only
+    stop = _stop_on_signals()
+    with Transport(cfg, f"agent {robot}") as t:
+        node = AgentNode(view, t)
+        node.run(stop)
+        time.sleep(0.05)
+        out = node.report()
+    if report is not None:
+        write_report(report, out)
+
+
+def run_router(listen: list[str], fleet_name: str | None, config: Path | None) -> None:
+    """A Zenoh session in router mode until SIGTERM/SIGINT."""
+    import zenoh
+
+    from agent.zconfig import ZenohSettings, load_zenoh_file, router_config
+
+    if config is not None:
+        cfg = load_zenoh_file(config)
+        if listen:
+            import json
+
+            cfg.insert_json5("listen/endpoints", json.dumps(listen))
+    else:
+        settings = ZenohSettings()
+        source = "router"
+        if fleet_name is not None:
+            from agent.fleetfile import load_fleet
+
+            fleet = load_fleet(fleet_name)
+            settings, source = fleet.spec.zenoh, fleet.source
+        cfg = router_config(settings, listen or None, source=source)
+    stop = _stop_on_signals()
+    session: Any = zenoh.open(cfg)
+    try:
+        print(f"router {session.zid()} listening", flush=True)
+        while not stop.wait(0.5):
+            pass
+    finally:
+        session.close()
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("agent")
+    def agent(
+        fleet: Annotated[str, typer.Option(help="a fleet file, or the name of one in configs/fleets")],
+        robot: Annotated[str, typer.Option(help="the robot this agent controls (e.g. tb3_0)")],
+        connect: Annotated[
+            list[str] | None, typer.Option(help="Zenoh endpoint to connect to (default: the fleet file's router)")
+        ] = None,
+        report: Annotated[Path | None, typer.Option(help="write final counters (JSON) here on exit")] = None,
+    ) -> None:
+        """Run ROBOT's controller: the law at a fixed rate on its own control point and its neighbours' messages."""
+        run_agent(fleet, robot, connect, report)
+
+    @app.command("router")
+    def router(
+        listen: Annotated[
+            list[str] | None,
+            typer.Option(help="endpoint to listen on (default: the fleet file's, or tcp/127.0.0.1:7447)"),
+        ] = None,
+        fleet: Annotated[
+            str | None, typer.Option(help="take endpoints, TLS and access control from this fleet")
+        ] = None,
+        config: Annotated[Path | None, typer.Option(help="a Zenoh configuration file (configs/zenoh/*.json5)")] = None,
+    ) -> None:
+        """Run the fleet's Zenoh router (a Zenoh session in router mode): the only server a fleet needs."""
+        run_router(listen or [], fleet, config)

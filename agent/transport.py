@@ -1,0 +1,177 @@
+"""A Zenoh session as a context manager, with the small publish/subscribe interface every process uses.
+
+An agent, a bridge or a simulated robot only ever calls :meth:`Transport.publisher`,
+:meth:`Transport.subscribe` and the liveliness helpers with keys from :mod:`agent.keys`; whether the other
+end is a simulated fleet or a real TurtleBot3 behind zenoh-bridge-ros2dds is invisible at this level.
+
+Every publisher counts what it put, per key, so that a recording can be checked against the publishers'
+own counts. Publications are reliable, *blocking* under congestion (a full queue waits instead of
+silently dropping: nothing a process counts as published is lost on the way) and express (sent at
+once, not batched: the messages are small and latency matters more than throughput).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import TracebackType
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import zenoh
+
+
+@dataclass(frozen=True)
+class Received:
+    """One sample as delivered: its key, payload bytes and ``time.monotonic_ns()`` on arrival."""
+
+    key: str
+    payload: bytes
+    received_ns: int
+
+
+Callback = Callable[[Received], None]
+LivelinessCallback = Callable[[str, bool], None]
+
+
+class Publisher:
+    """A declared publisher on one key that counts its puts (thread-safe)."""
+
+    def __init__(self, pub: Any, key: str) -> None:
+        self._pub = pub
+        self.key = key
+        self._lock = threading.Lock()
+        self._count = 0
+
+    @property
+    def count(self) -> int:
+        with self._lock:
+            return self._count
+
+    def put(self, payload: bytes, attachment: bytes | None = None) -> None:
+        """Publish ``payload`` (CDR bytes) and count it."""
+        if attachment is None:
+            self._pub.put(payload)
+        else:
+            self._pub.put(payload, attachment=attachment)
+        with self._lock:
+            self._count += 1
+
+
+class Transport:
+    """One Zenoh session and everything declared on it; leaving the context undeclares and closes all.
+
+    ``config`` comes from :mod:`agent.zconfig` (the only place one is built). ``name`` labels messages
+    about failing callbacks on stderr.
+    """
+
+    def __init__(self, config: zenoh.Config, name: str = "triform") -> None:
+        self._config = config
+        self.name = name
+        self._session: Any = None
+        self._publishers: dict[str, Publisher] = {}
+        self._declared: list[Any] = []
+        self._lock = threading.Lock()
+        self._received: dict[str, int] = {}
+        self.callback_errors = 0
+
+    def __enter__(self) -> Transport:
+        import zenoh
+
+        self._session = zenoh.open(self._config)
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Undeclare everything and close the session (idempotent)."""
+        session, self._session = self._session, None
+        if session is None:
+            return
+        for entity in reversed(self._declared):
+            with contextlib.suppress(Exception):  # the session may already be half gone at exit
+                entity.undeclare()
+        self._declared.clear()
+        for pub in self._publishers.values():
+            with contextlib.suppress(Exception):
+                pub._pub.undeclare()
+        session.close()
+
+    @property
+    def session(self) -> zenoh.Session:
+        """The open Zenoh session (for robot links that need Zenoh features beyond this interface)."""
+        if self._session is None:
+            raise RuntimeError("the transport is not open")
+        return self._session  # type: ignore[no-any-return]
+
+    def publisher(self, key: str) -> Publisher:
+        """The (one, shared) counting publisher of ``key``; CDR encoding, reliable, blocking, express."""
+        import zenoh
+
+        with self._lock:
+            pub = self._publishers.get(key)
+            if pub is None:
+                raw = self.session.declare_publisher(
+                    key,
+                    encoding=zenoh.Encoding.APPLICATION_CDR,
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                    reliability=zenoh.Reliability.RELIABLE,
+                    express=True,
+                )
+                pub = self._publishers[key] = Publisher(raw, key)
+            return pub
+
+    def published(self) -> dict[str, int]:
+        """Messages put so far, per key."""
+        with self._lock:
+            pubs = list(self._publishers.values())
+        return {p.key: p.count for p in pubs if p.count}
+
+    def received(self) -> dict[str, int]:
+        """Samples delivered to callbacks so far, per key expression subscribed."""
+        with self._lock:
+            return dict(self._received)
+
+    def _guard(self, what: str, fn: Callable[..., None]) -> Callable[..., None]:
+        def run(*args: Any) -> None:
+            try:
+                fn(*args)
+            except Exception as exc:
+                self.callback_errors += 1
+                if self.callback_errors <= 5:
+                    print(f"{self.name}: callback for {what} failed: {exc!r}", file=sys.stderr, flush=True)
+
+        return run
+
+    def subscribe(self, key_expr: str, callback: Callback) -> None:
+        """Call ``callback`` with every sample matching ``key_expr`` (from Zenoh's threads; keep it short)."""
+
+        def on_sample(sample: Any) -> None:
+            rx = Received(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic_ns())
+            with self._lock:
+                self._received[key_expr] = self._received.get(key_expr, 0) + 1
+            callback(rx)
+
+        self._declared.append(self.session.declare_subscriber(key_expr, self._guard(key_expr, on_sample)))
+
+    def token(self, key: str) -> None:
+        """Declare a liveliness token on ``key``: present while this session lives (gone on exit or crash)."""
+        self._declared.append(self.session.liveliness().declare_token(key))
+
+    def watch_liveliness(self, key_expr: str, callback: LivelinessCallback) -> None:
+        """``callback(key, alive)`` for each token matching ``key_expr``: those present now, then every change."""
+        import zenoh
+
+        def on_sample(sample: Any) -> None:
+            callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+        self._declared.append(
+            self.session.liveliness().declare_subscriber(key_expr, self._guard(key_expr, on_sample), history=True)
+        )

@@ -1,0 +1,167 @@
+"""The one place a ``zenoh.Config`` is built: mode, endpoints, scouting, TLS and access control.
+
+Every process of the fleet (router, agents, bridges, simulated robots, recorder) gets its configuration
+from :func:`build_config`. Multicast scouting is always off: processes find each other through explicit
+endpoints only (the fleet's router), which keeps parallel fleets and tests on one machine apart.
+
+For a secured deployment, :class:`TlsSettings` maps one-to-one onto Zenoh's ``transport.link.tls`` and
+``access_control`` is passed through unchanged (Zenoh validates it; the router enforces it). Endpoints then
+use ``tls/host:port``; with mutual TLS every side sets ``enable_mtls`` and its own certificate and key.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from agent.errors import ConfigError
+
+if TYPE_CHECKING:
+    import zenoh
+
+Mode = Literal["client", "peer", "router"]
+ENDPOINT_RE = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/[^\s]+$")
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+
+
+def check_endpoint(endpoint: str) -> str:
+    """``endpoint`` if it looks like ``proto/address`` (``tcp/127.0.0.1:7447``), else ``ValueError``."""
+    if not ENDPOINT_RE.match(endpoint):
+        raise ValueError(f"{endpoint!r} is not a Zenoh endpoint like tcp/127.0.0.1:7447 or tls/host:7447")
+    return endpoint
+
+
+class TlsSettings(BaseModel):
+    """Zenoh's ``transport.link.tls``: file paths of PEM certificates and keys, and mutual TLS."""
+
+    model_config = ConfigDict(extra="forbid")
+    root_ca_certificate: Path | None = Field(default=None, description="CA that signed the peer's certificate")
+    listen_certificate: Path | None = Field(default=None, description="this side's certificate when listening")
+    listen_private_key: Path | None = Field(default=None, description="its private key")
+    connect_certificate: Path | None = Field(default=None, description="this side's certificate when connecting")
+    connect_private_key: Path | None = Field(default=None, description="its private key")
+    enable_mtls: bool = Field(default=False, description="both sides present certificates (mutual TLS)")
+    verify_name_on_connect: bool = Field(default=True, description="check the server's name against its certificate")
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"enable_mtls": self.enable_mtls, "verify_name_on_connect": self.verify_name_on_connect}
+        for name in (
+            "root_ca_certificate",
+            "listen_certificate",
+            "listen_private_key",
+            "connect_certificate",
+            "connect_private_key",
+        ):
+            value = getattr(self, name)
+            if value is not None:
+                out[name] = str(value)
+        return out
+
+
+class ZenohSettings(BaseModel):
+    """The fleet file's ``zenoh`` section.
+
+    ``router``: the endpoints the fleet's router listens on; every other process connects to them.
+    ``mode``: how agents, bridges and simulated robots join (``client``: everything through the router;
+    ``peer``: they may also talk directly once they know each other). ``tls`` and ``access_control``: see
+    the module docstring (``access_control`` goes to the router only).
+    """
+
+    model_config = ConfigDict(extra="forbid")
+    router: list[str] = Field(default_factory=lambda: [DEFAULT_ROUTER])
+    mode: Literal["client", "peer"] = "client"
+    tls: TlsSettings | None = None
+    access_control: dict[str, Any] | None = None
+
+    @field_validator("router")
+    @classmethod
+    def _endpoints(cls, v: list[str]) -> list[str]:
+        if not v:
+            raise ValueError("at least one router endpoint is needed")
+        return [check_endpoint(e) for e in v]
+
+
+def config_dict(
+    mode: Mode,
+    *,
+    connect: list[str] | None = None,
+    listen: list[str] | None = None,
+    tls: TlsSettings | None = None,
+    access_control: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The JSON form of a session's configuration (see :func:`build_config`)."""
+    cfg: dict[str, Any] = {
+        "mode": mode,
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": mode != "client"}},
+        "connect": {
+            "endpoints": [check_endpoint(e) for e in connect or []],
+            # keep retrying: a process started before the router, or one whose router restarts, reconnects
+            "timeout_ms": -1,
+            "exit_on_failure": False,
+            "retry": {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2},
+        },
+        "listen": {"endpoints": [check_endpoint(e) for e in listen or []]},
+    }
+    if tls is not None:
+        cfg["transport"] = {"link": {"tls": tls.to_json()}}
+    if access_control is not None:
+        cfg["access_control"] = access_control
+    return cfg
+
+
+def build_config(
+    mode: Mode,
+    *,
+    connect: list[str] | None = None,
+    listen: list[str] | None = None,
+    tls: TlsSettings | None = None,
+    access_control: dict[str, Any] | None = None,
+    source: str = "zenoh",
+) -> zenoh.Config:
+    """A ``zenoh.Config`` for ``mode``; :class:`ConfigError` naming ``source`` if Zenoh refuses it."""
+    import zenoh
+
+    try:
+        cfg = config_dict(mode, connect=connect, listen=listen, tls=tls, access_control=access_control)
+        return zenoh.Config.from_json5(json.dumps(cfg))
+    except (ValueError, zenoh.ZError) as exc:
+        raise ConfigError(source, [f"zenoh: {exc}"]) from None
+
+
+def node_config(settings: ZenohSettings, connect: list[str] | None = None, source: str = "zenoh") -> zenoh.Config:
+    """Configuration of an agent, bridge, simulated fleet or recorder: joins the fleet's router."""
+    return build_config(settings.mode, connect=connect or settings.router, tls=settings.tls, source=source)
+
+
+def router_config(settings: ZenohSettings, listen: list[str] | None = None, source: str = "zenoh") -> zenoh.Config:
+    """Configuration of the fleet's router: listens on ``settings.router`` (or ``listen``), enforces access control."""
+    return build_config(
+        "router",
+        listen=listen or settings.router,
+        tls=settings.tls,
+        access_control=settings.access_control,
+        source=source,
+    )
+
+
+def load_zenoh_file(path: Path) -> zenoh.Config:
+    """A Zenoh configuration file (JSON5, as ``configs/zenoh/*.json5``), checked by Zenoh itself.
+
+    Multicast scouting is forced off whatever the file says.
+    """
+    import zenoh
+
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(str(path), [f"cannot read: {exc.strerror}"]) from None
+    try:
+        cfg = zenoh.Config.from_json5(text)
+        cfg.insert_json5("scouting/multicast/enabled", "false")
+    except zenoh.ZError as exc:
+        raise ConfigError(str(path), [f"zenoh: {exc}"]) from None
+    return cfg

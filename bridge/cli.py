@@ -1,0 +1,160 @@
+"""``triform bridge``: one robot's bridge process (its odometry to its agent, its agent's command to cmd_vel)."""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from agent.fleetfile import Fleet
+
+
+class BridgeNode:
+    """The bridge process: a Zenoh session, the robot link of the robot's backend, a :class:`Tb3Bridge`, a timer."""
+
+    def __init__(self, fleet: Fleet, robot: str, transport: Any) -> None:
+        from agent import codec, keys
+        from bridge.link import LinkSettings, open_link
+        from bridge.tb3 import BridgeSettings, Placement, Tb3Bridge
+
+        entry = fleet.robot(robot)
+        v_max, w_max = fleet.limits(robot)
+        s = fleet.spec
+        self.fleet, self.robot, self.t = fleet.name, robot, transport
+        self.rate_hz, self.status_hz = s.rates.bridge_hz, s.rates.status_hz
+        self._codec = codec
+        self.link = open_link(
+            entry.backend,
+            LinkSettings(
+                robot=robot,
+                cmd_vel_type=entry.cmd_vel,
+                session=transport.session,
+                ros_domain_id=entry.ros_domain_id,
+                options=dict(entry.options),
+            ),
+        )
+        pose_pub = transport.publisher(keys.pose(fleet.name, robot))
+        self._status_pub = transport.publisher(keys.bridge_status(fleet.name, robot))
+        self.core = Tb3Bridge(
+            BridgeSettings(
+                fleet=fleet.name,
+                robot=robot,
+                frame=s.frame,
+                placement=Placement(*entry.start),
+                L=s.control.L,
+                v_max=v_max,
+                w_max=w_max,
+                command_timeout_s=s.timeouts.command_s,
+                odom_timeout_s=s.timeouts.odom_s,
+            ),
+            self.link,
+            pose_pub.put,
+            time.time_ns,
+            time.monotonic_ns,
+        )
+        transport.subscribe(
+            keys.command(fleet.name, robot), lambda rx: self.core.on_command(rx.payload, rx.received_ns)
+        )
+        self.link.set_odometry_handler(self.core.on_odometry)
+        transport.token(keys.bridge_alive(fleet.name, robot))
+        self.started = time.monotonic()
+
+    def run(self, stop: threading.Event, duration_s: float | None = None) -> None:
+        """The watchdog at ``bridge_hz`` and status at ``status_hz`` until ``stop``; zero velocity on the way out."""
+        period = 1.0 / self.rate_hz
+        status_every = max(1, round(self.rate_hz / self.status_hz))
+        t_next = time.monotonic()
+        end = None if duration_s is None else t_next + duration_s
+        n = 0
+        while not stop.is_set() and (end is None or time.monotonic() < end):
+            self.core.tick()
+            if n % status_every == 0:
+                published = sum(self.t.published().values()) + 1
+                self._status_pub.put(self._codec.encode(self.core.status(published)))
+            n += 1
+            t_next += period
+            now = time.monotonic()
+            if t_next < now - period:
+                t_next = now
+            stop.wait(max(0.0, t_next - now))
+        self.core.stop()
+
+    def report(self) -> dict[str, Any]:
+        from agent.node import cpu_seconds
+
+        c = self.core.counters
+        p50, p99 = self.core.latency_quantiles(recent=False)
+        published = self.t.published()
+        link = self.link.stats.snapshot()
+        from agent import keys
+
+        published[keys.cmd_vel(self.robot)] = link["cmd_sent"]
+        return {
+            "role": "bridge",
+            "robot": self.robot,
+            "published": published,
+            "received": self.t.received(),
+            "link": link,
+            "counters": {
+                "odom_received": c.odom_received,
+                "commands_received": c.commands_received,
+                "commands_malformed": c.commands_malformed,
+                "commands_out_of_order": c.commands_out_of_order,
+                "cmd_sent": c.cmd_sent,
+                "zero_sent": c.zero_sent,
+                "poses_sent": c.poses_sent,
+                "callback_errors": self.t.callback_errors,
+            },
+            "latency_s": {"p50": p50, "p99": p99, "n": len(c.latencies_s), "samples": c.latencies_s[-5000:]},
+            "cpu_s": cpu_seconds(),
+            "wall_s": time.monotonic() - self.started,
+        }
+
+
+def install_stop_signals(stop: threading.Event) -> None:
+    """SIGTERM and SIGINT set ``stop`` (the process then ends its loop cleanly and writes its report)."""
+
+    def handler(signum: int, frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+
+
+def run_bridge(fleet_name: str, robot: str, connect: list[str] | None, report: Path | None) -> None:
+    from agent.fleetfile import load_fleet
+    from agent.node import write_report
+    from agent.transport import Transport
+    from agent.zconfig import node_config
+
+    fleet = load_fleet(fleet_name)
+    fleet.robot(robot)
+    stop = threading.Event()
+    install_stop_signals(stop)
+    cfg = node_config(fleet.spec.zenoh, connect, source=fleet.source)
+    with Transport(cfg, f"bridge {robot}") as t:
+        node = BridgeNode(fleet, robot, t)
+        with node.link:
+            node.run(stop)
+            time.sleep(0.05)
+            out = node.report()
+    if report is not None:
+        write_report(report, out)
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("bridge")
+    def bridge(
+        fleet: Annotated[str, typer.Option(help="a fleet file, or the name of one in configs/fleets")],
+        robot: Annotated[str, typer.Option(help="the robot this bridge drives (e.g. tb3_0)")],
+        connect: Annotated[
+            list[str] | None, typer.Option(help="Zenoh endpoint to connect to (default: the fleet file's router)")
+        ] = None,
+        report: Annotated[Path | None, typer.Option(help="write final counters (JSON) here on exit")] = None,
+    ) -> None:
+        """Drive ROBOT: its odometry to its agent's control point, its agent's command to cmd_vel, with a watchdog."""
+        run_bridge(fleet, robot, connect, report)

@@ -1,0 +1,229 @@
+"""What a TurtleBot3 is to the fleet: odometry -> control point in the fleet frame; ``u`` -> cmd_vel; a watchdog.
+
+- Odometry is in the robot's own ``odom`` frame, which starts at (0, 0, 0) where the robot booted. The
+  robot's configured start pose ``(x0, y0, th0)`` places that frame in the fleet frame:
+  ``(x, y) = (x0, y0) + R(th0) (x_odom, y_odom)``, ``heading = th0 + yaw_odom``; the control point is ``L``
+  ahead of the axle (:func:`agent.kinematics.control_point`).
+- ``u`` (the control point's desired velocity, fleet frame) becomes ``(v, w)`` by the unicycle transform
+  with the *latest* heading, clipped at the robot's limits (:func:`agent.kinematics.unicycle_command`),
+  and goes out at once as Twist or TwistStamped through the robot link.
+- A TurtleBot3 keeps its last command forever, so the bridge sends zero velocity itself, every tick, while
+  the agent's command is older than ``command_s`` or odometry is older than ``odom_s``.
+
+Latency: each control point sent to the agent has a sequence number; the agent echoes it in its command,
+and the bridge measures odometry arrival -> cmd_vel sent on its own monotonic clock.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agent import codec
+from agent.codec import (
+    BRIDGE_AGENT_STALE,
+    BRIDGE_DRIVING,
+    BRIDGE_ODOM_STALE,
+    BRIDGE_STARTING,
+    BridgeStatus,
+    ControlPoint,
+    ControlVelocity,
+)
+from agent.errors import CodecError
+from agent.kinematics import unicycle_command
+from bridge.link import OdometrySample, RobotLink, VelocityCommand
+
+NS = 1_000_000_000
+LATENCY_WINDOW = 400
+PENDING_POSES = 64
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where a robot's odometry frame sits in the fleet frame: its start pose (x m, y m, th rad)."""
+
+    x0: float
+    y0: float
+    th0: float
+
+    def to_fleet(self, x: float, y: float, yaw: float) -> tuple[float, float, float]:
+        """An odometry pose in the fleet frame: (x m, y m, heading rad in (-pi, pi])."""
+        c, s = math.cos(self.th0), math.sin(self.th0)
+        heading = self.th0 + yaw
+        return self.x0 + c * x - s * y, self.y0 + s * x + c * y, math.atan2(math.sin(heading), math.cos(heading))
+
+
+@dataclass(frozen=True)
+class BridgeSettings:
+    """One robot's bridge: names, placement, ``L`` (m), limits (m/s, rad/s) and timeouts (s)."""
+
+    fleet: str
+    robot: str
+    frame: str
+    placement: Placement
+    L: float
+    v_max: float
+    w_max: float
+    command_timeout_s: float = 0.5
+    odom_timeout_s: float = 0.5
+
+
+@dataclass
+class BridgeCounters:
+    odom_received: int = 0
+    commands_received: int = 0
+    commands_malformed: int = 0
+    commands_out_of_order: int = 0
+    cmd_sent: int = 0
+    zero_sent: int = 0
+    poses_sent: int = 0
+    latencies_s: list[float] = field(default_factory=list)
+
+
+class Tb3Bridge:
+    """The bridge's logic between a :class:`RobotLink` and the agent's keys (``send_pose`` publishes one pose).
+
+    :meth:`on_odometry` runs on the link's thread, :meth:`on_command` on Zenoh's, :meth:`tick` on the timer;
+    times are ``time.monotonic_ns()`` (arrival, staleness, latency) and ``time.time_ns()`` (stamps).
+    """
+
+    def __init__(
+        self,
+        settings: BridgeSettings,
+        link: RobotLink,
+        send_pose: Callable[[bytes], None],
+        wall_ns: Callable[[], int],
+        mono_ns: Callable[[], int],
+    ) -> None:
+        self.s = settings
+        self.link = link
+        self._send_pose = send_pose
+        self._wall = wall_ns
+        self._mono = mono_ns
+        self._lock = threading.Lock()
+        self.counters = BridgeCounters()
+        self._heading: float | None = None
+        self._odom_rx_ns: int | None = None
+        self._odom_stamp_ns = -1
+        self._cmd_rx_ns: int | None = None
+        self._cmd_stamp_ns = -1
+        self._pose_seq = 0
+        self._pending: deque[tuple[int, int]] = deque(maxlen=PENDING_POSES)
+        self._recent: deque[float] = deque(maxlen=LATENCY_WINDOW)
+        self.state = BRIDGE_STARTING
+
+    def on_odometry(self, o: OdometrySample) -> None:
+        """New odometry: remember the heading, send the control point to the agent."""
+        x, y, heading = self.s.placement.to_fleet(o.x, o.y, o.yaw)
+        px, py = x + self.s.L * math.cos(heading), y + self.s.L * math.sin(heading)
+        with self._lock:
+            self.counters.odom_received += 1
+            self._heading = heading
+            self._odom_rx_ns = o.received_ns
+            self._pose_seq = codec.wrap_seq(self._pose_seq + 1)
+            seq = self._pose_seq
+            self._pending.append((seq, o.received_ns))
+            self.counters.poses_sent += 1
+        stamp = self._wall()
+        self._send_pose(codec.encode(ControlPoint(self.s.robot, self.s.frame, stamp, seq, px, py, heading)))
+
+    def _fresh(self, rx_ns: int | None, timeout_s: float, now: int) -> bool:
+        return rx_ns is not None and now - rx_ns <= timeout_s * NS
+
+    def on_command(self, raw: bytes, rx_ns: int) -> None:
+        """The agent's ``u``: to cmd_vel at once if odometry is fresh (else the watchdog keeps sending zero)."""
+        try:
+            m = codec.decode(raw, ControlVelocity)
+            if m.robot != self.s.robot or m.frame != self.s.frame:
+                raise CodecError(f"command for {m.robot!r} in frame {m.frame!r}")
+        except CodecError:
+            with self._lock:
+                self.counters.commands_malformed += 1
+            return
+        with self._lock:
+            if m.stamp_ns <= self._cmd_stamp_ns:
+                self.counters.commands_out_of_order += 1
+                return
+            self.counters.commands_received += 1
+            if (self._wall() - m.stamp_ns) > self.s.command_timeout_s * NS:
+                return
+            self._cmd_stamp_ns = m.stamp_ns
+            self._cmd_rx_ns = rx_ns
+            if not self._fresh(self._odom_rx_ns, self.s.odom_timeout_s, rx_ns) or self._heading is None:
+                return
+            heading = self._heading
+            odom_rx = None
+            if m.pose_seq:
+                for seq, t in self._pending:
+                    if seq == m.pose_seq:
+                        odom_rx = t
+                        break
+        v, w = unicycle_command(np.array([m.ux, m.uy]), np.array(heading), self.s.L, self.s.v_max, self.s.w_max)
+        self._send(float(v), float(w), zero=False)
+        if odom_rx is not None:
+            lat = (self._mono() - odom_rx) / NS
+            with self._lock:
+                self._recent.append(lat)
+                self.counters.latencies_s.append(lat)
+
+    def _send(self, v: float, w: float, *, zero: bool) -> None:
+        self.link.send_velocity(VelocityCommand(v, w, self._wall(), f"{self.s.robot}/base_footprint"))
+        with self._lock:
+            self.counters.cmd_sent += 1
+            self.counters.zero_sent += zero
+            if not zero:
+                self.state = BRIDGE_DRIVING
+
+    def tick(self) -> int:
+        """The watchdog: send zero velocity if the command or the odometry is stale; returns the state."""
+        now = self._mono()
+        with self._lock:
+            odom_ok = self._fresh(self._odom_rx_ns, self.s.odom_timeout_s, now)
+            cmd_ok = self._fresh(self._cmd_rx_ns, self.s.command_timeout_s, now)
+            started = self._odom_rx_ns is not None
+        if odom_ok and cmd_ok:
+            return self.state
+        state = BRIDGE_ODOM_STALE if (started and not odom_ok) else BRIDGE_AGENT_STALE
+        if not started:
+            state = BRIDGE_STARTING
+        self._send(0.0, 0.0, zero=True)
+        with self._lock:
+            self.state = state
+        return state
+
+    def stop(self) -> None:
+        """Send zero velocity once more (on shutdown): the robot must not keep the last command."""
+        self._send(0.0, 0.0, zero=True)
+
+    def latency_quantiles(self, recent: bool = True) -> tuple[float, float]:
+        """(p50, p99) of odometry-in -> cmd_vel-out latency (s); NaN when none was measured."""
+        with self._lock:
+            data = list(self._recent if recent else self.counters.latencies_s)
+        if not data:
+            return math.nan, math.nan
+        q = np.quantile(np.array(data), [0.5, 0.99])
+        return float(q[0]), float(q[1])
+
+    def status(self, published: int) -> BridgeStatus:
+        p50, p99 = self.latency_quantiles()
+        c = self.counters
+        st = self.link.stats.snapshot()
+        return BridgeStatus(
+            robot=self.s.robot,
+            stamp_ns=self._wall(),
+            state=self.state,
+            odom_received=c.odom_received,
+            odom_malformed=st["odom_malformed"],
+            commands_received=c.commands_received,
+            commands_malformed=c.commands_malformed,
+            cmd_sent=c.cmd_sent,
+            zero_sent=c.zero_sent,
+            published=published,
+            latency_p50=0.0 if math.isnan(p50) else p50,
+            latency_p99=0.0 if math.isnan(p99) else p99,
+        )

@@ -1,0 +1,113 @@
+"""What an outside observer of a running fleet sees, from the messages alone.
+
+The monitor knows the fleet file (it is the experimenter, not an agent): from each robot's odometry and
+its configured start pose it places the robot in the fleet frame, samples every robot's control point at
+a fixed rate into a trajectory, and keeps the latest status of every agent, bridge and the network emulator,
+and which processes hold a liveliness token.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from agent.codec import yaw_from_quaternion
+from agent.fleetfile import Fleet
+from agent.kinematics import control_point
+from agent.law import FloatArray
+from agent.metrics import shape_error, shape_tolerance
+from bridge.tb3 import Placement
+
+
+class Monitor:
+    """Feed it with :meth:`on_message` (decoded samples) and :meth:`on_alive`; call :meth:`sample` periodically."""
+
+    def __init__(self, fleet: Fleet) -> None:
+        self.fleet = fleet
+        self.names = fleet.robot_names
+        self._index = {n: i for i, n in enumerate(self.names)}
+        self._place = [Placement(*r.start) for r in fleet.spec.robots]
+        self.L = fleet.spec.control.L
+        tol = fleet.spec.run.shape_tolerance
+        self.tolerance = tol if tol is not None else shape_tolerance(fleet.formation.targets)
+        self._lock = threading.Lock()
+        self._pose: list[tuple[float, float, float] | None] = [None] * len(self.names)
+        self.agent_status: dict[str, Any] = {}
+        self.bridge_status: dict[str, Any] = {}
+        self.network_status: Any = None
+        self.alive: set[str] = set()
+        self.t: list[float] = []
+        self.poses: list[FloatArray] = []
+        self.errors: list[float] = []
+        self._t0: float | None = None
+        self.messages = 0
+
+    def on_message(self, key: str, typename: str, msg: Any) -> None:
+        with self._lock:
+            self.messages += 1
+            if typename == "nav_msgs/msg/Odometry":
+                i = self._index.get(key.split("/", 1)[0])
+                if i is None:
+                    return
+                p, q = msg.pose.pose.position, msg.pose.pose.orientation
+                self._pose[i] = self._place[i].to_fleet(p.x, p.y, yaw_from_quaternion(q.x, q.y, q.z, q.w))
+            elif typename.endswith("/AgentStatus"):
+                self.agent_status[msg.robot] = msg
+            elif typename.endswith("/BridgeStatus"):
+                self.bridge_status[msg.robot] = msg
+            elif typename.endswith("/NetworkStatus"):
+                self.network_status = msg
+
+    def on_alive(self, key: str, alive: bool) -> None:
+        with self._lock:
+            (self.alive.add if alive else self.alive.discard)(key)
+
+    def alive_count(self, suffix: str) -> int:
+        with self._lock:
+            return sum(k.endswith(suffix) for k in self.alive)
+
+    def current_pose(self) -> FloatArray | None:
+        """Every robot's pose (N, 3) in the fleet frame, or ``None`` until each has sent odometry."""
+        with self._lock:
+            if any(p is None for p in self._pose):
+                return None
+            return np.array(self._pose, dtype=np.float64)
+
+    def sample(self) -> float | None:
+        """Append the current state to the trajectory; returns its shape error (m), ``None`` before all report."""
+        pose = self.current_pose()
+        if pose is None:
+            return None
+        now = time.monotonic()
+        if self._t0 is None:
+            self._t0 = now
+        err = float(shape_error(control_point(pose, self.L), self.fleet.formation.targets))
+        with self._lock:
+            self.t.append(now - self._t0)
+            self.poses.append(pose)
+            self.errors.append(err)
+        return err
+
+    def held_for(self) -> float:
+        """How long (s) the shape error has stayed below tolerance up to the last sample (0 if it is above)."""
+        with self._lock:
+            if not self.errors or not self.errors[-1] < self.tolerance:
+                return 0.0
+            k = len(self.errors) - 1
+            while k > 0 and self.errors[k - 1] < self.tolerance:
+                k -= 1
+            return self.t[-1] - self.t[k]
+
+    def trajectory(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(t (T,), poses (T, N, 3), control points (T, N, 2)) sampled so far."""
+        with self._lock:
+            t = np.array(self.t, dtype=np.float64)
+            pose = np.array(self.poses, dtype=np.float64).reshape(len(self.t), len(self.names), 3)
+        return t, pose, control_point(pose, self.L)
+
+    def last_error(self) -> float | None:
+        with self._lock:
+            return self.errors[-1] if self.errors else None

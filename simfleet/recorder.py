@@ -1,0 +1,113 @@
+"""A rosbag2 MCAP recorder of a fleet: every odometry, cmd_vel and fleet message, as the CDR bytes that went by.
+
+Topics are the Zenoh keys with a leading ``/`` (``/tb3_0/odom``, ``/square/tb3_0/rel/out``), typed from
+:func:`agent.keys.typename_for`, so the bag opens in Foxglove or PlotJuggler like a ROS 2 recording, the
+fleet's own messages included (their ``.msg`` definitions travel in the bag). A payload that is not valid
+CDR of its key's type (garbage someone injected, or relayed) is counted and left out of the bag: a bag
+must stay readable. :meth:`Recorder.received` is what arrived per key, valid or not; :meth:`recorded`
+is what was written.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from agent import codec, keys
+from agent.errors import CodecError
+from agent.fleetfile import Fleet
+from agent.transport import Received, Transport
+
+
+class Recorder:
+    """Subscribe to ``FLEET/**``, ``ROBOT/odom`` and ``ROBOT/cmd_vel`` of every robot; write ``path`` (a new folder)."""
+
+    def __init__(self, path: Path, fleet: Fleet, transport: Transport) -> None:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        self.path = path
+        self._cmd_types = {r.name: codec.CMD_VEL_TYPENAMES[r.cmd_vel] for r in fleet.spec.robots}
+        self._writer: Any = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer.open()
+        self._conns: dict[str, Any] = {}
+        self._lock = threading.Lock()
+        self._received: dict[str, int] = {}
+        self._recorded: dict[str, int] = {}
+        self._malformed: dict[str, int] = {}
+        self._closed = False
+        self._listeners: list[Any] = []
+        transport.subscribe(keys.all_fleet(fleet.name), self._on_sample)
+        for r in fleet.robot_names:
+            transport.subscribe(keys.odom(r), self._on_sample)
+            transport.subscribe(keys.cmd_vel(r), self._on_sample)
+
+    def add_listener(self, fn: Any) -> None:
+        """Also hand every valid sample to ``fn(key, typename, message)`` (the live monitor uses this)."""
+        self._listeners.append(fn)
+
+    def _typename(self, key: str) -> str | None:
+        robot = key.split("/", 1)[0]
+        return keys.typename_for(key, self._cmd_types.get(robot))
+
+    def _on_sample(self, rx: Received) -> None:
+        typename = self._typename(rx.key)
+        with self._lock:
+            self._received[rx.key] = self._received.get(rx.key, 0) + 1
+        if typename is None:
+            with self._lock:
+                self._malformed[rx.key] = self._malformed.get(rx.key, 0) + 1
+            return
+        try:
+            msg = codec.deserialize(rx.payload, typename)
+        except CodecError:
+            with self._lock:
+                self._malformed[rx.key] = self._malformed.get(rx.key, 0) + 1
+            return
+        stamp = time.time_ns()
+        with self._lock:
+            if self._closed:
+                return
+            conn = self._conns.get(rx.key)
+            if conn is None:
+                conn = self._conns[rx.key] = self._writer.add_connection(
+                    "/" + rx.key, typename, typestore=codec.typestore()
+                )
+            self._writer.write(conn, stamp, rx.payload)
+            self._recorded[rx.key] = self._recorded.get(rx.key, 0) + 1
+        for fn in self._listeners:
+            fn(rx.key, typename, msg)
+
+    def received(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self._received)
+
+    def recorded(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self._recorded)
+
+    def malformed(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self._malformed)
+
+    def close(self) -> None:
+        """Finish the bag (idempotent); samples arriving later are counted as received only."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._writer.close()
+
+
+def bag_counts(path: Path) -> dict[str, int]:
+    """Messages per topic of a rosbag2 folder, read back with rosbags (every message is deserialized)."""
+    from rosbags.rosbag2 import Reader
+
+    counts: dict[str, int] = {}
+    ts = codec.typestore()
+    with Reader(path) as reader:
+        for conn, _t, raw in reader.messages():
+            ts.deserialize_cdr(raw, conn.msgtype)
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+    return counts
