@@ -1,10 +1,12 @@
 """The ``dds`` backend: a stock TurtleBot3 reached straight over DDS, with no Zenoh on the robot.
 
-One Cyclone DDS participant per robot, in the robot's ROS 2 domain (``LinkSettings.ros_domain_id``, or the
-fleet file's ``options.domain_id``). ROS 2's ``/<ns>/cmd_vel`` is the DDS topic ``rt/<ns>/cmd_vel`` of type
-``geometry_msgs::msg::dds_::Twist_`` (Humble) or ``...TwistStamped_`` (Jazzy); ``/<ns>/odom`` is
-``rt/<ns>/odom`` of ``nav_msgs::msg::dds_::Odometry_``. Both use the QoS turtlebot3_node declares
-(reliable, keep last 10, volatile), so its subscription matches our writer and our reader its writer.
+One Cyclone DDS participant per robot, in the robot's ROS 2 domain (:func:`bridge.rosnames.ros_domain`: the
+fleet file's, or ``ROS_DOMAIN_ID`` where the fleet file leaves it at 0). The namespace is the robot's name
+unless ``options.namespace`` says otherwise (``""`` for a robot launched without one, alone in its domain).
+ROS 2's ``/<ns>/cmd_vel`` is the DDS topic ``rt/<ns>/cmd_vel`` of type ``geometry_msgs::msg::dds_::Twist_``
+(Humble) or ``...TwistStamped_`` (Jazzy); ``/<ns>/odom`` is ``rt/<ns>/odom`` of ``nav_msgs::msg::dds_::Odometry_``.
+Both use the QoS turtlebot3_node declares (reliable, keep last 10, volatile), so its subscription matches our
+writer and our reader its writer.
 
 Cyclone serializes the :mod:`bridge.dds_types` structs itself; their CDR equals rosbags' (pinned in the
 tests). Odometry is taken on a thread of the link's own (a wait set, not a Cyclone listener: a listener
@@ -24,10 +26,10 @@ from dataclasses import dataclass
 from types import TracebackType
 from typing import Any
 
-from bridge.ddsconfig import check_domain, require_cyclonedds
+from bridge.ddsconfig import require_cyclonedds
 from bridge.errors import LinkError
 from bridge.link import LinkSettings, LinkStats, OdometryHandler, OdometrySample, VelocityCommand
-from bridge.rosnames import dds_topic
+from bridge.rosnames import dds_topic, ros_domain, ros_namespace
 
 log = logging.getLogger(__name__)
 
@@ -108,18 +110,19 @@ class DdsLink:
         self._handler: OdometryHandler | None = None
         self._lock = threading.Lock()
         self._closed = False
-        domain = settings.options.get("domain_id", settings.ros_domain_id)
-        if not isinstance(domain, int):
-            raise LinkError(f"{settings.robot}: options.domain_id must be an integer, got {domain!r}")
-        self.domain_id = check_domain(domain, f"{settings.robot}: domain_id")
+        try:
+            self.domain_id = ros_domain(settings.ros_domain_id, settings.options)
+            self.namespace = ros_namespace(settings.robot, settings.options)
+        except ValueError as exc:
+            raise LinkError(f"{settings.robot}: {exc}") from None
         cmd_type = dds_types.CMD_VEL_TYPES.get(settings.cmd_vel_type)
         if cmd_type is None:
             raise LinkError(
                 f"{settings.robot}: cmd_vel_type must be Twist or TwistStamped, got {settings.cmd_vel_type!r}"
             )
         self._stamped = settings.cmd_vel_type == "TwistStamped"
-        self.cmd_topic = dds_topic(settings.robot, "cmd_vel")
-        self.odom_topic = dds_topic(settings.robot, "odom")
+        self.cmd_topic = dds_topic(self.namespace, "cmd_vel")
+        self.odom_topic = dds_topic(self.namespace, "odom")
         qos = ros_qos()
         try:
             self._participant = DomainParticipant(self.domain_id)

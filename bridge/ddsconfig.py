@@ -16,6 +16,7 @@ from collections.abc import MutableMapping
 from types import ModuleType
 
 from bridge.errors import LinkError
+from bridge.rosnames import MAX_DOMAIN_ID
 
 LOOPBACK_XML = (
     '<CycloneDDS xmlns="https://cdds.io/config"><Domain Id="any">'
@@ -30,8 +31,6 @@ LOOPBACK_XML = (
 """Inline Cyclone configuration (``CYCLONEDDS_URI`` accepts the XML itself). Participant index ``i`` of domain
 ``d`` listens on 7400 + 250 d + 10 + 2 i, so every domain 0..232 fits below port 65535 with 60 participants."""
 
-MAX_DOMAIN_ID = 232
-"""The largest DDS domain id whose ports fit the standard port mapping (ROS 2 uses 0..101 and 215..232)."""
 
 INSTALL_HINT = "the dds backend needs the cyclonedds package: pip install 'triform[dds]'"
 
@@ -40,18 +39,6 @@ def use_loopback(env: MutableMapping[str, str] | None = None) -> None:
     """Point Cyclone DDS at the loopback configuration in ``env`` (default ``os.environ``) unless already set."""
     target = os.environ if env is None else env
     target.setdefault("CYCLONEDDS_URI", LOOPBACK_XML)
-
-
-def domain_from_env(default: int = 0) -> int:
-    """``ROS_DOMAIN_ID`` from the environment, else ``default``; :class:`LinkError` if it is not 0..232."""
-    raw = os.environ.get("ROS_DOMAIN_ID", "").strip()
-    if not raw:
-        return default
-    try:
-        value = int(raw)
-    except ValueError:
-        raise LinkError(f"ROS_DOMAIN_ID={raw!r} is not a number (0..{MAX_DOMAIN_ID})") from None
-    return check_domain(value, "ROS_DOMAIN_ID")
 
 
 def check_domain(value: int, where: str) -> int:

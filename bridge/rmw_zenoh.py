@@ -43,7 +43,7 @@ from agent import codec
 from agent.errors import CodecError
 from bridge.errors import LinkError
 from bridge.link import LinkSettings, LinkStats, OdometryHandler, OdometrySample, RobotLink, VelocityCommand
-from bridge.rosnames import dds_type_name, fully_qualified, mangle
+from bridge.rosnames import dds_type_name, fully_qualified, mangle, ros_domain, ros_namespace
 
 ADMIN_SPACE = "@ros2_lv"
 GID_SIZE = 16
@@ -152,7 +152,8 @@ class Attachment:
 class RmwZenohLink:
     """A :class:`~bridge.link.RobotLink` speaking rmw_zenoh on the bridge's Zenoh session (see the module docstring).
 
-    ``settings.options`` may hold ``domain_id`` (overrides ``ros_domain_id``) and ``node_name``.
+    ``settings.options`` may hold ``domain_id`` (overrides ``ros_domain_id``; see :func:`bridge.rosnames.ros_domain`),
+    ``namespace`` (default: the robot's name) and ``node_name``.
     """
 
     def __init__(self, settings: LinkSettings) -> None:
@@ -160,9 +161,11 @@ class RmwZenohLink:
 
         if settings.session is None:
             raise LinkError(f"{settings.robot}: the rmw_zenoh link needs a Zenoh session")
-        domain = settings.options.get("domain_id", settings.ros_domain_id)
-        if not isinstance(domain, int) or not 0 <= domain <= 232:
-            raise LinkError(f"{settings.robot}: domain_id must be an integer 0..232, got {domain!r}")
+        try:
+            domain = ros_domain(settings.ros_domain_id, settings.options)
+            ns = ros_namespace(settings.robot, settings.options)
+        except ValueError as exc:
+            raise LinkError(f"{settings.robot}: {exc}") from None
         kind = settings.cmd_vel_type
         if kind not in codec.CMD_VEL_TYPENAMES:
             raise LinkError(f"{settings.robot}: cmd_vel_type must be Twist or TwistStamped, got {kind!r}")
@@ -177,10 +180,10 @@ class RmwZenohLink:
         self.lost = 0
         """Odometry samples missing from a publisher's sequence numbers."""
         self.domain_id = domain
-        self.namespace = "/" + settings.robot
+        self.namespace = "/" + ns
         self.cmd_vel_type = codec.CMD_VEL_TYPENAMES[kind]
-        self.cmd_topic = fully_qualified(settings.robot, "cmd_vel")
-        self.odom_topic = fully_qualified(settings.robot, "odom")
+        self.cmd_topic = fully_qualified(ns, "cmd_vel")
+        self.odom_topic = fully_qualified(ns, "odom")
         self.cmd_key = data_key(domain, self.cmd_topic, self.cmd_vel_type, codec.rihs01(self.cmd_vel_type))
         self.odom_key = data_key(domain, self.odom_topic, codec.ODOMETRY, codec.rihs01(codec.ODOMETRY))
         session = settings.session

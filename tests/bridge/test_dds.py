@@ -157,10 +157,20 @@ def test_non_finite_command_goes_out_as_zero(standins: DdsFleet, domain: int) ->
         assert standins["tb3_1"].commands.last == (0.0, 0.0)
 
 
+def test_an_unnamespaced_robot_alone_in_its_domain(domain: int) -> None:
+    with DdsFleet([StandInSpec("", domain, "Twist")]) as fleet:
+        settings = LinkSettings(robot="tb3_9", cmd_vel_type="Twist", ros_domain_id=domain, options={"namespace": ""})
+        with open_link(settings) as link:
+            assert isinstance(link, DdsLink) and link.cmd_topic == "rt/cmd_vel" and link.odom_topic == "rt/odom"
+            wait_for(lambda: link.matched_subscribers() == 1, what="cmd_vel matched")
+            link.send_velocity(VelocityCommand(0.05, 0.0))
+            wait_for(lambda: fleet[""].commands.received == 1, what="the command")
+
+
 def test_bad_domain_and_type_are_link_errors() -> None:
-    with pytest.raises(LinkError, match=r"tb3_0: domain_id: domain id 300 is outside 0\.\.232"):
+    with pytest.raises(LinkError, match=r"tb3_0: domain id must be an integer 0\.\.232, got 300"):
         open_link(LinkSettings(robot="tb3_0", ros_domain_id=300))
-    with pytest.raises(LinkError, match=r"tb3_0: options\.domain_id must be an integer"):
+    with pytest.raises(LinkError, match=r"tb3_0: domain id must be an integer 0\.\.232, got 'seven'"):
         open_link(LinkSettings(robot="tb3_0", options={"domain_id": "seven"}))
 
 

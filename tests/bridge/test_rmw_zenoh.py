@@ -205,5 +205,8 @@ def test_odometry_from_an_rmw_zenoh_publisher_is_decoded_and_bad_samples_dropped
 def test_links_need_a_session_and_a_sane_domain() -> None:
     with pytest.raises(LinkError, match="tb3_0: the rmw_zenoh link needs a Zenoh session"):
         open_link("rmw_zenoh", LinkSettings(robot="tb3_0"))
-    with zenoh_session("peer") as session, pytest.raises(LinkError, match=r"domain_id must be an integer 0\.\.232"):
+    with (
+        zenoh_session("peer") as session,
+        pytest.raises(LinkError, match=r"tb3_0: domain id must be an integer 0\.\.232, got 999"),
+    ):
         open_link("rmw_zenoh", LinkSettings(robot="tb3_0", session=session, options={"domain_id": 999}))
