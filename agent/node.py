@@ -255,7 +255,8 @@ class AgentCore:
         )
         rel = None
         if pose is not None and pose_fresh and pose.seq != self._last_rel_pose:
-            self._last_rel_pose = pose.seq = codec.wrap_seq(self._seq_rel + 1)
+            self._last_rel_pose = pose.seq
+            self._seq_rel = codec.wrap_seq(self._seq_rel + 1)
             rel = RelativePosition(v.robot, v.frame, pose.stamp_ns, self._seq_rel, pose.x, pose.y)
         return cmd, rel
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
 import time
@@ -10,8 +11,16 @@ from typing import Annotated, Any
 
 import typer
 
+PARENT_ENV = "TRIFORM_EXIT_WITH_PARENT"
+"""Set by a launcher (``simfleet.fleet``) to its pid: the process then also stops when that parent is gone."""
 
-def _stop_on_signals() -> threading.Event:
+
+def stop_on_signals() -> threading.Event:
+    """An event set by SIGTERM or SIGINT, and (when ``$TRIFORM_EXIT_WITH_PARENT`` names a pid) when the parent dies.
+
+    A launcher that is itself killed with SIGKILL cannot stop its children; this way they notice within
+    half a second and end on their own instead of running on as orphans.
+    """
     stop = threading.Event()
 
     def handler(signum: int, frame: object) -> None:
@@ -19,6 +28,15 @@ def _stop_on_signals() -> threading.Event:
 
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, handler)
+    parent = os.environ.get(PARENT_ENV, "")
+    if parent.isdigit():
+
+        def watch() -> None:
+            while not stop.wait(0.5):
+                if os.getppid() != int(parent):
+                    stop.set()
+
+        threading.Thread(target=watch, name="parent-watch", daemon=True).start()
     return stop
 
 
@@ -33,7 +51,7 @@ def run_agent(fleet_name: str, robot: str, connect: list[str] | None, report: Pa
     view = LocalView.from_fleet(fleet, robot)
     cfg = node_config(fleet.spec.zenoh, connect, source=fleet.source)
     del fleet  # the agent keeps its local view only
-    stop = _stop_on_signals()
+    stop = stop_on_signals()
     with Transport(cfg, f"agent {robot}") as t:
         node = AgentNode(view, t)
         node.run(stop)
@@ -64,7 +82,7 @@ def run_router(listen: list[str], fleet_name: str | None, config: Path | None) -
             fleet = load_fleet(fleet_name)
             settings, source = fleet.spec.zenoh, fleet.source
         cfg = router_config(settings, listen or None, source=source)
-    stop = _stop_on_signals()
+    stop = stop_on_signals()
     session: Any = zenoh.open(cfg)
     try:
         print(f"router {session.zid()} listening", flush=True)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import signal
 import threading
 import time
 from pathlib import Path
@@ -115,26 +114,16 @@ class BridgeNode:
         }
 
 
-def install_stop_signals(stop: threading.Event) -> None:
-    """SIGTERM and SIGINT set ``stop`` (the process then ends its loop cleanly and writes its report)."""
-
-    def handler(signum: int, frame: object) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGINT, handler)
-
-
 def run_bridge(fleet_name: str, robot: str, connect: list[str] | None, report: Path | None) -> None:
     from agent.fleetfile import load_fleet
     from agent.node import write_report
+    from agent.runtime_cli import stop_on_signals
     from agent.transport import Transport
     from agent.zconfig import node_config
 
     fleet = load_fleet(fleet_name)
     fleet.robot(robot)
-    stop = threading.Event()
-    install_stop_signals(stop)
+    stop = stop_on_signals()
     cfg = node_config(fleet.spec.zenoh, connect, source=fleet.source)
     with Transport(cfg, f"bridge {robot}") as t:
         node = BridgeNode(fleet, robot, t)

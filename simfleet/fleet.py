@@ -57,6 +57,7 @@ def child_env() -> dict[str, str]:
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO_ROOT), env.get("PYTHONPATH", "")) if p)
     env["PYTHONUNBUFFERED"] = "1"
+    env["TRIFORM_EXIT_WITH_PARENT"] = str(os.getpid())
     return env
 
 
@@ -228,8 +229,8 @@ class RunResult:
         return out
 
     def missing(self) -> dict[str, int]:
-        """Per key, published minus received by the recorder, where they differ (empty: nothing was lost)."""
-        pub, rec = self.published(), self.received
+        """Per key, published minus written to the bag, where they differ (empty: nothing was lost)."""
+        pub, rec = self.published(), self.recorded
         return {k: pub.get(k, 0) - rec.get(k, 0) for k in sorted(set(pub) | set(rec)) if pub.get(k, 0) != rec.get(k, 0)}
 
 

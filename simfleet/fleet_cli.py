@@ -19,7 +19,7 @@ def run_simfleet(fleet_name: str, connect: list[str] | None, report: Path | None
     from agent import keys
     from agent.fleetfile import load_fleet
     from agent.node import cpu_seconds, write_report
-    from agent.runtime_cli import _stop_on_signals
+    from agent.runtime_cli import stop_on_signals
     from agent.transport import Transport
     from agent.zconfig import node_config
     from simfleet.network import NetworkEmulator
@@ -27,7 +27,7 @@ def run_simfleet(fleet_name: str, connect: list[str] | None, report: Path | None
 
     fleet = load_fleet(fleet_name)
     s = fleet.spec
-    stop = _stop_on_signals()
+    stop = stop_on_signals()
     started = time.monotonic()
     with Transport(node_config(s.zenoh, connect, source=fleet.source), "simfleet") as t:
         robots = SimFleetRobots(fleet, t)
@@ -292,6 +292,12 @@ def register(app: typer.Typer) -> None:
 
         Writes OUT/summary.json, OUT/trajectory.png and OUT/bag/ (rosbag2 MCAP of every message).
         """
+        import signal
+
+        def on_term(signum: int, frame: object) -> None:
+            raise KeyboardInterrupt
+
+        signal.signal(signal.SIGTERM, on_term)  # end the fleet's processes on SIGTERM as on Ctrl-C
         dest = out or Path("runs") / f"fleet-{Path(scenario).stem}"
         if (dest / "bag").exists():
             import shutil

@@ -1,0 +1,170 @@
+"""The agent's logic: the law from messages alone, staleness, malformed and out-of-order input, its local view."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+
+from agent import codec, keys
+from agent.codec import ControlPoint, RelativePosition
+from agent.fleetfile import Fleet, build_fleet
+from agent.law import fleet_field, plan
+from agent.node import AgentCore, AgentNode, LocalView
+
+MS = 1_000_000
+T0 = 1_700_000_000 * 1_000_000_000
+
+
+def fleet(n_robots: int = 4) -> Fleet:
+    return build_fleet(
+        {
+            "name": "sq",
+            "formation": "square",
+            "robots": [{"name": f"tb3_{i}", "start": [float(i), 0.0, 0.0]} for i in range(n_robots)],
+        },
+        "test",
+    )
+
+
+def pose_msg(robot: str, stamp: int, seq: int, x: float, y: float) -> bytes:
+    return codec.encode(ControlPoint(robot, "fleet", stamp, seq, x, y, 0.0))
+
+
+def rel_msg(sender: str, stamp: int, seq: int, x: float, y: float) -> bytes:
+    return codec.encode(RelativePosition(sender, "fleet", stamp, seq, x, y))
+
+
+def feed(core: AgentCore, p: np.ndarray, names: list[str], me: int, stamp: int, mono: int, seq: int = 1) -> None:
+    core.on_pose(pose_msg(names[me], stamp, seq, *p[me]), mono)
+    for n in core.view.neighbours:
+        j = names.index(n)
+        core.on_neighbour(n, rel_msg(n, stamp, seq, *p[j]), mono)
+
+
+def test_local_view_holds_only_the_robots_own_edges_and_triplets() -> None:
+    v = LocalView.from_fleet(fleet(), "tb3_1")
+    assert v.neighbours == ("tb3_0", "tb3_2")
+    assert v.k == (0.8517, 0.8517)
+    assert (v.tri_j, v.tri_k, v.tri_area) == (("tb3_2",), ("tb3_0",), (0.5,))
+    assert not any(isinstance(x, np.ndarray) for x in vars(v).values())
+
+
+def test_the_agent_computes_exactly_its_row_of_the_fleet_field() -> None:
+    f = fleet()
+    names = f.robot_names
+    rng = np.random.default_rng(3)
+    p = f.formation.targets + rng.normal(0.0, 0.15, size=(4, 2))
+    expected = fleet_field(p, plan(f.formation.law_graph()))
+    for i, name in enumerate(names):
+        core = AgentCore(LocalView.from_fleet(f, name))
+        feed(core, p, names, i, T0, 0)
+        cmd, rel = core.step(10 * MS, T0 + 10 * MS)
+        assert cmd.state == codec.STATE_RUNNING
+        np.testing.assert_allclose([cmd.ux, cmd.uy], expected[i], rtol=1e-12, atol=1e-12)
+        assert rel is not None and (rel.sender, rel.x, rel.y) == (name, p[i, 0], p[i, 1])
+
+
+def test_a_stale_neighbour_means_zero_until_fresh_data_returns() -> None:
+    f = fleet()
+    core = AgentCore(LocalView.from_fleet(f, "tb3_1"))
+    p = f.formation.targets * 1.2
+    feed(core, p, f.robot_names, 1, T0, 0)
+    assert core.step(100 * MS, T0 + 100 * MS)[0].state == codec.STATE_RUNNING
+    core.on_pose(pose_msg("tb3_1", T0 + 550 * MS, 2, *p[1]), 550 * MS)
+    core.on_neighbour("tb3_2", rel_msg("tb3_2", T0 + 550 * MS, 2, *p[2]), 550 * MS)
+    cmd, _ = core.step(600 * MS, T0 + 600 * MS)
+    assert (cmd.state, cmd.ux, cmd.uy) == (codec.STATE_STALE, 0.0, 0.0)
+    assert core.stale == ("tb3_0",)
+    core.on_neighbour("tb3_0", rel_msg("tb3_0", T0 + 590 * MS, 2, *p[0]), 600 * MS)
+    cmd, _ = core.step(610 * MS, T0 + 610 * MS)
+    assert cmd.state == codec.STATE_RUNNING and math.hypot(cmd.ux, cmd.uy) > 0.0
+
+
+def test_age_counts_from_the_senders_stamp_not_only_arrival() -> None:
+    f = fleet()
+    core = AgentCore(LocalView.from_fleet(f, "tb3_1"))
+    p = f.formation.targets
+    feed(core, p, f.robot_names, 1, T0 - 800 * MS, 0)  # arrives now, but was measured 0.8 s ago
+    cmd, _ = core.step(MS, T0)
+    assert cmd.state == codec.STATE_NO_POSE and (cmd.ux, cmd.uy) == (0.0, 0.0)
+
+
+def test_no_pose_and_starting_states() -> None:
+    f = fleet()
+    core = AgentCore(LocalView.from_fleet(f, "tb3_1"))
+    cmd, rel = core.step(0, T0)
+    assert cmd.state == codec.STATE_STARTING and rel is None
+    core.on_neighbour("tb3_0", rel_msg("tb3_0", T0, 1, 0.0, 0.0), 0)
+    cmd, rel = core.step(0, T0)
+    assert cmd.state == codec.STATE_NO_POSE and rel is None
+
+
+def test_malformed_and_out_of_order_messages_are_counted_and_dropped() -> None:
+    f = fleet()
+    core = AgentCore(LocalView.from_fleet(f, "tb3_1"))
+    bad = [
+        b"",
+        b"\x00\x01\x00\x00garbage",
+        rel_msg("tb3_2", T0, 1, 0.0, 0.0),  # tb3_2's message on tb3_0's key
+        rel_msg("tb3_0", T0, 1, math.nan, 0.0),
+        codec.encode(RelativePosition("tb3_0", "other_frame", T0, 1, 0.0, 0.0)),
+        pose_msg("tb3_0", T0, 1, 0.0, 0.0),  # a pose on a relative-position key
+    ]
+    for raw in bad:
+        assert not core.on_neighbour("tb3_0", raw, 0)
+    assert not core.on_neighbour("tb3_3", rel_msg("tb3_3", T0, 1, 0.0, 0.0), 0)  # not a neighbour
+    assert not core.on_pose(pose_msg("tb3_0", T0, 1, 0.0, 0.0), 0)  # someone else's pose
+    assert core.counters.malformed == len(bad) + 2
+    assert core.on_neighbour("tb3_0", rel_msg("tb3_0", T0 + 10, 5, 0.0, 0.0), 0)
+    assert not core.on_neighbour("tb3_0", rel_msg("tb3_0", T0 + 10, 5, 0.0, 0.0), 0)  # duplicate
+    assert not core.on_neighbour("tb3_0", rel_msg("tb3_0", T0 + 5, 4, 0.0, 0.0), 0)  # reordered straggler
+    assert core.counters.out_of_order == 2
+    assert core.on_neighbour("tb3_0", rel_msg("tb3_0", T0 + 20, 1, 0.0, 0.0), 0)  # restarted sender: seq 1 again
+    assert core.counters.received == 2
+
+
+def test_relative_position_goes_out_once_per_new_control_point() -> None:
+    f = fleet()
+    core = AgentCore(LocalView.from_fleet(f, "tb3_1"))
+    feed(core, f.formation.targets, f.robot_names, 1, T0, 0)
+    assert core.step(MS, T0 + MS)[1] is not None
+    assert core.step(2 * MS, T0 + 2 * MS)[1] is None
+    core.on_pose(pose_msg("tb3_1", T0 + 3 * MS, 2, 0.0, 0.0), 3 * MS)
+    rel = core.step(4 * MS, T0 + 4 * MS)[1]
+    assert rel is not None and rel.seq == 2 and rel.stamp_ns == T0 + 3 * MS
+
+
+class RecordingTransport:
+    """Records what a node declares (pure wiring test; the multi-process tests use real Zenoh)."""
+
+    def __init__(self) -> None:
+        self.subscribed: list[str] = []
+        self.tokens: list[str] = []
+        self.publishers: list[str] = []
+
+    def publisher(self, key: str) -> Any:
+        self.publishers.append(key)
+        return None
+
+    def subscribe(self, key: str, cb: Any) -> None:
+        self.subscribed.append(key)
+
+    def token(self, key: str) -> None:
+        self.tokens.append(key)
+
+
+@pytest.mark.parametrize("emulated", [True, False])
+def test_an_agent_listens_only_to_its_bridge_and_its_neighbours(emulated: bool) -> None:
+    f = fleet()
+    view = LocalView.from_fleet(f, "tb3_3")
+    view = LocalView(**{**vars(view), "emulated": emulated})
+    t = RecordingTransport()
+    AgentNode(view, t)  # type: ignore[arg-type]
+    nbr = [keys.neighbour_source("sq", "tb3_3", n, emulated) for n in ("tb3_2", "tb3_0")]
+    assert sorted(t.subscribed) == sorted([keys.pose("sq", "tb3_3"), *nbr])
+    assert all("tb3_1" not in k for k in t.subscribed)
+    assert sorted(t.publishers) == sorted(["sq/tb3_3/u", "sq/tb3_3/rel/out", "sq/tb3_3/status"])
+    assert t.tokens == ["sq/tb3_3/alive/agent"]

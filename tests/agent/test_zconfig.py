@@ -1,0 +1,74 @@
+"""The one place a Zenoh config is built: scouting off, endpoints, TLS and access control passed through."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from agent.errors import ConfigError
+from agent.zconfig import Mode, TlsSettings, ZenohSettings, build_config, config_dict, load_zenoh_file, router_config
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "zenoh"
+
+
+def test_multicast_scouting_is_always_off() -> None:
+    modes: tuple[Mode, ...] = ("client", "peer", "router")
+    for mode in modes:
+        cfg = build_config(mode, connect=["tcp/127.0.0.1:7447"])
+        assert cfg.get_json("scouting/multicast/enabled") == "false"
+        assert cfg.get_json("mode") == f'"{mode}"'
+
+
+def test_tls_fields_map_onto_zenoh_transport_link_tls(tmp_path: Path) -> None:
+    tls = TlsSettings(
+        root_ca_certificate=tmp_path / "ca.pem",
+        listen_certificate=tmp_path / "router.pem",
+        listen_private_key=tmp_path / "router.key",
+        connect_certificate=tmp_path / "robot.pem",
+        connect_private_key=tmp_path / "robot.key",
+        enable_mtls=True,
+    )
+    cfg = build_config("router", listen=["tls/127.0.0.1:7447"], tls=tls)
+    for name in (
+        "root_ca_certificate",
+        "listen_certificate",
+        "listen_private_key",
+        "connect_certificate",
+        "connect_private_key",
+    ):
+        assert cfg.get_json(f"transport/link/tls/{name}") == f'"{getattr(tls, name)}"'
+    assert cfg.get_json("transport/link/tls/enable_mtls") == "true"
+
+
+def test_access_control_is_passed_through_to_the_router() -> None:
+    acl = {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": [{"id": "r", "messages": ["put"], "flows": ["ingress"], "permission": "allow", "key_exprs": ["a/**"]}],
+        "subjects": [{"id": "s", "cert_common_names": ["tb3_0"]}],
+        "policies": [{"rules": ["r"], "subjects": ["s"]}],
+    }
+    cfg = router_config(ZenohSettings(router=["tcp/127.0.0.1:7447"], access_control=acl))
+    assert cfg.get_json("access_control/enabled") == "true"
+    assert cfg.get_json("access_control/default_permission") == '"deny"'
+    assert "access_control" not in config_dict("client", connect=["tcp/127.0.0.1:7447"])
+
+
+def test_bad_endpoints_and_refused_settings_name_the_source() -> None:
+    with pytest.raises(ConfigError, match=r"fleet\.yaml: zenoh: 'localhost:7447' is not a Zenoh endpoint"):
+        build_config("client", connect=["localhost:7447"], source="fleet.yaml")
+    with pytest.raises(ValueError):
+        ZenohSettings(router=["nope"])
+    with pytest.raises(ValueError):
+        ZenohSettings(router=[])
+
+
+def test_shipped_zenoh_files_load() -> None:
+    files = sorted(CONFIGS.glob("*.json5"))
+    assert files
+    for f in files:
+        cfg = load_zenoh_file(f)
+        assert isinstance(cfg, zenoh.Config)
+        assert cfg.get_json("scouting/multicast/enabled") == "false"

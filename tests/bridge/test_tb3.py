@@ -1,0 +1,152 @@
+"""The TurtleBot3 bridge's logic: odometry into the fleet frame, u into limited (v, w), the watchdog, latency."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agent import codec
+from agent.codec import ControlPoint, ControlVelocity
+from agent.kinematics import control_point, unicycle_command
+from bridge.link import LinkStats, OdometryHandler, OdometrySample, VelocityCommand
+from bridge.tb3 import BridgeSettings, Placement, Tb3Bridge
+
+MS = 1_000_000
+T0 = 1_700_000_000 * 1_000_000_000
+
+
+class FakeLink:
+    """Records commands (the bridge's logic under test; real links are tested over Zenoh and DDS)."""
+
+    def __init__(self) -> None:
+        self.sent: list[VelocityCommand] = []
+        self._stats = LinkStats()
+
+    @property
+    def robot(self) -> str:
+        return "tb3_0"
+
+    @property
+    def stats(self) -> LinkStats:
+        return self._stats
+
+    def send_velocity(self, cmd: VelocityCommand) -> None:
+        self.sent.append(cmd)
+
+    def set_odometry_handler(self, handler: OdometryHandler | None) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> FakeLink:
+        return self
+
+    def __exit__(self, *a: object) -> None:
+        pass
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.mono = 0
+        self.wall = T0
+
+    def advance(self, ms: float) -> None:
+        self.mono += int(ms * MS)
+        self.wall += int(ms * MS)
+
+
+def make(start: tuple[float, float, float] = (1.0, 2.0, math.pi / 2)) -> tuple[Tb3Bridge, FakeLink, list[bytes], Clock]:
+    link, clock = FakeLink(), Clock()
+    poses: list[bytes] = []
+    s = BridgeSettings("sq", "tb3_0", "fleet", Placement(*start), L=0.05, v_max=0.2, w_max=0.9)
+    b = Tb3Bridge(s, link, poses.append, lambda: clock.wall, lambda: clock.mono)
+    return b, link, poses, clock
+
+
+def odom(clock: Clock, x: float = 0.0, y: float = 0.0, yaw: float = 0.0) -> OdometrySample:
+    return OdometrySample(x, y, yaw, 0.0, 0.0, clock.wall, clock.mono)
+
+
+def command(clock: Clock, ux: float, uy: float, seq: int = 1, pose_seq: int = 0) -> bytes:
+    return codec.encode(ControlVelocity("tb3_0", "fleet", clock.wall, seq, pose_seq, codec.STATE_RUNNING, ux, uy))
+
+
+def test_placement_puts_odometry_in_the_fleet_frame() -> None:
+    pl = Placement(1.0, 2.0, math.pi / 2)
+    np.testing.assert_allclose(pl.to_fleet(0.0, 0.0, 0.0), (1.0, 2.0, math.pi / 2))
+    np.testing.assert_allclose(pl.to_fleet(1.0, 0.0, 0.0), (1.0, 3.0, math.pi / 2), atol=1e-12)
+    np.testing.assert_allclose(pl.to_fleet(0.0, 1.0, math.pi), (0.0, 2.0, -math.pi / 2), atol=1e-12)
+
+
+def test_odometry_becomes_the_control_point_in_the_fleet_frame() -> None:
+    b, _, poses, clock = make()
+    b.on_odometry(odom(clock, 0.5, 0.0, 0.3))
+    m = codec.decode(poses[-1], ControlPoint)
+    expected = control_point(np.array([1.0, 2.5, math.pi / 2 + 0.3]), 0.05)
+    np.testing.assert_allclose([m.x, m.y, m.heading], [*expected, math.pi / 2 + 0.3], atol=1e-12)
+    assert (m.robot, m.frame, m.seq) == ("tb3_0", "fleet", 1)
+
+
+@pytest.mark.parametrize(("ux", "uy"), [(0.01, 0.02), (0.5, 0.0), (-0.3, 0.4), (0.0, 0.001)])
+def test_u_becomes_the_limited_unicycle_command_with_the_latest_heading(ux: float, uy: float) -> None:
+    b, link, _, clock = make()
+    b.on_odometry(odom(clock, yaw=0.2))
+    clock.advance(5)
+    b.on_command(command(clock, ux, uy), clock.mono)
+    v, w = unicycle_command(np.array([ux, uy]), np.array(math.pi / 2 + 0.2), 0.05, 0.2, 0.9)
+    assert len(link.sent) == 1
+    np.testing.assert_allclose([link.sent[0].linear_x, link.sent[0].angular_z], [v, w], atol=1e-12)
+    assert abs(link.sent[0].linear_x) <= 0.2 and abs(link.sent[0].angular_z) <= 0.9
+
+
+def test_watchdog_sends_zero_when_the_agent_goes_quiet() -> None:
+    b, link, _, clock = make()
+    b.on_odometry(odom(clock))
+    b.on_command(command(clock, 0.1, 0.1), clock.mono)
+    assert b.tick() == codec.BRIDGE_DRIVING and len(link.sent) == 1
+    for _ in range(12):  # 0.6 s with odometry but no command
+        clock.advance(50)
+        b.on_odometry(odom(clock))
+        b.tick()
+    zeros = [c for c in link.sent[1:] if (c.linear_x, c.angular_z) == (0.0, 0.0)]
+    assert b.state == codec.BRIDGE_AGENT_STALE and len(zeros) >= 2 and len(zeros) == len(link.sent) - 1
+    assert b.counters.zero_sent == len(zeros)
+
+
+def test_watchdog_sends_zero_when_odometry_goes_stale_and_commands_are_not_forwarded() -> None:
+    b, link, _, clock = make()
+    b.on_odometry(odom(clock))
+    for k in range(12):
+        clock.advance(50)
+        b.on_command(command(clock, 0.1, 0.1, seq=k + 1), clock.mono)
+        b.tick()
+    assert b.state == codec.BRIDGE_ODOM_STALE
+    moving = [c for c in link.sent if c.linear_x != 0.0 or c.angular_z != 0.0]
+    assert len(moving) == 10  # forwarded while odometry was within 0.5 s
+    assert (link.sent[-1].linear_x, link.sent[-1].angular_z) == (0.0, 0.0)
+
+
+def test_bad_old_and_foreign_commands_are_counted_and_ignored() -> None:
+    b, link, _, clock = make()
+    b.on_odometry(odom(clock))
+    b.on_command(b"\x00\x01\x00\x00junk", clock.mono)
+    b.on_command(codec.encode(ControlVelocity("tb3_9", "fleet", clock.wall, 1, 0, 1, 0.1, 0.0)), clock.mono)
+    b.on_command(codec.encode(ControlVelocity("tb3_0", "fleet", clock.wall, 1, 0, 1, math.inf, 0.0)), clock.mono)
+    assert b.counters.commands_malformed == 3 and not link.sent
+    b.on_command(command(clock, 0.1, 0.0, seq=2), clock.mono)
+    b.on_command(command(clock, 0.1, 0.0, seq=1), clock.mono)  # same stamp: not newer
+    assert len(link.sent) == 1 and b.counters.commands_out_of_order == 1
+
+
+def test_latency_is_odometry_in_to_command_out_on_the_bridges_clock() -> None:
+    b, _, poses, clock = make()
+    b.on_odometry(odom(clock))
+    seq = codec.decode(poses[-1], ControlPoint).seq
+    clock.advance(30)
+    b.on_command(command(clock, 0.1, 0.0, pose_seq=seq), clock.mono)
+    p50, p99 = b.latency_quantiles()
+    np.testing.assert_allclose([p50, p99], [0.030, 0.030])
+    assert b.status(published=3).latency_p50 == pytest.approx(0.030)
