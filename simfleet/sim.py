@@ -19,7 +19,19 @@ from rich.progress import Progress
 
 from agent.baseline import conventional_field, relabel
 from agent.kinematics import control_point, unicycle_command
-from agent.law import FieldPlan, FloatArray, IntArray, fleet_field, min_edge_gap, pair_coefficient, plan
+from agent.law import (
+    FieldPlan,
+    FloatArray,
+    IntArray,
+    area_stiffness,
+    fleet_field,
+    min_edge_gap,
+    pair_coefficient_from_sinh,
+    pair_distance,
+    pair_sinh,
+    pair_stiffness,
+    plan,
+)
 from simfleet.scenario import Scenario
 
 MIN_SUBSTEP_S = 1e-9
@@ -44,23 +56,18 @@ class SimResult:
 
 
 def stiffness(p: FloatArray, fp: FieldPlan) -> float:
-    """Upper estimate (1/s) of the field Jacobian's largest eigenvalue magnitude at ``p`` (N, 2).
-
-    Per agent: the sum over its pairs of the pair potential's second derivative along the edge,
-    ``alpha (1 + 2 csch^2(x) coth(x) / k^2)``, and across it (the pair coefficient), plus
-    ``K |l_jk|^2 / 4`` per triplet rotation.
-    """
+    """Upper estimate (1/s) of the field Jacobian's largest eigenvalue magnitude at ``p`` (N, 2):
+    per agent, :func:`agent.law.pair_stiffness` over its pairs plus :func:`agent.law.area_stiffness`
+    over its triplet rotations."""
     g = fp.graph
     l_pair = p[fp.pair_src] - p[fp.pair_dst]
-    d = np.hypot(l_pair[:, 0], l_pair[:, 1])
-    x = (d - g.delta) / fp.pair_k
-    sh = np.sinh(x)
-    along = fp.pair_alpha * (1.0 + 2.0 * np.cosh(x) / (sh**3 * fp.pair_k**2))
-    across = pair_coefficient(d, fp.pair_k, g.delta, fp.pair_alpha)
-    lam = fp.pair_scatter @ (np.abs(along) + np.abs(across))
+    d = pair_distance(l_pair[:, 0], l_pair[:, 1])
+    s = pair_sinh(d, fp.pair_k, g.delta)
+    w = pair_coefficient_from_sinh(s, d, fp.pair_k, fp.pair_alpha)
+    lam = fp.pair_scatter @ pair_stiffness(s, w, fp.pair_k, fp.pair_alpha)
     if fp.use_area and fp.rot_i.size:
         l_jk = p[fp.rot_j] - p[fp.rot_k]
-        lam = lam + fp.rot_scatter @ (0.25 * fp.rot_gain * (l_jk**2).sum(axis=1))
+        lam = lam + fp.rot_scatter @ area_stiffness(l_jk[:, 0], l_jk[:, 1], fp.rot_gain)
     return float(lam.max())
 
 
