@@ -52,6 +52,10 @@ class Publisher:
         with self._lock:
             return self._count
 
+    def matching(self) -> bool:
+        """``True`` when Zenoh knows of at least one subscriber for this key (a route exists)."""
+        return bool(self._pub.matching_status.matching)
+
     def put(self, payload: bytes, attachment: bytes | None = None) -> None:
         """Publish ``payload`` (CDR bytes) and count it."""
         if attachment is None:

@@ -129,7 +129,12 @@ class ProcessFleet:
             env=child_env(),
             start_new_session=True,
         )
+        self._write_pids()
         return p
+
+    def _write_pids(self) -> None:
+        pids = {n: p.pid for n, p in self.procs.items()}
+        (self.log_dir / "pids.json").write_text(json.dumps(pids, indent=1) + "\n")
 
     def signal(self, name: str, sig: int) -> None:
         """Send ``sig`` to ``name``'s whole process group (a no-op if it has ended)."""
