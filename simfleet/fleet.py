@@ -23,8 +23,9 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, TYPE_CHECKING, Any
 
+from agent.errors import CodecError
 from agent.law import FloatArray
-from agent.transport import Transport
+from agent.transport import Received, Transport
 from simfleet.errors import FleetError
 from simfleet.monitor import Monitor
 from simfleet.recorder import Recorder
@@ -292,6 +293,12 @@ class FleetRun:
         args = [role, "--fleet", str(self.fleet_file), "--report", str(self.reports_dir / f"{name}.json")]
         return args + (["--robot", robot] if robot is not None else [])
 
+    def _observe_odometry(self, rx: Received) -> None:
+        from agent import codec
+
+        with contextlib.suppress(CodecError):
+            self.monitor.on_message(rx.key, codec.ODOMETRY, codec.deserialize(rx.payload, codec.ODOMETRY))
+
     def start_router(self) -> None:
         self.procs.start("router", "router", ["router", "--listen", self.router])
         host, port = self.router.split("/", 1)[1].rsplit(":", 1)
@@ -310,6 +317,9 @@ class FleetRun:
         if self.opt.record:
             self.recorder = Recorder(self.out / "bag", self.fleet, self.transport)
             self.recorder.add_listener(self.monitor.on_message)
+        else:
+            for r in self.fleet.robot_names:
+                self.transport.subscribe(keys.odom(r), self._observe_odometry)
         self.transport.watch_liveliness(keys.all_alive(self.fleet.name), self.monitor.on_alive)
         self.procs.start("simfleet", "sim", self._args("simfleet"))
         self.wait_until(
