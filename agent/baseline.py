@@ -27,21 +27,34 @@ def relabel(p: FloatArray, targets: FloatArray) -> IntArray:
     Agents and slots are both ordered anticlockwise about their centroids; of the N cyclic
     matchings between the two orders, the one with the smallest shape error is taken.
     """
-    n = p.shape[0]
-    agents = angular_order(p)
+    out: IntArray = relabel_batch(p[None], targets)[0]
+    return out
+
+
+def relabel_batch(p: FloatArray, targets: FloatArray) -> IntArray:
+    """:func:`relabel` for many fleets at once: ``p`` (..., N, 2) -> ``slot_of`` (..., N).
+
+    Ties between cyclic shifts go to the first one, as in a loop over shifts.
+    """
+    n = p.shape[-2]
+    lead = p.shape[:-2]
+    flat = p.reshape(-1, n, 2)
+    c = flat - flat.mean(axis=-2, keepdims=True)
+    agents = np.argsort(np.arctan2(c[..., 1], c[..., 0]), axis=-1, kind="stable")
     slots = angular_order(targets)
-    best: IntArray | None = None
-    best_err = np.inf
+    shifts = np.arange(n)
+    rolled = slots[(np.arange(n)[None, :] + shifts[:, None]) % n]
+    rows = np.arange(flat.shape[0])[:, None]
+    slot_of = np.empty((n, flat.shape[0], n), dtype=np.int64)
+    errs = np.empty((n, flat.shape[0]))
     for shift in range(n):
-        slot_of = np.empty(n, dtype=np.int64)
-        slot_of[agents] = np.roll(slots, -shift)
-        agent_in = np.empty(n, dtype=np.int64)
-        agent_in[slot_of] = np.arange(n)
-        err = float(shape_error(p[agent_in], targets))
-        if err < best_err:
-            best, best_err = slot_of, err
-    assert best is not None
-    return best
+        slot_of[shift][rows, agents] = rolled[shift][None, :]
+        agent_in = np.empty_like(slot_of[shift])
+        agent_in[rows, slot_of[shift]] = np.arange(n)[None, :]
+        errs[shift] = shape_error(np.take_along_axis(flat, agent_in[..., None], axis=1), targets)
+    best = np.argmin(np.where(np.isnan(errs), np.inf, errs), axis=0)
+    out: IntArray = slot_of[best, np.arange(flat.shape[0])].reshape(*lead, n)
+    return out
 
 
 def conventional_field(p: FloatArray, fp_edges: FieldPlan, slot_of: IntArray) -> FloatArray:
