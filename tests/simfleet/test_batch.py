@@ -100,7 +100,7 @@ def test_a_trial_alone_equals_the_same_trial_in_a_batch() -> None:
     for method in ("proposed", "conventional"):
         spec = BatchSpec(
             formation=f,
-            method=method,  # type: ignore[arg-type]
+            method=method,
             duration=3.0,
             network=NetworkSpec(latency_s=0.03, loss=0.2, noise_m=0.002),
         )
