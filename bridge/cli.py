@@ -10,12 +10,13 @@ from typing import Annotated, Any
 import typer
 
 from agent.fleetfile import Fleet
+from agent.transport import Received, Transport
 
 
 class BridgeNode:
     """The bridge process: a Zenoh session, the robot link of the robot's backend, a :class:`Tb3Bridge`, a timer."""
 
-    def __init__(self, fleet: Fleet, robot: str, transport: Any) -> None:
+    def __init__(self, fleet: Fleet, robot: str, transport: Transport) -> None:
         from agent import codec, keys
         from bridge.link import LinkSettings, open_link
         from bridge.tb3 import BridgeSettings, Placement, Tb3Bridge
@@ -61,6 +62,9 @@ class BridgeNode:
         self.link.set_odometry_handler(self.core.on_odometry)
         transport.token(keys.bridge_alive(fleet.name, robot))
         self.started = time.monotonic()
+
+    def _on_command(self, rx: Received) -> None:
+        self.core.on_command(rx.payload, rx.received_ns)
 
     def run(self, stop: threading.Event, duration_s: float | None = None) -> None:
         """The watchdog at ``bridge_hz`` and status at ``status_hz`` until ``stop``; zero velocity on the way out."""
@@ -118,7 +122,6 @@ def run_bridge(fleet_name: str, robot: str, connect: list[str] | None, report: P
     from agent.fleetfile import load_fleet
     from agent.node import write_report
     from agent.runtime_cli import stop_on_signals
-    from agent.transport import Transport
     from agent.zconfig import node_config
 
     fleet = load_fleet(fleet_name)

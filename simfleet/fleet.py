@@ -240,6 +240,17 @@ class RunResult:
         return {k: pub.get(k, 0) - rec.get(k, 0) for k in sorted(set(pub) | set(rec)) if pub.get(k, 0) != rec.get(k, 0)}
 
 
+def clear_run_folder(out: Path) -> None:
+    """Remove what an earlier run left in ``out`` (bag, reports, logs), so nothing of it is counted again."""
+    import shutil
+
+    if (out / "bag").exists():
+        shutil.rmtree(out / "bag")
+    for pattern in ("reports/*.json", "logs/*.log", "logs/pids.json"):
+        for f in out.glob(pattern):
+            f.unlink()
+
+
 def write_fleet_file(fleet: Fleet, path: Path, router: str) -> None:
     """The fleet file every process of a run reads: the formation inline, the router endpoint filled in."""
     import yaml
@@ -262,6 +273,7 @@ class FleetRun:
         self.opt = options or RunOptions()
         self.out = out
         self.router = self.opt.router or f"tcp/127.0.0.1:{free_port()}"
+        clear_run_folder(out)
         self.fleet_file = out / "fleet.yaml"
         write_fleet_file(fleet, self.fleet_file, self.router)
         from agent.fleetfile import load_fleet

@@ -299,10 +299,6 @@ def register(app: typer.Typer) -> None:
 
         signal.signal(signal.SIGTERM, on_term)  # end the fleet's processes on SIGTERM as on Ctrl-C
         dest = out or Path("runs") / f"fleet-{Path(scenario).stem}"
-        if (dest / "bag").exists():
-            import shutil
-
-            shutil.rmtree(dest / "bag")
         s = fleet_up(
             scenario,
             dest,

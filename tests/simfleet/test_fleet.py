@@ -21,7 +21,7 @@ import pytest
 
 from agent import codec, keys
 from agent.codec import ControlPoint, ControlVelocity, Odometry2D, RelativePosition
-from agent.fleetfile import load_fleet
+from agent.fleetfile import build_fleet, load_fleet
 from agent.metrics import shape_error
 from simfleet.errors import FleetError
 from simfleet.fleet import REPO_ROOT, FleetRun, child_env, wait_port
@@ -112,15 +112,19 @@ def test_fleet_up_square_from_a_line_writes_summary_plot_and_a_complete_bag(tmp_
     assert "formed" in r.stdout
 
 
-def test_hexagon_from_a_line_forms_with_separate_processes(tmp_path: Path) -> None:
-    fleet = load_fleet("hexagon-line")
+def test_hexagon_from_a_line_forms_with_agents_listening_to_each_other_directly(tmp_path: Path) -> None:
+    """The real-robot layout: no emulator, each agent subscribes to its neighbours' own keys."""
+    data = load_fleet("hexagon-line").spec.model_dump(mode="json", by_alias=True)
+    data["network"]["emulated"] = False
+    fleet = build_fleet(data, "hexagon, direct", REPO_ROOT / "configs" / "fleets")
     with FleetRun(fleet, tmp_path) as run:
         assert run.wait_until(run.formed, FORM_TIMEOUT_S)
         res = run.finish()
         assert_same_formation_as_sim(run, res.points)
     assert message_check(res)["complete"], res.missing()
     assert {r["role"] for r in res.reports.values()} == {"agent", "bridge", "simfleet"}
-    assert len(res.reports) == 13
+    assert len(res.reports) == 13 and "network" not in res.reports["simfleet"]
+    assert not any("/rel/in/" in k for k in res.published())
 
 
 @pytest.mark.parametrize("name", ["exp1-square-line", "hexagon-line"])
