@@ -85,6 +85,7 @@ class BridgeNode:
                 t_next = now
             stop.wait(max(0.0, t_next - now))
         self.core.stop()
+        self.link.set_odometry_handler(None)
 
     def report(self) -> dict[str, Any]:
         from agent.node import cpu_seconds

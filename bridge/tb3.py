@@ -106,6 +106,8 @@ class Tb3Bridge:
         self._wall = wall_ns
         self._mono = mono_ns
         self._lock = threading.Lock()
+        self._io = threading.Lock()
+        self._closed = False
         self.counters = BridgeCounters()
         self._heading: float | None = None
         self._odom_rx_ns: int | None = None
@@ -119,6 +121,11 @@ class Tb3Bridge:
 
     def on_odometry(self, o: OdometrySample) -> None:
         """New odometry: remember the heading, send the control point to the agent."""
+        with self._io:
+            if not self._closed:
+                self._on_odometry(o)
+
+    def _on_odometry(self, o: OdometrySample) -> None:
         x, y, heading = self.s.placement.to_fleet(o.x, o.y, o.yaw)
         px, py = x + self.s.L * math.cos(heading), y + self.s.L * math.sin(heading)
         with self._lock:
@@ -137,6 +144,11 @@ class Tb3Bridge:
 
     def on_command(self, raw: bytes, rx_ns: int) -> None:
         """The agent's ``u``: to cmd_vel at once if odometry is fresh (else the watchdog keeps sending zero)."""
+        with self._io:
+            if not self._closed:
+                self._on_command(raw, rx_ns)
+
+    def _on_command(self, raw: bytes, rx_ns: int) -> None:
         try:
             m = codec.decode(raw, ControlVelocity)
             if m.robot != self.s.robot or m.frame != self.s.frame:
@@ -181,6 +193,10 @@ class Tb3Bridge:
 
     def tick(self) -> int:
         """The watchdog: send zero velocity if the command or the odometry is stale; returns the state."""
+        with self._io:
+            return self.state if self._closed else self._tick()
+
+    def _tick(self) -> int:
         now = self._mono()
         with self._lock:
             odom_ok = self._fresh(self._odom_rx_ns, self.s.odom_timeout_s, now)
@@ -197,8 +213,11 @@ class Tb3Bridge:
         return state
 
     def stop(self) -> None:
-        """Send zero velocity once more (on shutdown): the robot must not keep the last command."""
-        self._send(0.0, 0.0, zero=True)
+        """Send zero velocity a last time and send nothing after (on shutdown, so final counts are exact)."""
+        with self._io:
+            if not self._closed:
+                self._closed = True
+                self._send(0.0, 0.0, zero=True)
 
     def latency_quantiles(self, recent: bool = True) -> tuple[float, float]:
         """(p50, p99) of odometry-in -> cmd_vel-out latency (s); NaN when none was measured."""

@@ -107,6 +107,8 @@ class NetworkEmulator:
         self._order = itertools.count()
         self._cv = threading.Condition()
         self._stop = False
+        self._io = threading.Lock()
+        self._closed = False
         self._thread = threading.Thread(target=self._serve, name="network-emulator", daemon=True)
         self._thread.start()
         self._status = transport.publisher(keys.network_status(fleet.name))
@@ -119,6 +121,11 @@ class NetworkEmulator:
             with self._cv:
                 self.unknown_sender += 1
             return
+        with self._io:
+            if not self._closed:
+                self._relay(links, rx)
+
+    def _relay(self, links: list[_Link], rx: Received) -> None:
         now = self._clock()
         at_once: list[_Link] = []
         with self._cv:
@@ -155,7 +162,9 @@ class NetworkEmulator:
             link.pub.put(payload)
 
     def flush(self, timeout_s: float = 2.0) -> None:
-        """Deliver what is still held (up to ``timeout_s``), then stop the delivery thread."""
+        """Relay nothing new, deliver what is still held (up to ``timeout_s``), then stop the delivery thread."""
+        with self._io:
+            self._closed = True
         end = self._clock() + timeout_s
         while self._clock() < end:
             with self._cv:
