@@ -36,16 +36,26 @@ def zenoh_session(
     listen: list[str] | None = None,
     tls: TlsSettings | None = None,
     access_control: dict[str, Any] | None = None,
+    overrides: dict[str, str] | None = None,
 ) -> Iterator[Any]:
-    """An open Zenoh session (a router when ``mode == "router"``), closed when the block ends."""
+    """An open Zenoh session (a router when ``mode == "router"``), closed when the block ends.
+
+    ``overrides`` (JSON5 values by config path) adjust the built configuration, e.g. a finite connect timeout.
+    """
     import zenoh
 
     config = build_config(mode, connect=connect, listen=listen, tls=tls, access_control=access_control)
+    for path, value in (overrides or {}).items():
+        config.insert_json5(path, value)
     session: Any = zenoh.open(config)
     try:
         yield session
     finally:
         session.close()
+
+
+GIVE_UP_CONNECTING = {"connect/timeout_ms": "3000", "connect/exit_on_failure": "true"}
+"""Overrides for a client that must fail to connect: ``zenoh.open`` raises after 3 s instead of retrying forever."""
 
 
 @contextmanager

@@ -1,0 +1,120 @@
+"""The fleet's access-control policy for the base-station router (Zenoh ``access_control``, deny by default).
+
+Identities are the common names of the certificates ``deploy/make-certs.sh`` signs with the fleet CA; with
+mutual TLS a client without one cannot even connect. Three kinds of identity:
+
+- a **robot** (``tb3_0``): whatever runs on that robot and connects to the base (its agent and bridge when
+  triform runs on the robot, its zenoh-bridge-ros2dds, its rmw_zenoh router). It may *publish* only its own
+  keys: the fleet keys ``<fleet>/<robot>/**`` (its pose, its agent's command ``u``, its relative position,
+  statuses, presence), its ROS keys ``<robot>/**`` (zenoh-bridge-ros2dds) and ``<domain>/<robot>/**``
+  (rmw_zenoh), and rmw_zenoh graph tokens of entities in its own namespace. It may *receive* the fleet keys
+  (its neighbours' relative positions) and its own ROS keys, nothing of another robot's ROS side.
+- the **base** (``base``): the base station's agents and bridges when the whole fleet runs on one laptop;
+  one of "the fleet's agents", so it may publish and receive everything, every robot's ``cmd_vel`` included.
+- a **monitor** (``monitor``): the doctor, recorders, dashboards; receives everything, publishes nothing.
+
+So a robot's ``cmd_vel`` (and its agent command ``u``) can be put only by that robot's own identity or the
+base: another robot's certificate is refused at the router, and so is anyone without a fleet certificate.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+PUBLISH = ["put", "delete"]
+DECLARE = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query", "query"]
+EVERY_MESSAGE = [
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "declare_queryable",
+    "reply",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+]
+RECEIVE = ["put", "delete", "declare_subscriber", "liveliness_token", "declare_liveliness_subscriber", "reply"]
+"""Egress (router -> subject): data, and the declarations a client needs to route its own puts."""
+
+BASE_IDENTITY = "base"
+MONITOR_IDENTITY = "monitor"
+ROUTER_IDENTITY = "router"
+
+
+@dataclass(frozen=True)
+class RobotIdentity:
+    """One robot as the policy sees it: its name (certificate CN), ROS namespace and ROS domain.
+
+    ``namespace`` is the ROS namespace of its topics (default: the name); ``""`` for a robot whose topics are
+    not namespaced (then its ROS domain must be its own: every key of the domain is the robot's).
+    """
+
+    name: str
+    domain_id: int = 0
+    namespace: str | None = None
+
+    @property
+    def ns(self) -> str:
+        return (self.name if self.namespace is None else self.namespace).strip("/")
+
+    def ros_keys(self) -> list[str]:
+        """Key expressions of this robot's ROS side: zenoh-bridge-ros2dds keys and rmw_zenoh data keys."""
+        if not self.ns:
+            return [f"{self.name}/**", f"{self.domain_id}/**"]
+        return [f"{self.ns}/**", f"{self.domain_id}/{self.ns}/**"]
+
+    def graph_tokens(self) -> list[str]:
+        """rmw_zenoh liveliness tokens of entities in this robot's namespace (any session, node, entity, enclave)."""
+        if not self.ns:
+            return [f"@ros2_lv/{self.domain_id}/**"]
+        mangled = "%" + self.ns.replace("/", "%")
+        return [f"@ros2_lv/{self.domain_id}/*/*/*/*/*/{mangled}/**"]
+
+
+def _rule(rule_id: str, flows: list[str], messages: list[str], key_exprs: list[str]) -> dict[str, Any]:
+    return {"id": rule_id, "permission": "allow", "flows": flows, "messages": messages, "key_exprs": key_exprs}
+
+
+def fleet_policy(
+    fleet: str,
+    robots: Sequence[RobotIdentity],
+    base: Sequence[str] = (BASE_IDENTITY,),
+    monitors: Sequence[str] = (MONITOR_IDENTITY,),
+) -> dict[str, Any]:
+    """The ``access_control`` section of the base router for ``fleet`` (see the module docstring)."""
+    names = [r.name for r in robots]
+    clash = sorted(set(names) & (set(base) | set(monitors) | {ROUTER_IDENTITY}))
+    if clash or len(set(names)) != len(names):
+        raise ValueError(f"identities must be distinct (robots {names}, base {list(base)}, monitors {list(monitors)})")
+    rules: list[dict[str, Any]] = []
+    subjects: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+    domains = sorted({r.domain_id for r in robots})
+    for r in robots:
+        own = [f"{fleet}/{r.name}/**", *r.ros_keys()]
+        ids = [f"{r.name}: publish own keys", f"{r.name}: own graph tokens", f"{r.name}: subscribe",
+               f"{r.name}: receive"]  # fmt: skip
+        rules += [
+            _rule(ids[0], ["ingress"], PUBLISH, own),
+            _rule(ids[1], ["ingress"], ["liveliness_token"], [f"{fleet}/{r.name}/**", *r.graph_tokens()]),
+            _rule(ids[2], ["ingress"], DECLARE, [f"{fleet}/**", *r.ros_keys(), f"@ros2_lv/{r.domain_id}/**"]),
+            _rule(ids[3], ["egress"], RECEIVE, [f"{fleet}/**", *r.ros_keys(), f"@ros2_lv/{r.domain_id}/**"]),
+        ]
+        subjects.append({"id": f"robot {r.name}", "cert_common_names": [r.name]})
+        policies.append({"id": f"robot {r.name}", "rules": ids, "subjects": [f"robot {r.name}"]})
+    everything = ["**", *(f"@ros2_lv/{d}/**" for d in domains or [0])]
+    if base:
+        rules.append(_rule("base: everything", ["ingress", "egress"], EVERY_MESSAGE, everything))
+        subjects.append({"id": "base", "cert_common_names": list(base)})
+        policies.append({"id": "base", "rules": ["base: everything"], "subjects": ["base"]})
+    if monitors:
+        rules += [
+            _rule("monitor: subscribe", ["ingress"], DECLARE, everything),
+            _rule("monitor: receive", ["egress"], RECEIVE, everything),
+        ]
+        subjects.append({"id": "monitor", "cert_common_names": list(monitors)})
+        policies.append({"id": "monitor", "rules": ["monitor: subscribe", "monitor: receive"], "subjects": ["monitor"]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}

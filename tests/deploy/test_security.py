@@ -1,0 +1,263 @@
+"""The deploy configuration's security on loopback: mutual TLS with the fleet CA and the router's access control.
+
+Certificates come from ``deploy/make-certs.sh`` (real openssl) in a temporary folder; the router is a real Zenoh
+router with the policy of :func:`bridge.security.fleet_policy`; every client is a real Zenoh session.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import zenoh
+
+from agent.zconfig import TlsSettings
+from bridge.security import RobotIdentity, fleet_policy
+from tests.netutil import GIVE_UP_CONNECTING, free_port, wait_for, zenoh_session
+
+REPO = Path(__file__).resolve().parents[2]
+MAKE_CERTS = REPO / "deploy" / "make-certs.sh"
+FLEET = "square"
+ROBOTS = [RobotIdentity("tb3_0", 0), RobotIdentity("tb3_1", 0)]
+
+pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl")
+
+
+def make_certs(out: Path, names: list[str], *sans: str) -> None:
+    args = ["bash", str(MAKE_CERTS), "-o", str(out), "-d", "2"]
+    for s in sans:
+        args += ["-s", s]
+    subprocess.run([*args, *names], check=True, capture_output=True, timeout=60)
+
+
+@pytest.fixture(scope="module")
+def certs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("certs")
+    make_certs(d, ["router"], "DNS:localhost", "IP:127.0.0.1")
+    make_certs(d, ["tb3_0", "tb3_1", "base", "monitor"])
+    return d
+
+
+@pytest.fixture(scope="module")
+def outsider(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Another CA, and a certificate it signed for a name the fleet knows (``base``)."""
+    d = tmp_path_factory.mktemp("outsider")
+    make_certs(d, ["base"])
+    return d
+
+
+def client_tls(ca: Path, cert_dir: Path | None, name: str | None) -> TlsSettings:
+    if cert_dir is None or name is None:
+        return TlsSettings(root_ca_certificate=ca)
+    return TlsSettings(
+        root_ca_certificate=ca,
+        connect_certificate=cert_dir / f"{name}.pem",
+        connect_private_key=cert_dir / f"{name}.key",
+        enable_mtls=True,
+    )
+
+
+@pytest.fixture
+def router(certs: Path) -> Iterator[str]:
+    endpoint = f"tls/localhost:{free_port()}"
+    tls = TlsSettings(
+        root_ca_certificate=certs / "ca.pem",
+        listen_certificate=certs / "router.pem",
+        listen_private_key=certs / "router.key",
+        enable_mtls=True,
+    )
+    with zenoh_session("router", listen=[endpoint], tls=tls, access_control=fleet_policy(FLEET, ROBOTS)):
+        yield endpoint
+
+
+class Inbox:
+    def __init__(self) -> None:
+        self.keys: list[str] = []
+        self._lock = threading.Lock()
+
+    def __call__(self, sample: Any) -> None:
+        with self._lock:
+            self.keys.append(str(sample.key_expr))
+
+    def snapshot(self) -> list[str]:
+        with self._lock:
+            return sorted(self.keys)
+
+
+def connected(session: Any) -> bool:
+    return len(list(session.info.routers_zid())) > 0
+
+
+def test_make_certs_signs_each_identity_with_the_fleet_ca(certs: Path) -> None:
+    for name in ("router", "tb3_0", "tb3_1", "base", "monitor"):
+        out = subprocess.run(
+            ["openssl", "verify", "-CAfile", str(certs / "ca.pem"), str(certs / f"{name}.pem")],
+            capture_output=True, text=True, check=False,
+        )  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        subject = subprocess.run(
+            ["openssl", "x509", "-in", str(certs / f"{name}.pem"), "-noout", "-subject", "-ext", "subjectAltName"],
+            capture_output=True, text=True, check=True,
+        ).stdout  # fmt: skip
+        assert f"CN = {name}" in subject and f"DNS:{name}" in subject
+        assert (certs / f"{name}.key").stat().st_mode & 0o077 == 0  # private keys are private
+    assert "IP Address:127.0.0.1" in subprocess.run(
+        ["openssl", "x509", "-in", str(certs / "router.pem"), "-noout", "-ext", "subjectAltName"],
+        capture_output=True, text=True, check=True,
+    ).stdout  # fmt: skip
+
+
+@pytest.mark.parametrize("who", ["no certificate", "another CA's certificate", "plain tcp"])
+def test_a_client_without_a_fleet_certificate_cannot_connect(
+    who: str, certs: Path, outsider: Path, router: str
+) -> None:
+    inbox = Inbox()
+    with zenoh_session("client", connect=[router], tls=client_tls(certs / "ca.pem", certs, "base")) as base:
+        base.declare_subscriber("**", inbox)
+        wait_for(lambda: connected(base), what="the base identity connected")
+        if who == "plain tcp":
+            endpoint, tls = router.replace("tls/", "tcp/"), None
+        elif who == "no certificate":
+            endpoint, tls = router, client_tls(certs / "ca.pem", None, None)
+        else:
+            endpoint, tls = router, client_tls(outsider / "ca.pem", outsider, "base")
+        with (
+            pytest.raises(zenoh.ZError, match="Unable to connect"),
+            zenoh_session("client", connect=[endpoint], tls=tls, overrides=GIVE_UP_CONNECTING) as intruder,
+        ):
+            intruder.put("tb3_0/cmd_vel", b"\x00\x01\x00\x00")
+        time.sleep(0.5)
+        assert inbox.snapshot() == []
+
+
+def test_a_robot_may_publish_its_own_keys_only(certs: Path, router: str) -> None:
+    ca = certs / "ca.pem"
+    seen_by_base, seen_by_tb3_0 = Inbox(), Inbox()
+    with (
+        zenoh_session("client", connect=[router], tls=client_tls(ca, certs, "base")) as base,
+        zenoh_session("client", connect=[router], tls=client_tls(ca, certs, "tb3_0")) as tb3_0,
+        zenoh_session("client", connect=[router], tls=client_tls(ca, certs, "tb3_1")) as tb3_1,
+    ):
+        base.declare_subscriber("**", seen_by_base)
+        tb3_0.declare_subscriber("tb3_0/cmd_vel", seen_by_tb3_0)
+        tb3_0.declare_subscriber(f"{FLEET}/*/rel/out", seen_by_tb3_0)
+        wait_for(
+            lambda: all(
+                connected(x)
+                for x in (
+                    base,
+                    tb3_0,
+                    tb3_1,
+                )
+            ),
+            what="every identity connected",
+        )
+        time.sleep(0.5)  # subscriptions reach the router
+        evil = ["tb3_0/cmd_vel", f"{FLEET}/tb3_0/u", "0/tb3_0/cmd_vel/geometry_msgs::msg::dds_::Twist_/RIHS01_x",
+                "tb3_0/odom", f"{FLEET}/tb3_0/pose"]  # fmt: skip
+        for key in evil:
+            tb3_1.put(key, b"evil")
+        own_1 = ["tb3_1/odom", f"{FLEET}/tb3_1/rel/out"]
+        for key in own_1:
+            tb3_1.put(key, b"ok")
+        own_0 = ["tb3_0/odom", f"{FLEET}/tb3_0/rel/out", "0/tb3_0/odom/nav_msgs::msg::dds_::Odometry_/RIHS01_y"]
+        for key in own_0:
+            tb3_0.put(key, b"ok")
+        base.put("tb3_0/cmd_vel", b"from the fleet")
+        expected_at_base = sorted([*own_0, *own_1, "tb3_0/cmd_vel"])
+        wait_for(lambda: seen_by_base.snapshot() == expected_at_base, what="the allowed puts at the base")
+        wait_for(
+            lambda: (
+                seen_by_tb3_0.snapshot()
+                == sorted(["tb3_0/cmd_vel", f"{FLEET}/tb3_1/rel/out", f"{FLEET}/tb3_0/rel/out"])
+            ),
+            what="tb3_0: the base's command and the neighbours' relative positions",
+        )
+        time.sleep(0.5)
+        assert seen_by_base.snapshot() == expected_at_base  # nothing of tb3_1's on tb3_0's keys arrived late
+
+
+def test_graph_tokens_of_another_robots_namespace_are_refused(certs: Path, router: str) -> None:
+    ca = certs / "ca.pem"
+    tokens = Inbox()
+    with (
+        zenoh_session("client", connect=[router], tls=client_tls(ca, certs, "monitor")) as monitor,
+        zenoh_session("client", connect=[router], tls=client_tls(ca, certs, "tb3_0")) as tb3_0,
+        zenoh_session("client", connect=[router], tls=client_tls(ca, certs, "tb3_1")) as tb3_1,
+    ):
+        monitor.liveliness().declare_subscriber("@ros2_lv/0/**", tokens, history=True)  # as rmw_zenoh does
+        monitor.liveliness().declare_subscriber(f"{FLEET}/**", tokens, history=True)
+        wait_for(
+            lambda: all(
+                connected(x)
+                for x in (
+                    monitor,
+                    tb3_0,
+                    tb3_1,
+                )
+            ),
+            what="every identity connected",
+        )
+        time.sleep(0.3)
+        keep = [
+            tb3_0.liveliness().declare_token("@ros2_lv/0/aa/0/0/NN/%/%tb3_0/turtlebot3_node"),
+            tb3_1.liveliness().declare_token("@ros2_lv/0/bb/0/0/NN/%/%tb3_0/impostor"),
+            tb3_1.liveliness().declare_token(f"{FLEET}/tb3_0/alive/agent"),
+            tb3_1.liveliness().declare_token(f"{FLEET}/tb3_1/alive/agent"),
+        ]
+        wait_for(lambda: len(tokens.snapshot()) >= 2, what="the allowed tokens")
+        time.sleep(0.5)
+        assert tokens.snapshot() == ["@ros2_lv/0/aa/0/0/NN/%/%tb3_0/turtlebot3_node", f"{FLEET}/tb3_1/alive/agent"]
+        for t in keep:
+            t.undeclare()
+
+
+def test_a_monitor_sees_everything_and_commands_nothing(certs: Path, router: str) -> None:
+    ca = certs / "ca.pem"
+    seen_by_base, seen_by_monitor = Inbox(), Inbox()
+    with (
+        zenoh_session("client", connect=[router], tls=client_tls(ca, certs, "base")) as base,
+        zenoh_session("client", connect=[router], tls=client_tls(ca, certs, "monitor")) as monitor,
+    ):
+        base.declare_subscriber("**", seen_by_base)
+        monitor.declare_subscriber("**", seen_by_monitor)
+        wait_for(
+            lambda: all(
+                connected(x)
+                for x in (
+                    base,
+                    monitor,
+                )
+            ),
+            what="both connected",
+        )
+        time.sleep(0.5)
+
+        def base_status_seen() -> bool:
+            monitor.put("tb3_0/cmd_vel", b"no")
+            base.put(f"{FLEET}/tb3_0/status", b"yes")
+            return f"{FLEET}/tb3_0/status" in seen_by_monitor.snapshot()
+
+        wait_for(base_status_seen, what="the base's status at the monitor")
+        time.sleep(0.5)
+        assert "tb3_0/cmd_vel" not in seen_by_base.snapshot()  # the monitor's puts never reached anyone
+
+
+def test_policy_is_deny_by_default_and_names_every_identity() -> None:
+    policy = fleet_policy(FLEET, [*ROBOTS, RobotIdentity("tb3_2", 7, namespace="")])
+    assert policy["enabled"] is True and policy["default_permission"] == "deny"
+    names = {cn for s in policy["subjects"] for cn in s["cert_common_names"]}
+    assert names == {"tb3_0", "tb3_1", "tb3_2", "base", "monitor"}
+    ids = {r["id"] for r in policy["rules"]}
+    for p in policy["policies"]:
+        assert set(p["rules"]) <= ids
+    own = next(r for r in policy["rules"] if r["id"] == "tb3_2: publish own keys")
+    assert own["key_exprs"] == [f"{FLEET}/tb3_2/**", "tb3_2/**", "7/**"]  # unnamespaced: its whole domain
+    with pytest.raises(ValueError, match="identities must be distinct"):
+        fleet_policy(FLEET, [RobotIdentity("base")])
