@@ -11,6 +11,7 @@ from typing import Annotated, Any
 
 import typer
 
+EXIT_GRACE_S = 10.0
 PARENT_ENV = "TRIFORM_EXIT_WITH_PARENT"
 """Set by a launcher (``simfleet.fleet``) to its pid: the process then also stops when that parent is gone."""
 
@@ -21,6 +22,9 @@ def stop_on_signals() -> threading.Event:
     A launcher that is itself killed with SIGKILL cannot stop its children; this way they notice within
     half a second and end on their own instead of running on as orphans.
     """
+    import faulthandler
+
+    faulthandler.register(signal.SIGUSR1)  # `kill -USR1 PID` prints every thread's stack to the log
     stop = threading.Event()
 
     def handler(signum: int, frame: object) -> None:
@@ -35,6 +39,8 @@ def stop_on_signals() -> threading.Event:
             while not stop.wait(0.5):
                 if os.getppid() != int(parent):
                     stop.set()
+                    time.sleep(EXIT_GRACE_S)
+                    os._exit(3)  # still here: stuck in native code; leave rather than run on as an orphan
 
         threading.Thread(target=watch, name="parent-watch", daemon=True).start()
     return stop
@@ -44,7 +50,7 @@ def run_agent(fleet_name: str, robot: str, connect: list[str] | None, report: Pa
     """Load the fleet file, cut this robot's :class:`LocalView` from it, and run until SIGTERM/SIGINT."""
     from agent.fleetfile import load_fleet
     from agent.node import AgentNode, LocalView, write_report
-    from agent.transport import Transport
+    from agent.transport import Transport, TransportStopped
     from agent.zconfig import node_config
 
     fleet = load_fleet(fleet_name)
@@ -52,11 +58,14 @@ def run_agent(fleet_name: str, robot: str, connect: list[str] | None, report: Pa
     cfg = node_config(fleet.spec.zenoh, connect, source=fleet.source)
     del fleet  # the agent keeps its local view only
     stop = stop_on_signals()
-    with Transport(cfg, f"agent {robot}") as t:
-        node = AgentNode(view, t)
-        node.run(stop)
-        time.sleep(0.05)
-        out = node.report()
+    try:
+        with Transport(cfg, f"agent {robot}", stop=stop) as t:
+            node = AgentNode(view, t)
+            node.run(stop)
+            time.sleep(0.05)
+            out = node.report()
+    except TransportStopped:
+        return
     if report is not None:
         write_report(report, out)
 

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
+from agent.errors import TriformError
+
 if TYPE_CHECKING:
     import zenoh
 
@@ -33,6 +35,16 @@ class Received:
     payload: bytes
     received_ns: int
 
+
+class TransportError(TriformError):
+    """The Zenoh session could not be opened (no router reachable in time)."""
+
+
+class TransportStopped(Exception):  # noqa: N818 (a control-flow signal, not an error)
+    """Opening was abandoned because the process was asked to stop while connecting."""
+
+
+OPEN_ATTEMPT_S = 1.0
 
 Callback = Callable[[Received], None]
 LivelinessCallback = Callable[[str, bool], None]
@@ -73,9 +85,18 @@ class Transport:
     about failing callbacks on stderr.
     """
 
-    def __init__(self, config: zenoh.Config, name: str = "triform") -> None:
+    def __init__(
+        self,
+        config: zenoh.Config,
+        name: str = "triform",
+        *,
+        stop: threading.Event | None = None,
+        connect_timeout_s: float | None = None,
+    ) -> None:
         self._config = config
         self.name = name
+        self._stop = stop
+        self._connect_timeout_s = connect_timeout_s
         self._session: Any = None
         self._publishers: dict[str, Publisher] = {}
         self._declared: list[Any] = []
@@ -84,10 +105,27 @@ class Transport:
         self.callback_errors = 0
 
     def __enter__(self) -> Transport:
+        """Open the session, retrying while no router answers (each attempt waits up to 1 s).
+
+        Gives up with :class:`TransportError` after ``connect_timeout_s`` (``None``: never), or with
+        :class:`TransportStopped` as soon as ``stop`` is set, so a process stays stoppable while it connects.
+        """
         import zenoh
 
-        self._session = zenoh.open(self._config)
-        return self
+        end = None if self._connect_timeout_s is None else time.monotonic() + self._connect_timeout_s
+        while True:
+            try:
+                self._session = zenoh.open(self._config)
+                return self
+            except zenoh.ZError as exc:
+                if self._stop is not None and self._stop.is_set():
+                    raise TransportStopped from None
+                if end is not None and time.monotonic() >= end:
+                    raise TransportError(f"{self.name}: no Zenoh router reachable ({exc})") from None
+                if self._stop is not None:
+                    self._stop.wait(0.1)
+                else:
+                    time.sleep(0.1)
 
     def __exit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None

@@ -99,8 +99,9 @@ def config_dict(
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": mode != "client"}},
         "connect": {
             "endpoints": [check_endpoint(e) for e in connect or []],
-            # keep retrying: a process started before the router, or one whose router restarts, reconnects
-            "timeout_ms": -1,
+            # one opening attempt waits up to 1 s (agent.transport retries, stoppable); a session that
+            # loses its router later keeps retrying by itself and reconnects when it returns
+            "timeout_ms": 1000,
             "exit_on_failure": False,
             "retry": {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2},
         },

@@ -108,13 +108,46 @@ def measure(n: int, out: Path, settle_s: float, window_s: float) -> dict[str, An
     }
 
 
+def plot(rows: list[dict[str, Any]], path: Path) -> None:
+    """Latency quantiles and CPU per process role against fleet size."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = [r["robots"] for r in rows]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
+    a1.plot(n, [r["latency_p50_ms"] for r in rows], "o-", label="p50")
+    a1.plot(n, [r["latency_p99_ms"] for r in rows], "s-", label="p99")
+    a1.set(xlabel="robots", ylabel="ms", title="odometry in -> cmd_vel out, at the bridges")
+    for role in ("agent", "bridge", "simfleet", "router"):
+        a2.plot(
+            n,
+            [r["cpu_pct"][role]["mean"] for r in rows],
+            "o-",
+            label=role + (" (each)" if role in ("agent", "bridge") else ""),
+        )
+    a2.set(xlabel="robots", ylabel="% of one core", title="CPU per process")
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+        a.legend()
+        a.set_xticks(n)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[4, 6, 12, 24])
     ap.add_argument("--settle", type=float, default=5.0, help="seconds between start and measurement")
     ap.add_argument("--window", type=float, default=20.0, help="seconds measured")
     ap.add_argument("--out", type=Path, default=Path("runs/bench-runtime"))
+    ap.add_argument("--replot", type=Path, help="only redraw the figure of a results.json")
     args = ap.parse_args()
+    if args.replot is not None:
+        plot(json.loads(args.replot.read_text())["rows"], args.replot.with_suffix(".png"))
+        return
 
     from rich.console import Console
     from rich.progress import Progress
@@ -179,7 +212,8 @@ def main() -> None:
             f"{r['load_avg_1min']:.1f}",
         )
     Console(width=200).print(tab)
-    print(f"wrote {args.out / 'results.json'}")
+    plot(rows, args.out / "results.png")
+    print(f"wrote {args.out / 'results.json'} and results.png")
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ from typing import Annotated, Any
 import typer
 
 from agent.fleetfile import Fleet
-from agent.transport import Received, Transport
+from agent.transport import Received, Transport, TransportStopped
 
 
 class BridgeNode:
@@ -129,12 +129,15 @@ def run_bridge(fleet_name: str, robot: str, connect: list[str] | None, report: P
     fleet.robot(robot)
     stop = stop_on_signals()
     cfg = node_config(fleet.spec.zenoh, connect, source=fleet.source)
-    with Transport(cfg, f"bridge {robot}") as t:
-        node = BridgeNode(fleet, robot, t)
-        with node.link:
-            node.run(stop)
-            time.sleep(0.05)
-            out = node.report()
+    try:
+        with Transport(cfg, f"bridge {robot}", stop=stop) as t:
+            node = BridgeNode(fleet, robot, t)
+            with node.link:
+                node.run(stop)
+                time.sleep(0.05)
+                out = node.report()
+    except TransportStopped:
+        return
     if report is not None:
         write_report(report, out)
 

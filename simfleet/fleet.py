@@ -324,7 +324,11 @@ class FleetRun:
         from agent.zconfig import node_config
 
         self.start_router()
-        self.transport = Transport(node_config(self.fleet.spec.zenoh, source=self.fleet.source), "fleet monitor")
+        self.transport = Transport(
+            node_config(self.fleet.spec.zenoh, source=self.fleet.source),
+            "fleet monitor",
+            connect_timeout_s=self.opt.start_timeout_s,
+        )
         self.transport.__enter__()
         if self.opt.record:
             self.recorder = Recorder(self.out / "bag", self.fleet, self.transport)

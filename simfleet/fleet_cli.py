@@ -9,27 +9,44 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 if TYPE_CHECKING:
+    import threading
+
     from agent.fleetfile import Fleet
+    from agent.transport import Transport
     from simfleet.fleet import FleetRun, RunResult
     from simfleet.sim import SimResult
 
 
 def run_simfleet(fleet_name: str, connect: list[str] | None, report: Path | None) -> None:
     """Every robot of the fleet at the ROS level, and the network emulator when ``network.emulated``."""
-    from agent import keys
     from agent.fleetfile import load_fleet
-    from agent.node import cpu_seconds, write_report
+    from agent.node import write_report
     from agent.runtime_cli import stop_on_signals
-    from agent.transport import Transport
+    from agent.transport import Transport, TransportStopped
     from agent.zconfig import node_config
-    from simfleet.network import NetworkEmulator
-    from simfleet.robots import SimFleetRobots
 
     fleet = load_fleet(fleet_name)
     s = fleet.spec
     stop = stop_on_signals()
     started = time.monotonic()
-    with Transport(node_config(s.zenoh, connect, source=fleet.source), "simfleet") as t:
+    try:
+        out = _simulate(
+            fleet, Transport(node_config(s.zenoh, connect, source=fleet.source), "simfleet", stop=stop), stop, started
+        )
+    except TransportStopped:
+        return
+    if report is not None:
+        write_report(report, out)
+
+
+def _simulate(fleet: Fleet, transport: Transport, stop: threading.Event, started: float) -> dict[str, Any]:
+    from agent import keys
+    from agent.node import cpu_seconds
+    from simfleet.network import NetworkEmulator
+    from simfleet.robots import SimFleetRobots
+
+    s = fleet.spec
+    with transport as t:
         robots = SimFleetRobots(fleet, t)
         net = NetworkEmulator(fleet, t) if s.network.emulated else None
         t.token(keys.sim_alive(fleet.name))
@@ -60,8 +77,7 @@ def run_simfleet(fleet_name: str, connect: list[str] | None, report: Path | None
         }
         if net is not None:
             out["network"] = {"totals": vars(net.totals()), "links": net.per_link(), "unknown": net.unknown_sender}
-    if report is not None:
-        write_report(report, out)
+    return out
 
 
 def fleet_from_scenario(name: str) -> Fleet:

@@ -273,3 +273,39 @@ def test_ctrl_c_of_fleet_up_ends_every_process_it_started(tmp_path: Path) -> Non
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+
+
+def test_children_end_on_their_own_when_fleet_up_is_killed_outright(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "triform", "fleet", "up", "exp1-square-line", "--out", str(out), "--no-progress"]
+    proc = subprocess.Popen(
+        cmd,
+        cwd=REPO_ROOT,
+        env=child_env(),
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    pids_file = out / "logs" / "pids.json"
+    pids: dict[str, int] = {}
+    try:
+
+        def all_started() -> bool:
+            nonlocal pids
+            try:
+                pids = json.loads(pids_file.read_text())
+            except (OSError, ValueError):
+                return False
+            return len(pids) == 10
+
+        assert wait_for(all_started, 120.0)
+        os.killpg(proc.pid, signal.SIGKILL)  # no chance to clean up: the children must notice by themselves
+        proc.wait(timeout=10)
+        assert wait_for(lambda: not any(Path(f"/proc/{pid}").exists() for pid in pids.values()), 60.0)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        for pid in pids.values():  # only if the test failed: do not leave our own children behind
+            if Path(f"/proc/{pid}").exists():
+                os.killpg(pid, signal.SIGKILL)
