@@ -1,0 +1,315 @@
+"""The fleet inventory (``deploy/inventory.example.yaml``) and the per-machine configuration rendered from it.
+
+An inventory names the base station and each robot: its host, ROS 2 distro (Humble: ``Twist``; Jazzy:
+``TwistStamped``), model, how the bridge reaches it (``backend``), its ROS domain and where its agent and
+bridge run (``runs: robot`` with triform installed on the robot, or ``runs: base`` on the base station).
+:func:`render` writes, under an output folder:
+
+- ``base/``: ``fleet.yaml`` (TLS with the router's and the base's certificates, the access-control policy of
+  :func:`bridge.security.fleet_policy`), ``router.json5`` (the same router for ``zenohd``), ``triform.env``
+  and ``units.txt`` (the systemd units to enable there);
+- ``<robot>/``: ``fleet.yaml`` with the robot's own certificate (when it runs its agent and bridge),
+  ``zenoh-bridge-ros2dds.json5`` (``ros2dds``) or ``rmw_zenohd.json5`` (``rmw_zenoh``), ``triform.env``,
+  ``units.txt`` and ``BRINGUP.md``, the exact bring-up commands for that robot;
+- ``make-certs.sh``: the one command that makes the fleet CA and every certificate the inventory needs.
+
+Every Zenoh configuration is made by :func:`agent.zconfig.config_dict` (the one place), as JSON (valid JSON5).
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from agent.codec import NAME_RE
+from agent.errors import ConfigError
+from agent.fleetfile import Fleet, RobotModel, build_fleet, load_fleet
+from agent.zconfig import TlsSettings, config_dict
+from bridge.ddsconfig import LOOPBACK_XML
+from bridge.rosnames import MAX_DOMAIN_ID
+from bridge.security import BASE_IDENTITY, MONITOR_IDENTITY, ROUTER_IDENTITY, RobotIdentity, fleet_policy
+
+Distro = Literal["humble", "jazzy"]
+CMD_VEL_OF: dict[str, Literal["Twist", "TwistStamped"]] = {"humble": "Twist", "jazzy": "TwistStamped"}
+
+
+class BaseStation(BaseModel):
+    """The base station: the name or address robots use to reach its router (it must be in the router's
+    certificate), and the router's port."""
+
+    model_config = ConfigDict(extra="forbid")
+    host: str
+    port: int = Field(default=7447, gt=0, lt=65536)
+
+
+class Paths(BaseModel):
+    """Where things live on every machine (the same layout on the base and on each robot)."""
+
+    model_config = ConfigDict(extra="forbid")
+    config: str = "/etc/triform"
+    certs: str = "/etc/triform/certs"
+    triform: str = "/opt/triform/bin/triform"
+    zenoh_bridge_ros2dds: str = "/usr/bin/zenoh-bridge-ros2dds"
+
+
+class InventoryRobot(BaseModel):
+    """One robot of the inventory (see the module docstring)."""
+
+    model_config = ConfigDict(extra="forbid")
+    name: str
+    host: str
+    distro: Distro
+    model: RobotModel = "waffle_pi"
+    backend: Literal["ros2dds", "rmw_zenoh", "dds"] = "ros2dds"
+    ros_domain_id: int = Field(default=0, ge=0, le=MAX_DOMAIN_ID)
+    runs: Literal["robot", "base"] = "base"
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v: str) -> str:
+        if not NAME_RE.match(v) or v in (BASE_IDENTITY, MONITOR_IDENTITY, ROUTER_IDENTITY):
+            raise ValueError(f"{v!r} is not a usable robot name (like tb3_0; not base, monitor or router)")
+        return v
+
+    @model_validator(mode="after")
+    def _rmw_zenoh_needs_jazzy(self) -> InventoryRobot:
+        if self.backend == "rmw_zenoh" and self.distro == "humble":
+            raise ValueError(f"{self.name}: rmw_zenoh needs ROS 2 Jazzy or later (Humble has no rmw_zenoh_cpp)")
+        return self
+
+
+class Inventory(BaseModel):
+    """The inventory file as written: the fleet file it deploys, the base station, paths, robots."""
+
+    model_config = ConfigDict(extra="forbid")
+    fleet: str = Field(description="the fleet file (formation, start poses, control); robots are matched by name")
+    base: BaseStation
+    paths: Paths = Paths()
+    robots: list[InventoryRobot]
+
+    @model_validator(mode="after")
+    def _unique(self) -> Inventory:
+        names = [r.name for r in self.robots]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"robots: names must be unique, repeated: {', '.join(dup)}")
+        return self
+
+
+def load_inventory(path: Path) -> tuple[Inventory, Fleet]:
+    """The inventory and its fleet (robots' backend, cmd_vel, model and domain taken from the inventory)."""
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ConfigError(str(path), [f"cannot read: {exc.strerror}"]) from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(str(path), [f"not valid YAML: {exc}".replace("\n", " ")]) from None
+    try:
+        inv = Inventory.model_validate(data)
+    except ValidationError as err:
+        problems = [f"{'.'.join(str(x) for x in e['loc']) or '<root>'}: {e['msg']}" for e in err.errors()]
+        raise ConfigError(str(path), problems) from None
+    fleet_path = Path(inv.fleet)
+    if not fleet_path.is_absolute() and (path.parent / fleet_path).is_file():
+        fleet_path = path.parent / fleet_path
+    fleet = load_fleet(str(fleet_path))
+    names = {r.name for r in inv.robots}
+    if names != set(fleet.robot_names):
+        raise ConfigError(
+            str(path),
+            [f"robots: {sorted(names)} in the inventory, {fleet.robot_names} in the fleet file {fleet.source}"],
+        )
+    return inv, deployed_fleet(inv, fleet)
+
+
+def deployed_fleet(inv: Inventory, fleet: Fleet) -> Fleet:
+    """``fleet`` as deployed: each robot's backend, cmd_vel, model and domain from ``inv``; agents talk directly."""
+    data = fleet.spec.model_dump(mode="json", by_alias=True)
+    data["formation"] = fleet.formation.to_spec()
+    by_name = {r.name: r for r in inv.robots}
+    for entry in data["robots"]:
+        r = by_name[entry["name"]]
+        entry.update(
+            backend=r.backend, cmd_vel=CMD_VEL_OF[r.distro], model=r.model, ros_domain_id=r.ros_domain_id
+        )  # fmt: skip
+    data["network"]["emulated"] = False
+    data["zenoh"] = {"router": [f"tls/{inv.base.host}:{inv.base.port}"], "mode": "client"}
+    return build_fleet(data, f"{fleet.source} (deployed)")
+
+
+def _tls(inv: Inventory, identity: str, listen: bool) -> TlsSettings:
+    certs = Path(inv.paths.certs)
+    return TlsSettings(
+        root_ca_certificate=certs / "ca.pem",
+        listen_certificate=certs / f"{ROUTER_IDENTITY}.pem" if listen else None,
+        listen_private_key=certs / f"{ROUTER_IDENTITY}.key" if listen else None,
+        connect_certificate=certs / f"{identity}.pem",
+        connect_private_key=certs / f"{identity}.key",
+        enable_mtls=True,
+    )
+
+
+def policy(inv: Inventory, fleet: Fleet) -> dict[str, Any]:
+    return fleet_policy(fleet.name, [RobotIdentity(r.name, r.ros_domain_id) for r in inv.robots])
+
+
+def _fleet_yaml(fleet: Fleet, tls: TlsSettings, access_control: dict[str, Any] | None) -> str:
+    data = fleet.spec.model_dump(mode="json", by_alias=True)
+    data["formation"] = fleet.formation.to_spec()
+    data["zenoh"]["tls"] = tls.model_dump(mode="json", exclude_none=True)
+    if access_control is not None:
+        data["zenoh"]["access_control"] = access_control
+    return "# Rendered by `triform deploy render`; edit the inventory, not this file.\n" + yaml.safe_dump(
+        data, sort_keys=False
+    )
+
+
+def _json(cfg: dict[str, Any]) -> str:
+    return json.dumps(cfg, indent=2) + "\n"
+
+
+def _env(values: dict[str, str]) -> str:
+    lines = ["# Rendered by `triform deploy render`: the environment of this machine's triform units."]
+    lines += [f"{k}={shlex.quote(v)}" for k, v in values.items()]
+    return "\n".join(lines) + "\n"
+
+
+def robot_zenoh_config(inv: Inventory, r: InventoryRobot) -> tuple[str, dict[str, Any]] | None:
+    """The Zenoh configuration of the robot's own ROS-side bridge (file name, JSON), if its backend has one.
+
+    ``ros2dds``: zenoh-bridge-ros2dds as a client of the base router over TLS with the robot's certificate, DDS
+    kept on the robot (``ros_localhost_only``), only ``odom`` and ``cmd_vel`` routed, and the robot's topics
+    namespaced on the Zenoh side (``namespace``: the robot runs turtlebot3 without a namespace).
+    ``rmw_zenoh``: the robot's rmw_zenoh router, listening on the robot's loopback only (nothing on the LAN can
+    reach the robot's ROS graph but through the base router's access control) and connected to the base.
+    """
+    base = [f"tls/{inv.base.host}:{inv.base.port}"]
+    tls = _tls(inv, r.name, listen=False)
+    if r.backend == "ros2dds":
+        cfg = config_dict("client", connect=base, tls=tls)
+        cfg["plugins"] = {
+            "ros2dds": {
+                "namespace": f"/{r.name}",
+                "domain": r.ros_domain_id,
+                "ros_localhost_only": True,
+                "nodename": "zenoh_bridge_ros2dds",
+                "allow": {"publishers": ["/odom"], "subscribers": ["/cmd_vel"]},
+            }
+        }
+        return "zenoh-bridge-ros2dds.json5", cfg
+    if r.backend == "rmw_zenoh":
+        cfg = config_dict("router", connect=base, listen=["tcp/127.0.0.1:7447", "tcp/[::1]:7447"], tls=tls)
+        return "rmw_zenohd.json5", cfg
+    return None
+
+
+def render(inv: Inventory, fleet: Fleet, out: Path) -> list[Path]:
+    """Write every machine's configuration under ``out`` (see the module docstring); the files written."""
+    written: list[Path] = []
+
+    def write(rel: str, text: str) -> None:
+        path = out / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+        written.append(path)
+
+    p = inv.paths
+    acl = policy(inv, fleet)
+    fleet_file = f"{p.config}/fleet.yaml"
+    write("base/fleet.yaml", _fleet_yaml(fleet, _tls(inv, BASE_IDENTITY, listen=True), acl))
+    router_cfg = config_dict(
+        "router", listen=[f"tls/0.0.0.0:{inv.base.port}"], tls=_tls(inv, BASE_IDENTITY, listen=True),
+        access_control=acl,
+    )  # fmt: skip
+    write("base/router.json5", _json(router_cfg))
+    write("base/triform.env", _env({"TRIFORM": p.triform, "TRIFORM_FLEET": fleet_file}))
+    on_base = [r for r in inv.robots if r.runs == "base"]
+    units = ["triform-router.service"]
+    units += [f"triform-{role}@{r.name}.service" for r in on_base for role in ("bridge", "agent")]
+    write("base/units.txt", "\n".join(units) + "\n")
+    for r in inv.robots:
+        env = {"TRIFORM": p.triform, "TRIFORM_FLEET": fleet_file, "ROS_DOMAIN_ID": str(r.ros_domain_id)}
+        robot_units: list[str] = []
+        if r.runs == "robot":
+            write(f"{r.name}/fleet.yaml", _fleet_yaml(fleet, _tls(inv, r.name, listen=False), None))
+            robot_units += [f"triform-bridge@{r.name}.service", f"triform-agent@{r.name}.service"]
+            if r.backend == "dds":
+                env["CYCLONEDDS_URI"] = LOOPBACK_XML
+        zc = robot_zenoh_config(inv, r)
+        if zc is not None:
+            name, cfg = zc
+            write(f"{r.name}/{name}", _json(cfg))
+            if r.backend == "ros2dds":
+                env["ZENOH_BRIDGE_ROS2DDS"] = p.zenoh_bridge_ros2dds
+                env["ZENOH_BRIDGE_CONFIG"] = f"{p.config}/{name}"
+                robot_units.insert(0, "triform-ros2dds.service")
+        write(f"{r.name}/triform.env", _env(env))
+        write(f"{r.name}/units.txt", "\n".join(robot_units) + ("\n" if robot_units else ""))
+        write(f"{r.name}/BRINGUP.md", bringup(inv, fleet, r))
+    identities = " ".join([BASE_IDENTITY, MONITOR_IDENTITY, *(r.name for r in inv.robots)])
+    write(
+        "make-certs.sh",
+        "#!/usr/bin/env bash\n# Rendered by `triform deploy render`: the fleet CA and every certificate it needs.\n"
+        'set -euo pipefail\nhere=$(cd "$(dirname "$0")" && pwd)\n'
+        f'"${{MAKE_CERTS:-deploy/make-certs.sh}}" -o "$here/certs" -s {shlex.quote("DNS:" + inv.base.host)} '
+        f"{ROUTER_IDENTITY}\n"
+        f'"${{MAKE_CERTS:-deploy/make-certs.sh}}" -o "$here/certs" {identities}\n',
+    )
+    (out / "make-certs.sh").chmod(0o755)
+    return written
+
+
+def bringup(inv: Inventory, fleet: Fleet, r: InventoryRobot) -> str:
+    """The bring-up steps of one robot, as commands (what ``deploy/README.md`` explains in general)."""
+    ns = r.name
+    jazzy = r.distro == "jazzy"
+    lines = [
+        f"# {r.name}: TurtleBot3 {r.model}, ROS 2 {r.distro.capitalize()}, backend `{r.backend}`, "
+        f"agent and bridge on the {'robot' if r.runs == 'robot' else 'base station'}",
+        "",
+        f"cmd_vel is `{CMD_VEL_OF[r.distro]}` on {r.distro.capitalize()}; ROS_DOMAIN_ID is {r.ros_domain_id}.",
+        "",
+        "On the robot:",
+        "",
+        "```bash",
+        f"source /opt/ros/{r.distro}/setup.bash",
+        f"export ROS_DOMAIN_ID={r.ros_domain_id} TURTLEBOT3_MODEL={r.model.replace('_', '')}",
+    ]
+    if r.backend == "ros2dds":
+        lines += [
+            "export ROS_LOCALHOST_ONLY=1" if not jazzy else "export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST",
+            "ros2 launch turtlebot3_bringup robot.launch.py   # no namespace: the Zenoh bridge adds it",
+            f"zenoh-bridge-ros2dds -c {inv.paths.config}/zenoh-bridge-ros2dds.json5   # or: systemctl start "
+            "triform-ros2dds",
+        ]
+    elif r.backend == "rmw_zenoh":
+        lines += [
+            "export RMW_IMPLEMENTATION=rmw_zenoh_cpp",
+            f"export ZENOH_ROUTER_CONFIG_URI={inv.paths.config}/rmw_zenohd.json5",
+            "ros2 run rmw_zenoh_cpp rmw_zenohd &   # the robot's router, connected to the base over TLS",
+            f"ros2 launch turtlebot3_bringup robot.launch.py namespace:={ns}",
+        ]
+    else:
+        lines += [f"ros2 launch turtlebot3_bringup robot.launch.py namespace:={ns}"]
+    lines += ["```", ""]
+    where = "the robot" if r.runs == "robot" else "the base station"
+    lines += [
+        f"On {where} (systemd units listed in units.txt):",
+        "",
+        "```bash",
+        f"systemctl enable --now triform-bridge@{r.name} triform-agent@{r.name}",
+        "```",
+        "",
+        "Check each link from the base station:",
+        "",
+        "```bash",
+        f"triform doctor --fleet {inv.paths.config}/fleet.yaml --robot {r.name}",
+        "```",
+        "",
+    ]
+    return "\n".join(lines)

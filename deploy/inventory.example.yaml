@@ -1,0 +1,21 @@
+# A fleet inventory: render every machine's configuration with
+#   triform deploy render deploy/inventory.example.yaml --out deploy/out
+# then make the certificates with deploy/out/make-certs.sh and copy deploy/out/<machine>/ and the certificates
+# to each machine (see deploy/README.md).
+fleet: ../configs/fleets/exp1-square-line.yaml   # formation, start poses, limits; robots matched by name
+base:
+  host: base.local        # how robots reach the base station's router; goes into the router's certificate
+  port: 7447
+paths:                    # the same layout on every machine
+  config: /etc/triform
+  certs: /etc/triform/certs
+  triform: /opt/triform/bin/triform
+robots:
+  # Humble robot with zenoh-bridge-ros2dds; its agent and bridge run on the base station.
+  - {name: tb3_0, host: tb3-0.local, distro: humble, model: waffle_pi, backend: ros2dds, ros_domain_id: 30, runs: base}
+  # Jazzy robot with rmw_zenoh_cpp; triform installed on the robot itself.
+  - {name: tb3_1, host: tb3-1.local, distro: jazzy, model: waffle_pi, backend: rmw_zenoh, ros_domain_id: 31, runs: robot}
+  # Stock Jazzy robot, no Zenoh at all: plain DDS from the base station on the robot's LAN.
+  - {name: tb3_2, host: tb3-2.local, distro: jazzy, model: waffle_pi, backend: dds, ros_domain_id: 32, runs: base}
+  # Stock Humble robot over plain DDS.
+  - {name: tb3_3, host: tb3-3.local, distro: humble, model: waffle_pi, backend: dds, ros_domain_id: 33, runs: base}

@@ -1,0 +1,135 @@
+"""The fleet inventory renders each machine's configuration; Zenoh itself accepts every file, and on loopback the
+rendered router, a robot's fleet file and its zenoh-bridge-ros2dds configuration authenticate as intended."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from agent.errors import ConfigError
+from agent.fleetfile import load_fleet
+from agent.zconfig import load_zenoh_file, node_config, router_config
+from bridge.inventory import load_inventory, render
+from tests.netutil import free_port, wait_for
+
+REPO = Path(__file__).resolve().parents[2]
+EXAMPLE = REPO / "deploy" / "inventory.example.yaml"
+
+
+def test_the_example_inventory_renders_every_machine(tmp_path: Path) -> None:
+    import zenoh
+
+    inv, fleet = load_inventory(EXAMPLE)
+    written = render(inv, fleet, tmp_path)
+    rel = {str(p.relative_to(tmp_path)) for p in written}
+    assert {"base/fleet.yaml", "base/router.json5", "base/triform.env", "base/units.txt", "make-certs.sh"} <= rel
+    assert {"tb3_0/zenoh-bridge-ros2dds.json5", "tb3_1/rmw_zenohd.json5", "tb3_1/fleet.yaml"} <= rel
+    assert "tb3_0/fleet.yaml" not in rel  # tb3_0's agent and bridge run on the base station
+    for p in written:
+        if p.suffix == ".json5":
+            zenoh.Config.from_json5(p.read_text())  # Zenoh accepts it
+    base = load_fleet(str(tmp_path / "base" / "fleet.yaml"))
+    assert [r.cmd_vel for r in base.spec.robots] == ["Twist", "TwistStamped", "TwistStamped", "Twist"]
+    assert [r.backend for r in base.spec.robots] == ["ros2dds", "rmw_zenoh", "dds", "dds"]
+    assert [r.ros_domain_id for r in base.spec.robots] == [30, 31, 32, 33]
+    assert base.spec.network.emulated is False and base.spec.zenoh.router == ["tls/base.local:7447"]
+    tls, acl = base.spec.zenoh.tls, base.spec.zenoh.access_control
+    assert tls is not None and tls.enable_mtls and str(tls.connect_certificate).endswith("/base.pem")
+    assert str(tls.listen_certificate).endswith("/router.pem")
+    assert acl is not None and acl["default_permission"] == "deny"
+    cns = {cn for s in acl["subjects"] for cn in s["cert_common_names"]}
+    assert cns == {"tb3_0", "tb3_1", "tb3_2", "tb3_3", "base", "monitor"}
+    robot = load_fleet(str(tmp_path / "tb3_1" / "fleet.yaml"))
+    assert robot.spec.zenoh.access_control is None and robot.spec.zenoh.tls is not None
+    assert str(robot.spec.zenoh.tls.connect_certificate).endswith("/tb3_1.pem")
+    assert robot.spec.zenoh.tls.listen_certificate is None
+    ros2dds = json.loads((tmp_path / "tb3_0" / "zenoh-bridge-ros2dds.json5").read_text())
+    assert ros2dds["mode"] == "client" and ros2dds["plugins"]["ros2dds"]["namespace"] == "/tb3_0"
+    assert ros2dds["plugins"]["ros2dds"]["domain"] == 30 and ros2dds["plugins"]["ros2dds"]["ros_localhost_only"]
+    rmw = json.loads((tmp_path / "tb3_1" / "rmw_zenohd.json5").read_text())
+    assert rmw["mode"] == "router" and all(
+        e.startswith("tcp/127.0.0.1") or "[::1]" in e for e in rmw["listen"]["endpoints"]
+    )
+    env = (tmp_path / "tb3_1" / "triform.env").read_text()
+    assert "ROS_DOMAIN_ID=31" in env and "TRIFORM_FLEET=/etc/triform/fleet.yaml" in env
+    assert (tmp_path / "tb3_1" / "units.txt").read_text().split() == [
+        "triform-bridge@tb3_1.service",
+        "triform-agent@tb3_1.service",
+    ]
+    assert "triform-bridge@tb3_0.service" in (tmp_path / "base" / "units.txt").read_text()
+    assert "namespace:=tb3_2" in (tmp_path / "tb3_2" / "BRINGUP.md").read_text()
+
+
+def test_inventory_errors_name_the_file_and_field(tmp_path: Path) -> None:
+    data = yaml.safe_load(EXAMPLE.read_text())
+    data["fleet"] = str(EXAMPLE.parent / data["fleet"])
+    data["robots"][1]["distro"] = "humble"  # rmw_zenoh on Humble
+    bad = tmp_path / "inv.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match=r"inv\.yaml: robots\.1: .*rmw_zenoh needs ROS 2 Jazzy"):
+        load_inventory(bad)
+    data = yaml.safe_load(EXAMPLE.read_text())
+    data["fleet"] = str(EXAMPLE.parent / data["fleet"])
+    data["robots"][3]["name"] = "tb3_9"
+    bad.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match=r"inv\.yaml: robots: .*tb3_9.* in the inventory"):
+        load_inventory(bad)
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl")
+def test_rendered_configuration_on_loopback(tmp_path: Path) -> None:
+    import zenoh
+
+    data = yaml.safe_load(EXAMPLE.read_text())
+    data["fleet"] = str(EXAMPLE.parent / data["fleet"])
+    port = free_port()
+    data["base"] = {"host": "localhost", "port": port}
+    data["paths"] = {"config": str(tmp_path / "out"), "certs": str(tmp_path / "out" / "certs")}
+    inv_path = tmp_path / "inventory.yaml"
+    inv_path.write_text(yaml.safe_dump(data))
+    inv, fleet = load_inventory(inv_path)
+    out = tmp_path / "out"
+    render(inv, fleet, out)
+    env = {**os.environ, "MAKE_CERTS": str(REPO / "deploy" / "make-certs.sh")}
+    subprocess.run(["bash", str(out / "make-certs.sh")], check=True, capture_output=True, env=env, timeout=120)
+    base = load_fleet(str(out / "base" / "fleet.yaml"))
+    got: list[str] = []
+    lock = threading.Lock()
+
+    def on_sample(s: Any) -> None:
+        with lock:
+            got.append(str(s.key_expr))
+
+    router: Any = zenoh.open(router_config(base.spec.zenoh, source="base/fleet.yaml"))
+    try:
+        monitor_cfg = node_config(base.spec.zenoh)  # the base identity, as the base's agents and bridges
+        with zenoh.open(monitor_cfg) as base_session:
+            base_session.declare_subscriber("**", on_sample)
+            robot = load_fleet(str(out / "tb3_1" / "fleet.yaml"))
+            bridge_cfg = load_zenoh_file(out / "tb3_0" / "zenoh-bridge-ros2dds.json5")
+            with zenoh.open(node_config(robot.spec.zenoh)) as tb3_1, zenoh.open(bridge_cfg) as tb3_0_bridge:
+                time.sleep(0.5)
+
+                def arrived() -> bool:
+                    tb3_0_bridge.put("tb3_0/odom", b"odom of tb3_0")
+                    tb3_1.put(f"{fleet.name}/tb3_1/rel/out", b"tb3_1")
+                    tb3_1.put("tb3_0/cmd_vel", b"tb3_1 commanding tb3_0")
+                    tb3_0_bridge.put("tb3_1/cmd_vel", b"tb3_0 commanding tb3_1")
+                    with lock:
+                        return {"tb3_0/odom", f"{fleet.name}/tb3_1/rel/out"} <= set(got)
+
+                wait_for(arrived, what="the robots' own keys at the base")
+                time.sleep(0.5)
+                with lock:
+                    assert "tb3_0/cmd_vel" not in got and "tb3_1/cmd_vel" not in got
+    finally:
+        router.close()
