@@ -27,10 +27,11 @@ def _register() -> None:
     from agent import cli as agent_cli
     from agent import runtime_cli
     from bridge import cli as bridge_cli
+    from bridge import ops_cli
     from simfleet import cli as simfleet_cli
     from simfleet import fleet_cli
 
-    for module in (agent_cli, simfleet_cli, runtime_cli, bridge_cli, fleet_cli):
+    for module in (agent_cli, simfleet_cli, runtime_cli, bridge_cli, fleet_cli, ops_cli):
         module.register(app)
 
 
