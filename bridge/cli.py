@@ -25,6 +25,7 @@ class BridgeNode:
         v_max, w_max = fleet.limits(robot)
         s = fleet.spec
         self.fleet, self.robot, self.t = fleet.name, robot, transport
+        self.backend = entry.backend
         self.rate_hz, self.status_hz = s.rates.bridge_hz, s.rates.status_hz
         self._codec = codec
         self.link = open_link(
@@ -96,7 +97,8 @@ class BridgeNode:
         link = self.link.stats.snapshot()
         from agent import keys
 
-        published[keys.cmd_vel(self.robot)] = link["cmd_sent"]
+        if self.backend == "ros2dds":  # other backends put cmd_vel elsewhere than this Zenoh key
+            published[keys.cmd_vel(self.robot)] = link["cmd_sent"]
         return {
             "role": "bridge",
             "robot": self.robot,

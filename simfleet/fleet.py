@@ -207,6 +207,8 @@ class RunOptions:
     """How a :class:`FleetRun` is set up: the router endpoint (default: a free loopback port), recording."""
 
     router: str | None = None
+    robots: str = "sim"
+    """``sim``: start the simulated fleet; a backend name: start none and drive whatever answers on its topics."""
     record: bool = True
     sample_hz: float = 10.0
     start_timeout_s: float = 90.0
@@ -281,7 +283,7 @@ class FleetRun:
         self.fleet = load_fleet(str(self.fleet_file))
         self.reports_dir = out / "reports"
         self.procs = ProcessFleet(out / "logs")
-        self.monitor = Monitor(self.fleet)
+        self.monitor = Monitor(self.fleet, "odom" if self.opt.robots in ("sim", "ros2dds") else "bridge")
         self.transport: Transport | None = None
         self.recorder: Recorder | None = None
         self._result: RunResult | None = None
@@ -311,8 +313,15 @@ class FleetRun:
         with contextlib.suppress(CodecError):
             self.monitor.on_message(rx.key, codec.ODOMETRY, codec.deserialize(rx.payload, codec.ODOMETRY))
 
+    def _observe_pose(self, rx: Received) -> None:
+        from agent import codec
+
+        with contextlib.suppress(CodecError):
+            msg = codec.decode(rx.payload, codec.ControlPoint)
+            self.monitor.on_message(rx.key, codec.ControlPoint.TYPENAME, msg)
+
     def start_router(self) -> None:
-        self.procs.start("router", "router", ["router", "--listen", self.router])
+        self.procs.start("router", "router", ["router", "--listen", self.router, "--fleet", str(self.fleet_file)])
         host, port = self.router.split("/", 1)[1].rsplit(":", 1)
         if not wait_port(host, int(port), self.opt.start_timeout_s):
             self.procs.check_alive()
@@ -336,11 +345,13 @@ class FleetRun:
         else:
             for r in self.fleet.robot_names:
                 self.transport.subscribe(keys.odom(r), self._observe_odometry)
+                self.transport.subscribe(keys.pose(self.fleet.name, r), self._observe_pose)
         self.transport.watch_liveliness(keys.all_alive(self.fleet.name), self.monitor.on_alive)
-        self.procs.start("simfleet", "sim", self._args("simfleet"))
-        self.wait_until(
-            lambda: self.monitor.alive_count("/alive/sim") == 1, self.opt.start_timeout_s, "simfleet", sample=False
-        )
+        if self.opt.robots == "sim":
+            self.procs.start("simfleet", "sim", self._args("simfleet"))
+            self.wait_until(
+                lambda: self.monitor.alive_count("/alive/sim") == 1, self.opt.start_timeout_s, "simfleet", sample=False
+            )
         for r in self.fleet.robot_names:
             self.procs.start(f"bridge-{r}", "bridge", self._args("bridge", r))
         for r in self.fleet.robot_names:

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import typer
+
+Robots = Literal["sim", "ros2dds", "rmw_zenoh", "dds"]
 
 if TYPE_CHECKING:
     import threading
@@ -134,6 +136,18 @@ def with_faults(fleet: Fleet, loss: float | None, latency: float | None, jitter:
     return build_fleet(data, fleet.source)
 
 
+def with_backend(fleet: Fleet, backend: str) -> Fleet:
+    """``fleet`` with every robot on ``backend`` and agents listening to each other directly (no emulator)."""
+    from agent.fleetfile import build_fleet
+
+    data = fleet.spec.model_dump(mode="json", by_alias=True)
+    data["formation"] = fleet.formation.to_spec()
+    for r in data["robots"]:
+        r["backend"] = backend
+    data["network"]["emulated"] = False
+    return build_fleet(data, fleet.source)
+
+
 def sim_twin(fleet: Fleet, duration_s: float) -> SimResult:
     """``triform sim`` of the same fleet in one process (unicycles, the first robot's limits)."""
     from simfleet.scenario import build_scenario
@@ -209,8 +223,13 @@ def fleet_up(
     timeout_s: float | None = None,
     router: str | None = None,
     progress: bool = True,
+    robots: str = "sim",
 ) -> dict[str, Any]:
-    """The demo: run the fleet as processes until the formation holds or the timeout; write the outputs."""
+    """The demo: run the fleet as processes until the formation holds or the timeout; write the outputs.
+
+    ``robots``: ``sim`` starts the simulated fleet; ``ros2dds``, ``rmw_zenoh`` or ``dds`` starts no robots and
+    drives whatever answers on those topics (real TurtleBot3s, or ``triform dds-robots``) through that backend.
+    """
     from rich.console import Console
     from rich.live import Live
 
@@ -218,11 +237,13 @@ def fleet_up(
     from simfleet.summary import summarize, write_run_outputs
 
     fleet = with_faults(resolve_fleet(name), loss, latency, jitter)
+    if robots != "sim":
+        fleet = with_backend(fleet, robots)
     timeout = timeout_s if timeout_s is not None else fleet.spec.run.timeout_s
     out.mkdir(parents=True, exist_ok=True)
     console = Console(stderr=True)
     formed = False
-    with FleetRun(fleet, out, RunOptions(router=router)) as run:
+    with FleetRun(fleet, out, RunOptions(router=router, robots=robots)) as run:
         started = time.monotonic()
         if progress:
             with Live(live_table(run, started, timeout), console=console, refresh_per_second=4) as live:
@@ -303,6 +324,10 @@ def register(app: typer.Typer) -> None:
         timeout: Annotated[float | None, typer.Option(min=0.0, help="give up after this many seconds")] = None,
         router: Annotated[str | None, typer.Option(help="router endpoint (default: a free loopback port)")] = None,
         progress: Annotated[bool, typer.Option(help="show live progress")] = True,
+        robots: Annotated[
+            Robots,
+            typer.Option(help="sim: simulated robots; a backend: no simulation, drive what answers on its topics"),
+        ] = "sim",
     ) -> None:
         """Start router, simulated fleet, and an agent and a bridge per robot; stop when the formation holds.
 
@@ -324,6 +349,7 @@ def register(app: typer.Typer) -> None:
             timeout_s=timeout,
             router=router,
             progress=progress,
+            robots=robots,
         )
         msgs = s["messages"]
         typer.echo(

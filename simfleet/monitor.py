@@ -8,6 +8,7 @@ and which processes hold a liveliness token.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from typing import Any
@@ -25,8 +26,11 @@ from bridge.tb3 import Placement
 class Monitor:
     """Feed it with :meth:`on_message` (decoded samples) and :meth:`on_alive`; call :meth:`sample` periodically."""
 
-    def __init__(self, fleet: Fleet) -> None:
+    def __init__(self, fleet: Fleet, pose_source: str = "odom") -> None:
+        """``pose_source``: ``odom`` (the robots' odometry on Zenoh) or ``bridge`` (the bridges' control points,
+        for robots whose odometry never reaches Zenoh: the ``dds`` and ``rmw_zenoh`` backends)."""
         self.fleet = fleet
+        self.pose_source = pose_source
         self.names = fleet.robot_names
         self._index = {n: i for i, n in enumerate(self.names)}
         self._place = [Placement(*r.start) for r in fleet.spec.robots]
@@ -48,7 +52,12 @@ class Monitor:
     def on_message(self, key: str, typename: str, msg: Any) -> None:
         with self._lock:
             self.messages += 1
-            if typename == "nav_msgs/msg/Odometry":
+            if typename.endswith("/ControlPoint") and self.pose_source == "bridge":
+                j = self._index.get(msg.robot)
+                if j is not None:
+                    self._pose[j] = (msg.x - self.L * math.cos(msg.heading), msg.y - self.L * math.sin(msg.heading),
+                                     msg.heading)  # fmt: skip
+            elif typename == "nav_msgs/msg/Odometry" and self.pose_source == "odom":
                 i = self._index.get(key.split("/", 1)[0])
                 if i is None:
                     return
