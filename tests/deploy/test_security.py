@@ -261,3 +261,33 @@ def test_policy_is_deny_by_default_and_names_every_identity() -> None:
     assert own["key_exprs"] == [f"{FLEET}/tb3_2/**", "tb3_2/**", "7/**"]  # unnamespaced: its whole domain
     with pytest.raises(ValueError, match="identities must be distinct"):
         fleet_policy(FLEET, [RobotIdentity("base")])
+
+
+@pytest.mark.multiprocess
+def test_the_fleet_still_forms_with_tls_and_access_control_on(certs: Path, tmp_path: Path) -> None:
+    """``fleet up`` of the square with every process on mutual TLS and the router enforcing the fleet policy."""
+    import yaml
+
+    from agent.fleetfile import load_fleet
+    from simfleet.fleet_cli import fleet_up
+
+    fleet = load_fleet("exp1-square-line")
+    data = fleet.spec.model_dump(mode="json", by_alias=True)
+    data["formation"] = fleet.formation.to_spec()
+    data["zenoh"]["tls"] = {
+        "root_ca_certificate": str(certs / "ca.pem"),
+        "listen_certificate": str(certs / "router.pem"),
+        "listen_private_key": str(certs / "router.key"),
+        "connect_certificate": str(certs / "base.pem"),
+        "connect_private_key": str(certs / "base.key"),
+        "enable_mtls": True,
+    }
+    data["zenoh"]["access_control"] = fleet_policy(fleet.name, [RobotIdentity(n) for n in fleet.robot_names])
+    path = tmp_path / "square-tls.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    router = f"tls/localhost:{free_port()}"
+    summary = fleet_up(str(path), tmp_path / "run", router=router, progress=False, timeout_s=120.0)
+    assert summary["converged"], summary["outcome"]
+    assert summary["messages"]["complete"], summary["messages"]["missing"]
+    run_fleet = yaml.safe_load((tmp_path / "run" / "fleet.yaml").read_text())
+    assert run_fleet["zenoh"]["router"] == [router] and run_fleet["zenoh"]["tls"]["enable_mtls"] is True
