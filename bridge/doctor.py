@@ -130,6 +130,11 @@ def _ros_findings_dds(report: RobotReport, link: Any, entry: RobotEntry, want: s
         )
     if not writers:
         report.problems.append(f"no DDS node publishes {link.odom_topic} in domain {domain}")
+    elif report.odom_samples == 0:
+        report.problems.append(
+            f"a node publishes {link.odom_topic} but sends nothing: is turtlebot3_node talking to its OpenCR board "
+            "(powered, USB connected)?"
+        )
 
 
 def _ros_findings_rmw_zenoh(report: RobotReport, session: Any, entry: RobotEntry, want: str) -> None:

@@ -1,0 +1,116 @@
+"""``triform doctor`` against TurtleBot3 stand-ins on DDS and a real router: each fault named in plain words."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from bridge.ddsconfig import unused_domain_id, use_loopback
+
+use_loopback()
+pytest.importorskip("cyclonedds")
+
+from agent import keys  # noqa: E402
+from agent.fleetfile import Fleet, load_fleet  # noqa: E402
+from agent.transport import Transport  # noqa: E402
+from agent.zconfig import node_config  # noqa: E402
+from bridge.doctor import RobotReport, examine, odometry_findings, router_reachable  # noqa: E402
+from simfleet.dds_cli import stand_in_specs  # noqa: E402
+from simfleet.dds_robots import DdsFleet  # noqa: E402
+from tests.netutil import free_port, zenoh_session  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def fleet_file(tmp_path: Path, domain: int, router: str) -> Path:
+    base = load_fleet("exp1-square-line")
+    data = base.spec.model_dump(mode="json", by_alias=True)
+    data["formation"] = base.formation.to_spec()
+    for r in data["robots"]:
+        r.update(backend="dds", ros_domain_id=domain, cmd_vel="TwistStamped")
+    data["zenoh"]["router"] = [router]
+    data["network"]["emulated"] = False
+    path = tmp_path / "fleet.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+@pytest.fixture
+def lab(tmp_path: Path) -> Iterator[tuple[Fleet, Path, Any]]:
+    """A router, and four stand-ins: tb3_0 healthy, tb3_1 with a clock 3 s ahead, tb3_2 silent, tb3_3 on Humble."""
+    domain = unused_domain_id()
+    router = f"tcp/127.0.0.1:{free_port()}"
+    path = fleet_file(tmp_path, domain, router)
+    fleet = load_fleet(str(path))
+    specs = stand_in_specs(fleet)
+    specs[1] = dataclasses.replace(specs[1], clock_offset_s=3.0)
+    specs[3] = dataclasses.replace(specs[3], cmd_vel_type="Twist")
+    with zenoh_session("router", listen=[router]), DdsFleet(specs) as robots:
+        robots["tb3_2"].mute_odometry()
+        with Transport(node_config(fleet.spec.zenoh), "a bridge") as bridge:
+            bridge.token(keys.bridge_alive(fleet.name, "tb3_0"))
+            yield fleet, path, robots
+
+
+def test_each_robot_is_diagnosed(lab: tuple[Fleet, Path, Any]) -> None:
+    fleet, _, _ = lab
+    with Transport(node_config(fleet.spec.zenoh), "doctor") as t:
+        reports = {r.robot: r for r in examine(fleet, t, duration_s=2.0)}
+    ok = reports["tb3_0"]
+    assert ok.ok, ok.problems
+    assert ok.bridge_alive and not ok.agent_alive and ok.notes  # no agent: a note, not a fault
+    assert ok.odom_rate_hz is not None and 10.0 < ok.odom_rate_hz < 30.0
+    assert ok.clock_skew_s is not None and abs(ok.clock_skew_s) < 0.5
+    assert any("rt/tb3_0/cmd_vel subscribed as geometry_msgs::msg::dds_::TwistStamped_" in s for s in ok.ros_side)
+    skewed = reports["tb3_1"]
+    assert skewed.clock_skew_s is not None and -3.5 < skewed.clock_skew_s < -2.5
+    assert any("clock is 3.0" in p and "ahead of this machine's" in p and "NTP" in p for p in skewed.problems)
+    silent = reports["tb3_2"]
+    assert silent.odom_samples == 0 and any("no odometry arrived in 2 s" in p for p in silent.problems)
+    assert any("publishes rt/tb3_2/odom but sends nothing" in p for p in silent.problems)
+    humble = reports["tb3_3"]
+    assert any("subscribes cmd_vel as Twist but the fleet file says TwistStamped" in p for p in humble.problems)
+    for name in ("tb3_1", "tb3_2", "tb3_3"):
+        assert any(f"no triform bridge for {name} is connected" in p for p in reports[name].problems)
+
+
+def test_the_command_prints_the_verdicts_and_fails(lab: tuple[Fleet, Path, Any]) -> None:
+    _, path, _ = lab
+    out = subprocess.run(
+        [sys.executable, "-m", "triform", "doctor", "--fleet", str(path), "--duration", "2", "--robot", "tb3_0",
+         "--robot", "tb3_3"],
+        cwd=REPO, env={**os.environ, "COLUMNS": "200"}, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert out.returncode == 1, out.stderr
+    assert "tb3_3: the robot subscribes cmd_vel as Twist but the fleet file says TwistStamped" in out.stdout
+    assert "tb3_1" not in out.stdout
+
+
+def test_an_unreachable_router_is_said_so(tmp_path: Path) -> None:
+    dead = f"tcp/127.0.0.1:{free_port()}"
+    assert router_reachable(dead) is not None
+    path = fleet_file(tmp_path, unused_domain_id(), dead)
+    out = subprocess.run(
+        [sys.executable, "-m", "triform", "doctor", "--fleet", str(path), "--duration", "0.5"],
+        cwd=REPO, env={**os.environ, "COLUMNS": "200"}, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert out.returncode == 1
+    assert "the fleet's router does not answer" in out.stdout and "triform router --fleet FLEET" in out.stdout
+
+
+def test_odometry_findings_in_plain_words() -> None:
+    slow = RobotReport("tb3_0", "dds")
+    odometry_findings(slow, [(int(i * 0.25e9), int(i * 0.25e9)) for i in range(8)], 2.0)
+    assert slow.odom_rate_hz == pytest.approx(4.0)
+    assert any("4.0 Hz" in p and "about 20 Hz" in p for p in slow.problems)
+    behind = RobotReport("tb3_0", "dds")
+    odometry_findings(behind, [(int(i * 5e7) + int(2e9), int(i * 5e7)) for i in range(40)], 2.0)
+    assert any("2.00 s behind this machine's" in p for p in behind.problems)
