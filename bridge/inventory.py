@@ -278,7 +278,7 @@ def bringup(inv: Inventory, fleet: Fleet, r: InventoryRobot) -> str:
         "",
         "```bash",
         f"source /opt/ros/{r.distro}/setup.bash",
-        f"export ROS_DOMAIN_ID={r.ros_domain_id} TURTLEBOT3_MODEL={r.model.replace('_', '')}",
+        f"export ROS_DOMAIN_ID={r.ros_domain_id} TURTLEBOT3_MODEL={r.model} LDS_MODEL=LDS-02   # or LDS-01",
     ]
     if r.backend == "ros2dds":
         lines += [

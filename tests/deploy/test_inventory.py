@@ -66,7 +66,8 @@ def test_the_example_inventory_renders_every_machine(tmp_path: Path) -> None:
         "triform-agent@tb3_1.service",
     ]
     assert "triform-bridge@tb3_0.service" in (tmp_path / "base" / "units.txt").read_text()
-    assert "namespace:=tb3_2" in (tmp_path / "tb3_2" / "BRINGUP.md").read_text()
+    bringup = (tmp_path / "tb3_2" / "BRINGUP.md").read_text()
+    assert "namespace:=tb3_2" in bringup and "TURTLEBOT3_MODEL=waffle_pi" in bringup and "ROS_DOMAIN_ID=32" in bringup
 
 
 def test_inventory_errors_name_the_file_and_field(tmp_path: Path) -> None:
