@@ -1,0 +1,103 @@
+"""``triform experiment report DIR``: a markdown report of an experiment folder, with its figures."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from agent.errors import ConfigError
+
+OUTCOMES = ("formed", "out_of_order", "reflected", "folded", "not_formed", "left_domain")
+
+
+def pct(r: dict[str, Any] | None) -> str:
+    """``12.3% [11.7, 12.9]``: a rate with its 95% interval."""
+    if not r or r.get("n", 0) == 0:
+        return "-"
+    return f"{100 * r['rate']:.1f}% [{100 * r['lo']:.1f}, {100 * r['hi']:.1f}]"
+
+
+def _times(t: dict[str, float] | None) -> str:
+    return "-" if not t else f"{t['p50']:.2f} ({t['p10']:.2f}-{t['p90']:.2f})"
+
+
+def _outcome_cells(s: dict[str, Any]) -> list[str]:
+    return [f"{100 * s['outcomes'][o]['rate']:.1f}%" if o in s["outcomes"] else "0%" for o in OUTCOMES]
+
+
+def _settings(exp: dict[str, Any]) -> list[str]:
+    skip = {"formation_spec", "command"}
+    lines = ["| setting | value |", "|---|---|"]
+    lines += [f"| {k} | `{json.dumps(v)}` |" for k, v in exp.items() if k not in skip]
+    return lines
+
+
+def report_markdown(folder: Path) -> str:
+    """The report of ``folder`` (which must hold a ``results.json``)."""
+    path = folder / "results.json"
+    if not path.is_file():
+        raise ConfigError(str(folder), ["no results.json here: not an experiment folder (or the run never finished)"])
+    res = json.loads(path.read_text())
+    exp = res["experiment"]
+    kind = res["kind"]
+    out = [f"# Experiment `{folder.name}`: {kind}", ""]
+    if exp.get("command"):
+        out += ["Produced by:", "", "```", exp["command"], "```", ""]
+    out += [*_settings(exp), ""]
+    groups = res["groups"]
+    if kind == "montecarlo":
+        out += [
+            "| group | trials | success (95% CI) | " + " | ".join(OUTCOMES) + " | collisions | stuck | "
+            "convergence s, median (p10-p90) |",
+            "|---" * (6 + len(OUTCOMES)) + "|",
+        ]
+        for g in groups:
+            s = g["summary"]
+            out.append(
+                f"| {g['name']} | {s['trials']} | {pct(s['success'])} | "
+                + " | ".join(_outcome_cells(s))
+                + f" | {pct(s['collided'])} | {pct(s['stuck'])} | {_times(s['convergence_time_s'])} |"
+            )
+        failed = sorted((folder / "failed").glob("*.yaml")) if (folder / "failed").is_dir() else []
+        if failed:
+            out += [
+                "",
+                f"{len(failed)} failed trials are saved as scenario files in `failed/`; replay one with "
+                f"`triform sim {folder / 'failed' / failed[0].name}`.",
+            ]
+    elif kind == "sweep":
+        out += [
+            "| method | loss | latency (ms) | trials | success (95% CI) | convergence s, median (p10-p90) | "
+            "left domain | collisions |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for g in groups:
+            s = g["summary"]
+            out.append(
+                f"| {g['method']} | {g['loss']:g} | {1000 * g['latency_s']:g} | {s['trials']} | {pct(s['success'])} | "
+                f"{_times(s['convergence_time_s'])} | {pct(s['left_domain'])} | {pct(s['collided'])} |"
+            )
+    elif kind == "large":
+        out += [
+            "| method | shape | agents | edges | trials | success (95% CI) | convergence s, median (p10-p90) | "
+            "collisions | CPU ns per agent-step |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for g in groups:
+            s = g["summary"]
+            cost = s.get("cpu_ns_per_agent_step")
+            out.append(
+                f"| {g['method']} | {g['shape']} | {g['agents']} | {g['edges']} | {s['trials']} | "
+                f"{pct(s['success'])} | {_times(s['convergence_time_s'])} | {pct(s['collided'])} | "
+                f"{'-' if cost is None else f'{cost:.0f}'} |"
+            )
+    out += [""] + [f"![{Path(f).stem}]({f})" for f in res.get("figures", [])] + [""]
+    return "\n".join(out)
+
+
+def write_report(folder: Path) -> Path:
+    """Write ``folder/report.md``; returns its path."""
+    dest = folder / "report.md"
+    dest.write_text(report_markdown(folder))
+    return dest

@@ -1,0 +1,115 @@
+"""Where Monte-Carlo trials start, and target shapes for large formations.
+
+Each trial ``t`` of an experiment with seed ``S`` has its own seed, derived from ``(S, t)`` alone, and its start
+is drawn from that seed only: a trial can be rebuilt without the others, and both methods meet the same starts.
+
+Starts (poses (N, 3): position of the robot and heading in rad):
+
+- ``random``: uniform in a square box around the origin, every pair farther apart than 1.5 delta (the scenario
+  format's ``random`` start); headings uniform.
+- ``line``: agents 0..N-1 in order along a segment of random centre and direction, 0.35..0.6 m apart (as in the
+  paper's line starts); unicycle headings along the line.
+- ``shuffled-line``: the same segment, agents in a random order.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agent.formation import Formation
+from agent.law import FloatArray
+from simfleet.scenario import RandomStart, random_positions
+
+StartKind = Literal["random", "line", "shuffled-line"]
+START_KINDS: tuple[StartKind, ...] = ("random", "line", "shuffled-line")
+LINE_SPACING_M = (0.35, 0.6)
+ShapeKind = Literal["grid", "disk", "letter"]
+SHAPE_KINDS: tuple[ShapeKind, ...] = ("grid", "disk", "letter")
+
+
+def trial_seeds(seed: int, trials: NDArray[np.int64]) -> NDArray[np.uint64]:
+    """A 64-bit seed per trial index, from ``(seed, trial)`` alone (numpy's SeedSequence)."""
+    return np.array(
+        [np.random.SeedSequence([seed, int(t)]).generate_state(1, np.uint64)[0] for t in trials], dtype=np.uint64
+    )
+
+
+def box_half_width(formation: Formation) -> float:
+    """Half-width (m) of the random-start box: 1 m, or 1.5 times the formation's radius if that is larger."""
+    radius = float(np.hypot(*(formation.targets - formation.targets.mean(axis=0)).T).max())
+    return max(1.0, 1.5 * radius)
+
+
+def start_pose(kind: StartKind, formation: Formation, seed: np.uint64) -> FloatArray:
+    """One trial's start poses (N, 3) of kind ``kind``, drawn from ``seed`` only."""
+    n = formation.n_agents
+    s = box_half_width(formation)
+    rng = np.random.default_rng(int(seed))
+    if kind == "random":
+        box = RandomStart(seed=int(rng.integers(1 << 62)), low=(-s, -s), high=(s, s))
+        pts = random_positions(n, box, formation.delta)
+        heads = rng.uniform(-np.pi, np.pi, n)
+        return np.column_stack((pts, heads))
+    if kind not in ("line", "shuffled-line"):
+        raise ValueError(f"unknown start kind {kind!r}; known: {', '.join(START_KINDS)}")
+    spacing = rng.uniform(*LINE_SPACING_M)
+    angle = rng.uniform(-np.pi, np.pi)
+    centre = rng.uniform(-0.5 * s, 0.5 * s, 2)
+    along = (np.arange(n) - 0.5 * (n - 1)) * spacing
+    direction = np.array([np.cos(angle), np.sin(angle)])
+    pts = centre + along[:, None] * direction
+    if kind == "shuffled-line":
+        pts = pts[rng.permutation(n)]
+    return np.column_stack((pts, np.full(n, angle)))
+
+
+def start_poses(kind: StartKind, formation: Formation, seeds: NDArray[np.uint64]) -> FloatArray:
+    """Start poses (T, N, 3) for every seed."""
+    if not len(seeds):
+        return np.zeros((0, formation.n_agents, 3))
+    return np.stack([start_pose(kind, formation, s) for s in seeds])
+
+
+def shape_targets(kind: ShapeKind, n: int, spacing: float = 0.5) -> FloatArray:
+    """``n`` target points (m) about ``spacing`` apart: a ``grid``, a ``disk`` (sunflower), a ``letter`` outline."""
+    if n < 3:
+        raise ValueError(f"a formation needs at least 3 agents, got {n}")
+    if kind == "grid":
+        cols = int(np.ceil(np.sqrt(n)))
+        pts = np.array([(i % cols, i // cols) for i in range(n)], dtype=float) * spacing
+        pts[:, 0] += 0.5 * spacing * (np.arange(n) // cols % 2)
+    elif kind == "disk":
+        k = np.arange(n) + 0.5
+        r = np.sqrt(k / n)
+        th = k * np.pi * (3.0 - np.sqrt(5.0))
+        radius = spacing * np.sqrt(n / np.pi) * 1.05
+        pts = radius * np.column_stack((r * np.cos(th), r * np.sin(th)))
+    elif kind == "letter":
+        pts = _outline_points(_LETTER_T, n)
+        pts *= spacing / _min_distance(pts)
+    else:
+        raise ValueError(f"unknown shape {kind!r}; known: {', '.join(SHAPE_KINDS)}")
+    return np.asarray(pts - pts.mean(axis=0))
+
+
+_LETTER_T = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 3.0], [2.0, 3.0], [2.0, 4.0], [-1.0, 4.0], [-1.0, 3.0], [0.0, 3.0]])
+"""The outline of a capital T (anticlockwise), in units of its stem's width."""
+
+
+def _outline_points(poly: FloatArray, n: int) -> FloatArray:
+    """``n`` points evenly spaced along the closed polyline ``poly``, starting at its first vertex."""
+    seg = np.roll(poly, -1, axis=0) - poly
+    lengths = np.hypot(seg[:, 0], seg[:, 1])
+    cum = np.concatenate(([0.0], np.cumsum(lengths)))
+    s = np.arange(n) * cum[-1] / n
+    idx = np.searchsorted(cum, s, side="right") - 1
+    frac = (s - cum[idx]) / lengths[idx]
+    return np.asarray(poly[idx] + frac[:, None] * seg[idx])
+
+
+def _min_distance(pts: FloatArray) -> float:
+    d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1)) + np.eye(len(pts)) * 1e12
+    return float(d.min())
