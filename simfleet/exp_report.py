@@ -92,6 +92,27 @@ def report_markdown(folder: Path) -> str:
                 f"{pct(s['success'])} | {_times(s['convergence_time_s'])} | {pct(s['collided'])} | "
                 f"{'-' if cost is None else f'{cost:.0f}'} |"
             )
+    elif kind == "crosscheck":
+        out += [
+            "| loss | latency (ms) | batch outcomes (seeds) | batch convergence s (min / p50 / max) | fleet outcome | "
+            "fleet convergence s | fleet odometry-to-command latency p50 / p99 (ms) | agree |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for g in groups:
+            b, fl = g["batch"], g["fleet"]
+            t = b["convergence_time_s"]
+            bt = "-" if not t else f"{t['min']:.2f} / {t['p50']:.2f} / {t['max']:.2f}"
+            lat = fl.get("latency_s") or {}
+            lt = f"{1000 * lat['p50']:.0f} / {1000 * lat['p99']:.0f}" if lat.get("p50") is not None else "-"
+            ft = fl.get("convergence_time_s")
+            out.append(
+                f"| {g['loss']:g} | {1000 * g['latency_s']:g} | "
+                + ", ".join(f"{k} {v}" for k, v in b["outcomes"].items())
+                + f" | {bt} | {fl.get('outcome')} | {'-' if ft is None else f'{ft:.2f}'} | {lt} | "
+                f"{'yes' if g['agree'] else 'NO'} |"
+            )
+        out += ["", f"Agreement: same outcome, and the fleet's convergence time within the batch's range over its "
+                f"seeds widened by {exp['margin_s']:g} s on each side."]  # fmt: skip
     out += [""] + [f"![{Path(f).stem}]({f})" for f in res.get("figures", [])] + [""]
     return "\n".join(out)
 

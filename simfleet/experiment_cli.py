@@ -231,6 +231,38 @@ def register(app: typer.Typer) -> None:
                       _RichBar(p, "large formations"))  # fmt: skip
         _finish(res, out, "large formations")
 
+    @exp.command("crosscheck")
+    def crosscheck(
+        scenario: Annotated[str, typer.Argument(help="a scenario that triform fleet up runs (file or name)")],
+        points: Annotated[str, typer.Option(help="loss:latency pairs, comma separated")] = "0:0,0.2:0.05,0.4:0.1",
+        seeds: Annotated[int, typer.Option(min=1, help="batch trials (loss seeds) per point")] = 20,
+        margin: Annotated[float, typer.Option(min=0.0, help="allowed convergence-time margin (s)")] = 1.5,
+        timeout: Annotated[float, typer.Option(min=1.0, help="fleet run timeout and batch duration (s)")] = 60.0,
+        out: Annotated[Path | None, typer.Option(help="folder (default runs/experiments/crosscheck-SCENARIO)")] = None,
+    ) -> None:
+        """A few (loss, latency) points through the multi-process runtime and the batch simulator, side by side."""
+        from simfleet.crosscheck import crosscheck as run
+        from simfleet.exp_report import write_report
+
+        pairs = []
+        for item in points.split(","):
+            lo, _, la = item.partition(":")
+            vals = _floats(f"{lo},{la}", "--points")
+            if len(vals) != 2:
+                raise ConfigError("--points", [f"{item!r} is not loss:latency"])
+            pairs.append((vals[0], vals[1]))
+        dest = out or Path("runs") / "experiments" / f"crosscheck-{Path(scenario).stem}"
+        with console.status(f"cross-check of {scenario} at {len(pairs)} points (fleet runs take real time)"):
+            res = run(scenario, pairs, dest, seeds, margin, timeout)
+        for g in res["groups"]:
+            t = g["batch"]["convergence_time_s"]
+            median = "-" if not t else f"{t['p50']:.2f}"
+            console.print(
+                f"loss {g['loss']:g}, latency {g['latency_s']:g} s: batch {g['batch']['outcomes']} median t {median} s;"
+                f" fleet {g['fleet']['outcome']} t {g['fleet']['convergence_time_s']}; agree: {g['agree']}"
+            )
+        console.print(f"wrote {write_report(dest)}")
+
     @exp.command("report")
     def report(folder: Annotated[Path, typer.Argument(help="an experiment folder")]) -> None:
         """Write FOLDER/report.md: the settings, a table of the results and the figures."""

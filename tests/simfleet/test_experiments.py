@@ -149,3 +149,16 @@ def test_cli_runs_and_reports_bad_options(tmp_path: Path) -> None:
     )  # fmt: skip
     assert bad.returncode == 2
     assert "--start: spiral not among random, line, shuffled-line" in bad.stderr
+
+
+@pytest.mark.multiprocess
+def test_crosscheck_against_the_multiprocess_runtime(tmp_path: Path) -> None:
+    from simfleet.crosscheck import crosscheck
+
+    res = crosscheck("exp1-square-line", [(0.2, 0.05)], tmp_path, seeds=4, margin_s=1.5, timeout_s=60.0)
+    (row,) = res["groups"]
+    assert row["fleet"]["outcome"] == "formed"
+    assert row["batch"]["outcomes"] == {"formed": 4}
+    assert row["batch"]["latency_steps"] == 1
+    assert row["agree"], row
+    assert "| 0.2 | 50 |" in write_report(tmp_path).read_text()

@@ -1,0 +1,161 @@
+"""Benchmark of the batch simulator: where the time goes, and what each option costs.
+
+1. Profile: one chunk of trials of the paper's hexagon on one thread, each phase of an output step timed with
+   the thread's CPU clock: ``open_step`` (start of the step and the first round's distances), the law's
+   ``pair_sinh`` (numpy), ``close_round`` (field, rates, integrator, and the next round's distances or the
+   end-of-step pair distances), the shape-error samples (``agent.metrics``), and the rest (Python).
+2. Variants of the 10,000-trial hexagon run: threads, integrator order, method, the network model, unicycles.
+3. Cost per agent-step against the number of agents (grid formations, one thread).
+
+Speeds are agent-steps/s of wall time, with ratios against the plain per-agent loop of ``bench_law.py`` timed
+in the same run; the profile is CPU time, so other load on the machine counts less.
+
+    .venv/bin/python bench/bench_batch.py --trials 10000 --out runs/bench-batch.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench_law import DT, AgentLoop, starts
+
+import simfleet.batch as batch_mod
+import simfleet.batchrun as batchrun_mod
+from agent import law
+from agent.formation import load_formation
+from simfleet import kernels_step
+from simfleet.batch import BatchSpec, NetworkSpec
+from simfleet.batchrun import default_workers, run_batch, run_chunk
+from simfleet.exp_runs import large_formation
+from simfleet.scenario import RobotSpec, configs_dir
+from simfleet.starts import start_poses, trial_seeds
+
+
+def profile(spec: BatchSpec, pose: np.ndarray) -> dict[str, Any]:
+    """CPU time per phase of :func:`simfleet.batchrun.run_chunk` on the calling thread."""
+    spent: dict[str, float] = {}
+    originals: list[tuple[Any, str, Any]] = []
+
+    def wrap(mod: Any, name: str, label: str) -> None:
+        fn = getattr(mod, name)
+        originals.append((mod, name, fn))
+
+        def timed(*a: Any, **k: Any) -> Any:
+            t = time.thread_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[label] = spent.get(label, 0.0) + time.thread_time() - t
+
+        setattr(mod, name, timed)
+
+    wrap(kernels_step, "open_step", "open_step (begin, distances)")
+    wrap(law, "pair_sinh", "pair_sinh (numpy)")
+    wrap(kernels_step, "close_round", "close_round (field, integrator, end)")
+    wrap(batchrun_mod, "shape_error", "shape-error samples (agent.metrics)")
+    wrap(batch_mod.BatchSim, "_per_trial", "state to (trials, N, 2) for samples")
+    try:
+        t0 = time.thread_time()
+        run_chunk(spec, pose)
+        total = time.thread_time() - t0
+    finally:
+        for mod, name, fn in originals:
+            setattr(mod, name, fn)
+    agent_steps = len(pose) * spec.formation.n_agents * spec.n_steps
+    spent["Python and the rest"] = total - sum(spent.values())
+    rows = [
+        {"phase": k, "cpu_s": v, "ns_per_agent_step": 1e9 * v / agent_steps, "share": v / total}
+        for k, v in spent.items()
+    ]
+    return {"trials": len(pose), "cpu_s": total, "ns_per_agent_step": 1e9 * total / agent_steps, "phases": rows}
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--trials", type=int, default=10_000)
+    ap.add_argument("--duration", type=float, default=30.0)
+    ap.add_argument("--profile-trials", type=int, default=1024)
+    ap.add_argument("--sizes", type=int, nargs="*", default=[10, 25, 50, 100])
+    ap.add_argument("--out", type=Path)
+    args = ap.parse_args(argv)
+
+    f = load_formation(configs_dir() / "formations" / "hexagon.yaml")
+    pose = starts(f, args.trials)
+    spec = BatchSpec(formation=f, duration=args.duration, dt=DT)
+    run_batch(spec, pose[:64], workers=1)
+    loop = AgentLoop(f)
+    w0 = time.perf_counter()
+    loop.run(pose[0, :, :2], 1000)
+    loop_rate = 1000 * f.n_agents / (time.perf_counter() - w0)
+    print(f"per-agent loop: {loop_rate:.3g} agent-steps/s", flush=True)
+
+    prof = profile(spec, pose[: args.profile_trials])
+    print(f"\nprofile, {prof['trials']} trials on one thread: {prof['ns_per_agent_step']:.1f} CPU ns per agent-step")
+    for r in prof["phases"]:
+        print(f"  {r['phase']:>40s}: {r['ns_per_agent_step']:6.1f} ns ({100 * r['share']:4.1f}%)")
+
+    workers = default_workers()
+    uni = RobotSpec(model="unicycle", L=0.05, v_max=0.2, w_max=0.9)
+    variants: list[tuple[str, BatchSpec, int]] = [
+        (f"proposed, Euler, {workers} threads", spec, workers),
+        ("proposed, Euler, 1 thread", spec, 1),
+        (f"proposed, Heun, {workers} threads", dataclasses.replace(spec, order=2), workers),
+        (f"conventional, Euler, {workers} threads", dataclasses.replace(spec, method="conventional"), workers),
+        (
+            f"proposed, network (50 ms, 10% loss), {workers} threads",
+            dataclasses.replace(spec, network=NetworkSpec(latency_s=0.05, loss=0.1)),
+            workers,
+        ),
+        (f"proposed, unicycle 0.2 m/s 0.9 rad/s, {workers} threads", dataclasses.replace(spec, robot=uni), workers),
+    ]
+    rows = []
+    print()
+    for name, sp, w in variants:
+        run_batch(sp, pose[:64], workers=1)
+        w0, c0 = time.perf_counter(), time.process_time()
+        run_batch(sp, pose, workers=w)
+        wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        steps = args.trials * f.n_agents * sp.n_steps
+        rows.append(
+            {"variant": name, "wall_s": wall, "cpu_s": cpu, "agent_steps_per_s": steps / wall,
+             "ratio_vs_loop": steps / wall / loop_rate, "cpu_ns_per_agent_step": 1e9 * cpu / steps}
+        )  # fmt: skip
+        print(f"{name:>52s}: {steps / wall:9.3g} agent-steps/s (x{steps / wall / loop_rate:5.0f}), "
+              f"{1e9 * cpu / steps:5.1f} CPU ns/agent-step", flush=True)  # fmt: skip
+
+    scaling = []
+    print()
+    for n in args.sizes:
+        fn = large_formation("grid", n)
+        sp = BatchSpec(formation=fn, duration=2.0, dt=DT)
+        seeds = trial_seeds(0, np.arange(256))
+        p = start_poses("random", fn, seeds)
+        run_chunk(sp, p[:8])
+        c0 = time.process_time()
+        run_chunk(sp, p)
+        cpu = time.process_time() - c0
+        per = 1e9 * cpu / (len(p) * n * sp.n_steps)
+        scaling.append({"agents": n, "edges": len(fn.edges), "cpu_ns_per_agent_step": per})
+        print(f"grid of {n:3d} agents ({len(fn.edges)} edges): {per:6.1f} CPU ns per agent-step", flush=True)
+
+    result = {"loop_agent_steps_per_s": loop_rate, "profile": prof, "variants": rows, "scaling": scaling}
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {args.out}")
+    return result
+
+
+if __name__ == "__main__":
+    main()
