@@ -33,6 +33,23 @@ def _settings(exp: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _replay_lines(folder: Path) -> list[str]:
+    path = folder / "replay.json"
+    if not path.is_file():
+        return []
+    rep = json.loads(path.read_text())
+    lines = [
+        "",
+        f"Saved failures replayed through `triform sim` (`triform experiment replay`, at most "
+        f"{rep['limit_per_group']} per group, stopped after {rep['timeout_s']:g} s):",
+        "",
+        "| group | replayed | same outcome as the batch | stopped at the timeout |",
+        "|---|---|---|---|",
+    ]
+    lines += [f"| {g} | {t['replayed']} | {t['same']} | {t['timeout']} |" for g, t in rep["groups"].items()]
+    return lines
+
+
 def report_markdown(folder: Path) -> str:
     """The report of ``folder`` (which must hold a ``results.json``)."""
     path = folder / "results.json"
@@ -66,6 +83,7 @@ def report_markdown(folder: Path) -> str:
                 f"{len(failed)} failed trials are saved as scenario files in `failed/`; replay one with "
                 f"`triform sim {folder / 'failed' / failed[0].name}`.",
             ]
+        out += _replay_lines(folder)
     elif kind == "sweep":
         out += [
             "| method | loss | latency (ms) | trials | success (95% CI) | convergence s, median (p10-p90) | "

@@ -263,6 +263,22 @@ def register(app: typer.Typer) -> None:
             )
         console.print(f"wrote {write_report(dest)}")
 
+    @exp.command("replay")
+    def replay(
+        folder: Annotated[Path, typer.Argument(help="a Monte-Carlo experiment folder")],
+        limit: Annotated[int, typer.Option(min=1, help="saved failures replayed per group")] = 20,
+        timeout: Annotated[float, typer.Option(min=1.0, help="seconds before a replay is stopped")] = 120.0,
+    ) -> None:
+        """Rerun FOLDER's saved failed trials through `triform sim` and compare their outcomes with the batch's."""
+        from simfleet.exp_replay import replay as run
+        from simfleet.exp_report import write_report
+
+        with console.status(f"replaying {folder}/failed through triform sim"):
+            res = run(folder, limit, timeout)
+        for g, t in res["groups"].items():
+            console.print(f"{g}: {t['same']}/{t['replayed']} same outcome, {t['timeout']} stopped at {timeout:g} s")
+        console.print(f"wrote {folder}/replay.json, {write_report(folder)}")
+
     @exp.command("report")
     def report(folder: Annotated[Path, typer.Argument(help="an experiment folder")]) -> None:
         """Write FOLDER/report.md: the settings, a table of the results and the figures."""

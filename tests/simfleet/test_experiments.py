@@ -13,6 +13,7 @@ import pytest
 from agent.errors import ConfigError
 from agent.law import min_edge_gap
 from simfleet.batch import BatchSpec
+from simfleet.exp_replay import replay
 from simfleet.exp_report import report_markdown, write_report
 from simfleet.exp_runs import Common, large, large_formation, load_named_formation, montecarlo, sweep
 from simfleet.experiments import Group, load_records, run_groups, wilson
@@ -77,6 +78,9 @@ def test_montecarlo_writes_results_plots_and_replayable_failures(tmp_path: Path)
     assert sc.expect["proposed"] == rec.outcome
     md = report_markdown(tmp_path)
     assert "| proposed/random | 24 |" in md and "![outcomes](outcomes.png)" in md
+    rep = replay(tmp_path, limit=1, timeout_s=300.0)
+    assert rep["groups"]["proposed_random"] == {"replayed": 1, "same": 1, "timeout": 0}
+    assert "| proposed_random | 1 | 1 | 0 |" in report_markdown(tmp_path)
 
 
 def test_an_interrupted_run_keeps_finished_chunks_and_resumes(tmp_path: Path) -> None:
