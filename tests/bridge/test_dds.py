@@ -178,7 +178,8 @@ def test_without_cyclonedds_the_package_imports_and_the_dds_backend_says_how_to_
     script = (
         "import sys\n"
         "sys.modules['cyclonedds'] = None\n"  # makes `import cyclonedds` raise ImportError
-        "import bridge, bridge.link, bridge.dds, bridge.ddsconfig, simfleet.dds_robots, triform.cli\n"
+        "import bridge, bridge.link, bridge.dds, bridge.ddsconfig, bridge.rmw_zenoh, simfleet.dds_robots, triform.cli\n"
+        "triform.cli._register()\n"
         "from bridge.link import LinkSettings, open_link\n"
         "from bridge.errors import LinkError\n"
         "try:\n"

@@ -22,21 +22,31 @@ from simfleet.dds_robots import DdsFleet  # noqa: E402
 from simfleet.fleet_cli import fleet_up  # noqa: E402
 
 
-def dds_fleet_file(tmp_path: Path, domain: int, cmd_vel: list[str]) -> Path:
+def dds_fleet_file(tmp_path: Path, domain: int, cmd_vel: list[str], model: str, fleet_limits: bool) -> Path:
     fleet = load_fleet("exp1-square-line")
     data = fleet.spec.model_dump(mode="json", by_alias=True)
     data["formation"] = fleet.formation.to_spec()
     for r, kind in zip(data["robots"], cmd_vel, strict=True):
-        r.update(ros_domain_id=domain, cmd_vel=kind)
+        r.update(ros_domain_id=domain, cmd_vel=kind, model=model)
+    if not fleet_limits:
+        data["control"].update(v_max=None, w_max=None)  # only the model's own limits
     path = tmp_path / "square-dds.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
 
 
 @pytest.mark.multiprocess
-def test_square_from_a_line_forms_with_robots_played_on_dds(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("model", "fleet_limits", "limits"),
+    [("waffle_pi", True, (0.2, 0.9)), ("burger", False, (0.22, 2.84))],
+    ids=["waffle-pi-fleet-limits", "burger-model-limits"],
+)
+def test_square_from_a_line_forms_with_robots_played_on_dds(
+    tmp_path: Path, model: str, fleet_limits: bool, limits: tuple[float, float]
+) -> None:
     domain = unused_domain_id()
-    path = dds_fleet_file(tmp_path, domain, ["TwistStamped", "Twist", "TwistStamped", "Twist"])  # Jazzy and Humble
+    cmd_vel = ["TwistStamped", "Twist", "TwistStamped", "Twist"]  # Jazzy and Humble robots mixed
+    path = dds_fleet_file(tmp_path, domain, cmd_vel, model, fleet_limits)
     fleet = load_fleet(str(path))
     with DdsFleet(stand_in_specs(fleet)) as robots:
         summary = fleet_up(str(path), tmp_path / "run", robots="dds", progress=False, timeout_s=120.0)
@@ -49,7 +59,8 @@ def test_square_from_a_line_forms_with_robots_played_on_dds(tmp_path: Path) -> N
     true_error = float(shape_error(control_point(truth, fleet.spec.control.L), targets))
     assert true_error < shape_tolerance(targets), f"the stand-ins' own poses are {true_error:.3f} m off the square"
     for name, log in logs.items():
-        v_max, w_max = fleet.limits(name)  # the fleet's 0.2 m/s and 0.9 rad/s, inside the Waffle Pi's
+        v_max, w_max = fleet.limits(name)
+        assert (v_max, w_max) == limits  # the fleet's 0.2 m/s and 0.9 rad/s, or the Burger's own
         assert log.received > 100, f"{name} got {log.received} commands"
         assert log.over_limit == 0
         assert log.max_abs_linear <= v_max + 1e-12 and log.max_abs_angular <= w_max + 1e-12
