@@ -26,15 +26,15 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+from agent.baseline import relabel_batch
 from agent.errors import ConfigError
 from agent.formation import Formation
-from agent.metrics import area_errors, convergence_time, distance_errors
+from agent.metrics import area_errors, convergence_time, distance_errors, reflected, shape_error
 from simfleet import kernels_step
 from simfleet.batch import BatchSpec
 from simfleet.batchrun import BatchRun, run_batch
 from simfleet.scenario import Outcome
 from simfleet.starts import StartKind, start_poses, trial_seeds
-from simfleet.summary import classify
 
 STUCK_SPEED_M_S = 1e-3
 CHUNK_TRIALS = 2048
@@ -100,6 +100,37 @@ def wilson(k: int, n: int) -> dict[str, float]:
     return {"k": k, "n": n, "rate": p, "lo": min(p, max(0.0, centre - half)), "hi": max(p, min(1.0, centre + half))}
 
 
+def classify_batch(
+    final: np.ndarray, formation: Formation, tol: float, converged: np.ndarray, left: np.ndarray
+) -> list[Outcome]:
+    """:func:`simfleet.summary.classify`'s outcome for many fleets at once (final points (T, N, 2)).
+
+    The same tests in the same order, on ``agent.metrics`` functions vectorised over trials.
+    """
+    targets = formation.targets
+    slot_of = relabel_batch(final, targets)
+    agent_in = np.empty_like(slot_of)
+    np.put_along_axis(agent_in, slot_of, np.arange(slot_of.shape[1])[None, :], axis=1)
+    unordered = shape_error(np.take_along_axis(final, agent_in[..., None], axis=1), targets)
+    mirror_fits = reflected(final, targets) & (shape_error(final, targets * np.array([1.0, -1.0])) < tol)
+    folded = distance_errors(final, formation).max(axis=-1) < tol
+    out: list[Outcome] = []
+    for i in range(len(final)):
+        if left[i]:
+            out.append("left_domain")
+        elif converged[i]:
+            out.append("formed")
+        elif mirror_fits[i]:
+            out.append("reflected")
+        elif unordered[i] < tol:
+            out.append("out_of_order")
+        elif folded[i]:
+            out.append("folded")
+        else:
+            out.append("not_formed")
+    return out
+
+
 def records_of(
     group: Group, run: BatchRun, trials: Iterable[int], seeds: Iterable[int], wall_s: float, cpu_s: float
 ) -> list[TrialRecord]:
@@ -111,12 +142,16 @@ def records_of(
     d_err = distance_errors(final, f).max(axis=-1)
     a_err = area_errors(final, f).max(axis=-1)
     n = len(final)
+    lefts = run.status != kernels_step.OK
+    t_convs = [None if lefts[i] else convergence_time(run.t, run.shape_error[i], tol) for i in range(n)]
+    convs = np.array([t is not None for t in t_convs])
+    outcomes = classify_batch(final, f, tol, convs, lefts)
     out = []
     for i, (t, s) in enumerate(zip(trials, seeds, strict=True)):
-        left = bool(run.status[i] != kernels_step.OK)
-        t_conv = None if left else convergence_time(run.t, run.shape_error[i], tol)
+        left = bool(lefts[i])
+        t_conv = t_convs[i]
         converged = t_conv is not None
-        outcome: Outcome = "formed" if converged else classify(final[i], f, tol, converged, left)[0]
+        outcome = outcomes[i]
         out.append(
             TrialRecord(
                 group=group.name,

@@ -5,8 +5,9 @@ is drawn from that seed only: a trial can be rebuilt without the others, and bot
 
 Starts (poses (N, 3): position of the robot and heading in rad):
 
-- ``random``: uniform in a square box around the origin, every pair farther apart than 1.5 delta (the scenario
-  format's ``random`` start); headings uniform.
+- ``random``: uniform in a square box around the origin, every pair farther apart than 1.5 delta (points drawn
+  one after another and redrawn while too close, as the scenario format's ``random`` start does); headings
+  uniform.
 - ``line``: agents 0..N-1 in order along a segment of random centre and direction, 0.35..0.6 m apart (as in the
   paper's line starts); unicycle headings along the line.
 - ``shuffled-line``: the same segment, agents in a random order.
@@ -21,7 +22,6 @@ from numpy.typing import NDArray
 
 from agent.formation import Formation
 from agent.law import FloatArray
-from simfleet.scenario import RandomStart, random_positions
 
 StartKind = Literal["random", "line", "shuffled-line"]
 START_KINDS: tuple[StartKind, ...] = ("random", "line", "shuffled-line")
@@ -49,8 +49,7 @@ def start_pose(kind: StartKind, formation: Formation, seed: np.uint64) -> FloatA
     s = box_half_width(formation)
     rng = np.random.default_rng(int(seed))
     if kind == "random":
-        box = RandomStart(seed=int(rng.integers(1 << 62)), low=(-s, -s), high=(s, s))
-        pts = random_positions(n, box, formation.delta)
+        pts = _separated_points(n, s, 1.5 * formation.delta, rng)
         heads = rng.uniform(-np.pi, np.pi, n)
         return np.column_stack((pts, heads))
     if kind not in ("line", "shuffled-line"):
@@ -64,6 +63,22 @@ def start_pose(kind: StartKind, formation: Formation, seed: np.uint64) -> FloatA
     if kind == "shuffled-line":
         pts = pts[rng.permutation(n)]
     return np.column_stack((pts, np.full(n, angle)))
+
+
+def _separated_points(n: int, half: float, sep: float, rng: np.random.Generator) -> FloatArray:
+    """``n`` points uniform in ``[-half, half]^2``, each redrawn until farther than ``sep`` from those before."""
+    pts = np.empty((n, 2))
+    k = 0
+    for _ in range(1000):
+        cand = rng.uniform(-half, half, (4 * n, 2))
+        for q in cand:
+            d = pts[:k] - q
+            if k == 0 or float((d * d).sum(axis=1).min()) > sep * sep:
+                pts[k] = q
+                k += 1
+                if k == n:
+                    return pts
+    raise ValueError(f"cannot place {n} agents {sep:g} m apart in a box of half-width {half:g} m")
 
 
 def start_poses(kind: StartKind, formation: Formation, seeds: NDArray[np.uint64]) -> FloatArray:

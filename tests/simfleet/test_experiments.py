@@ -166,3 +166,25 @@ def test_crosscheck_against_the_multiprocess_runtime(tmp_path: Path) -> None:
     assert row["batch"]["latency_steps"] == 1
     assert row["agree"], row
     assert "| 0.2 | 50 |" in write_report(tmp_path).read_text()
+
+
+def test_classify_batch_is_classify_trial_by_trial() -> None:
+    from simfleet.experiments import classify_batch
+    from simfleet.summary import classify
+
+    f = load_named_formation("hexagon")
+    rng = np.random.default_rng(5)
+    final = np.concatenate(
+        (
+            f.targets + rng.normal(0, 0.005, (20, 6, 2)),
+            f.targets[rng.permuted(np.tile(np.arange(6), (20, 1)), axis=1)],
+            f.targets * np.array([1.0, -1.0]) + rng.normal(0, 0.005, (20, 6, 2)),
+            rng.uniform(-1, 1, (40, 6, 2)),
+        )
+    )
+    tol = 0.0232
+    conv = rng.random(len(final)) < 0.2
+    left = rng.random(len(final)) < 0.1
+    want = [classify(p, f, tol, bool(c), bool(lf))[0] for p, c, lf in zip(final, conv, left, strict=True)]
+    assert classify_batch(final, f, tol, conv, left) == want
+    assert {"formed", "out_of_order", "reflected", "not_formed", "left_domain"} <= set(want)
