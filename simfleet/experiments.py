@@ -112,7 +112,9 @@ def classify_batch(
     agent_in = np.empty_like(slot_of)
     np.put_along_axis(agent_in, slot_of, np.arange(slot_of.shape[1])[None, :], axis=1)
     unordered = shape_error(np.take_along_axis(final, agent_in[..., None], axis=1), targets)
-    mirror_fits = reflected(final, targets) & (shape_error(final, targets * np.array([1.0, -1.0])) < tol)
+    mirror_fits = np.asarray(reflected(final, targets), dtype=bool) & (
+        shape_error(final, targets * np.array([1.0, -1.0])) < tol
+    )
     folded = distance_errors(final, formation).max(axis=-1) < tol
     out: list[Outcome] = []
     for i in range(len(final)):
