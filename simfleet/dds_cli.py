@@ -17,13 +17,14 @@ import typer
 
 if TYPE_CHECKING:
     from agent.fleetfile import Fleet
-    from simfleet.dds_robots import DdsFleet, StandInSpec
+    from simfleet.dds_robots import DdsFleet
+    from simfleet.tb3_standin import StandInSpec
 
 
 def stand_in_specs(fleet: Fleet, clock_offset_s: float = 0.0) -> list[StandInSpec]:
     """One stand-in per robot of ``fleet``: its namespace, domain, cmd_vel type, model and start pose."""
     from bridge.rosnames import ros_domain, ros_namespace
-    from simfleet.dds_robots import StandInSpec
+    from simfleet.tb3_standin import StandInSpec
 
     specs = []
     for r in fleet.spec.robots:

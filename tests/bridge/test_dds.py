@@ -23,7 +23,8 @@ from bridge.dds import DdsLink, open_link  # noqa: E402
 from bridge.errors import LinkError  # noqa: E402
 from bridge.link import LinkSettings, OdometrySample, VelocityCommand  # noqa: E402
 from bridge.rosnames import dds_topic, dds_type_name  # noqa: E402
-from simfleet.dds_robots import DdsFleet, StandInSpec  # noqa: E402
+from simfleet.dds_robots import DdsFleet  # noqa: E402
+from simfleet.tb3_standin import StandInSpec  # noqa: E402
 from tests.bridge.golden import ODOMETRY_FIELDS, ODOMETRY_HEX, TWIST_HEX, TWIST_STAMPED_HEX  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]

@@ -18,7 +18,8 @@ pytest.importorskip("cyclonedds")
 from bridge import dds_types as msgs  # noqa: E402
 from bridge.dds import delete_entities, ros_qos  # noqa: E402
 from bridge.rosnames import dds_topic  # noqa: E402
-from simfleet.dds_robots import DdsFleet, StandInSpec, board_velocity  # noqa: E402
+from simfleet.dds_robots import DdsFleet  # noqa: E402
+from simfleet.tb3_standin import StandInSpec, board_velocity  # noqa: E402
 
 
 def wait_for(cond: Callable[[], bool], timeout: float = 20.0, what: str = "condition") -> None:

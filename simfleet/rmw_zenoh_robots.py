@@ -1,0 +1,109 @@
+"""TurtleBot3 stand-ins speaking rmw_zenoh: one Zenoh session per robot, as a Jazzy robot's ROS context.
+
+Each stand-in is what ros2/rmw_zenoh's ``docs/design.md`` says a turtlebot3_node in namespace ``/<ns>`` puts on
+Zenoh: the liveliness tokens of node ``/<ns>/turtlebot3_node``, of its subscription on ``/<ns>/cmd_vel``
+(``Twist`` on Humble-style robots, ``TwistStamped`` otherwise) and its publisher on ``/<ns>/odom``; odometry on
+``<domain>/<ns>/odom/nav_msgs::msg::dds_::Odometry_/RIHS01_...`` with the 33-byte attachment, about every 50 ms.
+Commands are taken from ``<domain>/<ns>/cmd_vel/<type>/<hash>`` only with a well-formed attachment (as
+rmw_zenoh's subscriptions do); others are counted malformed. What it does with them is
+:class:`simfleet.tb3_standin.Tb3StandIn`'s. It is built from :mod:`bridge.rmw_zenoh`'s key and token functions,
+so it checks the bridge's side for consistency, not against rmw_zenoh_cpp itself (the golden tests do that).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections.abc import Iterable
+from typing import Any
+
+import numpy as np
+
+from agent import codec
+from agent.errors import CodecError
+from agent.zconfig import build_config
+from bridge.rmw_zenoh import TURTLEBOT3_QOS, Attachment, data_key, entity_gid, entity_token, node_token
+from bridge.rosnames import fully_qualified
+from simfleet.tb3_standin import PHYSICS_HZ, StandInFleet, StandInSpec, Tb3StandIn
+
+NODE = "turtlebot3_node"
+
+
+class RmwZenohTurtleBot(Tb3StandIn):
+    """One stand-in on its own Zenoh session (a client of ``router``)."""
+
+    def __init__(self, spec: StandInSpec, router: str) -> None:
+        import zenoh
+
+        super().__init__(spec)
+        kind = codec.CMD_VEL_TYPENAMES[spec.cmd_vel_type]
+        ns = "/" + spec.name.strip("/") if spec.name.strip("/") else "/"
+        cmd, odom = fully_qualified(spec.name, "cmd_vel"), fully_qualified(spec.name, "odom")
+        d = spec.domain_id
+        self.cmd_key = data_key(d, cmd, kind, codec.rihs01(kind))
+        self.odom_key = data_key(d, odom, codec.ODOMETRY, codec.rihs01(codec.ODOMETRY))
+        self._session: Any = zenoh.open(build_config("client", connect=[router], source=f"stand-in {spec.name}"))
+        zid = str(self._session.zid())
+        self.tokens = [
+            node_token(d, zid, 0, ns, NODE),
+            entity_token(d, zid, 0, 10, "MS", ns, NODE, cmd, kind, codec.rihs01(kind), TURTLEBOT3_QOS),
+            entity_token(d, zid, 0, 11, "MP", ns, NODE, odom, codec.ODOMETRY, codec.rihs01(codec.ODOMETRY),
+                         TURTLEBOT3_QOS),
+        ]  # fmt: skip
+        self._gid = entity_gid(self.tokens[2])
+        self._seq = 1
+        self._inbox: list[tuple[float, float]] = []
+        self._inbox_lock = threading.Lock()
+        self._declared: list[Any] = [self._session.liveliness().declare_token(t) for t in self.tokens]
+        self._pub: Any = self._session.declare_publisher(self.odom_key, encoding=zenoh.Encoding.APPLICATION_CDR)
+        self._declared.append(self._pub)
+        self._declared.append(self._session.declare_subscriber(self.cmd_key, self._on_cmd))
+
+    def _on_cmd(self, sample: Any) -> None:
+        try:
+            if sample.attachment is None:
+                raise CodecError("no attachment")
+            Attachment.unpack(sample.attachment.to_bytes())
+            c = codec.decode_cmd_vel(sample.payload.to_bytes(), self.spec.cmd_vel_type)
+        except CodecError:
+            with self._inbox_lock:
+                self.commands.malformed += 1
+            return
+        with self._inbox_lock:
+            self._inbox.append((c.linear_x, c.angular_z))
+
+    def take_commands(self) -> list[tuple[float, float]]:
+        with self._inbox_lock:
+            out, self._inbox = self._inbox, []
+        return out
+
+    def publish_odometry(self, pose: np.ndarray, v: float, w: float, stamp_ns: int) -> None:
+        ns = self.spec.name
+        raw = codec.encode_odometry(
+            codec.Odometry2D(float(pose[0]), float(pose[1]), float(pose[2]), v, w, stamp_ns, f"{ns}/odom",
+                             f"{ns}/base_footprint")
+        )  # fmt: skip
+        attachment = Attachment(self._seq, time.time_ns(), self._gid).pack()
+        self._seq += 1
+        self._pub.put(raw, attachment=attachment)
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        super().close()
+        for entity in reversed(self._declared):
+            with contextlib.suppress(Exception):
+                entity.undeclare()
+        self._session.close()
+
+
+class RmwZenohFleet(StandInFleet[RmwZenohTurtleBot]):
+    """Several rmw_zenoh stand-ins, each on its own Zenoh session connected to ``router``."""
+
+    def __init__(self, specs: Iterable[StandInSpec], router: str, physics_hz: float = PHYSICS_HZ) -> None:
+        super().__init__(specs, lambda spec: RmwZenohTurtleBot(spec, router), physics_hz)
+
+    def __enter__(self) -> RmwZenohFleet:
+        self.start()
+        return self
