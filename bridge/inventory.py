@@ -295,6 +295,8 @@ def bringup(inv: Inventory, fleet: Fleet, r: InventoryRobot) -> str:
             f"ros2 launch turtlebot3_bringup robot.launch.py namespace:={ns}",
         ]
     else:
+        if r.runs == "robot":  # the bridge on the robot: DDS never needs to leave it
+            lines += ["export ROS_LOCALHOST_ONLY=1" if not jazzy else "export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST"]
         lines += [f"ros2 launch turtlebot3_bringup robot.launch.py namespace:={ns}"]
     lines += ["```", ""]
     where = "the robot" if r.runs == "robot" else "the base station"
