@@ -134,3 +134,14 @@ def test_rendered_configuration_on_loopback(tmp_path: Path) -> None:
                     assert "tb3_0/cmd_vel" not in got and "tb3_1/cmd_vel" not in got
     finally:
         router.close()
+
+
+def test_the_committed_example_is_what_the_example_inventory_renders(tmp_path: Path) -> None:
+    inv, fleet = load_inventory(EXAMPLE)
+    rendered = {str(p.relative_to(tmp_path)): p.read_text() for p in render(inv, fleet, tmp_path)}
+    committed_dir = REPO / "deploy" / "example"
+    committed = {str(p.relative_to(committed_dir)): p.read_text() for p in committed_dir.rglob("*") if p.is_file()}
+    hint = "rerun: triform deploy render deploy/inventory.example.yaml --out deploy/example"
+    assert sorted(committed) == sorted(rendered), hint
+    for rel, text in rendered.items():
+        assert committed[rel] == text, f"deploy/example/{rel} is stale; {hint}"

@@ -1,0 +1,408 @@
+# Rendered by `triform deploy render`; edit the inventory, not this file.
+name: square
+frame: fleet
+scenario: exp1-square-line
+formation:
+  name: square
+  agents: 4
+  delta: 0.2
+  edges:
+  - pair:
+    - 0
+    - 1
+    k: 0.8517
+    distance: 0.9999683471060875
+    alpha: 0.7
+  - pair:
+    - 1
+    - 2
+    k: 0.8517
+    distance: 0.9999683471060875
+    alpha: 0.7
+  - pair:
+    - 2
+    - 3
+    k: 0.8517
+    distance: 0.9999683471060875
+    alpha: 0.7
+  - pair:
+    - 0
+    - 3
+    k: 0.8517
+    distance: 0.9999683471060875
+    alpha: 0.7
+  - pair:
+    - 0
+    - 2
+    k: 2.2881
+    distance: 1.4141945721828595
+    alpha: 0.7
+  triplets:
+  - nodes:
+    - 0
+    - 1
+    - 2
+    area: 0.5
+    gain: 10.0
+  - nodes:
+    - 0
+    - 2
+    - 3
+    area: 0.5
+    gain: 10.0
+  targets:
+  - - -0.5012264016405814
+    - -0.4987571212248481
+  - - 0.4987494665590436
+    - -0.5012187090776216
+  - - 0.5012264016406177
+    - 0.49875712122487204
+  - - -0.49874946655907987
+    - 0.5012187090775977
+robots:
+- name: tb3_0
+  model: waffle_pi
+  start:
+  - 0.0
+  - 0.0
+  - 0.0
+  cmd_vel: Twist
+  backend: ros2dds
+  ros_domain_id: 30
+  options: {}
+- name: tb3_1
+  model: waffle_pi
+  start:
+  - 1.0
+  - 0.0
+  - 0.0
+  cmd_vel: TwistStamped
+  backend: rmw_zenoh
+  ros_domain_id: 31
+  options: {}
+- name: tb3_2
+  model: waffle_pi
+  start:
+  - 2.0
+  - 0.0
+  - 0.0
+  cmd_vel: TwistStamped
+  backend: dds
+  ros_domain_id: 32
+  options: {}
+- name: tb3_3
+  model: waffle_pi
+  start:
+  - 3.0
+  - 0.0
+  - 0.0
+  cmd_vel: Twist
+  backend: dds
+  ros_domain_id: 33
+  options: {}
+control:
+  L: 0.05
+  v_max: 0.2
+  w_max: 0.9
+rates:
+  agent_hz: 20.0
+  bridge_hz: 20.0
+  odom_hz: 20.0
+  status_hz: 2.0
+timeouts:
+  neighbour_s: 0.5
+  pose_s: 0.5
+  command_s: 0.5
+  odom_s: 0.5
+zenoh:
+  router:
+  - tls/base.local:7447
+  mode: client
+  tls:
+    root_ca_certificate: /etc/triform/certs/ca.pem
+    listen_certificate: /etc/triform/certs/router.pem
+    listen_private_key: /etc/triform/certs/router.key
+    connect_certificate: /etc/triform/certs/base.pem
+    connect_private_key: /etc/triform/certs/base.key
+    enable_mtls: true
+    verify_name_on_connect: true
+  access_control:
+    enabled: true
+    default_permission: deny
+    rules:
+    - id: 'tb3_0: publish own keys'
+      permission: allow
+      flows:
+      - ingress
+      messages: &id001
+      - put
+      - delete
+      key_exprs:
+      - square/tb3_0/**
+      - tb3_0/**
+      - 30/tb3_0/**
+    - id: 'tb3_0: own graph tokens'
+      permission: allow
+      flows:
+      - ingress
+      messages:
+      - liveliness_token
+      key_exprs:
+      - square/tb3_0/**
+      - '@ros2_lv/30/*/*/*/*/*/%tb3_0/**'
+    - id: 'tb3_0: subscribe'
+      permission: allow
+      flows:
+      - ingress
+      messages: &id002
+      - declare_subscriber
+      - declare_liveliness_subscriber
+      - liveliness_query
+      - query
+      key_exprs:
+      - square/**
+      - tb3_0/**
+      - 30/tb3_0/**
+      - '@ros2_lv/30/**'
+    - id: 'tb3_0: receive'
+      permission: allow
+      flows:
+      - egress
+      messages: &id003
+      - put
+      - delete
+      - declare_subscriber
+      - liveliness_token
+      - declare_liveliness_subscriber
+      - reply
+      key_exprs:
+      - square/**
+      - tb3_0/**
+      - 30/tb3_0/**
+      - '@ros2_lv/30/**'
+    - id: 'tb3_1: publish own keys'
+      permission: allow
+      flows:
+      - ingress
+      messages: *id001
+      key_exprs:
+      - square/tb3_1/**
+      - tb3_1/**
+      - 31/tb3_1/**
+    - id: 'tb3_1: own graph tokens'
+      permission: allow
+      flows:
+      - ingress
+      messages:
+      - liveliness_token
+      key_exprs:
+      - square/tb3_1/**
+      - '@ros2_lv/31/*/*/*/*/*/%tb3_1/**'
+    - id: 'tb3_1: subscribe'
+      permission: allow
+      flows:
+      - ingress
+      messages: *id002
+      key_exprs:
+      - square/**
+      - tb3_1/**
+      - 31/tb3_1/**
+      - '@ros2_lv/31/**'
+    - id: 'tb3_1: receive'
+      permission: allow
+      flows:
+      - egress
+      messages: *id003
+      key_exprs:
+      - square/**
+      - tb3_1/**
+      - 31/tb3_1/**
+      - '@ros2_lv/31/**'
+    - id: 'tb3_2: publish own keys'
+      permission: allow
+      flows:
+      - ingress
+      messages: *id001
+      key_exprs:
+      - square/tb3_2/**
+      - tb3_2/**
+      - 32/tb3_2/**
+    - id: 'tb3_2: own graph tokens'
+      permission: allow
+      flows:
+      - ingress
+      messages:
+      - liveliness_token
+      key_exprs:
+      - square/tb3_2/**
+      - '@ros2_lv/32/*/*/*/*/*/%tb3_2/**'
+    - id: 'tb3_2: subscribe'
+      permission: allow
+      flows:
+      - ingress
+      messages: *id002
+      key_exprs:
+      - square/**
+      - tb3_2/**
+      - 32/tb3_2/**
+      - '@ros2_lv/32/**'
+    - id: 'tb3_2: receive'
+      permission: allow
+      flows:
+      - egress
+      messages: *id003
+      key_exprs:
+      - square/**
+      - tb3_2/**
+      - 32/tb3_2/**
+      - '@ros2_lv/32/**'
+    - id: 'tb3_3: publish own keys'
+      permission: allow
+      flows:
+      - ingress
+      messages: *id001
+      key_exprs:
+      - square/tb3_3/**
+      - tb3_3/**
+      - 33/tb3_3/**
+    - id: 'tb3_3: own graph tokens'
+      permission: allow
+      flows:
+      - ingress
+      messages:
+      - liveliness_token
+      key_exprs:
+      - square/tb3_3/**
+      - '@ros2_lv/33/*/*/*/*/*/%tb3_3/**'
+    - id: 'tb3_3: subscribe'
+      permission: allow
+      flows:
+      - ingress
+      messages: *id002
+      key_exprs:
+      - square/**
+      - tb3_3/**
+      - 33/tb3_3/**
+      - '@ros2_lv/33/**'
+    - id: 'tb3_3: receive'
+      permission: allow
+      flows:
+      - egress
+      messages: *id003
+      key_exprs:
+      - square/**
+      - tb3_3/**
+      - 33/tb3_3/**
+      - '@ros2_lv/33/**'
+    - id: 'base: everything'
+      permission: allow
+      flows:
+      - ingress
+      - egress
+      messages:
+      - put
+      - delete
+      - declare_subscriber
+      - query
+      - declare_queryable
+      - reply
+      - liveliness_token
+      - declare_liveliness_subscriber
+      - liveliness_query
+      key_exprs: &id004
+      - '**'
+      - '@ros2_lv/30/**'
+      - '@ros2_lv/31/**'
+      - '@ros2_lv/32/**'
+      - '@ros2_lv/33/**'
+    - id: 'monitor: subscribe'
+      permission: allow
+      flows:
+      - ingress
+      messages: *id002
+      key_exprs: *id004
+    - id: 'monitor: receive'
+      permission: allow
+      flows:
+      - egress
+      messages: *id003
+      key_exprs: *id004
+    subjects:
+    - id: robot tb3_0
+      cert_common_names:
+      - tb3_0
+    - id: robot tb3_1
+      cert_common_names:
+      - tb3_1
+    - id: robot tb3_2
+      cert_common_names:
+      - tb3_2
+    - id: robot tb3_3
+      cert_common_names:
+      - tb3_3
+    - id: base
+      cert_common_names:
+      - base
+    - id: monitor
+      cert_common_names:
+      - monitor
+    policies:
+    - id: robot tb3_0
+      rules:
+      - 'tb3_0: publish own keys'
+      - 'tb3_0: own graph tokens'
+      - 'tb3_0: subscribe'
+      - 'tb3_0: receive'
+      subjects:
+      - robot tb3_0
+    - id: robot tb3_1
+      rules:
+      - 'tb3_1: publish own keys'
+      - 'tb3_1: own graph tokens'
+      - 'tb3_1: subscribe'
+      - 'tb3_1: receive'
+      subjects:
+      - robot tb3_1
+    - id: robot tb3_2
+      rules:
+      - 'tb3_2: publish own keys'
+      - 'tb3_2: own graph tokens'
+      - 'tb3_2: subscribe'
+      - 'tb3_2: receive'
+      subjects:
+      - robot tb3_2
+    - id: robot tb3_3
+      rules:
+      - 'tb3_3: publish own keys'
+      - 'tb3_3: own graph tokens'
+      - 'tb3_3: subscribe'
+      - 'tb3_3: receive'
+      subjects:
+      - robot tb3_3
+    - id: base
+      rules:
+      - 'base: everything'
+      subjects:
+      - base
+    - id: monitor
+      rules:
+      - 'monitor: subscribe'
+      - 'monitor: receive'
+      subjects:
+      - monitor
+network:
+  emulated: false
+  seed: 1
+  default:
+    loss: 0.0
+    latency_s: 0.0
+    jitter_s: 0.0
+    duplicate: 0.0
+    reorder: 0.0
+  links: []
+run:
+  timeout_s: 60.0
+  hold_s: 2.0
+  shape_tolerance: null
+description: 'Experiment 1: square from a line, four Waffle Pi, L = 0.05 m, |v| <=
+  0.2 m/s, |w| <= 0.9 rad/s'
