@@ -193,9 +193,7 @@ class DdsLink:
         pubs = BuiltinDataReader(self._participant, BuiltinTopicDcpsPublication)
         own = self._participant.guid
         try:
-            deadline = time.monotonic() + timeout_s
-            while time.monotonic() < deadline:
-                time.sleep(0.1)
+            time.sleep(timeout_s)  # discovery data arrives in the background
             for sample in subs.take(N=256):
                 if getattr(sample, "topic_name", None) == self.cmd_topic and sample.participant_key != own:
                     readers.append(Endpoint(sample.topic_name, sample.type_name, _is_reliable(sample.qos)))

@@ -155,7 +155,9 @@ R = TypeVar("R", bound=Tb3StandIn)
 class StandInFleet(Generic[R]):
     """Several stand-ins stepped together by one physics thread (``PHYSICS_HZ``); a context manager."""
 
-    def __init__(self, specs: Iterable[StandInSpec], make: Callable[[StandInSpec], R], physics_hz: float = PHYSICS_HZ):
+    def __init__(
+        self, specs: Iterable[StandInSpec], make: Callable[[StandInSpec], R], physics_hz: float = PHYSICS_HZ
+    ) -> None:
         self.robots: dict[str, R] = {}
         try:
             for spec in specs:
