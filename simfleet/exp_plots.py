@@ -65,7 +65,9 @@ def plot_outcomes(groups: dict[str, dict[str, Any]], title: str, path: Path) -> 
 def plot_convergence(records: dict[str, list[TrialRecord]], duration: float, title: str, path: Path) -> Path:
     """Fraction of trials formed (and staying formed) by time t, per group; and the histogram of those times."""
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 4))
-    bins = np.linspace(0.0, duration, 41)
+    every = [r.convergence_time_s for rs in records.values() for r in rs if r.success and r.convergence_time_s]
+    top = min(duration, 1.05 * max(every)) if every else duration
+    bins = np.linspace(0.0, top, 41)
     for name, recs in records.items():
         times = np.sort([r.convergence_time_s for r in recs if r.success and r.convergence_time_s is not None])
         n = max(1, len(recs))
@@ -79,7 +81,8 @@ def plot_convergence(records: dict[str, list[TrialRecord]], duration: float, tit
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     ax2.set_xlabel("convergence time (s)")
-    ax2.set_ylabel("trials")
+    ax2.set_ylabel("trials (log scale)")
+    ax2.set_yscale("log")
     ax2.grid(alpha=0.3)
     fig.suptitle(title, fontsize=9)
     return _save(fig, path)
