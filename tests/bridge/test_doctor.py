@@ -114,3 +114,39 @@ def test_odometry_findings_in_plain_words() -> None:
     behind = RobotReport("tb3_0", "dds")
     odometry_findings(behind, [(int(i * 5e7) + int(2e9), int(i * 5e7)) for i in range(40)], 2.0)
     assert any("2.00 s behind this machine's" in p for p in behind.problems)
+
+
+def test_ros2dds_robots_odometry_on_the_zenoh_keys(tmp_path: Path) -> None:
+    import threading
+    import time
+
+    from agent import codec
+
+    router = f"tcp/127.0.0.1:{free_port()}"
+    base = load_fleet("exp1-square-line")
+    data = base.spec.model_dump(mode="json", by_alias=True)
+    data["formation"] = base.formation.to_spec()
+    data["zenoh"]["router"] = [router]
+    fleet_path = tmp_path / "ros2dds.yaml"
+    fleet_path.write_text(yaml.safe_dump(data, sort_keys=False))
+    fleet = load_fleet(str(fleet_path))
+    stop = threading.Event()
+    with zenoh_session("router", listen=[router]), zenoh_session("client", connect=[router]) as robot:
+
+        def tb3_0_at_20_hz() -> None:
+            while not stop.wait(0.05):
+                o = codec.Odometry2D(0.0, 0.0, 0.0, 0.0, 0.0, time.time_ns(), "tb3_0/odom", "tb3_0/base_footprint")
+                robot.put("tb3_0/odom", codec.encode_odometry(o))
+
+        th = threading.Thread(target=tb3_0_at_20_hz, daemon=True)
+        th.start()
+        try:
+            with Transport(node_config(fleet.spec.zenoh), "doctor") as t:
+                reports = {r.robot: r for r in examine(fleet, t, duration_s=2.0, robots=["tb3_0", "tb3_1"])}
+        finally:
+            stop.set()
+            th.join()
+    assert reports["tb3_0"].odom_rate_hz is not None and 10.0 < reports["tb3_0"].odom_rate_hz < 30.0
+    assert [p for p in reports["tb3_0"].problems if "bridge" not in p] == []
+    assert any("nothing arrives on the Zenoh key tb3_1/odom: is zenoh-bridge-ros2dds running" in p
+               for p in reports["tb3_1"].problems)  # fmt: skip
