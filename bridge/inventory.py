@@ -117,7 +117,10 @@ def load_inventory(path: Path) -> tuple[Inventory, Fleet]:
     fleet_path = Path(inv.fleet)
     if not fleet_path.is_absolute() and (path.parent / fleet_path).is_file():
         fleet_path = path.parent / fleet_path
-    fleet = load_fleet(str(fleet_path))
+    try:
+        fleet = load_fleet(str(fleet_path))
+    except ConfigError as err:
+        raise ConfigError(str(path), [f"fleet: {line}" for line in str(err).splitlines()]) from None
     names = {r.name for r in inv.robots}
     if names != set(fleet.robot_names):
         raise ConfigError(

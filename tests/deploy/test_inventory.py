@@ -84,6 +84,10 @@ def test_inventory_errors_name_the_file_and_field(tmp_path: Path) -> None:
     bad.write_text(yaml.safe_dump(data))
     with pytest.raises(ConfigError, match=r"inv\.yaml: robots: .*tb3_9.* in the inventory"):
         load_inventory(bad)
+    data["fleet"] = "no-such-fleet.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match=r"inv\.yaml: fleet: no-such-fleet\.yaml: no such file"):
+        load_inventory(bad)
 
 
 @pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl")
