@@ -63,11 +63,10 @@ def run_agent(fleet_name: str, robot: str, connect: list[str] | None, report: Pa
             node = AgentNode(view, t)
             node.run(stop)
             time.sleep(0.05)
-            out = node.report()
+            if report is not None:
+                write_report(report, node.report())
     except TransportStopped:
         return
-    if report is not None:
-        write_report(report, out)
 
 
 def run_router(listen: list[str], fleet_name: str | None, config: Path | None) -> None:

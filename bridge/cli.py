@@ -138,10 +138,10 @@ def run_bridge(fleet_name: str, robot: str, connect: list[str] | None, report: P
                 node.run(stop)
                 time.sleep(0.05)
                 out = node.report()
+            if report is not None:
+                write_report(report, out)
     except TransportStopped:
         return
-    if report is not None:
-        write_report(report, out)
 
 
 def register(app: typer.Typer) -> None:

@@ -91,7 +91,7 @@ class Proc:
 class ProcessFleet:
     """The processes of one fleet run (a context manager that ends them all on the way out)."""
 
-    def __init__(self, log_dir: Path, grace_s: float = 5.0) -> None:
+    def __init__(self, log_dir: Path, grace_s: float = 10.0) -> None:
         self.log_dir = log_dir
         self.grace_s = grace_s
         self.procs: dict[str, Proc] = {}
@@ -227,6 +227,8 @@ class RunResult:
     recorded: dict[str, int]
     malformed: dict[str, int]
     bag: Path | None
+    unreported: list[str] = field(default_factory=list)
+    """Processes that were started with a report but left none (killed before they could write it)."""
 
     def published(self) -> dict[str, int]:
         """Messages per key, summed over the processes' own counts."""
@@ -424,7 +426,11 @@ class FleetRun:
         for f in sorted(self.reports_dir.glob("*.json")):
             with contextlib.suppress(OSError, ValueError):
                 reports[f.stem] = json.loads(f.read_text())
-        self._result = RunResult(t, pose, points, reports, received, recorded, malformed, rec.path if rec else None)
+        expected = [n for n, p in self.procs.procs.items() if "--report" in p.args]
+        unreported = sorted(n for n in expected if n not in reports)
+        self._result = RunResult(
+            t, pose, points, reports, received, recorded, malformed, rec.path if rec else None, unreported
+        )
         return self._result
 
     def close(self) -> None:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
@@ -31,17 +33,19 @@ def run_simfleet(fleet_name: str, connect: list[str] | None, report: Path | None
     s = fleet.spec
     stop = stop_on_signals()
     started = time.monotonic()
-    try:
-        out = _simulate(
-            fleet, Transport(node_config(s.zenoh, connect, source=fleet.source), "simfleet", stop=stop), stop, started
-        )
-    except TransportStopped:
-        return
-    if report is not None:
-        write_report(report, out)
+    def done(out: dict[str, Any]) -> None:
+        if report is not None:
+            write_report(report, out)
+
+    transport = Transport(node_config(s.zenoh, connect, source=fleet.source), "simfleet", stop=stop)
+    with contextlib.suppress(TransportStopped):
+        _simulate(fleet, transport, stop, started, done)
 
 
-def _simulate(fleet: Fleet, transport: Transport, stop: threading.Event, started: float) -> dict[str, Any]:
+def _simulate(
+    fleet: Fleet, transport: Transport, stop: threading.Event, started: float, done: Callable[[dict[str, Any]], object]
+) -> None:
+    """Run until ``stop``; hand the final counters to ``done`` before the session closes (closing can be slow)."""
     from agent import keys
     from agent.node import cpu_seconds
     from simfleet.network import NetworkEmulator
@@ -79,7 +83,7 @@ def _simulate(fleet: Fleet, transport: Transport, stop: threading.Event, started
         }
         if net is not None:
             out["network"] = {"totals": vars(net.totals()), "links": net.per_link(), "unknown": net.unknown_sender}
-    return out
+        done(out)
 
 
 def fleet_from_scenario(name: str) -> Fleet:
@@ -178,7 +182,8 @@ def message_check(res: RunResult) -> dict[str, Any]:
         "recorded": sum(res.recorded.values()),
         "malformed_seen": sum(res.malformed.values()),
         "missing": res.missing(),
-        "complete": not res.missing(),
+        "unreported": res.unreported,
+        "complete": not res.missing() and not res.unreported,
         "keys": len(pub),
     }
 

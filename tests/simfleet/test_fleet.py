@@ -121,7 +121,7 @@ def test_hexagon_from_a_line_forms_with_agents_listening_to_each_other_directly(
         assert run.wait_until(run.formed, FORM_TIMEOUT_S)
         res = run.finish()
         assert_same_formation_as_sim(run, res.points)
-    assert message_check(res)["complete"], res.missing()
+    assert message_check(res)["complete"], (res.missing(), res.unreported)
     assert {r["role"] for r in res.reports.values()} == {"agent", "bridge", "simfleet"}
     assert len(res.reports) == 13 and "network" not in res.reports["simfleet"]
     assert not any("/rel/in/" in k for k in res.published())
@@ -137,7 +137,7 @@ def test_formation_still_forms_with_20_percent_loss_and_50_ms_latency(tmp_path: 
     net = res.reports["simfleet"]["network"]["totals"]
     assert 0.15 < net["dropped"] / net["offered"] < 0.25
     assert net["delayed"] == net["passed"] == net["offered"] - net["dropped"]
-    assert message_check(res)["complete"], res.missing()
+    assert message_check(res)["complete"], (res.missing(), res.unreported)
 
 
 def test_kill_9_of_an_agent_stops_its_robot_and_holds_its_neighbours_and_a_restart_completes(tmp_path: Path) -> None:
