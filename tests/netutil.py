@@ -2,30 +2,21 @@
 
 from __future__ import annotations
 
-import socket
-import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
 from agent.zconfig import Mode, TlsSettings, build_config
+from simfleet.fleet import free_port
+from tests import loopback
 
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nothing listens on right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
+__all__ = ["GIVE_UP_CONNECTING", "free_port", "router_and_client", "wait_for", "zenoh_session"]
 
 
 def wait_for(cond: Callable[[], bool], timeout: float = 20.0, what: str = "condition") -> None:
     """Poll ``cond`` until true; fail naming ``what`` after ``timeout`` s (generous: the machine may be loaded)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+    if not loopback.wait_for(cond, timeout):
+        raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
 
 
 @contextmanager
