@@ -22,11 +22,11 @@ keep() {  # keep FOLDER NAME: the small outputs of an experiment folder, under d
 
 for f in hexagon rectangle square two-triangles; do
   $T experiment montecarlo "$f" --trials "$TRIALS" --start random,line --out "$RUNS/montecarlo-$f"
-  $T experiment replay "$RUNS/montecarlo-$f" --limit 10
+  $T experiment replay "$RUNS/montecarlo-$f" --limit 5 --timeout 30
   keep "$RUNS/montecarlo-$f" "montecarlo-$f"
 done
 for f in square two-triangles; do
-  $T experiment montecarlo "$f" --trials $((TRIALS / 5)) --start random,line --robot unicycle --v-max 0.2 \
+  $T experiment montecarlo "$f" --trials $((TRIALS / 5)) --start random,line --robot unicycle --v-max 0.2 --duration 60 \
     --w-max 0.9 --out "$RUNS/montecarlo-$f-unicycle"
   keep "$RUNS/montecarlo-$f-unicycle" "montecarlo-$f-unicycle"
 done

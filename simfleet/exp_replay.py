@@ -20,11 +20,19 @@ import yaml
 from agent.errors import ConfigError
 
 
-def replay(folder: Path, limit: int = 20, timeout_s: float = 120.0) -> dict[str, Any]:
-    """Replay up to ``limit`` saved failures per group (file-name prefix) and tally the outcomes."""
+def replay(folder: Path, limit: int = 20, timeout_s: float = 120.0, again: bool = False) -> dict[str, Any]:
+    """Replay up to ``limit`` saved failures per group (file-name prefix) and tally the outcomes.
+
+    Files already replayed (same timeout) keep their earlier result unless ``again``.
+    """
     files = sorted((folder / "failed").glob("*.yaml")) if (folder / "failed").is_dir() else []
     if not files:
         raise ConfigError(str(folder), ["no failed/*.yaml here: nothing to replay"])
+    earlier: dict[str, dict[str, Any]] = {}
+    if (folder / "replay.json").is_file() and not again:
+        old = json.loads((folder / "replay.json").read_text())
+        if old.get("timeout_s") == timeout_s:
+            earlier = {r["file"]: r for r in old.get("runs", [])}
     per_group: Counter[str] = Counter()
     rows: list[dict[str, Any]] = []
     for f in files:
@@ -32,6 +40,9 @@ def replay(folder: Path, limit: int = 20, timeout_s: float = 120.0) -> dict[str,
         if per_group[group] >= limit:
             continue
         per_group[group] += 1
+        if f.name in earlier:
+            rows.append(earlier[f.name])
+            continue
         spec = yaml.safe_load(f.read_text())
         expected = next(iter(spec.get("expect", {}).values()), None)
         out = folder / "replay" / f.stem

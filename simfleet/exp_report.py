@@ -65,16 +65,17 @@ def report_markdown(folder: Path) -> str:
     groups = res["groups"]
     if kind == "montecarlo":
         out += [
-            "| group | trials | success (95% CI) | " + " | ".join(OUTCOMES) + " | collisions | stuck | "
+            "| group | trials | success (95% CI) | " + " | ".join(OUTCOMES) + " | collisions | stuck | unsettled | "
             "convergence s, median (p10-p90) |",
-            "|---" * (6 + len(OUTCOMES)) + "|",
+            "|---" * (7 + len(OUTCOMES)) + "|",
         ]
         for g in groups:
             s = g["summary"]
             out.append(
                 f"| {g['name']} | {s['trials']} | {pct(s['success'])} | "
                 + " | ".join(_outcome_cells(s))
-                + f" | {pct(s['collided'])} | {pct(s['stuck'])} | {_times(s['convergence_time_s'])} |"
+                + f" | {pct(s['collided'])} | {pct(s['stuck'])} | {pct(s.get('unsettled'))} | "
+                f"{_times(s['convergence_time_s'])} |"
             )
         failed = sorted((folder / "failed").glob("*.yaml")) if (folder / "failed").is_dir() else []
         if failed:

@@ -90,6 +90,7 @@ def _table(res: dict[str, Any], title: str) -> Table:
         "reflected",
         "collisions",
         "stuck",
+        "unsettled",
         "left domain",
         "t conv p50 (s)",
     ):
@@ -104,6 +105,7 @@ def _table(res: dict[str, Any], title: str) -> Table:
             pct(s["reflected"]),
             pct(s["collided"]),
             pct(s["stuck"]),
+            pct(s.get("unsettled")),
             pct(s["left_domain"]),
             "-" if not t else f"{t['p50']:.2f}",
         )
@@ -268,13 +270,14 @@ def register(app: typer.Typer) -> None:
         folder: Annotated[Path, typer.Argument(help="a Monte-Carlo experiment folder")],
         limit: Annotated[int, typer.Option(min=1, help="saved failures replayed per group")] = 20,
         timeout: Annotated[float, typer.Option(min=1.0, help="seconds before a replay is stopped")] = 120.0,
+        again: Annotated[bool, typer.Option(help="replay files that were replayed before, too")] = False,
     ) -> None:
         """Rerun FOLDER's saved failed trials through `triform sim` and compare their outcomes with the batch's."""
         from simfleet.exp_replay import replay as run
         from simfleet.exp_report import write_report
 
         with console.status(f"replaying {folder}/failed through triform sim"):
-            res = run(folder, limit, timeout)
+            res = run(folder, limit, timeout, again)
         for g, t in res["groups"].items():
             console.print(f"{g}: {t['same']}/{t['replayed']} same outcome, {t['timeout']} stopped at {timeout:g} s")
         console.print(f"wrote {folder}/replay.json, {write_report(folder)}")

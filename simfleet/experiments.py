@@ -9,7 +9,7 @@ Success means the right shape in the right order without reflection: ``agent.met
 tolerance at the end and staying there from the convergence time on (sampled every ``sample_every`` steps).
 Outcomes are ``simfleet.summary.classify``'s. A collision is any pair (connected or not) closer than delta
 at an output step; a run is stuck when it did not converge and its agents had all but stopped (every speed
-below ``STUCK_SPEED_M_S``).
+below ``STUCK_SPEED_M_S``), unsettled when it did not converge and was still moving at the end.
 """
 
 from __future__ import annotations
@@ -300,6 +300,7 @@ def summarize_group(recs: list[TrialRecord], spec: BatchSpec) -> dict[str, Any]:
         "reflected": rate(lambda r: r.reflected),
         "collided": rate(lambda r: r.collided),
         "stuck": rate(lambda r: r.stuck),
+        "unsettled": rate(lambda r: not r.converged and not r.stuck and not r.left_domain),
         "left_domain": rate(lambda r: r.left_domain),
         "convergence_time_s": (
             {q: float(np.quantile(times, float(q[1:]) / 100)) for q in ("p10", "p25", "p50", "p75", "p90")}

@@ -31,8 +31,8 @@ X, Y, TH, XO, YO, THO, DX, DY, DTH, DXO, DYO, DTHO, PX, PY, UX, UY, LAM, COS, SI
 N_FIELDS = 19
 POSE_FIELDS = (X, Y, TH)
 # per-trial scalars of sc[block, scalar, lane]
-H, REM, STATUS, SUBSTEPS, MODE, DONE, MIND2, SPEED, GAP, TGAP, LAMMAX, WABS, FINITE, ACT, STEP, LEFT = range(16)
-N_SCALARS = 16
+H, REM, STATUS, SUBSTEPS, MODE, DONE, MIND2, SPEED, GAP, TGAP, LAMMAX, WABS, FINITE, ACT, STEP, LEFT, NSUB = range(17)
+N_SCALARS = 17
 
 _jit = nb.njit(cache=True, nogil=True, error_model="numpy")
 _inline = nb.njit(cache=True, inline="always", error_model="numpy")

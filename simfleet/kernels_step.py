@@ -25,6 +25,7 @@ from simfleet.kernels import (
     LEFT,
     MIND2,
     MODE,
+    NSUB,
     PX,
     PY,
     REM,
@@ -61,7 +62,18 @@ MEASURED_INSIDE = 2
 NON_FINITE = 3
 PADDING = 4
 """A lane that holds no trial (the last block is padded)."""
-STATUS_NAMES = {OK: "ok", LEFT_DOMAIN: "left_domain", MEASURED_INSIDE: "measured_inside", NON_FINITE: "non_finite"}
+PINNED = 5
+"""More than ``MAX_SUBSTEPS_PER_STEP`` substeps in one output step: a connected pair held against ``delta``
+(typically saturated unicycles the law pushes apart faster than they can move), which the bounded substeps
+would approach forever."""
+STATUS_NAMES = {
+    OK: "ok",
+    LEFT_DOMAIN: "left_domain",
+    MEASURED_INSIDE: "measured_inside",
+    NON_FINITE: "non_finite",
+    PINNED: "pinned_at_delta",
+}
+MAX_SUBSTEPS_PER_STEP = 1000
 # integrator modes: the evaluated state is unchecked, an end-of-substep candidate, accepted, or Heun's predictor
 EVAL_NEEDED, CANDIDATE, READY, PREDICTOR = 0, 1, 2, 3
 # what a lane's pose does after a decision: nothing, start a substep from here, retry the (predictor) step at
@@ -120,9 +132,13 @@ def _decide(sc, b, t, unicycle, order):  # type: ignore[no-untyped-def]
     if valid:
         sc[b, REM, t] -= sc[b, H, t]
         sc[b, SUBSTEPS, t] += 1.0
+        sc[b, NSUB, t] += 1.0
         if sc[b, REM, t] <= REMAINING_EPS_S:
             sc[b, DONE, t] = 1.0
             sc[b, MODE, t] = READY
+            return False
+        if sc[b, NSUB, t] >= MAX_SUBSTEPS_PER_STEP:
+            _freeze(sc, b, t, PINNED, False)
             return False
         _start_substep(sc, b, t, unicycle, order)
         return True
@@ -224,6 +240,7 @@ def begin_step(  # type: ignore[no-untyped-def]
             sc[b, REM, t] = dt if ok else sc[b, REM, t]
             sc[b, DONE, t] = 0.0 if ok else sc[b, DONE, t]
             sc[b, STEP, t] = step if ok else sc[b, STEP, t]
+            sc[b, NSUB, t] = 0.0
             more = more or ok
         if measured:
             for t in range(lanes):

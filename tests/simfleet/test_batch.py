@@ -215,3 +215,24 @@ def test_network_settings_are_checked() -> None:
         NetworkSpec(latency_s=-0.1)
     with pytest.raises(ConfigError, match="order"):
         BatchSpec(formation=_formation("square"), order=3)
+
+
+def test_a_pair_pinned_against_delta_is_flagged_instead_of_crawling() -> None:
+    # saturated unicycles (conventional method) that the law pushes apart faster than they can move: a trial
+    # of a Monte-Carlo run that otherwise took over a million substeps
+    f = _formation("square")
+    robot = RobotSpec(model="unicycle", L=0.05, v_max=0.2, w_max=0.9)
+    spec = BatchSpec(formation=f, method="conventional", robot=robot, duration=3.0)
+    start = np.array(
+        [
+            [0.11786858461869487, -0.05984176419774001, 3.113754355915348],
+            [0.8678008630373759, 0.7098099594929321, 0.27526461902657084],
+            [-0.7451333303421985, -0.773880516628975, -1.963980241272773],
+            [0.18118701419739658, -0.44263919688266373, 1.141265319237509],
+        ]
+    )
+    run = run_batch(spec, start[None])
+    assert run.status[0] == kernels_step.PINNED
+    assert kernels_step.STATUS_NAMES[kernels_step.PINNED] == "pinned_at_delta"
+    assert run.substeps[0] < 50 * kernels_step.MAX_SUBSTEPS_PER_STEP
+    assert np.isfinite(run.final_points).all()
