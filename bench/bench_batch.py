@@ -1,5 +1,6 @@
 """Benchmark of the batch simulator: where the time goes, and what each option costs.
 
+0. The law's one transcendental, ``agent.law.pair_sinh``, per element: numpy (SIMD) against compiled scalar calls.
 1. Profile: one chunk of trials of the paper's hexagon on one thread, each phase of an output step timed with
    the thread's CPU clock: ``open_step`` (start of the step and the first round's distances), the law's
    ``pair_sinh`` (numpy), ``close_round`` (field, rates, integrator, and the next round's distances or the
@@ -8,7 +9,8 @@
 3. Cost per agent-step against the number of agents (grid formations, one thread).
 
 Speeds are agent-steps/s of wall time, with ratios against the plain per-agent loop of ``bench_law.py`` timed
-in the same run; the profile is CPU time, so other load on the machine counts less.
+in the same run; the profile is CPU time, so other load on the machine counts less. With worker processes the
+CPU time of the parent alone is not the work done, so the variants report wall time only.
 
     .venv/bin/python bench/bench_batch.py --trials 10000 --out runs/bench-batch.json
 """
@@ -18,11 +20,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
+import numba as nb
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -81,6 +85,37 @@ def profile(spec: BatchSpec, pose: np.ndarray) -> dict[str, Any]:
     return {"trials": len(pose), "cpu_s": total, "ns_per_agent_step": 1e9 * total / agent_steps, "phases": rows}
 
 
+@nb.njit(cache=True)
+def _compiled_pair_sinh(d: np.ndarray, k: np.ndarray, delta: float, out: np.ndarray) -> None:
+    for i in range(d.size):
+        out[i] = _pair_sinh_scalar(d[i], k[i], delta)
+
+
+_pair_sinh_scalar = nb.njit(cache=True)(law.pair_sinh)
+
+
+def primitives() -> dict[str, float]:
+    """ns per element of ``agent.law.pair_sinh``: numpy over an array, and compiled scalar calls (libm)."""
+    d = np.random.default_rng(0).uniform(0.3, 2.0, 90_000)
+    out = np.empty_like(d)
+    k = np.full_like(d, 0.1123)
+    _compiled_pair_sinh(d[:10], k[:10], 0.2, out[:10])
+    res = {}
+    for name, fn in (  # warm both up first
+        ("warm-up", lambda: (law.pair_sinh(d, k, 0.2), _compiled_pair_sinh(d, k, 0.2, out))),
+        ("numpy pair_sinh (SIMD)", lambda: law.pair_sinh(d, k, 0.2)),
+        ("compiled scalar pair_sinh (libm sinh)", lambda: _compiled_pair_sinh(d, k, 0.2, out)),
+    ):
+        t0 = time.thread_time()
+        for _ in range(50):
+            fn()
+        if name == "warm-up":
+            continue
+        res[name] = 1e9 * (time.thread_time() - t0) / (50 * d.size)
+        print(f"{name:>40s}: {res[name]:5.1f} ns per element", flush=True)
+    return res
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--trials", type=int, default=10_000)
@@ -90,6 +125,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--out", type=Path)
     args = ap.parse_args(argv)
 
+    load_before = os.getloadavg()[0]
     f = load_formation(configs_dir() / "formations" / "hexagon.yaml")
     pose = starts(f, args.trials)
     spec = BatchSpec(formation=f, duration=args.duration, dt=DT)
@@ -100,6 +136,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     loop_rate = 1000 * f.n_agents / (time.perf_counter() - w0)
     print(f"per-agent loop: {loop_rate:.3g} agent-steps/s", flush=True)
 
+    prims = primitives()
     prof = profile(spec, pose[: args.profile_trials])
     print(f"\nprofile, {prof['trials']} trials on one thread: {prof['ns_per_agent_step']:.1f} CPU ns per agent-step")
     for r in prof["phases"]:
@@ -107,32 +144,37 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     workers = default_workers()
     uni = RobotSpec(model="unicycle", L=0.05, v_max=0.2, w_max=0.9)
-    variants: list[tuple[str, BatchSpec, int]] = [
-        (f"proposed, Euler, {workers} threads", spec, workers),
-        ("proposed, Euler, 1 thread", spec, 1),
-        (f"proposed, Heun, {workers} threads", dataclasses.replace(spec, order=2), workers),
-        (f"conventional, Euler, {workers} threads", dataclasses.replace(spec, method="conventional"), workers),
+    variants: list[tuple[str, BatchSpec, int, bool]] = [
+        (f"proposed, Euler, {workers} processes", spec, workers, True),
+        (f"proposed, Euler, {workers} threads", spec, workers, False),
+        ("proposed, Euler, 1 worker", spec, 1, False),
+        (f"proposed, Heun, {workers} processes", dataclasses.replace(spec, order=2), workers, True),
+        (f"conventional, Euler, {workers} processes", dataclasses.replace(spec, method="conventional"), workers, True),
         (
-            f"proposed, network (50 ms, 10% loss), {workers} threads",
+            f"proposed, network (50 ms, 10% loss), {workers} processes",
             dataclasses.replace(spec, network=NetworkSpec(latency_s=0.05, loss=0.1)),
             workers,
+            True,
         ),
-        (f"proposed, unicycle 0.2 m/s 0.9 rad/s, {workers} threads", dataclasses.replace(spec, robot=uni), workers),
+        (
+            f"proposed, unicycle 0.2 m/s 0.9 rad/s, {workers} processes",
+            dataclasses.replace(spec, robot=uni),
+            workers,
+            True,
+        ),
     ]
     rows = []
     print()
-    for name, sp, w in variants:
+    for name, sp, w, procs in variants:
         run_batch(sp, pose[:64], workers=1)
-        w0, c0 = time.perf_counter(), time.process_time()
-        run_batch(sp, pose, workers=w)
-        wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        run_batch(sp, pose[:2048], workers=w, processes=procs)
+        w0 = time.perf_counter()
+        run_batch(sp, pose, workers=w, processes=procs)
+        wall = time.perf_counter() - w0
         steps = args.trials * f.n_agents * sp.n_steps
-        rows.append(
-            {"variant": name, "wall_s": wall, "cpu_s": cpu, "agent_steps_per_s": steps / wall,
-             "ratio_vs_loop": steps / wall / loop_rate, "cpu_ns_per_agent_step": 1e9 * cpu / steps}
-        )  # fmt: skip
-        print(f"{name:>52s}: {steps / wall:9.3g} agent-steps/s (x{steps / wall / loop_rate:5.0f}), "
-              f"{1e9 * cpu / steps:5.1f} CPU ns/agent-step", flush=True)  # fmt: skip
+        rows.append({"variant": name, "wall_s": wall, "agent_steps_per_s": steps / wall,
+                     "ratio_vs_loop": steps / wall / loop_rate})  # fmt: skip
+        print(f"{name:>56s}: {steps / wall:9.3g} agent-steps/s (x{steps / wall / loop_rate:5.0f})", flush=True)
 
     scaling = []
     print()
@@ -149,7 +191,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         scaling.append({"agents": n, "edges": len(fn.edges), "cpu_ns_per_agent_step": per})
         print(f"grid of {n:3d} agents ({len(fn.edges)} edges): {per:6.1f} CPU ns per agent-step", flush=True)
 
-    result = {"loop_agent_steps_per_s": loop_rate, "profile": prof, "variants": rows, "scaling": scaling}
+    result = {
+        "load_average_1m": {"before": load_before, "after": os.getloadavg()[0]},
+        "loop_agent_steps_per_s": loop_rate,
+        "pair_sinh_ns_per_element": prims,
+        "profile": prof,
+        "variants": rows,
+        "scaling": scaling,
+    }
+    print(f"load average (1 min) before {load_before:.2f}, after {os.getloadavg()[0]:.2f}")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(result, indent=2) + "\n")

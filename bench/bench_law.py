@@ -11,7 +11,7 @@ default step dt = 0.01 s; an *agent-step* is one agent advanced by one step ``dt
 - ``batch``: :class:`simfleet.batch.BatchSim` stepped alone (compiled kernels over ``agent.law``'s elementwise
   functions, numpy ``pair_sinh``), bounded substeps, one thread.
 - ``run_batch``: :func:`simfleet.batchrun.run_batch`, the path of every experiment: chunks of trials on one
-  thread per core, shape errors sampled every 0.1 s with ``agent.metrics``.
+  worker process per core, shape errors sampled every 0.1 s with ``agent.metrics``.
 
 Speeds are reported as agent-steps/s and as ratios against ``loop`` measured in the same run: the machine is
 shared, so the ratios are what to compare. The numba kernels are compiled (or loaded from the cache) before
@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -115,10 +116,12 @@ class AgentLoop:
 
 
 def numpy_run(f: Formation, p: FloatArray, steps: int) -> FloatArray:
+    """Fixed Euler steps, no bounds: some random starts blow up (overflow is silenced); the timing is the point."""
     fp = plan(f.law_graph())
     p = p.copy()
-    for _ in range(steps):
-        p = p + DT * fleet_field(p, fp)
+    with np.errstate(all="ignore"):
+        for _ in range(steps):
+            p = p + DT * fleet_field(p, fp)
     return p
 
 
@@ -132,11 +135,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--trials", type=int, default=10_000, help="fleets in the batch")
     ap.add_argument("--duration", type=float, default=30.0, help="simulated seconds of the batch runs")
-    ap.add_argument("--loop-steps", type=int, default=1000, help="steps of the per-agent loop (one fleet)")
+    ap.add_argument("--loop-steps", type=int, default=3000, help="steps of the per-agent loop (one fleet)")
     ap.add_argument("--numpy-steps", type=int, default=100, help="steps of the numpy batch")
     ap.add_argument("--out", type=Path, help="write the results as JSON here")
     args = ap.parse_args(argv)
 
+    load_before = os.getloadavg()[0]
     f = load_formation(configs_dir() / "formations" / "hexagon.yaml")
     n = f.n_agents
     steps = round(args.duration / DT)
@@ -145,8 +149,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     loop = AgentLoop(f)
     np.testing.assert_allclose(loop.velocities(one[0, :, :2]), fleet_field(one[0, :, :2], plan(f.law_graph())))
     spec = BatchSpec(formation=f, duration=args.duration, dt=DT)
-    batch_run(spec, pose[:64], 2)  # compile (or load) the kernels before timing
+    batch_run(spec, pose[:64], 2)  # compile (or load) the kernels and start the worker processes before timing
     run_batch(spec, pose[:64], workers=1)
+    run_batch(spec, pose[:2048], workers=default_workers())
 
     rows: list[Row] = []
 
@@ -162,7 +167,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     add("numpy (batch)", args.trials, args.numpy_steps, lambda: numpy_run(f, pose[..., :2], args.numpy_steps))
     add("batch, 1 thread", args.trials, steps, lambda: batch_run(spec, pose, steps))
     workers = default_workers()
-    add(f"run_batch, {workers} threads", args.trials, steps, lambda: run_batch(spec, pose, workers=workers))
+    add(f"run_batch, {workers} processes", args.trials, steps, lambda: run_batch(spec, pose, workers=workers))
     base = rows[0].rate
     table = [
         {
@@ -184,7 +189,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         print(
             f"| {t['path']} | {t['trials']} x {t['steps']} | {t['agent_steps_per_s']:.3g} | {t['ratio_vs_loop']:.0f} |"
         )
-    result = {"formation": "hexagon", "dt": DT, "duration_s": args.duration, "workers": workers, "rows": table}
+    result = {
+        "formation": "hexagon",
+        "dt": DT,
+        "duration_s": args.duration,
+        "workers": workers,
+        "load_average_1m": {"before": load_before, "after": os.getloadavg()[0]},
+        "rows": table,
+    }
+    print(f"load average (1 min) before {load_before:.2f}, after {os.getloadavg()[0]:.2f}")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(result, indent=2) + "\n")

@@ -1,16 +1,18 @@
 """Running a batch to the end: chunks of trials on a pool of threads, shape errors sampled on the way.
 
-The kernels and numpy release the GIL, so one thread per core runs its own chunk of trials start to end;
-a chunk is small enough for its state to stay in the core's cache. Metrics come from ``agent.metrics``,
-vectorised over trials.
+One worker per core (a process, or a thread: the kernels and numpy release the GIL) runs its own chunk of
+trials start to end; a chunk is small enough for its state to stay in the core's cache. Metrics come from
+``agent.metrics``, vectorised over trials.
 """
 
 from __future__ import annotations
 
+import atexit
+import multiprocessing
 import os
 import threading
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -133,6 +135,47 @@ def default_workers() -> int:
     return max(1, int(getattr(numba.config, "NUMBA_NUM_THREADS", os.cpu_count() or 1)))
 
 
+_POOL: ProcessPoolExecutor | None = None
+_POOL_WORKERS = 0
+
+
+def _process_pool(workers: int) -> ProcessPoolExecutor:
+    """A pool of worker processes, kept for the next batch. Forked, so they start at once with the kernels
+    already loaded and nothing of the main module is rerun; they only run :func:`run_chunk`."""
+    global _POOL, _POOL_WORKERS
+    if _POOL is None or workers != _POOL_WORKERS:
+        shutdown_pool()
+        _POOL = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"))
+        _POOL_WORKERS = workers
+    return _POOL
+
+
+def shutdown_pool() -> None:
+    """End the worker processes (also done at exit)."""
+    global _POOL
+    if _POOL is not None:
+        _POOL.shutdown(wait=True, cancel_futures=True)
+        _POOL = None
+
+
+atexit.register(shutdown_pool)
+
+
+def _chunk_in_worker(
+    spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | None, sample_every: int, record: bool, block: int,
+    offset: int,
+) -> BatchRun:  # fmt: skip
+    return run_chunk(spec, pose, seeds, sample_every=sample_every, record=record, block=block, trial_offset=offset)
+
+
+def _ticker(tick: Callable[[int], None], k: int) -> Callable[[Future[BatchRun]], None]:
+    def done(f: Future[BatchRun]) -> None:
+        if not f.cancelled() and f.exception() is None:
+            tick(k)
+
+    return done
+
+
 def run_batch(
     spec: BatchSpec,
     start_pose: FloatArray,
@@ -143,18 +186,25 @@ def run_batch(
     block: int = DEFAULT_BLOCK,
     chunk: int = DEFAULT_CHUNK,
     workers: int | None = None,
+    processes: bool | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> BatchRun:
     """Run every trial for ``spec.duration``; shape errors sampled every ``sample_every`` steps (and at the end).
 
-    Chunks of ``chunk`` trials go to a pool of ``workers`` threads; ``progress`` receives the number of
-    trial-steps just done. On Ctrl-C or an error in one chunk the others stop, then the exception propagates.
+    Chunks of ``chunk`` trials are run start to end by ``workers`` workers: processes when there are at least
+    two chunks (``processes=None``), threads if ``processes=False``. Threads share the GIL between the
+    compiled calls of every step, which on this machine costs most of the second core; processes do not.
+    ``progress`` receives trial-steps as they are done (threads: every step; processes: per finished chunk).
+    On Ctrl-C or an error in one chunk the others stop, then the exception propagates.
     """
     pose = np.asarray(start_pose, dtype=np.float64)
     if pose.ndim == 3 and pose.shape[1:] == (spec.formation.n_agents, 3):
         check_starts(spec.points_of(pose), spec.formation)
     n = len(pose)
     bounds = [*range(0, n, max(1, chunk)), n]
+    n_chunks = len(bounds) - 1
+    w = max(1, min(workers or default_workers(), n_chunks))
+    use_processes = w > 1 and (processes if processes is not None else n_chunks >= 2)
     stop = threading.Event()
     lock = threading.Lock()
 
@@ -163,31 +213,39 @@ def run_batch(
             with lock:
                 progress(k)
 
-    def one(i: int) -> BatchRun:
+    def part(i: int) -> tuple[slice, NDArray[np.uint64] | None]:
         sl = slice(bounds[i], bounds[i + 1])
-        return run_chunk(
-            spec,
-            pose[sl],
-            None if seeds is None else seeds[sl],
-            sample_every=sample_every,
-            record=record,
-            block=block,
-            tick=tick,
-            stop=stop,
-            trial_offset=bounds[i],
-        )
+        return sl, None if seeds is None else seeds[sl]
 
-    n_chunks = len(bounds) - 1
-    w = max(1, min(workers or default_workers(), n_chunks))
+    def one(i: int) -> BatchRun:
+        sl, sd = part(i)
+        return run_chunk(spec, pose[sl], sd, sample_every=sample_every, record=record, block=block, tick=tick,
+                         stop=stop, trial_offset=bounds[i])  # fmt: skip
+
     if w == 1:
         return concat_runs([one(i) for i in range(n_chunks)])
-    with ThreadPoolExecutor(max_workers=w) as pool:
-        futures = [pool.submit(one, i) for i in range(n_chunks)]
+    if use_processes:
+        pool = _process_pool(w)
+        futures = []
+        for i in range(n_chunks):
+            sl, sd = part(i)
+            fut = pool.submit(_chunk_in_worker, spec, pose[sl], sd, sample_every, record, block, bounds[i])
+            fut.add_done_callback(_ticker(tick, (bounds[i + 1] - bounds[i]) * spec.n_steps))
+            futures.append(fut)
         try:
-            parts = [f.result() for f in futures]
+            return concat_runs([f.result() for f in futures])
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            shutdown_pool()
+            raise
+    with ThreadPoolExecutor(max_workers=w) as tpool:
+        tfutures = [tpool.submit(one, i) for i in range(n_chunks)]
+        try:
+            parts = [f.result() for f in tfutures]
         except BaseException:
             stop.set()
-            for f in futures:
+            for f in tfutures:
                 f.cancel()
             raise
     return concat_runs(parts)

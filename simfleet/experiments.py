@@ -37,7 +37,7 @@ from simfleet.scenario import Outcome
 from simfleet.starts import StartKind, start_poses, trial_seeds
 
 STUCK_SPEED_M_S = 1e-3
-CHUNK_TRIALS = 2048
+CHUNK_TRIALS = 4096
 """Trials run (and appended) together; an interrupted run loses at most one chunk per group."""
 Z95 = 1.959963984540054
 
