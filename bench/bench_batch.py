@@ -95,24 +95,25 @@ _pair_sinh_scalar = nb.njit(cache=True)(law.pair_sinh)
 
 
 def primitives() -> dict[str, float]:
-    """ns per element of ``agent.law.pair_sinh``: numpy over an array, and compiled scalar calls (libm)."""
+    """ns per element of ``agent.law.pair_sinh``, best of 7: numpy over an array, and compiled scalar calls (libm)."""
     d = np.random.default_rng(0).uniform(0.3, 2.0, 90_000)
     out = np.empty_like(d)
     k = np.full_like(d, 0.1123)
-    _compiled_pair_sinh(d[:10], k[:10], 0.2, out[:10])
+    _compiled_pair_sinh(d, k, 0.2, out)
+    law.pair_sinh(d, k, 0.2)
     res = {}
-    for name, fn in (  # warm both up first
-        ("warm-up", lambda: (law.pair_sinh(d, k, 0.2), _compiled_pair_sinh(d, k, 0.2, out))),
+    for name, fn in (
         ("numpy pair_sinh (SIMD)", lambda: law.pair_sinh(d, k, 0.2)),
         ("compiled scalar pair_sinh (libm sinh)", lambda: _compiled_pair_sinh(d, k, 0.2, out)),
     ):
-        t0 = time.thread_time()
-        for _ in range(50):
-            fn()
-        if name == "warm-up":
-            continue
-        res[name] = 1e9 * (time.thread_time() - t0) / (50 * d.size)
-        print(f"{name:>40s}: {res[name]:5.1f} ns per element", flush=True)
+        best = np.inf
+        for _ in range(7):
+            t0 = time.thread_time()
+            for _ in range(10):
+                fn()
+            best = min(best, time.thread_time() - t0)
+        res[name] = 1e9 * best / (10 * d.size)
+        print(f"{name:>40s}: {res[name]:5.1f} ns per element (best of 7)", flush=True)
     return res
 
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Every experiment behind docs/experiments.md, then its figures, results and reports copied to docs/experiments/.
+# Every experiment behind docs/experiments.md; results land in docs/experiments/*.json, figures in docs/figures/.
 # Runs resume: interrupt at will and run again. RUNS (default runs/experiments) holds the full trial records.
 # Sizes: TRIALS (Monte-Carlo, default 10000), SWEEP_TRIALS (per grid cell, default 200), LARGE_TRIALS (20).
 set -euo pipefail
@@ -12,12 +12,12 @@ SWEEP_TRIALS=${SWEEP_TRIALS:-200}
 LARGE_TRIALS=${LARGE_TRIALS:-20}
 mkdir -p "$DOCS"
 
-keep() {  # keep FOLDER NAME: the small outputs of an experiment folder, under docs/experiments/NAME
-  local src=$1 dst=$DOCS/$2
-  mkdir -p "$dst"
-  cp "$src"/results.json "$src"/report.md "$dst"/
-  cp "$src"/*.png "$dst"/
-  [ -f "$src"/replay.json ] && cp "$src"/replay.json "$dst"/ || true
+keep() {  # keep FOLDER NAME: results (and replays) as docs/experiments/NAME*.json, figures in docs/figures/NAME/
+  local src=$1 name=$2
+  mkdir -p "$DOCS" "docs/figures/$name"
+  cp "$src"/results.json "$DOCS/$name.json"
+  [ -f "$src"/replay.json ] && cp "$src"/replay.json "$DOCS/$name-replay.json"
+  cp "$src"/*.png "docs/figures/$name/" 2>/dev/null || true
 }
 
 for f in hexagon rectangle square two-triangles; do
@@ -32,19 +32,22 @@ for f in square two-triangles; do
 done
 $T experiment montecarlo hexagon --trials $((TRIALS / 5)) --start random,line --order 2 --out "$RUNS/montecarlo-hexagon-heun"
 keep "$RUNS/montecarlo-hexagon-heun" montecarlo-hexagon-heun
+$T experiment montecarlo rectangle --trials $((TRIALS / 5)) --method proposed --duration 120 \
+  --out "$RUNS/montecarlo-rectangle-120s"
+keep "$RUNS/montecarlo-rectangle-120s" montecarlo-rectangle-120s
 for f in hexagon rectangle square two-triangles; do
   $T experiment sweep "$f" --loss 0,0.1,0.2,0.4,0.6 --latency 0,0.05,0.1,0.2,0.4 --trials "$SWEEP_TRIALS" \
     --out "$RUNS/sweep-$f"
   keep "$RUNS/sweep-$f" "sweep-$f"
 done
-$T experiment large --sizes 10,25,50,100 --shapes grid,disk,letter --trials "$LARGE_TRIALS" --duration 60 \
+$T experiment large --sizes 10,25,50,100 --shapes grid,disk,letter --trials "$LARGE_TRIALS" --duration 120 \
   --out "$RUNS/large"
 keep "$RUNS/large" large
 if $T fleet --help >/dev/null 2>&1; then
   $T experiment crosscheck exp1-square-line --points 0:0,0.2:0.05,0.4:0.1,0.2:0.2 --seeds 20 \
     --out "$RUNS/crosscheck-exp1-square-line"
-  mkdir -p "$DOCS/crosscheck-exp1-square-line"
-  cp "$RUNS"/crosscheck-exp1-square-line/{results.json,report.md} "$DOCS/crosscheck-exp1-square-line/"
+  keep "$RUNS/crosscheck-exp1-square-line" crosscheck-exp1-square-line
 fi
+.venv/bin/python bench/batch_vs_sim.py --out "$DOCS/batch-vs-sim.json"
 .venv/bin/python bench/bench_law.py --out "$DOCS/bench-law.json"
 .venv/bin/python bench/bench_batch.py --out "$DOCS/bench-batch.json"
