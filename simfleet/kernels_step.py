@@ -62,16 +62,17 @@ MEASURED_INSIDE = 2
 NON_FINITE = 3
 PADDING = 4
 """A lane that holds no trial (the last block is padded)."""
-PINNED = 5
-"""More than ``MAX_SUBSTEPS_PER_STEP`` substeps in one output step: a connected pair held against ``delta``
-(typically saturated unicycles the law pushes apart faster than they can move), which the bounded substeps
-would approach forever."""
+SUBSTEP_LIMIT = 5
+"""More than ``MAX_SUBSTEPS_PER_STEP`` substeps in one output step. Seen when a connected pair is held against
+``delta`` (saturated unicycles that the law pushes apart faster than they can move: the bounded substeps would
+approach the barrier forever), and when a start is so spread out that the field's speeds (the area term grows
+like ``K |l|^3``) need microsecond steps."""
 STATUS_NAMES = {
     OK: "ok",
     LEFT_DOMAIN: "left_domain",
     MEASURED_INSIDE: "measured_inside",
     NON_FINITE: "non_finite",
-    PINNED: "pinned_at_delta",
+    SUBSTEP_LIMIT: "substep_limit",
 }
 MAX_SUBSTEPS_PER_STEP = 1000
 # integrator modes: the evaluated state is unchecked, an end-of-substep candidate, accepted, or Heun's predictor
@@ -138,7 +139,7 @@ def _decide(sc, b, t, unicycle, order):  # type: ignore[no-untyped-def]
             sc[b, MODE, t] = READY
             return False
         if sc[b, NSUB, t] >= MAX_SUBSTEPS_PER_STEP:
-            _freeze(sc, b, t, PINNED, False)
+            _freeze(sc, b, t, SUBSTEP_LIMIT, False)
             return False
         _start_substep(sc, b, t, unicycle, order)
         return True

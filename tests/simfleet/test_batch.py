@@ -217,7 +217,7 @@ def test_network_settings_are_checked() -> None:
         BatchSpec(formation=_formation("square"), order=3)
 
 
-def test_a_pair_pinned_against_delta_is_flagged_instead_of_crawling() -> None:
+def test_a_trial_needing_endless_substeps_is_flagged_instead_of_crawling() -> None:
     # saturated unicycles (conventional method) that the law pushes apart faster than they can move: a trial
     # of a Monte-Carlo run that otherwise took over a million substeps
     f = _formation("square")
@@ -232,7 +232,7 @@ def test_a_pair_pinned_against_delta_is_flagged_instead_of_crawling() -> None:
         ]
     )
     run = run_batch(spec, start[None])
-    assert run.status[0] == kernels_step.PINNED
-    assert kernels_step.STATUS_NAMES[kernels_step.PINNED] == "pinned_at_delta"
+    assert run.status[0] == kernels_step.SUBSTEP_LIMIT
+    assert kernels_step.STATUS_NAMES[kernels_step.SUBSTEP_LIMIT] == "substep_limit"
     assert run.substeps[0] < 50 * kernels_step.MAX_SUBSTEPS_PER_STEP
     assert np.isfinite(run.final_points).all()
