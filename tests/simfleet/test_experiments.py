@@ -188,3 +188,13 @@ def test_classify_batch_is_classify_trial_by_trial() -> None:
     want = [classify(p, f, tol, bool(c), bool(lf))[0] for p, c, lf in zip(final, conv, left, strict=True)]
     assert classify_batch(final, f, tol, conv, left) == want
     assert {"formed", "out_of_order", "reflected", "not_formed", "left_domain"} <= set(want)
+
+
+@pytest.mark.slow
+def test_the_documented_hexagon_rates_hold_on_a_fresh_sample(tmp_path: Path) -> None:
+    """docs/experiments.md: 86.4% [85.7, 87.0] from 10,000 random starts, lines always, conventional never."""
+    res = montecarlo("hexagon", tmp_path, Common(trials=2000, seed=7), starts=("random", "line"), max_failures=0)
+    rates = {g["name"]: g["summary"]["success"] for g in res["groups"]}
+    assert rates["proposed/random"]["lo"] < 0.87 and rates["proposed/random"]["hi"] > 0.857
+    assert rates["proposed/line"]["rate"] == 1.0
+    assert rates["conventional/random"]["rate"] < 0.01 and rates["conventional/line"]["rate"] == 0.0
