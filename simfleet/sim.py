@@ -99,12 +99,16 @@ class _Dynamics:
         v, w = unicycle_command(u, th, self.L, self.sc.robot.v_max, self.sc.robot.w_max)
         return np.column_stack((v * np.cos(th), v * np.sin(th), w))
 
+    def slot_points(self, state: FloatArray) -> FloatArray:
+        """Control points in slot order: the baseline's edges join slots, not agents."""
+        p = self.points(state)
+        return p[np.argsort(self.slot_of)] if self.conventional else p
+
     def gap(self, state: FloatArray) -> float:
-        return float(min_edge_gap(self.points(state), self.fp.graph))
+        return float(min_edge_gap(self.slot_points(state), self.fp.graph))
 
     def max_step(self, state: FloatArray, d0: FloatArray) -> float:
-        p = self.points(state)
-        lam = stiffness(p if not self.conventional else p[np.argsort(self.slot_of)], self.fp)
+        lam = stiffness(self.slot_points(state), self.fp)
         speed = float(np.hypot(d0[:, 0], d0[:, 1]).max()) + 1e-12
         if self.unicycle:
             speed += self.L * float(np.abs(d0[:, 2]).max())

@@ -70,3 +70,14 @@ def test_formations_from_target_points_are_reached_from_random_starts(n: int) ->
         "dt": 0.02,
     }
     assert outcome(build_scenario(spec, f"rand{n}.yaml")) == "formed"
+
+
+def test_baseline_domain_check_follows_the_relabeled_slots() -> None:
+    from simfleet.sim import _Dynamics
+
+    sc = load_scenario("fig8-square-line").with_method("conventional")
+    dyn = _Dynamics(dataclasses.replace(sc, robot=sc.robot.model_copy(update={"model": "holonomic"})))
+    state = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [1.1, 0.0, 0.0]])
+    assert dyn.gap(state) > 0.0
+    dyn.slot_of = np.array([2, 0, 3, 1])
+    assert dyn.gap(state) < 0.0
