@@ -150,12 +150,16 @@ def _process_pool(workers: int) -> ProcessPoolExecutor:
     return _POOL
 
 
-def shutdown_pool() -> None:
-    """End the worker processes (also done at exit)."""
+def shutdown_pool(terminate: bool = False) -> None:
+    """End the worker processes (also done at exit); ``terminate`` stops them mid-chunk (after Ctrl-C)."""
     global _POOL
-    if _POOL is not None:
-        _POOL.shutdown(wait=True, cancel_futures=True)
-        _POOL = None
+    if _POOL is None:
+        return
+    pool, _POOL = _POOL, None
+    if terminate:
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
 
 
 atexit.register(shutdown_pool)
@@ -237,7 +241,7 @@ def run_batch(
         except BaseException:
             for f in futures:
                 f.cancel()
-            shutdown_pool()
+            shutdown_pool(terminate=True)
             raise
     with ThreadPoolExecutor(max_workers=w) as tpool:
         tfutures = [tpool.submit(one, i) for i in range(n_chunks)]
