@@ -4,6 +4,7 @@ the domain guards and the network model."""
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -16,12 +17,19 @@ from agent.kinematics import control_point
 from agent.law import fleet_field, min_edge_gap, plan
 from simfleet import kernels_net, kernels_step
 from simfleet.batch import BatchSim, BatchSpec, NetworkSpec
-from simfleet.batchrun import run_batch
+from simfleet.batchrun import run_batch, shutdown_pool
 from simfleet.scenario import RandomStart, RobotSpec, load_scenario, random_positions
 from simfleet.sim import run_scenario
 
 FORMATIONS = Path(__file__).resolve().parents[2] / "configs" / "formations"
 PAPER = ("hexagon", "rectangle", "square", "two-triangles")
+
+
+@pytest.fixture(autouse=True)
+def _no_worker_processes_left() -> Iterator[None]:
+    """run_batch keeps its worker processes between batches; a test ends them."""
+    yield
+    shutdown_pool()
 
 
 def _formation(name: str) -> Formation:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ import pytest
 from agent.errors import ConfigError
 from agent.law import min_edge_gap
 from simfleet.batch import BatchSpec
+from simfleet.batchrun import shutdown_pool
 from simfleet.exp_replay import replay
 from simfleet.exp_report import report_markdown, write_report
 from simfleet.exp_runs import Common, large, large_formation, load_named_formation, montecarlo, sweep
@@ -22,6 +24,13 @@ from simfleet.sim import run_scenario
 from simfleet.starts import SHAPE_KINDS, START_KINDS, start_poses, trial_seeds
 
 REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(autouse=True)
+def _no_worker_processes_left() -> Iterator[None]:
+    """run_batch keeps its worker processes between batches; a test ends them."""
+    yield
+    shutdown_pool()
 
 
 def test_wilson_interval() -> None:
