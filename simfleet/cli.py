@@ -41,25 +41,14 @@ def register(app: typer.Typer) -> None:
         progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
     ) -> None:
         """Run SCENARIO in one process; write summary.json, trajectory.npz and trajectory.png."""
-        from simfleet.sim import run_with_progress
-        from simfleet.summary import summarize, write_run_outputs
+        from simfleet.sim import run_with_progress, summarize_run
+        from simfleet.summary import write_run_outputs
 
         sc = load_scenario(scenario)
         if method is not None:
             sc = sc.with_method(method)
         res = run_with_progress(sc, show=progress)
-        s = summarize(
-            scenario=sc.name,
-            method=sc.method,
-            robot_model=sc.robot.model,
-            formation=sc.formation,
-            t=res.t,
-            points=res.points,
-            tolerance=sc.shape_tolerance,
-            left_domain=res.left_domain,
-            substeps=res.substeps,
-            relabelings=res.relabelings,
-        )
+        s = summarize_run(res)
         dest = out or Path("runs") / f"{sc.name}-{sc.method}"
         write_run_outputs(dest, s, sc.formation, res.t, res.points, res.pose)
         console.print(_summary_table(s))

@@ -9,8 +9,8 @@ from pathlib import Path
 from rich.progress import Progress
 
 from simfleet.scenario import BaselineSpec, Outcome, Scenario, configs_dir, load_scenario
-from simfleet.sim import run_scenario
-from simfleet.summary import Summary, summarize, write_run_outputs
+from simfleet.sim import run_scenario, summarize_run
+from simfleet.summary import Summary, write_run_outputs
 
 NO_RELABEL = "conventional, no relabel"
 
@@ -56,17 +56,8 @@ def run_all(out: Path, show_progress: bool = True) -> list[Row]:
         for sc, variant, vsc in jobs:
             bar.update(task, description=f"{sc.name} / {variant}")
             res = run_scenario(vsc)
-            s = summarize(
-                scenario=sc.name,
-                method=vsc.method,
-                robot_model=sc.robot.model,
-                formation=sc.formation,
-                t=res.t,
-                points=res.points,
-                tolerance=sc.shape_tolerance,
-                left_domain=res.left_domain,
-                variant=variant,
-                relabel=vsc.baseline.relabel if vsc.method == "conventional" else None,
+            s = summarize_run(
+                res, variant=variant, relabel=vsc.baseline.relabel if vsc.method == "conventional" else None
             )
             d = out / sc.name / variant.replace(", ", "-").replace(" ", "-")
             write_run_outputs(d, s, sc.formation, res.t, res.points, res.pose, f"{sc.name}: {variant}: {s.outcome}")

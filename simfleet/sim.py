@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from rich.progress import Progress
@@ -33,6 +34,7 @@ from agent.law import (
     plan,
 )
 from simfleet.scenario import Scenario
+from simfleet.summary import Summary, summarize
 
 MIN_SUBSTEP_S = 1e-9
 STIFF_LIMIT = 1.5
@@ -183,6 +185,24 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
     if left:
         res.notes.append(f"left the law's domain at t = {t[last]:.3f} s (a connected pair reached delta)")
     return res
+
+
+def summarize_run(res: SimResult, **extra: Any) -> Summary:
+    """The ``summary.json`` of a run, with its scenario's tolerance and the integrator's counts."""
+    sc = res.scenario
+    return summarize(
+        scenario=sc.name,
+        method=sc.method,
+        robot_model=sc.robot.model,
+        formation=sc.formation,
+        t=res.t,
+        points=res.points,
+        tolerance=sc.shape_tolerance,
+        left_domain=res.left_domain,
+        substeps=res.substeps,
+        relabelings=res.relabelings,
+        **extra,
+    )
 
 
 def run_with_progress(sc: Scenario, show: bool = True) -> SimResult:
