@@ -223,6 +223,10 @@ class RmwZenohLink:
     def stats(self) -> LinkStats:
         return self._stats
 
+    def cmd_vel_matched(self) -> bool:
+        """True once Zenoh routes ``cmd_vel`` to at least one subscriber (the robot is listening)."""
+        return bool(self._pub.matching_status.matching)
+
     def send_velocity(self, cmd: VelocityCommand) -> None:
         """Put one ``cmd_vel`` sample with its attachment; a non-finite command goes out as zero velocity."""
         lin, ang = cmd.linear_x, cmd.angular_z

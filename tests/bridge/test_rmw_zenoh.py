@@ -147,12 +147,14 @@ def test_on_the_wire_a_jazzy_robot_sees_a_normal_publisher_and_subscriber(net: t
                 lambda: {(e.kind, e.topic) for e in graph(robot, 0) if e.namespace == "/tb3_0"} == graph_of_tb3_0,
                 what="the node, publisher and subscription in a liveliness query of domain 0",
             )
-            time.sleep(0.3)  # let the subscription reach the router before the first put
+            wait_for(link.cmd_vel_matched, what="the robot's cmd_vel subscription routed to the bridge")
             before = time.time_ns()
             for _ in range(3):
                 link.send_velocity(VelocityCommand(0.2, -0.5, stamp_ns=12_000_000_301, frame_id="base_link"))
-            wait_for(lambda: len(cap.samples) == 3, what="three cmd_vel samples")
+            wait_for(lambda: len(cap.samples) >= 3, what="three cmd_vel samples")
             after = time.time_ns()
+            time.sleep(0.2)
+            assert len(cap.samples) == 3
         wait_for(lambda: not any(cap.tokens.values()), what="the tokens withdrawn on close")
     gid = entity_gid(next(t for t in expected_tokens if "/MP/" in t))
     for n, (key, payload, att) in enumerate(cap.samples, start=1):
@@ -172,7 +174,8 @@ def test_humble_style_twist_in_another_domain(net: tuple[Any, Any, str]) -> None
         robot.declare_subscriber("**", cap.on_sample)
         settings = LinkSettings(robot="tb3_1", cmd_vel_type="Twist", session=bridge_session, ros_domain_id=7)
         with open_link("rmw_zenoh", settings) as link:
-            time.sleep(0.3)
+            assert isinstance(link, RmwZenohLink)
+            wait_for(link.cmd_vel_matched, what="the robot's cmd_vel subscription routed to the bridge")
             link.send_velocity(VelocityCommand(0.2, -0.5))
             wait_for(lambda: len(cap.samples) == 1, what="one cmd_vel sample")
     key, payload, att = cap.samples[0]
