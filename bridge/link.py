@@ -107,6 +107,26 @@ class LinkStats:
             }
 
 
+def deliver_odometry(raw: bytes, rx_ns: int, handler: OdometryHandler | None, stats: LinkStats) -> None:
+    """Decode one nav_msgs/Odometry CDR sample received at ``rx_ns`` (monotonic) and hand it to ``handler``.
+
+    A sample that does not decode is counted as malformed, one with no handler yet as unhandled; neither raises.
+    """
+    from agent import codec
+    from agent.errors import CodecError
+
+    try:
+        o = codec.decode_odometry(raw)
+    except CodecError:
+        stats.add(odom_malformed=1)
+        return
+    if handler is None:
+        stats.add(odom_unhandled=1)
+        return
+    stats.add(odom_received=1)
+    handler(OdometrySample(o.x, o.y, o.yaw, o.linear_x, o.angular_z, o.stamp_ns, rx_ns, o.frame_id, o.child_frame_id))
+
+
 @dataclass(frozen=True)
 class LinkSettings:
     """Everything a link needs to reach one robot.

@@ -42,7 +42,7 @@ from typing import Any, Literal
 from agent import codec
 from agent.errors import CodecError
 from bridge.errors import LinkError
-from bridge.link import LinkSettings, LinkStats, OdometryHandler, OdometrySample, RobotLink, VelocityCommand
+from bridge.link import LinkSettings, LinkStats, OdometryHandler, RobotLink, VelocityCommand, deliver_odometry
 from bridge.rosnames import dds_type_name, fully_qualified, mangle, ros_domain, ros_namespace
 
 ADMIN_SPACE = "@ros2_lv"
@@ -260,17 +260,7 @@ class RmwZenohLink:
             if last is not None and att.sequence_number > last + 1:
                 self.lost += att.sequence_number - last - 1
             self._last_seq[att.gid] = att.sequence_number
-        try:
-            o = codec.decode_odometry(sample.payload.to_bytes())
-        except CodecError:
-            self._stats.add(odom_malformed=1)
-            return
-        handler = self._handler
-        if handler is None:
-            self._stats.add(odom_unhandled=1)
-            return
-        self._stats.add(odom_received=1)
-        handler(OdometrySample(o.x, o.y, o.yaw, o.linear_x, o.angular_z, o.stamp_ns, rx, o.frame_id, o.child_frame_id))
+        deliver_odometry(sample.payload.to_bytes(), rx, self._handler, self._stats)
 
     def _undeclare(self) -> None:
         for entity in reversed(self._declared):

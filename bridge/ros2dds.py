@@ -14,9 +14,8 @@ from types import TracebackType
 from typing import Any
 
 from agent import codec, keys
-from agent.errors import CodecError
 from bridge.errors import LinkError
-from bridge.link import LinkSettings, LinkStats, OdometryHandler, OdometrySample, RobotLink, VelocityCommand
+from bridge.link import LinkSettings, LinkStats, OdometryHandler, RobotLink, VelocityCommand, deliver_odometry
 
 
 class Ros2DdsLink:
@@ -63,17 +62,7 @@ class Ros2DdsLink:
 
     def _on_odom(self, sample: Any) -> None:
         rx = time.monotonic_ns()
-        try:
-            o = codec.decode_odometry(sample.payload.to_bytes())
-        except CodecError:
-            self._stats.add(odom_malformed=1)
-            return
-        handler = self._handler
-        if handler is None:
-            self._stats.add(odom_unhandled=1)
-            return
-        self._stats.add(odom_received=1)
-        handler(OdometrySample(o.x, o.y, o.yaw, o.linear_x, o.angular_z, o.stamp_ns, rx, o.frame_id, o.child_frame_id))
+        deliver_odometry(sample.payload.to_bytes(), rx, self._handler, self._stats)
 
     def close(self) -> None:
         with self._lock:
