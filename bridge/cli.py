@@ -137,9 +137,8 @@ def run_bridge(fleet_name: str, robot: str, connect: list[str] | None, report: P
             with node.link:
                 node.run(stop)
                 time.sleep(0.05)
-                out = node.report()
-            if report is not None:
-                write_report(report, out)
+                if report is not None:
+                    write_report(report, node.report())
     except TransportStopped:
         return
 

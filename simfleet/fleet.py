@@ -180,12 +180,23 @@ class ProcessFleet:
             try:
                 p.popen.wait(timeout=max(0.0, end - time.monotonic()))
             except subprocess.TimeoutExpired:
+                self._dump_stacks(p, timeout_s)
                 self.signal(n, signal.SIGKILL)
                 with contextlib.suppress(subprocess.TimeoutExpired):
                     p.popen.wait(timeout=2.0)
             if p._log_file is not None:
                 p._log_file.close()
                 p._log_file = None
+
+    def _dump_stacks(self, p: Proc, waited_s: float) -> None:
+        """Before a SIGKILL: note it in ``p``'s log and ask for every thread's stack there (SIGUSR1), to show why."""
+        if p._log_file is not None:
+            p._log_file.write(f"--- still running {waited_s:g} s after SIGTERM: stacks, then SIGKILL\n".encode())
+            p._log_file.flush()
+        self.signal(p.name, signal.SIGUSR1)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            if p.popen is not None:
+                p.popen.wait(timeout=0.5)
 
     def stop_group(self, group: str, timeout_s: float | None = None) -> None:
         self.stop([n for n in self._order if self.procs[n].group == group], timeout_s)

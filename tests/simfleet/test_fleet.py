@@ -24,7 +24,7 @@ from agent.codec import ControlPoint, ControlVelocity, Odometry2D, RelativePosit
 from agent.fleetfile import build_fleet, load_fleet
 from agent.metrics import shape_error
 from simfleet.errors import FleetError
-from simfleet.fleet import REPO_ROOT, FleetRun, child_env, wait_port
+from simfleet.fleet import REPO_ROOT, FleetRun, ProcessFleet, RunResult, child_env, wait_port
 from simfleet.fleet_cli import message_check, sim_twin, with_faults
 from simfleet.recorder import bag_counts
 from tests.loopback import client, wait_for
@@ -48,6 +48,12 @@ def still(run: FleetRun, names: list[str], window_s: float = 1.0) -> float:
     after = run.monitor.current_pose()
     assert before is not None and after is not None
     return float(np.hypot(*(after[idx, :2] - before[idx, :2]).T).max())
+
+
+def why_incomplete(run: FleetRun, res: RunResult) -> str:
+    """The counts that do not match, and the end of the log of each process that left no report."""
+    tails = [f"{n}: " + " | ".join(run.procs.procs[n].log.read_text().splitlines()[-20:]) for n in res.unreported]
+    return "\n".join([f"missing {res.missing()}", *tails])
 
 
 def assert_same_formation_as_sim(run: FleetRun, points: np.ndarray) -> None:
@@ -121,7 +127,7 @@ def test_hexagon_from_a_line_forms_with_agents_listening_to_each_other_directly(
         assert run.wait_until(run.formed, FORM_TIMEOUT_S)
         res = run.finish()
         assert_same_formation_as_sim(run, res.points)
-    assert message_check(res)["complete"], (res.missing(), res.unreported)
+    assert message_check(res)["complete"], why_incomplete(run, res)
     assert {r["role"] for r in res.reports.values()} == {"agent", "bridge", "simfleet"}
     assert len(res.reports) == 13 and "network" not in res.reports["simfleet"]
     assert not any("/rel/in/" in k for k in res.published())
@@ -137,7 +143,7 @@ def test_formation_still_forms_with_20_percent_loss_and_50_ms_latency(tmp_path: 
     net = res.reports["simfleet"]["network"]["totals"]
     assert 0.15 < net["dropped"] / net["offered"] < 0.25
     assert net["delayed"] == net["passed"] == net["offered"] - net["dropped"]
-    assert message_check(res)["complete"], (res.missing(), res.unreported)
+    assert message_check(res)["complete"], why_incomplete(run, res)
 
 
 def test_kill_9_of_an_agent_stops_its_robot_and_holds_its_neighbours_and_a_restart_completes(tmp_path: Path) -> None:
@@ -309,3 +315,25 @@ def test_children_end_on_their_own_when_fleet_up_is_killed_outright(tmp_path: Pa
         for pid in pids.values():  # only if the test failed: do not leave our own children behind
             if Path(f"/proc/{pid}").exists():
                 os.killpg(pid, signal.SIGKILL)
+
+
+def test_a_process_that_ignores_sigterm_leaves_its_stacks_in_its_log_and_is_killed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    ready = tmp_path / "ready"
+    code = (
+        "import faulthandler, pathlib, signal, time; faulthandler.register(signal.SIGUSR1); "
+        f"signal.signal(signal.SIGTERM, signal.SIG_IGN); pathlib.Path({str(ready)!r}).touch(); time.sleep(60)"
+    )
+    stubborn = tmp_path / "stubborn"
+    stubborn.write_text(f'#!/bin/sh\nexec {sys.executable} -c "{code}"\n')
+    stubborn.chmod(0o755)
+    monkeypatch.setattr(sys, "executable", str(stubborn))
+    with ProcessFleet(tmp_path / "logs", grace_s=1.0) as procs:
+        p = procs.start("stuck", "agent", ["agent"])
+        assert wait_for(ready.exists, 30.0)
+        procs.stop(["stuck"])
+        assert p.returncode == -signal.SIGKILL
+    log = p.log.read_text()
+    assert "still running 1 s after SIGTERM" in log
+    assert 'File "<string>", line 1' in log
