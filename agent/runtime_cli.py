@@ -11,7 +11,8 @@ from typing import Annotated, Any
 
 import typer
 
-EXIT_GRACE_S = 10.0
+EXIT_GRACE_S = 5.0
+"""A process asked to stop that is still running this long after prints every thread's stack and exits (code 1)."""
 PARENT_ENV = "TRIFORM_EXIT_WITH_PARENT"
 """Set by a launcher (``simfleet.fleet``) to its pid: the process then also stops when that parent is gone."""
 
@@ -20,15 +21,22 @@ def stop_on_signals() -> threading.Event:
     """An event set by SIGTERM or SIGINT, and (when ``$TRIFORM_EXIT_WITH_PARENT`` names a pid) when the parent dies.
 
     A launcher that is itself killed with SIGKILL cannot stop its children; this way they notice within
-    half a second and end on their own instead of running on as orphans.
+    half a second and end on their own instead of running on as orphans. Once asked to stop, a process that
+    hangs in its shutdown (a native call that never returns) leaves its stacks in its log and exits after
+    :data:`EXIT_GRACE_S`, rather than waiting for a SIGKILL that tells nobody why.
     """
     import faulthandler
 
     faulthandler.register(signal.SIGUSR1)  # `kill -USR1 PID` prints every thread's stack to the log
     stop = threading.Event()
 
+    def stopping() -> None:
+        if not stop.is_set():
+            stop.set()
+            faulthandler.dump_traceback_later(EXIT_GRACE_S, exit=True)
+
     def handler(signum: int, frame: object) -> None:
-        stop.set()
+        stopping()
 
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, handler)
@@ -38,9 +46,8 @@ def stop_on_signals() -> threading.Event:
         def watch() -> None:
             while not stop.wait(0.5):
                 if os.getppid() != int(parent):
-                    stop.set()
-                    time.sleep(EXIT_GRACE_S)
-                    os._exit(3)  # still here: stuck in native code; leave rather than run on as an orphan
+                    stopping()
+                    return
 
         threading.Thread(target=watch, name="parent-watch", daemon=True).start()
     return stop
