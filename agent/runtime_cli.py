@@ -14,7 +14,7 @@ import typer
 EXIT_GRACE_S = 5.0
 """A process asked to stop that is still running this long after prints every thread's stack and exits (code 1)."""
 PARENT_ENV = "TRIFORM_EXIT_WITH_PARENT"
-"""Set by a launcher (``simfleet.fleet``) to its pid: the process then also stops when that parent is gone."""
+"""Set by a launcher (``simfleet.processes``) to its pid: the process then also stops when that parent is gone."""
 
 
 def stop_on_signals() -> threading.Event:

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import sys
 import time
@@ -32,7 +31,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench_law import DT, AgentLoop, starts
+from bench_law import DT, AgentLoop, starts, write_result
 
 import simfleet.batch as batch_mod
 import simfleet.batchrun as batchrun_mod
@@ -193,19 +192,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         print(f"grid of {n:3d} agents ({len(fn.edges)} edges): {per:6.1f} CPU ns per agent-step", flush=True)
 
     result = {
-        "load_average_1m": {"before": load_before, "after": os.getloadavg()[0]},
         "loop_agent_steps_per_s": loop_rate,
         "pair_sinh_ns_per_element": prims,
         "profile": prof,
         "variants": rows,
         "scaling": scaling,
     }
-    print(f"load average (1 min) before {load_before:.2f}, after {os.getloadavg()[0]:.2f}")
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(result, indent=2) + "\n")
-        print(f"wrote {args.out}")
-    return result
+    return write_result(result, load_before, args.out)
 
 
 if __name__ == "__main__":

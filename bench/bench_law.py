@@ -131,6 +131,18 @@ def batch_run(spec: BatchSpec, pose: FloatArray, steps: int) -> None:
         sim.step()
 
 
+def write_result(result: dict[str, Any], load_before: float, out: Path | None) -> dict[str, Any]:
+    """Add the 1-minute load average before and after to ``result``, print it, and write the JSON to ``out``."""
+    after = os.getloadavg()[0]
+    result["load_average_1m"] = {"before": load_before, "after": after}
+    print(f"load average (1 min) before {load_before:.2f}, after {after:.2f}")
+    if out:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {out}")
+    return result
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--trials", type=int, default=10_000, help="fleets in the batch")
@@ -194,15 +206,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "dt": DT,
         "duration_s": args.duration,
         "workers": workers,
-        "load_average_1m": {"before": load_before, "after": os.getloadavg()[0]},
         "rows": table,
     }
-    print(f"load average (1 min) before {load_before:.2f}, after {os.getloadavg()[0]:.2f}")
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(result, indent=2) + "\n")
-        print(f"wrote {args.out}")
-    return result
+    return write_result(result, load_before, args.out)
 
 
 if __name__ == "__main__":

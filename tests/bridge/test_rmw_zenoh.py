@@ -26,7 +26,7 @@ from bridge.rmw_zenoh import (
     parse_token,
 )
 from tests.bridge.golden import ODOMETRY_FIELDS, ODOMETRY_HEX, TWIST_HEX, TWIST_STAMPED_HEX
-from tests.netutil import router_and_client, wait_for, zenoh_session
+from tests.loopback import must_happen, router_and_client, zenoh_session
 
 # Type hashes of ROS 2 Jazzy, as rmw_zenoh puts them in keys (checked against rosidl's generated values).
 TWIST_HASH = "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a"
@@ -141,21 +141,21 @@ def test_on_the_wire_a_jazzy_robot_sees_a_normal_publisher_and_subscriber(net: t
             f"nav_msgs::msg::dds_::Odometry_/{ODOMETRY_HASH}/::,10:,:,:,,",
         }
         with link:
-            wait_for(lambda: set(cap.tokens) == expected_tokens, what="the three liveliness tokens")
+            must_happen(lambda: set(cap.tokens) == expected_tokens, what="the three liveliness tokens")
             graph_of_tb3_0 = {("NN", None), ("MP", "/tb3_0/cmd_vel"), ("MS", "/tb3_0/odom")}
-            wait_for(
+            must_happen(
                 lambda: {(e.kind, e.topic) for e in graph(robot, 0) if e.namespace == "/tb3_0"} == graph_of_tb3_0,
                 what="the node, publisher and subscription in a liveliness query of domain 0",
             )
-            wait_for(link.cmd_vel_matched, what="the robot's cmd_vel subscription routed to the bridge")
+            must_happen(link.cmd_vel_matched, what="the robot's cmd_vel subscription routed to the bridge")
             before = time.time_ns()
             for _ in range(3):
                 link.send_velocity(VelocityCommand(0.2, -0.5, stamp_ns=12_000_000_301, frame_id="base_link"))
-            wait_for(lambda: len(cap.samples) >= 3, what="three cmd_vel samples")
+            must_happen(lambda: len(cap.samples) >= 3, what="three cmd_vel samples")
             after = time.time_ns()
             time.sleep(0.2)
             assert len(cap.samples) == 3
-        wait_for(lambda: not any(cap.tokens.values()), what="the tokens withdrawn on close")
+        must_happen(lambda: not any(cap.tokens.values()), what="the tokens withdrawn on close")
     gid = entity_gid(next(t for t in expected_tokens if "/MP/" in t))
     for n, (key, payload, att) in enumerate(cap.samples, start=1):
         assert key == CMD_KEY
@@ -175,9 +175,9 @@ def test_humble_style_twist_in_another_domain(net: tuple[Any, Any, str]) -> None
         settings = LinkSettings(robot="tb3_1", cmd_vel_type="Twist", session=bridge_session, ros_domain_id=7)
         with open_link("rmw_zenoh", settings) as link:
             assert isinstance(link, RmwZenohLink)
-            wait_for(link.cmd_vel_matched, what="the robot's cmd_vel subscription routed to the bridge")
+            must_happen(link.cmd_vel_matched, what="the robot's cmd_vel subscription routed to the bridge")
             link.send_velocity(VelocityCommand(0.2, -0.5))
-            wait_for(lambda: len(cap.samples) == 1, what="one cmd_vel sample")
+            must_happen(lambda: len(cap.samples) == 1, what="one cmd_vel sample")
     key, payload, att = cap.samples[0]
     assert key == f"7/tb3_1/cmd_vel/geometry_msgs::msg::dds_::Twist_/{TWIST_HASH}"
     assert payload.hex() == TWIST_HEX and att is not None and len(att) == 33
@@ -198,7 +198,7 @@ def test_odometry_from_an_rmw_zenoh_publisher_is_decoded_and_bad_samples_dropped
             robot.put(ODOM_KEY, good)  # no attachment: not what rmw_zenoh sends
             robot.put(ODOM_KEY, good[:-8], attachment=Attachment(2, time.time_ns(), gid).pack())  # truncated CDR
             robot.put(ODOM_KEY, good, attachment=Attachment(5, time.time_ns(), gid).pack())  # 2..4 never arrived
-            wait_for(lambda: link.stats.odom_received == 2 and link.stats.odom_malformed == 2, what="four samples")
+            must_happen(lambda: link.stats.odom_received == 2 and link.stats.odom_malformed == 2, what="four samples")
             assert link.lost == 2  # 3 and 4 never arrived
     sample = got[0]
     fields = {k: getattr(sample, k) for k in ODOMETRY_FIELDS}

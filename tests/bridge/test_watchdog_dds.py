@@ -22,7 +22,7 @@ from simfleet.dds_cli import stand_in_specs  # noqa: E402
 from simfleet.dds_robots import DdsFleet, DdsTurtleBot  # noqa: E402
 from simfleet.fleet import FleetRun, RunOptions  # noqa: E402
 from simfleet.fleet_cli import with_backend  # noqa: E402
-from tests.netutil import wait_for  # noqa: E402
+from tests.loopback import must_happen  # noqa: E402
 
 SLACK_S = 0.5
 """Allowance on top of the timeout: one bridge tick (50 ms), DDS delivery, and a loaded 2-core machine."""
@@ -45,7 +45,7 @@ def running(tmp_path: Path) -> Iterator[tuple[FleetRun, DdsFleet, Fleet]]:
         DdsFleet(stand_in_specs(fleet)) as robots,
         FleetRun(fleet, tmp_path, RunOptions(robots="dds", record=False)) as run,
     ):
-        wait_for(lambda: all(moving(robots[n]) for n in fleet.robot_names), timeout=60.0, what="every robot driven")
+        must_happen(lambda: all(moving(robots[n]) for n in fleet.robot_names), timeout=60.0, what="every robot driven")
         yield run, robots, fleet
 
 
@@ -56,7 +56,7 @@ def moving(robot: DdsTurtleBot) -> bool:
 
 def stopped_within(robot: DdsTurtleBot, since: float, timeout_s: float) -> float:
     """Seconds from ``since`` to the first zero command; asserts that it came in time and that it stayed zero."""
-    wait_for(lambda: any(t > since and v == 0.0 and w == 0.0 for t, v, w in robot.commands.history), timeout=10.0,
+    must_happen(lambda: any(t > since and v == 0.0 and w == 0.0 for t, v, w in robot.commands.history), timeout=10.0,
              what=f"a zero command to {robot.spec.name}")  # fmt: skip
     history = [h for h in robot.commands.history if h[0] > since]
     first_zero = next(t for t, v, w in history if v == 0.0 and w == 0.0)

@@ -15,7 +15,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from bridge.link import LinkSettings, VelocityCommand, open_link
 from tests.bridge.golden import ODOMETRY_FIELDS, ODOMETRY_HEX, TWIST_HEX, TWIST_STAMPED_HEX
-from tests.netutil import router_and_client, wait_for, zenoh_session
+from tests.loopback import must_happen, router_and_client, zenoh_session
 
 ROSBAGS: Any = get_typestore(Stores.ROS2_JAZZY)  # rosbags' own typestore, not the one of agent.codec
 
@@ -52,7 +52,7 @@ def test_cmd_vel_on_the_wire_is_the_golden_cdr(backend: str, kind: str, golden: 
                 with wire.lock:
                     return bool(wire.samples)
 
-            wait_for(sent, what="a cmd_vel sample on the wire")
+            must_happen(sent, what="a cmd_vel sample on the wire")
     key, payload, attachment, encoding = wire.samples[0]
     assert key.startswith(key_prefix) and (key == key_prefix) == (backend == "ros2dds")
     assert payload.hex() == golden
@@ -84,5 +84,5 @@ def test_golden_odometry_decodes_with_rosbags_and_reaches_the_ros2dds_link() -> 
             robot.put("tb3_0/odom", raw)
             return bool(got)
 
-        wait_for(arrived, what="the golden odometry at the link")
+        must_happen(arrived, what="the golden odometry at the link")
     assert {k: getattr(got[0], k) for k in ODOMETRY_FIELDS} == ODOMETRY_FIELDS

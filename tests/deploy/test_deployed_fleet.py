@@ -27,8 +27,8 @@ from agent.metrics import shape_error, shape_tolerance  # noqa: E402
 from bridge.inventory import load_inventory, render  # noqa: E402
 from simfleet.dds_cli import stand_in_specs  # noqa: E402
 from simfleet.dds_robots import DdsFleet  # noqa: E402
-from simfleet.fleet import ProcessFleet, wait_port  # noqa: E402
-from tests.netutil import free_port, wait_for  # noqa: E402
+from simfleet.processes import ProcessFleet, wait_port  # noqa: E402
+from tests.loopback import free_port, must_happen  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "deploy" / "inventory.example.yaml"
@@ -74,7 +74,7 @@ def test_robots_with_their_own_identities_form_the_square(tmp_path: Path) -> Non
             err = float(shape_error(control_point(robots.world_poses(names), fleet.spec.control.L), targets))
             return err < tol
 
-        wait_for(formed, timeout=120.0, what="the square, every robot on its own identity")
+        must_happen(formed, timeout=120.0, what="the square, every robot on its own identity")
         time.sleep(2.0)
         assert formed(), "the formation did not hold"
         procs.stop_group("agent")

@@ -19,7 +19,7 @@ from agent.errors import ConfigError
 from agent.fleetfile import load_fleet
 from agent.zconfig import load_zenoh_file, node_config, router_config
 from bridge.inventory import load_inventory, render
-from tests.netutil import free_port, wait_for
+from tests.loopback import free_port, must_happen
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "deploy" / "inventory.example.yaml"
@@ -132,7 +132,7 @@ def test_rendered_configuration_on_loopback(tmp_path: Path) -> None:
                     with lock:
                         return {"tb3_0/odom", f"{fleet.name}/tb3_1/rel/out"} <= set(got)
 
-                wait_for(arrived, what="the robots' own keys at the base")
+                must_happen(arrived, what="the robots' own keys at the base")
                 time.sleep(0.5)
                 with lock:
                     assert "tb3_0/cmd_vel" not in got and "tb3_1/cmd_vel" not in got

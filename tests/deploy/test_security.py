@@ -19,7 +19,7 @@ import zenoh
 
 from agent.zconfig import TlsSettings
 from bridge.security import RobotIdentity, fleet_policy
-from tests.netutil import GIVE_UP_CONNECTING, free_port, wait_for, zenoh_session
+from tests.loopback import GIVE_UP_CONNECTING, free_port, must_happen, zenoh_session
 
 REPO = Path(__file__).resolve().parents[2]
 MAKE_CERTS = REPO / "deploy" / "make-certs.sh"
@@ -120,7 +120,7 @@ def test_a_client_without_a_fleet_certificate_cannot_connect(
     inbox = Inbox()
     with zenoh_session("client", connect=[router], tls=client_tls(certs / "ca.pem", certs, "base")) as base:
         base.declare_subscriber("**", inbox)
-        wait_for(lambda: connected(base), what="the base identity connected")
+        must_happen(lambda: connected(base), what="the base identity connected")
         if who == "plain tcp":
             endpoint, tls = router.replace("tls/", "tcp/"), None
         elif who == "no certificate":
@@ -147,7 +147,7 @@ def test_a_robot_may_publish_its_own_keys_only(certs: Path, router: str) -> None
         base.declare_subscriber("**", seen_by_base)
         tb3_0.declare_subscriber("tb3_0/cmd_vel", seen_by_tb3_0)
         tb3_0.declare_subscriber(f"{FLEET}/*/rel/out", seen_by_tb3_0)
-        wait_for(
+        must_happen(
             lambda: all(
                 connected(x)
                 for x in (
@@ -171,8 +171,8 @@ def test_a_robot_may_publish_its_own_keys_only(certs: Path, router: str) -> None
             tb3_0.put(key, b"ok")
         base.put("tb3_0/cmd_vel", b"from the fleet")
         expected_at_base = sorted([*own_0, *own_1, "tb3_0/cmd_vel"])
-        wait_for(lambda: seen_by_base.snapshot() == expected_at_base, what="the allowed puts at the base")
-        wait_for(
+        must_happen(lambda: seen_by_base.snapshot() == expected_at_base, what="the allowed puts at the base")
+        must_happen(
             lambda: (
                 seen_by_tb3_0.snapshot()
                 == sorted(["tb3_0/cmd_vel", f"{FLEET}/tb3_1/rel/out", f"{FLEET}/tb3_0/rel/out"])
@@ -193,7 +193,7 @@ def test_graph_tokens_of_another_robots_namespace_are_refused(certs: Path, route
     ):
         monitor.liveliness().declare_subscriber("@ros2_lv/0/**", tokens, history=True)  # as rmw_zenoh does
         monitor.liveliness().declare_subscriber(f"{FLEET}/**", tokens, history=True)
-        wait_for(
+        must_happen(
             lambda: all(
                 connected(x)
                 for x in (
@@ -211,7 +211,7 @@ def test_graph_tokens_of_another_robots_namespace_are_refused(certs: Path, route
             tb3_1.liveliness().declare_token(f"{FLEET}/tb3_0/alive/agent"),
             tb3_1.liveliness().declare_token(f"{FLEET}/tb3_1/alive/agent"),
         ]
-        wait_for(lambda: len(tokens.snapshot()) >= 2, what="the allowed tokens")
+        must_happen(lambda: len(tokens.snapshot()) >= 2, what="the allowed tokens")
         time.sleep(0.5)
         assert tokens.snapshot() == ["@ros2_lv/0/aa/0/0/NN/%/%tb3_0/turtlebot3_node", f"{FLEET}/tb3_1/alive/agent"]
         for t in keep:
@@ -227,7 +227,7 @@ def test_a_monitor_sees_everything_and_commands_nothing(certs: Path, router: str
     ):
         base.declare_subscriber("**", seen_by_base)
         monitor.declare_subscriber("**", seen_by_monitor)
-        wait_for(
+        must_happen(
             lambda: all(
                 connected(x)
                 for x in (
@@ -244,7 +244,7 @@ def test_a_monitor_sees_everything_and_commands_nothing(certs: Path, router: str
             base.put(f"{FLEET}/tb3_0/status", b"yes")
             return f"{FLEET}/tb3_0/status" in seen_by_monitor.snapshot()
 
-        wait_for(base_status_seen, what="the base's status at the monitor")
+        must_happen(base_status_seen, what="the base's status at the monitor")
         time.sleep(0.5)
         assert "tb3_0/cmd_vel" not in seen_by_base.snapshot()  # the monitor's puts never reached anyone
 

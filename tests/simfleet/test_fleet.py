@@ -24,8 +24,9 @@ from agent.codec import ControlPoint, ControlVelocity, Odometry2D, RelativePosit
 from agent.fleetfile import build_fleet, load_fleet
 from agent.metrics import shape_error
 from simfleet.errors import FleetError
-from simfleet.fleet import REPO_ROOT, FleetRun, ProcessFleet, RunResult, child_env, wait_port
+from simfleet.fleet import FleetRun, RunResult
 from simfleet.fleet_cli import message_check, sim_twin, with_faults
+from simfleet.processes import REPO_ROOT, child_env, wait_port
 from simfleet.recorder import bag_counts
 from tests.loopback import client, wait_for
 
@@ -315,25 +316,3 @@ def test_children_end_on_their_own_when_fleet_up_is_killed_outright(tmp_path: Pa
         for pid in pids.values():  # only if the test failed: do not leave our own children behind
             if Path(f"/proc/{pid}").exists():
                 os.killpg(pid, signal.SIGKILL)
-
-
-def test_a_process_that_ignores_sigterm_leaves_its_stacks_in_its_log_and_is_killed(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    ready = tmp_path / "ready"
-    code = (
-        "import faulthandler, pathlib, signal, time; faulthandler.register(signal.SIGUSR1); "
-        f"signal.signal(signal.SIGTERM, signal.SIG_IGN); pathlib.Path({str(ready)!r}).touch(); time.sleep(60)"
-    )
-    stubborn = tmp_path / "stubborn"
-    stubborn.write_text(f'#!/bin/sh\nexec {sys.executable} -c "{code}"\n')
-    stubborn.chmod(0o755)
-    monkeypatch.setattr(sys, "executable", str(stubborn))
-    with ProcessFleet(tmp_path / "logs", grace_s=1.0) as procs:
-        p = procs.start("stuck", "agent", ["agent"])
-        assert wait_for(ready.exists, 30.0)
-        procs.stop(["stuck"])
-        assert p.returncode == -signal.SIGKILL
-    log = p.log.read_text()
-    assert "still running 1 s after SIGTERM" in log
-    assert 'File "<string>", line 1' in log

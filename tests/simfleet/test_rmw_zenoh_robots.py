@@ -17,7 +17,7 @@ from simfleet.dds_cli import stand_in_specs
 from simfleet.fleet import FleetRun, RunOptions
 from simfleet.fleet_cli import with_backend
 from simfleet.rmw_zenoh_robots import RmwZenohFleet
-from tests.netutil import free_port, zenoh_session
+from tests.loopback import free_port, zenoh_session
 
 
 def rmw_fleet(router: str | None = None) -> Fleet:
