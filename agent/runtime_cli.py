@@ -11,6 +11,8 @@ from typing import Annotated, Any
 
 import typer
 
+from agent.cli_options import ConnectOption, FleetOption, ReportOption
+
 EXIT_GRACE_S = 5.0
 """A process asked to stop that is still running this long after prints every thread's stack and exits (code 1)."""
 PARENT_ENV = "TRIFORM_EXIT_WITH_PARENT"
@@ -110,12 +112,10 @@ def run_router(listen: list[str], fleet_name: str | None, config: Path | None) -
 def register(app: typer.Typer) -> None:
     @app.command("agent")
     def agent(
-        fleet: Annotated[str, typer.Option(help="a fleet file, or the name of one in configs/fleets")],
+        fleet: FleetOption,
         robot: Annotated[str, typer.Option(help="the robot this agent controls (e.g. tb3_0)")],
-        connect: Annotated[
-            list[str] | None, typer.Option(help="Zenoh endpoint to connect to (default: the fleet file's router)")
-        ] = None,
-        report: Annotated[Path | None, typer.Option(help="write final counters (JSON) here on exit")] = None,
+        connect: ConnectOption = None,
+        report: ReportOption = None,
     ) -> None:
         """Run ROBOT's controller: the law at a fixed rate on its own control point and its neighbours' messages."""
         run_agent(fleet, robot, connect, report)

@@ -9,6 +9,7 @@ from typing import Annotated, Any
 
 import typer
 
+from agent.cli_options import ConnectOption, FleetOption, ReportOption
 from agent.fleetfile import Fleet
 from agent.transport import Received, Transport, TransportStopped
 
@@ -146,12 +147,10 @@ def run_bridge(fleet_name: str, robot: str, connect: list[str] | None, report: P
 def register(app: typer.Typer) -> None:
     @app.command("bridge")
     def bridge(
-        fleet: Annotated[str, typer.Option(help="a fleet file, or the name of one in configs/fleets")],
+        fleet: FleetOption,
         robot: Annotated[str, typer.Option(help="the robot this bridge drives (e.g. tb3_0)")],
-        connect: Annotated[
-            list[str] | None, typer.Option(help="Zenoh endpoint to connect to (default: the fleet file's router)")
-        ] = None,
-        report: Annotated[Path | None, typer.Option(help="write final counters (JSON) here on exit")] = None,
+        connect: ConnectOption = None,
+        report: ReportOption = None,
     ) -> None:
         """Drive ROBOT: its odometry to its agent's control point, its agent's command to cmd_vel, with a watchdog."""
         run_bridge(fleet, robot, connect, report)

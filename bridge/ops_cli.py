@@ -8,6 +8,8 @@ from typing import Annotated, Any
 
 import typer
 
+from agent.cli_options import ConnectOption, FleetOption
+
 
 def _open_transport(fleet: Any, connect: list[str] | None, timeout_s: float) -> tuple[Any | None, str | None]:
     """A :class:`Transport` on the fleet's router, or ``None`` and why not (a TLS failure must not hang the doctor)."""
@@ -93,12 +95,10 @@ def run_doctor(fleet_name: str, robots: list[str] | None, duration_s: float, con
 def register(app: typer.Typer) -> None:
     @app.command("doctor")
     def doctor(
-        fleet: Annotated[str, typer.Option(help="a fleet file, or the name of one in configs/fleets")],
+        fleet: FleetOption,
         robot: Annotated[list[str] | None, typer.Option(help="examine only this robot (repeatable)")] = None,
         duration: Annotated[float, typer.Option(min=0.5, help="seconds to listen to each robot")] = 3.0,
-        connect: Annotated[
-            list[str] | None, typer.Option(help="Zenoh endpoint to connect to (default: the fleet file's router)")
-        ] = None,
+        connect: ConnectOption = None,
     ) -> None:
         """Check that each robot answers: odometry arriving and its rate, clock skew, bridge and agent running,
         who is on the robot's ROS topics; say what is wrong in plain words. Exit code 1 if anything is."""

@@ -15,6 +15,8 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from agent.cli_options import FleetOption
+
 if TYPE_CHECKING:
     from agent.fleetfile import Fleet
     from simfleet.dds_robots import DdsFleet
@@ -87,7 +89,7 @@ def run_dds_robots(fleet_name: str, loopback: bool, report: Path | None, clock_o
 def register(app: typer.Typer) -> None:
     @app.command("dds-robots")
     def dds_robots(
-        fleet: Annotated[str, typer.Option(help="a fleet file, or the name of one in configs/fleets")],
+        fleet: FleetOption,
         loopback: Annotated[
             bool, typer.Option(help="Cyclone DDS on the loopback interface only (one-machine rehearsals)")
         ] = False,

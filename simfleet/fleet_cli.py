@@ -10,6 +10,8 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import typer
 
+from agent.cli_options import FleetOption, ReportOption
+
 Robots = Literal["sim", "ros2dds", "rmw_zenoh", "dds"]
 
 if TYPE_CHECKING:
@@ -310,9 +312,9 @@ def latency_summary(res: RunResult) -> dict[str, float | int | None]:
 def register(app: typer.Typer) -> None:
     @app.command("simfleet")
     def simfleet(
-        fleet: Annotated[str, typer.Option(help="a fleet file, or the name of one in configs/fleets")],
+        fleet: FleetOption,
         connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint (default: the fleet's router)")] = None,
-        report: Annotated[Path | None, typer.Option(help="write final counters (JSON) here on exit")] = None,
+        report: ReportOption = None,
     ) -> None:
         """Simulate FLEET's TurtleBot3s (cmd_vel in, odom out, like turtlebot3_node) and its faulty network."""
         run_simfleet(fleet, connect, report)
