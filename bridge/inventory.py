@@ -8,7 +8,9 @@ bridge run (``runs: robot`` with triform installed on the robot, or ``runs: base
 - ``base/``: ``fleet.yaml`` (TLS with the router's and the base's certificates, the access-control policy of
   :func:`bridge.security.fleet_policy`), ``router.json5`` (the same router for ``zenohd``), ``triform.env``
   and ``units.txt`` (the systemd units to enable there);
-- ``<robot>/``: ``fleet.yaml`` with the robot's own certificate (when it runs its agent and bridge),
+- ``<robot>/``: ``fleet.yaml`` when the robot runs its agent and bridge (``dds``: to the base with the robot's
+  own certificate; ``ros2dds`` and ``rmw_zenoh``: to the robot's own router on loopback, which holds that
+  certificate, so the bridge can still stop the robot when the base is lost),
   ``zenoh-bridge-ros2dds.json5`` (``ros2dds``) or ``rmw_zenohd.json5`` (``rmw_zenoh``), ``triform.env``,
   ``units.txt`` and ``BRINGUP.md``, the exact bring-up commands for that robot;
 - ``make-certs.sh``: the one command that makes the fleet CA and every certificate the inventory needs.
@@ -68,6 +70,23 @@ class InventoryRobot(BaseModel):
     backend: Literal["ros2dds", "rmw_zenoh", "dds"] = "ros2dds"
     ros_domain_id: int = Field(default=0, ge=0, le=MAX_DOMAIN_ID)
     runs: Literal["robot", "base"] = "base"
+    local_port: int = Field(
+        default=7447,
+        gt=0,
+        lt=65536,
+        description="loopback port of the robot's own Zenoh router (zenoh-bridge-ros2dds or rmw_zenohd); with "
+        "runs: robot the robot's agent and bridge connect there, so the bridge still reaches the robot when the base "
+        "is lost",
+    )
+
+    @property
+    def local_link(self) -> bool:
+        """The agent and bridge run on the robot next to its own Zenoh router (``ros2dds`` or ``rmw_zenoh``)."""
+        return self.runs == "robot" and self.backend in ("ros2dds", "rmw_zenoh")
+
+    def loopback(self) -> list[str]:
+        """The endpoints of the robot's own router: its loopback only, so nothing on the LAN reaches it."""
+        return [f"tcp/127.0.0.1:{self.local_port}", f"tcp/[::1]:{self.local_port}"]
 
     @field_validator("name")
     @classmethod
@@ -161,10 +180,16 @@ def policy(inv: Inventory, fleet: Fleet) -> dict[str, Any]:
     return fleet_policy(fleet.name, [RobotIdentity(r.name, r.ros_domain_id) for r in inv.robots])
 
 
-def _fleet_yaml(fleet: Fleet, tls: TlsSettings, access_control: dict[str, Any] | None) -> str:
+def _fleet_yaml(
+    fleet: Fleet, tls: TlsSettings | None, access_control: dict[str, Any] | None, router: list[str] | None = None
+) -> str:
+    """The fleet file of one machine: the base router over TLS with ``tls``, or (``router``) a local router."""
     data = fleet.spec.model_dump(mode="json", by_alias=True)
     data["formation"] = fleet.formation.to_spec()
-    data["zenoh"]["tls"] = tls.model_dump(mode="json", exclude_none=True)
+    if router is not None:
+        data["zenoh"] = {"router": router, "mode": "client"}
+    if tls is not None:
+        data["zenoh"]["tls"] = tls.model_dump(mode="json", exclude_none=True)
     if access_control is not None:
         data["zenoh"]["access_control"] = access_control
     return "# Rendered by `triform deploy render`; edit the inventory, not this file.\n" + yaml.safe_dump(
@@ -185,16 +210,21 @@ def _env(values: dict[str, str]) -> str:
 def robot_zenoh_config(inv: Inventory, r: InventoryRobot) -> tuple[str, dict[str, Any]] | None:
     """The Zenoh configuration of the robot's own ROS-side bridge (file name, JSON), if its backend has one.
 
-    ``ros2dds``: zenoh-bridge-ros2dds as a client of the base router over TLS with the robot's certificate, DDS
+    ``ros2dds``: zenoh-bridge-ros2dds connected to the base router over TLS with the robot's certificate, DDS
     kept on the robot (``ros_localhost_only``), only ``odom`` and ``cmd_vel`` routed, and the robot's topics
-    namespaced on the Zenoh side (``namespace``: the robot runs turtlebot3 without a namespace).
+    namespaced on the Zenoh side (``namespace``: the robot runs turtlebot3 without a namespace). A client of the
+    base when the robot's agent and bridge run on the base; with ``runs: robot`` a router listening on the robot's
+    loopback, where they connect.
     ``rmw_zenoh``: the robot's rmw_zenoh router, listening on the robot's loopback only (nothing on the LAN can
     reach the robot's ROS graph but through the base router's access control) and connected to the base.
     """
     base = [f"tls/{inv.base.host}:{inv.base.port}"]
     tls = _tls(inv, r.name, listen=False)
     if r.backend == "ros2dds":
-        cfg = config_dict("client", connect=base, tls=tls)
+        if r.local_link:
+            cfg = config_dict("router", connect=base, listen=r.loopback(), tls=tls)
+        else:
+            cfg = config_dict("client", connect=base, tls=tls)
         cfg["plugins"] = {
             "ros2dds": {
                 "namespace": f"/{r.name}",
@@ -206,7 +236,7 @@ def robot_zenoh_config(inv: Inventory, r: InventoryRobot) -> tuple[str, dict[str
         }
         return "zenoh-bridge-ros2dds.json5", cfg
     if r.backend == "rmw_zenoh":
-        cfg = config_dict("router", connect=base, listen=["tcp/127.0.0.1:7447", "tcp/[::1]:7447"], tls=tls)
+        cfg = config_dict("router", connect=base, listen=r.loopback(), tls=tls)
         return "rmw_zenohd.json5", cfg
     return None
 
@@ -239,7 +269,10 @@ def render(inv: Inventory, fleet: Fleet, out: Path) -> list[Path]:
         env = {"TRIFORM": p.triform, "TRIFORM_FLEET": fleet_file, "ROS_DOMAIN_ID": str(r.ros_domain_id)}
         robot_units: list[str] = []
         if r.runs == "robot":
-            write(f"{r.name}/fleet.yaml", _fleet_yaml(fleet, _tls(inv, r.name, listen=False), None))
+            if r.local_link:  # through the robot's own router, which holds the robot's certificate
+                write(f"{r.name}/fleet.yaml", _fleet_yaml(fleet, None, None, router=r.loopback()[:1]))
+            else:
+                write(f"{r.name}/fleet.yaml", _fleet_yaml(fleet, _tls(inv, r.name, listen=False), None))
             robot_units += [f"triform-bridge@{r.name}.service", f"triform-agent@{r.name}.service"]
             if r.backend == "dds":
                 env["CYCLONEDDS_URI"] = LOOPBACK_XML
@@ -290,11 +323,14 @@ def bringup(inv: Inventory, fleet: Fleet, r: InventoryRobot) -> str:
             f"zenoh-bridge-ros2dds -c {inv.paths.config}/zenoh-bridge-ros2dds.json5   # or: systemctl start "
             "triform-ros2dds",
         ]
+        if r.local_link:
+            lines += [f"# zenoh-bridge-ros2dds is this robot's router (loopback port {r.local_port}): start it first"]
     elif r.backend == "rmw_zenoh":
         lines += [
             "export RMW_IMPLEMENTATION=rmw_zenoh_cpp",
             f"export ZENOH_ROUTER_CONFIG_URI={inv.paths.config}/rmw_zenohd.json5",
-            "ros2 run rmw_zenoh_cpp rmw_zenohd &   # the robot's router, connected to the base over TLS",
+            "ros2 run rmw_zenoh_cpp rmw_zenohd &   # the robot's router, connected to the base over TLS"
+            + (f"; triform's agent and bridge use it (port {r.local_port})" if r.local_link else ""),
             f"ros2 launch turtlebot3_bringup robot.launch.py namespace:={ns}",
         ]
     else:

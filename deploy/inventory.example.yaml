@@ -13,7 +13,8 @@ paths:                    # the same layout on every machine
 robots:
   # Humble robot with zenoh-bridge-ros2dds; its agent and bridge run on the base station.
   - {name: tb3_0, host: tb3-0.local, distro: humble, model: waffle_pi, backend: ros2dds, ros_domain_id: 30, runs: base}
-  # Jazzy robot with rmw_zenoh_cpp; triform installed on the robot itself.
+  # Jazzy robot with rmw_zenoh_cpp; triform installed on the robot itself, its agent and bridge connected to the
+  # robot's own rmw_zenohd (loopback port local_port, default 7447), so the bridge still stops it if the base is lost.
   - {name: tb3_1, host: tb3-1.local, distro: jazzy, model: waffle_pi, backend: rmw_zenoh, ros_domain_id: 31, runs: robot}
   # Stock Jazzy robot, no Zenoh at all: plain DDS from the base station on the robot's LAN.
   - {name: tb3_2, host: tb3-2.local, distro: jazzy, model: waffle_pi, backend: dds, ros_domain_id: 32, runs: base}

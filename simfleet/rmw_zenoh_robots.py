@@ -15,7 +15,7 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import numpy as np
@@ -25,7 +25,7 @@ from agent.errors import CodecError
 from agent.zconfig import build_config
 from bridge.rmw_zenoh import TURTLEBOT3_QOS, Attachment, data_key, entity_gid, entity_token, node_token
 from bridge.rosnames import fully_qualified
-from simfleet.tb3_standin import PHYSICS_HZ, StandInFleet, StandInSpec, Tb3StandIn
+from simfleet.tb3_standin import PHYSICS_HZ, StandInFleet, StandInSpec, Tb3StandIn, router_of
 
 NODE = "turtlebot3_node"
 
@@ -99,10 +99,13 @@ class RmwZenohTurtleBot(Tb3StandIn):
 
 
 class RmwZenohFleet(StandInFleet[RmwZenohTurtleBot]):
-    """Several rmw_zenoh stand-ins, each on its own Zenoh session connected to ``router``."""
+    """Several rmw_zenoh stand-ins, each on its own Zenoh session connected to ``router`` (one endpoint for all,
+    or a function of the robot's name: each robot's own rmw_zenohd)."""
 
-    def __init__(self, specs: Iterable[StandInSpec], router: str, physics_hz: float = PHYSICS_HZ) -> None:
-        super().__init__(specs, lambda spec: RmwZenohTurtleBot(spec, router), physics_hz)
+    def __init__(
+        self, specs: Iterable[StandInSpec], router: str | Callable[[str], str], physics_hz: float = PHYSICS_HZ
+    ) -> None:
+        super().__init__(specs, lambda spec: RmwZenohTurtleBot(spec, router_of(router, spec.name)), physics_hz)
 
     def __enter__(self) -> RmwZenohFleet:
         self.start()

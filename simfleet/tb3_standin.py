@@ -1,7 +1,7 @@
 """What a TurtleBot3 running turtlebot3_node does with commands and odometry, whatever carries them.
 
 The transport-independent core of the stand-ins (:mod:`simfleet.dds_robots` on DDS, :mod:`simfleet.rmw_zenoh_robots`
-on rmw_zenoh). Like the real node a stand-in
+on rmw_zenoh, :mod:`simfleet.ros2dds_robots` behind zenoh-bridge-ros2dds). Like the real node a stand-in
 
 - starts its odometry at (0, 0, 0) on every start, whatever the robot's place in the fleet frame;
 - keeps the last command for ever (turtlebot3_node has no cmd_vel timeout);
@@ -150,6 +150,11 @@ class Tb3StandIn:
 
 
 R = TypeVar("R", bound=Tb3StandIn)
+
+
+def router_of(router: str | Callable[[str], str], name: str) -> str:
+    """The Zenoh endpoint stand-in ``name`` connects to: ``router`` itself, or ``router(name)``."""
+    return router if isinstance(router, str) else router(name)
 
 
 class StandInFleet(Generic[R]):

@@ -19,13 +19,11 @@ pytest.importorskip("cyclonedds")
 
 from agent.fleetfile import Fleet, load_fleet  # noqa: E402
 from simfleet.dds_cli import stand_in_specs  # noqa: E402
-from simfleet.dds_robots import DdsFleet, DdsTurtleBot  # noqa: E402
+from simfleet.dds_robots import DdsFleet  # noqa: E402
 from simfleet.fleet import FleetRun, RunOptions  # noqa: E402
 from simfleet.fleet_cli import with_backend  # noqa: E402
 from tests.loopback import must_happen  # noqa: E402
-
-SLACK_S = 0.5
-"""Allowance on top of the timeout: one bridge tick (50 ms), DDS delivery, and a loaded 2-core machine."""
+from tests.standins import moving, stopped_within  # noqa: E402
 
 pytestmark = pytest.mark.multiprocess
 
@@ -47,26 +45,6 @@ def running(tmp_path: Path) -> Iterator[tuple[FleetRun, DdsFleet, Fleet]]:
     ):
         must_happen(lambda: all(moving(robots[n]) for n in fleet.robot_names), timeout=60.0, what="every robot driven")
         yield run, robots, fleet
-
-
-def moving(robot: DdsTurtleBot) -> bool:
-    t = robot.commands.last_nonzero_monotonic
-    return t is not None and time.monotonic() - t < 0.3
-
-
-def stopped_within(robot: DdsTurtleBot, since: float, timeout_s: float) -> float:
-    """Seconds from ``since`` to the first zero command; asserts that it came in time and that it stayed zero."""
-    must_happen(lambda: any(t > since and v == 0.0 and w == 0.0 for t, v, w in robot.commands.history), timeout=10.0,
-             what=f"a zero command to {robot.spec.name}")  # fmt: skip
-    history = [h for h in robot.commands.history if h[0] > since]
-    first_zero = next(t for t, v, w in history if v == 0.0 and w == 0.0)
-    delay = first_zero - since
-    assert delay <= timeout_s + SLACK_S, f"{robot.spec.name} got zero velocity {delay:.2f} s after, not {timeout_s}"
-    time.sleep(1.0)
-    after = [(v, w) for t, v, w in robot.commands.history if t > first_zero]
-    assert after and all(c == (0.0, 0.0) for c in after), f"{robot.spec.name} was driven again: {after[:5]}"
-    assert robot.applied == (0.0, 0.0)
-    return delay
 
 
 def test_agent_killed(running: tuple[FleetRun, DdsFleet, Fleet]) -> None:

@@ -1,5 +1,6 @@
 """The deploy configuration end to end on loopback: every robot's agent and bridge with that robot's own
-certificate, the base router enforcing the fleet policy, the robots played on DDS by stand-ins.
+certificate, the base router enforcing the fleet policy, the robots played by stand-ins (on DDS, or on Zenoh
+behind each robot's own router).
 
 This is ``runs: robot`` for every robot of an inventory: the files come from ``triform deploy render`` and the
 certificates from the rendered ``make-certs.sh``; nothing of the base station's identity is used by the robots.
@@ -12,6 +13,7 @@ import shutil
 import subprocess
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
@@ -21,14 +23,18 @@ from bridge.ddsconfig import unused_domain_id, use_loopback
 use_loopback()
 pytest.importorskip("cyclonedds")
 
-from agent.fleetfile import load_fleet  # noqa: E402
+from agent.fleetfile import Fleet, load_fleet  # noqa: E402
 from agent.kinematics import control_point  # noqa: E402
 from agent.metrics import shape_error, shape_tolerance  # noqa: E402
-from bridge.inventory import load_inventory, render  # noqa: E402
+from bridge.inventory import Inventory, load_inventory, render  # noqa: E402
 from simfleet.dds_cli import stand_in_specs  # noqa: E402
 from simfleet.dds_robots import DdsFleet  # noqa: E402
 from simfleet.processes import ProcessFleet, wait_port  # noqa: E402
+from simfleet.rmw_zenoh_robots import RmwZenohFleet  # noqa: E402
+from simfleet.ros2dds_robots import Ros2DdsFleet  # noqa: E402
+from simfleet.tb3_standin import StandInFleet  # noqa: E402
 from tests.loopback import free_port, must_happen  # noqa: E402
+from tests.standins import stopped_within  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "deploy" / "inventory.example.yaml"
@@ -39,8 +45,11 @@ pytestmark = [
 ]
 
 
-def test_robots_with_their_own_identities_form_the_square(tmp_path: Path) -> None:
-    domain = unused_domain_id()
+def render_lab(tmp_path: Path, **robot: Any) -> tuple[Inventory, Fleet, Path, int]:
+    """The example inventory on loopback with every robot's fields set to ``robot``, rendered, certificates made.
+
+    Returns the inventory, its deployed fleet, the output folder and the base router's port.
+    """
     port = free_port()
     inv_data = yaml.safe_load(EXAMPLE.read_text())
     inv_data["fleet"] = str(EXAMPLE.parent / inv_data["fleet"])
@@ -48,20 +57,30 @@ def test_robots_with_their_own_identities_form_the_square(tmp_path: Path) -> Non
     out = tmp_path / "out"
     inv_data["paths"] = {"config": str(out), "certs": str(out / "certs")}
     for r in inv_data["robots"]:
-        r.update(backend="dds", runs="robot", ros_domain_id=domain)
+        r.update(robot, local_port=free_port())
     inv_path = tmp_path / "lab.yaml"
     inv_path.write_text(yaml.safe_dump(inv_data))
     inv, fleet = load_inventory(inv_path)
     render(inv, fleet, out)
     env = {**os.environ, "MAKE_CERTS": str(REPO / "deploy" / "make-certs.sh")}
     subprocess.run(["bash", str(out / "make-certs.sh")], check=True, capture_output=True, env=env, timeout=120)
+    return inv, fleet, out, port
+
+
+def formed_on(robots: StandInFleet[Any], fleet: Fleet) -> bool:
+    """The stand-ins' control points make the formation (shape error below the tolerance)."""
+    targets = fleet.formation.targets
+    cp = control_point(robots.world_poses(fleet.robot_names), fleet.spec.control.L)
+    return float(shape_error(cp, targets)) < shape_tolerance(targets)
+
+
+def test_robots_with_their_own_identities_form_the_square(tmp_path: Path) -> None:
+    inv, fleet, out, port = render_lab(tmp_path, backend="dds", runs="robot", ros_domain_id=unused_domain_id())
     robot_files = {r.name: load_fleet(str(out / r.name / "fleet.yaml")) for r in inv.robots}
     for name, f in robot_files.items():  # each robot holds its own certificate only
         assert f.spec.zenoh.tls is not None and str(f.spec.zenoh.tls.connect_certificate).endswith(f"/{name}.pem")
         assert f.spec.zenoh.access_control is None
     names = fleet.robot_names
-    targets = fleet.formation.targets
-    tol = shape_tolerance(targets)
     with DdsFleet(stand_in_specs(fleet)) as robots, ProcessFleet(tmp_path / "logs") as procs:
         procs.start("router", "router", ["router", "--fleet", str(out / "base" / "fleet.yaml")])
         assert wait_port("localhost", port, 60.0), "the base router did not listen"
@@ -71,8 +90,7 @@ def test_robots_with_their_own_identities_form_the_square(tmp_path: Path) -> Non
 
         def formed() -> bool:
             procs.check_alive()
-            err = float(shape_error(control_point(robots.world_poses(names), fleet.spec.control.L), targets))
-            return err < tol
+            return formed_on(robots, fleet)
 
         must_happen(formed, timeout=120.0, what="the square, every robot on its own identity")
         time.sleep(2.0)
@@ -85,3 +103,46 @@ def test_robots_with_their_own_identities_form_the_square(tmp_path: Path) -> Non
         assert log.received > 100 and log.over_limit == 0
         assert log.max_abs_linear <= v_max + 1e-12 and log.max_abs_angular <= w_max + 1e-12
         assert log.last == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("backend", ["ros2dds", "rmw_zenoh"])
+def test_a_robot_with_its_own_agent_and_bridge_stops_itself_when_the_base_router_is_lost(
+    tmp_path: Path, backend: str
+) -> None:
+    """``runs: robot`` on a Zenoh backend: agent and bridge connect to the robot's own router (zenoh-bridge-ros2dds
+    or rmw_zenohd, played by a router session from the rendered file), which holds the robot's certificate and
+    links to the base; when the base router dies the robot's commands still have a way to it, and it stops."""
+    inv, fleet, out, port = render_lab(tmp_path, backend=backend, runs="robot", distro="jazzy", ros_domain_id=40)
+    local = {r.name: f"tcp/127.0.0.1:{r.local_port}" for r in inv.robots}
+    router_file = {"ros2dds": "zenoh-bridge-ros2dds.json5", "rmw_zenoh": "rmw_zenohd.json5"}[backend]
+    for r in inv.robots:  # the robot's processes reach only its own router, on loopback, without a certificate
+        f = load_fleet(str(out / r.name / "fleet.yaml"))
+        assert f.spec.zenoh.router == [local[r.name]] and f.spec.zenoh.tls is None
+    names = fleet.robot_names
+    stand_ins = Ros2DdsFleet if backend == "ros2dds" else RmwZenohFleet
+    with ProcessFleet(tmp_path / "logs") as procs:
+        procs.start("router", "router", ["router", "--fleet", str(out / "base" / "fleet.yaml")])
+        assert wait_port("localhost", port, 60.0), "the base router did not listen"
+        for r in inv.robots:
+            procs.start(
+                f"robot-router-{r.name}", "robot-router", ["router", "--config", str(out / r.name / router_file)]
+            )
+            assert wait_port("127.0.0.1", r.local_port, 60.0), f"{r.name}'s own router did not listen"
+        with stand_ins(stand_in_specs(fleet), local.__getitem__) as robots:
+            for n in names:
+                procs.start(f"bridge-{n}", "bridge", ["bridge", "--fleet", str(out / n / "fleet.yaml"), "--robot", n])
+                procs.start(f"agent-{n}", "agent", ["agent", "--fleet", str(out / n / "fleet.yaml"), "--robot", n])
+
+            def formed() -> bool:
+                procs.check_alive()
+                return formed_on(robots, fleet)
+
+            must_happen(formed, timeout=120.0, what=f"the square through each robot's own {backend} router")
+            procs.kill("router")
+            since = time.monotonic()
+            for n in names:
+                stopped_within(robots[n], since, fleet.spec.timeouts.command_s)
+            procs.stop_group("agent")
+            procs.stop_group("bridge")
+            assert all(robots[n].commands.last == (0.0, 0.0) for n in names)
+            assert all(robots[n].commands.over_limit == 0 for n in names)

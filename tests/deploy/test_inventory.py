@@ -48,17 +48,16 @@ def test_the_example_inventory_renders_every_machine(tmp_path: Path) -> None:
     assert acl is not None and acl["default_permission"] == "deny"
     cns = {cn for s in acl["subjects"] for cn in s["cert_common_names"]}
     assert cns == {"tb3_0", "tb3_1", "tb3_2", "tb3_3", "base", "monitor"}
-    robot = load_fleet(str(tmp_path / "tb3_1" / "fleet.yaml"))
-    assert robot.spec.zenoh.access_control is None and robot.spec.zenoh.tls is not None
-    assert str(robot.spec.zenoh.tls.connect_certificate).endswith("/tb3_1.pem")
-    assert robot.spec.zenoh.tls.listen_certificate is None
+    robot = load_fleet(str(tmp_path / "tb3_1" / "fleet.yaml"))  # through the robot's own rmw_zenohd
+    assert robot.spec.zenoh.router == ["tcp/127.0.0.1:7447"] and robot.spec.zenoh.mode == "client"
+    assert robot.spec.zenoh.access_control is None and robot.spec.zenoh.tls is None
     ros2dds = json.loads((tmp_path / "tb3_0" / "zenoh-bridge-ros2dds.json5").read_text())
     assert ros2dds["mode"] == "client" and ros2dds["plugins"]["ros2dds"]["namespace"] == "/tb3_0"
     assert ros2dds["plugins"]["ros2dds"]["domain"] == 30 and ros2dds["plugins"]["ros2dds"]["ros_localhost_only"]
     rmw = json.loads((tmp_path / "tb3_1" / "rmw_zenohd.json5").read_text())
-    assert rmw["mode"] == "router" and all(
-        e.startswith("tcp/127.0.0.1") or "[::1]" in e for e in rmw["listen"]["endpoints"]
-    )
+    assert rmw["mode"] == "router" and rmw["listen"]["endpoints"] == ["tcp/127.0.0.1:7447", "tcp/[::1]:7447"]
+    assert rmw["connect"]["endpoints"] == ["tls/base.local:7447"]
+    assert rmw["transport"]["link"]["tls"]["connect_certificate"].endswith("/tb3_1.pem")
     env = (tmp_path / "tb3_1" / "triform.env").read_text()
     assert "ROS_DOMAIN_ID=31" in env and "TRIFORM_FLEET=/etc/triform/fleet.yaml" in env
     assert (tmp_path / "tb3_1" / "units.txt").read_text().split() == [
@@ -68,6 +67,27 @@ def test_the_example_inventory_renders_every_machine(tmp_path: Path) -> None:
     assert "triform-bridge@tb3_0.service" in (tmp_path / "base" / "units.txt").read_text()
     bringup = (tmp_path / "tb3_2" / "BRINGUP.md").read_text()
     assert "namespace:=tb3_2" in bringup and "TURTLEBOT3_MODEL=waffle_pi" in bringup and "ROS_DOMAIN_ID=32" in bringup
+
+
+def test_a_robot_running_its_own_agent_and_bridge_reaches_them_through_its_own_router(tmp_path: Path) -> None:
+    data = yaml.safe_load(EXAMPLE.read_text())
+    data["fleet"] = str(EXAMPLE.parent / data["fleet"])
+    data["robots"][0].update(runs="robot", local_port=7500)  # tb3_0: ros2dds
+    data["robots"][2].update(runs="robot")  # tb3_2: dds, no Zenoh on the robot's side
+    path = tmp_path / "lab.yaml"
+    path.write_text(yaml.safe_dump(data))
+    inv, fleet = load_inventory(path)
+    out = tmp_path / "out"
+    render(inv, fleet, out)
+    ros2dds = json.loads((out / "tb3_0" / "zenoh-bridge-ros2dds.json5").read_text())
+    assert ros2dds["mode"] == "router" and ros2dds["listen"]["endpoints"] == ["tcp/127.0.0.1:7500", "tcp/[::1]:7500"]
+    assert ros2dds["connect"]["endpoints"] == ["tls/base.local:7447"]
+    assert ros2dds["transport"]["link"]["tls"]["connect_certificate"].endswith("/tb3_0.pem")
+    local = load_fleet(str(out / "tb3_0" / "fleet.yaml"))
+    assert local.spec.zenoh.router == ["tcp/127.0.0.1:7500"] and local.spec.zenoh.tls is None
+    dds = load_fleet(str(out / "tb3_2" / "fleet.yaml"))  # its bridge speaks DDS on the robot, Zenoh to the base
+    assert dds.spec.zenoh.router == ["tls/base.local:7447"] and dds.spec.zenoh.tls is not None
+    assert str(dds.spec.zenoh.tls.connect_certificate).endswith("/tb3_2.pem")
 
 
 def test_inventory_errors_name_the_file_and_field(tmp_path: Path) -> None:
@@ -99,6 +119,7 @@ def test_rendered_configuration_on_loopback(tmp_path: Path) -> None:
     port = free_port()
     data["base"] = {"host": "localhost", "port": port}
     data["paths"] = {"config": str(tmp_path / "out"), "certs": str(tmp_path / "out" / "certs")}
+    data["robots"][1]["local_port"] = free_port()  # tb3_1's own rmw_zenohd
     inv_path = tmp_path / "inventory.yaml"
     inv_path.write_text(yaml.safe_dump(data))
     inv, fleet = load_inventory(inv_path)
@@ -118,10 +139,11 @@ def test_rendered_configuration_on_loopback(tmp_path: Path) -> None:
     try:
         monitor_cfg = node_config(base.spec.zenoh)  # the base identity, as the base's agents and bridges
         with zenoh.open(monitor_cfg) as base_session:
-            base_session.declare_subscriber("**", on_sample)
-            robot = load_fleet(str(out / "tb3_1" / "fleet.yaml"))
+            for key in (f"{fleet.name}/**", "tb3_0/*", "tb3_1/*"):  # what base processes subscribe to
+                base_session.declare_subscriber(key, on_sample)
+            rmw_zenohd = load_zenoh_file(out / "tb3_1" / "rmw_zenohd.json5")
             bridge_cfg = load_zenoh_file(out / "tb3_0" / "zenoh-bridge-ros2dds.json5")
-            with zenoh.open(node_config(robot.spec.zenoh)) as tb3_1, zenoh.open(bridge_cfg) as tb3_0_bridge:
+            with zenoh.open(rmw_zenohd) as tb3_1, zenoh.open(bridge_cfg) as tb3_0_bridge:
                 time.sleep(0.5)
 
                 def arrived() -> bool:

@@ -116,15 +116,8 @@ timeouts:
   odom_s: 0.5
 zenoh:
   router:
-  - tls/base.local:7447
+  - tcp/127.0.0.1:7447
   mode: client
-  tls:
-    root_ca_certificate: /etc/triform/certs/ca.pem
-    connect_certificate: /etc/triform/certs/tb3_1.pem
-    connect_private_key: /etc/triform/certs/tb3_1.key
-    enable_mtls: true
-    verify_name_on_connect: true
-  access_control: null
 network:
   emulated: false
   seed: 1
