@@ -49,6 +49,10 @@ class Ros2DdsLink:
     def stats(self) -> LinkStats:
         return self._stats
 
+    def cmd_vel_matched(self) -> bool:
+        """True once Zenoh routes ``cmd_vel`` to at least one subscriber (the robot's bridge is listening)."""
+        return bool(self._pub.matching_status.matching)
+
     def send_velocity(self, cmd: VelocityCommand) -> None:
         raw = codec.encode_cmd_vel(self._settings.cmd_vel_type, cmd.linear_x, cmd.angular_z, cmd.stamp_ns, cmd.frame_id)
         with self._lock:

@@ -114,6 +114,10 @@ class NetworkEmulator:
         self._status = transport.publisher(keys.network_status(fleet.name))
         transport.subscribe(keys.all_rel_out(fleet.name), self._on_message)
 
+    def routed(self) -> bool:
+        """Every link's output has a subscriber Zenoh knows of (so nothing passed is dropped for want of a route)."""
+        return all(link.pub.matching() for links in self._links.values() for link in links)
+
     def _on_message(self, rx: Received) -> None:
         sender = keys.sender_of_rel_out(rx.key)
         links = self._links.get(sender or "")

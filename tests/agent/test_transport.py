@@ -11,16 +11,14 @@ def test_publish_subscribe_and_counts_through_a_router() -> None:
         got: list[Received] = []
         b.subscribe("f/*/x", got.append)
         pub = a.publisher("f/r1/x")
-        assert put_until(lambda: pub.put(b"\x00\x01\x00\x00probe"), lambda: len(got) > 0)
-        assert wait_for(lambda: len(got) == pub.count)  # every probe in flight has arrived
-        n0 = pub.count
+        assert wait_for(pub.matching)  # the route exists: from now on nothing put is dropped for want of one
         for i in range(50):
             pub.put(bytes([i]))
-        assert wait_for(lambda: len(got) == n0 + 50)
-        assert [r.payload for r in got[n0:]] == [bytes([i]) for i in range(50)]
+        assert wait_for(lambda: len(got) == 50)
+        assert [r.payload for r in got] == [bytes([i]) for i in range(50)]
         assert all(r.key == "f/r1/x" for r in got)
-        assert a.published() == {"f/r1/x": n0 + 50}
-        assert b.received() == {"f/*/x": n0 + 50}
+        assert a.published() == {"f/r1/x": 50}
+        assert b.received() == {"f/*/x": 50}
 
 
 def test_liveliness_token_appears_and_goes_with_its_session() -> None:

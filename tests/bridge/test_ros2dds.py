@@ -6,7 +6,8 @@ from agent import codec, keys
 from agent.codec import Odometry2D
 from agent.transport import Received
 from bridge.link import LinkSettings, OdometrySample, RobotLink, VelocityCommand, open_link
-from tests.loopback import client, put_until, router_session, wait_for
+from bridge.ros2dds import Ros2DdsLink
+from tests.loopback import client, router_session, wait_for
 
 
 def test_ros2dds_link_sends_cmd_vel_and_delivers_odometry() -> None:
@@ -15,19 +16,21 @@ def test_ros2dds_link_sends_cmd_vel_and_delivers_odometry() -> None:
         tr.subscribe(keys.cmd_vel("tb3_0"), sent.append)
         got: list[OdometrySample] = []
         with open_link("ros2dds", LinkSettings("tb3_0", "Twist", tb.session)) as link:
-            assert isinstance(link, RobotLink)
+            assert isinstance(link, RobotLink) and isinstance(link, Ros2DdsLink)
             link.set_odometry_handler(got.append)
             odom = tr.publisher(keys.odom("tb3_0"))
             raw = codec.encode_odometry(Odometry2D(1.0, 2.0, 0.5, 0.1, 0.2, 7))
-            assert put_until(lambda: odom.put(raw), lambda: len(got) > 0)
-            assert wait_for(lambda: len(got) == odom.count)
+            assert wait_for(odom.matching)  # the link's subscription is routed: no put is dropped from here on
+            odom.put(raw)
+            assert wait_for(lambda: len(got) == 1)
             n_ok = odom.count
             odom.put(b"\x00\x01\x00\x00 not odometry")
             odom.put(codec.encode_cmd_vel("Twist", 0.1, 0.1))
             assert wait_for(lambda: link.stats.odom_malformed == 2)
             assert (got[-1].x, got[-1].y, got[-1].stamp_ns) == (1.0, 2.0, 7)
             assert link.stats.odom_received == n_ok
-            assert put_until(lambda: link.send_velocity(VelocityCommand(0.1, -0.2)), lambda: len(sent) > 0)
-            assert wait_for(lambda: len(sent) == link.stats.cmd_sent)
+            assert wait_for(link.cmd_vel_matched)
+            link.send_velocity(VelocityCommand(0.1, -0.2))
+            assert wait_for(lambda: len(sent) == link.stats.cmd_sent == 1)
             assert codec.decode_cmd_vel(sent[-1].payload, "Twist") == codec.CmdVel(0.1, -0.2)
             assert sent[-1].payload == codec.encode_cmd_vel("Twist", 0.1, -0.2)

@@ -8,7 +8,7 @@ from agent import codec, keys
 from agent.codec import Odometry2D, RelativePosition
 from agent.fleetfile import build_fleet
 from simfleet.recorder import Recorder, bag_counts
-from tests.loopback import client, put_until, router_session, wait_for
+from tests.loopback import client, router_session, wait_for
 
 
 def test_recorder_writes_a_readable_mcap_bag(tmp_path: Path) -> None:
@@ -30,7 +30,8 @@ def test_recorder_writes_a_readable_mcap_bag(tmp_path: Path) -> None:
         cmd1 = tp.publisher(keys.cmd_vel("tb3_1"))
         rel = tp.publisher(keys.rel_out("sq", "tb3_2"))
         first = codec.encode_odometry(Odometry2D(0.0, 0.0, 0.0, 0.0, 0.0, 1))
-        assert put_until(lambda: odom.put(first), lambda: rec.recorded().get("tb3_0/odom", 0) > 0)
+        assert wait_for(lambda: all(p.matching() for p in (odom, cmd0, cmd1, rel)))  # routed: nothing is dropped
+        odom.put(first)
         for i in range(20):
             odom.put(codec.encode_odometry(Odometry2D(0.01 * i, 0.0, 0.0, 0.1, 0.0, i)))
             cmd0.put(codec.encode_cmd_vel("TwistStamped", 0.1, 0.0, i, "x"))
