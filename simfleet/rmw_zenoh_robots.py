@@ -12,8 +12,6 @@ so it checks the bridge's side for consistency, not against rmw_zenoh_cpp itself
 
 from __future__ import annotations
 
-import contextlib
-import threading
 import time
 from collections.abc import Callable, Iterable
 from typing import Any
@@ -22,28 +20,27 @@ import numpy as np
 
 from agent import codec
 from agent.errors import CodecError
-from agent.zconfig import build_config
 from bridge.rmw_zenoh import TURTLEBOT3_QOS, Attachment, data_key, entity_gid, entity_token, node_token
 from bridge.rosnames import fully_qualified
-from simfleet.tb3_standin import PHYSICS_HZ, StandInFleet, StandInSpec, Tb3StandIn, router_of
+from simfleet.tb3_standin import PHYSICS_HZ, StandInFleet, StandInSpec, router_of
+from simfleet.zenoh_standin import ZenohStandIn
 
 NODE = "turtlebot3_node"
 
 
-class RmwZenohTurtleBot(Tb3StandIn):
+class RmwZenohTurtleBot(ZenohStandIn):
     """One stand-in on its own Zenoh session (a client of ``router``)."""
 
     def __init__(self, spec: StandInSpec, router: str) -> None:
         import zenoh
 
-        super().__init__(spec)
+        super().__init__(spec, router)
         kind = codec.CMD_VEL_TYPENAMES[spec.cmd_vel_type]
         ns = "/" + spec.name.strip("/") if spec.name.strip("/") else "/"
         cmd, odom = fully_qualified(spec.name, "cmd_vel"), fully_qualified(spec.name, "odom")
         d = spec.domain_id
         self.cmd_key = data_key(d, cmd, kind, codec.rihs01(kind))
         self.odom_key = data_key(d, odom, codec.ODOMETRY, codec.rihs01(codec.ODOMETRY))
-        self._session: Any = zenoh.open(build_config("client", connect=[router], source=f"stand-in {spec.name}"))
         zid = str(self._session.zid())
         self.tokens = [
             node_token(d, zid, 0, ns, NODE),
@@ -53,30 +50,19 @@ class RmwZenohTurtleBot(Tb3StandIn):
         ]  # fmt: skip
         self._gid = entity_gid(self.tokens[2])
         self._seq = 1
-        self._inbox: list[tuple[float, float]] = []
-        self._inbox_lock = threading.Lock()
-        self._declared: list[Any] = [self._session.liveliness().declare_token(t) for t in self.tokens]
-        self._pub: Any = self._session.declare_publisher(self.odom_key, encoding=zenoh.Encoding.APPLICATION_CDR)
-        self._declared.append(self._pub)
-        self._declared.append(self._session.declare_subscriber(self.cmd_key, self._on_cmd))
+        for t in self.tokens:
+            self.declare(self._session.liveliness().declare_token(t))
+        self._pub: Any = self.declare(
+            self._session.declare_publisher(self.odom_key, encoding=zenoh.Encoding.APPLICATION_CDR)
+        )
+        self.declare(self._session.declare_subscriber(self.cmd_key, self.on_command))
 
-    def _on_cmd(self, sample: Any) -> None:
-        try:
-            if sample.attachment is None:
-                raise CodecError("no attachment")
-            Attachment.unpack(sample.attachment.to_bytes())
-            c = codec.decode_cmd_vel(sample.payload.to_bytes(), self.spec.cmd_vel_type)
-        except CodecError:
-            with self._inbox_lock:
-                self.commands.malformed += 1
-            return
-        with self._inbox_lock:
-            self._inbox.append((c.linear_x, c.angular_z))
-
-    def take_commands(self) -> list[tuple[float, float]]:
-        with self._inbox_lock:
-            out, self._inbox = self._inbox, []
-        return out
+    def decode_command(self, sample: Any) -> tuple[float, float]:
+        if sample.attachment is None:
+            raise CodecError("no attachment")
+        Attachment.unpack(sample.attachment.to_bytes())
+        c = codec.decode_cmd_vel(sample.payload.to_bytes(), self.spec.cmd_vel_type)
+        return c.linear_x, c.angular_z
 
     def publish_odometry(self, pose: np.ndarray, v: float, w: float, stamp_ns: int) -> None:
         ns = self.spec.name
@@ -87,15 +73,6 @@ class RmwZenohTurtleBot(Tb3StandIn):
         attachment = Attachment(self._seq, time.time_ns(), self._gid).pack()
         self._seq += 1
         self._pub.put(raw, attachment=attachment)
-
-    def close(self) -> None:
-        if self.closed:
-            return
-        super().close()
-        for entity in reversed(self._declared):
-            with contextlib.suppress(Exception):
-                entity.undeclare()
-        self._session.close()
 
 
 class RmwZenohFleet(StandInFleet[RmwZenohTurtleBot]):

@@ -4,67 +4,44 @@ zenoh-bridge-ros2dds with ``namespace: /<robot>`` on a robot launched without a 
 samples of ``/cmd_vel`` and ``/odom`` as they are on the Zenoh keys ``<robot>/cmd_vel`` and ``<robot>/odom``
 (CDR with its encapsulation header, no attachment). Each stand-in is a Zenoh client of ``router`` (the robot's
 own zenoh-bridge-ros2dds when the robot's agent and bridge run on it) that does exactly that; what it does with
-the commands is :class:`simfleet.tb3_standin.Tb3StandIn`'s. Commands that do not decode as the robot's cmd_vel
-type are counted malformed.
+the commands is :class:`simfleet.tb3_standin.Tb3StandIn`'s, its session :class:`simfleet.zenoh_standin.ZenohStandIn`'s.
+Commands that do not decode as the robot's cmd_vel type are counted malformed.
 """
 
 from __future__ import annotations
 
-import contextlib
-import threading
 from collections.abc import Callable, Iterable
 from typing import Any
 
 import numpy as np
 
 from agent import codec, keys
-from agent.errors import CodecError
-from agent.zconfig import build_config
-from simfleet.tb3_standin import PHYSICS_HZ, StandInFleet, StandInSpec, Tb3StandIn, router_of
+from simfleet.tb3_standin import PHYSICS_HZ, StandInFleet, StandInSpec, router_of
+from simfleet.zenoh_standin import ZenohStandIn
 
 
-class Ros2DdsTurtleBot(Tb3StandIn):
+class Ros2DdsTurtleBot(ZenohStandIn):
     """One stand-in on its own Zenoh session (a client of ``router``), on the keys of zenoh-bridge-ros2dds."""
 
     def __init__(self, spec: StandInSpec, router: str) -> None:
         import zenoh
 
-        super().__init__(spec)
-        self._inbox: list[tuple[float, float]] = []
-        self._inbox_lock = threading.Lock()
-        self._session: Any = zenoh.open(build_config("client", connect=[router], source=f"stand-in {spec.name}"))
-        self._pub: Any = self._session.declare_publisher(keys.odom(spec.name), encoding=zenoh.Encoding.APPLICATION_CDR)
-        self._declared: list[Any] = [self._pub, self._session.declare_subscriber(keys.cmd_vel(spec.name), self._on_cmd)]
+        super().__init__(spec, router)
+        s = self._session
+        self._pub: Any = self.declare(
+            s.declare_publisher(keys.odom(spec.name), encoding=zenoh.Encoding.APPLICATION_CDR)
+        )
+        self.declare(s.declare_subscriber(keys.cmd_vel(spec.name), self.on_command))
 
-    def _on_cmd(self, sample: Any) -> None:
-        try:
-            c = codec.decode_cmd_vel(sample.payload.to_bytes(), self.spec.cmd_vel_type)
-        except CodecError:
-            with self._inbox_lock:
-                self.commands.malformed += 1
-            return
-        with self._inbox_lock:
-            self._inbox.append((c.linear_x, c.angular_z))
-
-    def take_commands(self) -> list[tuple[float, float]]:
-        with self._inbox_lock:
-            out, self._inbox = self._inbox, []
-        return out
+    def decode_command(self, sample: Any) -> tuple[float, float]:
+        c = codec.decode_cmd_vel(sample.payload.to_bytes(), self.spec.cmd_vel_type)
+        return c.linear_x, c.angular_z
 
     def publish_odometry(self, pose: np.ndarray, v: float, w: float, stamp_ns: int) -> None:
         raw = codec.encode_odometry(
             codec.Odometry2D(float(pose[0]), float(pose[1]), float(pose[2]), v, w, stamp_ns, "odom", "base_footprint")
         )
         self._pub.put(raw)
-
-    def close(self) -> None:
-        if self.closed:
-            return
-        super().close()
-        for entity in reversed(self._declared):
-            with contextlib.suppress(Exception):
-                entity.undeclare()
-        self._session.close()
 
 
 class Ros2DdsFleet(StandInFleet[Ros2DdsTurtleBot]):
