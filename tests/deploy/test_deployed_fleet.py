@@ -67,8 +67,16 @@ def render_lab(tmp_path: Path, **robot: Any) -> tuple[Inventory, Fleet, Path, in
     return inv, fleet, out, port
 
 
-def formed_on(robots: StandInFleet[Any], fleet: Fleet) -> bool:
-    """The stand-ins' control points make the formation (shape error below the tolerance)."""
+def start_each_robots_processes(procs: ProcessFleet, out: Path, names: list[str]) -> None:
+    """Every robot's bridge and agent, each from that robot's own rendered fleet file."""
+    for n in names:
+        procs.start(f"bridge-{n}", "bridge", ["bridge", "--fleet", str(out / n / "fleet.yaml"), "--robot", n])
+        procs.start(f"agent-{n}", "agent", ["agent", "--fleet", str(out / n / "fleet.yaml"), "--robot", n])
+
+
+def formed_on(robots: StandInFleet[Any], fleet: Fleet, procs: ProcessFleet) -> bool:
+    """No process died, and the stand-ins' control points make the formation (shape error below the tolerance)."""
+    procs.check_alive()
     targets = fleet.formation.targets
     cp = control_point(robots.world_poses(fleet.robot_names), fleet.spec.control.L)
     return float(shape_error(cp, targets)) < shape_tolerance(targets)
@@ -84,17 +92,12 @@ def test_robots_with_their_own_identities_form_the_square(tmp_path: Path) -> Non
     with DdsFleet(stand_in_specs(fleet)) as robots, ProcessFleet(tmp_path / "logs") as procs:
         procs.start("router", "router", ["router", "--fleet", str(out / "base" / "fleet.yaml")])
         assert wait_port("localhost", port, 60.0), "the base router did not listen"
-        for n in names:
-            procs.start(f"bridge-{n}", "bridge", ["bridge", "--fleet", str(out / n / "fleet.yaml"), "--robot", n])
-            procs.start(f"agent-{n}", "agent", ["agent", "--fleet", str(out / n / "fleet.yaml"), "--robot", n])
-
-        def formed() -> bool:
-            procs.check_alive()
-            return formed_on(robots, fleet)
-
-        must_happen(formed, timeout=120.0, what="the square, every robot on its own identity")
+        start_each_robots_processes(procs, out, names)
+        must_happen(
+            lambda: formed_on(robots, fleet, procs), timeout=120.0, what="the square, every robot on its own identity"
+        )
         time.sleep(2.0)
-        assert formed(), "the formation did not hold"
+        assert formed_on(robots, fleet, procs), "the formation did not hold"
         procs.stop_group("agent")
         procs.stop_group("bridge")
         logs = {n: robots[n].commands for n in names}
@@ -129,15 +132,12 @@ def test_a_robot_with_its_own_agent_and_bridge_stops_itself_when_the_base_router
             )
             assert wait_port("127.0.0.1", r.local_port, 60.0), f"{r.name}'s own router did not listen"
         with stand_ins(stand_in_specs(fleet), local.__getitem__) as robots:
-            for n in names:
-                procs.start(f"bridge-{n}", "bridge", ["bridge", "--fleet", str(out / n / "fleet.yaml"), "--robot", n])
-                procs.start(f"agent-{n}", "agent", ["agent", "--fleet", str(out / n / "fleet.yaml"), "--robot", n])
-
-            def formed() -> bool:
-                procs.check_alive()
-                return formed_on(robots, fleet)
-
-            must_happen(formed, timeout=120.0, what=f"the square through each robot's own {backend} router")
+            start_each_robots_processes(procs, out, names)
+            must_happen(
+                lambda: formed_on(robots, fleet, procs),
+                timeout=120.0,
+                what=f"the square through each robot's own {backend} router",
+            )
             procs.kill("router")
             since = time.monotonic()
             for n in names:
