@@ -37,7 +37,7 @@ def register(app: typer.Typer) -> None:
         out: Annotated[Path | None, typer.Option(help="PNG to write (default: FILE with .png)")] = None,
     ) -> None:
         """Draw the target of FILE with its edges and triplets to a PNG."""
-        from simfleet.plots import plot_formation
+        from simfleet.sim.plots import plot_formation
 
         forms = load_formations(file)
         for n, f in enumerate(forms):

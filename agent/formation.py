@@ -239,16 +239,12 @@ def build_formation(data: Mapping[str, Any], source: str = "<formation>") -> For
     if spec.edges is None:
         assert targets is not None
         try:
-            tri_nodes = (
-                [t.nodes for t in spec.triplets] if spec.triplets is not None else delaunay_triplets(targets)
-            )
+            tri_nodes = [t.nodes for t in spec.triplets] if spec.triplets is not None else delaunay_triplets(targets)
         except ValueError as exc:
             raise FormationError(source, [f"targets: {exc}"]) from None
         pairs = sorted({tuple(sorted((t[a], t[(a + 1) % 3]))) for t in tri_nodes for a in range(3)})
         edge_specs = [EdgeSpec(pair=(a, b)) for a, b in pairs]
-        tri_specs = (
-            spec.triplets if spec.triplets is not None else [TripletSpec(nodes=t) for t in tri_nodes]
-        )
+        tri_specs = spec.triplets if spec.triplets is not None else [TripletSpec(nodes=t) for t in tri_nodes]
     else:
         edge_specs = spec.edges
         tri_specs = spec.triplets or []
@@ -284,8 +280,7 @@ def build_formation(data: Mapping[str, Any], source: str = "<formation>") -> For
             d_k = distance_from_k(e.k, spec.delta)
             if d_given is not None and abs(d_k - d_given) > K_DISTANCE_TOL_M:
                 problems.append(
-                    f"{where}: k = {e.k:g} encodes distance {d_k:.4f} m, inconsistent with "
-                    f"distance = {d_given:g} m"
+                    f"{where}: k = {e.k:g} encodes distance {d_k:.4f} m, inconsistent with distance = {d_given:g} m"
                 )
                 continue
             kval[e_idx], dist[e_idx] = e.k, d_k

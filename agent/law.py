@@ -6,7 +6,7 @@ One agent, a whole fleet and a batch of fleets all go through the same two primi
 agent would measure and sums the primitives per agent, exactly as an agent does alone. Their formulas
 live in the elementwise functions :func:`pair_distance`, :func:`pair_sinh`, :func:`pair_coefficient_from_sinh`,
 :func:`signed_area_xy` and :func:`area_coefficient`, which take scalars or arrays alike, so the compiled batch
-kernels (``simfleet.kernels``) compile these very functions instead of restating them.
+kernels (``simfleet.batch.kernels.field``) compile these very functions instead of restating them.
 
 Units: positions in metres, velocities in m/s (the law is a velocity field), ``delta`` and ``k`` in m,
 areas in m^2.

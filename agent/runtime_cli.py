@@ -16,7 +16,7 @@ from agent.cli_options import ConnectOption, FleetOption, ReportOption
 EXIT_GRACE_S = 5.0
 """A process asked to stop that is still running this long after prints every thread's stack and exits (code 1)."""
 PARENT_ENV = "TRIFORM_EXIT_WITH_PARENT"
-"""Set by a launcher (``simfleet.processes``) to its pid: the process then also stops when that parent is gone."""
+"""Set by a launcher (``simfleet.launch.processes``) to its pid: the process also stops when that parent is gone."""
 
 
 def stop_on_signals() -> threading.Event:

@@ -1,7 +1,7 @@
-"""How closely the batch simulator follows ``simfleet.sim`` (classical RK4 substeps), and what its Euler default costs.
+"""How closely the batch simulator follows ``simfleet.sim.engine`` (classical RK4 substeps), and what Euler costs.
 
 1. Every paper scenario, both methods: largest and final distance (m) between the batch's control points and
-   ``simfleet.sim``'s over the whole run, for Euler (order 1, the experiments' default) and Heun (order 2).
+   ``simfleet.sim.engine``'s over the whole run, for Euler (order 1, the experiments' default) and Heun (order 2).
 2. The same random starts under both orders (paired): how many trials change outcome, and the success rates.
 
     .venv/bin/python bench/batch_vs_sim.py --trials 2000 --out runs/batch-vs-sim.json
@@ -20,13 +20,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from simfleet.batch import BatchSpec
-from simfleet.batchrun import run_batch
-from simfleet.exp_runs import load_named_formation
-from simfleet.experiments import Group, records_of
-from simfleet.scenario import configs_dir, load_scenario
-from simfleet.sim import run_scenario
-from simfleet.starts import start_poses, trial_seeds
+from simfleet.batch.engine import BatchSpec
+from simfleet.batch.run import run_batch
+from simfleet.experiments.groups import Group, records_of
+from simfleet.experiments.runs import load_named_formation
+from simfleet.sim.engine import run_scenario
+from simfleet.world.scenario import configs_dir, load_scenario
+from simfleet.world.starts import start_poses, trial_seeds
 
 
 def trajectories() -> list[dict[str, Any]]:

@@ -33,20 +33,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench_law import DT, AgentLoop, starts, write_result
 
-import simfleet.batch as batch_mod
-import simfleet.batchrun as batchrun_mod
+import simfleet.batch.engine as batch_mod
+import simfleet.batch.run as batchrun_mod
 from agent import law
 from agent.formation import load_formation
-from simfleet import kernels_step
-from simfleet.batch import BatchSpec, NetworkSpec
-from simfleet.batchrun import default_workers, run_batch, run_chunk
-from simfleet.exp_runs import large_formation
-from simfleet.scenario import RobotSpec, configs_dir
-from simfleet.starts import start_poses, trial_seeds
+from simfleet.batch.engine import BatchSpec, NetworkSpec
+from simfleet.batch.kernels import step as kernels_step
+from simfleet.batch.run import default_workers, run_batch, run_chunk
+from simfleet.experiments.runs import large_formation
+from simfleet.world.scenario import RobotSpec, configs_dir
+from simfleet.world.starts import start_poses, trial_seeds
 
 
 def profile(spec: BatchSpec, pose: np.ndarray) -> dict[str, Any]:
-    """CPU time per phase of :func:`simfleet.batchrun.run_chunk` on the calling thread."""
+    """CPU time per phase of :func:`simfleet.batch.run.run_chunk` on the calling thread."""
     spent: dict[str, float] = {}
     originals: list[tuple[Any, str, Any]] = []
 

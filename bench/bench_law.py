@@ -8,9 +8,9 @@ default step dt = 0.01 s; an *agent-step* is one agent advanced by one step ``dt
   counted per agent-step (its cost does not depend on how many fleets there are).
 - ``numpy``: :func:`agent.law.fleet_field` over (trials, N, 2) and an Euler step, no step bounds: the
   straightforward numpy batch.
-- ``batch``: :class:`simfleet.batch.BatchSim` stepped alone (compiled kernels over ``agent.law``'s elementwise
+- ``batch``: :class:`simfleet.batch.engine.BatchSim` stepped alone (compiled kernels over ``agent.law``'s elementwise
   functions, numpy ``pair_sinh``), bounded substeps, one thread.
-- ``run_batch``: :func:`simfleet.batchrun.run_batch`, the path of every experiment: chunks of trials on one
+- ``run_batch``: :func:`simfleet.batch.run.run_batch`, the path of every experiment: chunks of trials on one
   worker process per core, shape errors sampled every 0.1 s with ``agent.metrics``.
 
 Speeds are reported as agent-steps/s and as ratios against ``loop`` measured in the same run: the machine is
@@ -38,9 +38,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agent.formation import Formation, load_formation
 from agent.law import FloatArray, agent_velocity, fleet_field, plan
-from simfleet.batch import BatchSim, BatchSpec
-from simfleet.batchrun import default_workers, run_batch
-from simfleet.scenario import RandomStart, configs_dir, random_positions
+from simfleet.batch.engine import BatchSim, BatchSpec
+from simfleet.batch.run import default_workers, run_batch
+from simfleet.world.scenario import RandomStart, configs_dir, random_positions
 
 DT = 0.01
 
@@ -70,7 +70,7 @@ def _timed(fn: Callable[[], object]) -> tuple[float, float]:
 
 
 def starts(f: Formation, trials: int, seed: int = 0) -> FloatArray:
-    """Random starts in [-1, 1]^2, every pair 1.5 delta apart (``simfleet.scenario.random_positions``)."""
+    """Random starts in [-1, 1]^2, every pair 1.5 delta apart (``simfleet.world.scenario.random_positions``)."""
     pts = np.array([random_positions(f.n_agents, RandomStart(seed=seed + t), f.delta) for t in range(trials)])
     return np.concatenate((pts, np.zeros((trials, f.n_agents, 1))), axis=2)
 

@@ -28,7 +28,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agent.fleetfile import Fleet, build_fleet
-from simfleet.fleet import FleetRun, RunOptions
+from simfleet.launch.fleet import FleetRun, RunOptions
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 SPACING_M = 0.6

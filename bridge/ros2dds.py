@@ -2,7 +2,7 @@
 
 zenoh-bridge-ros2dds maps the ROS topic ``/tb3_0/cmd_vel`` to the Zenoh key ``tb3_0/cmd_vel`` and carries each
 DDS sample as is: CDR with its 4-byte encapsulation header, no attachment. The simulated fleet
-(:mod:`simfleet.robots`) speaks exactly this, so a bridge cannot tell the two apart.
+(:mod:`simfleet.world.robots`) speaks exactly this, so a bridge cannot tell the two apart.
 """
 
 from __future__ import annotations

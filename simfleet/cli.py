@@ -1,87 +1,15 @@
-"""``triform sim`` and ``triform reproduce``: single-process simulation and the paper's results."""
+"""The commands of simfleet: each subpackage registers its own."""
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Annotated
-
 import typer
-from rich.console import Console
-from rich.table import Table
-
-from simfleet.scenario import Method, load_scenario
-from simfleet.summary import Summary
-
-console = Console(width=None if Console().is_terminal else 150)
-
-
-def _summary_table(s: Summary) -> Table:
-    tab = Table(title=f"{s.scenario} ({s.method}, {s.robot_model})", show_header=False)
-    rows = [
-        ("outcome", s.outcome),
-        ("converged", str(s.converged)),
-        ("convergence time (s)", "never" if s.convergence_time_s is None else f"{s.convergence_time_s:.2f}"),
-        ("final shape error (m)", f"{s.final_shape_error:.4f} (tolerance {s.shape_tolerance_m:.4f})"),
-        ("max distance error (m)", f"{s.max_distance_error:.4f}"),
-        ("max area error (m^2)", f"{s.max_area_error:.4f}"),
-        ("min pair distance (m)", f"{s.min_pair_distance:.3f}"),
-        ("simulated (s)", f"{s.duration_s:.2f}"),
-    ]
-    for k, v in rows:
-        tab.add_row(k, v)
-    return tab
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("sim")
-    def sim(
-        scenario: Annotated[str, typer.Argument(help="a scenario file, or the name of one in configs/scenarios")],
-        method: Annotated[Method | None, typer.Option(help="override the scenario's method")] = None,
-        out: Annotated[Path | None, typer.Option(help="output folder (default runs/<scenario>-<method>)")] = None,
-        progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
-    ) -> None:
-        """Run SCENARIO in one process; write summary.json, trajectory.npz and trajectory.png."""
-        from simfleet.sim import run_with_progress, summarize_run
-        from simfleet.summary import write_run_outputs
+    from simfleet.experiments import cli as experiments_cli
+    from simfleet.launch import cli as launch_cli
+    from simfleet.sim import cli as sim_cli
+    from simfleet.standins import cli as standins_cli
 
-        sc = load_scenario(scenario)
-        if method is not None:
-            sc = sc.with_method(method)
-        res = run_with_progress(sc, show=progress)
-        s = summarize_run(res)
-        dest = out or Path("runs") / f"{sc.name}-{sc.method}"
-        write_run_outputs(dest, s, sc.formation, res.t, res.points, res.pose)
-        console.print(_summary_table(s))
-        for note in res.notes:
-            console.print(f"[yellow]{note}[/yellow]")
-        console.print(f"wrote {dest}/summary.json, trajectory.npz, trajectory.png")
-
-    @app.command("reproduce")
-    def reproduce(
-        out: Annotated[Path, typer.Option(help="output folder")] = Path("runs/reproduce"),
-        progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
-    ) -> None:
-        """Every paper scenario with both methods: a table and OUT/report.md with the figures."""
-        from simfleet.reproduce import report_markdown, run_all
-
-        rows = run_all(out, progress)
-        tab = Table(title="the paper's scenarios")
-        for col in ("scenario", "method", "outcome", "paper", "agrees", "t conv (s)", "shape err (m)", "min pair (m)"):
-            tab.add_column(col)
-        for r in rows:
-            s = r.summary
-            agree = {None: "", True: "yes", False: "[red]no[/red]"}[r.agrees]
-            tab.add_row(
-                r.scenario.name,
-                r.variant,
-                s.outcome,
-                r.paper_text,
-                agree,
-                "never" if s.convergence_time_s is None else f"{s.convergence_time_s:.2f}",
-                f"{s.final_shape_error:.4f}",
-                f"{s.min_pair_distance:.3f}",
-            )
-        console.print(tab)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "report.md").write_text(report_markdown(rows, out))
-        console.print(f"wrote {out}/report.md")
+    for module in (sim_cli, launch_cli, experiments_cli, standins_cli):
+        module.register(app)

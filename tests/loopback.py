@@ -9,7 +9,7 @@ from typing import Any
 
 from agent.transport import Transport
 from agent.zconfig import Mode, TlsSettings, build_config
-from simfleet.processes import free_port
+from simfleet.launch.processes import free_port
 
 __all__ = [
     "GIVE_UP_CONNECTING",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 
-from simfleet.tb3_standin import Tb3StandIn
+from simfleet.standins.tb3 import Tb3StandIn
 from tests.loopback import must_happen
 
 SLACK_S = 0.5

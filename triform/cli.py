@@ -29,9 +29,8 @@ def _register() -> None:
     from bridge import cli as bridge_cli
     from bridge import ops_cli
     from simfleet import cli as simfleet_cli
-    from simfleet import dds_cli, experiment_cli, fleet_cli
 
-    for module in (agent_cli, simfleet_cli, runtime_cli, bridge_cli, fleet_cli, experiment_cli, ops_cli, dds_cli):
+    for module in (agent_cli, runtime_cli, bridge_cli, ops_cli, simfleet_cli):
         module.register(app)
 
 

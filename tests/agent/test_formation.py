@@ -55,19 +55,39 @@ def test_paper_hexagon_targets_match_the_notes_coordinates() -> None:
 @pytest.mark.parametrize(
     ("change", "expected"),
     [
-        ({"edges": [{"pair": [0, 1], "k": 0.8}, {"pair": [1, 7], "k": 0.8}]},
-         "edges[1].pair: agent 7 is not one of 0..2"),
+        (
+            {"edges": [{"pair": [0, 1], "k": 0.8}, {"pair": [1, 7], "k": 0.8}]},
+            "edges[1].pair: agent 7 is not one of 0..2",
+        ),
         ({"edges": [{"pair": [0, 1], "k": 0.8}, {"pair": [1, 0], "k": 0.8}]}, "edges[1].pair: duplicate of edges[0]"),
         ({"edges": [{"pair": [0, 0], "k": 0.8}]}, "edges[0].pair: an edge joins two different agents"),
         ({"edges": [{"pair": [0, 1], "k": -1.0}]}, "edges[0].k: Input should be greater than 0"),
-        ({"edges": [{"pair": [0, 1], "distance": 0.1}, {"pair": [1, 2], "distance": 1.0},
-                    {"pair": [0, 2], "distance": 1.0}]}, "edges[0].distance: 0.1 m is not above delta"),
-        ({"edges": [{"pair": [0, 1], "k": 0.852, "distance": 1.5}, {"pair": [1, 2], "distance": 1.0},
-                    {"pair": [0, 2], "distance": 1.0}]}, "edges[0]: k = 0.852 encodes distance 1.0001 m, inconsistent"),
+        (
+            {
+                "edges": [
+                    {"pair": [0, 1], "distance": 0.1},
+                    {"pair": [1, 2], "distance": 1.0},
+                    {"pair": [0, 2], "distance": 1.0},
+                ]
+            },
+            "edges[0].distance: 0.1 m is not above delta",
+        ),
+        (
+            {
+                "edges": [
+                    {"pair": [0, 1], "k": 0.852, "distance": 1.5},
+                    {"pair": [1, 2], "distance": 1.0},
+                    {"pair": [0, 2], "distance": 1.0},
+                ]
+            },
+            "edges[0]: k = 0.852 encodes distance 1.0001 m, inconsistent",
+        ),
         ({"triplets": [{"nodes": [0, 1, 2], "area": 0.0}]}, "triplets[0].area: a triplet needs a non-zero signed area"),
         ({"triplets": [{"nodes": [0, 1, 1], "area": 0.4}]}, "triplets[0].nodes: three different agents needed"),
-        ({"edges": [{"pair": [0, 1], "k": 0.8}, {"pair": [1, 2], "k": 0.8}]},
-         "triplets[0].nodes: side 2-0 is not an edge"),
+        (
+            {"edges": [{"pair": [0, 1], "k": 0.8}, {"pair": [1, 2], "k": 0.8}]},
+            "triplets[0].nodes: side 2-0 is not an edge",
+        ),
         ({"agents": 4}, "triplets: agent 3 is in no triplet"),
         ({"agents": 4}, "edges: the graph is not connected"),
         ({"colour": "red"}, "colour: Extra inputs are not permitted"),
@@ -75,8 +95,10 @@ def test_paper_hexagon_targets_match_the_notes_coordinates() -> None:
         ({"targets": [[0, 0], [1, 0]], "edges": None, "triplets": None}, "targets: 2 points given for 3 agents"),
         ({"targets": [[0, 0], [1, 0], [2, 0]], "edges": None, "triplets": None}, "targets: cannot triangulate"),
         ({"targets": [[0, 0], [1, 0], [0.1, 0.1]], "edges": None, "triplets": None}, "targets: agents 0 and 2 are"),
-        ({"triplets": [{"nodes": [0, 1, 2], "area": 0.4}, {"nodes": [2, 0, 1], "area": 0.4}]},
-         "triplets[1].nodes: duplicate of triplets[0]"),
+        (
+            {"triplets": [{"nodes": [0, 1, 2], "area": 0.4}, {"nodes": [2, 0, 1], "area": 0.4}]},
+            "triplets[1].nodes: duplicate of triplets[0]",
+        ),
     ],
 )
 def test_each_problem_is_named_with_its_field(change: dict[str, Any], expected: str) -> None:

@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from simfleet.processes import REPO_ROOT
+from simfleet.launch.processes import REPO_ROOT
 from tests.loopback import wait_for
 
 CHILD = """

@@ -23,8 +23,8 @@ from bridge.dds import DdsLink, open_link  # noqa: E402
 from bridge.errors import LinkError  # noqa: E402
 from bridge.link import LinkSettings, OdometrySample, VelocityCommand  # noqa: E402
 from bridge.rosnames import dds_topic, dds_type_name  # noqa: E402
-from simfleet.dds_robots import DdsFleet  # noqa: E402
-from simfleet.tb3_standin import StandInSpec  # noqa: E402
+from simfleet.standins.dds import DdsFleet  # noqa: E402
+from simfleet.standins.tb3 import StandInSpec  # noqa: E402
 from tests.bridge.golden import ODOMETRY_FIELDS, ODOMETRY_HEX, TWIST_HEX, TWIST_STAMPED_HEX  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
@@ -179,7 +179,8 @@ def test_without_cyclonedds_the_package_imports_and_the_dds_backend_says_how_to_
     script = (
         "import sys\n"
         "sys.modules['cyclonedds'] = None\n"  # makes `import cyclonedds` raise ImportError
-        "import bridge, bridge.link, bridge.dds, bridge.ddsconfig, bridge.rmw_zenoh, simfleet.dds_robots, triform.cli\n"
+        "import bridge, bridge.link, bridge.dds, bridge.ddsconfig, bridge.rmw_zenoh\n"
+        "import simfleet.standins.dds, triform.cli\n"
         "triform.cli._register()\n"
         "from bridge.link import LinkSettings, open_link\n"
         "from bridge.errors import LinkError\n"

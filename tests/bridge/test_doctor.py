@@ -23,8 +23,8 @@ from agent.fleetfile import Fleet, load_fleet  # noqa: E402
 from agent.transport import Transport  # noqa: E402
 from agent.zconfig import node_config  # noqa: E402
 from bridge.doctor import RobotReport, examine, odometry_findings, router_reachable  # noqa: E402
-from simfleet.dds_cli import stand_in_specs  # noqa: E402
-from simfleet.dds_robots import DdsFleet  # noqa: E402
+from simfleet.standins.cli import stand_in_specs  # noqa: E402
+from simfleet.standins.dds import DdsFleet  # noqa: E402
 from tests.loopback import free_port, zenoh_session  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]

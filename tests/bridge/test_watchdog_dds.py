@@ -18,10 +18,10 @@ use_loopback()
 pytest.importorskip("cyclonedds")
 
 from agent.fleetfile import Fleet, load_fleet  # noqa: E402
-from simfleet.dds_cli import stand_in_specs  # noqa: E402
-from simfleet.dds_robots import DdsFleet  # noqa: E402
-from simfleet.fleet import FleetRun, RunOptions  # noqa: E402
-from simfleet.fleet_cli import with_backend  # noqa: E402
+from simfleet.launch.cli import with_backend  # noqa: E402
+from simfleet.launch.fleet import FleetRun, RunOptions  # noqa: E402
+from simfleet.standins.cli import stand_in_specs  # noqa: E402
+from simfleet.standins.dds import DdsFleet  # noqa: E402
 from tests.loopback import must_happen  # noqa: E402
 from tests.standins import moving, stopped_within  # noqa: E402
 

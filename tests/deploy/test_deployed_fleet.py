@@ -27,12 +27,12 @@ from agent.fleetfile import Fleet, load_fleet  # noqa: E402
 from agent.kinematics import control_point  # noqa: E402
 from agent.metrics import shape_error, shape_tolerance  # noqa: E402
 from bridge.inventory import Inventory, load_inventory, render  # noqa: E402
-from simfleet.dds_cli import stand_in_specs  # noqa: E402
-from simfleet.dds_robots import DdsFleet  # noqa: E402
-from simfleet.processes import ProcessFleet, wait_port  # noqa: E402
-from simfleet.rmw_zenoh_robots import RmwZenohFleet  # noqa: E402
-from simfleet.ros2dds_robots import Ros2DdsFleet  # noqa: E402
-from simfleet.tb3_standin import StandInFleet  # noqa: E402
+from simfleet.launch.processes import ProcessFleet, wait_port  # noqa: E402
+from simfleet.standins.cli import stand_in_specs  # noqa: E402
+from simfleet.standins.dds import DdsFleet  # noqa: E402
+from simfleet.standins.rmw_zenoh import RmwZenohFleet  # noqa: E402
+from simfleet.standins.ros2dds import Ros2DdsFleet  # noqa: E402
+from simfleet.standins.tb3 import StandInFleet  # noqa: E402
 from tests.loopback import free_port, must_happen  # noqa: E402
 from tests.standins import stopped_within  # noqa: E402
 

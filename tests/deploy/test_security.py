@@ -269,7 +269,7 @@ def test_the_fleet_still_forms_with_tls_and_access_control_on(certs: Path, tmp_p
     import yaml
 
     from agent.fleetfile import load_fleet
-    from simfleet.fleet_cli import fleet_up
+    from simfleet.launch.cli import fleet_up
 
     fleet = load_fleet("exp1-square-line")
     data = fleet.spec.model_dump(mode="json", by_alias=True)

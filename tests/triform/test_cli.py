@@ -45,8 +45,17 @@ def test_sim_writes_the_summary_contract(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     s = json.loads((tmp_path / "summary.json").read_text())
     keys = {
-        "scenario", "method", "robot_model", "converged", "convergence_time_s", "final_shape_error",
-        "max_distance_error", "max_area_error", "min_pair_distance", "final_positions", "duration_s",
+        "scenario",
+        "method",
+        "robot_model",
+        "converged",
+        "convergence_time_s",
+        "final_shape_error",
+        "max_distance_error",
+        "max_area_error",
+        "min_pair_distance",
+        "final_positions",
+        "duration_s",
     }
     assert keys <= set(s)
     assert s["converged"] is True and s["robot_model"] == "unicycle" and len(s["final_positions"]) == 4

@@ -1,0 +1,24 @@
+"""Many fleets at once (trials x agents arrays): the batch simulator, its compiled kernels, running it to the end."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from agent.lazy import lazy_exports
+
+if TYPE_CHECKING:
+    from simfleet.batch.engine import BatchSim, BatchSpec, NetworkSpec
+    from simfleet.batch.run import BatchRun, run_batch
+
+__all__ = ["BatchRun", "BatchSim", "BatchSpec", "NetworkSpec", "run_batch"]
+
+__getattr__ = lazy_exports(
+    __name__,
+    {
+        "BatchSim": "simfleet.batch.engine",
+        "BatchSpec": "simfleet.batch.engine",
+        "NetworkSpec": "simfleet.batch.engine",
+        "BatchRun": "simfleet.batch.run",
+        "run_batch": "simfleet.batch.run",
+    },
+)

@@ -1,0 +1,255 @@
+"""Running a batch to the end: chunks of trials on a pool of threads, shape errors sampled on the way.
+
+One worker per core (a process, or a thread: the kernels and numpy release the GIL) runs its own chunk of
+trials start to end; a chunk is small enough for its state to stay in the core's cache. Metrics come from
+``agent.metrics``, vectorised over trials.
+"""
+
+from __future__ import annotations
+
+import atexit
+import multiprocessing
+import os
+import threading
+from collections.abc import Callable
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agent.law import FloatArray, IntArray
+from agent.metrics import shape_error
+from simfleet.batch.engine import DEFAULT_BLOCK, BatchSim, BatchSpec, check_starts
+
+DEFAULT_CHUNK = 1024
+"""Trials one thread runs start to end; their state (about 1 kB per agent) stays in the core's cache."""
+DEFAULT_SAMPLE_EVERY = 10
+"""Output steps between shape-error samples (0.1 s at the default step): the convergence-time resolution."""
+
+
+@dataclass
+class BatchRun:
+    """A finished batch: shape errors sampled on the way and each trial's end state, in trial order."""
+
+    spec: BatchSpec
+    t: FloatArray
+    """Sample times (s), shape (S,)."""
+    shape_error: FloatArray
+    """(trials, S) in m: :func:`agent.metrics.shape_error` at each sample time."""
+    final_points: FloatArray
+    final_pose: FloatArray
+    status: IntArray
+    """``kernels_step.OK`` or why the trial was frozen (``kernels_step.STATUS_NAMES``)."""
+    left_at_s: FloatArray
+    """Time (s) at which a frozen trial left the domain; NaN for the others."""
+    substeps: IntArray
+    min_pair_distance: FloatArray
+    """Smallest distance (m) between any two agents, connected or not, over the output steps."""
+    final_speed: FloatArray
+    relabelings: IntArray
+    trajectory: FloatArray | None = None
+    """(S, trials, N, 2) control points at the sample times, when recorded."""
+
+
+class StoppedError(Exception):
+    """Raised in worker threads to stop them when another chunk failed or the user pressed Ctrl-C."""
+
+
+def run_chunk(
+    spec: BatchSpec,
+    start_pose: FloatArray,
+    seeds: NDArray[np.uint64] | None = None,
+    *,
+    sample_every: int = DEFAULT_SAMPLE_EVERY,
+    record: bool = False,
+    block: int = DEFAULT_BLOCK,
+    tick: Callable[[int], None] | None = None,
+    stop: threading.Event | None = None,
+    trial_offset: int = 0,
+) -> BatchRun:
+    """One :class:`BatchSim` from start to ``spec.duration`` on the calling thread."""
+    sim = BatchSim(spec, start_pose, seeds, block=block, trial_offset=trial_offset)
+    targets = spec.formation.targets
+    n_steps = spec.n_steps
+    times = [0.0]
+    pts = sim.points
+    errs = [shape_error(pts, targets)]
+    traj = [pts] if record else []
+    for k in range(n_steps):
+        if stop is not None and stop.is_set():
+            raise StoppedError
+        sim.step()
+        if (k + 1) % sample_every == 0 or k + 1 == n_steps:
+            pts = sim.points
+            times.append((k + 1) * spec.dt)
+            errs.append(shape_error(pts, targets))
+            if record:
+                traj.append(pts)
+        if tick is not None:
+            tick(sim.n_trials)
+    left = sim.left_at_step
+    return BatchRun(
+        spec=spec,
+        t=np.asarray(times),
+        shape_error=np.stack(errs, axis=1),
+        final_points=sim.points,
+        final_pose=sim.pose,
+        status=sim.status,
+        left_at_s=np.where(left >= 0, left * spec.dt, np.nan),
+        substeps=sim.substeps,
+        min_pair_distance=sim.min_pair_distance,
+        final_speed=sim.speed,
+        relabelings=sim.relabelings.copy(),
+        trajectory=np.stack(traj) if record else None,
+    )
+
+
+def concat_runs(parts: list[BatchRun]) -> BatchRun:
+    """Runs of the same spec (and sample times) one after the other, as one run."""
+    if len(parts) == 1:
+        return parts[0]
+    traj = None
+    if all(p.trajectory is not None for p in parts):
+        traj = np.concatenate([p.trajectory for p in parts if p.trajectory is not None], axis=1)
+    return BatchRun(
+        spec=parts[0].spec,
+        t=parts[0].t,
+        shape_error=np.concatenate([p.shape_error for p in parts]),
+        final_points=np.concatenate([p.final_points for p in parts]),
+        final_pose=np.concatenate([p.final_pose for p in parts]),
+        status=np.concatenate([p.status for p in parts]),
+        left_at_s=np.concatenate([p.left_at_s for p in parts]),
+        substeps=np.concatenate([p.substeps for p in parts]),
+        min_pair_distance=np.concatenate([p.min_pair_distance for p in parts]),
+        final_speed=np.concatenate([p.final_speed for p in parts]),
+        relabelings=np.concatenate([p.relabelings for p in parts]),
+        trajectory=traj,
+    )
+
+
+def default_workers() -> int:
+    """Threads for :func:`run_batch`: ``NUMBA_NUM_THREADS`` (numba's default is the CPU count)."""
+    import numba
+
+    return max(1, int(getattr(numba.config, "NUMBA_NUM_THREADS", os.cpu_count() or 1)))
+
+
+_POOL: ProcessPoolExecutor | None = None
+_POOL_WORKERS = 0
+
+
+def _process_pool(workers: int) -> ProcessPoolExecutor:
+    """A pool of worker processes, kept for the next batch. Forked, so they start at once with the kernels
+    already loaded and nothing of the main module is rerun; they only run :func:`run_chunk`."""
+    global _POOL, _POOL_WORKERS
+    if _POOL is None or workers != _POOL_WORKERS:
+        shutdown_pool()
+        _POOL = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"))
+        _POOL_WORKERS = workers
+    return _POOL
+
+
+def shutdown_pool(terminate: bool = False) -> None:
+    """End the worker processes (also done at exit); ``terminate`` stops them mid-chunk (after Ctrl-C)."""
+    global _POOL
+    if _POOL is None:
+        return
+    pool, _POOL = _POOL, None
+    if terminate:
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
+atexit.register(shutdown_pool)
+
+
+def _chunk_in_worker(
+    spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | None, sample_every: int, record: bool, block: int,
+    offset: int,
+) -> BatchRun:  # fmt: skip
+    return run_chunk(spec, pose, seeds, sample_every=sample_every, record=record, block=block, trial_offset=offset)
+
+
+def _ticker(tick: Callable[[int], None], k: int) -> Callable[[Future[BatchRun]], None]:
+    def done(f: Future[BatchRun]) -> None:
+        if not f.cancelled() and f.exception() is None:
+            tick(k)
+
+    return done
+
+
+def run_batch(
+    spec: BatchSpec,
+    start_pose: FloatArray,
+    seeds: NDArray[np.uint64] | None = None,
+    *,
+    sample_every: int = DEFAULT_SAMPLE_EVERY,
+    record: bool = False,
+    block: int = DEFAULT_BLOCK,
+    chunk: int = DEFAULT_CHUNK,
+    workers: int | None = None,
+    processes: bool | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> BatchRun:
+    """Run every trial for ``spec.duration``; shape errors sampled every ``sample_every`` steps (and at the end).
+
+    Chunks of ``chunk`` trials are run start to end by ``workers`` workers: processes when there are at least
+    two chunks (``processes=None``), threads if ``processes=False``. Threads share the GIL between the
+    compiled calls of every step, which on this machine costs most of the second core; processes do not.
+    ``progress`` receives trial-steps as they are done (threads: every step; processes: per finished chunk).
+    On Ctrl-C or an error in one chunk the others stop, then the exception propagates.
+    """
+    pose = np.asarray(start_pose, dtype=np.float64)
+    if pose.ndim == 3 and pose.shape[1:] == (spec.formation.n_agents, 3):
+        check_starts(spec.points_of(pose), spec.formation)
+    n = len(pose)
+    bounds = [*range(0, n, max(1, chunk)), n]
+    n_chunks = len(bounds) - 1
+    w = max(1, min(workers or default_workers(), n_chunks))
+    use_processes = w > 1 and (processes if processes is not None else n_chunks >= 2)
+    stop = threading.Event()
+    lock = threading.Lock()
+
+    def tick(k: int) -> None:
+        if progress is not None:
+            with lock:
+                progress(k)
+
+    def part(i: int) -> tuple[slice, NDArray[np.uint64] | None]:
+        sl = slice(bounds[i], bounds[i + 1])
+        return sl, None if seeds is None else seeds[sl]
+
+    def one(i: int) -> BatchRun:
+        sl, sd = part(i)
+        return run_chunk(spec, pose[sl], sd, sample_every=sample_every, record=record, block=block, tick=tick,
+                         stop=stop, trial_offset=bounds[i])  # fmt: skip
+
+    if w == 1:
+        return concat_runs([one(i) for i in range(n_chunks)])
+    if use_processes:
+        pool = _process_pool(w)
+        futures = []
+        for i in range(n_chunks):
+            sl, sd = part(i)
+            fut = pool.submit(_chunk_in_worker, spec, pose[sl], sd, sample_every, record, block, bounds[i])
+            fut.add_done_callback(_ticker(tick, (bounds[i + 1] - bounds[i]) * spec.n_steps))
+            futures.append(fut)
+        try:
+            return concat_runs([f.result() for f in futures])
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            shutdown_pool(terminate=True)
+            raise
+    with ThreadPoolExecutor(max_workers=w) as tpool:
+        tfutures = [tpool.submit(one, i) for i in range(n_chunks)]
+        try:
+            parts = [f.result() for f in tfutures]
+        except BaseException:
+            stop.set()
+            for f in tfutures:
+                f.cancel()
+            raise
+    return concat_runs(parts)

@@ -1,0 +1,374 @@
+"""``triform simfleet`` (simulated TurtleBot3s + network emulator, one process) and ``triform fleet up`` (the demo)."""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any, Literal
+
+import typer
+
+from agent.cli_options import FleetOption, ReportOption
+
+Robots = Literal["sim", "ros2dds", "rmw_zenoh", "dds"]
+
+if TYPE_CHECKING:
+    import threading
+
+    from agent.fleetfile import Fleet
+    from agent.transport import Transport
+    from simfleet.launch.fleet import FleetRun, RunResult
+    from simfleet.sim.engine import SimResult
+
+
+def run_simfleet(fleet_name: str, connect: list[str] | None, report: Path | None) -> None:
+    """Every robot of the fleet at the ROS level, and the network emulator when ``network.emulated``."""
+    from agent.fleetfile import load_fleet
+    from agent.node import write_report
+    from agent.runtime_cli import stop_on_signals
+    from agent.transport import Transport, TransportStopped
+    from agent.zconfig import node_config
+
+    fleet = load_fleet(fleet_name)
+    s = fleet.spec
+    stop = stop_on_signals()
+    started = time.monotonic()
+
+    def done(out: dict[str, Any]) -> None:
+        if report is not None:
+            write_report(report, out)
+
+    transport = Transport(node_config(s.zenoh, connect, source=fleet.source), "simfleet", stop=stop)
+    with contextlib.suppress(TransportStopped):
+        _simulate(fleet, transport, stop, started, done)
+
+
+def _simulate(
+    fleet: Fleet, transport: Transport, stop: threading.Event, started: float, done: Callable[[dict[str, Any]], object]
+) -> None:
+    """Run until ``stop``; hand the final counters to ``done`` before the session closes (closing can be slow)."""
+    from agent import keys
+    from agent.node import cpu_seconds
+    from simfleet.world.network import NetworkEmulator
+    from simfleet.world.robots import SimFleetRobots
+
+    s = fleet.spec
+    with transport as t:
+        robots = SimFleetRobots(fleet, t)
+        net = NetworkEmulator(fleet, t) if s.network.emulated else None
+        t.token(keys.sim_alive(fleet.name))
+        period = 1.0 / s.rates.odom_hz
+        status_every = max(1, round(s.rates.odom_hz / s.rates.status_hz))
+        t_next, n = time.monotonic(), 0
+        while not stop.is_set():
+            robots.tick()
+            if net is not None and n % status_every == 0:
+                net.publish_status()
+            n += 1
+            t_next += period
+            now = time.monotonic()
+            if t_next < now - period:
+                t_next = now
+            stop.wait(max(0.0, t_next - now))
+        if net is not None:
+            net.flush()
+            net.publish_status()
+        time.sleep(0.05)
+        out: dict[str, Any] = {
+            "role": "simfleet",
+            "published": t.published(),
+            "received": t.received(),
+            "robots": robots.counters(),
+            "cpu_s": cpu_seconds(),
+            "wall_s": time.monotonic() - started,
+        }
+        if net is not None:
+            out["network"] = {"totals": vars(net.totals()), "links": net.per_link(), "unknown": net.unknown_sender}
+        done(out)
+
+
+def fleet_from_scenario(name: str) -> Fleet:
+    """The fleet of a ``triform sim`` scenario's unicycle version: robots ``tb3_0..``, Waffle Pi, TwistStamped.
+
+    A holonomic scenario becomes unicycles with the paper's real-robot settings (L = 0.05 m, 0.2 m/s, 0.9 rad/s).
+    """
+    from agent.fleetfile import build_fleet
+    from simfleet.world.scenario import load_scenario
+
+    sc = load_scenario(name)
+    rob = sc.robot
+    unicycle = rob.model == "unicycle"
+    name = "".join(ch if ch.isalnum() else "_" for ch in sc.name).strip("_") or "fleet"
+    data: dict[str, Any] = {
+        "name": name if name[0].isalpha() else f"f_{name}",
+        "scenario": sc.name,
+        "description": f"the fleet of scenario {sc.name} ({'as given' if unicycle else 'its unicycle version'})",
+        "formation": sc.formation.to_spec(),
+        "control": {"L": rob.L, "v_max": rob.v_max if unicycle else 0.2, "w_max": rob.w_max if unicycle else 0.9},
+        "robots": [
+            {"name": f"tb3_{i}", "model": "waffle_pi", "start": [float(x) for x in pose]}
+            for i, pose in enumerate(sc.start_pose)
+        ],
+    }
+    return build_fleet(data, f"{sc.source} (as a fleet)")
+
+
+def resolve_fleet(name: str) -> Fleet:
+    """A fleet file (path or ``configs/fleets`` name), else a scenario (path or ``configs/scenarios`` name)."""
+    from agent.errors import ConfigError
+    from agent.fleetfile import find_fleet_file, load_fleet
+
+    if find_fleet_file(name) is not None:
+        return load_fleet(name)
+    try:
+        return fleet_from_scenario(name)
+    except ConfigError as err:
+        raise ConfigError(name, ["neither a fleet file (configs/fleets) nor a scenario (configs/scenarios)"]) from err
+
+
+def with_faults(fleet: Fleet, loss: float | None, latency: float | None, jitter: float | None) -> Fleet:
+    """``fleet`` with its default link faults replaced where given (validated like the file)."""
+    from agent.fleetfile import build_fleet
+
+    if loss is None and latency is None and jitter is None:
+        return fleet
+    data = fleet.spec.model_dump(mode="json", by_alias=True)
+    data["formation"] = fleet.formation.to_spec()
+    d = data["network"]["default"]
+    for key, v in (("loss", loss), ("latency_s", latency), ("jitter_s", jitter)):
+        if v is not None:
+            d[key] = v
+    return build_fleet(data, fleet.source)
+
+
+def with_backend(fleet: Fleet, backend: str) -> Fleet:
+    """``fleet`` with every robot on ``backend`` and agents listening to each other directly (no emulator)."""
+    from agent.fleetfile import build_fleet
+
+    data = fleet.spec.model_dump(mode="json", by_alias=True)
+    data["formation"] = fleet.formation.to_spec()
+    for r in data["robots"]:
+        r["backend"] = backend
+    data["network"]["emulated"] = False
+    return build_fleet(data, fleet.source)
+
+
+def sim_twin(fleet: Fleet, duration_s: float) -> SimResult:
+    """``triform sim`` of the same fleet in one process (unicycles, the first robot's limits)."""
+    from simfleet.sim.engine import run_scenario
+    from simfleet.world.scenario import build_scenario
+
+    v_max, w_max = fleet.limits(fleet.robot_names[0])
+    pose = fleet.start_pose
+    sc = build_scenario(
+        {
+            "name": f"{fleet.name}-sim",
+            "formation": fleet.formation.to_spec(),
+            "robot": {"model": "unicycle", "L": fleet.spec.control.L, "v_max": v_max, "w_max": w_max},
+            "start": {"positions": pose[:, :2].tolist(), "headings": pose[:, 2].tolist()},
+            "duration": max(duration_s, 1.0),
+            "dt": 0.05,
+        },
+        f"{fleet.source} (sim twin)",
+    )
+    return run_scenario(sc)
+
+
+def message_check(res: RunResult) -> dict[str, Any]:
+    """Published (processes' own counts) against received by the recorder and written to the bag, per key."""
+    pub = res.published()
+    return {
+        "published": sum(pub.values()),
+        "received": sum(res.received.values()),
+        "recorded": sum(res.recorded.values()),
+        "malformed_seen": sum(res.malformed.values()),
+        "missing": res.missing(),
+        "unreported": res.unreported,
+        "complete": not res.missing() and not res.unreported,
+        "keys": len(pub),
+    }
+
+
+def network_counts(res: RunResult) -> dict[str, Any]:
+    sim = res.reports.get("simfleet", {})
+    net = sim.get("network")
+    return {"emulated": net is not None, **(net or {})}
+
+
+def live_table(run: FleetRun, started: float, timeout_s: float) -> Any:
+    from rich.table import Table
+
+    m = run.monitor
+    err = m.last_error()
+    tab = Table(title=f"fleet {run.fleet.name}: {len(run.fleet.robot_names)} robots", show_header=False)
+    tab.add_row("time (s)", f"{time.monotonic() - started:6.1f} / {timeout_s:g}")
+    tab.add_row(
+        "shape error (m)", "waiting for odometry" if err is None else f"{err:.4f} (tolerance {m.tolerance:.4f})"
+    )
+    tab.add_row("held (s)", f"{m.held_for():.1f} / {run.fleet.spec.run.hold_s:g}")
+    tab.add_row("messages seen", str(m.messages))
+    states = [st.state for st in m.agent_status.values()]
+    from agent.codec import AGENT_STATES
+
+    tab.add_row("agents", ", ".join(f"{AGENT_STATES[s]}: {states.count(s)}" for s in sorted(set(states))) or "-")
+    ns = m.network_status
+    if ns is not None:
+        tab.add_row(
+            "network", f"passed {ns.passed}, dropped {ns.dropped}, delayed {ns.delayed}, duplicated {ns.duplicated}"
+        )
+    return tab
+
+
+def fleet_up(
+    name: str,
+    out: Path,
+    *,
+    loss: float | None = None,
+    latency: float | None = None,
+    jitter: float | None = None,
+    timeout_s: float | None = None,
+    router: str | None = None,
+    progress: bool = True,
+    robots: str = "sim",
+) -> dict[str, Any]:
+    """The demo: run the fleet as processes until the formation holds or the timeout; write the outputs.
+
+    ``robots``: ``sim`` starts the simulated fleet; ``ros2dds``, ``rmw_zenoh`` or ``dds`` starts no robots and
+    drives whatever answers on those topics (real TurtleBot3s, or ``triform dds-robots``) through that backend.
+    """
+    from rich.console import Console
+    from rich.live import Live
+
+    from simfleet.launch.fleet import FleetRun, RunOptions
+    from simfleet.sim.summary import summarize, write_run_outputs
+
+    fleet = with_faults(resolve_fleet(name), loss, latency, jitter)
+    if robots != "sim":
+        fleet = with_backend(fleet, robots)
+    timeout = timeout_s if timeout_s is not None else fleet.spec.run.timeout_s
+    out.mkdir(parents=True, exist_ok=True)
+    console = Console(stderr=True)
+    formed = False
+    with FleetRun(fleet, out, RunOptions(router=router, robots=robots)) as run:
+        started = time.monotonic()
+        if progress:
+            with Live(live_table(run, started, timeout), console=console, refresh_per_second=4) as live:
+                formed = run.wait_until(
+                    run.formed, timeout, tick=lambda: live.update(live_table(run, started, timeout))
+                )
+        else:
+            formed = run.wait_until(run.formed, timeout)
+        res = run.finish()
+    if res.t.size == 0:
+        from simfleet.errors import FleetError
+
+        raise FleetError(f"no odometry was observed from every robot; logs in {out / 'logs'}")
+    twin = sim_twin(fleet, float(res.t[-1]))
+    from agent.metrics import shape_error
+
+    vs_twin = float(shape_error(res.points[-1], twin.points[-1]))
+    s = summarize(
+        scenario=fleet.spec.scenario or fleet.name,
+        method="proposed",
+        robot_model="unicycle",
+        formation=fleet.formation,
+        t=res.t,
+        points=res.points,
+        tolerance=run.monitor.tolerance,
+        fleet=fleet.name,
+        stopped_because="formation held" if formed else "timeout",
+        network=network_counts(res),
+        messages=message_check(res),
+        latency_s=latency_summary(res),
+        processes={k: {"cpu_s": v.get("cpu_s"), "wall_s": v.get("wall_s")} for k, v in res.reports.items()},
+        sim_twin={
+            "final_shape_error": float(shape_error(twin.points[-1], fleet.formation.targets)),
+            "shape_error_vs_fleet": vs_twin,
+        },
+    )
+    write_run_outputs(
+        out,
+        s,
+        fleet.formation,
+        res.t,
+        res.points,
+        res.pose,
+        title=f"{fleet.name}: {len(fleet.robot_names)} agent + bridge process pairs over Zenoh, {s.outcome}",
+    )
+    return s.model_dump()
+
+
+def latency_summary(res: RunResult) -> dict[str, float | int | None]:
+    import numpy as np
+
+    samples = [x for k, r in res.reports.items() if k.startswith("bridge-") for x in r["latency_s"]["samples"]]
+    if not samples:
+        return {"p50": None, "p99": None, "n": 0}
+    q = np.quantile(np.array(samples), [0.5, 0.99])
+    return {"p50": float(q[0]), "p99": float(q[1]), "n": len(samples)}
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("simfleet")
+    def simfleet(
+        fleet: FleetOption,
+        connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint (default: the fleet's router)")] = None,
+        report: ReportOption = None,
+    ) -> None:
+        """Simulate FLEET's TurtleBot3s (cmd_vel in, odom out, like turtlebot3_node) and its faulty network."""
+        run_simfleet(fleet, connect, report)
+
+    fleet_app = typer.Typer(help="Run a whole fleet as separate processes over Zenoh.", no_args_is_help=True)
+
+    @fleet_app.command("up")
+    def up(
+        scenario: Annotated[str, typer.Argument(help="a fleet file or scenario (path, or a name in configs/)")],
+        loss: Annotated[float | None, typer.Option(min=0.0, max=1.0, help="loss probability per link")] = None,
+        latency: Annotated[float | None, typer.Option(min=0.0, help="latency per link (s)")] = None,
+        jitter: Annotated[float | None, typer.Option(min=0.0, help="latency spread per link (s)")] = None,
+        out: Annotated[Path | None, typer.Option(help="output folder (default runs/fleet-<name>)")] = None,
+        timeout: Annotated[float | None, typer.Option(min=0.0, help="give up after this many seconds")] = None,
+        router: Annotated[str | None, typer.Option(help="router endpoint (default: a free loopback port)")] = None,
+        progress: Annotated[bool, typer.Option(help="show live progress")] = True,
+        robots: Annotated[
+            Robots,
+            typer.Option(help="sim: simulated robots; a backend: no simulation, drive what answers on its topics"),
+        ] = "sim",
+    ) -> None:
+        """Start router, simulated fleet, and an agent and a bridge per robot; stop when the formation holds.
+
+        Writes OUT/summary.json, OUT/trajectory.png and OUT/bag/ (rosbag2 MCAP of every message).
+        """
+        import signal
+
+        def on_term(signum: int, frame: object) -> None:
+            raise KeyboardInterrupt
+
+        signal.signal(signal.SIGTERM, on_term)  # end the fleet's processes on SIGTERM as on Ctrl-C
+        dest = out or Path("runs") / f"fleet-{Path(scenario).stem}"
+        s = fleet_up(
+            scenario,
+            dest,
+            loss=loss,
+            latency=latency,
+            jitter=jitter,
+            timeout_s=timeout,
+            router=router,
+            progress=progress,
+            robots=robots,
+        )
+        msgs = s["messages"]
+        typer.echo(
+            f"{s['scenario']}: {s['outcome']}, shape error {s['final_shape_error']:.4f} m "
+            f"(tolerance {s['shape_tolerance_m']:.4f}), converged at "
+            f"{'never' if s['convergence_time_s'] is None else format(s['convergence_time_s'], '.1f') + ' s'}; "
+            f"messages published {msgs['published']}, recorded {msgs['recorded']}, "
+            f"missing {sum(msgs['missing'].values())}"
+        )
+        typer.echo(f"wrote {dest}/summary.json, trajectory.png, bag/")
+        if not s["converged"]:
+            raise typer.Exit(1)
+
+    app.add_typer(fleet_app, name="fleet")

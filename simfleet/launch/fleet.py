@@ -1,0 +1,275 @@
+"""A running simulated fleet: router, robots, bridges and agents as OS processes, plus a recorder and a monitor.
+
+:class:`FleetRun` starts them on :class:`simfleet.launch.processes.ProcessFleet` (which ends every process whatever
+happens), waits for the formation, and gathers each process's report and the bag's counts into a
+:class:`RunResult`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import TYPE_CHECKING, Any
+
+from agent.errors import CodecError
+from agent.law import FloatArray
+from agent.transport import Received, Transport
+from simfleet.errors import FleetError
+from simfleet.launch.monitor import Monitor
+from simfleet.launch.processes import REPO_ROOT, ProcessFleet, free_port, wait_port
+from simfleet.world.recorder import Recorder
+
+if TYPE_CHECKING:
+    from agent.fleetfile import Fleet
+
+__all__ = ["REPO_ROOT", "FleetRun", "RunOptions", "RunResult", "clear_run_folder", "write_fleet_file"]
+
+
+@dataclass
+class RunOptions:
+    """How a :class:`FleetRun` is set up: the router endpoint (default: a free loopback port), recording."""
+
+    router: str | None = None
+    robots: str = "sim"
+    """``sim``: start the simulated fleet; a backend name: start none and drive whatever answers on its topics."""
+    record: bool = True
+    sample_hz: float = 10.0
+    start_timeout_s: float = 90.0
+    settle_s: float = 0.5
+
+
+@dataclass
+class RunResult:
+    """What a finished run leaves: the observed trajectory, each process's final report, message counts."""
+
+    t: FloatArray
+    pose: FloatArray
+    points: FloatArray
+    reports: dict[str, dict[str, Any]]
+    received: dict[str, int]
+    recorded: dict[str, int]
+    malformed: dict[str, int]
+    bag: Path | None
+    unreported: list[str] = field(default_factory=list)
+    """Processes that were started with a report but left none (killed before they could write it)."""
+
+    def published(self) -> dict[str, int]:
+        """Messages per key, summed over the processes' own counts."""
+        out: dict[str, int] = {}
+        for rep in self.reports.values():
+            for k, n in rep.get("published", {}).items():
+                out[k] = out.get(k, 0) + int(n)
+        return out
+
+    def missing(self) -> dict[str, int]:
+        """Per key, published minus written to the bag, where they differ (empty: nothing was lost)."""
+        pub, rec = self.published(), self.recorded
+        return {k: pub.get(k, 0) - rec.get(k, 0) for k in sorted(set(pub) | set(rec)) if pub.get(k, 0) != rec.get(k, 0)}
+
+
+def clear_run_folder(out: Path) -> None:
+    """Remove what an earlier run left in ``out`` (bag, reports, logs), so nothing of it is counted again."""
+    import shutil
+
+    if (out / "bag").exists():
+        shutil.rmtree(out / "bag")
+    for pattern in ("reports/*.json", "logs/*.log", "logs/pids.json"):
+        for f in out.glob(pattern):
+            f.unlink()
+
+
+def write_fleet_file(fleet: Fleet, path: Path, router: str) -> None:
+    """The fleet file every process of a run reads: the formation inline, the router endpoint filled in."""
+    import yaml
+
+    data = fleet.spec.model_dump(mode="json", by_alias=True)
+    data["formation"] = fleet.formation.to_spec()
+    data["zenoh"]["router"] = [router]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+
+
+class FleetRun:
+    """A simulated fleet running as separate processes: router, ``simfleet``, a bridge and an agent per robot.
+
+    This process only observes (a :class:`~simfleet.world.recorder.Recorder` and a
+    :class:`~simfleet.launch.monitor.Monitor`
+    on its own Zenoh session). Use as a context manager: every process ends on the way out.
+    """
+
+    def __init__(self, fleet: Fleet, out: Path, options: RunOptions | None = None) -> None:
+        self.opt = options or RunOptions()
+        self.out = out
+        self.router = self.opt.router or f"tcp/127.0.0.1:{free_port()}"
+        clear_run_folder(out)
+        self.fleet_file = out / "fleet.yaml"
+        write_fleet_file(fleet, self.fleet_file, self.router)
+        from agent.fleetfile import load_fleet
+
+        self.fleet = load_fleet(str(self.fleet_file))
+        self.reports_dir = out / "reports"
+        self.procs = ProcessFleet(out / "logs")
+        self.monitor = Monitor(self.fleet, "odom" if self.opt.robots in ("sim", "ros2dds") else "bridge")
+        self.transport: Transport | None = None
+        self.recorder: Recorder | None = None
+        self._result: RunResult | None = None
+
+    def __enter__(self) -> FleetRun:
+        self.procs.__enter__()
+        try:
+            self.start()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+    def _args(self, role: str, robot: str | None = None) -> list[str]:
+        name = role if robot is None else f"{role}-{robot}"
+        args = [role, "--fleet", str(self.fleet_file), "--report", str(self.reports_dir / f"{name}.json")]
+        return args + (["--robot", robot] if robot is not None else [])
+
+    def _observe_odometry(self, rx: Received) -> None:
+        from agent import codec
+
+        with contextlib.suppress(CodecError):
+            self.monitor.on_message(rx.key, codec.ODOMETRY, codec.deserialize(rx.payload, codec.ODOMETRY))
+
+    def _observe_pose(self, rx: Received) -> None:
+        from agent import codec
+
+        with contextlib.suppress(CodecError):
+            msg = codec.decode(rx.payload, codec.ControlPoint)
+            self.monitor.on_message(rx.key, codec.ControlPoint.TYPENAME, msg)
+
+    def start_router(self) -> None:
+        self.procs.start("router", "router", ["router", "--listen", self.router, "--fleet", str(self.fleet_file)])
+        host, port = self.router.split("/", 1)[1].rsplit(":", 1)
+        if not wait_port(host, int(port), self.opt.start_timeout_s):
+            self.procs.check_alive()
+            raise FleetError(f"the router did not listen on {self.router} within {self.opt.start_timeout_s:g} s")
+
+    def start(self) -> None:
+        """Router, then this process's recorder and monitor, then the simulated robots, bridges and agents."""
+        from agent import keys
+        from agent.zconfig import node_config
+
+        self.start_router()
+        self.transport = Transport(
+            node_config(self.fleet.spec.zenoh, source=self.fleet.source),
+            "fleet monitor",
+            connect_timeout_s=self.opt.start_timeout_s,
+        )
+        self.transport.__enter__()
+        if self.opt.record:
+            self.recorder = Recorder(self.out / "bag", self.fleet, self.transport)
+            self.recorder.add_listener(self.monitor.on_message)
+        else:
+            for r in self.fleet.robot_names:
+                self.transport.subscribe(keys.odom(r), self._observe_odometry)
+                self.transport.subscribe(keys.pose(self.fleet.name, r), self._observe_pose)
+        self.transport.watch_liveliness(keys.all_alive(self.fleet.name), self.monitor.on_alive)
+        if self.opt.robots == "sim":
+            self.procs.start("simfleet", "sim", self._args("simfleet"))
+            self.wait_until(
+                lambda: self.monitor.alive_count("/alive/sim") == 1, self.opt.start_timeout_s, "simfleet", sample=False
+            )
+        for r in self.fleet.robot_names:
+            self.procs.start(f"bridge-{r}", "bridge", self._args("bridge", r))
+        for r in self.fleet.robot_names:
+            self.procs.start(f"agent-{r}", "agent", self._args("agent", r))
+        n = len(self.fleet.robot_names)
+        self.wait_until(
+            lambda: self.monitor.alive_count("/alive/agent") == n and self.monitor.alive_count("/alive/bridge") == n,
+            self.opt.start_timeout_s,
+            "every agent and bridge",
+            sample=False,
+        )
+
+    def wait_until(
+        self,
+        cond: Callable[[], bool],
+        timeout_s: float,
+        what: str = "",
+        tick: Callable[[], None] | None = None,
+        sample: bool = True,
+    ) -> bool:
+        """Sample the monitor (if ``sample``) at ``sample_hz`` until ``cond()`` or ``timeout_s``; raise if one dies.
+
+        With ``what`` given, a timeout is a :class:`FleetError`; otherwise it returns ``False``.
+        """
+        period = 1.0 / self.opt.sample_hz
+        end = time.monotonic() + timeout_s
+        while True:
+            self.procs.check_alive()
+            if sample:
+                self.monitor.sample()
+            if tick is not None:
+                tick()
+            if cond():
+                return True
+            if time.monotonic() >= end:
+                if what:
+                    raise FleetError(f"{what} did not come up within {timeout_s:g} s (logs in {self.procs.log_dir})")
+                return False
+            time.sleep(period)
+
+    def formed(self) -> bool:
+        """The formation has held (shape error below tolerance) for the fleet file's ``run.hold_s``."""
+        return self.monitor.held_for() >= self.fleet.spec.run.hold_s and bool(self.monitor.t)
+
+    def kill(self, name: str) -> None:
+        self.procs.kill(name)
+
+    def restart(self, name: str) -> None:
+        p = self.procs.procs[name]
+        self.procs.start(name, p.group, p.args)
+
+    def finish(self) -> RunResult:
+        """Stop agents, then bridges, then the robots; close the bag; stop the router; gather the reports."""
+        if self._result is not None:
+            return self._result
+        for group in ("agent", "bridge", "sim"):
+            self.procs.stop_group(group)
+        time.sleep(self.opt.settle_s)
+        if self.recorder is not None:
+            self.recorder.close()
+        t, pose, points = self.monitor.trajectory()
+        rec = self.recorder
+        received = rec.received() if rec else {}
+        recorded = rec.recorded() if rec else {}
+        malformed = rec.malformed() if rec else {}
+        if self.transport is not None:
+            self.transport.close()
+        self.procs.stop_all()
+        reports = {}
+        for f in sorted(self.reports_dir.glob("*.json")):
+            with contextlib.suppress(OSError, ValueError):
+                reports[f.stem] = json.loads(f.read_text())
+        expected = [n for n, p in self.procs.procs.items() if "--report" in p.args]
+        unreported = sorted(n for n in expected if n not in reports)
+        self._result = RunResult(
+            t, pose, points, reports, received, recorded, malformed, rec.path if rec else None, unreported
+        )
+        return self._result
+
+    def close(self) -> None:
+        """End everything (idempotent): used on errors and Ctrl-C; :meth:`finish` is the orderly way."""
+        try:
+            if self._result is None:
+                self.finish()
+        finally:
+            self.procs.stop_all()
+            if self.recorder is not None:
+                self.recorder.close()
+            if self.transport is not None:
+                self.transport.close()

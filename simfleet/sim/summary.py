@@ -1,0 +1,144 @@
+"""``summary.json``: the fields of ``shared/contracts/summary.schema.md``, plus a few diagnostics."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from agent.baseline import relabel
+from agent.formation import Formation
+from agent.law import FloatArray
+from agent.metrics import (
+    area_errors,
+    convergence_time,
+    distance_errors,
+    min_pair_distance,
+    reflected,
+    shape_error,
+    shape_tolerance,
+)
+from simfleet.world.scenario import Outcome
+
+
+class Summary(BaseModel):
+    """What every run writes (see ``shared/contracts/summary.schema.md``); extra keys are diagnostics."""
+
+    model_config = ConfigDict(extra="allow")
+    scenario: str
+    method: str
+    robot_model: str
+    converged: bool
+    convergence_time_s: float | None
+    final_shape_error: float
+    max_distance_error: float
+    max_area_error: float
+    min_pair_distance: float
+    final_positions: list[list[float]]
+    duration_s: float
+    shape_tolerance_m: float
+    outcome: Outcome
+    unordered_shape_error: float
+    left_domain: bool = False
+
+    def write(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(self.model_dump(), indent=2) + "\n")
+
+
+def classify(final: FloatArray, formation: Formation, tol: float, converged: bool, left: bool) -> tuple[Outcome, float]:
+    """How a run ended, and its shape error when agents may swap slots (anticlockwise relabeling)."""
+    slot_of = relabel(final, formation.targets)
+    agent_in = np.empty_like(slot_of)
+    agent_in[slot_of] = np.arange(slot_of.size)
+    unordered = float(shape_error(final[agent_in], formation.targets))
+    if left:
+        return "left_domain", unordered
+    if converged:
+        return "formed", unordered
+    if (
+        bool(reflected(final, formation.targets))
+        and float(shape_error(final, formation.targets * np.array([1.0, -1.0]))) < tol
+    ):
+        return "reflected", unordered
+    if unordered < tol:
+        return "out_of_order", unordered
+    if float(distance_errors(final, formation).max()) < tol:
+        return "folded", unordered
+    return "not_formed", unordered
+
+
+def summarize(
+    *,
+    scenario: str,
+    method: str,
+    robot_model: str,
+    formation: Formation,
+    t: FloatArray,
+    points: FloatArray,
+    tolerance: float | None = None,
+    left_domain: bool = False,
+    **extra: Any,
+) -> Summary:
+    """Build the summary of a trajectory of control points ``points`` (T, N, 2) sampled at ``t`` (T,)."""
+    tol = tolerance if tolerance is not None else shape_tolerance(formation.targets)
+    err = shape_error(points, formation.targets)
+    t_conv = None if left_domain else convergence_time(t, err, tol)
+    final = points[-1]
+    converged = t_conv is not None
+    outcome, unordered = classify(final, formation, tol, converged, left_domain)
+    return Summary(
+        scenario=scenario,
+        method=method,
+        robot_model=robot_model,
+        converged=converged,
+        convergence_time_s=t_conv,
+        final_shape_error=float(err[-1]),
+        max_distance_error=float(distance_errors(final, formation).max()),
+        max_area_error=float(area_errors(final, formation).max()),
+        min_pair_distance=float(min_pair_distance(points).min()),
+        final_positions=[[float(x), float(y)] for x, y in final],
+        duration_s=float(t[-1] - t[0]),
+        shape_tolerance_m=tol,
+        outcome=outcome,
+        unordered_shape_error=unordered,
+        left_domain=left_domain,
+        **extra,
+    )
+
+
+def write_run_outputs(
+    out: Path,
+    summary: Summary,
+    formation: Formation,
+    t: FloatArray,
+    points: FloatArray,
+    pose: FloatArray | None = None,
+    title: str | None = None,
+) -> None:
+    """``out/summary.json``, ``out/trajectory.npz`` (t, points, pose, targets, edges) and ``out/trajectory.png``."""
+    from simfleet.sim.plots import plot_trajectory
+
+    out.mkdir(parents=True, exist_ok=True)
+    summary.write(out / "summary.json")
+    arrays: dict[str, Any] = {
+        "t": t,
+        "points": points,
+        "targets": formation.targets,
+        "edges": formation.edges,
+        "triplets": formation.triplets,
+    }
+    if pose is not None:
+        arrays["pose"] = pose
+    np.savez_compressed(out / "trajectory.npz", **arrays)
+    plot_trajectory(
+        t,
+        points,
+        formation,
+        out / "trajectory.png",
+        title or f"{summary.scenario} ({summary.method}, {summary.robot_model}): {summary.outcome}",
+        summary.shape_tolerance_m,
+    )

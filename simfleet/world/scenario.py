@@ -1,0 +1,248 @@
+"""Scenario files: a formation, a fleet's start, a robot model, and how long to run.
+
+Format: ``shared/contracts/scenario.example.yaml``. Start positions are the robots' own positions
+(the axle midpoint for a unicycle); the law acts on control points ``L`` ahead of them.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from agent.errors import ConfigError, DomainError, FormationError
+from agent.formation import Formation, build_formation, load_formation, read_yaml_documents
+from agent.kinematics import control_point
+from agent.law import FloatArray, edge_lengths
+
+Method = Literal["proposed", "conventional"]
+Outcome = Literal["formed", "out_of_order", "reflected", "folded", "not_formed", "left_domain"]
+"""How a run ends: in order; right shape with agents in other slots; the mirror image; every edge length met
+in a wrong shape; none of these (stuck); or outside the law's domain."""
+
+
+class RobotSpec(BaseModel):
+    """``holonomic`` (the control point is driven directly) or ``unicycle`` (eq. 1-4)."""
+
+    model_config = ConfigDict(extra="forbid")
+    model: Literal["holonomic", "unicycle"] = "holonomic"
+    L: float = Field(default=0.05, gt=0.0, description="control point offset (m)")
+    v_max: float | None = Field(default=None, gt=0.0, description="|v| limit (m/s); none = no saturation")
+    w_max: float | None = Field(default=None, gt=0.0, description="|w| limit (rad/s); none = no saturation")
+
+
+class LineStart(BaseModel):
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+    from_: tuple[float, float] = Field(alias="from")
+    to: tuple[float, float]
+
+
+class RandomStart(BaseModel):
+    """Uniform in the box ``[low, high]``, every pair farther apart than ``min_separation`` (m)."""
+
+    model_config = ConfigDict(extra="forbid")
+    seed: int = 0
+    low: tuple[float, float] = (-1.0, -1.0)
+    high: tuple[float, float] = (1.0, 1.0)
+    min_separation: float | None = Field(default=None, gt=0.0, description="default 1.5 delta")
+
+
+class StartSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    positions: list[tuple[float, float]] | None = None
+    headings: list[float] | None = None
+    line: LineStart | None = None
+    random: RandomStart | None = None
+
+    @model_validator(mode="after")
+    def _exactly_one(self) -> StartSpec:
+        given = [k for k in ("positions", "line", "random") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError(f"give exactly one of positions, line, random (got {', '.join(given) or 'none'})")
+        return self
+
+
+class BaselineSpec(BaseModel):
+    """Settings of the conventional method (a reconstruction, see ``agent.baseline``)."""
+
+    model_config = ConfigDict(extra="forbid")
+    relabel: bool = True
+    relabel_period: float = Field(default=0.5, gt=0.0, description="seconds between virtual relabelings")
+
+
+class ScenarioSpec(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str
+    formation: str | dict[str, Any]
+    method: Method = "proposed"
+    robot: RobotSpec = RobotSpec()
+    start: StartSpec
+    duration: float = Field(default=30.0, gt=0.0, description="simulated seconds")
+    dt: float = Field(default=0.01, gt=0.0, le=1.0, description="output and control step (s)")
+    baseline: BaselineSpec = BaselineSpec()
+    shape_tolerance: float | None = Field(default=None, gt=0.0, description="m; default 5% of the target RMS radius")
+    description: str = ""
+    expect: dict[Method, Outcome | list[Outcome]] = Field(
+        default_factory=dict, description="what the paper reports per method"
+    )
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario with its formation and start resolved."""
+
+    name: str
+    formation: Formation
+    method: Method
+    robot: RobotSpec
+    start_pose: FloatArray
+    duration: float
+    dt: float
+    baseline: BaselineSpec
+    shape_tolerance: float | None
+    source: str
+    description: str = ""
+    expect: dict[Method, Outcome | list[Outcome]] = field(default_factory=dict)
+
+    @property
+    def start_points(self) -> FloatArray:
+        """Start control points (N, 2): the law's state."""
+        L = self.robot.L if self.robot.model == "unicycle" else 0.0
+        return control_point(self.start_pose, L)
+
+    def with_method(self, method: Method) -> Scenario:
+        return Scenario(**{**self.__dict__, "method": method})
+
+
+def configs_dir() -> Path:
+    """The ``configs/`` folder: ``$TRIFORM_CONFIGS``, else the repository's, else ``./configs``."""
+    env = os.environ.get("TRIFORM_CONFIGS")
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve().parents[2] / "configs"
+    return here if here.is_dir() else Path.cwd() / "configs"
+
+
+def resolve_config(name_or_path: str, kind: str) -> Path:
+    """A path as given, else ``configs/<kind>/<name>.yaml``; raises :class:`ConfigError` when neither exists."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    cand = configs_dir() / kind / f"{name_or_path}.yaml"
+    if cand.is_file():
+        return cand
+    known = sorted(q.stem for q in (configs_dir() / kind).glob("*.yaml"))
+    raise ConfigError(name_or_path, [f"no such file, nor a {kind[:-1]} in configs/{kind} (known: {', '.join(known)})"])
+
+
+def random_positions(n: int, spec: RandomStart, delta: float) -> FloatArray:
+    """``n`` points uniform in the box, every pair farther apart than ``min_separation`` (rejection)."""
+    sep = spec.min_separation if spec.min_separation is not None else 1.5 * delta
+    rng = np.random.default_rng(spec.seed)
+    low, high = np.asarray(spec.low), np.asarray(spec.high)
+    pts: list[FloatArray] = []
+    for _ in range(200_000):
+        q = rng.uniform(low, high)
+        if all(float(np.hypot(*(q - o))) > sep for o in pts):
+            pts.append(q)
+            if len(pts) == n:
+                return np.array(pts)
+    raise ValueError(f"cannot place {n} agents {sep:g} m apart in the box {list(low)}..{list(high)}")
+
+
+def _start_pose(start: StartSpec, n: int, delta: float, model: str) -> tuple[FloatArray, list[str]]:
+    problems: list[str] = []
+    headings: FloatArray | None = None
+    if start.positions is not None:
+        pos = np.asarray(start.positions, dtype=float)
+        if pos.shape != (n, 2):
+            return np.zeros((0, 3)), [f"start.positions: {len(start.positions)} given for {n} agents"]
+    elif start.line is not None:
+        a, b = np.asarray(start.line.from_), np.asarray(start.line.to)
+        pos = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
+        headings = np.full(n, float(np.arctan2(*(b - a)[::-1])))
+    else:
+        assert start.random is not None
+        try:
+            pos = random_positions(n, start.random, delta)
+        except ValueError as exc:
+            return np.zeros((0, 3)), [f"start.random: {exc}"]
+        headings = np.random.default_rng(start.random.seed + 1).uniform(-np.pi, np.pi, n)
+    if start.headings is not None:
+        if len(start.headings) != n:
+            problems.append(f"start.headings: {len(start.headings)} given for {n} agents")
+        else:
+            headings = np.asarray(start.headings, dtype=float)
+    if headings is None:
+        headings = np.zeros(n)
+    if not (np.isfinite(pos).all() and np.isfinite(headings).all()):
+        problems.append("start: every coordinate and heading must be finite")
+    return np.column_stack((pos, headings)), problems
+
+
+def build_scenario(data: Any, source: str, base: Path | None = None) -> Scenario:
+    """Validate a scenario mapping; a ``formation`` path is relative to ``base`` (the file's folder)."""
+    try:
+        spec = ScenarioSpec.model_validate(data)
+    except ValidationError as err:
+        probs = []
+        for e in err.errors():
+            loc = ".".join(str(x) for x in e["loc"]) or "<root>"
+            probs.append(f"{loc}: {e['msg']}")
+        raise ConfigError(source, probs) from None
+    if isinstance(spec.formation, str):
+        fpath = Path(spec.formation)
+        if not fpath.is_absolute() and base is not None:
+            fpath = base / fpath
+        if not fpath.is_file():
+            fpath = resolve_config(spec.formation, "formations")
+        formation = load_formation(fpath)
+    else:
+        try:
+            formation = build_formation(spec.formation, f"{source} (formation)")
+        except FormationError as err:
+            raise ConfigError(source, [f"formation: {p}" for p in err.problems]) from None
+    pose, problems = _start_pose(spec.start, formation.n_agents, formation.delta, spec.robot.model)
+    if problems:
+        raise ConfigError(source, problems)
+    sc = Scenario(
+        name=spec.name,
+        formation=formation,
+        method=spec.method,
+        robot=spec.robot,
+        start_pose=pose,
+        duration=spec.duration,
+        dt=spec.dt,
+        baseline=spec.baseline,
+        shape_tolerance=spec.shape_tolerance,
+        source=source,
+        description=spec.description,
+        expect=spec.expect,
+    )
+    check_in_domain(sc.start_points, formation, f"{source}: start")
+    return sc
+
+
+def check_in_domain(points: FloatArray, formation: Formation, where: str) -> None:
+    """Raise :class:`DomainError` naming the pair if two connected agents are not farther apart than delta."""
+    d = edge_lengths(points, formation.law_graph())
+    bad = np.flatnonzero(~(d > formation.delta))
+    if bad.size:
+        a, b = formation.edges[bad[0]].tolist()
+        raise DomainError(
+            f"{where}: agents {a} and {b} are {d[bad[0]]:.4g} m apart, not above delta = {formation.delta:g} m "
+            "(outside the law's domain)"
+        )
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """A scenario from a path, or by name from ``configs/scenarios``."""
+    path = resolve_config(name_or_path, "scenarios")
+    docs = read_yaml_documents(path)
+    if len(docs) != 1:
+        raise ConfigError(str(path), [f"holds {len(docs)} YAML documents; a scenario file holds one"])
+    return build_scenario(docs[0], str(path), path.parent)

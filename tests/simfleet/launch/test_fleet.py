@@ -1,0 +1,318 @@
+"""Whole fleets as separate OS processes over a real Zenoh router on a free loopback port.
+
+Each test starts a router, the simulated fleet, and an agent and a bridge process per robot, and every
+process ends with the test (``FleetRun`` is a context manager that stops them all, whatever happens).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from agent import codec, keys
+from agent.codec import ControlPoint, ControlVelocity, Odometry2D, RelativePosition
+from agent.fleetfile import build_fleet, load_fleet
+from agent.metrics import shape_error
+from simfleet.errors import FleetError
+from simfleet.launch.cli import message_check, sim_twin, with_faults
+from simfleet.launch.fleet import FleetRun, RunResult
+from simfleet.launch.processes import REPO_ROOT, child_env, wait_port
+from simfleet.world.recorder import bag_counts
+from tests.loopback import client, wait_for
+
+pytestmark = [pytest.mark.multiprocess, pytest.mark.timeout(300)]
+
+FORM_TIMEOUT_S = 90.0
+
+
+def moving(run: FleetRun) -> bool:
+    """The law is acting: the shape error has come down from the line start's."""
+    err = run.monitor.last_error()
+    return err is not None and err < 0.8 * run.monitor.errors[0]
+
+
+def still(run: FleetRun, names: list[str], window_s: float = 1.0) -> float:
+    """Largest displacement (m) of ``names`` over ``window_s`` seconds of observation."""
+    idx = [run.fleet.robot_names.index(n) for n in names]
+    before = run.monitor.current_pose()
+    run.wait_until(lambda: False, window_s)
+    after = run.monitor.current_pose()
+    assert before is not None and after is not None
+    return float(np.hypot(*(after[idx, :2] - before[idx, :2]).T).max())
+
+
+def why_incomplete(run: FleetRun, res: RunResult) -> str:
+    """The counts that do not match, and the end of the log of each process that left no report."""
+    tails = [f"{n}: " + " | ".join(run.procs.procs[n].log.read_text().splitlines()[-20:]) for n in res.unreported]
+    return "\n".join([f"missing {res.missing()}", *tails])
+
+
+def assert_same_formation_as_sim(run: FleetRun, points: np.ndarray) -> None:
+    twin = sim_twin(run.fleet, 60.0)
+    tol = run.monitor.tolerance
+    assert float(shape_error(twin.points[-1], run.fleet.formation.targets)) < tol
+    assert float(shape_error(points[-1], twin.points[-1])) < tol
+
+
+def test_fleet_up_square_from_a_line_writes_summary_plot_and_a_complete_bag(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    cmd = [
+        sys.executable,
+        "-m",
+        "triform",
+        "fleet",
+        "up",
+        "exp1-square-line",
+        "--out",
+        str(out),
+        "--no-progress",
+        "--timeout",
+        str(FORM_TIMEOUT_S),
+    ]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=240, cwd=REPO_ROOT, env=child_env())
+    assert r.returncode == 0, r.stdout + r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["converged"] and s["outcome"] == "formed" and s["stopped_because"] == "formation held"
+    assert s["final_shape_error"] < s["shape_tolerance_m"]
+    assert s["sim_twin"]["shape_error_vs_fleet"] < s["shape_tolerance_m"]
+    assert s["sim_twin"]["final_shape_error"] < s["shape_tolerance_m"]
+    for key in (
+        "scenario",
+        "method",
+        "robot_model",
+        "convergence_time_s",
+        "max_distance_error",
+        "max_area_error",
+        "min_pair_distance",
+        "final_positions",
+        "duration_s",
+    ):
+        assert key in s
+    assert sorted(s["processes"]) == sorted(
+        ["simfleet", *(f"{role}-tb3_{i}" for role in ("agent", "bridge") for i in range(4))]
+    )
+    # nothing lost: the bag holds every message every process says it published
+    m = s["messages"]
+    assert m["complete"] and m["missing"] == {} and m["published"] == m["recorded"] > 1000
+    counts = bag_counts(out / "bag")
+    assert sum(counts.values()) == m["recorded"]
+    reports = {f.stem: json.loads(f.read_text()) for f in (out / "reports").glob("*.json")}
+    published: dict[str, int] = {}
+    for rep in reports.values():
+        for k, n in rep["published"].items():
+            published["/" + k] = published.get("/" + k, 0) + n
+    assert counts == published
+    assert {"/tb3_0/odom", "/tb3_0/cmd_vel", "/square/tb3_0/rel/out", "/square/tb3_1/rel/in/tb3_0"} <= set(counts)
+    assert s["network"]["totals"]["dropped"] == 0 and s["network"]["totals"]["passed"] > 0
+    assert s["latency_s"]["n"] > 100 and 0.0 < s["latency_s"]["p50"] < 0.2
+    assert (out / "trajectory.png").read_bytes()[:4] == b"\x89PNG"
+    assert "formed" in r.stdout
+
+
+def test_hexagon_from_a_line_forms_with_agents_listening_to_each_other_directly(tmp_path: Path) -> None:
+    """The real-robot layout: no emulator, each agent subscribes to its neighbours' own keys."""
+    data = load_fleet("hexagon-line").spec.model_dump(mode="json", by_alias=True)
+    data["network"]["emulated"] = False
+    fleet = build_fleet(data, "hexagon, direct", REPO_ROOT / "configs" / "fleets")
+    with FleetRun(fleet, tmp_path) as run:
+        assert run.wait_until(run.formed, FORM_TIMEOUT_S)
+        res = run.finish()
+        assert_same_formation_as_sim(run, res.points)
+    assert message_check(res)["complete"], why_incomplete(run, res)
+    assert {r["role"] for r in res.reports.values()} == {"agent", "bridge", "simfleet"}
+    assert len(res.reports) == 13 and "network" not in res.reports["simfleet"]
+    assert not any("/rel/in/" in k for k in res.published())
+
+
+@pytest.mark.parametrize("name", ["exp1-square-line", "hexagon-line"])
+def test_formation_still_forms_with_20_percent_loss_and_50_ms_latency(tmp_path: Path, name: str) -> None:
+    fleet = with_faults(load_fleet(name), 0.2, 0.05, None)
+    with FleetRun(fleet, tmp_path) as run:
+        assert run.wait_until(run.formed, FORM_TIMEOUT_S)
+        res = run.finish()
+        assert_same_formation_as_sim(run, res.points)
+    net = res.reports["simfleet"]["network"]["totals"]
+    assert 0.15 < net["dropped"] / net["offered"] < 0.25
+    assert net["delayed"] == net["passed"] == net["offered"] - net["dropped"]
+    assert message_check(res)["complete"], why_incomplete(run, res)
+
+
+def test_kill_9_of_an_agent_stops_its_robot_and_holds_its_neighbours_and_a_restart_completes(tmp_path: Path) -> None:
+    fleet = load_fleet("exp1-square-line")
+    victim, nbrs = "tb3_1", ["tb3_0", "tb3_2"]
+    with FleetRun(fleet, tmp_path) as run:
+        assert run.wait_until(lambda: moving(run), FORM_TIMEOUT_S)
+        run.kill(f"agent-{victim}")
+        m = run.monitor
+
+        def stopped() -> bool:
+            b = m.bridge_status.get(victim)
+            agents = [m.agent_status.get(n) for n in nbrs]
+            return (
+                b is not None
+                and b.state == codec.BRIDGE_AGENT_STALE
+                and all(a is not None and a.state == codec.STATE_STALE and victim in a.stale_neighbours for a in agents)
+            )
+
+        assert run.wait_until(stopped, 20.0)
+        run.wait_until(lambda: False, 0.3)
+        assert still(run, [victim, *nbrs]) < 0.002
+        assert not run.formed()
+        run.restart(f"agent-{victim}")
+        assert run.wait_until(run.formed, FORM_TIMEOUT_S)
+        res = run.finish()
+        assert_same_formation_as_sim(run, res.points)
+    assert res.reports[f"bridge-{victim}"]["counters"]["zero_sent"] > 0
+    assert run.procs.procs[f"agent-{victim}"].starts == 2
+
+
+def test_killing_and_restarting_the_router_is_survived(tmp_path: Path) -> None:
+    fleet = load_fleet("exp1-square-line")
+    with FleetRun(fleet, tmp_path) as run:
+        assert run.wait_until(lambda: moving(run), FORM_TIMEOUT_S)
+        run.kill("router")
+        n_before = run.monitor.messages
+        time.sleep(1.0)
+        run.restart("router")
+        host, port = run.router.split("/", 1)[1].rsplit(":", 1)
+        assert wait_port(host, int(port), 30.0)
+        assert run.wait_until(lambda: run.monitor.messages > n_before + 200, 60.0)
+        assert run.wait_until(run.formed, FORM_TIMEOUT_S)
+        res = run.finish()
+        assert_same_formation_as_sim(run, res.points)
+    assert all(p.starts == 1 for n, p in run.procs.procs.items() if n != "router")
+    assert run.procs.procs["router"].starts == 2
+
+
+def garbage_for(typename: str, rng: np.random.Generator) -> list[bytes]:
+    """Payloads that must all be refused as ``typename``: noise, wrong types, non-finite values."""
+    out = [b"", rng.bytes(48), b"\x00\x01\x00\x00" + rng.bytes(64), codec.encode_cmd_vel("Twist", 0.1, 0.1)]
+    nan_msgs = {
+        ControlPoint.TYPENAME: codec.encode(ControlPoint("tb3_0", "fleet", time.time_ns(), 1, math.nan, 0.0, 0.0)),
+        ControlVelocity.TYPENAME: codec.encode(ControlVelocity("tb3_0", "fleet", time.time_ns(), 1, 0, 1, math.inf, 0)),
+        RelativePosition.TYPENAME: codec.encode(RelativePosition("tb3_0", "fleet", time.time_ns(), 1, math.nan, 0.0)),
+        codec.ODOMETRY: codec.encode_odometry(Odometry2D(math.nan, 0.0, 0.0, 0.0, 0.0, 1)),
+    }
+    return [*out, nan_msgs[typename]]
+
+
+def test_garbage_on_every_key_agents_and_bridges_subscribe_to_changes_nothing(tmp_path: Path) -> None:
+    fleet = load_fleet("exp1-square-line")
+    rng = np.random.default_rng(11)
+    with FleetRun(fleet, tmp_path) as run, client(run.router, "garbage") as g:
+        targets: dict[str, tuple[str, str]] = {}  # key -> (process, typename)
+        for r in fleet.robot_names:
+            targets[keys.pose(fleet.name, r)] = (f"agent-{r}", ControlPoint.TYPENAME)
+            for n in fleet.neighbours(r):
+                targets[keys.rel_in(fleet.name, r, n)] = (f"agent-{r}", RelativePosition.TYPENAME)
+            targets[keys.command(fleet.name, r)] = (f"bridge-{r}", ControlVelocity.TYPENAME)
+            targets[keys.odom(r)] = (f"bridge-{r}", codec.ODOMETRY)
+        pubs = {k: g.publisher(k) for k in targets}
+        assert wait_for(lambda: all(p.matching() for p in pubs.values()), 30.0)
+        time.sleep(0.5)
+        sent: dict[str, int] = {}
+        rounds = 8
+        for _ in range(rounds):
+            for k, (proc, typename) in targets.items():
+                for raw in garbage_for(typename, rng):
+                    pubs[k].put(raw)
+                    sent[proc] = sent.get(proc, 0) + 1
+            run.wait_until(lambda: False, 0.2)
+        assert run.wait_until(run.formed, FORM_TIMEOUT_S)
+        res = run.finish()
+        assert_same_formation_as_sim(run, res.points)
+    for r in fleet.robot_names:
+        agent, bridge = res.reports[f"agent-{r}"], res.reports[f"bridge-{r}"]
+        assert agent["counters"]["malformed"] == sent[f"agent-{r}"]
+        bad_bridge = bridge["counters"]["commands_malformed"] + bridge["link"]["odom_malformed"]
+        assert bad_bridge == sent[f"bridge-{r}"]
+        assert agent["counters"]["callback_errors"] == bridge["counters"]["callback_errors"] == 0
+    # the bag holds every message the fleet published; injected payloads that are valid CDR are extra
+    missing = res.missing()
+    assert all(v < 0 and k in targets for k, v in missing.items())
+    assert -sum(missing.values()) == rounds * len(targets)  # exactly the non-finite but well-formed ones
+
+
+def test_a_dying_process_ends_the_run_and_every_process(tmp_path: Path) -> None:
+    fleet = load_fleet("exp1-square-line")
+    with pytest.raises(FleetError, match=r"simfleet \(pid \d+\) exited with code -9"), FleetRun(fleet, tmp_path) as run:
+        assert run.wait_until(lambda: run.monitor.current_pose() is not None, 30.0)
+        os.killpg(run.procs.procs["simfleet"].pid or 0, signal.SIGKILL)
+        run.wait_until(lambda: False, 30.0)
+    pids = json.loads((tmp_path / "logs" / "pids.json").read_text())
+    assert len(pids) == 10
+    assert all(not Path(f"/proc/{pid}").exists() for pid in pids.values())
+
+
+def test_ctrl_c_of_fleet_up_ends_every_process_it_started(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "triform", "fleet", "up", "exp1-square-line", "--out", str(out), "--no-progress"]
+    proc = subprocess.Popen(
+        cmd, cwd=REPO_ROOT, env=child_env(), start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
+    )
+    try:
+        pids_file = out / "logs" / "pids.json"
+
+        def all_started() -> bool:
+            try:
+                return len(json.loads(pids_file.read_text())) == 10
+            except (OSError, ValueError):
+                return False
+
+        assert wait_for(all_started, 120.0)
+        time.sleep(1.0)
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(timeout=60)
+        pids: dict[str, Any] = json.loads(pids_file.read_text())
+        assert proc.returncode == 130
+        assert all(not Path(f"/proc/{pid}").exists() for pid in pids.values())
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def test_children_end_on_their_own_when_fleet_up_is_killed_outright(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "triform", "fleet", "up", "exp1-square-line", "--out", str(out), "--no-progress"]
+    proc = subprocess.Popen(
+        cmd,
+        cwd=REPO_ROOT,
+        env=child_env(),
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    pids_file = out / "logs" / "pids.json"
+    pids: dict[str, int] = {}
+    try:
+
+        def all_started() -> bool:
+            nonlocal pids
+            try:
+                pids = json.loads(pids_file.read_text())
+            except (OSError, ValueError):
+                return False
+            return len(pids) == 10
+
+        assert wait_for(all_started, 120.0)
+        os.killpg(proc.pid, signal.SIGKILL)  # no chance to clean up: the children must notice by themselves
+        proc.wait(timeout=10)
+        assert wait_for(lambda: not any(Path(f"/proc/{pid}").exists() for pid in pids.values()), 60.0)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        for pid in pids.values():  # only if the test failed: do not leave our own children behind
+            if Path(f"/proc/{pid}").exists():
+                os.killpg(pid, signal.SIGKILL)

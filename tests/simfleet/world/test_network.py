@@ -1,0 +1,68 @@
+"""The network emulator: seeded fates with the configured statistics, and relaying only to neighbours."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agent import codec, keys
+from agent.codec import RelativePosition
+from agent.fleetfile import LinkFault, build_fleet
+from agent.transport import Received
+from simfleet.world.network import REORDER_HOLD_S, NetworkEmulator, decide
+from tests.loopback import client, router_session, wait_for
+
+
+def fates(fault: LinkFault, seed: int, n: int = 4000) -> list[tuple[bool, tuple[float, ...], bool]]:
+    rng = np.random.default_rng([seed, 0, 1])
+    return [(f.dropped, f.delays, f.reordered) for f in (decide(fault, rng) for _ in range(n))]
+
+
+def test_fates_are_reproducible_and_have_the_configured_statistics() -> None:
+    fault = LinkFault(loss=0.2, latency_s=0.05, jitter_s=0.01, duplicate=0.1, reorder=0.05)
+    a, b = fates(fault, 7), fates(fault, 7)
+    assert a == b
+    assert a != fates(fault, 8)
+    dropped = np.array([d for d, _, _ in a])
+    assert abs(dropped.mean() - 0.2) < 0.03
+    kept = [(delays, reo) for d, delays, reo in a if not d]
+    dup = np.array([len(delays) == 2 for delays, _ in kept])
+    assert abs(dup.mean() - 0.1) < 0.02
+    base = np.array([delays[0] - (REORDER_HOLD_S if reo else 0.0) for delays, reo in kept])
+    assert base.min() >= 0.04 - 1e-12 and base.max() <= 0.06 + 1e-12
+    np.testing.assert_allclose(base.mean(), 0.05, atol=1e-3)
+    assert abs(np.mean([reo for _, reo in kept]) - 0.05) < 0.015
+
+
+def test_no_faults_means_immediate_delivery() -> None:
+    f = fates(LinkFault(), 1, 100)
+    assert all(not d and delays == (0.0,) and not reo for d, delays, reo in f)
+
+
+def test_the_emulator_relays_to_neighbours_only_and_counts() -> None:
+    fleet = build_fleet(
+        {
+            "name": "sq",
+            "formation": "square",
+            "robots": [{"name": f"tb3_{i}", "start": [float(i), 0.0, 0.0]} for i in range(4)],
+            "network": {"seed": 3, "links": [{"from": "tb3_1", "to": "tb3_0", "loss": 1.0}]},
+        },
+        "test",
+    )
+    with router_session() as ep, client(ep, "emu") as te, client(ep, "agents") as ta:
+        emu = NetworkEmulator(fleet, te)
+        got: list[Received] = []
+        ta.subscribe("sq/*/rel/in/*", got.append)
+        pub = ta.publisher(keys.rel_out("sq", "tb3_1"))
+        raw = codec.encode(RelativePosition("tb3_1", "fleet", 1, 1, 0.0, 0.0))
+        assert wait_for(lambda: pub.matching() and emu.routed())  # both hops routed: nothing is lost but by the faults
+        for _ in range(10):
+            pub.put(raw)
+        assert wait_for(lambda: emu.totals().offered == 20 and len(got) == emu.totals().passed == 10)
+        assert {r.key for r in got} == {"sq/tb3_2/rel/in/tb3_1"}  # tb3_1's neighbours: tb3_0 (all lost), tb3_2
+        t = emu.totals()
+        assert t.dropped == t.passed == t.offered // 2 and t.offered % 2 == 0
+        links = emu.per_link()
+        assert links["tb3_1->tb3_0"]["passed"] == 0 and links["tb3_1->tb3_0"]["dropped"] == t.dropped
+        assert links["tb3_1->tb3_2"]["dropped"] == 0 and links["tb3_1->tb3_2"]["passed"] == t.passed
+        assert all(c["offered"] == 0 for name, c in links.items() if not name.startswith("tb3_1->"))
+        emu.flush()
