@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from agent.law import FieldPlan, FloatArray, IntArray, fleet_field
+from agent.law import FieldPlan, fleet_field
 from agent.metrics import shape_error
+from agent.types import FloatArray, IntArray
 
 
 def angular_order(p: FloatArray) -> IntArray:

@@ -24,7 +24,8 @@ from agent.codec import NAME_RE
 from agent.errors import ConfigError, FormationError
 from agent.formation import Formation, build_formation, load_formation
 from agent.kinematics import control_point
-from agent.law import FloatArray, edge_lengths
+from agent.law import edge_lengths
+from agent.types import FloatArray
 from agent.zconfig import ZenohSettings
 
 RobotModel = Literal["burger", "waffle_pi"]

@@ -18,7 +18,8 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from agent.errors import FormationError
-from agent.law import FloatArray, IntArray, LawGraph, distance_from_k, k_from_distance, signed_area
+from agent.law import LawGraph, distance_from_k, k_from_distance, signed_area
+from agent.types import FloatArray, IntArray
 
 K_DISTANCE_TOL_M = 1e-3
 MIN_AREA_M2 = 1e-9

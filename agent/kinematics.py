@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agent.law import FloatArray
+from agent.types import FloatArray
 
 
 def control_point_xy(

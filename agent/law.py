@@ -21,10 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
+from agent.types import FloatArray, IntArray
 
 
 def pair_sinh(dist: FloatArray, k: FloatArray, delta: float) -> FloatArray:

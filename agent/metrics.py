@@ -7,7 +7,8 @@ from __future__ import annotations
 import numpy as np
 
 from agent.formation import Formation
-from agent.law import FloatArray, signed_area
+from agent.law import signed_area
+from agent.types import FloatArray
 
 SHAPE_TOL_FRACTION = 0.05
 """Default shape tolerance: 5% of the target's RMS radius about its centroid (m)."""

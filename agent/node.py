@@ -43,8 +43,9 @@ from agent.codec import (
 )
 from agent.errors import CodecError
 from agent.fleetfile import Fleet
-from agent.law import FloatArray, agent_velocity
+from agent.law import agent_velocity
 from agent.transport import Callback, Received, Transport
+from agent.types import FloatArray
 
 NS = 1_000_000_000
 

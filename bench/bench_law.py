@@ -37,7 +37,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agent.formation import Formation, load_formation
-from agent.law import FloatArray, agent_velocity, fleet_field, plan
+from agent.law import agent_velocity, fleet_field, plan
+from agent.types import FloatArray
 from simfleet.batch.engine import BatchSim, BatchSpec
 from simfleet.batch.run import default_workers, run_batch
 from simfleet.world.scenario import RandomStart, configs_dir, random_positions

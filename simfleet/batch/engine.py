@@ -23,8 +23,9 @@ from agent.baseline import relabel_batch
 from agent.errors import ConfigError, DomainError
 from agent.formation import Formation
 from agent.kinematics import control_point
-from agent.law import FloatArray, IntArray, edge_lengths
+from agent.law import edge_lengths
 from agent.metrics import shape_tolerance
+from agent.types import FloatArray, IntArray
 from simfleet.batch.kernels import field as kn
 from simfleet.batch.kernels import step as ks
 from simfleet.world.scenario import BaselineSpec, Method, RobotSpec, Scenario

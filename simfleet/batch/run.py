@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from agent.law import FloatArray, IntArray
 from agent.metrics import shape_error
+from agent.types import FloatArray, IntArray
 from simfleet.batch.engine import DEFAULT_BLOCK, BatchSim, BatchSpec, check_starts
 
 DEFAULT_CHUNK = 1024

@@ -17,8 +17,8 @@ from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
 from agent.errors import CodecError
-from agent.law import FloatArray
 from agent.transport import Received, Transport
+from agent.types import FloatArray
 from simfleet.errors import FleetError
 from simfleet.launch.monitor import Monitor
 from simfleet.launch.processes import REPO_ROOT, ProcessFleet, free_port, wait_port

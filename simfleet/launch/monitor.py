@@ -18,8 +18,8 @@ import numpy as np
 from agent.codec import yaw_from_quaternion
 from agent.fleetfile import Fleet
 from agent.kinematics import control_point
-from agent.law import FloatArray
 from agent.metrics import shape_error, shape_tolerance
+from agent.types import FloatArray
 from bridge.tb3 import Placement
 
 

@@ -22,8 +22,6 @@ from agent.baseline import conventional_field, relabel
 from agent.kinematics import control_point, unicycle_command
 from agent.law import (
     FieldPlan,
-    FloatArray,
-    IntArray,
     area_stiffness,
     fleet_field,
     min_edge_gap,
@@ -33,6 +31,7 @@ from agent.law import (
     pair_stiffness,
     plan,
 )
+from agent.types import FloatArray, IntArray
 from simfleet.sim.summary import Summary, summarize
 from simfleet.world.scenario import Scenario
 

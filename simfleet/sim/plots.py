@@ -13,8 +13,8 @@ import numpy as np
 from matplotlib.axes import Axes
 
 from agent.formation import Formation
-from agent.law import FloatArray
 from agent.metrics import shape_error, shape_tolerance
+from agent.types import FloatArray
 
 _COLORS = plt.get_cmap("tab10")
 

@@ -11,7 +11,6 @@ from pydantic import BaseModel, ConfigDict
 
 from agent.baseline import relabel
 from agent.formation import Formation
-from agent.law import FloatArray
 from agent.metrics import (
     area_errors,
     convergence_time,
@@ -21,6 +20,7 @@ from agent.metrics import (
     shape_error,
     shape_tolerance,
 )
+from agent.types import FloatArray
 from simfleet.world.scenario import Outcome
 
 

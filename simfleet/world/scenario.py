@@ -17,7 +17,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from agent.errors import ConfigError, DomainError, FormationError
 from agent.formation import Formation, build_formation, load_formation, read_yaml_documents
 from agent.kinematics import control_point
-from agent.law import FloatArray, edge_lengths
+from agent.law import edge_lengths
+from agent.types import FloatArray
 
 Method = Literal["proposed", "conventional"]
 Outcome = Literal["formed", "out_of_order", "reflected", "folded", "not_formed", "left_domain"]

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agent.formation import Formation
-from agent.law import FloatArray
+from agent.types import FloatArray
 
 StartKind = Literal["random", "line", "shuffled-line"]
 START_KINDS: tuple[StartKind, ...] = ("random", "line", "shuffled-line")
