@@ -10,7 +10,6 @@ Waffle Pi 0.26 m/s, 1.82 rad/s) and the fleet's ``control`` limits (the paper's 
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,16 +20,27 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from agent.codec import NAME_RE
+from agent.defaults import (
+    AGENT_HZ,
+    BRIDGE_HZ,
+    MAX_RATE_HZ,
+    ODOM_HZ,
+    PAPER_ROBOT,
+    ROBOT_MODELS,
+    STALE_AFTER_S,
+    STATUS_HZ,
+    RobotModel,
+    configs_dir,
+    find_config,
+    known_configs,
+    repeated,
+)
 from agent.errors import ConfigError, FormationError
 from agent.formation import Formation, build_formation, load_formation
 from agent.kinematics import control_point
 from agent.law import edge_lengths
 from agent.types import FloatArray
 from agent.zconfig import ZenohSettings
-
-RobotModel = Literal["burger", "waffle_pi"]
-MODEL_LIMITS: dict[str, tuple[float, float]] = {"burger": (0.22, 2.84), "waffle_pi": (0.26, 1.82)}
-"""TurtleBot3 limits per model: (|v| m/s, |w| rad/s)."""
 
 
 def _robot_name(v: str) -> str:
@@ -63,19 +73,19 @@ class ControlSpec(BaseModel):
     """The control point offset ``L`` (m) and the fleet's speed limits (m/s, rad/s; none = the model's)."""
 
     model_config = ConfigDict(extra="forbid")
-    L: float = Field(default=0.05, gt=0.0)
-    v_max: float | None = Field(default=0.2, gt=0.0)
-    w_max: float | None = Field(default=0.9, gt=0.0)
+    L: float = Field(default=PAPER_ROBOT.L, gt=0.0)
+    v_max: float | None = Field(default=PAPER_ROBOT.v_max, gt=0.0)
+    w_max: float | None = Field(default=PAPER_ROBOT.w_max, gt=0.0)
 
 
 class RatesSpec(BaseModel):
     """Rates (Hz): the agent's law, the bridge's watchdog tick, simulated odometry, status messages."""
 
     model_config = ConfigDict(extra="forbid")
-    agent_hz: float = Field(default=20.0, gt=0.0, le=1000.0)
-    bridge_hz: float = Field(default=20.0, gt=0.0, le=1000.0)
-    odom_hz: float = Field(default=20.0, gt=0.0, le=1000.0)
-    status_hz: float = Field(default=2.0, gt=0.0, le=100.0)
+    agent_hz: float = Field(default=AGENT_HZ, gt=0.0, le=MAX_RATE_HZ)
+    bridge_hz: float = Field(default=BRIDGE_HZ, gt=0.0, le=MAX_RATE_HZ)
+    odom_hz: float = Field(default=ODOM_HZ, gt=0.0, le=MAX_RATE_HZ)
+    status_hz: float = Field(default=STATUS_HZ, gt=0.0, le=100.0)
 
 
 class TimeoutsSpec(BaseModel):
@@ -86,10 +96,10 @@ class TimeoutsSpec(BaseModel):
     """
 
     model_config = ConfigDict(extra="forbid")
-    neighbour_s: float = Field(default=0.5, gt=0.0)
-    pose_s: float = Field(default=0.5, gt=0.0)
-    command_s: float = Field(default=0.5, gt=0.0)
-    odom_s: float = Field(default=0.5, gt=0.0)
+    neighbour_s: float = Field(default=STALE_AFTER_S, gt=0.0)
+    pose_s: float = Field(default=STALE_AFTER_S, gt=0.0)
+    command_s: float = Field(default=STALE_AFTER_S, gt=0.0)
+    odom_s: float = Field(default=STALE_AFTER_S, gt=0.0)
 
 
 class LinkFault(BaseModel):
@@ -156,7 +166,7 @@ class FleetSpec(BaseModel):
     @model_validator(mode="after")
     def _unique(self) -> FleetSpec:
         names = [r.name for r in self.robots]
-        dup = sorted({n for n in names if names.count(n) > 1})
+        dup = repeated(names)
         if dup:
             raise ValueError(f"robots: names must be unique, repeated: {', '.join(dup)}")
         known = set(names)
@@ -199,7 +209,8 @@ class Fleet:
 
     def limits(self, name: str) -> tuple[float, float]:
         """(|v| m/s, |w| rad/s) for ``name``: the tighter of its model's and the fleet's."""
-        v_model, w_model = MODEL_LIMITS[self.robot(name).model]
+        model = ROBOT_MODELS[self.robot(name).model]
+        v_model, w_model = model.v_max, model.w_max
         c = self.spec.control
         return (min(v_model, c.v_max or v_model), min(w_model, c.w_max or w_model))
 
@@ -214,22 +225,9 @@ class Fleet:
         return control_point(self.start_pose, self.spec.control.L)
 
 
-def configs_dir() -> Path:
-    """The ``configs/`` folder: ``$TRIFORM_CONFIGS``, else the repository's, else ``./configs``."""
-    env = os.environ.get("TRIFORM_CONFIGS")
-    if env:
-        return Path(env)
-    here = Path(__file__).resolve().parents[1] / "configs"
-    return here if here.is_dir() else Path.cwd() / "configs"
-
-
 def find_fleet_file(name_or_path: str) -> Path | None:
     """A path as given, else ``configs/fleets/<name>.yaml``, else ``None``."""
-    p = Path(name_or_path)
-    if p.is_file():
-        return p
-    cand = configs_dir() / "fleets" / f"{name_or_path}.yaml"
-    return cand if cand.is_file() else None
+    return find_config(name_or_path, "fleets")
 
 
 def _problems(err: ValidationError) -> list[str]:
@@ -283,7 +281,7 @@ def load_fleet(name_or_path: str) -> Fleet:
     """A fleet from a path, or by name from ``configs/fleets``; :class:`ConfigError` naming the file and field."""
     path = find_fleet_file(name_or_path)
     if path is None:
-        known = sorted(q.stem for q in (configs_dir() / "fleets").glob("*.yaml"))
+        known = known_configs("fleets")
         raise ConfigError(name_or_path, [f"no such file, nor a fleet in configs/fleets (known: {', '.join(known)})"])
     try:
         data = yaml.safe_load(path.read_text())

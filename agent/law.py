@@ -244,10 +244,14 @@ def min_edge_gap(p: FloatArray, graph: LawGraph) -> FloatArray:
     return np.asarray(edge_lengths(p, graph).min(axis=-1) - graph.delta)
 
 
+SINH_OVERFLOW_X = 350.0
+"""Above this argument ``sinh(x)**2`` overflows float64 (``sinh(355) ~ 1e154``); the residual is then infinite."""
+
+
 def _pair_min_residual(dist: float, k: float, delta: float) -> float:
     """Zero at the pair term's minimum: ``k |l| sinh^2((|l|-delta)/k) - 1``."""
     x = (dist - delta) / k
-    if x > 350.0:
+    if x > SINH_OVERFLOW_X:
         return float("inf")
     return float(k * dist * np.sinh(x) ** 2 - 1.0)
 

@@ -27,13 +27,14 @@ from typing import Any
 
 from agent import codec, keys
 from agent.codec import BRIDGE_STATES, AgentStatus, BridgeStatus
+from agent.defaults import ODOM_HZ
 from agent.errors import CodecError
 from agent.fleetfile import Fleet, RobotEntry
 from bridge.errors import LinkError
 from bridge.link import LinkSettings, OdometrySample, RobotLink, open_link
 from bridge.rosnames import dds_type_name, fully_qualified, ros_domain, ros_namespace
 
-EXPECTED_ODOM_HZ = 20.0
+EXPECTED_ODOM_HZ = ODOM_HZ
 MIN_ODOM_HZ = 10.0
 MAX_SKEW_S = 0.5
 DOCTOR_NODE = "triform_doctor"

@@ -29,8 +29,9 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from agent.codec import NAME_RE
+from agent.defaults import RobotModel, repeated
 from agent.errors import ConfigError
-from agent.fleetfile import Fleet, RobotModel, build_fleet, load_fleet
+from agent.fleetfile import Fleet, build_fleet, load_fleet
 from agent.zconfig import TlsSettings, config_dict
 from bridge.ddsconfig import LOOPBACK_XML
 from bridge.rosnames import MAX_DOMAIN_ID
@@ -113,8 +114,7 @@ class Inventory(BaseModel):
 
     @model_validator(mode="after")
     def _unique(self) -> Inventory:
-        names = [r.name for r in self.robots]
-        dup = sorted({n for n in names if names.count(n) > 1})
+        dup = repeated(r.name for r in self.robots)
         if dup:
             raise ValueError(f"robots: names must be unique, repeated: {', '.join(dup)}")
         return self

@@ -12,6 +12,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
+from agent.defaults import PAPER_ROBOT
 from agent.errors import ConfigError
 from simfleet.world.scenario import Method, RobotSpec
 
@@ -152,7 +153,7 @@ def register(app: typer.Typer) -> None:
         loss: Annotated[float, typer.Option(help="packet loss probability per message")] = 0.0,
         latency: Annotated[float, typer.Option(help="link latency (s)")] = 0.0,
         noise: Annotated[float, typer.Option(help="measurement noise standard deviation (m)")] = 0.0,
-        L: LOpt = 0.05,
+        L: LOpt = PAPER_ROBOT.L,
         v_max: VMax = None,
         w_max: WMax = None,
         max_failures: Annotated[int, typer.Option(help="failed trials saved as scenario files, per group")] = 50,
@@ -188,7 +189,7 @@ def register(app: typer.Typer) -> None:
         duration: Duration = 30.0,
         dt: Dt = 0.01,
         order: Order = 1,
-        L: LOpt = 0.05,
+        L: LOpt = PAPER_ROBOT.L,
         v_max: VMax = None,
         w_max: WMax = None,
         workers: Workers = None,

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from agent.defaults import AGENT_HZ, PAPER_ROBOT
 from agent.errors import ConfigError
 from agent.metrics import convergence_time
 from simfleet.batch.engine import BatchSpec, NetworkSpec
@@ -29,9 +30,8 @@ from simfleet.batch.run import run_batch
 from simfleet.sim.summary import classify
 from simfleet.world.scenario import RobotSpec, load_scenario
 
-FLEET_ROBOT = RobotSpec(model="unicycle", L=0.05, v_max=0.2, w_max=0.9)
+FLEET_ROBOT = RobotSpec(model="unicycle", L=PAPER_ROBOT.L, v_max=PAPER_ROBOT.v_max, w_max=PAPER_ROBOT.w_max)
 """What ``triform fleet up`` makes of a scenario's robots (Waffle Pi under the paper's limits)."""
-AGENT_HZ = 20.0
 
 
 def fleet_command_available() -> bool:

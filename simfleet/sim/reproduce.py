@@ -8,9 +8,10 @@ from pathlib import Path
 
 from rich.progress import Progress
 
+from agent.defaults import configs_dir
 from simfleet.sim.engine import run_scenario, summarize_run
 from simfleet.sim.summary import Summary, write_run_outputs
-from simfleet.world.scenario import BaselineSpec, Outcome, Scenario, configs_dir, load_scenario
+from simfleet.world.scenario import BaselineSpec, Outcome, Scenario, load_scenario
 
 NO_RELABEL = "conventional, no relabel"
 

@@ -27,7 +27,7 @@ from typing import Generic, Literal, TypeVar
 
 import numpy as np
 
-from agent.fleetfile import MODEL_LIMITS
+from agent.defaults import ROBOT_MODELS
 from agent.kinematics import integrate_unicycle
 
 Model = Literal["burger", "waffle_pi"]
@@ -79,7 +79,7 @@ class Tb3StandIn:
 
     def __init__(self, spec: StandInSpec) -> None:
         self.spec = spec
-        self.v_max, self.w_max = MODEL_LIMITS[spec.model]
+        self.v_max, self.w_max = ROBOT_MODELS[spec.model].v_max, ROBOT_MODELS[spec.model].w_max
         self._lock = threading.Lock()
         self.pose = np.zeros(3)
         """Odometry pose (x m, y m, yaw rad) in the robot's own odom frame: zero at start."""

@@ -10,7 +10,7 @@ if TYPE_CHECKING:
     from simfleet.world.network import NetworkEmulator
     from simfleet.world.recorder import Recorder, bag_counts
     from simfleet.world.robots import SimFleetRobots, SimRobot
-    from simfleet.world.scenario import Scenario, build_scenario, configs_dir, load_scenario
+    from simfleet.world.scenario import Scenario, build_scenario, load_scenario
     from simfleet.world.starts import shape_targets, start_poses, trial_seeds
 
 __all__ = [
@@ -21,7 +21,6 @@ __all__ = [
     "SimRobot",
     "bag_counts",
     "build_scenario",
-    "configs_dir",
     "load_scenario",
     "shape_targets",
     "start_poses",
@@ -34,7 +33,6 @@ __getattr__ = lazy_exports(
         "Scenario": "simfleet.world.scenario",
         "load_scenario": "simfleet.world.scenario",
         "build_scenario": "simfleet.world.scenario",
-        "configs_dir": "simfleet.world.scenario",
         "start_poses": "simfleet.world.starts",
         "shape_targets": "simfleet.world.starts",
         "trial_seeds": "simfleet.world.starts",

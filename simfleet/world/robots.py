@@ -21,8 +21,9 @@ import numpy as np
 
 from agent import codec, keys
 from agent.codec import CmdVelType, Odometry2D
+from agent.defaults import ROBOT_MODELS
 from agent.errors import CodecError
-from agent.fleetfile import MODEL_LIMITS, Fleet
+from agent.fleetfile import Fleet
 from agent.kinematics import integrate_unicycle
 from agent.transport import Publisher, Received, Transport
 
@@ -87,7 +88,7 @@ class SimFleetRobots:
         self.robots: list[SimRobot] = []
         self._pubs: list[Publisher] = []
         for r in fleet.spec.robots:
-            v_max, w_max = MODEL_LIMITS[r.model]
+            v_max, w_max = ROBOT_MODELS[r.model].v_max, ROBOT_MODELS[r.model].w_max
             robot = SimRobot(r.name, r.cmd_vel, v_max, w_max, time.monotonic)
             self.robots.append(robot)
             self._pubs.append(transport.publisher(keys.odom(r.name)))

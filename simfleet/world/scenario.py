@@ -6,7 +6,6 @@ Format: ``shared/contracts/scenario.example.yaml``. Start positions are the robo
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -14,6 +13,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from agent.defaults import PAPER_ROBOT, find_config, known_configs
 from agent.errors import ConfigError, DomainError, FormationError
 from agent.formation import Formation, build_formation, load_formation, read_yaml_documents
 from agent.kinematics import control_point
@@ -31,7 +31,7 @@ class RobotSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     model: Literal["holonomic", "unicycle"] = "holonomic"
-    L: float = Field(default=0.05, gt=0.0, description="control point offset (m)")
+    L: float = Field(default=PAPER_ROBOT.L, gt=0.0, description="control point offset (m)")
     v_max: float | None = Field(default=None, gt=0.0, description="|v| limit (m/s); none = no saturation")
     w_max: float | None = Field(default=None, gt=0.0, description="|w| limit (rad/s); none = no saturation")
 
@@ -119,24 +119,12 @@ class Scenario:
         return Scenario(**{**self.__dict__, "method": method})
 
 
-def configs_dir() -> Path:
-    """The ``configs/`` folder: ``$TRIFORM_CONFIGS``, else the repository's, else ``./configs``."""
-    env = os.environ.get("TRIFORM_CONFIGS")
-    if env:
-        return Path(env)
-    here = Path(__file__).resolve().parents[2] / "configs"
-    return here if here.is_dir() else Path.cwd() / "configs"
-
-
 def resolve_config(name_or_path: str, kind: str) -> Path:
     """A path as given, else ``configs/<kind>/<name>.yaml``; raises :class:`ConfigError` when neither exists."""
-    p = Path(name_or_path)
-    if p.is_file():
-        return p
-    cand = configs_dir() / kind / f"{name_or_path}.yaml"
-    if cand.is_file():
-        return cand
-    known = sorted(q.stem for q in (configs_dir() / kind).glob("*.yaml"))
+    found = find_config(name_or_path, kind)
+    if found is not None:
+        return found
+    known = known_configs(kind)
     raise ConfigError(name_or_path, [f"no such file, nor a {kind[:-1]} in configs/{kind} (known: {', '.join(known)})"])
 
 

@@ -8,8 +8,9 @@ from typing import Any
 import numpy as np
 import pytest
 
+from agent.defaults import configs_dir
 from agent.errors import ConfigError, DomainError
-from simfleet.world.scenario import build_scenario, configs_dir, load_scenario
+from simfleet.world.scenario import build_scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[3]
 CONTRACT = ROOT.parent / "shared" / "contracts" / "scenario.example.yaml"

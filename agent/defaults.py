@@ -1,0 +1,96 @@
+"""Every default and physical constant in one place, with its unit.
+
+Robot models (ROBOTIS TurtleBot3 specifications), the paper's robot, the runtime's rates and timeouts, the
+nanoseconds in a second, and where the configuration files are. Fleet files, scenario files, the agent, the
+bridge and the simulators take their defaults from here; a number that means the same thing anywhere else is
+imported, not retyped.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Final, Literal
+
+NS: Final = 1_000_000_000
+"""Nanoseconds per second (stamps and monotonic clocks are integer ns)."""
+
+RobotModel = Literal["burger", "waffle_pi"]
+
+
+@dataclass(frozen=True)
+class RobotModelSpec:
+    """One TurtleBot3 model's limits: ``v_max`` (m/s) forward speed, ``w_max`` (rad/s) turn rate."""
+
+    v_max: float
+    w_max: float
+
+
+ROBOT_MODELS: Final[dict[str, RobotModelSpec]] = {
+    "burger": RobotModelSpec(v_max=0.22, w_max=2.84),
+    "waffle_pi": RobotModelSpec(v_max=0.26, w_max=1.82),
+}
+"""TurtleBot3 models by the name a fleet file uses (ROBOTIS specifications)."""
+
+
+@dataclass(frozen=True)
+class ControlDefaults:
+    """The paper's real-robot settings: control point offset ``L`` (m), ``v_max`` (m/s), ``w_max`` (rad/s)."""
+
+    L: float = 0.05
+    v_max: float = 0.2
+    w_max: float = 0.9
+
+
+PAPER_ROBOT: Final = ControlDefaults()
+"""The robot of the paper's experiments; also every fleet's default ``control`` limits."""
+
+AGENT_HZ: Final = 20.0
+"""Rate (Hz) of the agent's law."""
+BRIDGE_HZ: Final = 20.0
+"""Rate (Hz) of the bridge's watchdog tick."""
+ODOM_HZ: Final = 20.0
+"""Rate (Hz) of a TurtleBot3's odometry (turtlebot3_node publishes ``odom`` at 20 Hz)."""
+STATUS_HZ: Final = 2.0
+"""Rate (Hz) of status messages."""
+MAX_RATE_HZ: Final = 1000.0
+"""Upper bound (Hz) accepted for any loop rate."""
+
+STALE_AFTER_S: Final = 0.5
+"""Default age (s) beyond which any input (neighbour, own pose, command, odometry) is stale: the robot stops."""
+
+CONFIGS_ENV: Final = "TRIFORM_CONFIGS"
+
+
+def configs_dir() -> Path:
+    """The ``configs/`` folder: ``$TRIFORM_CONFIGS``, else the repository's, else ``./configs``."""
+    env = os.environ.get(CONFIGS_ENV)
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve().parents[1] / "configs"
+    return here if here.is_dir() else Path.cwd() / "configs"
+
+
+def known_configs(kind: str) -> list[str]:
+    """The names of the files in ``configs/<kind>/`` (without ``.yaml``), sorted."""
+    return sorted(q.stem for q in (configs_dir() / kind).glob("*.yaml"))
+
+
+def find_config(name_or_path: str, kind: str) -> Path | None:
+    """A path as given, else ``configs/<kind>/<name>.yaml``, else ``None``."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    cand = configs_dir() / kind / f"{name_or_path}.yaml"
+    return cand if cand.is_file() else None
+
+
+def repeated(names: Iterable[str]) -> list[str]:
+    """The names that occur more than once, sorted (for "names must be unique" checks)."""
+    seen: set[str] = set()
+    dup: set[str] = set()
+    for n in names:
+        (dup if n in seen else seen).add(n)
+    return sorted(dup)
