@@ -79,9 +79,10 @@ def known_configs(kind: str) -> list[str]:
 
 
 def find_config(name_or_path: str, kind: str) -> Path | None:
-    """A path as given, else ``configs/<kind>/<name>.yaml``, else ``None``."""
+    """A path as given (any file, so that reading it can say what is wrong with it), else
+    ``configs/<kind>/<name>.yaml``, else ``None``."""
     p = Path(name_or_path)
-    if p.is_file():
+    if p.exists() and not p.is_dir():
         return p
     cand = configs_dir() / kind / f"{name_or_path}.yaml"
     return cand if cand.is_file() else None

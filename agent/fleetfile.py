@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from agent.codec import NAME_RE
@@ -36,6 +35,7 @@ from agent.defaults import (
     repeated,
 )
 from agent.errors import ConfigError, FormationError
+from agent.files import pydantic_problems, read_yaml
 from agent.formation import Formation, build_formation, load_formation
 from agent.kinematics import control_point
 from agent.law import edge_lengths
@@ -230,14 +230,6 @@ def find_fleet_file(name_or_path: str) -> Path | None:
     return find_config(name_or_path, "fleets")
 
 
-def _problems(err: ValidationError) -> list[str]:
-    out = []
-    for e in err.errors():
-        loc = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in e["loc"]).lstrip(".")
-        out.append(f"{loc or '<root>'}: {e['msg']}")
-    return out
-
-
 def build_fleet(data: Any, source: str, base: Path | None = None) -> Fleet:
     """Validate a fleet mapping; a ``formation`` path is relative to ``base`` (the file's folder)."""
     if not isinstance(data, Mapping):
@@ -245,7 +237,7 @@ def build_fleet(data: Any, source: str, base: Path | None = None) -> Fleet:
     try:
         spec = FleetSpec.model_validate(data)
     except ValidationError as err:
-        raise ConfigError(source, _problems(err)) from None
+        raise ConfigError(source, pydantic_problems(err)) from None
     try:
         if isinstance(spec.formation, str):
             fpath = Path(spec.formation)
@@ -283,10 +275,5 @@ def load_fleet(name_or_path: str) -> Fleet:
     if path is None:
         known = known_configs("fleets")
         raise ConfigError(name_or_path, [f"no such file, nor a fleet in configs/fleets (known: {', '.join(known)})"])
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ConfigError(str(path), [f"cannot read: {exc.strerror}"]) from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(str(path), [f"not valid YAML: {exc}".replace("\n", " ")]) from None
+    data = read_yaml(path, ConfigError)
     return build_fleet(data, str(path), path.parent)

@@ -14,10 +14,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from agent.errors import FormationError
+from agent.files import pydantic_problems, read_yaml_documents
 from agent.law import LawGraph, distance_from_k, k_from_distance, signed_area
 from agent.types import FloatArray, IntArray
 
@@ -118,14 +118,6 @@ class Formation:
         }
 
 
-def _pydantic_problems(err: ValidationError) -> list[str]:
-    out = []
-    for e in err.errors():
-        loc = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in e["loc"]).lstrip(".")
-        out.append(f"{loc or '<root>'}: {e['msg']}")
-    return out
-
-
 def _connected(n: int, edges: list[tuple[int, int]]) -> bool:
     parent = list(range(n))
 
@@ -218,7 +210,7 @@ def build_formation(data: Mapping[str, Any], source: str = "<formation>") -> For
     try:
         spec = FormationSpec.model_validate(data)
     except ValidationError as err:
-        raise FormationError(source, _pydantic_problems(err)) from None
+        raise FormationError(source, pydantic_problems(err)) from None
     problems: list[str] = []
     n = spec.agents
     targets = None
@@ -361,21 +353,9 @@ def build_formation(data: Mapping[str, Any], source: str = "<formation>") -> For
     )
 
 
-def read_yaml_documents(path: Path) -> list[Any]:
-    """Every YAML document of ``path``; a missing or unparsable file raises :class:`FormationError`."""
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise FormationError(str(path), [f"cannot read: {exc.strerror}"]) from None
-    try:
-        return [d for d in yaml.safe_load_all(text) if d is not None]
-    except yaml.YAMLError as exc:
-        raise FormationError(str(path), [f"not valid YAML: {exc}".replace("\n", " ")]) from None
-
-
 def load_formations(path: Path) -> list[Formation]:
     """All formations of a file (one per YAML document)."""
-    docs = read_yaml_documents(path)
+    docs = read_yaml_documents(path, FormationError)
     if not docs:
         raise FormationError(str(path), ["the file holds no formation"])
     out = []

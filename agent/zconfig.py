@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from agent.errors import ConfigError
+from agent.files import read_text_file
 
 if TYPE_CHECKING:
     import zenoh
@@ -156,10 +157,7 @@ def load_zenoh_file(path: Path) -> zenoh.Config:
     """
     import zenoh
 
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError(str(path), [f"cannot read: {exc.strerror}"]) from None
+    text = read_text_file(path, ConfigError)
     try:
         cfg = zenoh.Config.from_json5(text)
         cfg.insert_json5("scouting/multicast/enabled", "false")

@@ -31,6 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from agent.codec import NAME_RE
 from agent.defaults import RobotModel, repeated
 from agent.errors import ConfigError
+from agent.files import pydantic_problems, read_yaml
 from agent.fleetfile import Fleet, build_fleet, load_fleet
 from agent.zconfig import TlsSettings, config_dict
 from bridge.ddsconfig import LOOPBACK_XML
@@ -122,17 +123,11 @@ class Inventory(BaseModel):
 
 def load_inventory(path: Path) -> tuple[Inventory, Fleet]:
     """The inventory and its fleet (robots' backend, cmd_vel, model and domain taken from the inventory)."""
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ConfigError(str(path), [f"cannot read: {exc.strerror}"]) from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(str(path), [f"not valid YAML: {exc}".replace("\n", " ")]) from None
+    data = read_yaml(path, ConfigError)
     try:
         inv = Inventory.model_validate(data)
     except ValidationError as err:
-        problems = [f"{'.'.join(str(x) for x in e['loc']) or '<root>'}: {e['msg']}" for e in err.errors()]
-        raise ConfigError(str(path), problems) from None
+        raise ConfigError(str(path), pydantic_problems(err)) from None
     fleet_path = Path(inv.fleet)
     if not fleet_path.is_absolute() and (path.parent / fleet_path).is_file():
         fleet_path = path.parent / fleet_path

@@ -15,7 +15,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from agent.defaults import PAPER_ROBOT, find_config, known_configs
 from agent.errors import ConfigError, DomainError, FormationError
-from agent.formation import Formation, build_formation, load_formation, read_yaml_documents
+from agent.files import pydantic_problems, read_yaml
+from agent.formation import Formation, build_formation, load_formation
 from agent.kinematics import control_point
 from agent.law import edge_lengths
 from agent.types import FloatArray
@@ -178,11 +179,7 @@ def build_scenario(data: Any, source: str, base: Path | None = None) -> Scenario
     try:
         spec = ScenarioSpec.model_validate(data)
     except ValidationError as err:
-        probs = []
-        for e in err.errors():
-            loc = ".".join(str(x) for x in e["loc"]) or "<root>"
-            probs.append(f"{loc}: {e['msg']}")
-        raise ConfigError(source, probs) from None
+        raise ConfigError(source, pydantic_problems(err)) from None
     if isinstance(spec.formation, str):
         fpath = Path(spec.formation)
         if not fpath.is_absolute() and base is not None:
@@ -231,7 +228,5 @@ def check_in_domain(points: FloatArray, formation: Formation, where: str) -> Non
 def load_scenario(name_or_path: str) -> Scenario:
     """A scenario from a path, or by name from ``configs/scenarios``."""
     path = resolve_config(name_or_path, "scenarios")
-    docs = read_yaml_documents(path)
-    if len(docs) != 1:
-        raise ConfigError(str(path), [f"holds {len(docs)} YAML documents; a scenario file holds one"])
-    return build_scenario(docs[0], str(path), path.parent)
+    data = read_yaml(path, ConfigError)
+    return build_scenario(data, str(path), path.parent)

@@ -96,7 +96,7 @@ def test_inventory_errors_name_the_file_and_field(tmp_path: Path) -> None:
     data["robots"][1]["distro"] = "humble"  # rmw_zenoh on Humble
     bad = tmp_path / "inv.yaml"
     bad.write_text(yaml.safe_dump(data))
-    with pytest.raises(ConfigError, match=r"inv\.yaml: robots\.1: .*rmw_zenoh needs ROS 2 Jazzy"):
+    with pytest.raises(ConfigError, match=r"inv\.yaml: robots\[1\]: .*rmw_zenoh needs ROS 2 Jazzy"):
         load_inventory(bad)
     data = yaml.safe_load(EXAMPLE.read_text())
     data["fleet"] = str(EXAMPLE.parent / data["fleet"])
