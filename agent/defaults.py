@@ -12,7 +12,9 @@ import os
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Final, Literal
+from typing import Annotated, Final, Literal
+
+from pydantic import Field
 
 NS: Final = 1_000_000_000
 """Nanoseconds per second (stamps and monotonic clocks are integer ns)."""
@@ -95,3 +97,31 @@ def repeated(names: Iterable[str]) -> list[str]:
     for n in names:
         (dup if n in seen else seen).add(n)
     return sorted(dup)
+
+
+# Plausible ranges: a value outside one is a typo or an attack, refused with the field's name before any use.
+MAX_COORD_M: Final = 1000.0
+"""Largest |coordinate| (m) of a start, target or received position: far beyond any lab or field."""
+L_RANGE_M: Final = (1e-3, 1.0)
+"""Control point offset ``L`` (m): ahead of the axle, within a robot's length (``L -> 0`` is singular)."""
+MAX_SPEED_M_S: Final = 5.0
+"""Largest speed limit ``v_max`` (m/s) a file may set (a TurtleBot3 does 0.26)."""
+MAX_TURN_RAD_S: Final = 20.0
+"""Largest turn-rate limit ``w_max`` (rad/s) a file may set (a Burger does 2.84)."""
+MIN_RATE_HZ: Final = 0.1
+"""Slowest loop rate (Hz) accepted."""
+STALE_RANGE_S: Final = (0.01, 10.0)
+"""Staleness timeouts (s): finite, and short enough that a robot on a stale input stops within seconds."""
+MAX_AGENTS: Final = 1000
+"""Most agents in one formation."""
+MAX_DURATION_S: Final = 86_400.0
+"""Longest simulated or supervised run (s)."""
+MIN_DT_S: Final = 1e-4
+"""Shortest simulation output step (s)."""
+MAX_SIM_SAMPLES: Final = 20_000_000
+"""Most (steps x agents) a single-process simulation records: 24 bytes each, about 0.5 GB."""
+
+Coord = Annotated[float, Field(ge=-MAX_COORD_M, le=MAX_COORD_M, allow_inf_nan=False)]
+"""A coordinate (m) in a file: finite and within :data:`MAX_COORD_M`."""
+Heading = Annotated[float, Field(ge=-100.0, le=100.0, allow_inf_nan=False)]
+"""A heading (rad) in a file: finite and a few turns at most."""

@@ -22,12 +22,20 @@ from agent.codec import NAME_RE
 from agent.defaults import (
     AGENT_HZ,
     BRIDGE_HZ,
+    L_RANGE_M,
+    MAX_DURATION_S,
     MAX_RATE_HZ,
+    MAX_SPEED_M_S,
+    MAX_TURN_RAD_S,
+    MIN_RATE_HZ,
     ODOM_HZ,
     PAPER_ROBOT,
     ROBOT_MODELS,
     STALE_AFTER_S,
+    STALE_RANGE_S,
     STATUS_HZ,
+    Coord,
+    Heading,
     RobotModel,
     configs_dir,
     find_config,
@@ -52,10 +60,10 @@ def _robot_name(v: str) -> str:
 class RobotEntry(BaseModel):
     """One robot: its name (its ROS namespace), model, start pose in the fleet frame, cmd_vel type, ROS path."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str
     model: RobotModel = "burger"
-    start: tuple[float, float, float] = Field(description="x (m), y (m), heading (rad) in the fleet frame")
+    start: tuple[Coord, Coord, Heading] = Field(description="x (m), y (m), heading (rad) in the fleet frame")
     cmd_vel: Literal["Twist", "TwistStamped"] = Field(
         default="TwistStamped", description="Twist on Humble, TwistStamped on Jazzy and later"
     )
@@ -72,20 +80,20 @@ class RobotEntry(BaseModel):
 class ControlSpec(BaseModel):
     """The control point offset ``L`` (m) and the fleet's speed limits (m/s, rad/s; none = the model's)."""
 
-    model_config = ConfigDict(extra="forbid")
-    L: float = Field(default=PAPER_ROBOT.L, gt=0.0)
-    v_max: float | None = Field(default=PAPER_ROBOT.v_max, gt=0.0)
-    w_max: float | None = Field(default=PAPER_ROBOT.w_max, gt=0.0)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    L: float = Field(default=PAPER_ROBOT.L, ge=L_RANGE_M[0], le=L_RANGE_M[1])
+    v_max: float | None = Field(default=PAPER_ROBOT.v_max, gt=0.0, le=MAX_SPEED_M_S)
+    w_max: float | None = Field(default=PAPER_ROBOT.w_max, gt=0.0, le=MAX_TURN_RAD_S)
 
 
 class RatesSpec(BaseModel):
     """Rates (Hz): the agent's law, the bridge's watchdog tick, simulated odometry, status messages."""
 
-    model_config = ConfigDict(extra="forbid")
-    agent_hz: float = Field(default=AGENT_HZ, gt=0.0, le=MAX_RATE_HZ)
-    bridge_hz: float = Field(default=BRIDGE_HZ, gt=0.0, le=MAX_RATE_HZ)
-    odom_hz: float = Field(default=ODOM_HZ, gt=0.0, le=MAX_RATE_HZ)
-    status_hz: float = Field(default=STATUS_HZ, gt=0.0, le=100.0)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    agent_hz: float = Field(default=AGENT_HZ, ge=MIN_RATE_HZ, le=MAX_RATE_HZ)
+    bridge_hz: float = Field(default=BRIDGE_HZ, ge=MIN_RATE_HZ, le=MAX_RATE_HZ)
+    odom_hz: float = Field(default=ODOM_HZ, ge=MIN_RATE_HZ, le=MAX_RATE_HZ)
+    status_hz: float = Field(default=STATUS_HZ, ge=MIN_RATE_HZ, le=100.0)
 
 
 class TimeoutsSpec(BaseModel):
@@ -95,17 +103,17 @@ class TimeoutsSpec(BaseModel):
     control point; ``command_s``: the agent's command at the bridge; ``odom_s``: odometry at the bridge.
     """
 
-    model_config = ConfigDict(extra="forbid")
-    neighbour_s: float = Field(default=STALE_AFTER_S, gt=0.0)
-    pose_s: float = Field(default=STALE_AFTER_S, gt=0.0)
-    command_s: float = Field(default=STALE_AFTER_S, gt=0.0)
-    odom_s: float = Field(default=STALE_AFTER_S, gt=0.0)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    neighbour_s: float = Field(default=STALE_AFTER_S, ge=STALE_RANGE_S[0], le=STALE_RANGE_S[1])
+    pose_s: float = Field(default=STALE_AFTER_S, ge=STALE_RANGE_S[0], le=STALE_RANGE_S[1])
+    command_s: float = Field(default=STALE_AFTER_S, ge=STALE_RANGE_S[0], le=STALE_RANGE_S[1])
+    odom_s: float = Field(default=STALE_AFTER_S, ge=STALE_RANGE_S[0], le=STALE_RANGE_S[1])
 
 
 class LinkFault(BaseModel):
     """Faults on one directed link: loss and duplication probabilities, delay (s) and its spread, reordering."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     loss: float = Field(default=0.0, ge=0.0, le=1.0)
     latency_s: float = Field(default=0.0, ge=0.0, le=10.0)
     jitter_s: float = Field(default=0.0, ge=0.0, le=10.0)
@@ -116,7 +124,7 @@ class LinkFault(BaseModel):
 class LinkOverride(LinkFault):
     """Faults of the link ``from`` -> ``to`` (robot names), replacing the default for it."""
 
-    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, populate_by_name=True)
     from_: str = Field(alias="from")
     to: str
 
@@ -125,7 +133,7 @@ class NetworkSpec(BaseModel):
     """The agents' network. ``emulated``: relayed by the simulated fleet's emulator (with these faults);
     otherwise agents listen to each other directly (real robots). ``seed`` makes the faults reproducible."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     emulated: bool = True
     seed: int = 0
     default: LinkFault = LinkFault()
@@ -135,16 +143,16 @@ class NetworkSpec(BaseModel):
 class RunSpec(BaseModel):
     """When ``triform fleet up`` stops: the formation held for ``hold_s`` seconds, or ``timeout_s`` passed."""
 
-    model_config = ConfigDict(extra="forbid")
-    timeout_s: float = Field(default=60.0, gt=0.0)
-    hold_s: float = Field(default=2.0, ge=0.0)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    timeout_s: float = Field(default=60.0, gt=0.0, le=MAX_DURATION_S)
+    hold_s: float = Field(default=2.0, ge=0.0, le=MAX_DURATION_S)
     shape_tolerance: float | None = Field(default=None, gt=0.0, description="m; default 5% of the target RMS radius")
 
 
 class FleetSpec(BaseModel):
     """The fleet file as written."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str = Field(description="the fleet's name: the first chunk of every fleet key")
     frame: str = Field(default="fleet", description="the fleet frame's id in every message header")
     scenario: str | None = Field(default=None, description="the `triform sim` scenario this fleet mirrors")

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from agent.defaults import MAX_AGENTS, Coord
 from agent.errors import FormationError
 from agent.files import pydantic_problems, read_yaml_documents
 from agent.law import LawGraph, distance_from_k, k_from_distance, signed_area
@@ -28,7 +29,7 @@ MIN_AREA_M2 = 1e-9
 class EdgeSpec(BaseModel):
     """One edge: ``k`` (m), or the desired ``distance`` (m) from which ``k`` is solved, or both if they agree."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     pair: tuple[int, int]
     k: float | None = Field(default=None, gt=0.0)
     distance: float | None = None
@@ -38,7 +39,7 @@ class EdgeSpec(BaseModel):
 class TripletSpec(BaseModel):
     """One triplet (i, j, k) with its desired signed area Z* (m^2), positive when anticlockwise."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     nodes: tuple[int, int, int]
     area: float | None = None
     gain: float | None = Field(default=None, gt=0.0)
@@ -47,15 +48,15 @@ class TripletSpec(BaseModel):
 class FormationSpec(BaseModel):
     """The formation file as written (see ``shared/contracts/formation.example.yaml``)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str = "formation"
-    agents: int = Field(ge=3, le=10_000)
-    delta: float = Field(default=0.2, gt=0.0)
+    agents: int = Field(ge=3, le=MAX_AGENTS)
+    delta: float = Field(default=0.2, gt=0.0, le=100.0)
     alpha: float = Field(default=0.7, gt=0.0)
     area_gain: float = Field(default=10.0, gt=0.0)
-    edges: list[EdgeSpec] | None = None
-    triplets: list[TripletSpec] | None = None
-    targets: list[tuple[float, float]] | None = None
+    edges: list[EdgeSpec] | None = Field(default=None, max_length=4 * MAX_AGENTS)
+    triplets: list[TripletSpec] | None = Field(default=None, max_length=4 * MAX_AGENTS)
+    targets: list[tuple[Coord, Coord]] | None = Field(default=None, max_length=MAX_AGENTS)
 
 
 @dataclass(frozen=True)

@@ -39,7 +39,7 @@ def check_endpoint(endpoint: str) -> str:
 class TlsSettings(BaseModel):
     """Zenoh's ``transport.link.tls``: file paths of PEM certificates and keys, and mutual TLS."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     root_ca_certificate: Path | None = Field(default=None, description="CA that signed the peer's certificate")
     listen_certificate: Path | None = Field(default=None, description="this side's certificate when listening")
     listen_private_key: Path | None = Field(default=None, description="its private key")
@@ -72,7 +72,7 @@ class ZenohSettings(BaseModel):
     the module docstring (``access_control`` goes to the router only).
     """
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     router: list[str] = Field(default_factory=lambda: [DEFAULT_ROUTER])
     mode: Literal["client", "peer"] = "client"
     tls: TlsSettings | None = None

@@ -46,7 +46,7 @@ class BaseStation(BaseModel):
     """The base station: the name or address robots use to reach its router (it must be in the router's
     certificate), and the router's port."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     host: str
     port: int = Field(default=7447, gt=0, lt=65536)
 
@@ -54,7 +54,7 @@ class BaseStation(BaseModel):
 class Paths(BaseModel):
     """Where things live on every machine (the same layout on the base and on each robot)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     config: str = "/etc/triform"
     certs: str = "/etc/triform/certs"
     triform: str = "/opt/triform/bin/triform"
@@ -64,7 +64,7 @@ class Paths(BaseModel):
 class InventoryRobot(BaseModel):
     """One robot of the inventory (see the module docstring)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str
     host: str
     distro: Distro
@@ -107,7 +107,7 @@ class InventoryRobot(BaseModel):
 class Inventory(BaseModel):
     """The inventory file as written: the fleet file it deploys, the base station, paths, robots."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     fleet: str = Field(description="the fleet file (formation, start poses, control); robots are matched by name")
     base: BaseStation
     paths: Paths = Paths()

@@ -13,13 +13,29 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from agent.defaults import PAPER_ROBOT, find_config, known_configs
+from agent.defaults import (
+    L_RANGE_M,
+    MAX_AGENTS,
+    MAX_DURATION_S,
+    MAX_SIM_SAMPLES,
+    MAX_SPEED_M_S,
+    MAX_TURN_RAD_S,
+    MIN_DT_S,
+    PAPER_ROBOT,
+    Coord,
+    Heading,
+    find_config,
+    known_configs,
+)
 from agent.errors import ConfigError, DomainError, FormationError
 from agent.files import pydantic_problems, read_yaml
 from agent.formation import Formation, build_formation, load_formation
 from agent.kinematics import control_point
 from agent.law import edge_lengths
 from agent.types import FloatArray
+
+SAMPLE_BYTES = 24
+"""Bytes one agent-step takes in a recorded trajectory (control point x, y and heading, float64)."""
 
 Method = Literal["proposed", "conventional"]
 Outcome = Literal["formed", "out_of_order", "reflected", "folded", "not_formed", "left_domain"]
@@ -30,33 +46,37 @@ in a wrong shape; none of these (stuck); or outside the law's domain."""
 class RobotSpec(BaseModel):
     """``holonomic`` (the control point is driven directly) or ``unicycle`` (eq. 1-4)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     model: Literal["holonomic", "unicycle"] = "holonomic"
-    L: float = Field(default=PAPER_ROBOT.L, gt=0.0, description="control point offset (m)")
-    v_max: float | None = Field(default=None, gt=0.0, description="|v| limit (m/s); none = no saturation")
-    w_max: float | None = Field(default=None, gt=0.0, description="|w| limit (rad/s); none = no saturation")
+    L: float = Field(default=PAPER_ROBOT.L, ge=L_RANGE_M[0], le=L_RANGE_M[1], description="control point offset (m)")
+    v_max: float | None = Field(
+        default=None, gt=0.0, le=MAX_SPEED_M_S, description="|v| limit (m/s); none = no saturation"
+    )
+    w_max: float | None = Field(
+        default=None, gt=0.0, le=MAX_TURN_RAD_S, description="|w| limit (rad/s); none = no saturation"
+    )
 
 
 class LineStart(BaseModel):
-    model_config = ConfigDict(extra="forbid", populate_by_name=True)
-    from_: tuple[float, float] = Field(alias="from")
-    to: tuple[float, float]
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, populate_by_name=True)
+    from_: tuple[Coord, Coord] = Field(alias="from")
+    to: tuple[Coord, Coord]
 
 
 class RandomStart(BaseModel):
     """Uniform in the box ``[low, high]``, every pair farther apart than ``min_separation`` (m)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     seed: int = 0
-    low: tuple[float, float] = (-1.0, -1.0)
-    high: tuple[float, float] = (1.0, 1.0)
+    low: tuple[Coord, Coord] = (-1.0, -1.0)
+    high: tuple[Coord, Coord] = (1.0, 1.0)
     min_separation: float | None = Field(default=None, gt=0.0, description="default 1.5 delta")
 
 
 class StartSpec(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    positions: list[tuple[float, float]] | None = None
-    headings: list[float] | None = None
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    positions: list[tuple[Coord, Coord]] | None = Field(default=None, max_length=MAX_AGENTS)
+    headings: list[Heading] | None = Field(default=None, max_length=MAX_AGENTS)
     line: LineStart | None = None
     random: RandomStart | None = None
 
@@ -71,20 +91,20 @@ class StartSpec(BaseModel):
 class BaselineSpec(BaseModel):
     """Settings of the conventional method (a reconstruction, see ``agent.baseline``)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     relabel: bool = True
     relabel_period: float = Field(default=0.5, gt=0.0, description="seconds between virtual relabelings")
 
 
 class ScenarioSpec(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str
     formation: str | dict[str, Any]
     method: Method = "proposed"
     robot: RobotSpec = RobotSpec()
     start: StartSpec
-    duration: float = Field(default=30.0, gt=0.0, description="simulated seconds")
-    dt: float = Field(default=0.01, gt=0.0, le=1.0, description="output and control step (s)")
+    duration: float = Field(default=30.0, gt=0.0, le=MAX_DURATION_S, description="simulated seconds")
+    dt: float = Field(default=0.01, ge=MIN_DT_S, le=1.0, description="output and control step (s)")
     baseline: BaselineSpec = BaselineSpec()
     shape_tolerance: float | None = Field(default=None, gt=0.0, description="m; default 5% of the target RMS radius")
     description: str = ""
@@ -193,6 +213,13 @@ def build_scenario(data: Any, source: str, base: Path | None = None) -> Scenario
         except FormationError as err:
             raise ConfigError(source, [f"formation: {p}" for p in err.problems]) from None
     pose, problems = _start_pose(spec.start, formation.n_agents, formation.delta, spec.robot.model)
+    samples = (spec.duration / spec.dt + 1.0) * formation.n_agents
+    if samples > MAX_SIM_SAMPLES:
+        gib = samples * SAMPLE_BYTES / 2**30
+        problems.append(
+            f"duration/dt: {spec.duration:g} s at {spec.dt:g} s for {formation.n_agents} agents records "
+            f"{samples:.3g} samples (~{gib:.3g} GiB), more than {MAX_SIM_SAMPLES:.3g}"
+        )
     if problems:
         raise ConfigError(source, problems)
     sc = Scenario(

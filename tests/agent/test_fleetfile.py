@@ -87,7 +87,7 @@ def test_bad_fleets_name_the_field(over: dict[str, Any], message: str) -> None:
 def test_load_fleet_errors_name_the_file(tmp_path: Path) -> None:
     bad = tmp_path / "f.yaml"
     bad.write_text(yaml.safe_dump(square(rates={"agent_hz": -1})))
-    with pytest.raises(ConfigError, match=rf"{bad}: rates.agent_hz: Input should be greater than 0"):
+    with pytest.raises(ConfigError, match=rf"{bad}: rates.agent_hz: Input should be greater than or equal to 0.1"):
         load_fleet(str(bad))
     bad.write_text("name: [unclosed")
     with pytest.raises(ConfigError, match="not valid YAML"):

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 
 from agent.defaults import configs_dir
 from agent.errors import ConfigError, DomainError
@@ -59,7 +60,7 @@ def test_start_inside_the_domain_boundary_is_refused() -> None:
     ("change", "expected"),
     [
         ({"start": {}}, "start: Value error, give exactly one of positions, line, random (got none)"),
-        ({"dt": -1}, "dt: Input should be greater than 0"),
+        ({"dt": -1}, "dt: Input should be greater than or equal to 0.0001"),
         ({"method": "magic"}, "method: Input should be 'proposed' or 'conventional'"),
         ({"start": {"positions": [[0, 0]]}}, "start.positions: 1 given for 4 agents"),
         ({"formation": {"agents": 3}}, "formation: edges: required when no targets are given"),
@@ -69,3 +70,23 @@ def test_bad_fields_are_named(change: dict[str, Any], expected: str) -> None:
     with pytest.raises(ConfigError) as info:
         build_scenario(scenario(**change), "s.yaml")
     assert any(p.startswith(expected) for p in info.value.problems), info.value.problems
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"dt": 1e-9}, "dt: Input should be greater than or equal to 0.0001"),
+        ({"duration": 1e9}, "duration: Input should be less than or equal to 86400"),
+        ({"duration": float("inf")}, "duration: Input should be a finite number"),
+        ({"duration": 80000, "dt": 0.001}, "duration/dt: 80000 s at 0.001 s for 4 agents records 3.2e+08 samples"),
+        ({"robot": {"model": "unicycle", "L": 1e-300}}, "robot.L: Input should be greater than or equal to 0.001"),
+        ({"start": {"positions": [[1e308, 0], [1, 0], [0, 1], [1, 1]]}}, "start.positions[0][0]: Input should be less"),
+    ],
+)
+def test_implausible_values_are_refused_before_use(change: dict[str, object], message: str) -> None:
+    data = yaml.safe_load((ROOT / "configs" / "scenarios" / "exp1-square-line.yaml").read_text())
+    data["formation"] = str(ROOT / "configs" / "formations" / "square.yaml")
+    data.update(change)
+    with pytest.raises(ConfigError) as exc:
+        build_scenario(data, "s.yaml")
+    assert any(p.startswith(message) for p in exc.value.problems), exc.value.problems
