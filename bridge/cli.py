@@ -37,6 +37,8 @@ class BridgeNode:
                 session=transport.session,
                 ros_domain_id=entry.ros_domain_id,
                 options=dict(entry.options),
+                v_max=v_max,
+                w_max=w_max,
             ),
         )
         pose_pub = transport.publisher(keys.pose(fleet.name, robot))

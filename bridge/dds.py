@@ -9,8 +9,9 @@ Both use the QoS turtlebot3_node declares (reliable, keep last 10, volatile), so
 writer and our reader its writer.
 
 Cyclone serializes the :mod:`bridge.dds_types` structs itself; their CDR equals rosbags' (pinned in the
-tests). Odometry is taken on a thread of the link's own (a wait set, not a Cyclone listener: a listener
-runs on Cyclone's receive thread, where writing, as a handler may do, can deadlock).
+tests). A command's stamp is also its DDS source timestamp (what ROS 2 reports as the message's). Odometry
+is taken on a thread of the link's own (a wait set, not a Cyclone listener: a listener runs on Cyclone's
+receive thread, where writing, as a handler may do, can deadlock).
 
 ``cyclonedds`` is optional (``pip install triform[dds]``); without it :func:`open_link` raises a
 :class:`~bridge.errors.LinkError` that says so, and the rest of the package still imports.
@@ -23,12 +24,12 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from types import TracebackType
 from typing import Any
 
 from bridge.ddsconfig import require_cyclonedds
 from bridge.errors import LinkError
-from bridge.link import LinkSettings, LinkStats, OdometryHandler, OdometrySample, VelocityCommand
+from bridge.link import LinkSettings, OdometrySample
+from bridge.linkbase import LinkBase, OutgoingCommand
 from bridge.rosnames import dds_topic, ros_domain, ros_namespace
 
 log = logging.getLogger(__name__)
@@ -91,10 +92,23 @@ class Endpoint:
     reliable: bool
 
 
-class DdsLink:
+class DdsLink(LinkBase):
     """A :class:`~bridge.link.RobotLink` over plain DDS (see the module docstring)."""
 
+    backend = "dds"
+
     def __init__(self, settings: LinkSettings) -> None:
+        self._entities: list[Any] = []
+        self._stop: Any = None
+        self._thread: threading.Thread | None = None
+        super().__init__(settings)
+
+    def _keep(self, entity: Any) -> Any:
+        """Keep a Cyclone entity to delete it on close (newest first); returns it."""
+        self._entities.append(entity)
+        return entity
+
+    def _open(self) -> None:
         require_cyclonedds()
         from cyclonedds.core import GuardCondition, InstanceState, ReadCondition, SampleState, ViewState, WaitSet
         from cyclonedds.domain import DomainParticipant
@@ -104,72 +118,43 @@ class DdsLink:
 
         from bridge import dds_types
 
-        self._settings = settings
+        settings = self._settings
         self._types = dds_types
-        self._stats = LinkStats()
-        self._handler: OdometryHandler | None = None
-        self._lock = threading.Lock()
-        self._closed = False
         try:
             self.domain_id = ros_domain(settings.ros_domain_id, settings.options)
             self.namespace = ros_namespace(settings.robot, settings.options)
         except ValueError as exc:
             raise LinkError(f"{settings.robot}: {exc}") from None
-        cmd_type = dds_types.CMD_VEL_TYPES.get(settings.cmd_vel_type)
-        if cmd_type is None:
-            raise LinkError(
-                f"{settings.robot}: cmd_vel_type must be Twist or TwistStamped, got {settings.cmd_vel_type!r}"
-            )
         self._stamped = settings.cmd_vel_type == "TwistStamped"
         self.cmd_topic = dds_topic(self.namespace, "cmd_vel")
         self.odom_topic = dds_topic(self.namespace, "odom")
         qos = ros_qos()
         try:
-            self._participant = DomainParticipant(self.domain_id)
+            self._participant: Any = self._keep(DomainParticipant(self.domain_id))
         except Exception as exc:
             raise LinkError(
                 f"{settings.robot}: cannot create a DDS participant in domain {self.domain_id}: {exc}"
             ) from None
-        self._cmd_t = Topic(self._participant, self.cmd_topic, cmd_type, qos=qos)
-        self._odom_t = Topic(self._participant, self.odom_topic, dds_types.Odometry, qos=qos)
-        self._writer: Any = DataWriter(self._participant, self._cmd_t, qos=qos)
-        self._reader: Any = DataReader(self._participant, self._odom_t, qos=qos)
-        self._ready = ReadCondition(self._reader, SampleState.NotRead | ViewState.Any | InstanceState.Any)
-        self._stop = GuardCondition(self._participant)
-        self._waitset = WaitSet(self._participant)
-        self._waitset.attach(self._ready)
+        cmd_t = self._keep(Topic(self._participant, self.cmd_topic, dds_types.CMD_VEL_TYPES[settings.cmd_vel_type],
+                                 qos=qos))  # fmt: skip
+        odom_t = self._keep(Topic(self._participant, self.odom_topic, dds_types.Odometry, qos=qos))
+        self._writer: Any = self._keep(DataWriter(self._participant, cmd_t, qos=qos))
+        self._reader: Any = self._keep(DataReader(self._participant, odom_t, qos=qos))
+        ready = self._keep(ReadCondition(self._reader, SampleState.NotRead | ViewState.Any | InstanceState.Any))
+        self._stop = self._keep(GuardCondition(self._participant))
+        self._waitset: Any = self._keep(WaitSet(self._participant))
+        self._waitset.attach(ready)
         self._waitset.attach(self._stop)
         self._thread = threading.Thread(target=self._take_loop, name=f"dds-odom-{settings.robot}", daemon=True)
         self._thread.start()
 
-    @property
-    def robot(self) -> str:
-        return self._settings.robot
-
-    @property
-    def stats(self) -> LinkStats:
-        return self._stats
-
-    def send_velocity(self, cmd: VelocityCommand) -> None:
-        """Write one ``cmd_vel`` sample now; a non-finite command is replaced by zero velocity (and logged)."""
+    def _publish(self, cmd: OutgoingCommand) -> None:
         t = self._types
-        lin, ang = cmd.linear_x, cmd.angular_z
-        if not (math.isfinite(lin) and math.isfinite(ang)):
-            log.warning("%s: non-finite command (%r, %r) replaced by zero velocity", self.robot, lin, ang)
-            lin, ang = 0.0, 0.0
-        twist = t.twist_command(lin, ang)
-        msg: Any = twist
+        msg: Any = t.twist_command(cmd.linear_x, cmd.angular_z)
         if self._stamped:
-            stamp = cmd.stamp_ns or time.time_ns()
-            msg = t.TwistStamped(header=t.Header(stamp=t.Time.from_ns(stamp), frame_id=cmd.frame_id), twist=twist)
-        with self._lock:
-            if self._closed:
-                return
-            self._writer.write(msg)
-        self._stats.add(cmd_sent=1)
-
-    def set_odometry_handler(self, handler: OdometryHandler | None) -> None:
-        self._handler = handler
+            header = t.Header(stamp=t.Time.from_ns(cmd.stamp_ns), frame_id=cmd.frame_id)
+            msg = t.TwistStamped(header=header, twist=msg)
+        self._writer.write(msg, timestamp=cmd.stamp_ns)
 
     def matched_subscribers(self) -> int:
         """How many DDS readers of ``cmd_vel`` (same topic, type and compatible QoS) our writer reaches now."""
@@ -209,8 +194,6 @@ class DdsLink:
         while not self._closed:
             try:
                 self._waitset.wait(int(_WAIT_S * 1e9))
-                if self._closed:
-                    return
                 with self._lock:
                     if self._closed:
                         return
@@ -218,46 +201,23 @@ class DdsLink:
             except Exception:
                 if self._closed:
                     return
-                self._stats.add(odom_malformed=1)
+                self._deliver(None)
                 log.debug("%s: undecodable odometry sample", self.robot, exc_info=True)
                 continue
             now = time.monotonic_ns()
             for msg in samples:
-                if not isinstance(msg, odometry_type):
-                    continue  # an instance-state notice (a writer went away), not data
-                sample = odometry_sample(msg, now)
-                handler = self._handler
-                if sample is None:
-                    self._stats.add(odom_malformed=1)
-                elif handler is None:
-                    self._stats.add(odom_unhandled=1)
-                else:
-                    self._stats.add(odom_received=1)
-                    try:
-                        handler(sample)
-                    except Exception:
-                        log.exception("%s: odometry handler failed", self.robot)
+                if isinstance(msg, odometry_type):  # else an instance-state notice (a writer went away), not data
+                    self._deliver(odometry_sample(msg, now))
 
-    def close(self) -> None:
-        """Stop the odometry thread and delete the participant and everything in it; safe to call twice."""
-        with self._lock:
-            if self._closed:
-                return
-            self._closed = True
-        self._stop.set(True)
-        if self._thread is not threading.current_thread():
+    def _release(self) -> None:
+        """Stop the odometry thread, then delete the participant and everything in it."""
+        if self._stop is not None:
+            self._stop.set(True)
+        if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=2.0)
         with self._lock:
-            delete_entities(self._waitset, self._ready, self._stop, self._reader, self._writer)
-            delete_entities(self._odom_t, self._cmd_t, self._participant)
-
-    def __enter__(self) -> DdsLink:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
+            delete_entities(*reversed(self._entities))
+            self._entities.clear()
 
 
 def _is_reliable(qos: Any) -> bool:

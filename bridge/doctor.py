@@ -220,13 +220,14 @@ class _FleetView:
             return set(self.alive), dict(self.status)
 
 
-def _open_doctor_link(entry: RobotEntry, session: Any) -> RobotLink:
+def _open_doctor_link(entry: RobotEntry, limits: tuple[float, float], session: Any) -> RobotLink:
     options = dict(entry.options)
     if entry.backend == "rmw_zenoh":
         options.setdefault("node_name", DOCTOR_NODE)
+    v_max, w_max = limits
     settings = LinkSettings(
         robot=entry.name, cmd_vel_type=entry.cmd_vel, session=session, ros_domain_id=entry.ros_domain_id,
-        options=options,
+        options=options, v_max=v_max, w_max=w_max,
     )  # fmt: skip
     return open_link(entry.backend, settings)
 
@@ -251,7 +252,7 @@ def examine(
         for e in entries:
             odo = _Odometry()
             try:
-                link = _open_doctor_link(e, session)
+                link = _open_doctor_link(e, fleet.limits(e.name), session)
             except LinkError as exc:
                 reports[e.name].problems.append(str(exc))
                 continue

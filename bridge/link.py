@@ -16,6 +16,11 @@ as is (it starts at zero on every boot); turning it into the fleet frame is the 
 says, counts what it sent and received, and counts and drops any sample it cannot decode or that holds
 a non-finite number; it never raises for a bad sample.
 
+Every backend keeps one command contract, written once in :class:`bridge.linkbase.LinkBase`: a non-finite
+command goes out as zero velocity, an over-limit one clamped to ``LinkSettings.v_max`` / ``w_max``, both
+counted; a command's stamp is the caller's or the link's wall clock at the send; a command sent after
+``close`` is dropped and counted.
+
 A link is a context manager; leaving it undeclares everything it declared. It does not own the Zenoh
 session it is given (the bridge process does).
 """
@@ -24,6 +29,7 @@ from __future__ import annotations
 
 import importlib
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import TracebackType
@@ -42,13 +48,15 @@ Backend = Literal["ros2dds", "rmw_zenoh", "dds"]
 class VelocityCommand:
     """A TurtleBot3 command: ``linear_x`` (m/s) along the robot's heading, ``angular_z`` (rad/s) anticlockwise.
 
-    ``stamp_ns`` (ns since the Unix epoch) fills the header of a TwistStamped; ``frame_id`` too
-    (turtlebot3_node ignores it). A Twist carries neither.
+    ``stamp_ns`` (ns since the Unix epoch) is the command's stamp; ``None`` lets the link stamp it with its
+    wall clock when it sends (:func:`bridge.linkbase.command_stamp`). It fills the header of a TwistStamped,
+    and the sample's source timestamp (rmw_zenoh, dds) whatever the type; ``frame_id`` fills the header too
+    (turtlebot3_node ignores it).
     """
 
     linear_x: float
     angular_z: float
-    stamp_ns: int = 0
+    stamp_ns: int | None = None
     frame_id: str = ""
 
 
@@ -79,20 +87,40 @@ OdometryHandler = Callable[[OdometrySample], None]
 
 @dataclass
 class LinkStats:
-    """What a link has done: commands sent, odometry samples delivered, dropped as malformed, dropped unhandled."""
+    """What a link has done.
+
+    ``cmd_sent`` commands left it, ``cmd_nonfinite`` of them as zero velocity in place of a non-finite one and
+    ``cmd_clamped`` clamped to the limits; ``cmd_after_close`` were dropped because the link was closed.
+    ``odom_received`` odometry samples reached the handler; ``odom_malformed`` were dropped as undecodable or
+    non-finite, ``odom_unhandled`` for want of a handler.
+    """
 
     cmd_sent: int = 0
+    cmd_nonfinite: int = 0
+    cmd_clamped: int = 0
+    cmd_after_close: int = 0
     odom_received: int = 0
     odom_malformed: int = 0
     odom_unhandled: int = 0
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
 
     def add(
-        self, *, cmd_sent: int = 0, odom_received: int = 0, odom_malformed: int = 0, odom_unhandled: int = 0
+        self,
+        *,
+        cmd_sent: int = 0,
+        cmd_nonfinite: int = 0,
+        cmd_clamped: int = 0,
+        cmd_after_close: int = 0,
+        odom_received: int = 0,
+        odom_malformed: int = 0,
+        odom_unhandled: int = 0,
     ) -> None:
         """Thread-safe increment (links count from receive threads)."""
         with self._lock:
             self.cmd_sent += cmd_sent
+            self.cmd_nonfinite += cmd_nonfinite
+            self.cmd_clamped += cmd_clamped
+            self.cmd_after_close += cmd_after_close
             self.odom_received += odom_received
             self.odom_malformed += odom_malformed
             self.odom_unhandled += odom_unhandled
@@ -101,30 +129,13 @@ class LinkStats:
         with self._lock:
             return {
                 "cmd_sent": self.cmd_sent,
+                "cmd_nonfinite": self.cmd_nonfinite,
+                "cmd_clamped": self.cmd_clamped,
+                "cmd_after_close": self.cmd_after_close,
                 "odom_received": self.odom_received,
                 "odom_malformed": self.odom_malformed,
                 "odom_unhandled": self.odom_unhandled,
             }
-
-
-def deliver_odometry(raw: bytes, rx_ns: int, handler: OdometryHandler | None, stats: LinkStats) -> None:
-    """Decode one nav_msgs/Odometry CDR sample received at ``rx_ns`` (monotonic) and hand it to ``handler``.
-
-    A sample that does not decode is counted as malformed, one with no handler yet as unhandled; neither raises.
-    """
-    from agent import codec
-    from agent.errors import CodecError
-
-    try:
-        o = codec.decode_odometry(raw)
-    except CodecError:
-        stats.add(odom_malformed=1)
-        return
-    if handler is None:
-        stats.add(odom_unhandled=1)
-        return
-    stats.add(odom_received=1)
-    handler(OdometrySample(o.x, o.y, o.yaw, o.linear_x, o.angular_z, o.stamp_ns, rx_ns, o.frame_id, o.child_frame_id))
 
 
 @dataclass(frozen=True)
@@ -135,6 +146,9 @@ class LinkSettings:
     ``<robot>/odom``. ``session`` is the bridge's open Zenoh session (used by ``ros2dds`` and
     ``rmw_zenoh``; ``None`` for ``dds``). ``ros_domain_id`` is the ROS 2 domain (``rmw_zenoh``'s key
     prefix, ``dds``'s DDS domain). ``options`` holds backend-specific settings from the fleet file.
+    ``v_max`` (m/s) and ``w_max`` (rad/s) bound every command the link sends (the robot's limits, as the
+    bridge applies them: :meth:`agent.fleetfile.Fleet.limits`). ``wall_ns`` is the wall clock (ns since the
+    Unix epoch) that stamps a command sent without a stamp.
     """
 
     robot: str
@@ -142,18 +156,23 @@ class LinkSettings:
     session: zenoh.Session | None = None
     ros_domain_id: int = 0
     options: dict[str, Any] = field(default_factory=dict)
+    v_max: float = field(kw_only=True)
+    w_max: float = field(kw_only=True)
+    wall_ns: Callable[[], int] = field(default=time.time_ns, kw_only=True, repr=False, compare=False)
 
 
 @runtime_checkable
 class RobotLink(Protocol):
     """A connection to one robot's ``cmd_vel`` and ``odom``.
 
-    - :meth:`send_velocity` publishes one command now (encoded per ``LinkSettings.cmd_vel_type``) and
-      counts it in :attr:`stats`; it must not block for long (the bridge calls it at its command rate).
+    - :meth:`send_velocity` publishes one command now (encoded per ``LinkSettings.cmd_vel_type``), never
+      a non-finite or over-limit one, and counts it in :attr:`stats`; it must not block for long (the
+      bridge calls it at its command rate). After :meth:`close` it sends nothing and counts the command in
+      ``stats.cmd_after_close``; it does not raise.
     - :meth:`set_odometry_handler` installs the callback given every valid odometry sample; samples
       arriving before a handler is installed are counted in ``stats.odom_unhandled`` and dropped.
       Malformed or non-finite samples are counted in ``stats.odom_malformed`` and never reach the handler.
-    - :meth:`close` (also ``__exit__``) undeclares everything; calling it twice is harmless.
+    - :meth:`close` (also ``__exit__``) undeclares everything; a second call does nothing.
     """
 
     @property

@@ -31,18 +31,16 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import math
 import struct
-import threading
 import time
 from dataclasses import dataclass
-from types import TracebackType
 from typing import Any, Literal
 
 from agent import codec
 from agent.errors import CodecError
 from bridge.errors import LinkError
-from bridge.link import LinkSettings, LinkStats, OdometryHandler, RobotLink, VelocityCommand, deliver_odometry
+from bridge.link import LinkSettings, RobotLink
+from bridge.linkbase import OutgoingCommand, ZenohLink
 from bridge.rosnames import dds_type_name, fully_qualified, mangle, ros_domain, ros_namespace
 
 ADMIN_SPACE = "@ros2_lv"
@@ -149,44 +147,39 @@ class Attachment:
         return cls(seq, stamp, gid)
 
 
-class RmwZenohLink:
+class RmwZenohLink(ZenohLink):
     """A :class:`~bridge.link.RobotLink` speaking rmw_zenoh on the bridge's Zenoh session (see the module docstring).
 
     ``settings.options`` may hold ``domain_id`` (overrides ``ros_domain_id``; see :func:`bridge.rosnames.ros_domain`),
-    ``namespace`` (default: the robot's name) and ``node_name``.
+    ``namespace`` (default: the robot's name) and ``node_name``. A command's attachment carries its stamp
+    (:func:`bridge.linkbase.command_stamp`) as the source timestamp.
     """
 
-    def __init__(self, settings: LinkSettings) -> None:
-        import zenoh
+    backend = "rmw_zenoh"
+    drop_when_congested = True
 
-        if settings.session is None:
-            raise LinkError(f"{settings.robot}: the rmw_zenoh link needs a Zenoh session")
+    def __init__(self, settings: LinkSettings) -> None:
+        self._seq = 1
+        self._last_seq: dict[bytes, int] = {}
+        self.lost = 0
+        """Odometry samples missing from a publisher's sequence numbers."""
+        super().__init__(settings)
+
+    def _declare(self, session: Any) -> None:
+        settings = self._settings
         try:
             domain = ros_domain(settings.ros_domain_id, settings.options)
             ns = ros_namespace(settings.robot, settings.options)
         except ValueError as exc:
             raise LinkError(f"{settings.robot}: {exc}") from None
-        kind = settings.cmd_vel_type
-        if kind not in codec.CMD_VEL_TYPENAMES:
-            raise LinkError(f"{settings.robot}: cmd_vel_type must be Twist or TwistStamped, got {kind!r}")
         node_name = str(settings.options.get("node_name", NODE_NAME))
-        self._settings = settings
-        self._stats = LinkStats()
-        self._handler: OdometryHandler | None = None
-        self._lock = threading.Lock()
-        self._closed = False
-        self._seq = 1
-        self._last_seq: dict[bytes, int] = {}
-        self.lost = 0
-        """Odometry samples missing from a publisher's sequence numbers."""
         self.domain_id = domain
         self.namespace = "/" + ns
-        self.cmd_vel_type = codec.CMD_VEL_TYPENAMES[kind]
+        self.cmd_vel_type = codec.CMD_VEL_TYPENAMES[settings.cmd_vel_type]
         self.cmd_topic = fully_qualified(ns, "cmd_vel")
         self.odom_topic = fully_qualified(ns, "odom")
         self.cmd_key = data_key(domain, self.cmd_topic, self.cmd_vel_type, codec.rihs01(self.cmd_vel_type))
         self.odom_key = data_key(domain, self.odom_topic, codec.ODOMETRY, codec.rihs01(codec.ODOMETRY))
-        session = settings.session
         zid = str(session.zid())
         self.tokens = {
             "node": node_token(domain, zid, NODE_ID, self.namespace, node_name),
@@ -198,53 +191,17 @@ class RmwZenohLink:
                                          TURTLEBOT3_QOS),
         }  # fmt: skip
         self.gid = entity_gid(self.tokens["publisher"])
-        self._declared: list[Any] = []
-        try:
-            self._pub: Any = session.declare_publisher(
-                self.cmd_key,
-                encoding=zenoh.Encoding.APPLICATION_CDR,
-                congestion_control=zenoh.CongestionControl.DROP,
-                reliability=zenoh.Reliability.RELIABLE,
-                express=True,
-            )
-            self._declared.append(self._pub)
-            self._declared.append(session.declare_subscriber(self.odom_key, self._on_odom))
-            for token in self.tokens.values():
-                self._declared.append(session.liveliness().declare_token(token))
-        except Exception as exc:
-            self._undeclare()
-            raise LinkError(f"{settings.robot}: cannot declare the rmw_zenoh entities: {exc}") from None
+        self._declare_cmd_publisher(session, self.cmd_key)
+        self._subscribe_odom(session, self.odom_key, self._on_odom)
+        for token in self.tokens.values():
+            self._keep(session.liveliness().declare_token(token))
 
-    @property
-    def robot(self) -> str:
-        return self._settings.robot
-
-    @property
-    def stats(self) -> LinkStats:
-        return self._stats
-
-    def cmd_vel_matched(self) -> bool:
-        """True once Zenoh routes ``cmd_vel`` to at least one subscriber (the robot is listening)."""
-        return bool(self._pub.matching_status.matching)
-
-    def send_velocity(self, cmd: VelocityCommand) -> None:
-        """Put one ``cmd_vel`` sample with its attachment; a non-finite command goes out as zero velocity."""
-        lin, ang = cmd.linear_x, cmd.angular_z
-        if not (math.isfinite(lin) and math.isfinite(ang)):
-            lin, ang = 0.0, 0.0
-        now = time.time_ns()
-        stamp = cmd.stamp_ns or now
-        raw = codec.encode_cmd_vel(self._settings.cmd_vel_type, lin, ang, stamp, cmd.frame_id)
-        with self._lock:
-            if self._closed:
-                return
-            attachment = Attachment(self._seq, now, self.gid).pack()
-            self._seq += 1
-            self._pub.put(raw, attachment=attachment)
-        self._stats.add(cmd_sent=1)
-
-    def set_odometry_handler(self, handler: OdometryHandler | None) -> None:
-        self._handler = handler
+    def _publish(self, cmd: OutgoingCommand) -> None:
+        kind = self._settings.cmd_vel_type
+        raw = codec.encode_cmd_vel(kind, cmd.linear_x, cmd.angular_z, cmd.stamp_ns, cmd.frame_id)
+        attachment = Attachment(self._seq, cmd.stamp_ns, self.gid).pack()
+        self._seq += 1
+        self._pub.put(raw, attachment=attachment)
 
     def _on_odom(self, sample: Any) -> None:
         rx = time.monotonic_ns()
@@ -253,36 +210,14 @@ class RmwZenohLink:
                 raise CodecError("rmw_zenoh sample without an attachment")
             att = Attachment.unpack(sample.attachment.to_bytes())
         except CodecError:
-            self._stats.add(odom_malformed=1)
+            self._deliver(None)
             return
         with self._lock:
             last = self._last_seq.get(att.gid)
             if last is not None and att.sequence_number > last + 1:
                 self.lost += att.sequence_number - last - 1
             self._last_seq[att.gid] = att.sequence_number
-        deliver_odometry(sample.payload.to_bytes(), rx, self._handler, self._stats)
-
-    def _undeclare(self) -> None:
-        for entity in reversed(self._declared):
-            with contextlib.suppress(Exception):  # the session may be closing already
-                entity.undeclare()
-        self._declared.clear()
-
-    def close(self) -> None:
-        """Undeclare the publisher, the subscriber and the liveliness tokens; safe to call twice."""
-        with self._lock:
-            if self._closed:
-                return
-            self._closed = True
-        self._undeclare()
-
-    def __enter__(self) -> RobotLink:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
+        self._deliver_cdr(sample.payload.to_bytes(), rx)
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,7 @@ use_loopback()
 pytest.importorskip("cyclonedds")
 
 from agent import codec  # noqa: E402
+from agent.fleetfile import MODEL_LIMITS  # noqa: E402
 from bridge import dds_types as msgs  # noqa: E402
 from bridge.dds import DdsLink, open_link  # noqa: E402
 from bridge.errors import LinkError  # noqa: E402
@@ -28,6 +29,7 @@ from simfleet.standins.tb3 import StandInSpec  # noqa: E402
 from tests.bridge.golden import ODOMETRY_FIELDS, ODOMETRY_HEX, TWIST_HEX, TWIST_STAMPED_HEX  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
+V_MAX, W_MAX = MODEL_LIMITS["waffle_pi"]
 
 
 def wait_for(cond: Callable[[], bool], timeout: float = 20.0, what: str = "condition") -> None:
@@ -84,8 +86,12 @@ def test_type_names_are_the_ros2_dds_names() -> None:
 def test_commands_reach_each_robot_in_its_type_and_odometry_comes_back(standins: DdsFleet, domain: int) -> None:
     received: list[OdometrySample] = []
     with (
-        open_link(LinkSettings(robot="tb3_0", cmd_vel_type="TwistStamped", ros_domain_id=domain)) as l0,
-        open_link(LinkSettings(robot="tb3_1", cmd_vel_type="Twist", ros_domain_id=domain)) as l1,
+        open_link(
+            LinkSettings(robot="tb3_0", cmd_vel_type="TwistStamped", ros_domain_id=domain, v_max=V_MAX, w_max=W_MAX)
+        ) as l0,
+        open_link(
+            LinkSettings(robot="tb3_1", cmd_vel_type="Twist", ros_domain_id=domain, v_max=V_MAX, w_max=W_MAX)
+        ) as l1,
     ):
         assert isinstance(l0, DdsLink) and isinstance(l1, DdsLink)
         l0.set_odometry_handler(received.append)
@@ -112,7 +118,9 @@ def test_commands_reach_each_robot_in_its_type_and_odometry_comes_back(standins:
 
 
 def test_a_twist_writer_does_not_match_a_jazzy_robot_and_discovery_shows_why(standins: DdsFleet, domain: int) -> None:
-    with open_link(LinkSettings(robot="tb3_0", cmd_vel_type="Twist", ros_domain_id=domain)) as link:
+    with open_link(
+        LinkSettings(robot="tb3_0", cmd_vel_type="Twist", ros_domain_id=domain, v_max=V_MAX, w_max=W_MAX)
+    ) as link:
         assert isinstance(link, DdsLink)
         readers, writers = link.discovered(timeout_s=1.0)
         assert [r.type_name for r in readers] == ["geometry_msgs::msg::dds_::TwistStamped_"]
@@ -135,7 +143,7 @@ def test_non_finite_odometry_is_counted_and_dropped(domain: int) -> None:
     topic = Topic(participant, "rt/tb3_5/odom", msgs.Odometry, qos=ros_qos())
     writer = DataWriter(participant, topic, qos=ros_qos())
     try:
-        with open_link(LinkSettings(robot="tb3_5", ros_domain_id=domain)) as link:
+        with open_link(LinkSettings(robot="tb3_5", ros_domain_id=domain, v_max=V_MAX, w_max=W_MAX)) as link:
             assert isinstance(link, DdsLink)
             link.set_odometry_handler(got.append)
             wait_for(lambda: link.matched_publishers() == 1, what="odom matched")
@@ -149,18 +157,16 @@ def test_non_finite_odometry_is_counted_and_dropped(domain: int) -> None:
         delete_entities(writer, topic, participant)
 
 
-def test_non_finite_command_goes_out_as_zero(standins: DdsFleet, domain: int) -> None:
-    with open_link(LinkSettings(robot="tb3_1", cmd_vel_type="Twist", ros_domain_id=domain)) as link:
-        assert isinstance(link, DdsLink)
-        wait_for(lambda: link.matched_subscribers() == 1, what="cmd_vel matched")
-        link.send_velocity(VelocityCommand(float("inf"), 0.3))
-        wait_for(lambda: standins["tb3_1"].commands.received == 1, what="the command")
-        assert standins["tb3_1"].commands.last == (0.0, 0.0)
-
-
 def test_an_unnamespaced_robot_alone_in_its_domain(domain: int) -> None:
     with DdsFleet([StandInSpec("", domain, "Twist")]) as fleet:
-        settings = LinkSettings(robot="tb3_9", cmd_vel_type="Twist", ros_domain_id=domain, options={"namespace": ""})
+        settings = LinkSettings(
+            robot="tb3_9",
+            cmd_vel_type="Twist",
+            ros_domain_id=domain,
+            options={"namespace": ""},
+            v_max=V_MAX,
+            w_max=W_MAX,
+        )
         with open_link(settings) as link:
             assert isinstance(link, DdsLink) and link.cmd_topic == "rt/cmd_vel" and link.odom_topic == "rt/odom"
             wait_for(lambda: link.matched_subscribers() == 1, what="cmd_vel matched")
@@ -170,9 +176,9 @@ def test_an_unnamespaced_robot_alone_in_its_domain(domain: int) -> None:
 
 def test_bad_domain_and_type_are_link_errors() -> None:
     with pytest.raises(LinkError, match=r"tb3_0: domain id must be an integer 0\.\.232, got 300"):
-        open_link(LinkSettings(robot="tb3_0", ros_domain_id=300))
+        open_link(LinkSettings(robot="tb3_0", ros_domain_id=300, v_max=V_MAX, w_max=W_MAX))
     with pytest.raises(LinkError, match=r"tb3_0: domain id must be an integer 0\.\.232, got 'seven'"):
-        open_link(LinkSettings(robot="tb3_0", options={"domain_id": "seven"}))
+        open_link(LinkSettings(robot="tb3_0", options={"domain_id": "seven"}, v_max=V_MAX, w_max=W_MAX))
 
 
 def test_without_cyclonedds_the_package_imports_and_the_dds_backend_says_how_to_install() -> None:
@@ -185,7 +191,7 @@ def test_without_cyclonedds_the_package_imports_and_the_dds_backend_says_how_to_
         "from bridge.link import LinkSettings, open_link\n"
         "from bridge.errors import LinkError\n"
         "try:\n"
-        "    open_link('dds', LinkSettings(robot='tb3_0'))\n"
+        "    open_link('dds', LinkSettings(robot='tb3_0', v_max=0.26, w_max=1.82))\n"
         "except LinkError as e:\n"
         "    print('LinkError:', e)\n"
     )

@@ -6,13 +6,16 @@ import threading
 
 import pytest
 
+from agent.fleetfile import MODEL_LIMITS
 from bridge.errors import LinkError
 from bridge.link import LinkSettings, LinkStats, open_link
+
+V_MAX, W_MAX = MODEL_LIMITS["waffle_pi"]
 
 
 def test_unknown_backend_is_a_link_error_naming_robot_and_backend() -> None:
     with pytest.raises(LinkError, match=r"tb3_0: unknown backend 'carrier-pigeon'"):
-        open_link("carrier-pigeon", LinkSettings(robot="tb3_0"))
+        open_link("carrier-pigeon", LinkSettings(robot="tb3_0", v_max=V_MAX, w_max=W_MAX))
 
 
 def test_stats_count_across_threads() -> None:
@@ -27,4 +30,12 @@ def test_stats_count_across_threads() -> None:
         t.start()
     for t in threads:
         t.join()
-    assert stats.snapshot() == {"cmd_sent": 8000, "odom_received": 4000, "odom_malformed": 0, "odom_unhandled": 0}
+    assert stats.snapshot() == {
+        "cmd_sent": 8000,
+        "cmd_nonfinite": 0,
+        "cmd_clamped": 0,
+        "cmd_after_close": 0,
+        "odom_received": 4000,
+        "odom_malformed": 0,
+        "odom_unhandled": 0,
+    }

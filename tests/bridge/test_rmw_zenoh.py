@@ -12,6 +12,7 @@ import pytest
 
 from agent import codec
 from agent.errors import CodecError
+from agent.fleetfile import MODEL_LIMITS
 from bridge.errors import LinkError
 from bridge.link import LinkSettings, OdometrySample, VelocityCommand, open_link
 from bridge.rmw_zenoh import (
@@ -35,6 +36,8 @@ ODOMETRY_HASH = "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda276
 STRING_HASH = "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18"
 CMD_KEY = f"0/tb3_0/cmd_vel/geometry_msgs::msg::dds_::TwistStamped_/{TWIST_STAMPED_HASH}"
 ODOM_KEY = f"0/tb3_0/odom/nav_msgs::msg::dds_::Odometry_/{ODOMETRY_HASH}"
+
+V_MAX, W_MAX = MODEL_LIMITS["waffle_pi"]
 
 
 def test_type_hashes_from_the_typestore_are_jazzys() -> None:
@@ -129,7 +132,9 @@ def test_on_the_wire_a_jazzy_robot_sees_a_normal_publisher_and_subscriber(net: t
     with zenoh_session("client", connect=[endpoint]) as robot:
         robot.declare_subscriber("*/tb3_0/cmd_vel/**", cap.on_sample)
         robot.liveliness().declare_subscriber("@ros2_lv/**", cap.on_token, history=True)
-        settings = LinkSettings(robot="tb3_0", cmd_vel_type="TwistStamped", session=bridge_session)
+        settings = LinkSettings(
+            robot="tb3_0", cmd_vel_type="TwistStamped", session=bridge_session, v_max=V_MAX, w_max=W_MAX
+        )
         link = open_link("rmw_zenoh", settings)
         assert isinstance(link, RmwZenohLink)
         zid = str(bridge_session.zid())
@@ -148,11 +153,9 @@ def test_on_the_wire_a_jazzy_robot_sees_a_normal_publisher_and_subscriber(net: t
                 what="the node, publisher and subscription in a liveliness query of domain 0",
             )
             must_happen(link.cmd_vel_matched, what="the robot's cmd_vel subscription routed to the bridge")
-            before = time.time_ns()
             for _ in range(3):
                 link.send_velocity(VelocityCommand(0.2, -0.5, stamp_ns=12_000_000_301, frame_id="base_link"))
             must_happen(lambda: len(cap.samples) >= 3, what="three cmd_vel samples")
-            after = time.time_ns()
             time.sleep(0.2)
             assert len(cap.samples) == 3
         must_happen(lambda: not any(cap.tokens.values()), what="the tokens withdrawn on close")
@@ -164,7 +167,7 @@ def test_on_the_wire_a_jazzy_robot_sees_a_normal_publisher_and_subscriber(net: t
         assert att is not None and len(att) == 33
         seq, stamp, gid_len = struct.unpack("<qqB", att[:17])
         assert (seq, gid_len, att[17:]) == (n, 16, gid)
-        assert before <= stamp <= after
+        assert stamp == 12_000_000_301  # the command's stamp is the sample's source timestamp
 
 
 def test_humble_style_twist_in_another_domain(net: tuple[Any, Any, str]) -> None:
@@ -172,7 +175,9 @@ def test_humble_style_twist_in_another_domain(net: tuple[Any, Any, str]) -> None
     cap = Capture()
     with zenoh_session("client", connect=[endpoint]) as robot:
         robot.declare_subscriber("**", cap.on_sample)
-        settings = LinkSettings(robot="tb3_1", cmd_vel_type="Twist", session=bridge_session, ros_domain_id=7)
+        settings = LinkSettings(
+            robot="tb3_1", cmd_vel_type="Twist", session=bridge_session, ros_domain_id=7, v_max=V_MAX, w_max=W_MAX
+        )
         with open_link("rmw_zenoh", settings) as link:
             assert isinstance(link, RmwZenohLink)
             must_happen(link.cmd_vel_matched, what="the robot's cmd_vel subscription routed to the bridge")
@@ -187,7 +192,7 @@ def test_odometry_from_an_rmw_zenoh_publisher_is_decoded_and_bad_samples_dropped
     _, bridge_session, endpoint = net
     got: list[OdometrySample] = []
     with zenoh_session("client", connect=[endpoint]) as robot:
-        settings = LinkSettings(robot="tb3_0", session=bridge_session)
+        settings = LinkSettings(robot="tb3_0", session=bridge_session, v_max=V_MAX, w_max=W_MAX)
         with open_link("rmw_zenoh", settings) as link:
             assert isinstance(link, RmwZenohLink)
             link.set_odometry_handler(got.append)
@@ -207,9 +212,12 @@ def test_odometry_from_an_rmw_zenoh_publisher_is_decoded_and_bad_samples_dropped
 
 def test_links_need_a_session_and_a_sane_domain() -> None:
     with pytest.raises(LinkError, match="tb3_0: the rmw_zenoh link needs a Zenoh session"):
-        open_link("rmw_zenoh", LinkSettings(robot="tb3_0"))
+        open_link("rmw_zenoh", LinkSettings(robot="tb3_0", v_max=V_MAX, w_max=W_MAX))
     with (
         zenoh_session("peer") as session,
         pytest.raises(LinkError, match=r"tb3_0: domain id must be an integer 0\.\.232, got 999"),
     ):
-        open_link("rmw_zenoh", LinkSettings(robot="tb3_0", session=session, options={"domain_id": 999}))
+        open_link(
+            "rmw_zenoh",
+            LinkSettings(robot="tb3_0", session=session, options={"domain_id": 999}, v_max=V_MAX, w_max=W_MAX),
+        )

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 from agent import codec, keys
 from agent.codec import Odometry2D
+from agent.fleetfile import MODEL_LIMITS
 from agent.transport import Received
 from bridge.link import LinkSettings, OdometrySample, RobotLink, VelocityCommand, open_link
 from bridge.ros2dds import Ros2DdsLink
 from tests.loopback import client, router_session, wait_for
+
+V_MAX, W_MAX = MODEL_LIMITS["waffle_pi"]
 
 
 def test_ros2dds_link_sends_cmd_vel_and_delivers_odometry() -> None:
@@ -15,7 +18,7 @@ def test_ros2dds_link_sends_cmd_vel_and_delivers_odometry() -> None:
         sent: list[Received] = []
         tr.subscribe(keys.cmd_vel("tb3_0"), sent.append)
         got: list[OdometrySample] = []
-        with open_link("ros2dds", LinkSettings("tb3_0", "Twist", tb.session)) as link:
+        with open_link("ros2dds", LinkSettings("tb3_0", "Twist", tb.session, v_max=V_MAX, w_max=W_MAX)) as link:
             assert isinstance(link, RobotLink) and isinstance(link, Ros2DdsLink)
             link.set_odometry_handler(got.append)
             odom = tr.publisher(keys.odom("tb3_0"))

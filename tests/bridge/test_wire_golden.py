@@ -13,10 +13,12 @@ from typing import Any
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
+from agent.fleetfile import MODEL_LIMITS
 from bridge.link import LinkSettings, VelocityCommand, open_link
 from tests.bridge.golden import ODOMETRY_FIELDS, ODOMETRY_HEX, TWIST_HEX, TWIST_STAMPED_HEX
 from tests.loopback import must_happen, router_and_client, zenoh_session
 
+V_MAX, W_MAX = MODEL_LIMITS["waffle_pi"]
 ROSBAGS: Any = get_typestore(Stores.ROS2_JAZZY)  # rosbags' own typestore, not the one of agent.codec
 
 
@@ -44,7 +46,7 @@ def test_cmd_vel_on_the_wire_is_the_golden_cdr(backend: str, kind: str, golden: 
     wire = Wire()
     with router_and_client() as (_, bridge_session, endpoint), zenoh_session("client", connect=[endpoint]) as robot:
         robot.declare_subscriber("**", wire)
-        with open_link(backend, LinkSettings("tb3_0", kind, bridge_session)) as link:  # type: ignore[arg-type]
+        with open_link(backend, LinkSettings("tb3_0", kind, bridge_session, v_max=V_MAX, w_max=W_MAX)) as link:  # type: ignore[arg-type]
             time.sleep(0.3)
 
             def sent() -> bool:
@@ -75,7 +77,7 @@ def test_golden_odometry_decodes_with_rosbags_and_reaches_the_ros2dds_link() -> 
     with (
         router_and_client() as (_, bridge_session, endpoint),
         zenoh_session("client", connect=[endpoint]) as robot,
-        open_link("ros2dds", LinkSettings("tb3_0", "Twist", bridge_session)) as link,
+        open_link("ros2dds", LinkSettings("tb3_0", "Twist", bridge_session, v_max=V_MAX, w_max=W_MAX)) as link,
     ):
         link.set_odometry_handler(got.append)
         time.sleep(0.3)

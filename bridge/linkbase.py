@@ -1,0 +1,266 @@
+"""What every robot link does alike, whatever its transport (:class:`LinkBase`), and the Zenoh side the
+``ros2dds`` and ``rmw_zenoh`` links share (:class:`ZenohLink`).
+
+The contract every backend keeps, because only this module implements it:
+
+- a command with a non-finite field goes out as zero velocity and is counted (``stats.cmd_nonfinite``);
+- a finite command beyond the link's limits (``LinkSettings.v_max`` m/s, ``w_max`` rad/s) goes out clamped
+  to them, each field keeping its sign, and is counted (``stats.cmd_clamped``);
+- every stamp a sample carries (a TwistStamped header; the source timestamp of an rmw_zenoh attachment or of a
+  DDS sample, Twist or TwistStamped alike) is :func:`command_stamp`'s: the caller's, or the link's wall clock at
+  the send when the caller gave none;
+- :meth:`LinkBase.close` releases the transport once; a second close does nothing, and a command sent after
+  close is dropped and counted (``stats.cmd_after_close``), not raised: the bridge's timer and Zenoh's
+  callback threads may still be sending while the process shuts down;
+- settings a link cannot keep its contract with (limits not positive and finite, an unknown ``cmd_vel_type``)
+  are a :class:`~bridge.errors.LinkError` before anything is declared, and a transport that fails half-way
+  through opening is released before the :class:`~bridge.errors.LinkError` is raised.
+
+A backend implements its transport only: :meth:`LinkBase._open` (declare), :meth:`LinkBase._publish` (one
+bounded, stamped command) and :meth:`LinkBase._release` (undo whatever ``_open`` got done, even half of it);
+the odometry it receives it hands to :meth:`LinkBase._deliver` (decoded) or :meth:`LinkBase._deliver_cdr`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import threading
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Any, ClassVar, Literal, Self, get_args
+
+from bridge.errors import LinkError
+from bridge.link import (
+    CmdVelType,
+    LinkSettings,
+    LinkStats,
+    OdometryHandler,
+    OdometrySample,
+    VelocityCommand,
+)
+
+log = logging.getLogger(__name__)
+
+Bounding = Literal["ok", "nonfinite", "clamped"]
+
+
+@dataclass(frozen=True)
+class OutgoingCommand:
+    """A command as it leaves a link: finite, within the limits, stamped (ns since the Unix epoch)."""
+
+    linear_x: float
+    angular_z: float
+    stamp_ns: int
+    frame_id: str
+
+
+def bound_command(linear_x: float, angular_z: float, v_max: float, w_max: float) -> tuple[float, float, Bounding]:
+    """``(v m/s, w rad/s, what was done)``: zero for a non-finite command, else each field clamped to ±its limit."""
+    if not (math.isfinite(linear_x) and math.isfinite(angular_z)):
+        return 0.0, 0.0, "nonfinite"
+    v = min(max(linear_x, -v_max), v_max)
+    w = min(max(angular_z, -w_max), w_max)
+    return v, w, "ok" if (v, w) == (linear_x, angular_z) else "clamped"
+
+
+def command_stamp(cmd: VelocityCommand, wall_ns: Callable[[], int]) -> int:
+    """The stamp (ns since the Unix epoch) a command goes out with: the caller's, else ``wall_ns()`` now."""
+    return wall_ns() if cmd.stamp_ns is None else int(cmd.stamp_ns)
+
+
+def check_settings(settings: LinkSettings) -> None:
+    """:class:`LinkError` unless the limits are positive and finite and ``cmd_vel_type`` is Twist or TwistStamped."""
+    for name, value in (("v_max", settings.v_max), ("w_max", settings.w_max)):
+        if not (math.isfinite(value) and value > 0):
+            raise LinkError(f"{settings.robot}: {name} must be positive and finite, got {value!r}")
+    if settings.cmd_vel_type not in get_args(CmdVelType):
+        raise LinkError(f"{settings.robot}: cmd_vel_type must be Twist or TwistStamped, got {settings.cmd_vel_type!r}")
+
+
+class LinkBase(ABC):
+    """A :class:`~bridge.link.RobotLink` whose transport a subclass supplies (see the module docstring).
+
+    :attr:`_lock` guards ``_closed`` and is held around :meth:`_publish`; a subclass may take it for state of
+    its own, but not inside ``_publish`` (it is not re-entrant).
+    """
+
+    backend: ClassVar[str]
+    """The backend's name in :data:`bridge.link.BACKEND_MODULES` (for messages)."""
+
+    def __init__(self, settings: LinkSettings) -> None:
+        check_settings(settings)
+        self._settings = settings
+        self._stats = LinkStats()
+        self._handler: OdometryHandler | None = None
+        self._lock = threading.Lock()
+        self._closed = False
+        try:
+            self._open()
+        except LinkError:
+            self._abandon()
+            raise
+        except Exception as exc:
+            self._abandon()
+            raise LinkError(f"{settings.robot}: cannot open the {self.backend} link: {exc}") from None
+
+    @abstractmethod
+    def _open(self) -> None:
+        """Declare the transport: a ``cmd_vel`` publisher and an ``odom`` subscription (raise to give up)."""
+
+    @abstractmethod
+    def _publish(self, cmd: OutgoingCommand) -> None:
+        """Put ``cmd`` on ``cmd_vel`` now, encoded per ``cmd_vel_type`` (called under :attr:`_lock`, never closed)."""
+
+    @abstractmethod
+    def _release(self) -> None:
+        """Undeclare whatever :meth:`_open` declared, even if it stopped half-way (called once, not under the lock)."""
+
+    def _abandon(self) -> None:
+        self._closed = True
+        try:
+            self._release()
+        except Exception:  # the open's own error is the one to report
+            log.debug("%s: releasing a half-open link failed", self.robot, exc_info=True)
+
+    @property
+    def robot(self) -> str:
+        return self._settings.robot
+
+    @property
+    def settings(self) -> LinkSettings:
+        return self._settings
+
+    @property
+    def stats(self) -> LinkStats:
+        return self._stats
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def send_velocity(self, cmd: VelocityCommand) -> None:
+        """Send ``cmd`` bounded and stamped per the contract; after :meth:`close`, drop it and count it."""
+        s = self._settings
+        v, w, bounding = bound_command(cmd.linear_x, cmd.angular_z, s.v_max, s.w_max)
+        out = OutgoingCommand(v, w, command_stamp(cmd, s.wall_ns), cmd.frame_id)
+        with self._lock:
+            if self._closed:
+                self._stats.add(cmd_after_close=1)
+                return
+            self._publish(out)
+        self._stats.add(cmd_sent=1, cmd_nonfinite=bounding == "nonfinite", cmd_clamped=bounding == "clamped")
+
+    def set_odometry_handler(self, handler: OdometryHandler | None) -> None:
+        self._handler = handler
+
+    def _deliver(self, sample: OdometrySample | None) -> None:
+        """Hand one odometry sample to the handler; ``None`` (it did not decode) is counted malformed.
+
+        A sample with no handler yet is counted unhandled; a handler that raises is logged, never propagated
+        into the transport's thread.
+        """
+        if sample is None:
+            self._stats.add(odom_malformed=1)
+            return
+        handler = self._handler
+        if handler is None:
+            self._stats.add(odom_unhandled=1)
+            return
+        self._stats.add(odom_received=1)
+        try:
+            handler(sample)
+        except Exception:
+            log.exception("%s: odometry handler failed", self.robot)
+
+    def _deliver_cdr(self, raw: bytes, rx_ns: int) -> None:
+        """Decode one nav_msgs/Odometry CDR sample received at ``rx_ns`` (monotonic) and :meth:`_deliver` it."""
+        from agent import codec
+        from agent.errors import CodecError
+
+        try:
+            o = codec.decode_odometry(raw)
+        except CodecError:
+            self._deliver(None)
+            return
+        self._deliver(
+            OdometrySample(o.x, o.y, o.yaw, o.linear_x, o.angular_z, o.stamp_ns, rx_ns, o.frame_id, o.child_frame_id)
+        )
+
+    def close(self) -> None:
+        """Release the transport; a second call does nothing."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        self._release()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+class ZenohLink(LinkBase):
+    """A link on the bridge's Zenoh session (``settings.session``), which it uses but does not own.
+
+    A subclass declares its keys in :meth:`_declare` through :meth:`_declare_cmd_publisher`, :meth:`_subscribe_odom`
+    and :meth:`_keep`; everything kept is undeclared, newest first, on close.
+    """
+
+    drop_when_congested: ClassVar[bool] = False
+    """``cmd_vel`` puts drop rather than block when the network backs up."""
+
+    def __init__(self, settings: LinkSettings) -> None:
+        self._declared: list[Any] = []
+        self._pub: Any = None
+        super().__init__(settings)
+
+    def _open(self) -> None:
+        session = self._settings.session
+        if session is None:
+            raise LinkError(f"{self.robot}: the {self.backend} link needs a Zenoh session")
+        self._declare(session)
+
+    @abstractmethod
+    def _declare(self, session: Any) -> None:
+        """Declare this backend's publisher, subscriber and tokens on ``session``."""
+
+    def _keep(self, entity: Any) -> Any:
+        """Keep ``entity`` to undeclare it on close; returns it."""
+        self._declared.append(entity)
+        return entity
+
+    def _declare_cmd_publisher(self, session: Any, key: str) -> None:
+        import zenoh
+
+        congestion = zenoh.CongestionControl.DROP if self.drop_when_congested else zenoh.CongestionControl.BLOCK
+        self._pub = self._keep(
+            session.declare_publisher(
+                key,
+                encoding=zenoh.Encoding.APPLICATION_CDR,
+                congestion_control=congestion,
+                reliability=zenoh.Reliability.RELIABLE,
+                express=True,
+            )
+        )
+
+    def _subscribe_odom(self, session: Any, key: str, on_sample: Callable[[Any], None]) -> None:
+        self._keep(session.declare_subscriber(key, on_sample))
+
+    def cmd_vel_matched(self) -> bool:
+        """True once Zenoh routes ``cmd_vel`` to at least one subscriber (the robot is listening)."""
+        with self._lock:
+            return not self._closed and self._pub is not None and bool(self._pub.matching_status.matching)
+
+    def _release(self) -> None:
+        for entity in reversed(self._declared):
+            with contextlib.suppress(Exception):  # the session may be closing already
+                entity.undeclare()
+        self._declared.clear()
