@@ -1,0 +1,162 @@
+"""PeerTrack: ordering by the sender's own sequence, ages on our clock, and no message that locks real ones out."""
+
+from __future__ import annotations
+
+import pytest
+
+from agent.defaults import NS
+from agent.peers import PeerTrack, TrackPolicy, Verdict, seq_ahead
+
+PERIOD_NS = NS // 20
+MINUTES_10 = 600 * NS
+YEAR_2038_NS = 2_145_000_000 * NS
+
+
+class Stream:
+    """A sender at 20 Hz whose clock is ``skew_ns`` off ours, over a link of ``delay_ns``."""
+
+    def __init__(self, track: PeerTrack, skew_ns: int = 0, delay_ns: int = 2_000_000) -> None:
+        self.track, self.skew_ns, self.delay_ns = track, skew_ns, delay_ns
+        self.seq, self.t_ns, self.x = 0, 1_700_000_000 * NS, 0.0
+
+    def send(self, **override: float) -> Verdict:
+        self.seq += 1
+        self.t_ns += PERIOD_NS
+        self.x += 0.005
+        stamp = int(override.get("stamp_ns", self.t_ns + self.skew_ns))
+        seq = int(override.get("seq", self.seq))
+        x = float(override.get("x", self.x))
+        rx = self.t_ns + self.delay_ns
+        return self.track.offer(seq, stamp, rx, rx - 1_000 * NS, x, 0.0)
+
+    @property
+    def mono_now(self) -> int:
+        return self.t_ns + self.delay_ns - 1_000 * NS
+
+
+@pytest.mark.parametrize("skew_ns", [0, MINUTES_10, -MINUTES_10])
+def test_a_sender_minutes_off_is_as_fresh_as_a_synchronised_one(skew_ns: int) -> None:
+    s = Stream(PeerTrack(TrackPolicy(v_max_m_s=0.3)), skew_ns=skew_ns)
+    assert all(s.send() is Verdict.ACCEPTED for _ in range(200))
+    assert s.track.age_s(s.mono_now) == 0.0
+    assert s.track.age_s(s.mono_now + NS // 10) == pytest.approx(0.1)
+    assert s.track.counters.refused == 0
+
+
+@pytest.mark.parametrize("skew_ns", [0, MINUTES_10, -MINUTES_10])
+def test_one_2038_message_changes_nothing_but_a_counter(skew_ns: int) -> None:
+    s = Stream(PeerTrack(TrackPolicy(v_max_m_s=0.3)), skew_ns=skew_ns)
+    for _ in range(20):
+        s.send()
+    assert s.send(stamp_ns=YEAR_2038_NS) is Verdict.STAMP_OUT_OF_WINDOW
+    assert all(s.send() is Verdict.ACCEPTED for _ in range(100))
+    assert s.track.counters.stamp_out_of_window == 1 and s.track.counters.clock_jumps == 0
+    assert s.track.age_s(s.mono_now) == 0.0
+
+
+def test_a_future_sequence_number_does_not_hold_back_the_real_ones() -> None:
+    s = Stream(PeerTrack())
+    for _ in range(10):
+        s.send()
+    assert s.send(seq=2**31 - 5) is Verdict.ACCEPTED
+    assert all(s.send() is Verdict.ACCEPTED for _ in range(50))
+    assert s.track.counters.restarts == 1
+
+
+def test_reordered_and_duplicated_messages_are_dropped() -> None:
+    s = Stream(PeerTrack())
+    for _ in range(10):
+        s.send()
+    last = s.track.last
+    assert last is not None
+    assert s.track.offer(last.seq, last.stamp_ns, s.t_ns, s.mono_now, last.x, 0.0) is Verdict.OUT_OF_ORDER
+    assert s.track.offer(last.seq - 3, last.stamp_ns - 3 * PERIOD_NS, s.t_ns, s.mono_now, 0.0, 0.0) is (
+        Verdict.OUT_OF_ORDER
+    )
+    assert s.track.counters.out_of_order == 2
+
+
+def test_a_restarted_sender_is_recognised_at_once() -> None:
+    s = Stream(PeerTrack())
+    for _ in range(30):
+        s.send()
+    s.seq = 0
+    assert s.send() is Verdict.ACCEPTED
+    assert s.track.counters.restarts == 1
+
+
+def test_sequence_numbers_wrap() -> None:
+    assert seq_ahead(3, 2**32 - 2) == 5
+    assert seq_ahead(2**32 - 2, 3) == -5
+    s = Stream(PeerTrack())
+    s.seq = 2**32 - 3
+    assert all(s.send() is Verdict.ACCEPTED for _ in range(6))
+    assert s.track.counters.restarts == 0
+
+
+def test_a_clock_step_is_taken_after_enough_agreeing_messages() -> None:
+    policy = TrackPolicy(reanchor_after=10)
+    s = Stream(PeerTrack(policy))
+    for _ in range(20):
+        s.send()
+    s.skew_ns = MINUTES_10
+    verdicts = [s.send() for _ in range(policy.reanchor_after + 5)]
+    assert verdicts[: policy.reanchor_after - 1] == [Verdict.STAMP_OUT_OF_WINDOW] * (policy.reanchor_after - 1)
+    assert verdicts[policy.reanchor_after - 1 :] == [Verdict.ACCEPTED] * 6
+    assert s.track.counters.clock_jumps == 1
+    assert s.track.age_s(s.mono_now) == 0.0
+
+
+def test_scattered_bad_stamps_never_move_the_clock() -> None:
+    s = Stream(PeerTrack(TrackPolicy(reanchor_after=3)))
+    for i in range(200):
+        s.send(stamp_ns=YEAR_2038_NS + i * 10**15) if i % 2 else s.send()
+    assert s.track.counters.clock_jumps == 0
+    assert s.track.counters.stamp_out_of_window == 100
+
+
+def test_a_late_message_is_older_by_its_extra_delay() -> None:
+    s = Stream(PeerTrack())
+    for _ in range(20):
+        s.send()
+    s.delay_ns += 300_000_000
+    assert s.send() is Verdict.ACCEPTED
+    assert s.track.age_s(s.mono_now) == pytest.approx(0.3)
+
+
+def test_positions_beyond_the_bound_are_refused_finite_or_not() -> None:
+    s = Stream(PeerTrack(TrackPolicy(bound_m=50.0)))
+    assert s.send(x=1e308) is Verdict.OUT_OF_BOUNDS
+    assert s.send(x=float("nan")) is Verdict.OUT_OF_BOUNDS
+    assert s.send(x=51.0) is Verdict.OUT_OF_BOUNDS
+    assert s.send() is Verdict.ACCEPTED
+
+
+def test_a_fake_neighbour_1_km_away_is_refused_while_the_real_one_goes_on() -> None:
+    real = Stream(PeerTrack(TrackPolicy(v_max_m_s=0.26)))
+    for _ in range(20):
+        real.send()
+    for _ in range(200):
+        assert real.send(x=1000.0, stamp_ns=real.t_ns + NS // 100) is Verdict.IMPLAUSIBLE_MOTION
+        assert real.send() is Verdict.ACCEPTED
+    assert real.track.counters.motion_reanchors == 0
+
+
+def test_a_forged_first_position_cannot_lock_the_real_ones_out() -> None:
+    policy = TrackPolicy(v_max_m_s=0.26, reanchor_after=10)
+    s = Stream(PeerTrack(policy))
+    assert s.send(x=900.0) is Verdict.ACCEPTED
+    verdicts = [s.send() for _ in range(30)]
+    assert verdicts.count(Verdict.IMPLAUSIBLE_MOTION) == policy.reanchor_after - 1
+    assert verdicts[-20:] == [Verdict.ACCEPTED] * 20
+    assert s.track.last is not None and s.track.last.x < 1.0
+
+
+def test_a_flood_is_cut_to_the_rate_limit() -> None:
+    policy = TrackPolicy(max_rate_hz=100.0, burst=20)
+    track = PeerTrack(policy)
+    mono = 10 * NS
+    verdicts = [track.offer(i + 1, mono, mono, mono + i * 1_000_000) for i in range(1000)]  # 1 kHz for 1 s
+    accepted = verdicts.count(Verdict.ACCEPTED)
+    assert 100 <= accepted <= 100 + policy.burst + 1
+    assert track.counters.rate_limited == 1000 - accepted
