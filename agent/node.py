@@ -18,12 +18,9 @@ judged by stamps, which keep increasing across restarts.
 
 from __future__ import annotations
 
-import json
-import resource
 import threading
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -44,6 +41,8 @@ from agent.codec import (
 from agent.errors import CodecError
 from agent.fleetfile import Fleet
 from agent.law import agent_velocity
+from agent.process import cpu_seconds
+from agent.runner import Periodic
 from agent.transport import Callback, Received, Transport
 from agent.types import FloatArray
 
@@ -289,20 +288,6 @@ class AgentCore:
         )
 
 
-def cpu_seconds() -> float:
-    """User + system CPU time (s) this process has used."""
-    r = resource.getrusage(resource.RUSAGE_SELF)
-    return r.ru_utime + r.ru_stime
-
-
-def write_report(path: Path, report: dict[str, Any]) -> None:
-    """Write a process's final counters as JSON (atomically: a reader never sees half a file)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(report, indent=2) + "\n")
-    tmp.replace(path)
-
-
 class AgentNode:
     """The agent process around an :class:`AgentCore`: subscriptions, the control timer, status, liveliness."""
 
@@ -318,6 +303,7 @@ class AgentNode:
         for n in v.neighbours:
             transport.subscribe(keys.neighbour_source(v.fleet, v.robot, n, v.emulated), self._on_nbr(n))
         transport.token(keys.agent_alive(v.fleet, v.robot))
+        self.loop = Periodic(v.rate_hz)
         self.started = time.monotonic()
 
     def _on_pose(self, rx: Received) -> None:
@@ -333,26 +319,22 @@ class AgentNode:
         return sum(self.t.published().values())
 
     def run(self, stop: threading.Event, duration_s: float | None = None) -> None:
-        """Run the control loop at ``rate_hz`` until ``stop`` is set (or ``duration_s`` passes)."""
-        period = 1.0 / self.view.rate_hz
+        """Run the control loop at ``rate_hz`` until ``stop`` is set (or ``duration_s`` passes); a zero command last."""
         status_every = max(1, round(self.view.rate_hz / self.view.status_hz))
-        t_next = time.monotonic()
-        end = None if duration_s is None else t_next + duration_s
-        n = 0
-        while not stop.is_set() and (end is None or time.monotonic() < end):
+
+        def tick(n: int) -> None:
             cmd, rel = self.core.step(time.monotonic_ns(), time.time_ns())
             if rel is not None:
                 self._pub_rel.put(codec.encode(rel))
             self._pub_u.put(codec.encode(cmd))
             if n % status_every == 0:
                 self._pub_status.put(codec.encode(self.core.status(time.time_ns(), self.published_total() + 1)))
-            n += 1
-            t_next += period
-            now = time.monotonic()
-            if t_next < now - period:
-                t_next = now
-            stop.wait(max(0.0, t_next - now))
+
+        self.loop.run(tick, stop, duration_s)
         self._pub_u.put(codec.encode(self.core.stop_command(time.time_ns())))
+
+    def close(self) -> None:
+        """Nothing to release: what the agent declared goes with its session."""
 
     def report(self) -> dict[str, Any]:
         c = self.core.counters
@@ -370,6 +352,7 @@ class AgentNode:
                 "state_cycles": c.state_cycles,
                 "callback_errors": self.t.callback_errors,
             },
+            "loop": self.loop.stats.as_dict(),
             "cpu_s": cpu_seconds(),
             "wall_s": time.monotonic() - self.started,
         }

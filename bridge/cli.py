@@ -11,7 +11,8 @@ import typer
 
 from agent.cli_options import ConnectOption, FleetOption, ReportOption
 from agent.fleetfile import Fleet
-from agent.transport import Received, Transport, TransportStopped
+from agent.runner import Periodic
+from agent.transport import Received, Transport
 
 
 class BridgeNode:
@@ -63,6 +64,7 @@ class BridgeNode:
         )
         self.link.set_odometry_handler(self.core.on_odometry)
         transport.token(keys.bridge_alive(fleet.name, robot))
+        self.loop = Periodic(self.rate_hz)
         self.started = time.monotonic()
 
     def _on_command(self, rx: Received) -> None:
@@ -70,27 +72,24 @@ class BridgeNode:
 
     def run(self, stop: threading.Event, duration_s: float | None = None) -> None:
         """The watchdog at ``bridge_hz`` and status at ``status_hz`` until ``stop``; zero velocity on the way out."""
-        period = 1.0 / self.rate_hz
         status_every = max(1, round(self.rate_hz / self.status_hz))
-        t_next = time.monotonic()
-        end = None if duration_s is None else t_next + duration_s
-        n = 0
-        while not stop.is_set() and (end is None or time.monotonic() < end):
+
+        def tick(n: int) -> None:
             self.core.tick()
             if n % status_every == 0:
                 published = sum(self.t.published().values()) + 1
                 self._status_pub.put(self._codec.encode(self.core.status(published)))
-            n += 1
-            t_next += period
-            now = time.monotonic()
-            if t_next < now - period:
-                t_next = now
-            stop.wait(max(0.0, t_next - now))
+
+        self.loop.run(tick, stop, duration_s)
         self.core.stop()
         self.link.set_odometry_handler(None)
 
+    def close(self) -> None:
+        """Close the robot link (after the report, which reads the link's counters)."""
+        self.link.close()
+
     def report(self) -> dict[str, Any]:
-        from agent.node import cpu_seconds
+        from agent.process import cpu_seconds
 
         c = self.core.counters
         p50, p99 = self.core.latency_quantiles(recent=False)
@@ -117,31 +116,22 @@ class BridgeNode:
                 "callback_errors": self.t.callback_errors,
             },
             "latency_s": {"p50": p50, "p99": p99, "n": len(c.latencies_s), "samples": c.latencies_s[-5000:]},
+            "loop": self.loop.stats.as_dict(),
             "cpu_s": cpu_seconds(),
             "wall_s": time.monotonic() - self.started,
         }
 
 
 def run_bridge(fleet_name: str, robot: str, connect: list[str] | None, report: Path | None) -> None:
+    """Load the fleet file and drive ``robot`` until SIGTERM/SIGINT (see :func:`agent.process.run_node`)."""
     from agent.fleetfile import load_fleet
-    from agent.node import write_report
-    from agent.runtime_cli import stop_on_signals
+    from agent.process import run_node
     from agent.zconfig import node_config
 
     fleet = load_fleet(fleet_name)
     fleet.robot(robot)
-    stop = stop_on_signals()
     cfg = node_config(fleet.spec.zenoh, connect, source=fleet.source)
-    try:
-        with Transport(cfg, f"bridge {robot}", stop=stop) as t:
-            node = BridgeNode(fleet, robot, t)
-            with node.link:
-                node.run(stop)
-                time.sleep(0.05)
-                if report is not None:
-                    write_report(report, node.report())
-    except TransportStopped:
-        return
+    run_node(f"bridge {robot}", cfg, lambda t: BridgeNode(fleet, robot, t), report)
 
 
 def register(app: typer.Typer) -> None:

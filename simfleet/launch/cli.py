@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import contextlib
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
@@ -26,67 +24,65 @@ if TYPE_CHECKING:
 def run_simfleet(fleet_name: str, connect: list[str] | None, report: Path | None) -> None:
     """Every robot of the fleet at the ROS level, and the network emulator when ``network.emulated``."""
     from agent.fleetfile import load_fleet
-    from agent.node import write_report
-    from agent.runtime_cli import stop_on_signals
-    from agent.transport import Transport, TransportStopped
+    from agent.process import run_node
     from agent.zconfig import node_config
 
     fleet = load_fleet(fleet_name)
-    s = fleet.spec
-    stop = stop_on_signals()
     started = time.monotonic()
-
-    def done(out: dict[str, Any]) -> None:
-        if report is not None:
-            write_report(report, out)
-
-    transport = Transport(node_config(s.zenoh, connect, source=fleet.source), "simfleet", stop=stop)
-    with contextlib.suppress(TransportStopped):
-        _simulate(fleet, transport, stop, started, done)
+    cfg = node_config(fleet.spec.zenoh, connect, source=fleet.source)
+    run_node("simfleet", cfg, lambda t: SimFleetNode(fleet, t, started), report)
 
 
-def _simulate(
-    fleet: Fleet, transport: Transport, stop: threading.Event, started: float, done: Callable[[dict[str, Any]], object]
-) -> None:
-    """Run until ``stop``; hand the final counters to ``done`` before the session closes (closing can be slow)."""
-    from agent import keys
-    from agent.node import cpu_seconds
-    from simfleet.world.network import NetworkEmulator
-    from simfleet.world.robots import SimFleetRobots
+class SimFleetNode:
+    """The simulated robots (odometry at ``odom_hz``) and the network emulator (status at ``status_hz``)."""
 
-    s = fleet.spec
-    with transport as t:
-        robots = SimFleetRobots(fleet, t)
-        net = NetworkEmulator(fleet, t) if s.network.emulated else None
-        t.token(keys.sim_alive(fleet.name))
-        period = 1.0 / s.rates.odom_hz
-        status_every = max(1, round(s.rates.odom_hz / s.rates.status_hz))
-        t_next, n = time.monotonic(), 0
-        while not stop.is_set():
-            robots.tick()
-            if net is not None and n % status_every == 0:
+    def __init__(self, fleet: Fleet, transport: Transport, started: float) -> None:
+        from agent import keys
+        from agent.runner import Periodic
+        from simfleet.world.network import NetworkEmulator
+        from simfleet.world.robots import SimFleetRobots
+
+        s = fleet.spec
+        self.t, self.started = transport, started
+        self.robots = SimFleetRobots(fleet, transport)
+        self.net = NetworkEmulator(fleet, transport) if s.network.emulated else None
+        transport.token(keys.sim_alive(fleet.name))
+        self.status_every = max(1, round(s.rates.odom_hz / s.rates.status_hz))
+        self.loop = Periodic(s.rates.odom_hz)
+
+    def run(self, stop: threading.Event) -> None:
+        """Tick until ``stop``; then deliver what the emulator still holds and publish its last status."""
+        net = self.net
+
+        def tick(n: int) -> None:
+            self.robots.tick()
+            if net is not None and n % self.status_every == 0:
                 net.publish_status()
-            n += 1
-            t_next += period
-            now = time.monotonic()
-            if t_next < now - period:
-                t_next = now
-            stop.wait(max(0.0, t_next - now))
+
+        self.loop.run(tick, stop)
         if net is not None:
             net.flush()
             net.publish_status()
-        time.sleep(0.05)
+
+    def report(self) -> dict[str, Any]:
+        from agent.process import cpu_seconds
+
+        t, net = self.t, self.net
         out: dict[str, Any] = {
             "role": "simfleet",
             "published": t.published(),
             "received": t.received(),
-            "robots": robots.counters(),
+            "robots": self.robots.counters(),
+            "loop": self.loop.stats.as_dict(),
             "cpu_s": cpu_seconds(),
-            "wall_s": time.monotonic() - started,
+            "wall_s": time.monotonic() - self.started,
         }
         if net is not None:
             out["network"] = {"totals": vars(net.totals()), "links": net.per_link(), "unknown": net.unknown_sender}
-        done(out)
+        return out
+
+    def close(self) -> None:
+        """Nothing to release: the emulator's thread ended with its flush, the rest goes with the session."""
 
 
 def fleet_from_scenario(name: str) -> Fleet:

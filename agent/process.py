@@ -1,0 +1,120 @@
+"""What every long-running triform process (``triform agent``, ``bridge``, ``simfleet``, ``router``) shares.
+
+:func:`run_node` is the life of a node process: the stop event (:func:`stop_on_signals`), the Zenoh session
+opened as a context manager (still stoppable while it waits for a router), the node built on it and run
+until the stop event, its report written (:func:`write_report`) while the session is still open, then the
+node closed and the session with it.
+
+Nothing waits between a node's last put and the session's close. A put returns once the message is in the
+session's transmission queue (publications are reliable and block rather than drop when the queue is full,
+:mod:`agent.transport`), and closing a session writes what is still queued onto the link, ahead of the close
+message, before the link goes. So the last zero command, status or odometry a node sends reaches the router
+whatever follows; ``tests/agent/test_process.py`` checks it with a real agent process.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import resource
+import signal
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
+
+if TYPE_CHECKING:
+    import zenoh
+
+    from agent.transport import Transport
+
+EXIT_GRACE_S = 5.0
+"""A process asked to stop that is still running this long after prints every thread's stack and exits (code 1)."""
+PARENT_ENV = "TRIFORM_EXIT_WITH_PARENT"
+"""Set by a launcher (``simfleet.launch.processes``) to its pid: the process also stops when that parent is gone."""
+PARENT_POLL_S = 0.5
+"""How often (s) a process started with :data:`PARENT_ENV` checks that its parent is still there."""
+
+
+def stop_on_signals() -> threading.Event:
+    """An event set by SIGTERM or SIGINT, and (when ``$TRIFORM_EXIT_WITH_PARENT`` names a pid) when the parent dies.
+
+    A launcher that is itself killed with SIGKILL cannot stop its children; this way they notice within
+    :data:`PARENT_POLL_S` and end on their own instead of running on as orphans. Once asked to stop, a
+    process that hangs in its shutdown (a native call that never returns) leaves its stacks in its log and
+    exits after :data:`EXIT_GRACE_S`, rather than waiting for a SIGKILL that tells nobody why.
+    """
+    import faulthandler
+
+    faulthandler.register(signal.SIGUSR1)  # `kill -USR1 PID` prints every thread's stack to the log
+    stop = threading.Event()
+
+    def stopping() -> None:
+        if not stop.is_set():
+            stop.set()
+            faulthandler.dump_traceback_later(EXIT_GRACE_S, exit=True)
+
+    def handler(signum: int, frame: object) -> None:
+        stopping()
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+    parent = os.environ.get(PARENT_ENV, "")
+    if parent.isdigit():
+
+        def watch() -> None:
+            while not stop.wait(PARENT_POLL_S):
+                if os.getppid() != int(parent):
+                    stopping()
+                    return
+
+        threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+    return stop
+
+
+def cpu_seconds() -> float:
+    """User + system CPU time (s) this process has used."""
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def write_report(path: Path, report: dict[str, Any]) -> None:
+    """Write a process's final counters as JSON (atomically: a reader never sees half a file)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(report, indent=2) + "\n")
+    tmp.replace(path)
+
+
+class Node(Protocol):
+    """A process's work on its Zenoh session: the agent, the bridge, the simulated fleet."""
+
+    def run(self, stop: threading.Event) -> None:
+        """Work until ``stop`` is set, then send what a stopping node sends (a zero command, a last status)."""
+
+    def report(self) -> dict[str, Any]:
+        """The final counters (JSON-serializable), taken after :meth:`run` returned."""
+
+    def close(self) -> None:
+        """Release what the node opened beside the session (a robot link); called after the report."""
+
+
+def run_node(name: str, config: zenoh.Config, start: Callable[[Transport], Node], report: Path | None) -> None:
+    """Open a session labelled ``name`` on ``config``, ``start`` the node on it, run it until SIGTERM/SIGINT.
+
+    Writes ``report`` (when given) before the node and then the session close, since closing can be slow
+    and a launcher reads the report once the process has gone. Returns quietly when asked to stop while
+    still connecting.
+    """
+    from agent.transport import Transport, TransportStopped
+
+    stop = stop_on_signals()
+    with (
+        contextlib.suppress(TransportStopped),
+        Transport(config, name, stop=stop) as t,
+        contextlib.closing(start(t)) as node,
+    ):
+        node.run(stop)
+        if report is not None:
+            write_report(report, node.report())

@@ -1,0 +1,98 @@
+"""The life of every triform process: SIGTERM stops it, a shutdown that hangs still ends with its stacks, and what a
+node puts last (with no wait before the session closes) reaches the router, counted in its report."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from agent import codec, keys
+from agent.codec import ControlVelocity
+from agent.transport import Received
+from simfleet.launch.processes import REPO_ROOT, child_env
+from tests.loopback import client, router_session, wait_for
+
+CHILD = """
+import pathlib, sys, time
+import agent.process as proc
+proc.EXIT_GRACE_S = 0.5
+stop = proc.stop_on_signals()
+pathlib.Path(sys.argv[1]).touch()
+stop.wait(30)
+print("stopping", flush=True)
+if sys.argv[2] == "hang":
+    time.sleep(30)
+"""
+
+
+def run_child(tmp_path: Path, mode: str) -> subprocess.CompletedProcess[str]:
+    ready = tmp_path / "ready"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", CHILD, str(ready), mode],
+        cwd=REPO_ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        assert wait_for(ready.exists, 30.0)
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out)
+
+
+def test_sigterm_sets_the_stop_event_and_a_clean_shutdown_exits_0(tmp_path: Path) -> None:
+    res = run_child(tmp_path, "clean")
+    assert res.returncode == 0, res.stdout
+    assert "stopping" in res.stdout
+    assert "Thread" not in res.stdout
+
+
+def test_a_shutdown_that_hangs_prints_every_threads_stack_and_exits_1(tmp_path: Path) -> None:
+    res = run_child(tmp_path, "hang")
+    assert res.returncode == 1, res.stdout
+    assert "stopping" in res.stdout
+    assert "Timeout (0:00:00.500000)!" in res.stdout
+    assert 'File "<string>", line 10 in <module>' in res.stdout
+
+
+@pytest.mark.multiprocess
+def test_an_agents_last_zero_command_arrives_though_its_session_closes_right_after(tmp_path: Path) -> None:
+    """A real ``triform agent``: every command after the route exists arrives, the stop command last, as reported."""
+    report = tmp_path / "agent.json"
+    with router_session() as ep, client(ep, "watcher") as w:
+        got: list[ControlVelocity] = []
+        w.subscribe(keys.command("square", "tb3_0"), lambda rx: got.append(codec.decode(rx.payload, ControlVelocity)))
+        status: list[Received] = []
+        w.subscribe(keys.agent_status("square", "tb3_0"), status.append)
+        args = ["agent", "--fleet", "exp1-square-line", "--robot", "tb3_0", "--connect", ep, "--report", str(report)]
+        log = tmp_path / "agent.log"
+        with log.open("wb") as out:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "triform", *args], cwd=REPO_ROOT, env=child_env(), stdout=out, stderr=out
+            )
+            try:
+                assert wait_for(lambda: len(got) >= 5, 60.0), log.read_text()
+                proc.send_signal(signal.SIGTERM)
+                assert proc.wait(timeout=30) == 0, log.read_text()
+            finally:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+        rep = json.loads(report.read_text())
+        n = rep["published"][keys.command("square", "tb3_0")]
+        assert wait_for(lambda: bool(got) and got[-1].seq == n)
+    assert got[-1].state == codec.STATE_STOPPED and (got[-1].ux, got[-1].uy) == (0.0, 0.0)
+    seqs = [c.seq for c in got]
+    assert seqs == list(range(seqs[0], n + 1))  # once the route existed, nothing was lost, the last included
+    assert rep["counters"]["cycles"] == rep["loop"]["ticks"] == n - 1
+    assert rep["published"][keys.agent_status("square", "tb3_0")] >= len(status) > 0
