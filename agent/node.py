@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -139,7 +139,10 @@ class AgentCore:
     """The agent's logic without I/O: take messages in, produce each period's command and outgoing message.
 
     Times are passed in (``mono_ns`` from ``time.monotonic_ns``, ``wall_ns`` from ``time.time_ns``) so the
-    logic is testable. Thread-safe: messages arrive on Zenoh's threads, :meth:`step` runs on the timer.
+    logic is testable. Thread-safe: messages arrive on Zenoh's threads while :meth:`step` runs on the timer,
+    and every method reads and changes the inputs, counters, state and sequence numbers under one lock, each
+    call as a whole (the law takes microseconds). Read the counters with :meth:`snapshot` while others run;
+    :attr:`counters`, :attr:`state` and :attr:`stale` are for a caller that is alone.
     """
 
     def __init__(self, view: LocalView) -> None:
@@ -212,14 +215,17 @@ class AgentCore:
         The relative position goes out only when the bridge has sent a new control point since the last one
         (its stamp is the measurement's, so a repeat would be a duplicate to the neighbours).
         """
-        v = self.view
         with self._lock:
-            pose = self._pose
-            pose_fresh = pose is not None and self._age_s(pose, mono_ns, wall_ns) <= v.pose_timeout_s
-            stale = tuple(
-                n for n, d in self._nbr.items() if d is None or self._age_s(d, mono_ns, wall_ns) > v.neighbour_timeout_s
-            )
-            nbr = [self._nbr[n] for n in v.neighbours]
+            return self._step(mono_ns, wall_ns)
+
+    def _step(self, mono_ns: int, wall_ns: int) -> tuple[ControlVelocity, RelativePosition | None]:
+        v = self.view
+        pose = self._pose
+        pose_fresh = pose is not None and self._age_s(pose, mono_ns, wall_ns) <= v.pose_timeout_s
+        stale = tuple(
+            n for n, d in self._nbr.items() if d is None or self._age_s(d, mono_ns, wall_ns) > v.neighbour_timeout_s
+        )
+        nbr = [self._nbr[n] for n in v.neighbours]
         ux = uy = 0.0
         if pose is None and all(d is None for d in nbr):
             state = STATE_STARTING
@@ -269,16 +275,24 @@ class AgentCore:
 
     def stop_command(self, wall_ns: int) -> ControlVelocity:
         """The zero command sent once when the agent shuts down."""
-        self._seq_u = codec.wrap_seq(self._seq_u + 1)
-        return ControlVelocity(self.view.robot, self.view.frame, wall_ns, self._seq_u, 0, STATE_STOPPED, 0.0, 0.0)
+        with self._lock:
+            self._seq_u = codec.wrap_seq(self._seq_u + 1)
+            seq = self._seq_u
+        return ControlVelocity(self.view.robot, self.view.frame, wall_ns, seq, 0, STATE_STOPPED, 0.0, 0.0)
+
+    def snapshot(self) -> tuple[AgentCounters, int, tuple[str, ...]]:
+        """A consistent copy of the counters, the state and the stale neighbours, taken at one instant."""
+        with self._lock:
+            c = self.counters
+            return replace(c, state_cycles=dict(c.state_cycles)), self.state, self.stale
 
     def status(self, wall_ns: int, published: int) -> AgentStatus:
-        c = self.counters
+        c, state, stale = self.snapshot()
         return AgentStatus(
             robot=self.view.robot,
             stamp_ns=wall_ns,
-            state=self.state,
-            stale_neighbours=self.stale,
+            state=state,
+            stale_neighbours=stale,
             cycles=c.cycles,
             zero_cycles=c.zero_cycles,
             received=c.received,
@@ -337,7 +351,7 @@ class AgentNode:
         """Nothing to release: what the agent declared goes with its session."""
 
     def report(self) -> dict[str, Any]:
-        c = self.core.counters
+        c, _, _ = self.core.snapshot()
         return {
             "role": "agent",
             "robot": self.view.robot,

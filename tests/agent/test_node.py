@@ -168,3 +168,74 @@ def test_an_agent_listens_only_to_its_bridge_and_its_neighbours(emulated: bool) 
     assert all("tb3_1" not in k for k in t.subscribed)
     assert sorted(t.publishers) == sorted(["sq/tb3_3/u", "sq/tb3_3/rel/out", "sq/tb3_3/status"])
     assert t.tokens == ["sq/tb3_3/alive/agent"]
+
+
+def test_counters_add_up_exactly_under_concurrent_messages_and_steps() -> None:
+    """Messages from several threads while several others step and read: nothing is lost or seen half-done."""
+    import sys
+    import threading
+
+    f = fleet()
+    core = AgentCore(LocalView.from_fleet(f, "tb3_1"))
+    p = f.formation.targets
+    per_thread = 200
+    cmds: list[list[int]] = [[], []]
+    torn: list[str] = []
+    go, fed, done = threading.Barrier(7), threading.Event(), threading.Event()
+
+    def send_poses() -> None:
+        go.wait()
+        for i in range(per_thread):  # new, then a duplicate of it, then garbage
+            core.on_pose(pose_msg("tb3_1", T0 + (i + 1) * MS, i + 1, *p[1]), i * MS)
+            core.on_pose(pose_msg("tb3_1", T0 + (i + 1) * MS, i + 1, *p[1]), i * MS)
+            core.on_pose(b"garbage", i * MS)
+
+    def send_neighbour(n: str) -> None:
+        go.wait()
+        for i in range(per_thread):
+            core.on_neighbour(n, rel_msg(n, T0 + (i + 1) * MS, i + 1, *p[f.robot_names.index(n)]), i * MS)
+            core.on_neighbour(n, rel_msg(n, T0 + i * MS, i, 0.0, 0.0), i * MS)  # a straggler
+
+    def step(out: list[int]) -> None:
+        go.wait()
+        while not fed.is_set():  # all along the messages: starting, then stale, then running
+            out.append(core.step(per_thread * MS, T0 + per_thread * MS)[0].seq)
+
+    def read() -> None:
+        go.wait()
+        while not done.is_set():
+            c, _, _ = core.snapshot()
+            if sum(c.state_cycles.values()) != c.cycles or c.zero_cycles > c.cycles:
+                torn.append(f"{c}")
+
+    threads = [
+        threading.Thread(target=send_poses),
+        threading.Thread(target=send_neighbour, args=("tb3_0",)),
+        threading.Thread(target=send_neighbour, args=("tb3_2",)),
+        threading.Thread(target=step, args=(cmds[0],)),
+        threading.Thread(target=step, args=(cmds[1],)),
+        threading.Thread(target=read),
+    ]
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # switch threads as often as possible, so an unguarded update would interleave
+    try:
+        for t in threads:
+            t.start()
+        go.wait()
+        for t in threads[:3]:
+            t.join(timeout=120.0)
+        fed.set()
+        for t in threads[3:5]:
+            t.join(timeout=120.0)
+        done.set()
+        threads[5].join(timeout=120.0)
+    finally:
+        sys.setswitchinterval(interval)
+    assert not any(t.is_alive() for t in threads)
+    c, _, _ = core.snapshot()
+    steps = len(cmds[0]) + len(cmds[1])
+    assert c.cycles == sum(c.state_cycles.values()) == steps
+    assert sorted(cmds[0] + cmds[1]) == list(range(1, steps + 1))  # every command its own sequence number
+    assert (c.received, c.out_of_order, c.malformed) == (3 * per_thread, 3 * per_thread, per_thread)
+    assert c.state_cycles.get("running", 0) > 0
+    assert not torn, torn[:3]
