@@ -115,7 +115,7 @@ class BridgeNode:
                 "poses_sent": c.poses_sent,
                 "callback_errors": self.t.callback_errors,
             },
-            "latency_s": {"p50": p50, "p99": p99, "n": len(c.latencies_s), "samples": c.latencies_s[-5000:]},
+            "latency_s": {"p50": p50, "p99": p99, "n": c.latencies_measured, "samples": self.core.latencies()},
             "loop": self.loop.stats.as_dict(),
             "cpu_s": cpu_seconds(),
             "wall_s": time.monotonic() - self.started,

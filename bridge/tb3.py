@@ -40,6 +40,11 @@ from bridge.link import OdometrySample, RobotLink, VelocityCommand
 
 NS = 1_000_000_000
 LATENCY_WINDOW = 400
+"""Latencies behind the p50/p99 of each status message: the last this many commands (20 s at 20 Hz)."""
+LATENCY_SAMPLES = 5000
+"""Latencies a bridge keeps for its report: the last this many commands (over 4 min at 20 Hz, longer than a
+demo or benchmark run, so there they are every one measured); older ones are dropped, keeping memory bounded
+on a robot that runs for days."""
 PENDING_POSES = 64
 
 
@@ -82,7 +87,10 @@ class BridgeCounters:
     cmd_sent: int = 0
     zero_sent: int = 0
     poses_sent: int = 0
-    latencies_s: list[float] = field(default_factory=list)
+    latencies_measured: int = 0
+    """Commands whose latency was measured, over the bridge's life."""
+    latencies_s: deque[float] = field(default_factory=lambda: deque(maxlen=LATENCY_SAMPLES))
+    """The last :data:`LATENCY_SAMPLES` of them (s), oldest first."""
 
 
 class Tb3Bridge:
@@ -116,7 +124,6 @@ class Tb3Bridge:
         self._cmd_stamp_ns = -1
         self._pose_seq = 0
         self._pending: deque[tuple[int, int]] = deque(maxlen=PENDING_POSES)
-        self._recent: deque[float] = deque(maxlen=LATENCY_WINDOW)
         self.state = BRIDGE_STARTING
 
     def on_odometry(self, o: OdometrySample) -> None:
@@ -180,7 +187,7 @@ class Tb3Bridge:
         if odom_rx is not None:
             lat = (self._mono() - odom_rx) / NS
             with self._lock:
-                self._recent.append(lat)
+                self.counters.latencies_measured += 1
                 self.counters.latencies_s.append(lat)
 
     def _send(self, v: float, w: float, *, zero: bool) -> None:
@@ -219,10 +226,16 @@ class Tb3Bridge:
                 self._closed = True
                 self._send(0.0, 0.0, zero=True)
 
-    def latency_quantiles(self, recent: bool = True) -> tuple[float, float]:
-        """(p50, p99) of odometry-in -> cmd_vel-out latency (s); NaN when none was measured."""
+    def latencies(self, recent: bool = False) -> list[float]:
+        """Odometry-in -> cmd_vel-out latencies (s), oldest first: the last :data:`LATENCY_WINDOW` if ``recent``,
+        else the last :data:`LATENCY_SAMPLES`."""
         with self._lock:
-            data = list(self._recent if recent else self.counters.latencies_s)
+            data = list(self.counters.latencies_s)
+        return data[-LATENCY_WINDOW:] if recent else data
+
+    def latency_quantiles(self, recent: bool = True) -> tuple[float, float]:
+        """(p50, p99) of :meth:`latencies` (s); NaN when none was measured."""
+        data = self.latencies(recent)
         if not data:
             return math.nan, math.nan
         q = np.quantile(np.array(data), [0.5, 0.99])

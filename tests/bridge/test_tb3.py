@@ -11,7 +11,7 @@ from agent import codec
 from agent.codec import ControlPoint, ControlVelocity
 from agent.kinematics import control_point, unicycle_command
 from bridge.link import LinkStats, OdometryHandler, OdometrySample, VelocityCommand
-from bridge.tb3 import BridgeSettings, Placement, Tb3Bridge
+from bridge.tb3 import LATENCY_SAMPLES, LATENCY_WINDOW, BridgeSettings, Placement, Tb3Bridge
 
 MS = 1_000_000
 T0 = 1_700_000_000 * 1_000_000_000
@@ -150,3 +150,19 @@ def test_latency_is_odometry_in_to_command_out_on_the_bridges_clock() -> None:
     p50, p99 = b.latency_quantiles()
     np.testing.assert_allclose([p50, p99], [0.030, 0.030])
     assert b.status(published=3).latency_p50 == pytest.approx(0.030)
+
+
+def test_a_long_running_bridge_keeps_the_last_latencies_only_and_counts_them_all() -> None:
+    b, _, poses, clock = make()
+    n = LATENCY_SAMPLES + 700
+    for i in range(n):  # command i comes 1 + (i % 400) ms after its odometry
+        b.on_odometry(odom(clock))
+        seq = codec.decode(poses[-1], ControlPoint).seq
+        clock.advance(1 + i % 400)
+        b.on_command(command(clock, 0.1, 0.0, pose_seq=seq), clock.mono)
+    c = b.counters
+    assert c.latencies_measured == n and len(c.latencies_s) == LATENCY_SAMPLES
+    kept = (1 + np.arange(n - LATENCY_SAMPLES, n) % 400) / 1e3
+    np.testing.assert_allclose(b.latencies(), kept)
+    np.testing.assert_allclose(b.latency_quantiles(recent=False), np.quantile(kept, [0.5, 0.99]))
+    np.testing.assert_allclose(b.latency_quantiles(), np.quantile(kept[-LATENCY_WINDOW:], [0.5, 0.99]))
