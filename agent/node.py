@@ -139,10 +139,12 @@ class AgentCore:
     """The agent's logic without I/O: take messages in, produce each period's command and outgoing message.
 
     Times are passed in (``mono_ns`` from ``time.monotonic_ns``, ``wall_ns`` from ``time.time_ns``) so the
-    logic is testable. Thread-safe: messages arrive on Zenoh's threads while :meth:`step` runs on the timer,
-    and every method reads and changes the inputs, counters, state and sequence numbers under one lock, each
-    call as a whole (the law takes microseconds). Read the counters with :meth:`snapshot` while others run;
-    :attr:`counters`, :attr:`state` and :attr:`stale` are for a caller that is alone.
+    logic is testable. Thread-safe: messages arrive on Zenoh's threads while :meth:`step` runs on the timer.
+    Every read and change of the inputs, counters, state and sequence numbers is under one lock; :meth:`step`
+    takes its inputs in one hold and records its outcome in another, and evaluates the law (up to a
+    millisecond) between them, on the immutable inputs it took, so that messages are not held up meanwhile.
+    Read the counters with :meth:`snapshot` while others run; :attr:`counters`, :attr:`state` and
+    :attr:`stale` are for a caller that is alone.
     """
 
     def __init__(self, view: LocalView) -> None:
@@ -215,17 +217,14 @@ class AgentCore:
         The relative position goes out only when the bridge has sent a new control point since the last one
         (its stamp is the measurement's, so a repeat would be a duplicate to the neighbours).
         """
-        with self._lock:
-            return self._step(mono_ns, wall_ns)
-
-    def _step(self, mono_ns: int, wall_ns: int) -> tuple[ControlVelocity, RelativePosition | None]:
         v = self.view
-        pose = self._pose
-        pose_fresh = pose is not None and self._age_s(pose, mono_ns, wall_ns) <= v.pose_timeout_s
-        stale = tuple(
-            n for n, d in self._nbr.items() if d is None or self._age_s(d, mono_ns, wall_ns) > v.neighbour_timeout_s
-        )
-        nbr = [self._nbr[n] for n in v.neighbours]
+        with self._lock:
+            pose = self._pose
+            pose_fresh = pose is not None and self._age_s(pose, mono_ns, wall_ns) <= v.pose_timeout_s
+            stale = tuple(
+                n for n, d in self._nbr.items() if d is None or self._age_s(d, mono_ns, wall_ns) > v.neighbour_timeout_s
+            )
+            nbr = [self._nbr[n] for n in v.neighbours]
         ux = uy = 0.0
         if pose is None and all(d is None for d in nbr):
             state = STATE_STARTING
@@ -242,28 +241,30 @@ class AgentCore:
                 state, ux, uy = STATE_RUNNING, float(u[0]), float(u[1])
             else:
                 state = STATE_INVALID
-        self.state, self.stale = state, stale
-        c = self.counters
-        c.cycles += 1
-        c.zero_cycles += state != STATE_RUNNING
-        name = codec.AGENT_STATES[state]
-        c.state_cycles[name] = c.state_cycles.get(name, 0) + 1
-        self._seq_u = codec.wrap_seq(self._seq_u + 1)
+        with self._lock:
+            self.state, self.stale = state, stale
+            c = self.counters
+            c.cycles += 1
+            c.zero_cycles += state != STATE_RUNNING
+            name = codec.AGENT_STATES[state]
+            c.state_cycles[name] = c.state_cycles.get(name, 0) + 1
+            self._seq_u = codec.wrap_seq(self._seq_u + 1)
+            seq_u = self._seq_u
+            rel = None
+            if pose is not None and pose_fresh and pose.seq != self._last_rel_pose:
+                self._last_rel_pose = pose.seq
+                self._seq_rel = codec.wrap_seq(self._seq_rel + 1)
+                rel = RelativePosition(v.robot, v.frame, pose.stamp_ns, self._seq_rel, pose.x, pose.y)
         cmd = ControlVelocity(
             robot=v.robot,
             frame=v.frame,
             stamp_ns=wall_ns,
-            seq=self._seq_u,
+            seq=seq_u,
             pose_seq=pose.seq if pose is not None and pose_fresh else 0,
             state=state,
             ux=ux,
             uy=uy,
         )
-        rel = None
-        if pose is not None and pose_fresh and pose.seq != self._last_rel_pose:
-            self._last_rel_pose = pose.seq
-            self._seq_rel = codec.wrap_seq(self._seq_rel + 1)
-            rel = RelativePosition(v.robot, v.frame, pose.stamp_ns, self._seq_rel, pose.x, pose.y)
         return cmd, rel
 
     def law(self, p_i: FloatArray, p_j: FloatArray) -> FloatArray:
