@@ -18,12 +18,9 @@ judged by stamps, which keep increasing across restarts.
 
 from __future__ import annotations
 
-import json
-import resource
 import threading
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -44,6 +41,8 @@ from agent.codec import (
 from agent.errors import CodecError
 from agent.fleetfile import Fleet
 from agent.law import agent_velocity
+from agent.process import cpu_seconds
+from agent.runner import Periodic
 from agent.transport import Callback, Received, Transport
 from agent.types import FloatArray
 
@@ -140,7 +139,12 @@ class AgentCore:
     """The agent's logic without I/O: take messages in, produce each period's command and outgoing message.
 
     Times are passed in (``mono_ns`` from ``time.monotonic_ns``, ``wall_ns`` from ``time.time_ns``) so the
-    logic is testable. Thread-safe: messages arrive on Zenoh's threads, :meth:`step` runs on the timer.
+    logic is testable. Thread-safe: messages arrive on Zenoh's threads while :meth:`step` runs on the timer.
+    Every read and change of the inputs, counters, state and sequence numbers is under one lock; :meth:`step`
+    takes its inputs in one hold and records its outcome in another, and evaluates the law (up to a
+    millisecond) between them, on the immutable inputs it took, so that messages are not held up meanwhile.
+    Read the counters with :meth:`snapshot` while others run; :attr:`counters`, :attr:`state` and
+    :attr:`stale` are for a caller that is alone.
     """
 
     def __init__(self, view: LocalView) -> None:
@@ -237,28 +241,30 @@ class AgentCore:
                 state, ux, uy = STATE_RUNNING, float(u[0]), float(u[1])
             else:
                 state = STATE_INVALID
-        self.state, self.stale = state, stale
-        c = self.counters
-        c.cycles += 1
-        c.zero_cycles += state != STATE_RUNNING
-        name = codec.AGENT_STATES[state]
-        c.state_cycles[name] = c.state_cycles.get(name, 0) + 1
-        self._seq_u = codec.wrap_seq(self._seq_u + 1)
+        with self._lock:
+            self.state, self.stale = state, stale
+            c = self.counters
+            c.cycles += 1
+            c.zero_cycles += state != STATE_RUNNING
+            name = codec.AGENT_STATES[state]
+            c.state_cycles[name] = c.state_cycles.get(name, 0) + 1
+            self._seq_u = codec.wrap_seq(self._seq_u + 1)
+            seq_u = self._seq_u
+            rel = None
+            if pose is not None and pose_fresh and pose.seq != self._last_rel_pose:
+                self._last_rel_pose = pose.seq
+                self._seq_rel = codec.wrap_seq(self._seq_rel + 1)
+                rel = RelativePosition(v.robot, v.frame, pose.stamp_ns, self._seq_rel, pose.x, pose.y)
         cmd = ControlVelocity(
             robot=v.robot,
             frame=v.frame,
             stamp_ns=wall_ns,
-            seq=self._seq_u,
+            seq=seq_u,
             pose_seq=pose.seq if pose is not None and pose_fresh else 0,
             state=state,
             ux=ux,
             uy=uy,
         )
-        rel = None
-        if pose is not None and pose_fresh and pose.seq != self._last_rel_pose:
-            self._last_rel_pose = pose.seq
-            self._seq_rel = codec.wrap_seq(self._seq_rel + 1)
-            rel = RelativePosition(v.robot, v.frame, pose.stamp_ns, self._seq_rel, pose.x, pose.y)
         return cmd, rel
 
     def law(self, p_i: FloatArray, p_j: FloatArray) -> FloatArray:
@@ -270,16 +276,24 @@ class AgentCore:
 
     def stop_command(self, wall_ns: int) -> ControlVelocity:
         """The zero command sent once when the agent shuts down."""
-        self._seq_u = codec.wrap_seq(self._seq_u + 1)
-        return ControlVelocity(self.view.robot, self.view.frame, wall_ns, self._seq_u, 0, STATE_STOPPED, 0.0, 0.0)
+        with self._lock:
+            self._seq_u = codec.wrap_seq(self._seq_u + 1)
+            seq = self._seq_u
+        return ControlVelocity(self.view.robot, self.view.frame, wall_ns, seq, 0, STATE_STOPPED, 0.0, 0.0)
+
+    def snapshot(self) -> tuple[AgentCounters, int, tuple[str, ...]]:
+        """A consistent copy of the counters, the state and the stale neighbours, taken at one instant."""
+        with self._lock:
+            c = self.counters
+            return replace(c, state_cycles=dict(c.state_cycles)), self.state, self.stale
 
     def status(self, wall_ns: int, published: int) -> AgentStatus:
-        c = self.counters
+        c, state, stale = self.snapshot()
         return AgentStatus(
             robot=self.view.robot,
             stamp_ns=wall_ns,
-            state=self.state,
-            stale_neighbours=self.stale,
+            state=state,
+            stale_neighbours=stale,
             cycles=c.cycles,
             zero_cycles=c.zero_cycles,
             received=c.received,
@@ -287,20 +301,6 @@ class AgentCore:
             out_of_order=c.out_of_order,
             published=published,
         )
-
-
-def cpu_seconds() -> float:
-    """User + system CPU time (s) this process has used."""
-    r = resource.getrusage(resource.RUSAGE_SELF)
-    return r.ru_utime + r.ru_stime
-
-
-def write_report(path: Path, report: dict[str, Any]) -> None:
-    """Write a process's final counters as JSON (atomically: a reader never sees half a file)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(report, indent=2) + "\n")
-    tmp.replace(path)
 
 
 class AgentNode:
@@ -318,6 +318,7 @@ class AgentNode:
         for n in v.neighbours:
             transport.subscribe(keys.neighbour_source(v.fleet, v.robot, n, v.emulated), self._on_nbr(n))
         transport.token(keys.agent_alive(v.fleet, v.robot))
+        self.loop = Periodic(v.rate_hz)
         self.started = time.monotonic()
 
     def _on_pose(self, rx: Received) -> None:
@@ -333,29 +334,25 @@ class AgentNode:
         return sum(self.t.published().values())
 
     def run(self, stop: threading.Event, duration_s: float | None = None) -> None:
-        """Run the control loop at ``rate_hz`` until ``stop`` is set (or ``duration_s`` passes)."""
-        period = 1.0 / self.view.rate_hz
+        """Run the control loop at ``rate_hz`` until ``stop`` is set (or ``duration_s`` passes); a zero command last."""
         status_every = max(1, round(self.view.rate_hz / self.view.status_hz))
-        t_next = time.monotonic()
-        end = None if duration_s is None else t_next + duration_s
-        n = 0
-        while not stop.is_set() and (end is None or time.monotonic() < end):
+
+        def tick(n: int) -> None:
             cmd, rel = self.core.step(time.monotonic_ns(), time.time_ns())
             if rel is not None:
                 self._pub_rel.put(codec.encode(rel))
             self._pub_u.put(codec.encode(cmd))
             if n % status_every == 0:
                 self._pub_status.put(codec.encode(self.core.status(time.time_ns(), self.published_total() + 1)))
-            n += 1
-            t_next += period
-            now = time.monotonic()
-            if t_next < now - period:
-                t_next = now
-            stop.wait(max(0.0, t_next - now))
+
+        self.loop.run(tick, stop, duration_s)
         self._pub_u.put(codec.encode(self.core.stop_command(time.time_ns())))
 
+    def close(self) -> None:
+        """Nothing to release: what the agent declared goes with its session."""
+
     def report(self) -> dict[str, Any]:
-        c = self.core.counters
+        c, _, _ = self.core.snapshot()
         return {
             "role": "agent",
             "robot": self.view.robot,
@@ -370,6 +367,7 @@ class AgentNode:
                 "state_cycles": c.state_cycles,
                 "callback_errors": self.t.callback_errors,
             },
+            "loop": self.loop.stats.as_dict(),
             "cpu_s": cpu_seconds(),
             "wall_s": time.monotonic() - self.started,
         }
