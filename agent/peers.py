@@ -201,7 +201,7 @@ class PeerTrack:
     def offer(
         self, seq: int, stamp_ns: int, wall_ns: int, mono_ns: int, x: float = 0.0, y: float = 0.0
     ) -> Verdict:
-        """Judge one message (its ``seq``, ``stamp_ns``, position ``x``, ``y`` m) received at ``wall_ns``/``mono_ns``."""
+        """Judge one message (its ``seq``, ``stamp_ns``, position x, y (m)) received at ``wall_ns``, ``mono_ns``."""
         verdict = self._judge(seq, stamp_ns, wall_ns, mono_ns, x, y)
         self.counters.count(verdict)
         return verdict
