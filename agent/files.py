@@ -10,6 +10,8 @@ before it is composed, so a document nested deeper than :data:`MAX_YAML_DEPTH` o
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import stat
 from collections.abc import Callable
@@ -156,3 +158,37 @@ def pydantic_problems(err: ValidationError) -> list[str]:
         loc = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in e["loc"]).lstrip(".")
         out.append(f"{loc or '<root>'}: {e['msg']}")
     return out
+
+
+def finite_json(value: Any) -> tuple[Any, int]:
+    """``value`` with every non-finite float replaced by ``None`` (and numpy scalars and arrays made plain),
+    and how many were replaced: JSON has no NaN or infinity, and a reader must not meet them."""
+    replaced = 0
+
+    def clean(v: Any) -> Any:
+        nonlocal replaced
+        if isinstance(v, dict):
+            return {str(k): clean(x) for k, x in v.items()}
+        if isinstance(v, list | tuple):
+            return [clean(x) for x in v]
+        if hasattr(v, "tolist") and callable(v.tolist):  # numpy scalars and arrays
+            return clean(v.tolist())
+        if isinstance(v, float) and not math.isfinite(v):
+            replaced += 1
+            return None
+        return v
+
+    return clean(value), replaced
+
+
+def dumps_strict(value: Any, indent: int | None = 2) -> str:
+    """Strict JSON text of ``value`` (see :func:`finite_json`); a type JSON cannot hold is a ``TypeError``."""
+    return json.dumps(finite_json(value)[0], indent=indent, allow_nan=False)
+
+
+def write_json(path: Path, value: Any, indent: int | None = 2) -> None:
+    """Write ``value`` as strict JSON, atomically (a reader never sees half a file)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(dumps_strict(value, indent) + "\n")
+    tmp.replace(path)

@@ -15,7 +15,6 @@ whatever follows; ``tests/agent/test_process.py`` checks it with a real agent pr
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import resource
 import signal
@@ -27,7 +26,8 @@ from typing import TYPE_CHECKING, Any, Protocol
 if TYPE_CHECKING:
     import zenoh
 
-    from agent.transport import Transport
+    from agent.files import write_json
+from agent.transport import Transport
 
 EXIT_GRACE_S = 5.0
 """A process asked to stop that is still running this long after prints every thread's stack and exits (code 1)."""
@@ -81,10 +81,7 @@ def cpu_seconds() -> float:
 
 def write_report(path: Path, report: dict[str, Any]) -> None:
     """Write a process's final counters as JSON (atomically: a reader never sees half a file)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(report, indent=2) + "\n")
-    tmp.replace(path)
+    write_json(path, report)
 
 
 class Node(Protocol):

@@ -24,6 +24,7 @@ import numpy as np
 
 from agent.defaults import AGENT_HZ, PAPER_ROBOT
 from agent.errors import ConfigError
+from agent.files import write_json
 from agent.metrics import convergence_time
 from simfleet.batch.engine import BatchSpec, NetworkSpec
 from simfleet.batch.run import run_batch
@@ -132,6 +133,6 @@ def crosscheck(
         "groups": rows,
         "figures": [],
     }  # fmt: skip
-    (out / "experiment.json").write_text(json.dumps(res["experiment"], indent=2) + "\n")
-    (out / "results.json").write_text(json.dumps(res, indent=2) + "\n")
+    write_json(out / "experiment.json", res["experiment"])
+    write_json(out / "results.json", res)
     return res

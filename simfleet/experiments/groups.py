@@ -28,6 +28,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 
 from agent.baseline import relabel_batch
 from agent.errors import ConfigError
+from agent.files import dumps_strict, write_json
 from agent.formation import Formation
 from agent.metrics import area_errors, convergence_time, distance_errors, reflected, shape_error
 from simfleet.batch.engine import BatchSpec
@@ -216,7 +217,7 @@ def check_experiment(out: Path, meta: dict[str, Any], fresh: bool) -> None:
             (out / name).unlink(missing_ok=True)
         for f in (out / "failed").glob("*.yaml") if (out / "failed").is_dir() else []:
             f.unlink()
-    meta = json.loads(json.dumps(meta))
+    meta = json.loads(dumps_strict(meta))
     if not fresh and path.is_file():
         old = json.loads(path.read_text())
         free = ("trials", "command")
@@ -226,7 +227,7 @@ def check_experiment(out: Path, meta: dict[str, Any], fresh: bool) -> None:
                 str(path),
                 [f"holds a different experiment ({', '.join(diff)} differ); give another --out, or --fresh to restart"],
             )
-    path.write_text(json.dumps(meta, indent=2) + "\n")
+    write_json(path, meta)
 
 
 def _append_lines(path: Path, lines: list[str]) -> None:

@@ -18,6 +18,7 @@ from typing import Any
 import yaml
 
 from agent.errors import ConfigError
+from agent.files import write_json
 
 
 def replay(folder: Path, limit: int = 20, timeout_s: float = 120.0, again: bool = False) -> dict[str, Any]:
@@ -60,5 +61,5 @@ def replay(folder: Path, limit: int = 20, timeout_s: float = 120.0, again: bool 
         t["same"] += int(r["same"])
         t["timeout"] += int(r["sim"] == "timeout")
     res = {"timeout_s": timeout_s, "limit_per_group": limit, "groups": tally, "runs": rows}
-    (folder / "replay.json").write_text(json.dumps(res, indent=2) + "\n")
+    write_json(folder / "replay.json", res)
     return res

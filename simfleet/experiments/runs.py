@@ -15,6 +15,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from agent.files import write_json
 from agent.formation import Formation, build_formation, load_formation
 from simfleet.batch.engine import BatchSpec, NetworkSpec
 from simfleet.experiments import plots as exp_plots
@@ -113,7 +114,7 @@ def _write_results(out: Path, kind: str, cells: list[dict[str, Any]], figures: l
         "groups": cells,
         "figures": [str(p.relative_to(out)) for p in figures],
     }
-    (out / "results.json").write_text(json.dumps(res, indent=2) + "\n")
+    write_json(out / "results.json", res)
     return res
 
 

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from agent.codec import yaw_from_quaternion
+from agent.defaults import MAX_COORD_M
 from agent.fleetfile import Fleet
 from agent.kinematics import control_point
 from agent.metrics import shape_error, shape_tolerance
@@ -48,6 +49,8 @@ class Monitor:
         self.errors: list[float] = []
         self._t0: float | None = None
         self.messages = 0
+        self.implausible = 0
+        """Poses dropped: non-finite, or beyond the plausible coordinates (``agent.defaults.MAX_COORD_M``)."""
 
     def on_message(self, key: str, typename: str, msg: Any) -> None:
         with self._lock:
@@ -55,20 +58,30 @@ class Monitor:
             if typename.endswith("/ControlPoint") and self.pose_source == "bridge":
                 j = self._index.get(msg.robot)
                 if j is not None:
-                    self._pose[j] = (msg.x - self.L * math.cos(msg.heading), msg.y - self.L * math.sin(msg.heading),
-                                     msg.heading)  # fmt: skip
+                    self._take(j, (msg.x - self.L * math.cos(msg.heading), msg.y - self.L * math.sin(msg.heading),
+                                   msg.heading))  # fmt: skip
             elif typename == "nav_msgs/msg/Odometry" and self.pose_source == "odom":
                 i = self._index.get(key.split("/", 1)[0])
                 if i is None:
                     return
                 p, q = msg.pose.pose.position, msg.pose.pose.orientation
-                self._pose[i] = self._place[i].to_fleet(p.x, p.y, yaw_from_quaternion(q.x, q.y, q.z, q.w))
+                if not all(math.isfinite(v) for v in (p.x, p.y, q.x, q.y, q.z, q.w)):
+                    self.implausible += 1
+                    return
+                self._take(i, self._place[i].to_fleet(p.x, p.y, yaw_from_quaternion(q.x, q.y, q.z, q.w)))
             elif typename.endswith("/AgentStatus"):
                 self.agent_status[msg.robot] = msg
             elif typename.endswith("/BridgeStatus"):
                 self.bridge_status[msg.robot] = msg
             elif typename.endswith("/NetworkStatus"):
                 self.network_status = msg
+
+    def _take(self, i: int, pose: tuple[float, float, float]) -> None:
+        x, y, th = pose
+        if all(math.isfinite(v) for v in pose) and abs(x) <= MAX_COORD_M and abs(y) <= MAX_COORD_M:
+            self._pose[i] = (x, y, th)
+        else:
+            self.implausible += 1
 
     def on_alive(self, key: str, alive: bool) -> None:
         with self._lock:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -10,6 +9,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict
 
 from agent.baseline import relabel
+from agent.files import write_json
 from agent.formation import Formation
 from agent.metrics import (
     area_errors,
@@ -45,8 +45,7 @@ class Summary(BaseModel):
     left_domain: bool = False
 
     def write(self, path: Path) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(self.model_dump(), indent=2) + "\n")
+        write_json(path, self.model_dump())
 
 
 def classify(final: FloatArray, formation: Formation, tol: float, converged: bool, left: bool) -> tuple[Outcome, float]:

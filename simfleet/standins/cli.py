@@ -6,7 +6,6 @@ deployed agents and bridges); the bridges cannot tell the stand-ins from stock T
 
 from __future__ import annotations
 
-import json
 import signal
 import threading
 import time
@@ -16,6 +15,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from agent.cli_options import FleetOption
+from agent.files import write_json
 
 if TYPE_CHECKING:
     from agent.fleetfile import Fleet
@@ -83,7 +83,7 @@ def run_dds_robots(fleet_name: str, loopback: bool, report: Path | None, clock_o
         out = {"role": "dds-robots", "robots": fleet_report(robots), "wall_s": time.monotonic() - started}
     if report is not None:
         report.parent.mkdir(parents=True, exist_ok=True)
-        report.write_text(json.dumps(out, indent=2))
+        write_json(report, out)
 
 
 def register(app: typer.Typer) -> None:

@@ -119,3 +119,20 @@ def test_invalid_yaml_is_one_line(tmp_path: Path) -> None:
     with pytest.raises(ConfigError) as exc:
         read_yaml(f, ConfigError)
     assert _problem(exc).startswith("not valid YAML:") and "\n" not in _problem(exc)
+
+
+def test_json_written_is_strict_and_counts_what_it_replaced(tmp_path: Path) -> None:
+    import json
+
+    import numpy as np
+
+    from agent.files import finite_json, write_json
+
+    value = {"a": float("nan"), "b": [1.0, float("inf"), np.float64(-np.inf)], "c": np.array([1.5, np.nan]), "d": 2}
+    cleaned, replaced = finite_json(value)
+    assert replaced == 4
+    assert cleaned == {"a": None, "b": [1.0, None, None], "c": [1.5, None], "d": 2}
+    write_json(tmp_path / "out.json", value)
+    text = (tmp_path / "out.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    assert json.loads(text, parse_constant=lambda c: pytest.fail(f"non-strict constant {c}")) == cleaned
