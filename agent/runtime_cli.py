@@ -28,8 +28,9 @@ def run_router(listen: list[str], fleet_name: str | None, config: Path | None) -
     """A Zenoh session in router mode until SIGTERM/SIGINT."""
     import zenoh
 
+    from agent.errors import ConfigError
     from agent.process import stop_on_signals
-    from agent.zconfig import ZenohSettings, load_zenoh_file, router_config
+    from agent.zconfig import ZenohSettings, load_zenoh_file, router_config, zenoh_reason
 
     if config is not None:
         cfg = load_zenoh_file(config)
@@ -47,7 +48,10 @@ def run_router(listen: list[str], fleet_name: str | None, config: Path | None) -
             settings, source = fleet.spec.zenoh, fleet.source
         cfg = router_config(settings, listen or None, source=source)
     stop = stop_on_signals()
-    session: Any = zenoh.open(cfg)
+    try:
+        session: Any = zenoh.open(cfg)
+    except zenoh.ZError as exc:
+        raise ConfigError("router", [f"listen: cannot open the router: {zenoh_reason(exc)}"]) from None
     try:
         print(f"router {session.zid()} listening", flush=True)
         while not stop.wait(0.5):

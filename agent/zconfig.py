@@ -29,11 +29,34 @@ ENDPOINT_RE = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/[^\s]+$")
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 
 
+HOST_PORT_RE = re.compile(r"^(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(?P<port>[0-9]{1,5})$")
+
+
 def check_endpoint(endpoint: str) -> str:
-    """``endpoint`` if it looks like ``proto/address`` (``tcp/127.0.0.1:7447``), else ``ValueError``."""
+    """``endpoint`` if it is ``proto/host:port`` (``tcp/127.0.0.1:7447``) with a port of 1-65535 (or a
+    ``unixsock-stream`` path), else ``ValueError``. Zenoh's own options after ``#`` or ``?`` are kept."""
     if not ENDPOINT_RE.match(endpoint):
         raise ValueError(f"{endpoint!r} is not a Zenoh endpoint like tcp/127.0.0.1:7447 or tls/host:7447")
+    proto, _, rest = endpoint.partition("/")
+    if proto == "unixsock-stream":
+        return endpoint
+    address = re.split(r"[#?]", rest, maxsplit=1)[0]
+    m = HOST_PORT_RE.match(address)
+    if m is None or not 0 < int(m["port"]) < 65536:
+        raise ValueError(f"{endpoint!r}: the address must be host:port with a port from 1 to 65535")
+    if re.fullmatch(r"[0-9.]+", m["host"]) and not _ipv4(m["host"]):
+        raise ValueError(f"{endpoint!r}: {m['host']} is not an IPv4 address")
     return endpoint
+
+
+def _ipv4(host: str) -> bool:
+    parts = host.split(".")
+    return len(parts) == 4 and all(p.isdigit() and int(p) < 256 for p in parts)
+
+
+def zenoh_reason(exc: Exception) -> str:
+    """Zenoh's error text without the source locations it appends (`` at /path/file.rs:NN``)."""
+    return re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(exc)).strip()
 
 
 class TlsSettings(BaseModel):

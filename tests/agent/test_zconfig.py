@@ -72,3 +72,21 @@ def test_shipped_zenoh_files_load() -> None:
         cfg = load_zenoh_file(f)
         assert isinstance(cfg, zenoh.Config)
         assert cfg.get_json("scouting/multicast/enabled") == "false"
+
+
+@pytest.mark.parametrize(
+    "endpoint",
+    ["tcp/127.0.0.1:7447", "tls/base.lab:7447", "tcp/[::1]:7447", "udp/127.0.0.2:1#iface=lo", "unixsock-stream/x"],
+)
+def test_valid_endpoints_pass(endpoint: str) -> None:
+    from agent.zconfig import check_endpoint
+
+    assert check_endpoint(endpoint) == endpoint
+
+
+@pytest.mark.parametrize("endpoint", ["tcp/127.0.0.1:0", "tcp/127.0.0.1:65536", "tcp/1.2.3.256:7447", "tcp/host", "x"])
+def test_invalid_endpoints_are_refused(endpoint: str) -> None:
+    from agent.zconfig import check_endpoint
+
+    with pytest.raises(ValueError):
+        check_endpoint(endpoint)
