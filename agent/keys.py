@@ -20,6 +20,7 @@ key                                       type                    who publishes 
 ``FLEET/ROBOT/alive/agent``               liveliness token        agent (presence)
 ``FLEET/ROBOT/alive/bridge``              liveliness token        bridge (presence)
 ``FLEET/_sim/alive/sim``                  liveliness token        simulated fleet (presence)
+``FLEET/_ops/**``                         operator commands       operator (``triform fleet stop`` ...) -> every robot
 ========================================  ======================  ===============================================
 
 The ROS keys are exactly those of a TurtleBot3 launched in namespace ``ROBOT`` behind zenoh-bridge-ros2dds
@@ -45,6 +46,8 @@ from agent.codec import (
 )
 
 SIM = "_sim"
+OPS = "_ops"
+"""The operator's channel (stop, resume, reshape, move); ``_`` keeps it apart from every robot name."""
 _LOCAL_TYPES = {"pose": ControlPoint.TYPENAME, "u": ControlVelocity.TYPENAME, "status": AgentStatus.TYPENAME}
 
 
@@ -99,6 +102,11 @@ def bridge_alive(fleet: str, robot: str) -> str:
 
 def sim_alive(fleet: str) -> str:
     return f"{fleet}/{SIM}/alive/sim"
+
+
+def ops(fleet: str) -> str:
+    """Every key of the operator's channel."""
+    return f"{fleet}/{OPS}/**"
 
 
 def all_rel_out(fleet: str) -> str:

@@ -36,7 +36,14 @@ from agent.fleetfile import Fleet, build_fleet, load_fleet
 from agent.zconfig import TlsSettings, config_dict
 from bridge.ddsconfig import LOOPBACK_XML
 from bridge.rosnames import MAX_DOMAIN_ID
-from bridge.security import BASE_IDENTITY, MONITOR_IDENTITY, ROUTER_IDENTITY, RobotIdentity, fleet_policy
+from bridge.security import (
+    BASE_IDENTITY,
+    MONITOR_IDENTITY,
+    OPERATOR_IDENTITY,
+    ROUTER_IDENTITY,
+    RobotIdentity,
+    fleet_policy,
+)
 
 Distro = Literal["humble", "jazzy"]
 CMD_VEL_OF: dict[str, Literal["Twist", "TwistStamped"]] = {"humble": "Twist", "jazzy": "TwistStamped"}
@@ -93,8 +100,8 @@ class InventoryRobot(BaseModel):
     @field_validator("name")
     @classmethod
     def _name(cls, v: str) -> str:
-        if not NAME_RE.match(v) or v in (BASE_IDENTITY, MONITOR_IDENTITY, ROUTER_IDENTITY):
-            raise ValueError(f"{v!r} is not a usable robot name (like tb3_0; not base, monitor or router)")
+        if not NAME_RE.match(v) or v in (BASE_IDENTITY, MONITOR_IDENTITY, OPERATOR_IDENTITY, ROUTER_IDENTITY):
+            raise ValueError(f"{v!r} is not a usable robot name (like tb3_0; not base, monitor, operator or router)")
         return v
 
     @model_validator(mode="after")
@@ -282,7 +289,7 @@ def render(inv: Inventory, fleet: Fleet, out: Path) -> list[Path]:
         write(f"{r.name}/triform.env", _env(env))
         write(f"{r.name}/units.txt", "\n".join(robot_units) + ("\n" if robot_units else ""))
         write(f"{r.name}/BRINGUP.md", bringup(inv, fleet, r))
-    identities = " ".join([BASE_IDENTITY, MONITOR_IDENTITY, *(r.name for r in inv.robots)])
+    identities = " ".join([BASE_IDENTITY, MONITOR_IDENTITY, OPERATOR_IDENTITY, *(r.name for r in inv.robots)])
     write(
         "make-certs.sh",
         "#!/usr/bin/env bash\n# Rendered by `triform deploy render`: the fleet CA and every certificate it needs.\n"

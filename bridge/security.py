@@ -7,8 +7,12 @@ mutual TLS a client without one cannot even connect. Three kinds of identity:
   triform runs on the robot, its zenoh-bridge-ros2dds, its rmw_zenoh router). It may *publish* only its own
   keys: the fleet keys ``<fleet>/<robot>/**`` (its pose, its agent's command ``u``, its relative position,
   statuses, presence), its ROS keys ``<robot>/**`` (zenoh-bridge-ros2dds) and ``<domain>/<robot>/**``
-  (rmw_zenoh), and rmw_zenoh graph tokens of entities in its own namespace. It may *receive* the fleet keys
-  (its neighbours' relative positions) and its own ROS keys, nothing of another robot's ROS side.
+  (rmw_zenoh), and rmw_zenoh graph tokens of entities in its own namespace. It may *receive* only what its
+  agent and bridge need (least privilege): its own keys, every robot's relative position ``<fleet>/*/rel/out``
+  (its neighbours', and any robot's that comes near it), the operator's channel ``<fleet>/_ops/**``, and its
+  own ROS keys; not another robot's pose, command, status or ROS side.
+- an **operator** (``operator``): ``triform fleet stop|resume|shape|move`` and dashboards; publishes only on the
+  operator's channel and receives everything.
 - the **base** (``base``): the base station's agents and bridges when the whole fleet runs on one laptop;
   one of "the fleet's agents", so it may publish and receive everything, every robot's ``cmd_vel`` included.
 - a **monitor** (``monitor``): the doctor, recorders, dashboards; receives everything, publishes nothing.
@@ -22,6 +26,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
+
+from agent import keys
 
 PUBLISH = ["put", "delete"]
 DECLARE = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query", "query"]
@@ -41,6 +47,7 @@ RECEIVE = ["put", "delete", "declare_subscriber", "liveliness_token", "declare_l
 
 BASE_IDENTITY = "base"
 MONITOR_IDENTITY = "monitor"
+OPERATOR_IDENTITY = "operator"
 ROUTER_IDENTITY = "router"
 
 
@@ -83,25 +90,30 @@ def fleet_policy(
     robots: Sequence[RobotIdentity],
     base: Sequence[str] = (BASE_IDENTITY,),
     monitors: Sequence[str] = (MONITOR_IDENTITY,),
+    operators: Sequence[str] = (OPERATOR_IDENTITY,),
 ) -> dict[str, Any]:
     """The ``access_control`` section of the base router for ``fleet`` (see the module docstring)."""
     names = [r.name for r in robots]
-    clash = sorted(set(names) & (set(base) | set(monitors) | {ROUTER_IDENTITY}))
+    clash = sorted(set(names) & (set(base) | set(monitors) | set(operators) | {ROUTER_IDENTITY}))
     if clash or len(set(names)) != len(names):
-        raise ValueError(f"identities must be distinct (robots {names}, base {list(base)}, monitors {list(monitors)})")
+        raise ValueError(
+            f"identities must be distinct (robots {names}, base {list(base)}, monitors {list(monitors)}, "
+            f"operators {list(operators)})"
+        )
     rules: list[dict[str, Any]] = []
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
     domains = sorted({r.domain_id for r in robots})
     for r in robots:
         own = [f"{fleet}/{r.name}/**", *r.ros_keys()]
+        needs = [f"{fleet}/{r.name}/**", keys.all_rel_out(fleet), keys.ops(fleet), *r.ros_keys()]
         ids = [f"{r.name}: publish own keys", f"{r.name}: own graph tokens", f"{r.name}: subscribe",
                f"{r.name}: receive"]  # fmt: skip
         rules += [
             _rule(ids[0], ["ingress"], PUBLISH, own),
             _rule(ids[1], ["ingress"], ["liveliness_token"], [f"{fleet}/{r.name}/**", *r.graph_tokens()]),
-            _rule(ids[2], ["ingress"], DECLARE, [f"{fleet}/**", *r.ros_keys(), f"@ros2_lv/{r.domain_id}/**"]),
-            _rule(ids[3], ["egress"], RECEIVE, [f"{fleet}/**", *r.ros_keys(), f"@ros2_lv/{r.domain_id}/**"]),
+            _rule(ids[2], ["ingress"], DECLARE, [*needs, f"@ros2_lv/{r.domain_id}/**"]),
+            _rule(ids[3], ["egress"], RECEIVE, [*needs, f"@ros2_lv/{r.domain_id}/**"]),
         ]
         subjects.append({"id": f"robot {r.name}", "cert_common_names": [r.name]})
         policies.append({"id": f"robot {r.name}", "rules": ids, "subjects": [f"robot {r.name}"]})
@@ -110,6 +122,15 @@ def fleet_policy(
         rules.append(_rule("base: everything", ["ingress", "egress"], EVERY_MESSAGE, everything))
         subjects.append({"id": "base", "cert_common_names": list(base)})
         policies.append({"id": "base", "rules": ["base: everything"], "subjects": ["base"]})
+    if operators:
+        rules += [
+            _rule("operator: publish", ["ingress"], [*PUBLISH, "liveliness_token"], [keys.ops(fleet)]),
+            _rule("operator: subscribe", ["ingress"], DECLARE, everything),
+            _rule("operator: receive", ["egress"], RECEIVE, everything),
+        ]
+        subjects.append({"id": "operator", "cert_common_names": list(operators)})
+        ops_rules = ["operator: publish", "operator: subscribe", "operator: receive"]
+        policies.append({"id": "operator", "rules": ops_rules, "subjects": ["operator"]})
     if monitors:
         rules += [
             _rule("monitor: subscribe", ["ingress"], DECLARE, everything),
