@@ -116,16 +116,29 @@ def fleet_from_scenario(name: str) -> Fleet:
 
 
 def resolve_fleet(name: str) -> Fleet:
-    """A fleet file (path or ``configs/fleets`` name), else a scenario (path or ``configs/scenarios`` name)."""
+    """The fleet of ``name``: a path to a fleet file or a scenario, or the name of one in ``configs/``.
+
+    A file is a fleet file when it holds ``robots`` and a scenario otherwise; a name is looked for in
+    ``configs/fleets`` first, then in ``configs/scenarios``.
+    """
     from agent.errors import ConfigError
     from agent.fleetfile import find_fleet_file, load_fleet
+    from agent.formation import read_yaml_documents
+    from simfleet.world.scenario import resolve_config
 
+    path = Path(name)
+    if path.is_file():
+        docs = read_yaml_documents(path)
+        is_fleet = len(docs) == 1 and isinstance(docs[0], dict) and "robots" in docs[0]
+        return load_fleet(name) if is_fleet else fleet_from_scenario(name)
     if find_fleet_file(name) is not None:
         return load_fleet(name)
     try:
-        return fleet_from_scenario(name)
-    except ConfigError as err:
-        raise ConfigError(name, ["neither a fleet file (configs/fleets) nor a scenario (configs/scenarios)"]) from err
+        scenario = resolve_config(name, "scenarios")
+    except ConfigError:
+        where = "neither a file, nor a fleet in configs/fleets, nor a scenario in configs/scenarios"
+        raise ConfigError(name, [where]) from None
+    return fleet_from_scenario(str(scenario))
 
 
 def with_faults(fleet: Fleet, loss: float | None, latency: float | None, jitter: float | None) -> Fleet:
@@ -324,7 +337,9 @@ def register(app: typer.Typer) -> None:
 
     @fleet_app.command("up")
     def up(
-        scenario: Annotated[str, typer.Argument(help="a fleet file or scenario (path, or a name in configs/)")],
+        scenario: Annotated[
+            str, typer.Argument(help="a fleet file or a scenario: a path, or a name in configs/fleets or /scenarios")
+        ],
         loss: Annotated[float | None, typer.Option(min=0.0, max=1.0, help="loss probability per link")] = None,
         latency: Annotated[float | None, typer.Option(min=0.0, help="latency per link (s)")] = None,
         jitter: Annotated[float | None, typer.Option(min=0.0, help="latency spread per link (s)")] = None,

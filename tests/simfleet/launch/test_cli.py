@@ -1,14 +1,36 @@
-"""``fleet up``'s inputs: fleet files or scenarios, fault overrides, the single-process twin (no processes here)."""
+"""``fleet up``'s inputs: fleet files or scenarios, fault overrides, the single-process twin; one real ``fleet up``."""
 
 from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from agent.errors import ConfigError
+from agent.errors import ConfigError, TriformError
 from agent.metrics import shape_error, shape_tolerance
-from simfleet.launch.cli import resolve_fleet, sim_twin, with_faults
+from simfleet.launch.cli import resolve_fleet, sim_twin, with_backend, with_faults
+from simfleet.launch.processes import REPO_ROOT, child_env
 from simfleet.world.scenario import load_scenario
+
+CONFIGS = REPO_ROOT / "configs"
+
+
+def scenario_outside_the_repository(root: Path) -> Path:
+    """Experiment 1's scenario in ``root/scenarios/``, its formation given relative to the file (``shapes/``)."""
+    (root / "scenarios" / "shapes").mkdir(parents=True)
+    shutil.copy(CONFIGS / "formations" / "square.yaml", root / "scenarios" / "shapes" / "sq.yaml")
+    text = (CONFIGS / "scenarios" / "exp1-square-line.yaml").read_text()
+    text = text.replace("formation: ../formations/square.yaml", "formation: shapes/sq.yaml")
+    text = text.replace("name: exp1-square-line", "name: square-elsewhere")
+    path = root / "scenarios" / "square-elsewhere.yaml"
+    path.write_text(text)
+    return path
 
 
 def test_a_fleet_file_is_taken_as_is() -> None:
@@ -27,8 +49,51 @@ def test_a_holonomic_scenario_becomes_its_unicycle_fleet_with_the_papers_limits(
 
 
 def test_unknown_names_say_where_they_were_looked_for() -> None:
-    with pytest.raises(ConfigError, match="neither a fleet file"):
+    with pytest.raises(ConfigError, match="neither a file, nor a fleet in configs/fleets, nor a scenario"):
         resolve_fleet("no-such-thing")
+    with pytest.raises(ConfigError, match="neither a file"):
+        resolve_fleet("no/such/file.yaml")
+
+
+def test_a_path_is_a_fleet_file_when_it_holds_robots_and_a_scenario_otherwise() -> None:
+    by_name = resolve_fleet("exp1-square-line")
+    fleet = resolve_fleet(str(CONFIGS / "fleets" / "exp1-square-line.yaml"))
+    scenario = resolve_fleet(str(CONFIGS / "scenarios" / "exp1-square-line.yaml"))
+    assert by_name.name == fleet.name == "square" and fleet.source.endswith("fleets/exp1-square-line.yaml")
+    assert scenario.name == "exp1_square_line" and scenario.source.endswith("exp1-square-line.yaml (as a fleet)")
+    np.testing.assert_allclose(scenario.start_pose, load_scenario("exp1-square-line").start_pose)
+    np.testing.assert_allclose(scenario.start_pose, fleet.start_pose)
+    assert resolve_fleet("fig3-hexagon-scattered").spec.scenario == "fig3-hexagon-scattered"
+    hexagon = resolve_fleet(str(CONFIGS / "scenarios" / "fig3-hexagon-scattered.yaml"))
+    np.testing.assert_allclose(hexagon.start_pose, resolve_fleet("fig3-hexagon-scattered").start_pose)
+
+
+def test_a_scenario_outside_the_repository_finds_its_formation_beside_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = scenario_outside_the_repository(tmp_path / "elsewhere")
+    monkeypatch.chdir(tmp_path)
+    f = resolve_fleet(str(path))
+    assert f.spec.scenario == "square-elsewhere" and f.robot_names == [f"tb3_{i}" for i in range(4)]
+    np.testing.assert_allclose(f.formation.targets, resolve_fleet("exp1-square-line").formation.targets)
+    monkeypatch.chdir(path.parent)
+    assert resolve_fleet(path.name).spec.scenario == "square-elsewhere"
+
+
+def test_a_backend_drives_the_fleet_of_a_scenario_given_by_path(tmp_path: Path) -> None:
+    f = with_backend(resolve_fleet(str(scenario_outside_the_repository(tmp_path))), "ros2dds")
+    assert [r.backend for r in f.spec.robots] == ["ros2dds"] * 4 and not f.spec.network.emulated
+    assert f.spec.scenario == "square-elsewhere"
+
+
+def test_a_file_that_is_neither_names_itself_and_the_problem(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nformation: square\n")
+    with pytest.raises(ConfigError, match=re.escape(f"{bad}: start: Field required")):
+        resolve_fleet(str(bad))
+    bad.write_text("robots: [\n")
+    with pytest.raises(TriformError, match=re.escape(f"{bad}: not valid YAML")):
+        resolve_fleet(str(bad))
 
 
 def test_fault_overrides_replace_the_default_link_and_are_validated() -> None:
@@ -44,3 +109,18 @@ def test_the_sim_twin_of_the_square_fleet_forms_the_square() -> None:
     f = resolve_fleet("exp1-square-line")
     twin = sim_twin(f, 30.0)
     assert float(shape_error(twin.points[-1], f.formation.targets)) < shape_tolerance(f.formation.targets)
+
+
+@pytest.mark.multiprocess
+@pytest.mark.timeout(300)
+def test_fleet_up_runs_a_scenario_given_by_path_outside_the_repository(tmp_path: Path) -> None:
+    path = scenario_outside_the_repository(tmp_path / "elsewhere")
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "triform", "fleet", "up", str(path), "--robots", "sim", "--no-progress"]
+    cmd += ["--out", str(out), "--timeout", "90"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=240, cwd=tmp_path, env=child_env())
+    assert r.returncode == 0, r.stdout + r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["scenario"] == "square-elsewhere" and s["converged"] and s["stopped_because"] == "formation held"
+    assert s["messages"]["complete"]
+    assert r.stdout.startswith("square-elsewhere: formed")
