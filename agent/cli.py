@@ -1,4 +1,4 @@
-"""``triform formation check|show``: validate and draw formation files."""
+"""``triform formation check``: validate formation files (``formation show``, which draws them, is simfleet's)."""
 
 from __future__ import annotations
 
@@ -31,20 +31,12 @@ def register(app: typer.Typer) -> None:
                     f"{f.reconstruction_residual:.3g}"
                 )
 
-    @formation_app.command("show")
-    def show(
-        file: Annotated[Path, typer.Argument(help="a formation YAML file")],
-        out: Annotated[Path | None, typer.Option(help="PNG to write (default: FILE with .png)")] = None,
-    ) -> None:
-        """Draw the target of FILE with its edges and triplets to a PNG."""
-        from simfleet.sim.plots import plot_formation
-
-        forms = load_formations(file)
-        for n, f in enumerate(forms):
-            dest = out or file.with_suffix(".png")
-            if len(forms) > 1:
-                dest = dest.with_name(f"{dest.stem}-{n + 1}{dest.suffix}")
-            plot_formation(f, dest)
-            typer.echo(f"wrote {dest}")
-
     app.add_typer(formation_app, name="formation")
+
+
+def formation_group(app: typer.Typer) -> typer.Typer:
+    """The ``formation`` group that :func:`register` added to ``app``, where other packages add their commands."""
+    for group in app.registered_groups:
+        if group.name == "formation" and group.typer_instance is not None:
+            return group.typer_instance
+    raise LookupError("agent.cli.register(app) adds the formation group; call it first")

@@ -7,8 +7,10 @@ stderr and no traceback; every other module raises them and never exits.
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 
 import typer
+from typer.core import TyperGroup
 
 from agent.errors import TriformError
 
@@ -23,6 +25,10 @@ app = typer.Typer(
 EXIT_DOMAIN_ERROR = 2
 
 
+class MissingExtraError(TriformError):
+    """A command was run on an install without the optional packages it needs."""
+
+
 def _register() -> None:
     from agent import cli as agent_cli
     from agent import runtime_cli
@@ -34,11 +40,36 @@ def _register() -> None:
         module.register(app)
 
 
+def _refusal(where: str) -> Callable[..., None]:
+    def refuse(**_: object) -> None:
+        raise MissingExtraError(f"'{where}' needs the simulation extra: pip install 'triform[sim]'")
+
+    return refuse
+
+
+def refuse_simfleet_commands(group: TyperGroup, where: str = "triform") -> None:
+    """Make every command of ``group`` that simfleet defined raise :class:`MissingExtraError` instead of running.
+
+    They stay listed and their ``--help`` still works (click answers it before the callback).
+    """
+    for name, cmd in group.commands.items():
+        path = f"{where} {name}"
+        if isinstance(cmd, TyperGroup):
+            refuse_simfleet_commands(cmd, path)
+        elif cmd.callback is not None and cmd.callback.__module__.split(".")[0] == "simfleet":
+            cmd.callback = _refusal(path)
+
+
 def main() -> None:
     """Run the CLI; a :class:`TriformError` prints its lines to stderr and exits with code 2."""
+    from simfleet.cli import missing_sim_extra
+
     _register()
+    cli = typer.main.get_command(app)
+    if missing_sim_extra() and isinstance(cli, TyperGroup):
+        refuse_simfleet_commands(cli)
     try:
-        app()
+        cli()
     except TriformError as err:
         for line in str(err).splitlines():
             print(f"error: {line}", file=sys.stderr)

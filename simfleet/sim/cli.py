@@ -1,4 +1,5 @@
-"""``triform sim`` and ``triform reproduce``: single-process simulation and the paper's results."""
+"""``triform sim``, ``triform reproduce`` and ``triform formation show``: single-process simulation, the paper's
+results, and a formation drawn."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from agent.cli import formation_group
 from simfleet.sim.summary import Summary
 from simfleet.world.scenario import Method, load_scenario
 
@@ -85,3 +87,20 @@ def register(app: typer.Typer) -> None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "report.md").write_text(report_markdown(rows, out))
         console.print(f"wrote {out}/report.md")
+
+    @formation_group(app).command("show")
+    def show(
+        file: Annotated[Path, typer.Argument(help="a formation YAML file")],
+        out: Annotated[Path | None, typer.Option(help="PNG to write (default: FILE with .png)")] = None,
+    ) -> None:
+        """Draw the target of FILE with its edges and triplets to a PNG."""
+        from agent.formation import load_formations
+        from simfleet.sim.plots import plot_formation
+
+        forms = load_formations(file)
+        for n, f in enumerate(forms):
+            dest = out or file.with_suffix(".png")
+            if len(forms) > 1:
+                dest = dest.with_name(f"{dest.stem}-{n + 1}{dest.suffix}")
+            plot_formation(f, dest)
+            typer.echo(f"wrote {dest}")
