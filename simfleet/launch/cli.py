@@ -119,12 +119,12 @@ def resolve_fleet(name: str) -> Fleet:
     """
     from agent.errors import ConfigError
     from agent.fleetfile import find_fleet_file, load_fleet
-    from agent.formation import read_yaml_documents
+    from agent.files import read_yaml_documents
     from simfleet.world.scenario import resolve_config
 
     path = Path(name)
-    if path.is_file():
-        docs = read_yaml_documents(path)
+    if path.exists() and not path.is_dir():
+        docs = read_yaml_documents(path, ConfigError)
         is_fleet = len(docs) == 1 and isinstance(docs[0], dict) and "robots" in docs[0]
         return load_fleet(name) if is_fleet else fleet_from_scenario(name)
     if find_fleet_file(name) is not None:
