@@ -118,8 +118,8 @@ def resolve_fleet(name: str) -> Fleet:
     ``configs/fleets`` first, then in ``configs/scenarios``.
     """
     from agent.errors import ConfigError
-    from agent.fleetfile import find_fleet_file, load_fleet
     from agent.files import read_yaml_documents
+    from agent.fleetfile import find_fleet_file, load_fleet
     from simfleet.world.scenario import resolve_config
 
     path = Path(name)
