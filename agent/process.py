@@ -23,11 +23,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
+from agent.files import write_json
+
 if TYPE_CHECKING:
     import zenoh
 
-    from agent.files import write_json
-from agent.transport import Transport
+    from agent.transport import Transport
 
 EXIT_GRACE_S = 5.0
 """A process asked to stop that is still running this long after prints every thread's stack and exits (code 1)."""
