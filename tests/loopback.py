@@ -1,4 +1,5 @@
-"""Real Zenoh on loopback for tests: routers and sessions on free ports (no multicast), closed on exit; polling."""
+"""Real Zenoh on loopback for tests: routers and sessions on free ports (no multicast), closed on exit; the one
+polling helper, :func:`must_happen`."""
 
 from __future__ import annotations
 
@@ -16,10 +17,8 @@ __all__ = [
     "client",
     "free_port",
     "must_happen",
-    "put_until",
     "router_and_client",
     "router_session",
-    "wait_for",
     "zenoh_session",
 ]
 
@@ -36,30 +35,15 @@ def client(endpoint: str, name: str = "test") -> Transport:
     return Transport(build_config("client", connect=[endpoint]), name)
 
 
-def wait_for(cond: Callable[[], bool], timeout_s: float = 20.0, period_s: float = 0.02) -> bool:
-    """Poll ``cond`` until it holds or ``timeout_s`` passes (robust under CPU load; never a bare sleep)."""
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(period_s)
-    return cond()
-
-
-def put_until(put: Callable[[], None], cond: Callable[[], bool], timeout_s: float = 20.0) -> bool:
-    """Call ``put`` every 20 ms until ``cond`` holds: for the first message, before routes are known."""
-
-    def step() -> bool:
-        put()
-        return cond()
-
-    return wait_for(step, timeout_s)
-
-
 def must_happen(cond: Callable[[], bool], timeout: float = 20.0, what: str = "condition") -> None:
-    """Poll ``cond`` until true; fail naming ``what`` after ``timeout`` s (generous: the machine may be loaded)."""
-    if not wait_for(cond, timeout):
-        raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+    """Poll ``cond`` every 20 ms until true; fail naming ``what`` after ``timeout`` s (generous: the machine may be
+    loaded). The one way tests wait: on an observable event (matching status, a counter, a token), never a sleep.
+    An ``AssertionError`` raised by ``cond`` ends the wait at once (an invariant checked while waiting)."""
+    end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() >= end:
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+        time.sleep(0.02)
 
 
 @contextmanager

@@ -42,6 +42,8 @@ class Monitor:
         self.agent_status: dict[str, Any] = {}
         self.bridge_status: dict[str, Any] = {}
         self.network_status: Any = None
+        self.twist: dict[str, tuple[float, float]] = {}
+        """(v m/s, w rad/s) of each robot's latest odometry: the command in force on the robot."""
         self.alive: set[str] = set()
         self.t: list[float] = []
         self.poses: list[FloatArray] = []
@@ -63,6 +65,7 @@ class Monitor:
                     return
                 p, q = msg.pose.pose.position, msg.pose.pose.orientation
                 self._pose[i] = self._place[i].to_fleet(p.x, p.y, yaw_from_quaternion(q.x, q.y, q.z, q.w))
+                self.twist[self.names[i]] = (msg.twist.twist.linear.x, msg.twist.twist.angular.z)
             elif typename.endswith("/AgentStatus"):
                 self.agent_status[msg.robot] = msg
             elif typename.endswith("/BridgeStatus"):

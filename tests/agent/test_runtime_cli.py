@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from simfleet.launch.processes import REPO_ROOT
-from tests.loopback import wait_for
+from tests.loopback import must_happen
 
 CHILD = """
 import pathlib, sys, time
@@ -33,7 +33,7 @@ def run_child(tmp_path: Path, mode: str) -> subprocess.CompletedProcess[str]:
         text=True,
     )
     try:
-        assert wait_for(ready.exists, 30.0)
+        must_happen(ready.exists, 30.0, "the child ready")
         proc.send_signal(signal.SIGTERM)
         out, _ = proc.communicate(timeout=20)
     finally:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from agent.transport import Received
-from tests.loopback import client, put_until, router_session, wait_for
+from tests.loopback import client, must_happen, router_session
 
 
 def test_publish_subscribe_and_counts_through_a_router() -> None:
@@ -11,10 +11,10 @@ def test_publish_subscribe_and_counts_through_a_router() -> None:
         got: list[Received] = []
         b.subscribe("f/*/x", got.append)
         pub = a.publisher("f/r1/x")
-        assert wait_for(pub.matching)  # the route exists: from now on nothing put is dropped for want of one
+        must_happen(pub.matching, what="the route to b")  # from now on nothing put is dropped for want of one
         for i in range(50):
             pub.put(bytes([i]))
-        assert wait_for(lambda: len(got) == 50)
+        must_happen(lambda: len(got) == 50, what="50 samples at b")
         assert [r.payload for r in got] == [bytes([i]) for i in range(50)]
         assert all(r.key == "f/r1/x" for r in got)
         assert a.published() == {"f/r1/x": 50}
@@ -27,8 +27,8 @@ def test_liveliness_token_appears_and_goes_with_its_session() -> None:
         w.watch_liveliness("f/*/alive/*", lambda k, alive: seen.__setitem__(k, alive))
         with client(ep, "agent") as a:
             a.token("f/tb3_0/alive/agent")
-            assert wait_for(lambda: seen.get("f/tb3_0/alive/agent") is True)
-        assert wait_for(lambda: seen.get("f/tb3_0/alive/agent") is False)
+            must_happen(lambda: seen.get("f/tb3_0/alive/agent") is True, what="the token")
+        must_happen(lambda: seen.get("f/tb3_0/alive/agent") is False, what="the token gone")
 
 
 def test_a_failing_callback_is_counted_not_fatal() -> None:
@@ -42,6 +42,8 @@ def test_a_failing_callback_is_counted_not_fatal() -> None:
 
         b.subscribe("k", cb)
         pub = a.publisher("k")
-        assert put_until(lambda: pub.put(b"bad"), lambda: b.callback_errors > 0)
+        must_happen(pub.matching, what="the route to b")
+        pub.put(b"bad")
         pub.put(b"good")
-        assert wait_for(lambda: ok == [b"good"])
+        must_happen(lambda: ok == [b"good"], what="the sample after the failing one")
+        assert b.callback_errors == 1

@@ -26,17 +26,9 @@ from bridge.rosnames import dds_topic, dds_type_name  # noqa: E402
 from simfleet.standins.dds import DdsFleet  # noqa: E402
 from simfleet.standins.tb3 import StandInSpec  # noqa: E402
 from tests.bridge.golden import ODOMETRY_FIELDS, ODOMETRY_HEX, TWIST_HEX, TWIST_STAMPED_HEX  # noqa: E402
+from tests.loopback import must_happen  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-def wait_for(cond: Callable[[], bool], timeout: float = 20.0, what: str = "condition") -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
 
 
 @pytest.fixture
@@ -89,26 +81,26 @@ def test_commands_reach_each_robot_in_its_type_and_odometry_comes_back(standins:
     ):
         assert isinstance(l0, DdsLink) and isinstance(l1, DdsLink)
         l0.set_odometry_handler(received.append)
-        wait_for(lambda: l0.matched_subscribers() == 1 and l1.matched_subscribers() == 1, what="cmd_vel matched")
-        wait_for(lambda: l0.matched_publishers() == 1, what="odom matched")
-        for _ in range(10):
+        must_happen(lambda: l0.matched_subscribers() == 1 and l1.matched_subscribers() == 1, what="cmd_vel matched")
+        must_happen(lambda: l0.matched_publishers() == 1, what="odom matched")
+
+        def both_took(n: int) -> Callable[[], bool]:
+            return lambda: standins["tb3_0"].commands.received == n and standins["tb3_1"].commands.received == n
+
+        for i in range(1, 11):  # one at a time: each is taken before the next, whatever the readers' history depth
             l0.send_velocity(VelocityCommand(0.15, 0.4, stamp_ns=time.time_ns(), frame_id="tb3_0/base_link"))
             l1.send_velocity(VelocityCommand(-0.1, 1.0))
-            time.sleep(0.02)
-        wait_for(
-            lambda: standins["tb3_0"].commands.received == 10 and standins["tb3_1"].commands.received == 10,
-            what="commands at the stand-ins",
-        )
+            must_happen(both_took(i), what=f"command {i} at the stand-ins")
         assert standins["tb3_0"].commands.last == (0.15, 0.4)
         assert standins["tb3_1"].commands.last == (-0.1, 1.0)
-        wait_for(lambda: len(received) > 5 and received[-1].linear_x > 0, what="odometry with the new twist")
+        must_happen(lambda: len(received) > 5 and received[-1].linear_x > 0, what="odometry with the new twist")
         last = received[-1]
         assert last.frame_id == "tb3_0/odom" and last.child_frame_id == "tb3_0/base_footprint"
         assert last.linear_x == pytest.approx(0.15) and last.angular_z == pytest.approx(0.4)
         assert abs(last.stamp_ns - time.time_ns()) < 5e9
         assert l0.stats.cmd_sent == 10 and l0.stats.odom_received == len(received)
         assert l1.stats.odom_received == 0  # no handler installed: dropped and counted
-        wait_for(lambda: l1.stats.odom_unhandled > 0, what="unhandled odometry counted")
+        must_happen(lambda: l1.stats.odom_unhandled > 0, what="unhandled odometry counted")
 
 
 def test_a_twist_writer_does_not_match_a_jazzy_robot_and_discovery_shows_why(standins: DdsFleet, domain: int) -> None:
@@ -118,9 +110,16 @@ def test_a_twist_writer_does_not_match_a_jazzy_robot_and_discovery_shows_why(sta
         assert [r.type_name for r in readers] == ["geometry_msgs::msg::dds_::TwistStamped_"]
         assert [w.type_name for w in writers] == ["nav_msgs::msg::dds_::Odometry_"] and writers[0].reliable
         link.send_velocity(VelocityCommand(0.1, 0.0))
-        time.sleep(0.5)
         assert link.matched_subscribers() == 0
-        assert standins["tb3_0"].commands.received == 0
+        robot = standins["tb3_0"]
+        # a fence: a TwistStamped writer, created after the Twist was sent, reaches the robot; the Twist never did
+        with open_link(LinkSettings(robot="tb3_0", cmd_vel_type="TwistStamped", ros_domain_id=domain)) as stamped:
+            assert isinstance(stamped, DdsLink)
+            must_happen(lambda: stamped.matched_subscribers() == 1, what="the TwistStamped writer matched")
+            stamped.send_velocity(VelocityCommand(0.05, 0.0))
+            must_happen(lambda: robot.commands.received > 0, what="the TwistStamped command")
+        assert [(v, w) for _, v, w in robot.commands.history] == [(0.05, 0.0)]
+        assert link.matched_subscribers() == 0
 
 
 def test_non_finite_odometry_is_counted_and_dropped(domain: int) -> None:
@@ -138,12 +137,12 @@ def test_non_finite_odometry_is_counted_and_dropped(domain: int) -> None:
         with open_link(LinkSettings(robot="tb3_5", ros_domain_id=domain)) as link:
             assert isinstance(link, DdsLink)
             link.set_odometry_handler(got.append)
-            wait_for(lambda: link.matched_publishers() == 1, what="odom matched")
+            must_happen(lambda: link.matched_publishers() == 1, what="odom matched")
             bad = msgs.Odometry()
             bad.pose.pose.position.x = float("nan")
             writer.write(bad)
             writer.write(msgs.Odometry())
-            wait_for(lambda: link.stats.odom_malformed == 1 and link.stats.odom_received == 1, what="both samples")
+            must_happen(lambda: link.stats.odom_malformed == 1 and link.stats.odom_received == 1, what="both samples")
             assert len(got) == 1 and got[0].x == 0.0
     finally:
         delete_entities(writer, topic, participant)
@@ -152,9 +151,9 @@ def test_non_finite_odometry_is_counted_and_dropped(domain: int) -> None:
 def test_non_finite_command_goes_out_as_zero(standins: DdsFleet, domain: int) -> None:
     with open_link(LinkSettings(robot="tb3_1", cmd_vel_type="Twist", ros_domain_id=domain)) as link:
         assert isinstance(link, DdsLink)
-        wait_for(lambda: link.matched_subscribers() == 1, what="cmd_vel matched")
+        must_happen(lambda: link.matched_subscribers() == 1, what="cmd_vel matched")
         link.send_velocity(VelocityCommand(float("inf"), 0.3))
-        wait_for(lambda: standins["tb3_1"].commands.received == 1, what="the command")
+        must_happen(lambda: standins["tb3_1"].commands.received == 1, what="the command")
         assert standins["tb3_1"].commands.last == (0.0, 0.0)
 
 
@@ -163,9 +162,9 @@ def test_an_unnamespaced_robot_alone_in_its_domain(domain: int) -> None:
         settings = LinkSettings(robot="tb3_9", cmd_vel_type="Twist", ros_domain_id=domain, options={"namespace": ""})
         with open_link(settings) as link:
             assert isinstance(link, DdsLink) and link.cmd_topic == "rt/cmd_vel" and link.odom_topic == "rt/odom"
-            wait_for(lambda: link.matched_subscribers() == 1, what="cmd_vel matched")
+            must_happen(lambda: link.matched_subscribers() == 1, what="cmd_vel matched")
             link.send_velocity(VelocityCommand(0.05, 0.0))
-            wait_for(lambda: fleet[""].commands.received == 1, what="the command")
+            must_happen(lambda: fleet[""].commands.received == 1, what="the command")
 
 
 def test_bad_domain_and_type_are_link_errors() -> None:

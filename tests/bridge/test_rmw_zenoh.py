@@ -151,13 +151,13 @@ def test_on_the_wire_a_jazzy_robot_sees_a_normal_publisher_and_subscriber(net: t
             before = time.time_ns()
             for _ in range(3):
                 link.send_velocity(VelocityCommand(0.2, -0.5, stamp_ns=12_000_000_301, frame_id="base_link"))
-            must_happen(lambda: len(cap.samples) >= 3, what="three cmd_vel samples")
             after = time.time_ns()
-            time.sleep(0.2)
-            assert len(cap.samples) == 3
+            link.send_velocity(VelocityCommand(0.0, 0.0))  # a fence: in order after the three, on the same route
+            must_happen(lambda: len(cap.samples) >= 4, what="three cmd_vel samples and the fence")
+            assert len(cap.samples) == 4 and codec.decode_cmd_vel(cap.samples[3][1], "TwistStamped").linear_x == 0.0
         must_happen(lambda: not any(cap.tokens.values()), what="the tokens withdrawn on close")
     gid = entity_gid(next(t for t in expected_tokens if "/MP/" in t))
-    for n, (key, payload, att) in enumerate(cap.samples, start=1):
+    for n, (key, payload, att) in enumerate(cap.samples[:3], start=1):
         assert key == CMD_KEY
         assert payload.hex() == TWIST_STAMPED_HEX
         assert codec.decode_cmd_vel(payload, "TwistStamped") == codec.CmdVel(0.2, -0.5, 12_000_000_301, "base_link")
@@ -191,13 +191,14 @@ def test_odometry_from_an_rmw_zenoh_publisher_is_decoded_and_bad_samples_dropped
         with open_link("rmw_zenoh", settings) as link:
             assert isinstance(link, RmwZenohLink)
             link.set_odometry_handler(got.append)
-            time.sleep(0.3)
+            odom = robot.declare_publisher(ODOM_KEY)
+            must_happen(lambda: odom.matching_status.matching, what="the link's odom subscription routed")
             gid = bytes(16)
             good = bytes.fromhex(ODOMETRY_HEX)
-            robot.put(ODOM_KEY, good, attachment=Attachment(1, time.time_ns(), gid).pack())
-            robot.put(ODOM_KEY, good)  # no attachment: not what rmw_zenoh sends
-            robot.put(ODOM_KEY, good[:-8], attachment=Attachment(2, time.time_ns(), gid).pack())  # truncated CDR
-            robot.put(ODOM_KEY, good, attachment=Attachment(5, time.time_ns(), gid).pack())  # 2..4 never arrived
+            odom.put(good, attachment=Attachment(1, time.time_ns(), gid).pack())
+            odom.put(good)  # no attachment: not what rmw_zenoh sends
+            odom.put(good[:-8], attachment=Attachment(2, time.time_ns(), gid).pack())  # truncated CDR
+            odom.put(good, attachment=Attachment(5, time.time_ns(), gid).pack())  # 2..4 never arrived
             must_happen(lambda: link.stats.odom_received == 2 and link.stats.odom_malformed == 2, what="four samples")
             assert link.lost == 2  # 3 and 4 never arrived
     sample = got[0]

@@ -7,7 +7,7 @@ from agent.codec import Odometry2D
 from agent.transport import Received
 from bridge.link import LinkSettings, OdometrySample, RobotLink, VelocityCommand, open_link
 from bridge.ros2dds import Ros2DdsLink
-from tests.loopback import client, router_session, wait_for
+from tests.loopback import client, must_happen, router_session
 
 
 def test_ros2dds_link_sends_cmd_vel_and_delivers_odometry() -> None:
@@ -20,17 +20,17 @@ def test_ros2dds_link_sends_cmd_vel_and_delivers_odometry() -> None:
             link.set_odometry_handler(got.append)
             odom = tr.publisher(keys.odom("tb3_0"))
             raw = codec.encode_odometry(Odometry2D(1.0, 2.0, 0.5, 0.1, 0.2, 7))
-            assert wait_for(odom.matching)  # the link's subscription is routed: no put is dropped from here on
+            must_happen(odom.matching, what="the link's odom subscription routed")  # no put is dropped from here on
             odom.put(raw)
-            assert wait_for(lambda: len(got) == 1)
+            must_happen(lambda: len(got) == 1, what="the odometry")
             n_ok = odom.count
             odom.put(b"\x00\x01\x00\x00 not odometry")
             odom.put(codec.encode_cmd_vel("Twist", 0.1, 0.1))
-            assert wait_for(lambda: link.stats.odom_malformed == 2)
+            must_happen(lambda: link.stats.odom_malformed == 2, what="two malformed counted")
             assert (got[-1].x, got[-1].y, got[-1].stamp_ns) == (1.0, 2.0, 7)
             assert link.stats.odom_received == n_ok
-            assert wait_for(link.cmd_vel_matched)
+            must_happen(link.cmd_vel_matched, what="the robot's cmd_vel subscription routed")
             link.send_velocity(VelocityCommand(0.1, -0.2))
-            assert wait_for(lambda: len(sent) == link.stats.cmd_sent == 1)
+            must_happen(lambda: len(sent) == link.stats.cmd_sent == 1, what="one cmd_vel")
             assert codec.decode_cmd_vel(sent[-1].payload, "Twist") == codec.CmdVel(0.1, -0.2)
             assert sent[-1].payload == codec.encode_cmd_vel("Twist", 0.1, -0.2)

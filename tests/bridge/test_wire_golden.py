@@ -7,13 +7,14 @@ design.md key and an attachment (its form is checked in ``test_rmw_zenoh.py``).
 from __future__ import annotations
 
 import threading
-import time
 from typing import Any
 
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
 from bridge.link import LinkSettings, VelocityCommand, open_link
+from bridge.rmw_zenoh import RmwZenohLink
+from bridge.ros2dds import Ros2DdsLink
 from tests.bridge.golden import ODOMETRY_FIELDS, ODOMETRY_HEX, TWIST_HEX, TWIST_STAMPED_HEX
 from tests.loopback import must_happen, router_and_client, zenoh_session
 
@@ -45,14 +46,11 @@ def test_cmd_vel_on_the_wire_is_the_golden_cdr(backend: str, kind: str, golden: 
     with router_and_client() as (_, bridge_session, endpoint), zenoh_session("client", connect=[endpoint]) as robot:
         robot.declare_subscriber("**", wire)
         with open_link(backend, LinkSettings("tb3_0", kind, bridge_session)) as link:  # type: ignore[arg-type]
-            time.sleep(0.3)
-
-            def sent() -> bool:
-                link.send_velocity(VelocityCommand(0.2, -0.5, stamp_ns=12_000_000_301, frame_id="base_link"))
-                with wire.lock:
-                    return bool(wire.samples)
-
-            must_happen(sent, what="a cmd_vel sample on the wire")
+            assert isinstance(link, Ros2DdsLink | RmwZenohLink)
+            must_happen(link.cmd_vel_matched, what="the robot's subscription routed to the link")
+            link.send_velocity(VelocityCommand(0.2, -0.5, stamp_ns=12_000_000_301, frame_id="base_link"))
+            must_happen(lambda: bool(wire.samples), what="a cmd_vel sample on the wire")
+    assert len(wire.samples) == 1
     key, payload, attachment, encoding = wire.samples[0]
     assert key.startswith(key_prefix) and (key == key_prefix) == (backend == "ros2dds")
     assert payload.hex() == golden
@@ -78,11 +76,9 @@ def test_golden_odometry_decodes_with_rosbags_and_reaches_the_ros2dds_link() -> 
         open_link("ros2dds", LinkSettings("tb3_0", "Twist", bridge_session)) as link,
     ):
         link.set_odometry_handler(got.append)
-        time.sleep(0.3)
-
-        def arrived() -> bool:
-            robot.put("tb3_0/odom", raw)
-            return bool(got)
-
-        must_happen(arrived, what="the golden odometry at the link")
+        odom = robot.declare_publisher("tb3_0/odom")
+        must_happen(lambda: odom.matching_status.matching, what="the link's odom subscription routed")
+        odom.put(raw)
+        must_happen(lambda: bool(got), what="the golden odometry at the link")
+    assert len(got) == 1
     assert {k: getattr(got[0], k) for k in ODOMETRY_FIELDS} == ODOMETRY_FIELDS

@@ -36,6 +36,9 @@ from simfleet.standins.tb3 import StandInFleet  # noqa: E402
 from tests.loopback import free_port, must_happen  # noqa: E402
 from tests.standins import stopped_within  # noqa: E402
 
+HELD_COMMANDS = 40
+"""Commands each robot is sent while the formed square must hold: two seconds of its bridge at 20 Hz."""
+
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "deploy" / "inventory.example.yaml"
 
@@ -96,8 +99,13 @@ def test_robots_with_their_own_identities_form_the_square(tmp_path: Path) -> Non
         must_happen(
             lambda: formed_on(robots, fleet, procs), timeout=120.0, what="the square, every robot on its own identity"
         )
-        time.sleep(2.0)
-        assert formed_on(robots, fleet, procs), "the formation did not hold"
+        held_from = {n: robots[n].commands.received for n in names}
+
+        def held() -> bool:
+            assert formed_on(robots, fleet, procs), "the formation did not hold"
+            return all(robots[n].commands.received >= held_from[n] + HELD_COMMANDS for n in names)
+
+        must_happen(held, timeout=60.0, what=f"the square held over {HELD_COMMANDS} more commands to each robot")
         procs.stop_group("agent")
         procs.stop_group("bridge")
         logs = {n: robots[n].commands for n in names}

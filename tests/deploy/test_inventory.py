@@ -8,7 +8,6 @@ import os
 import shutil
 import subprocess
 import threading
-import time
 from pathlib import Path
 from typing import Any
 
@@ -144,20 +143,25 @@ def test_rendered_configuration_on_loopback(tmp_path: Path) -> None:
             rmw_zenohd = load_zenoh_file(out / "tb3_1" / "rmw_zenohd.json5")
             bridge_cfg = load_zenoh_file(out / "tb3_0" / "zenoh-bridge-ros2dds.json5")
             with zenoh.open(rmw_zenohd) as tb3_1, zenoh.open(bridge_cfg) as tb3_0_bridge:
-                time.sleep(0.5)
+                # the base's subscriptions reach each robot's side before it puts: they precede the base's token
+                fence = f"{fleet.name}/base/alive/fence"
+                tokens_seen = {"tb3_1": threading.Event(), "tb3_0": threading.Event()}
+                tb3_1.liveliness().declare_subscriber(fence, lambda _: tokens_seen["tb3_1"].set(), history=True)
+                tb3_0_bridge.liveliness().declare_subscriber(fence, lambda _: tokens_seen["tb3_0"].set(), history=True)
+                with base_session.liveliness().declare_token(fence):
+                    must_happen(lambda: all(e.is_set() for e in tokens_seen.values()), what="the base's token at both")
+                tb3_1.put("tb3_0/cmd_vel", b"tb3_1 commanding tb3_0")
+                tb3_1.put(f"{fleet.name}/tb3_1/rel/out", b"tb3_1")  # after its forbidden put, on the same route
+                tb3_0_bridge.put("tb3_1/cmd_vel", b"tb3_0 commanding tb3_1")
+                tb3_0_bridge.put("tb3_0/odom", b"odom of tb3_0")
 
-                def arrived() -> bool:
-                    tb3_0_bridge.put("tb3_0/odom", b"odom of tb3_0")
-                    tb3_1.put(f"{fleet.name}/tb3_1/rel/out", b"tb3_1")
-                    tb3_1.put("tb3_0/cmd_vel", b"tb3_1 commanding tb3_0")
-                    tb3_0_bridge.put("tb3_1/cmd_vel", b"tb3_0 commanding tb3_1")
+                def keys_got() -> list[str]:
                     with lock:
-                        return {"tb3_0/odom", f"{fleet.name}/tb3_1/rel/out"} <= set(got)
+                        return sorted(got)
 
-                must_happen(arrived, what="the robots' own keys at the base")
-                time.sleep(0.5)
-                with lock:
-                    assert "tb3_0/cmd_vel" not in got and "tb3_1/cmd_vel" not in got
+                own = sorted(["tb3_0/odom", f"{fleet.name}/tb3_1/rel/out"])
+                must_happen(lambda: set(own) <= set(keys_got()), what="the robots' own keys at the base")
+                assert keys_got() == own  # neither robot's command to the other got through
     finally:
         router.close()
 

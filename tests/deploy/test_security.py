@@ -9,7 +9,6 @@ from __future__ import annotations
 import shutil
 import subprocess
 import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -94,6 +93,23 @@ def connected(session: Any) -> bool:
     return len(list(session.info.routers_zid())) > 0
 
 
+def fence(watchers: list[Any], holders: dict[str, Any]) -> None:
+    """Wait until the router has taken every declaration ``watchers`` and ``holders`` made so far.
+
+    Each holder declares a liveliness token ``FLEET/<name>/alive/fence``, each watcher subscribes to those tokens.
+    A session's messages reach the router in order, so a watcher that sees every token proves that the router
+    took the holders' earlier subscriptions and the watcher's own. The tokens are withdrawn once seen.
+    """
+    inboxes = [Inbox() for _ in watchers]
+    for w, inbox in zip(watchers, inboxes, strict=True):
+        w.liveliness().declare_subscriber(f"{FLEET}/*/alive/fence", inbox, history=True)
+    tokens = [s.liveliness().declare_token(f"{FLEET}/{name}/alive/fence") for name, s in holders.items()]
+    expected = sorted(f"{FLEET}/{name}/alive/fence" for name in holders)
+    must_happen(lambda: all(i.snapshot() == expected for i in inboxes), what=f"the fence tokens of {sorted(holders)}")
+    for t in tokens:
+        t.undeclare()
+
+
 def test_make_certs_signs_each_identity_with_the_fleet_ca(certs: Path) -> None:
     for name in ("router", "tb3_0", "tb3_1", "base", "monitor"):
         out = subprocess.run(
@@ -132,7 +148,6 @@ def test_a_client_without_a_fleet_certificate_cannot_connect(
             zenoh_session("client", connect=[endpoint], tls=tls, overrides=GIVE_UP_CONNECTING) as intruder,
         ):
             intruder.put("tb3_0/cmd_vel", b"\x00\x01\x00\x00")
-        time.sleep(0.5)
         assert inbox.snapshot() == []
 
 
@@ -147,18 +162,7 @@ def test_a_robot_may_publish_its_own_keys_only(certs: Path, router: str) -> None
         base.declare_subscriber("**", seen_by_base)
         tb3_0.declare_subscriber("tb3_0/cmd_vel", seen_by_tb3_0)
         tb3_0.declare_subscriber(f"{FLEET}/*/rel/out", seen_by_tb3_0)
-        must_happen(
-            lambda: all(
-                connected(x)
-                for x in (
-                    base,
-                    tb3_0,
-                    tb3_1,
-                )
-            ),
-            what="every identity connected",
-        )
-        time.sleep(0.5)  # subscriptions reach the router
+        fence([tb3_1], {"base": base, "tb3_0": tb3_0})  # the subscriptions are at the router before tb3_1 puts
         evil = ["tb3_0/cmd_vel", f"{FLEET}/tb3_0/u", "0/tb3_0/cmd_vel/geometry_msgs::msg::dds_::Twist_/RIHS01_x",
                 "tb3_0/odom", f"{FLEET}/tb3_0/pose"]  # fmt: skip
         for key in evil:
@@ -170,17 +174,16 @@ def test_a_robot_may_publish_its_own_keys_only(certs: Path, router: str) -> None
         for key in own_0:
             tb3_0.put(key, b"ok")
         base.put("tb3_0/cmd_vel", b"from the fleet")
+        # tb3_1's own puts follow its evil ones on the same route: once they are in, any evil one would be too
         expected_at_base = sorted([*own_0, *own_1, "tb3_0/cmd_vel"])
-        must_happen(lambda: seen_by_base.snapshot() == expected_at_base, what="the allowed puts at the base")
+        must_happen(lambda: set(expected_at_base) <= set(seen_by_base.snapshot()), what="the allowed puts at the base")
+        assert seen_by_base.snapshot() == expected_at_base
+        expected_at_tb3_0 = sorted(["tb3_0/cmd_vel", f"{FLEET}/tb3_1/rel/out", f"{FLEET}/tb3_0/rel/out"])
         must_happen(
-            lambda: (
-                seen_by_tb3_0.snapshot()
-                == sorted(["tb3_0/cmd_vel", f"{FLEET}/tb3_1/rel/out", f"{FLEET}/tb3_0/rel/out"])
-            ),
+            lambda: set(expected_at_tb3_0) <= set(seen_by_tb3_0.snapshot()),
             what="tb3_0: the base's command and the neighbours' relative positions",
         )
-        time.sleep(0.5)
-        assert seen_by_base.snapshot() == expected_at_base  # nothing of tb3_1's on tb3_0's keys arrived late
+        assert seen_by_tb3_0.snapshot() == expected_at_tb3_0
 
 
 def test_graph_tokens_of_another_robots_namespace_are_refused(certs: Path, router: str) -> None:
@@ -193,27 +196,16 @@ def test_graph_tokens_of_another_robots_namespace_are_refused(certs: Path, route
     ):
         monitor.liveliness().declare_subscriber("@ros2_lv/0/**", tokens, history=True)  # as rmw_zenoh does
         monitor.liveliness().declare_subscriber(f"{FLEET}/**", tokens, history=True)
-        must_happen(
-            lambda: all(
-                connected(x)
-                for x in (
-                    monitor,
-                    tb3_0,
-                    tb3_1,
-                )
-            ),
-            what="every identity connected",
-        )
-        time.sleep(0.3)
-        keep = [
-            tb3_0.liveliness().declare_token("@ros2_lv/0/aa/0/0/NN/%/%tb3_0/turtlebot3_node"),
+        legit = ["@ros2_lv/0/aa/0/0/NN/%/%tb3_0/turtlebot3_node", f"{FLEET}/tb3_0/alive/agent"]
+        keep = [tb3_0.liveliness().declare_token(k) for k in legit]
+        must_happen(lambda: tokens.snapshot() == sorted(legit), what="tb3_0's tokens: both watches are routed")
+        keep += [
             tb3_1.liveliness().declare_token("@ros2_lv/0/bb/0/0/NN/%/%tb3_0/impostor"),
-            tb3_1.liveliness().declare_token(f"{FLEET}/tb3_0/alive/agent"),
-            tb3_1.liveliness().declare_token(f"{FLEET}/tb3_1/alive/agent"),
+            tb3_1.liveliness().declare_token(f"{FLEET}/tb3_0/alive/bridge"),
+            tb3_1.liveliness().declare_token(f"{FLEET}/tb3_1/alive/agent"),  # after the impostors, on their route
         ]
-        must_happen(lambda: len(tokens.snapshot()) >= 2, what="the allowed tokens")
-        time.sleep(0.5)
-        assert tokens.snapshot() == ["@ros2_lv/0/aa/0/0/NN/%/%tb3_0/turtlebot3_node", f"{FLEET}/tb3_1/alive/agent"]
+        must_happen(lambda: f"{FLEET}/tb3_1/alive/agent" in tokens.snapshot(), what="tb3_1's own token")
+        assert tokens.snapshot() == sorted([*legit, f"{FLEET}/tb3_1/alive/agent"])
         for t in keep:
             t.undeclare()
 
@@ -227,26 +219,17 @@ def test_a_monitor_sees_everything_and_commands_nothing(certs: Path, router: str
     ):
         base.declare_subscriber("**", seen_by_base)
         monitor.declare_subscriber("**", seen_by_monitor)
-        must_happen(
-            lambda: all(
-                connected(x)
-                for x in (
-                    base,
-                    monitor,
-                )
-            ),
-            what="both connected",
-        )
-        time.sleep(0.5)
-
-        def base_status_seen() -> bool:
-            monitor.put("tb3_0/cmd_vel", b"no")
-            base.put(f"{FLEET}/tb3_0/status", b"yes")
-            return f"{FLEET}/tb3_0/status" in seen_by_monitor.snapshot()
-
-        must_happen(base_status_seen, what="the base's status at the monitor")
-        time.sleep(0.5)
+        queried = threading.Event()
+        base.declare_queryable(f"{FLEET}/fence", lambda query: queried.set())
+        fence([monitor], {"base": base})
+        monitor.put("tb3_0/cmd_vel", b"no")
+        base.put(f"{FLEET}/tb3_0/status", b"yes")
+        must_happen(lambda: f"{FLEET}/tb3_0/status" in seen_by_monitor.snapshot(), what="the base's status")
+        # the monitor's query follows its put to the router and on to the base: once it is in, so would the put be
+        replies = monitor.get(f"{FLEET}/fence")
+        must_happen(queried.is_set, what="the monitor's query at the base")
         assert "tb3_0/cmd_vel" not in seen_by_base.snapshot()  # the monitor's puts never reached anyone
+        del replies
 
 
 def test_policy_is_deny_by_default_and_names_every_identity() -> None:

@@ -12,6 +12,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,7 @@ from simfleet.launch.cli import message_check, sim_twin, with_faults
 from simfleet.launch.fleet import FleetRun, RunResult
 from simfleet.launch.processes import REPO_ROOT, child_env, wait_port
 from simfleet.world.recorder import bag_counts
-from tests.loopback import client, wait_for
+from tests.loopback import client, must_happen
 
 pytestmark = [pytest.mark.multiprocess, pytest.mark.timeout(300)]
 
@@ -165,8 +166,9 @@ def test_kill_9_of_an_agent_stops_its_robot_and_holds_its_neighbours_and_a_resta
             )
 
         assert run.wait_until(stopped, 20.0)
-        run.wait_until(lambda: False, 0.3)
-        assert still(run, [victim, *nbrs]) < 0.002
+        halted = [victim, *nbrs]  # their odometry's twist is the command in force: zero once the zeros arrived
+        assert run.wait_until(lambda: all(m.twist.get(n) == (0.0, 0.0) for n in halted), 20.0)
+        assert still(run, halted) < 0.002
         assert not run.formed()
         run.restart(f"agent-{victim}")
         assert run.wait_until(run.formed, FORM_TIMEOUT_S)
@@ -181,8 +183,12 @@ def test_killing_and_restarting_the_router_is_survived(tmp_path: Path) -> None:
     with FleetRun(fleet, tmp_path) as run:
         assert run.wait_until(lambda: moving(run), FORM_TIMEOUT_S)
         run.kill("router")
+        observer = run.transport
+        assert observer is not None
+        must_happen(
+            lambda: not list(observer.session.info.routers_zid()), what="the monitor's session without a router"
+        )
         n_before = run.monitor.messages
-        time.sleep(1.0)
         run.restart("router")
         host, port = run.router.split("/", 1)[1].rsplit(":", 1)
         assert wait_port(host, int(port), 30.0)
@@ -218,8 +224,8 @@ def test_garbage_on_every_key_agents_and_bridges_subscribe_to_changes_nothing(tm
             targets[keys.command(fleet.name, r)] = (f"bridge-{r}", ControlVelocity.TYPENAME)
             targets[keys.odom(r)] = (f"bridge-{r}", codec.ODOMETRY)
         pubs = {k: g.publisher(k) for k in targets}
-        assert wait_for(lambda: all(p.matching() for p in pubs.values()), 30.0)
-        time.sleep(0.5)
+        # every agent's and bridge's subscriptions preceded the token FleetRun waited for: the router has them all
+        must_happen(lambda: all(p.matching() for p in pubs.values()), 30.0, "every garbage key routed")
         sent: dict[str, int] = {}
         rounds = 8
         for _ in range(rounds):
@@ -269,8 +275,22 @@ def test_ctrl_c_of_fleet_up_ends_every_process_it_started(tmp_path: Path) -> Non
             except (OSError, ValueError):
                 return False
 
-        assert wait_for(all_started, 120.0)
-        time.sleep(1.0)
+        must_happen(all_started, 120.0, "every process started")
+        fleet = load_fleet(str(out / "fleet.yaml"))  # the run's own, with the router fleet up chose
+        alive: set[str] = set()
+        lock = threading.Lock()
+
+        def on_alive(key: str, present: bool) -> None:
+            with lock:
+                (alive.add if present else alive.discard)(key)
+
+        def up_and_running() -> bool:
+            with lock:
+                return sum(k.endswith(("/alive/agent", "/alive/bridge")) for k in alive) == 8
+
+        with client(fleet.spec.zenoh.router[0], "watcher") as watcher:
+            watcher.watch_liveliness(keys.all_alive(fleet.name), on_alive)
+            must_happen(up_and_running, 60.0, "every agent and bridge alive")
         os.killpg(proc.pid, signal.SIGINT)
         proc.wait(timeout=60)
         pids: dict[str, Any] = json.loads(pids_file.read_text())
@@ -305,10 +325,10 @@ def test_children_end_on_their_own_when_fleet_up_is_killed_outright(tmp_path: Pa
                 return False
             return len(pids) == 10
 
-        assert wait_for(all_started, 120.0)
+        must_happen(all_started, 120.0, "every process started")
         os.killpg(proc.pid, signal.SIGKILL)  # no chance to clean up: the children must notice by themselves
         proc.wait(timeout=10)
-        assert wait_for(lambda: not any(Path(f"/proc/{pid}").exists() for pid in pids.values()), 60.0)
+        must_happen(lambda: not any(Path(f"/proc/{pid}").exists() for pid in pids.values()), 60.0, "every child gone")
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)

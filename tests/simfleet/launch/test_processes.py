@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from simfleet.launch.processes import ProcessFleet
-from tests.loopback import wait_for
+from tests.loopback import must_happen
 
 
 def test_a_process_that_ignores_sigterm_leaves_its_stacks_in_its_log_and_is_killed(
@@ -26,7 +26,7 @@ def test_a_process_that_ignores_sigterm_leaves_its_stacks_in_its_log_and_is_kill
     monkeypatch.setattr(sys, "executable", str(stubborn))
     with ProcessFleet(tmp_path / "logs", grace_s=1.0) as procs:
         p = procs.start("stuck", "agent", ["agent"])
-        assert wait_for(ready.exists, 30.0)
+        must_happen(ready.exists, 30.0, "the child ready")
         procs.stop(["stuck"])
         assert p.returncode == -signal.SIGKILL
     log = p.log.read_text()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -20,15 +20,7 @@ from bridge.dds import delete_entities, ros_qos  # noqa: E402
 from bridge.rosnames import dds_topic  # noqa: E402
 from simfleet.standins.dds import DdsFleet  # noqa: E402
 from simfleet.standins.tb3 import StandInSpec, board_velocity  # noqa: E402
-
-
-def wait_for(cond: Callable[[], bool], timeout: float = 20.0, what: str = "condition") -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+from tests.loopback import must_happen  # noqa: E402
 
 
 class RosNode:
@@ -91,30 +83,32 @@ def test_board_steps_of_a_hundredth_truncated_toward_zero_then_clamped() -> None
 
 
 def test_odometry_starts_at_zero_at_about_20_hz_with_namespaced_frames(fleet: DdsFleet, node0: RosNode) -> None:
-    wait_for(lambda: node0.poll() > 0, what="first odometry")
+    must_happen(lambda: node0.poll() > 0, what="first odometry")
     first = node0.odom[0][1]
     assert first.pose.pose.position.x == 0.0 and first.pose.pose.position.y == 0.0
     assert first.pose.pose.orientation.yaw() == 0.0
     assert first.header.frame_id == "tb3_0/odom" and first.child_frame_id == "tb3_0/base_footprint"
-    n0, t0 = len(node0.odom), time.monotonic()
-    while time.monotonic() - t0 < 2.0:
-        node0.poll()
-        time.sleep(0.01)
-    rate = (len(node0.odom) - n0) / (time.monotonic() - t0)
+    n0 = len(node0.odom)
+    must_happen(lambda: node0.poll() >= n0 + 41, what="41 more odometry samples")
+    arrivals = [t for t, _ in node0.odom[n0:]]
+    rate = (len(arrivals) - 1) / (arrivals[-1] - arrivals[0])
     assert 10.0 < rate < 30.0, f"odometry at {rate:.1f} Hz, turtlebot3_node publishes every 50 ms"
 
 
 def test_last_command_is_kept_and_odometry_integrates_it(fleet: DdsFleet, node0: RosNode) -> None:
     robot = fleet["tb3_0"]
-    wait_for(lambda: robot.matched_writers() == 1, what="the cmd_vel writer matched")
+    must_happen(lambda: robot.matched_writers() == 1, what="the cmd_vel writer matched")
     node0.writer.write(msgs.twist_command(0.157, 0.0))  # one command, never repeated
-    wait_for(lambda: robot.commands.received == 1, what="the command")
+    must_happen(lambda: robot.commands.received == 1, what="the command")
     assert robot.applied == (0.15, 0.0)
-    time.sleep(1.5)
-    node0.poll()
+
+    def driven_past(x: float) -> bool:
+        node0.poll()
+        return bool(node0.odom) and node0.odom[-1][1].pose.pose.position.x > x
+
+    must_happen(lambda: driven_past(0.15), what="odometry past 0.15 m")  # still driving over 1 s after the one command
     late = node0.odom[-1][1]
     assert late.twist.twist.linear.x == pytest.approx(0.15)
-    assert late.pose.pose.position.x > 0.15  # still driving 1.5 s after the one command
     np.testing.assert_allclose(late.pose.pose.position.y, 0.0, atol=1e-9)
     world = robot.world_pose()  # start (1, 2) heading +y: odometry x becomes fleet y
     np.testing.assert_allclose(world[:2], [1.0, 2.0 + robot.pose[0]], atol=1e-9)
@@ -123,9 +117,9 @@ def test_last_command_is_kept_and_odometry_integrates_it(fleet: DdsFleet, node0:
 
 def test_commands_over_the_limits_are_clamped_and_recorded(fleet: DdsFleet, node0: RosNode) -> None:
     robot = fleet["tb3_0"]
-    wait_for(lambda: robot.matched_writers() == 1, what="the cmd_vel writer matched")
+    must_happen(lambda: robot.matched_writers() == 1, what="the cmd_vel writer matched")
     node0.writer.write(msgs.twist_command(0.5, -3.0))
-    wait_for(lambda: robot.commands.received == 1, what="the command")
+    must_happen(lambda: robot.commands.received == 1, what="the command")
     assert robot.applied == (0.26, -1.82)
     assert robot.commands.over_limit == 1
     assert robot.commands.max_abs_linear == 0.5 and robot.commands.max_abs_angular == 3.0
@@ -135,11 +129,11 @@ def test_a_jazzy_stand_in_takes_twist_stamped_and_has_a_skewed_clock(fleet: DdsF
     node = RosNode(domain, "tb3_1", msgs.TwistStamped)
     try:
         robot = fleet["tb3_1"]
-        wait_for(lambda: robot.matched_writers() == 1, what="the TwistStamped writer matched")
+        must_happen(lambda: robot.matched_writers() == 1, what="the TwistStamped writer matched")
         node.writer.write(msgs.TwistStamped(twist=msgs.twist_command(0.1, 0.5)))
-        wait_for(lambda: robot.commands.received == 1, what="the command")
+        must_happen(lambda: robot.commands.received == 1, what="the command")
         assert robot.applied == (0.1, 0.5)
-        wait_for(lambda: node.poll() > 0, what="odometry")
+        must_happen(lambda: node.poll() > 0, what="odometry")
         skew = node.odom[-1][1].header.stamp.to_ns() - time.time_ns()
         assert -3.5e9 < skew < -2.5e9
     finally:
@@ -148,18 +142,18 @@ def test_a_jazzy_stand_in_takes_twist_stamped_and_has_a_skewed_clock(fleet: DdsF
 
 def test_muted_odometry_stops_while_commands_still_act(fleet: DdsFleet, node0: RosNode) -> None:
     robot = fleet["tb3_0"]
-    wait_for(lambda: node0.poll() > 2, what="odometry")
+    must_happen(lambda: node0.poll() > 2, what="odometry")
     robot.mute_odometry()
-    time.sleep(0.3)
-    node0.poll()
-    n = len(node0.odom)
     node0.writer.write(msgs.twist_command(0.1, 0.0))
-    wait_for(lambda: robot.commands.received == 1, what="the command")
-    time.sleep(0.5)
+    # the physics step that takes the command began after the mute: every odometry sample is published by now
+    must_happen(lambda: robot.commands.received == 1, what="the command")
+    published = robot.odom_published
+    must_happen(lambda: robot.pose[0] > 0.02, what="the robot driving")  # 0.2 s of steps that published nothing
     node0.poll()
-    assert len(node0.odom) == n and robot.pose[0] > 0.0
+    assert robot.odom_published == published
+    assert all(m.pose.pose.position.x == 0.0 for _, m in node0.odom)  # none from after the command reached the node
     robot.mute_odometry(False)
-    wait_for(lambda: node0.poll() > n, what="odometry again")
+    must_happen(lambda: node0.poll() > 0 and node0.odom[-1][1].pose.pose.position.x > 0.0, what="odometry again")
 
 
 def test_duplicate_names_are_refused(domain: int) -> None:

@@ -9,7 +9,7 @@ from agent.codec import RelativePosition
 from agent.fleetfile import LinkFault, build_fleet
 from agent.transport import Received
 from simfleet.world.network import REORDER_HOLD_S, NetworkEmulator, decide
-from tests.loopback import client, router_session, wait_for
+from tests.loopback import client, must_happen, router_session
 
 
 def fates(fault: LinkFault, seed: int, n: int = 4000) -> list[tuple[bool, tuple[float, ...], bool]]:
@@ -54,10 +54,13 @@ def test_the_emulator_relays_to_neighbours_only_and_counts() -> None:
         ta.subscribe("sq/*/rel/in/*", got.append)
         pub = ta.publisher(keys.rel_out("sq", "tb3_1"))
         raw = codec.encode(RelativePosition("tb3_1", "fleet", 1, 1, 0.0, 0.0))
-        assert wait_for(lambda: pub.matching() and emu.routed())  # both hops routed: nothing is lost but by the faults
+        # both hops routed: nothing is lost but by the faults
+        must_happen(lambda: pub.matching() and emu.routed(), what="both hops routed")
         for _ in range(10):
             pub.put(raw)
-        assert wait_for(lambda: emu.totals().offered == 20 and len(got) == emu.totals().passed == 10)
+        must_happen(
+            lambda: emu.totals().offered == 20 and len(got) == emu.totals().passed == 10, what="20 offered, 10 passed"
+        )
         assert {r.key for r in got} == {"sq/tb3_2/rel/in/tb3_1"}  # tb3_1's neighbours: tb3_0 (all lost), tb3_2
         t = emu.totals()
         assert t.dropped == t.passed == t.offered // 2 and t.offered % 2 == 0

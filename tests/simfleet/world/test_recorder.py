@@ -8,7 +8,7 @@ from agent import codec, keys
 from agent.codec import Odometry2D, RelativePosition
 from agent.fleetfile import build_fleet
 from simfleet.world.recorder import Recorder, bag_counts
-from tests.loopback import client, router_session, wait_for
+from tests.loopback import client, must_happen, router_session
 
 
 def test_recorder_writes_a_readable_mcap_bag(tmp_path: Path) -> None:
@@ -30,7 +30,7 @@ def test_recorder_writes_a_readable_mcap_bag(tmp_path: Path) -> None:
         cmd1 = tp.publisher(keys.cmd_vel("tb3_1"))
         rel = tp.publisher(keys.rel_out("sq", "tb3_2"))
         first = codec.encode_odometry(Odometry2D(0.0, 0.0, 0.0, 0.0, 0.0, 1))
-        assert wait_for(lambda: all(p.matching() for p in (odom, cmd0, cmd1, rel)))  # routed: nothing is dropped
+        must_happen(lambda: all(p.matching() for p in (odom, cmd0, cmd1, rel)), what="every route: nothing is dropped")
         odom.put(first)
         for i in range(20):
             odom.put(codec.encode_odometry(Odometry2D(0.01 * i, 0.0, 0.0, 0.1, 0.0, i)))
@@ -39,7 +39,7 @@ def test_recorder_writes_a_readable_mcap_bag(tmp_path: Path) -> None:
             rel.put(codec.encode(RelativePosition("tb3_2", "fleet", i + 1, i + 1, 0.0, 1.0)))
         rel.put(b"garbage")
         cmd1.put(codec.encode_cmd_vel("TwistStamped", 0.1, 0.0))  # the wrong type on tb3_1's key
-        assert wait_for(lambda: sum(rec.received().values()) == sum(tp.published().values()))
+        must_happen(lambda: sum(rec.received().values()) == sum(tp.published().values()), what="every sample recorded")
         rec.close()
     assert rec.malformed() == {"sq/tb3_2/rel/out": 1, "tb3_1/cmd_vel": 1}
     counts = bag_counts(tmp_path / "bag")
