@@ -75,14 +75,15 @@ def plot_trajectory(
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 5), gridspec_kw={"width_ratios": [1.35, 1]})
     n = formation.n_agents
     many = n > 12
-    for i in range(n):
+    for i in range(n if len(points) else 0):  # no samples yet: still a figure, with its axes and tolerance
         c = _color(i) if not many else (0.2, 0.4, 0.8, 0.5)
         ax.plot(points[:, i, 0], points[:, i, 1], color=c, lw=1.0 if not many else 0.5, zorder=1)
         ax.plot(*points[0, i], "o", color=c, ms=6 if not many else 3, mfc="white", zorder=3)
         ax.plot(*points[-1, i], "s", color=c, ms=7 if not many else 3, zorder=4)
         if not many:
             ax.annotate(str(i), points[-1, i], textcoords="offset points", xytext=(6, 6), fontsize=9, color=c)
-    draw_edges(ax, points[-1], formation, lw=1.0, color="k", alpha=0.7)
+    if len(points):
+        draw_edges(ax, points[-1], formation, lw=1.0, color="k", alpha=0.7)
     ax.set_aspect("equal")
     ax.grid(alpha=0.3)
     ax.set_xlabel("x (m)")
