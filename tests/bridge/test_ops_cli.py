@@ -1,0 +1,120 @@
+"""``triform doctor`` and ``triform deploy render`` as a user runs them: real processes, their output, their
+exit codes, and one ``error:`` line per problem on bad input (the doctor's diagnoses are in ``test_doctor.py``)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import yaml
+
+from agent import keys
+from agent.fleetfile import load_fleet
+from bridge.inventory import load_inventory, render
+from simfleet.launch.processes import REPO_ROOT
+from simfleet.standins.cli import stand_in_specs
+from simfleet.standins.ros2dds import Ros2DdsFleet
+from tests.loopback import client, free_port, must_happen, zenoh_session
+
+EXAMPLE = REPO_ROOT / "deploy" / "inventory.example.yaml"
+
+
+def triform(*args: str, cwd: Path = REPO_ROOT) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "COLUMNS": "200"}  # rich's tables at full width
+    return subprocess.run(
+        [sys.executable, "-m", "triform", *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=120
+    )
+
+
+def test_deploy_render_writes_every_machines_files_and_says_what_next(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    r = triform("deploy", "render", str(EXAMPLE), "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    inv, fleet = load_inventory(EXAMPLE)
+    written = sorted(p for p in out.rglob("*") if p.is_file())
+    robots = ", ".join(r.name for r in inv.robots)
+    assert r.stdout.splitlines() == [
+        f"wrote {len(written)} files under {out}/ (base/, {robots})",
+        f"next: {out}/make-certs.sh, then copy each folder and its certificates (deploy/README.md)",
+    ]
+    same = tmp_path / "same"
+    assert sorted(p.relative_to(same) for p in render(inv, fleet, same)) == [p.relative_to(out) for p in written]
+    assert r.stderr == ""
+
+
+def test_deploy_render_of_a_bad_inventory_is_one_error_line_per_problem_and_exit_2(tmp_path: Path) -> None:
+    missing = tmp_path / "nowhere.yaml"
+    r = triform("deploy", "render", str(missing), "--out", str(tmp_path / "out"))
+    assert (r.returncode, r.stderr.splitlines()) == (2, [f"error: {missing}: cannot read: No such file or directory"])
+    data = yaml.safe_load(EXAMPLE.read_text())
+    data["fleet"] = str(EXAMPLE.parent / data["fleet"])
+    data["robots"][1]["distro"] = "humble"  # rmw_zenoh needs Jazzy
+    data["robots"][2]["model"] = "tank"
+    bad = tmp_path / "inv.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    r = triform("deploy", "render", str(bad), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.splitlines() == [
+        f"error: {bad}: robots.1: Value error, tb3_1: rmw_zenoh needs ROS 2 Jazzy or later"
+        " (Humble has no rmw_zenoh_cpp)",
+        f"error: {bad}: robots.2.model: Input should be 'burger' or 'waffle_pi'",
+    ]
+    assert not (tmp_path / "out").exists()  # nothing written
+
+
+def test_the_doctor_refuses_an_unknown_robot_or_fleet_before_listening(tmp_path: Path) -> None:
+    r = triform("doctor", "--fleet", "exp1-square-line", "--robot", "tb3_9")
+    assert r.returncode == 2 and r.stdout == ""
+    source = load_fleet("exp1-square-line").source
+    assert r.stderr.splitlines() == [
+        f"error: {source}: robots: no robot named 'tb3_9' (robots: tb3_0, tb3_1, tb3_2, tb3_3)"
+    ]
+    r = triform("doctor", "--fleet", str(tmp_path / "none.yaml"))
+    assert r.returncode == 2 and [line[:7] for line in r.stderr.splitlines()] == ["error: "], r.stderr
+    assert "none.yaml" in r.stderr
+    r = triform("doctor", "--fleet", "exp1-square-line", "--duration", "0.1")  # typer's own check of the range
+    assert r.returncode == 2 and "Invalid value for '--duration'" in r.stderr and "equal to 0.5" in r.stderr
+
+
+@pytest.fixture
+def ros2dds_lab(tmp_path: Path) -> Iterator[Path]:
+    """A router; tb3_0 a ros2dds stand-in with its bridge's token held; tb3_1 silent. Yields the fleet file."""
+    router = f"tcp/127.0.0.1:{free_port()}"
+    base = load_fleet("exp1-square-line")
+    data = base.spec.model_dump(mode="json", by_alias=True)
+    data["formation"] = base.formation.to_spec()
+    data["zenoh"]["router"] = [router]
+    path = tmp_path / "fleet.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    fleet = load_fleet(str(path))
+    with (
+        zenoh_session("router", listen=[router]),
+        Ros2DdsFleet(stand_in_specs(fleet)[:1], router),
+        client(router, "tb3_0's bridge") as bridge,
+        client(router, "watcher") as watcher,
+    ):
+        bridge.token(keys.bridge_alive(fleet.name, "tb3_0"))
+        alive: set[str] = set()
+        watcher.watch_liveliness(keys.all_alive(fleet.name), lambda k, up: (alive.add if up else alive.discard)(k))
+        must_happen(lambda: keys.bridge_alive(fleet.name, "tb3_0") in alive, what="the bridge's token at the router")
+        yield path
+
+
+@pytest.mark.multiprocess
+def test_the_doctor_says_ok_for_a_robot_that_answers_and_fails_for_one_that_does_not(ros2dds_lab: Path) -> None:
+    r = triform("doctor", "--fleet", str(ros2dds_lab), "--robot", "tb3_0", "--duration", "2")
+    assert r.returncode == 0, r.stdout + r.stderr
+    row = next(line for line in r.stdout.splitlines() if "tb3_0" in line and "ros2dds" in line)
+    assert "Hz" in row and "running" in row and "ok" in row and "problem" not in row
+    r = triform("doctor", "--fleet", str(ros2dds_lab), "--robot", "tb3_0", "--robot", "tb3_1", "--duration", "2")
+    assert r.returncode == 1, r.stdout + r.stderr
+    rows = {
+        n: next(line for line in r.stdout.splitlines() if line.lstrip("│┃ ").startswith(n)) for n in ("tb3_0", "tb3_1")
+    }
+    assert "ok" in rows["tb3_0"] and "problem" in rows["tb3_1"] and "not running" in rows["tb3_1"]
+    assert "tb3_1: nothing arrives on the Zenoh key tb3_1/odom" in r.stdout
+    assert "tb3_2" not in r.stdout and r.stderr == ""
