@@ -15,7 +15,7 @@ from agent import codec, keys
 from agent.codec import ControlVelocity
 from agent.transport import Received
 from simfleet.launch.processes import REPO_ROOT, child_env
-from tests.loopback import client, router_session, wait_for
+from tests.loopback import client, must_happen, router_session
 
 CHILD = """
 import pathlib, sys, time
@@ -40,7 +40,7 @@ def run_child(tmp_path: Path, mode: str) -> subprocess.CompletedProcess[str]:
         text=True,
     )
     try:
-        assert wait_for(ready.exists, 30.0)
+        must_happen(ready.exists, 30.0, what="the child ready")
         proc.send_signal(signal.SIGTERM)
         out, _ = proc.communicate(timeout=20)
     finally:
@@ -81,7 +81,7 @@ def test_an_agents_last_zero_command_arrives_though_its_session_closes_right_aft
                 [sys.executable, "-m", "triform", *args], cwd=REPO_ROOT, env=child_env(), stdout=out, stderr=out
             )
             try:
-                assert wait_for(lambda: len(got) >= 5, 60.0), log.read_text()
+                must_happen(lambda: len(got) >= 5, 60.0, what="five commands from the agent")
                 proc.send_signal(signal.SIGTERM)
                 assert proc.wait(timeout=30) == 0, log.read_text()
             finally:
@@ -90,7 +90,7 @@ def test_an_agents_last_zero_command_arrives_though_its_session_closes_right_aft
                     proc.wait()
         rep = json.loads(report.read_text())
         n = rep["published"][keys.command("square", "tb3_0")]
-        assert wait_for(lambda: bool(got) and got[-1].seq == n)
+        must_happen(lambda: bool(got) and got[-1].seq == n, what="the stop command last")
     assert got[-1].state == codec.STATE_STOPPED and (got[-1].ux, got[-1].uy) == (0.0, 0.0)
     seqs = [c.seq for c in got]
     assert seqs == list(range(seqs[0], n + 1))  # once the route existed, nothing was lost, the last included
