@@ -18,7 +18,7 @@ use_loopback()
 pytest.importorskip("cyclonedds")
 
 from agent import codec  # noqa: E402
-from agent.fleetfile import MODEL_LIMITS  # noqa: E402
+from agent.defaults import ROBOT_MODELS  # noqa: E402
 from bridge import dds_types as msgs  # noqa: E402
 from bridge.dds import DdsLink, open_link  # noqa: E402
 from bridge.errors import LinkError  # noqa: E402
@@ -30,7 +30,7 @@ from tests.bridge.golden import ODOMETRY_FIELDS, ODOMETRY_HEX, TWIST_HEX, TWIST_
 from tests.loopback import must_happen  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
-V_MAX, W_MAX = MODEL_LIMITS["waffle_pi"]
+V_MAX, W_MAX = ROBOT_MODELS["waffle_pi"].v_max, ROBOT_MODELS["waffle_pi"].w_max
 
 
 @pytest.fixture
@@ -121,7 +121,10 @@ def test_a_twist_writer_does_not_match_a_jazzy_robot_and_discovery_shows_why(sta
         assert link.matched_subscribers() == 0
         robot = standins["tb3_0"]
         # a fence: a TwistStamped writer, created after the Twist was sent, reaches the robot; the Twist never did
-        with open_link(LinkSettings(robot="tb3_0", cmd_vel_type="TwistStamped", ros_domain_id=domain)) as stamped:
+        stamped_settings = LinkSettings(
+            robot="tb3_0", cmd_vel_type="TwistStamped", ros_domain_id=domain, v_max=V_MAX, w_max=W_MAX
+        )
+        with open_link(stamped_settings) as stamped:
             assert isinstance(stamped, DdsLink)
             must_happen(lambda: stamped.matched_subscribers() == 1, what="the TwistStamped writer matched")
             stamped.send_velocity(VelocityCommand(0.05, 0.0))

@@ -6,11 +6,11 @@ import threading
 
 import pytest
 
-from agent.fleetfile import MODEL_LIMITS
+from agent.defaults import ROBOT_MODELS
 from bridge.errors import LinkError
 from bridge.link import LinkSettings, LinkStats, open_link
 
-V_MAX, W_MAX = MODEL_LIMITS["waffle_pi"]
+V_MAX, W_MAX = ROBOT_MODELS["waffle_pi"].v_max, ROBOT_MODELS["waffle_pi"].w_max
 
 
 def test_unknown_backend_is_a_link_error_naming_robot_and_backend() -> None:

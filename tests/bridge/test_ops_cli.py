@@ -59,9 +59,9 @@ def test_deploy_render_of_a_bad_inventory_is_one_error_line_per_problem_and_exit
     r = triform("deploy", "render", str(bad), "--out", str(tmp_path / "out"))
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert r.stderr.splitlines() == [
-        f"error: {bad}: robots.1: Value error, tb3_1: rmw_zenoh needs ROS 2 Jazzy or later"
+        f"error: {bad}: robots[1]: Value error, tb3_1: rmw_zenoh needs ROS 2 Jazzy or later"
         " (Humble has no rmw_zenoh_cpp)",
-        f"error: {bad}: robots.2.model: Input should be 'burger' or 'waffle_pi'",
+        f"error: {bad}: robots[2].model: Input should be 'burger' or 'waffle_pi'",
     ]
     assert not (tmp_path / "out").exists()  # nothing written
 

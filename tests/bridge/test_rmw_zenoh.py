@@ -11,8 +11,8 @@ from typing import Any
 import pytest
 
 from agent import codec
+from agent.defaults import ROBOT_MODELS
 from agent.errors import CodecError
-from agent.fleetfile import MODEL_LIMITS
 from bridge.errors import LinkError
 from bridge.link import LinkSettings, OdometrySample, VelocityCommand, open_link
 from bridge.rmw_zenoh import (
@@ -37,7 +37,7 @@ STRING_HASH = "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f
 CMD_KEY = f"0/tb3_0/cmd_vel/geometry_msgs::msg::dds_::TwistStamped_/{TWIST_STAMPED_HASH}"
 ODOM_KEY = f"0/tb3_0/odom/nav_msgs::msg::dds_::Odometry_/{ODOMETRY_HASH}"
 
-V_MAX, W_MAX = MODEL_LIMITS["waffle_pi"]
+V_MAX, W_MAX = ROBOT_MODELS["waffle_pi"].v_max, ROBOT_MODELS["waffle_pi"].w_max
 
 
 def test_type_hashes_from_the_typestore_are_jazzys() -> None:

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from agent import codec, keys
 from agent.codec import Odometry2D
-from agent.fleetfile import MODEL_LIMITS
+from agent.defaults import ROBOT_MODELS
 from agent.transport import Received
 from bridge.link import LinkSettings, OdometrySample, RobotLink, VelocityCommand, open_link
 from bridge.ros2dds import Ros2DdsLink
 from tests.loopback import client, must_happen, router_session
 
-V_MAX, W_MAX = MODEL_LIMITS["waffle_pi"]
+V_MAX, W_MAX = ROBOT_MODELS["waffle_pi"].v_max, ROBOT_MODELS["waffle_pi"].w_max
 
 
 def test_ros2dds_link_sends_cmd_vel_and_delivers_odometry() -> None:

@@ -12,14 +12,14 @@ from typing import Any
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from agent.fleetfile import MODEL_LIMITS
+from agent.defaults import ROBOT_MODELS
 from bridge.link import LinkSettings, VelocityCommand, open_link
 from bridge.rmw_zenoh import RmwZenohLink
 from bridge.ros2dds import Ros2DdsLink
 from tests.bridge.golden import ODOMETRY_FIELDS, ODOMETRY_HEX, TWIST_HEX, TWIST_STAMPED_HEX
 from tests.loopback import must_happen, router_and_client, zenoh_session
 
-V_MAX, W_MAX = MODEL_LIMITS["waffle_pi"]
+V_MAX, W_MAX = ROBOT_MODELS["waffle_pi"].v_max, ROBOT_MODELS["waffle_pi"].w_max
 ROSBAGS: Any = get_typestore(Stores.ROS2_JAZZY)  # rosbags' own typestore, not the one of agent.codec
 
 
