@@ -9,8 +9,9 @@ mutual TLS a client without one cannot even connect. Three kinds of identity:
   statuses, presence), its ROS keys ``<robot>/**`` (zenoh-bridge-ros2dds) and ``<domain>/<robot>/**``
   (rmw_zenoh), and rmw_zenoh graph tokens of entities in its own namespace. It may *receive* only what its
   agent and bridge need (least privilege): its own keys, every robot's relative position ``<fleet>/*/rel/out``
-  (its neighbours', and any robot's that comes near it), the operator's channel ``<fleet>/_ops/**``, and its
-  own ROS keys; not another robot's pose, command, status or ROS side.
+  (its neighbours', and any robot's that comes near it), the operator's channel ``<fleet>/_ops/**``, every
+  process's presence token ``<fleet>/*/alive/*``, and its own ROS keys; not another robot's pose, command,
+  status or ROS side.
 - an **operator** (``operator``): ``triform fleet stop|resume|shape|move`` and dashboards; publishes only on the
   operator's channel and receives everything.
 - the **base** (``base``): the base station's agents and bridges when the whole fleet runs on one laptop;
@@ -42,8 +43,12 @@ EVERY_MESSAGE = [
     "declare_liveliness_subscriber",
     "liveliness_query",
 ]
-RECEIVE = ["put", "delete", "declare_subscriber", "liveliness_token", "declare_liveliness_subscriber", "reply"]
-"""Egress (router -> subject): data, and the declarations a client needs to route its own puts."""
+RECEIVE_DATA = ["put", "delete", "liveliness_token", "reply"]
+"""Egress (router -> subject) of data: what a subject may read."""
+RECEIVE_DECLARATIONS = ["declare_subscriber", "declare_liveliness_subscriber"]
+"""Egress of others' subscriptions: what a subject needs to route its own puts and tokens to them (a base
+subscribing to ``FLEET/**`` must reach a robot's own router for that router to forward the robot's keys)."""
+RECEIVE = [*RECEIVE_DATA, *RECEIVE_DECLARATIONS]
 
 BASE_IDENTITY = "base"
 MONITOR_IDENTITY = "monitor"
@@ -106,14 +111,17 @@ def fleet_policy(
     domains = sorted({r.domain_id for r in robots})
     for r in robots:
         own = [f"{fleet}/{r.name}/**", *r.ros_keys()]
-        needs = [f"{fleet}/{r.name}/**", keys.all_rel_out(fleet), keys.ops(fleet), *r.ros_keys()]
+        needs = [f"{fleet}/{r.name}/**", keys.all_rel_out(fleet), keys.ops(fleet), keys.all_alive(fleet), *r.ros_keys()]
         ids = [f"{r.name}: publish own keys", f"{r.name}: own graph tokens", f"{r.name}: subscribe",
-               f"{r.name}: receive"]  # fmt: skip
+               f"{r.name}: receive", f"{r.name}: routes"]  # fmt: skip
         rules += [
             _rule(ids[0], ["ingress"], PUBLISH, own),
             _rule(ids[1], ["ingress"], ["liveliness_token"], [f"{fleet}/{r.name}/**", *r.graph_tokens()]),
             _rule(ids[2], ["ingress"], DECLARE, [*needs, f"@ros2_lv/{r.domain_id}/**"]),
-            _rule(ids[3], ["egress"], RECEIVE, [*needs, f"@ros2_lv/{r.domain_id}/**"]),
+            _rule(ids[3], ["egress"], RECEIVE_DATA, [*needs, f"@ros2_lv/{r.domain_id}/**"]),
+            _rule(
+                ids[4], ["egress"], RECEIVE_DECLARATIONS, [f"{fleet}/**", *r.ros_keys(), f"@ros2_lv/{r.domain_id}/**"]
+            ),
         ]
         subjects.append({"id": f"robot {r.name}", "cert_common_names": [r.name]})
         policies.append({"id": f"robot {r.name}", "rules": ids, "subjects": [f"robot {r.name}"]})

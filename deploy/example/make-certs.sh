@@ -3,4 +3,4 @@
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 "${MAKE_CERTS:-deploy/make-certs.sh}" -o "$here/certs" -s DNS:base.local router
-"${MAKE_CERTS:-deploy/make-certs.sh}" -o "$here/certs" base monitor tb3_0 tb3_1 tb3_2 tb3_3
+"${MAKE_CERTS:-deploy/make-certs.sh}" -o "$here/certs" base monitor operator tb3_0 tb3_1 tb3_2 tb3_3

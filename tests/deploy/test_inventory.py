@@ -46,7 +46,7 @@ def test_the_example_inventory_renders_every_machine(tmp_path: Path) -> None:
     assert str(tls.listen_certificate).endswith("/router.pem")
     assert acl is not None and acl["default_permission"] == "deny"
     cns = {cn for s in acl["subjects"] for cn in s["cert_common_names"]}
-    assert cns == {"tb3_0", "tb3_1", "tb3_2", "tb3_3", "base", "monitor"}
+    assert cns == {"tb3_0", "tb3_1", "tb3_2", "tb3_3", "base", "monitor", "operator"}
     robot = load_fleet(str(tmp_path / "tb3_1" / "fleet.yaml"))  # through the robot's own rmw_zenohd
     assert robot.spec.zenoh.router == ["tcp/127.0.0.1:7447"] and robot.spec.zenoh.mode == "client"
     assert robot.spec.zenoh.access_control is None and robot.spec.zenoh.tls is None

@@ -39,7 +39,7 @@ def make_certs(out: Path, names: list[str], *sans: str) -> None:
 def certs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("certs")
     make_certs(d, ["router"], "DNS:localhost", "IP:127.0.0.1")
-    make_certs(d, ["tb3_0", "tb3_1", "base", "monitor"])
+    make_certs(d, ["tb3_0", "tb3_1", "base", "monitor", "operator"])
     return d
 
 
@@ -232,11 +232,54 @@ def test_a_monitor_sees_everything_and_commands_nothing(certs: Path, router: str
         del replies
 
 
+def test_a_robot_receives_only_what_its_agent_needs(certs: Path, router: str) -> None:
+    """Least privilege: tb3_0 may subscribe to another robot's relative position, the operator's channel and its own
+    keys; another robot's pose, command, status and ROS keys never reach it, asked for one by one or all at once."""
+    ca = certs / "ca.pem"
+    wanted = [f"{FLEET}/tb3_1/rel/out", f"{FLEET}/_ops/stop", f"{FLEET}/tb3_0/u", "tb3_0/cmd_vel"]
+    forbidden = [f"{FLEET}/tb3_1/pose", f"{FLEET}/tb3_1/u", f"{FLEET}/tb3_1/status", f"{FLEET}/tb3_1/bridge/status",
+                 "tb3_1/cmd_vel", "tb3_1/odom", f"{FLEET}/_sim/network"]  # fmt: skip
+    inbox = Inbox()
+    with (
+        zenoh_session("client", connect=[router], tls=client_tls(ca, certs, "base")) as base,
+        zenoh_session("client", connect=[router], tls=client_tls(ca, certs, "tb3_0")) as tb3_0,
+    ):
+        subs = [tb3_0.declare_subscriber(k, inbox) for k in [*forbidden, *wanted, f"{FLEET}/**", "**"]]
+        fence([base], {"tb3_0": tb3_0})  # tb3_0's subscriptions are at the router before the base puts
+        for key in [*forbidden, *wanted]:
+            base.put(key, b"x")
+        # the wanted puts follow the forbidden ones on the same route: once they are in, any forbidden one would be
+        must_happen(lambda: set(wanted) <= set(inbox.snapshot()), what="tb3_0's wanted keys")
+        assert set(inbox.snapshot()) == set(wanted)
+        del subs
+
+
+def test_only_the_operator_may_put_on_the_operators_channel(certs: Path, router: str) -> None:
+    ca = certs / "ca.pem"
+    at_tb3_0 = Inbox()
+    with (
+        zenoh_session("client", connect=[router], tls=client_tls(ca, certs, "tb3_0")) as tb3_0,
+        zenoh_session("client", connect=[router], tls=client_tls(ca, certs, "tb3_1")) as tb3_1,
+        zenoh_session("client", connect=[router], tls=client_tls(ca, certs, "operator")) as operator,
+    ):
+        tb3_0.declare_subscriber(f"{FLEET}/_ops/**", at_tb3_0)
+        tb3_0.declare_subscriber(f"{FLEET}/*/u", at_tb3_0)
+        tb3_0.declare_subscriber(f"{FLEET}/tb3_1/rel/out", at_tb3_0)
+        fence([tb3_1, operator], {"tb3_0": tb3_0})
+        tb3_1.put(f"{FLEET}/_ops/stop", b"tb3_1")
+        tb3_1.put(f"{FLEET}/tb3_1/rel/out", b"fence")  # allowed, after the refused one on tb3_1's route
+        operator.put(f"{FLEET}/tb3_0/u", b"operator")  # the operator commands no robot directly
+        operator.put(f"{FLEET}/_ops/resume", b"operator")  # allowed, after the refused one on the operator's route
+        expected = sorted([f"{FLEET}/_ops/resume", f"{FLEET}/tb3_1/rel/out"])
+        must_happen(lambda: set(expected) <= set(at_tb3_0.snapshot()), what="both fences at tb3_0")
+        assert at_tb3_0.snapshot() == expected
+
+
 def test_policy_is_deny_by_default_and_names_every_identity() -> None:
     policy = fleet_policy(FLEET, [*ROBOTS, RobotIdentity("tb3_2", 7, namespace="")])
     assert policy["enabled"] is True and policy["default_permission"] == "deny"
     names = {cn for s in policy["subjects"] for cn in s["cert_common_names"]}
-    assert names == {"tb3_0", "tb3_1", "tb3_2", "base", "monitor"}
+    assert names == {"tb3_0", "tb3_1", "tb3_2", "base", "monitor", "operator"}
     ids = {r["id"] for r in policy["rules"]}
     for p in policy["policies"]:
         assert set(p["rules"]) <= ids

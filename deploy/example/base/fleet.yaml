@@ -160,7 +160,10 @@ zenoh:
       - liveliness_query
       - query
       key_exprs:
-      - square/**
+      - square/tb3_0/**
+      - square/*/rel/out
+      - square/_ops/**
+      - square/*/alive/*
       - tb3_0/**
       - 30/tb3_0/**
       - '@ros2_lv/30/**'
@@ -171,10 +174,23 @@ zenoh:
       messages: &id003
       - put
       - delete
-      - declare_subscriber
       - liveliness_token
-      - declare_liveliness_subscriber
       - reply
+      key_exprs:
+      - square/tb3_0/**
+      - square/*/rel/out
+      - square/_ops/**
+      - square/*/alive/*
+      - tb3_0/**
+      - 30/tb3_0/**
+      - '@ros2_lv/30/**'
+    - id: 'tb3_0: routes'
+      permission: allow
+      flows:
+      - egress
+      messages: &id004
+      - declare_subscriber
+      - declare_liveliness_subscriber
       key_exprs:
       - square/**
       - tb3_0/**
@@ -204,7 +220,10 @@ zenoh:
       - ingress
       messages: *id002
       key_exprs:
-      - square/**
+      - square/tb3_1/**
+      - square/*/rel/out
+      - square/_ops/**
+      - square/*/alive/*
       - tb3_1/**
       - 31/tb3_1/**
       - '@ros2_lv/31/**'
@@ -213,6 +232,19 @@ zenoh:
       flows:
       - egress
       messages: *id003
+      key_exprs:
+      - square/tb3_1/**
+      - square/*/rel/out
+      - square/_ops/**
+      - square/*/alive/*
+      - tb3_1/**
+      - 31/tb3_1/**
+      - '@ros2_lv/31/**'
+    - id: 'tb3_1: routes'
+      permission: allow
+      flows:
+      - egress
+      messages: *id004
       key_exprs:
       - square/**
       - tb3_1/**
@@ -242,7 +274,10 @@ zenoh:
       - ingress
       messages: *id002
       key_exprs:
-      - square/**
+      - square/tb3_2/**
+      - square/*/rel/out
+      - square/_ops/**
+      - square/*/alive/*
       - tb3_2/**
       - 32/tb3_2/**
       - '@ros2_lv/32/**'
@@ -251,6 +286,19 @@ zenoh:
       flows:
       - egress
       messages: *id003
+      key_exprs:
+      - square/tb3_2/**
+      - square/*/rel/out
+      - square/_ops/**
+      - square/*/alive/*
+      - tb3_2/**
+      - 32/tb3_2/**
+      - '@ros2_lv/32/**'
+    - id: 'tb3_2: routes'
+      permission: allow
+      flows:
+      - egress
+      messages: *id004
       key_exprs:
       - square/**
       - tb3_2/**
@@ -280,7 +328,10 @@ zenoh:
       - ingress
       messages: *id002
       key_exprs:
-      - square/**
+      - square/tb3_3/**
+      - square/*/rel/out
+      - square/_ops/**
+      - square/*/alive/*
       - tb3_3/**
       - 33/tb3_3/**
       - '@ros2_lv/33/**'
@@ -289,6 +340,19 @@ zenoh:
       flows:
       - egress
       messages: *id003
+      key_exprs:
+      - square/tb3_3/**
+      - square/*/rel/out
+      - square/_ops/**
+      - square/*/alive/*
+      - tb3_3/**
+      - 33/tb3_3/**
+      - '@ros2_lv/33/**'
+    - id: 'tb3_3: routes'
+      permission: allow
+      flows:
+      - egress
+      messages: *id004
       key_exprs:
       - square/**
       - tb3_3/**
@@ -309,24 +373,52 @@ zenoh:
       - liveliness_token
       - declare_liveliness_subscriber
       - liveliness_query
-      key_exprs: &id004
+      key_exprs: &id005
       - '**'
       - '@ros2_lv/30/**'
       - '@ros2_lv/31/**'
       - '@ros2_lv/32/**'
       - '@ros2_lv/33/**'
+    - id: 'operator: publish'
+      permission: allow
+      flows:
+      - ingress
+      messages:
+      - put
+      - delete
+      - liveliness_token
+      key_exprs:
+      - square/_ops/**
+    - id: 'operator: subscribe'
+      permission: allow
+      flows:
+      - ingress
+      messages: *id002
+      key_exprs: *id005
+    - id: 'operator: receive'
+      permission: allow
+      flows:
+      - egress
+      messages: &id006
+      - put
+      - delete
+      - liveliness_token
+      - reply
+      - declare_subscriber
+      - declare_liveliness_subscriber
+      key_exprs: *id005
     - id: 'monitor: subscribe'
       permission: allow
       flows:
       - ingress
       messages: *id002
-      key_exprs: *id004
+      key_exprs: *id005
     - id: 'monitor: receive'
       permission: allow
       flows:
       - egress
-      messages: *id003
-      key_exprs: *id004
+      messages: *id006
+      key_exprs: *id005
     subjects:
     - id: robot tb3_0
       cert_common_names:
@@ -343,6 +435,9 @@ zenoh:
     - id: base
       cert_common_names:
       - base
+    - id: operator
+      cert_common_names:
+      - operator
     - id: monitor
       cert_common_names:
       - monitor
@@ -353,6 +448,7 @@ zenoh:
       - 'tb3_0: own graph tokens'
       - 'tb3_0: subscribe'
       - 'tb3_0: receive'
+      - 'tb3_0: routes'
       subjects:
       - robot tb3_0
     - id: robot tb3_1
@@ -361,6 +457,7 @@ zenoh:
       - 'tb3_1: own graph tokens'
       - 'tb3_1: subscribe'
       - 'tb3_1: receive'
+      - 'tb3_1: routes'
       subjects:
       - robot tb3_1
     - id: robot tb3_2
@@ -369,6 +466,7 @@ zenoh:
       - 'tb3_2: own graph tokens'
       - 'tb3_2: subscribe'
       - 'tb3_2: receive'
+      - 'tb3_2: routes'
       subjects:
       - robot tb3_2
     - id: robot tb3_3
@@ -377,6 +475,7 @@ zenoh:
       - 'tb3_3: own graph tokens'
       - 'tb3_3: subscribe'
       - 'tb3_3: receive'
+      - 'tb3_3: routes'
       subjects:
       - robot tb3_3
     - id: base
@@ -384,6 +483,13 @@ zenoh:
       - 'base: everything'
       subjects:
       - base
+    - id: operator
+      rules:
+      - 'operator: publish'
+      - 'operator: subscribe'
+      - 'operator: receive'
+      subjects:
+      - operator
     - id: monitor
       rules:
       - 'monitor: subscribe'
