@@ -71,10 +71,14 @@ _OPEN = (
 _CLOSE = (yaml.BlockEndToken, yaml.FlowMappingEndToken, yaml.FlowSequenceEndToken)
 
 
+_Loader: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+"""libyaml's safe loader where PyYAML was built with it (10x faster), else the pure-Python one; same results."""
+
+
 def _yaml_bounds_problem(text: str) -> str | None:
     """What makes ``text`` too deep or too aliased to compose, or ``None``; the scanner is iterative."""
     depth = aliases = 0
-    for token in yaml.scan(text, Loader=yaml.SafeLoader):
+    for token in yaml.scan(text, Loader=_Loader):
         if isinstance(token, _OPEN):
             depth += 1
             if depth > MAX_YAML_DEPTH:
@@ -125,13 +129,23 @@ def parse_yaml_documents(text: str, source: str, error: ErrorFactory) -> list[An
         problem = _yaml_bounds_problem(text)
         if problem is not None:
             raise error(source, [problem])
-        for root in yaml.compose_all(text, Loader=yaml.SafeLoader):
-            n = _expanded_size(root)
-            if n is None:
-                raise error(source, ["a YAML alias refers to a value that contains it"])
-            if n > MAX_YAML_NODES:
-                raise error(source, [f"stands for {n} values with its aliases expanded, more than {MAX_YAML_NODES}"])
-        return [d for d in yaml.safe_load_all(text) if d is not None]
+        loader = _Loader(text)
+        docs: list[Any] = []
+        try:
+            while loader.check_node():
+                root = loader.get_node()
+                n = _expanded_size(root)
+                if n is None:
+                    raise error(source, ["a YAML alias refers to a value that contains it"])
+                if n > MAX_YAML_NODES:
+                    too_many = f"stands for {n} values with its aliases expanded, more than {MAX_YAML_NODES}"
+                    raise error(source, [too_many])
+                doc = loader.construct_document(root)
+                if doc is not None:
+                    docs.append(doc)
+        finally:
+            loader.dispose()
+        return docs
     except yaml.YAMLError as exc:
         raise error(source, [f"not valid YAML: {exc}".replace("\n", " ")]) from None
     except (RecursionError, MemoryError):

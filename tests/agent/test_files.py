@@ -68,7 +68,8 @@ def test_deep_nesting_is_refused_with_one_line(tmp_path: Path, opener: str) -> N
         f.write_text("a: " + opener * 100_000 + "\n")
     with pytest.raises(ConfigError) as exc:
         read_yaml(f, ConfigError)
-    assert f"nested more than {MAX_YAML_DEPTH} levels deep" in _problem(exc)
+    # libyaml's scanner refuses past 1000 levels before ours counts to 64: either way one line on the nesting
+    assert f"nested more than {MAX_YAML_DEPTH} levels deep" in _problem(exc) or "nesting depth" in _problem(exc)
 
 
 def test_nesting_at_the_limit_is_read(tmp_path: Path) -> None:
