@@ -7,6 +7,11 @@ class TriformError(Exception):
     """Base of every domain error in triform."""
 
 
+def one_line(text: str) -> str:
+    """``text`` with line breaks and other control characters escaped, so a problem stays one line."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 class FormationError(TriformError):
     """A formation file or mapping is invalid.
 
@@ -14,18 +19,18 @@ class FormationError(TriformError):
     """
 
     def __init__(self, source: str, problems: list[str]) -> None:
-        self.source = source
-        self.problems = problems
-        super().__init__("\n".join(f"{source}: {p}" for p in problems))
+        self.source = one_line(source)
+        self.problems = [one_line(p) for p in problems]
+        super().__init__("\n".join(f"{self.source}: {p}" for p in self.problems))
 
 
 class ConfigError(TriformError):
     """A configuration file (scenario, fleet, zenoh) is invalid; one line per problem."""
 
     def __init__(self, source: str, problems: list[str]) -> None:
-        self.source = source
-        self.problems = problems
-        super().__init__("\n".join(f"{source}: {p}" for p in problems))
+        self.source = one_line(source)
+        self.problems = [one_line(p) for p in problems]
+        super().__init__("\n".join(f"{self.source}: {p}" for p in self.problems))
 
 
 class DomainError(TriformError):

@@ -23,6 +23,14 @@ from agent.law import LawGraph, distance_from_k, k_from_distance, signed_area
 from agent.types import FloatArray, IntArray
 
 K_DISTANCE_TOL_M = 1e-3
+MAX_EDGE_M = 100.0
+"""Longest desired distance (m) of an edge: a formation larger than this is no lab's (and k grows as d^2)."""
+MIN_K_M = 1e-6
+"""Smallest ``k`` (m) accepted: it already puts the desired distance within 10 um of ``delta``."""
+MAX_K_M = 1e6
+"""Largest ``k`` (m) accepted; it encodes a desired distance of about 100 m."""
+MAX_GAIN = 1e4
+"""Largest ``alpha`` or area gain accepted: beyond it the law is too stiff for any step."""
 MIN_AREA_M2 = 1e-9
 
 
@@ -31,9 +39,9 @@ class EdgeSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     pair: tuple[int, int]
-    k: float | None = Field(default=None, gt=0.0)
+    k: float | None = Field(default=None, ge=MIN_K_M, le=MAX_K_M)
     distance: float | None = None
-    alpha: float | None = Field(default=None, gt=0.0)
+    alpha: float | None = Field(default=None, gt=0.0, le=MAX_GAIN)
 
 
 class TripletSpec(BaseModel):
@@ -42,7 +50,7 @@ class TripletSpec(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     nodes: tuple[int, int, int]
     area: float | None = None
-    gain: float | None = Field(default=None, gt=0.0)
+    gain: float | None = Field(default=None, gt=0.0, le=MAX_GAIN)
 
 
 class FormationSpec(BaseModel):
@@ -52,8 +60,8 @@ class FormationSpec(BaseModel):
     name: str = "formation"
     agents: int = Field(ge=3, le=MAX_AGENTS)
     delta: float = Field(default=0.2, gt=0.0, le=100.0)
-    alpha: float = Field(default=0.7, gt=0.0)
-    area_gain: float = Field(default=10.0, gt=0.0)
+    alpha: float = Field(default=0.7, gt=0.0, le=MAX_GAIN)
+    area_gain: float = Field(default=10.0, gt=0.0, le=MAX_GAIN)
     edges: list[EdgeSpec] | None = Field(default=None, max_length=4 * MAX_AGENTS)
     triplets: list[TripletSpec] | None = Field(default=None, max_length=4 * MAX_AGENTS)
     targets: list[tuple[Coord, Coord]] | None = Field(default=None, max_length=MAX_AGENTS)
@@ -270,8 +278,15 @@ def build_formation(data: Mapping[str, Any], source: str = "<formation>") -> For
         if d_given is not None and not d_given > spec.delta:
             problems.append(f"{where}.distance: {d_given:g} m is not above delta = {spec.delta:g} m")
             continue
+        if d_given is not None and d_given > MAX_EDGE_M:
+            problems.append(f"{where}.distance: {d_given:g} m is longer than {MAX_EDGE_M:g} m")
+            continue
         if e.k is not None:
-            d_k = distance_from_k(e.k, spec.delta)
+            try:
+                d_k = distance_from_k(e.k, spec.delta)
+            except (ValueError, RuntimeError):
+                problems.append(f"{where}.k: {e.k:g} encodes no desired distance with delta = {spec.delta:g} m")
+                continue
             if d_given is not None and abs(d_k - d_given) > K_DISTANCE_TOL_M:
                 problems.append(
                     f"{where}: k = {e.k:g} encodes distance {d_k:.4f} m, inconsistent with distance = {d_given:g} m"
@@ -279,7 +294,10 @@ def build_formation(data: Mapping[str, Any], source: str = "<formation>") -> For
                 continue
             kval[e_idx], dist[e_idx] = e.k, d_k
         elif d_given is not None:
-            kval[e_idx], dist[e_idx] = k_from_distance(d_given, spec.delta), d_given
+            try:
+                kval[e_idx], dist[e_idx] = k_from_distance(d_given, spec.delta), d_given
+            except (ValueError, RuntimeError):
+                problems.append(f"{where}.distance: no k holds {d_given:g} m with delta = {spec.delta:g} m")
         else:
             problems.append(f"{where}: give k or distance")
 

@@ -99,7 +99,9 @@ def _load(path: Path) -> Any:
 KINDS: dict[str, tuple[Any, Callable[[Path], object]]] = {
     "formation": (_load(ROOT / "configs/formations/hexagon.yaml"), load_formation),
     "scenario": (
-        _absolute(_load(ROOT / "configs/scenarios/fig3-hexagon-scattered.yaml"), "formation", ROOT / "configs/scenarios"),
+        _absolute(
+            _load(ROOT / "configs/scenarios/fig3-hexagon-scattered.yaml"), "formation", ROOT / "configs/scenarios"
+        ),
         lambda p: load_scenario(str(p)),
     ),
     "fleet": (

@@ -61,7 +61,7 @@ def test_paper_hexagon_targets_match_the_notes_coordinates() -> None:
         ),
         ({"edges": [{"pair": [0, 1], "k": 0.8}, {"pair": [1, 0], "k": 0.8}]}, "edges[1].pair: duplicate of edges[0]"),
         ({"edges": [{"pair": [0, 0], "k": 0.8}]}, "edges[0].pair: an edge joins two different agents"),
-        ({"edges": [{"pair": [0, 1], "k": -1.0}]}, "edges[0].k: Input should be greater than 0"),
+        ({"edges": [{"pair": [0, 1], "k": -1.0}]}, "edges[0].k: Input should be greater than or equal to 0.000001"),
         (
             {
                 "edges": [
