@@ -18,7 +18,8 @@ key                                       type                    who publishes 
 ``FLEET/ROBOT/bridge/status``             BridgeStatus            bridge -> anyone watching
 ``FLEET/_sim/network``                    NetworkStatus           network emulator -> anyone watching
 ``FLEET/ROBOT/alive/agent``               liveliness token        agent (presence)
-``FLEET/ROBOT/alive/bridge``              liveliness token        bridge (presence)
+``FLEET/ROBOT/alive/bridge``              liveliness token        bridge (presence) -> its guard, anyone watching
+``FLEET/ROBOT/alive/guard``               liveliness token        guard (presence)
 ``FLEET/_sim/alive/sim``                  liveliness token        simulated fleet (presence)
 ========================================  ======================  ===============================================
 
@@ -95,6 +96,10 @@ def agent_alive(fleet: str, robot: str) -> str:
 
 def bridge_alive(fleet: str, robot: str) -> str:
     return f"{fleet}/{robot}/alive/bridge"
+
+
+def guard_alive(fleet: str, robot: str) -> str:
+    return f"{fleet}/{robot}/alive/guard"
 
 
 def sim_alive(fleet: str) -> str:

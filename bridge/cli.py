@@ -20,7 +20,7 @@ class BridgeNode:
 
     def __init__(self, fleet: Fleet, robot: str, transport: Transport) -> None:
         from agent import codec, keys
-        from bridge.link import LinkSettings, open_link
+        from bridge.link import fleet_link_settings, open_link
         from bridge.tb3 import BridgeSettings, Placement, Tb3Bridge
 
         entry = fleet.robot(robot)
@@ -30,18 +30,7 @@ class BridgeNode:
         self.backend = entry.backend
         self.rate_hz, self.status_hz = s.rates.bridge_hz, s.rates.status_hz
         self._codec = codec
-        self.link = open_link(
-            entry.backend,
-            LinkSettings(
-                robot=robot,
-                cmd_vel_type=entry.cmd_vel,
-                session=transport.session,
-                ros_domain_id=entry.ros_domain_id,
-                options=dict(entry.options),
-                v_max=v_max,
-                w_max=w_max,
-            ),
-        )
+        self.link = open_link(entry.backend, fleet_link_settings(fleet, robot, transport.session))
         pose_pub = transport.publisher(keys.pose(fleet.name, robot))
         self._status_pub = transport.publisher(keys.bridge_status(fleet.name, robot))
         self.core = Tb3Bridge(
@@ -97,10 +86,9 @@ class BridgeNode:
         p50, p99 = self.core.latency_quantiles(recent=False)
         published = self.t.published()
         link = self.link.stats.snapshot()
-        from agent import keys
+        from bridge.link import zenoh_published
 
-        if self.backend == "ros2dds":  # other backends put cmd_vel elsewhere than this Zenoh key
-            published[keys.cmd_vel(self.robot)] = link["cmd_sent"]
+        published.update(zenoh_published(self.backend, self.robot, link["cmd_sent"]))
         return {
             "role": "bridge",
             "robot": self.robot,
@@ -137,6 +125,10 @@ def run_bridge(fleet_name: str, robot: str, connect: list[str] | None, report: P
 
 
 def register(app: typer.Typer) -> None:
+    from bridge import guard
+
+    guard.register(app)
+
     @app.command("bridge")
     def bridge(
         fleet: FleetOption,

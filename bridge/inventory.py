@@ -39,6 +39,8 @@ from bridge.rosnames import MAX_DOMAIN_ID
 from bridge.security import BASE_IDENTITY, MONITOR_IDENTITY, ROUTER_IDENTITY, RobotIdentity, fleet_policy
 
 Distro = Literal["humble", "jazzy"]
+ROLES = ("bridge", "guard", "agent")
+"""The triform units of each robot, where its agent and bridge run (the guard always beside the bridge)."""
 CMD_VEL_OF: dict[str, Literal["Twist", "TwistStamped"]] = {"humble": "Twist", "jazzy": "TwistStamped"}
 
 
@@ -258,7 +260,7 @@ def render(inv: Inventory, fleet: Fleet, out: Path) -> list[Path]:
     write("base/triform.env", _env({"TRIFORM": p.triform, "TRIFORM_FLEET": fleet_file}))
     on_base = [r for r in inv.robots if r.runs == "base"]
     units = ["triform-router.service"]
-    units += [f"triform-{role}@{r.name}.service" for r in on_base for role in ("bridge", "agent")]
+    units += [f"triform-{role}@{r.name}.service" for r in on_base for role in ROLES]
     write("base/units.txt", "\n".join(units) + "\n")
     for r in inv.robots:
         env = {"TRIFORM": p.triform, "TRIFORM_FLEET": fleet_file, "ROS_DOMAIN_ID": str(r.ros_domain_id)}
@@ -268,7 +270,7 @@ def render(inv: Inventory, fleet: Fleet, out: Path) -> list[Path]:
                 write(f"{r.name}/fleet.yaml", _fleet_yaml(fleet, None, None, router=r.loopback()[:1]))
             else:
                 write(f"{r.name}/fleet.yaml", _fleet_yaml(fleet, _tls(inv, r.name, listen=False), None))
-            robot_units += [f"triform-bridge@{r.name}.service", f"triform-agent@{r.name}.service"]
+            robot_units += [f"triform-{role}@{r.name}.service" for role in ROLES]
             if r.backend == "dds":
                 env["CYCLONEDDS_URI"] = LOOPBACK_XML
         zc = robot_zenoh_config(inv, r)
@@ -338,7 +340,7 @@ def bringup(inv: Inventory, fleet: Fleet, r: InventoryRobot) -> str:
         f"On {where} (systemd units listed in units.txt):",
         "",
         "```bash",
-        f"systemctl enable --now triform-bridge@{r.name} triform-agent@{r.name}",
+        f"systemctl enable --now {' '.join(f'triform-{role}@{r.name}' for role in ROLES)}",
         "```",
         "",
         "Check each link from the base station:",

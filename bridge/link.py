@@ -40,6 +40,8 @@ from bridge.errors import LinkError
 if TYPE_CHECKING:
     import zenoh
 
+    from agent.fleetfile import Fleet
+
 CmdVelType = Literal["Twist", "TwistStamped"]
 Backend = Literal["ros2dds", "rmw_zenoh", "dds"]
 
@@ -203,6 +205,38 @@ BACKEND_MODULES: dict[str, str] = {
     "dds": "bridge.dds",
 }
 """Backend name -> module exposing ``open_link(settings: LinkSettings) -> RobotLink`` (imported lazily)."""
+
+
+def fleet_link_settings(
+    fleet: Fleet, robot: str, session: zenoh.Session | None, node_name: str | None = None
+) -> LinkSettings:
+    """The settings of ``robot``'s link as its fleet file gives them: cmd_vel type, domain, options, limits.
+
+    ``node_name`` names the link's node where the backend has nodes (``rmw_zenoh``), so a second process on the
+    same robot (the guard) shows up in the robot's ROS graph under a name of its own.
+    """
+    entry = fleet.robot(robot)
+    v_max, w_max = fleet.limits(robot)
+    options = dict(entry.options)
+    if node_name is not None and entry.backend == "rmw_zenoh":
+        options.setdefault("node_name", node_name)
+    return LinkSettings(
+        robot=robot,
+        cmd_vel_type=entry.cmd_vel,
+        session=session,
+        ros_domain_id=entry.ros_domain_id,
+        options=options,
+        v_max=v_max,
+        w_max=w_max,
+    )
+
+
+def zenoh_published(backend: str, robot: str, cmd_sent: int) -> dict[str, int]:
+    """What a link put on Zenoh keys of the fleet's own router, per key: ``ros2dds``'s ``cmd_vel`` (the other
+    backends put cmd_vel on DDS or on rmw_zenoh's keys, which no recording of the fleet counts)."""
+    from agent import keys
+
+    return {keys.cmd_vel(robot): cmd_sent} if backend == "ros2dds" and cmd_sent else {}
 
 
 def open_link(backend: str, settings: LinkSettings) -> RobotLink:

@@ -62,6 +62,7 @@ def test_the_example_inventory_renders_every_machine(tmp_path: Path) -> None:
     assert "ROS_DOMAIN_ID=31" in env and "TRIFORM_FLEET=/etc/triform/fleet.yaml" in env
     assert (tmp_path / "tb3_1" / "units.txt").read_text().split() == [
         "triform-bridge@tb3_1.service",
+        "triform-guard@tb3_1.service",
         "triform-agent@tb3_1.service",
     ]
     assert "triform-bridge@tb3_0.service" in (tmp_path / "base" / "units.txt").read_text()

@@ -1,0 +1,96 @@
+"""The guard: when it holds a robot (pure logic, clock passed in), and a guard on real Zenoh holding a robot
+at zero while its bridge's liveliness token is gone, then letting go when it returns."""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+from agent import codec, keys
+from agent.fleetfile import build_fleet, load_fleet
+from agent.transport import Received
+from bridge.guard import GuardCore, GuardNode
+from tests.loopback import client, router_session, wait_for
+
+NS = 1_000_000_000
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 0
+
+    def __call__(self) -> int:
+        return self.t
+
+
+def test_a_guard_that_never_saw_its_bridge_holds_after_the_startup_time() -> None:
+    clock = Clock()
+    core = GuardCore(0.5, clock)
+    assert not core.holding()
+    clock.t = int(0.49 * NS)
+    assert not core.holding()
+    clock.t = int(0.5 * NS)
+    assert core.holding()
+    core.on_bridge(True)
+    assert not core.holding() and core.counters.bridge_appeared == 1
+
+
+def test_the_bridge_vanishing_holds_at_once_and_its_return_lets_go() -> None:
+    clock = Clock()
+    core = GuardCore(0.5, clock)
+    core.on_bridge(True)
+    core.on_bridge(False)
+    assert core.holding()  # no startup wait once the bridge was seen
+    core.on_bridge(False)  # a repeated delete counts once
+    assert core.counters.bridge_lost == 1
+    core.on_bridge(True)
+    assert not core.holding() and core.counters.bridge_lost == 1
+    assert core.counters.bridge_appeared == 2
+
+
+def fleet_on(endpoint: str) -> Any:
+    data = load_fleet("exp1-square-line").spec.model_dump(mode="json", by_alias=True)
+    data["zenoh"]["router"] = [endpoint]
+    data["formation"] = load_fleet("exp1-square-line").formation.to_spec()
+    return build_fleet(data, "guard test")
+
+
+def test_a_guard_on_zenoh_sends_zero_only_while_the_bridge_token_is_gone() -> None:
+    with router_session() as ep, client(ep, "robot") as robot, client(ep, "guard") as tg:
+        fleet = fleet_on(ep)
+        got: list[Received] = []
+        robot.subscribe(keys.cmd_vel("tb3_0"), got.append)
+        bridge = client(ep, "bridge").__enter__()
+        bridge.token(keys.bridge_alive(fleet.name, "tb3_0"))
+        guard = GuardNode(fleet, "tb3_0", tg)
+        stop = threading.Event()
+        loop = threading.Thread(target=guard.run, args=(stop,), daemon=True)
+        loop.start()
+        try:
+            assert wait_for(lambda: guard.core.bridge_present)
+            assert wait_for(lambda: guard.loop.stats.ticks > 20)  # over a second of ticks with the bridge there
+            assert got == [] and guard.link is None
+            bridge.close()  # its token goes, as when the process dies
+            assert wait_for(lambda: len(got) >= 3)
+            for rx in got:
+                c = codec.decode_cmd_vel(rx.payload, "TwistStamped")
+                assert (c.linear_x, c.angular_z, c.frame_id) == (0.0, 0.0, "tb3_0/base_footprint")
+            bridge = client(ep, "bridge again").__enter__()
+            bridge.token(keys.bridge_alive(fleet.name, "tb3_0"))
+            assert wait_for(lambda: guard.link is None and guard.core.bridge_present)
+            n = len(got)
+            ticks = guard.loop.stats.ticks
+            assert wait_for(lambda: guard.loop.stats.ticks > ticks + 10)
+            assert len(got) == n  # nothing more once the bridge is back
+            c = vars(guard.core.counters).copy()
+        finally:
+            stop.set()
+            loop.join(5.0)
+            bridge.close()
+            guard.close()
+        assert {k: c[k] for k in ("bridge_appeared", "bridge_lost", "holds", "link_opens", "link_errors")} == {
+            "bridge_appeared": 2, "bridge_lost": 1, "holds": 1, "link_opens": 1, "link_errors": 0
+        }  # fmt: skip
+        rep = guard.report()
+        assert rep["published"] == {keys.cmd_vel("tb3_0"): c["zero_sent"]} and rep["link"]["cmd_sent"] == c["zero_sent"]
+        assert c["zero_sent"] == len(got)
