@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 import typer
 
 from agent.cli_options import FleetOption, ReportOption
+from agent.defaults import MAX_DURATION_S
 
 Robots = Literal["sim", "ros2dds", "rmw_zenoh", "dds"]
 
@@ -21,8 +22,34 @@ if TYPE_CHECKING:
     from simfleet.sim.engine import SimResult
 
 
-def run_simfleet(fleet_name: str, connect: list[str] | None, report: Path | None) -> None:
-    """Every robot of the fleet at the ROS level, and the network emulator when ``network.emulated``."""
+def parse_robot_routers(values: list[str] | None) -> dict[str, str]:
+    """``NAME=ENDPOINT`` items as a mapping; :class:`ConfigError` for an item without ``=`` or a bad endpoint."""
+    from agent.errors import ConfigError
+    from agent.zconfig import check_endpoint
+
+    out: dict[str, str] = {}
+    problems = []
+    for item in values or []:
+        name, sep, endpoint = item.partition("=")
+        try:
+            if not sep or not name:
+                raise ValueError(f"{item!r} is not NAME=ENDPOINT")
+            out[name] = check_endpoint(endpoint)
+        except ValueError as exc:
+            problems.append(f"--robot-router: {exc}")
+    if problems:
+        raise ConfigError("triform simfleet", problems)
+    return out
+
+
+def run_simfleet(
+    fleet_name: str, connect: list[str] | None, report: Path | None, robot_routers: dict[str, str] | None = None
+) -> None:
+    """Every robot of the fleet at the ROS level, and the network emulator when ``network.emulated``.
+
+    ``robot_routers`` (robot name -> endpoint): robots whose Zenoh side is a router of their own there
+    (:class:`simfleet.world.robots.SimFleetRobots`).
+    """
     from agent.fleetfile import load_fleet
     from agent.process import run_node
     from agent.zconfig import node_config
@@ -30,13 +57,15 @@ def run_simfleet(fleet_name: str, connect: list[str] | None, report: Path | None
     fleet = load_fleet(fleet_name)
     started = time.monotonic()
     cfg = node_config(fleet.spec.zenoh, connect, source=fleet.source)
-    run_node("simfleet", cfg, lambda t: SimFleetNode(fleet, t, started), report)
+    run_node("simfleet", cfg, lambda t: SimFleetNode(fleet, t, started, robot_routers), report)
 
 
 class SimFleetNode:
     """The simulated robots (odometry at ``odom_hz``) and the network emulator (status at ``status_hz``)."""
 
-    def __init__(self, fleet: Fleet, transport: Transport, started: float) -> None:
+    def __init__(
+        self, fleet: Fleet, transport: Transport, started: float, robot_routers: dict[str, str] | None = None
+    ) -> None:
         from agent import keys
         from agent.runner import Periodic
         from simfleet.world.network import NetworkEmulator
@@ -44,7 +73,7 @@ class SimFleetNode:
 
         s = fleet.spec
         self.t, self.started = transport, started
-        self.robots = SimFleetRobots(fleet, transport)
+        self.robots = SimFleetRobots(fleet, transport, robot_routers)
         self.net = NetworkEmulator(fleet, transport) if s.network.emulated else None
         transport.token(keys.sim_alive(fleet.name))
         self.status_every = max(1, round(s.rates.odom_hz / s.rates.status_hz))
@@ -70,8 +99,8 @@ class SimFleetNode:
         t, net = self.t, self.net
         out: dict[str, Any] = {
             "role": "simfleet",
-            "published": t.published(),
-            "received": t.received(),
+            "published": {**t.published(), **self.robots.published()},
+            "received": {**t.received(), **self.robots.received()},
             "robots": self.robots.counters(),
             "loop": self.loop.stats.as_dict(),
             "cpu_s": cpu_seconds(),
@@ -82,7 +111,8 @@ class SimFleetNode:
         return out
 
     def close(self) -> None:
-        """Nothing to release: the emulator's thread ended with its flush, the rest goes with the session."""
+        """Close the robots' own routers; the emulator's thread ended with its flush, the rest goes with the session."""
+        self.robots.close()
 
 
 def fleet_from_scenario(name: str) -> Fleet:
@@ -214,7 +244,18 @@ def live_table(run: FleetRun, started: float, timeout_s: float) -> Any:
         tab.add_row(
             "network", f"passed {ns.passed}, dropped {ns.dropped}, delayed {ns.delayed}, duplicated {ns.duplicated}"
         )
+    tab.add_row("restarts", restarts_line(run))
     return tab
+
+
+def restarts_line(run: FleetRun) -> str:
+    """``NAME xN`` for each process restarted so far, and how long ago the last restart was (``-``: none)."""
+    restarted = {n: k for n, k in run.procs.restarts().items() if k}
+    if not restarted:
+        return "-"
+    last_t, last = run.restart_events[-1] if run.restart_events else (time.monotonic(), "")
+    names = ", ".join(f"{n} x{k}" for n, k in sorted(restarted.items()))
+    return f"{sum(restarted.values())}: {names} (last {last}, {time.monotonic() - last_t:.0f} s ago)"
 
 
 def fleet_up(
@@ -237,7 +278,7 @@ def fleet_up(
     from rich.console import Console
     from rich.live import Live
 
-    from simfleet.launch.fleet import FleetRun, RunOptions
+    from simfleet.launch.fleet import FleetRun, RestartPolicy, RunOptions
     from simfleet.sim.summary import summarize, write_run_outputs
 
     fleet = with_faults(resolve_fleet(name), loss, latency, jitter)
@@ -247,7 +288,7 @@ def fleet_up(
     out.mkdir(parents=True, exist_ok=True)
     console = Console(stderr=True)
     formed = False
-    with FleetRun(fleet, out, RunOptions(router=router, robots=robots)) as run:
+    with FleetRun(fleet, out, RunOptions(router=router, robots=robots, restart=RestartPolicy())) as run:
         started = time.monotonic()
         if progress:
             with Live(live_table(run, started, timeout), console=console, refresh_per_second=4) as live:
@@ -279,6 +320,7 @@ def fleet_up(
         messages=message_check(res),
         latency_s=latency_summary(res),
         processes={k: {"cpu_s": v.get("cpu_s"), "wall_s": v.get("wall_s")} for k, v in res.reports.items()},
+        restarts=res.restarts,
         sim_twin={
             "final_shape_error": float(shape_error(twin.points[-1], fleet.formation.targets)),
             "shape_error_vs_fleet": vs_twin,
@@ -312,9 +354,16 @@ def register(app: typer.Typer) -> None:
         fleet: FleetOption,
         connect: Annotated[list[str] | None, typer.Option(help="Zenoh endpoint (default: the fleet's router)")] = None,
         report: ReportOption = None,
+        robot_router: Annotated[
+            list[str] | None,
+            typer.Option(
+                help="NAME=ENDPOINT: robot NAME's Zenoh side is a router of its own listening there, linked to the "
+                "fleet's router (zenoh-bridge-ros2dds in router mode on a robot)"
+            ),
+        ] = None,
     ) -> None:
         """Simulate FLEET's TurtleBot3s (cmd_vel in, odom out, like turtlebot3_node) and its faulty network."""
-        run_simfleet(fleet, connect, report)
+        run_simfleet(fleet, connect, report, parse_robot_routers(robot_router))
 
     fleet_app = typer.Typer(help="Run a whole fleet as separate processes over Zenoh.", no_args_is_help=True)
 
@@ -325,7 +374,9 @@ def register(app: typer.Typer) -> None:
         latency: Annotated[float | None, typer.Option(min=0.0, help="latency per link (s)")] = None,
         jitter: Annotated[float | None, typer.Option(min=0.0, help="latency spread per link (s)")] = None,
         out: Annotated[Path | None, typer.Option(help="output folder (default runs/fleet-<name>)")] = None,
-        timeout: Annotated[float | None, typer.Option(min=0.0, help="give up after this many seconds")] = None,
+        timeout: Annotated[
+            float | None, typer.Option(min=0.0, max=MAX_DURATION_S, help="give up after this many seconds")
+        ] = None,
         router: Annotated[str | None, typer.Option(help="router endpoint (default: a free loopback port)")] = None,
         progress: Annotated[bool, typer.Option(help="show live progress")] = True,
         robots: Annotated[
@@ -337,7 +388,12 @@ def register(app: typer.Typer) -> None:
 
         Writes OUT/summary.json, OUT/trajectory.png and OUT/bag/ (rosbag2 MCAP of every message).
         """
+        import math
         import signal
+
+        for opt, value in (("--timeout", timeout), ("--latency", latency), ("--jitter", jitter), ("--loss", loss)):
+            if value is not None and not math.isfinite(value):
+                raise typer.BadParameter(f"{value} is not a finite number", param_hint=opt)
 
         def on_term(signum: int, frame: object) -> None:
             raise KeyboardInterrupt

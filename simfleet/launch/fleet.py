@@ -1,8 +1,14 @@
-"""A running simulated fleet: router, robots, bridges and agents as OS processes, plus a recorder and a monitor.
+"""A running simulated fleet: router, robots, bridges, guards and agents as OS processes, plus a recorder and a monitor.
 
 :class:`FleetRun` starts them on :class:`simfleet.launch.processes.ProcessFleet` (which ends every process whatever
-happens), waits for the formation, and gathers each process's report and the bag's counts into a
-:class:`RunResult`.
+happens, and restarts one that dies when given a :class:`~simfleet.launch.processes.RestartPolicy`), waits for the
+formation, and gathers each process's report and the bag's counts into a :class:`RunResult`.
+
+With simulated robots the topology is the deployment's ``runs: robot`` one: each simulated robot has a Zenoh
+router of its own (zenoh-bridge-ros2dds in router mode, played inside the ``simfleet`` process), its bridge, guard
+and agent connect to that router, and the robot routers link to the fleet's router, which carries what goes
+between robots (neighbour messages, the emulator's relays) and to this process's recorder and monitor. So the
+fleet's router dying leaves every robot a way to get its zero.
 """
 
 from __future__ import annotations
@@ -21,13 +27,13 @@ from agent.transport import Received, Transport
 from agent.types import FloatArray
 from simfleet.errors import FleetError
 from simfleet.launch.monitor import Monitor
-from simfleet.launch.processes import REPO_ROOT, ProcessFleet, free_port, wait_port
+from simfleet.launch.processes import REPO_ROOT, ProcessFleet, RestartPolicy, free_port, wait_port
 from simfleet.world.recorder import Recorder
 
 if TYPE_CHECKING:
     from agent.fleetfile import Fleet
 
-__all__ = ["REPO_ROOT", "FleetRun", "RunOptions", "RunResult", "clear_run_folder", "write_fleet_file"]
+__all__ = ["REPO_ROOT", "FleetRun", "RestartPolicy", "RunOptions", "RunResult", "clear_run_folder", "write_fleet_file"]
 
 
 @dataclass
@@ -41,6 +47,12 @@ class RunOptions:
     sample_hz: float = 10.0
     start_timeout_s: float = 90.0
     settle_s: float = 0.5
+    robot_routers: bool = True
+    """With simulated robots: give each robot a router of its own (see the module docstring)."""
+    guards: bool = True
+    """Start a ``triform guard`` per robot beside its bridge."""
+    restart: RestartPolicy | None = None
+    """Restart processes that die unasked (``None``: a death ends the run with a :class:`FleetError`)."""
 
 
 @dataclass
@@ -57,6 +69,8 @@ class RunResult:
     bag: Path | None
     unreported: list[str] = field(default_factory=list)
     """Processes that were started with a report but left none (killed before they could write it)."""
+    restarts: dict[str, int] = field(default_factory=dict)
+    """Restarts of each process after it died unasked (a restarted process reports its last life only)."""
 
     def published(self) -> dict[str, int]:
         """Messages per key, summed over the processes' own counts."""
@@ -113,7 +127,12 @@ class FleetRun:
 
         self.fleet = load_fleet(str(self.fleet_file))
         self.reports_dir = out / "reports"
-        self.procs = ProcessFleet(out / "logs")
+        self.procs = ProcessFleet(out / "logs", restart=self.opt.restart)
+        own = self.opt.robots == "sim" and self.opt.robot_routers
+        self.robot_routers = {r: f"tcp/127.0.0.1:{free_port()}" for r in self.fleet.robot_names} if own else {}
+        """Each simulated robot's own router endpoint (empty: every process on the fleet's router)."""
+        self.restart_events: list[tuple[float, str]] = []
+        """(time.monotonic() s, process) of each restart by the supervision."""
         self.monitor = Monitor(self.fleet, "odom" if self.opt.robots in ("sim", "ros2dds") else "bridge")
         self.transport: Transport | None = None
         self.recorder: Recorder | None = None
@@ -136,7 +155,10 @@ class FleetRun:
     def _args(self, role: str, robot: str | None = None) -> list[str]:
         name = role if robot is None else f"{role}-{robot}"
         args = [role, "--fleet", str(self.fleet_file), "--report", str(self.reports_dir / f"{name}.json")]
-        return args + (["--robot", robot] if robot is not None else [])
+        if robot is None:
+            return args + [a for r, ep in self.robot_routers.items() for a in ("--robot-router", f"{r}={ep}")]
+        args += ["--robot", robot]
+        return args + (["--connect", self.robot_routers[robot]] if robot in self.robot_routers else [])
 
     def _observe_odometry(self, rx: Received) -> None:
         from agent import codec
@@ -183,15 +205,19 @@ class FleetRun:
             self.wait_until(
                 lambda: self.monitor.alive_count("/alive/sim") == 1, self.opt.start_timeout_s, "simfleet", sample=False
             )
-        for r in self.fleet.robot_names:
-            self.procs.start(f"bridge-{r}", "bridge", self._args("bridge", r))
-        for r in self.fleet.robot_names:
-            self.procs.start(f"agent-{r}", "agent", self._args("agent", r))
+            for r, ep in self.robot_routers.items():
+                host, port = ep.split("/", 1)[1].rsplit(":", 1)
+                if not wait_port(host, int(port), self.opt.start_timeout_s):
+                    raise FleetError(f"the router of {r} did not listen on {ep} within {self.opt.start_timeout_s:g} s")
+        roles = ["bridge", *(["guard"] if self.opt.guards else []), "agent"]
+        for role in roles:
+            for r in self.fleet.robot_names:
+                self.procs.start(f"{role}-{r}", role, self._args(role, r))
         n = len(self.fleet.robot_names)
         self.wait_until(
-            lambda: self.monitor.alive_count("/alive/agent") == n and self.monitor.alive_count("/alive/bridge") == n,
+            lambda: all(self.monitor.alive_count(f"/alive/{role}") == n for role in roles),
             self.opt.start_timeout_s,
-            "every agent and bridge",
+            f"every {', '.join(roles)}",
             sample=False,
         )
 
@@ -210,7 +236,8 @@ class FleetRun:
         period = 1.0 / self.opt.sample_hz
         end = time.monotonic() + timeout_s
         while True:
-            self.procs.check_alive()
+            for name in self.procs.supervise():
+                self.restart_events.append((time.monotonic(), name))
             if sample:
                 self.monitor.sample()
             if tick is not None:
@@ -235,10 +262,11 @@ class FleetRun:
         self.procs.start(name, p.group, p.args)
 
     def finish(self) -> RunResult:
-        """Stop agents, then bridges, then the robots; close the bag; stop the router; gather the reports."""
+        """Stop agents, guards, then bridges (each sends zero as it exits), then the robots; close the bag; stop the
+        router; gather the reports."""
         if self._result is not None:
             return self._result
-        for group in ("agent", "bridge", "sim"):
+        for group in ("agent", "guard", "bridge", "sim"):
             self.procs.stop_group(group)
         time.sleep(self.opt.settle_s)
         if self.recorder is not None:
@@ -258,8 +286,9 @@ class FleetRun:
         expected = [n for n, p in self.procs.procs.items() if "--report" in p.args]
         unreported = sorted(n for n in expected if n not in reports)
         self._result = RunResult(
-            t, pose, points, reports, received, recorded, malformed, rec.path if rec else None, unreported
-        )
+            t, pose, points, reports, received, recorded, malformed, rec.path if rec else None, unreported,
+            self.procs.restarts(),
+        )  # fmt: skip
         return self._result
 
     def close(self) -> None:

@@ -4,6 +4,11 @@
 group can be signalled as a whole), logs its output to a file, notices when one dies, and on exit (normal,
 exception or Ctrl-C) stops them group by group in reverse start order: SIGTERM, then (after a grace period)
 every thread's stack in the log and SIGKILL.
+
+With a :class:`RestartPolicy`, :meth:`ProcessFleet.supervise` restarts a process that died unasked, as systemd's
+``Restart=on-failure`` with ``StartLimitIntervalSec``/``StartLimitBurst`` does (the units in ``deploy/systemd``
+have the same numbers): at most ``max_restarts`` restarts within ``interval_s``; one more death in that window
+ends the run, as a unit that hit its start limit stays failed.
 """
 
 from __future__ import annotations
@@ -52,6 +57,16 @@ def child_env() -> dict[str, str]:
     return env
 
 
+@dataclass(frozen=True)
+class RestartPolicy:
+    """Restart a process that died unasked with a non-zero code or a signal, at most ``max_restarts`` times
+    within any ``interval_s`` (s), ``delay_s`` (s) after its death."""
+
+    max_restarts: int = 5
+    interval_s: float = 60.0
+    delay_s: float = 0.0
+
+
 @dataclass
 class Proc:
     """One managed process: ``triform ARGS``, in ``group`` (router, sim, bridge, agent), logging to ``log``."""
@@ -63,6 +78,10 @@ class Proc:
     popen: subprocess.Popen[bytes] | None = None
     stopping: bool = False
     starts: int = 0
+    restarts: int = 0
+    """Restarts by :meth:`ProcessFleet.supervise` (a test's own :meth:`ProcessFleet.start` again is not one)."""
+    restart_times: list[float] = field(default_factory=list)
+    died_at: float | None = None
     _log_file: IO[bytes] | None = field(default=None, repr=False)
 
     @property
@@ -81,9 +100,10 @@ class Proc:
 class ProcessFleet:
     """The processes of one fleet run (a context manager that ends them all on the way out)."""
 
-    def __init__(self, log_dir: Path, grace_s: float = 10.0) -> None:
+    def __init__(self, log_dir: Path, grace_s: float = 10.0, restart: RestartPolicy | None = None) -> None:
         self.log_dir = log_dir
         self.grace_s = grace_s
+        self.restart = restart
         self.procs: dict[str, Proc] = {}
         self._order: list[str] = []
 
@@ -150,11 +170,54 @@ class ProcessFleet:
     def check_alive(self) -> None:
         """:class:`FleetError` naming the first process that died unasked, with the tail of its log."""
         for p in self.dead():
-            tail = ""
-            with contextlib.suppress(OSError):
-                lines = p.log.read_text(errors="replace").strip().splitlines()
-                tail = " | ".join(lines[-3:])
-            raise FleetError(f"{p.name} (pid {p.pid}) exited with code {p.returncode}; log {p.log}: {tail}")
+            raise FleetError(self._death(p))
+
+    @staticmethod
+    def _death(p: Proc) -> str:
+        tail = ""
+        with contextlib.suppress(OSError):
+            lines = p.log.read_text(errors="replace").strip().splitlines()
+            tail = " | ".join(lines[-3:])
+        return f"{p.name} (pid {p.pid}) exited with code {p.returncode}; log {p.log}: {tail}"
+
+    def supervise(self, now: float | None = None) -> list[str]:
+        """Restart what died unasked, per the :class:`RestartPolicy`; the names restarted now.
+
+        Without a policy, or for a process that exited with code 0 or hit its start limit, this is
+        :meth:`check_alive`: a :class:`FleetError` naming it.
+        """
+        policy = self.restart
+        if policy is None:
+            self.check_alive()
+            return []
+        now = time.monotonic() if now is None else now
+        restarted = []
+        for p in self.dead():
+            if p.returncode == 0:
+                raise FleetError(self._death(p) + " (it was not asked to stop)")
+            if p.died_at is None:
+                p.died_at = now
+            recent = [t for t in p.restart_times if now - t < policy.interval_s]
+            if len(recent) >= policy.max_restarts:
+                raise FleetError(
+                    f"{self._death(p)}; not restarted: it was restarted {len(recent)} times within "
+                    f"{policy.interval_s:g} s (the start limit)"
+                )
+            if now - p.died_at < policy.delay_s:
+                continue
+            if p._log_file is not None:
+                p._log_file.write(f"--- exited with code {p.returncode}: restart {p.restarts + 1}\n".encode())
+                p._log_file.flush()
+            self.start(p.name, p.group, p.args)
+            p.restarts += 1
+            p.restart_times = [*recent, now]
+            p.died_at = None
+            restarted.append(p.name)
+        return restarted
+
+    def restarts(self) -> dict[str, int]:
+        """Restarts by :meth:`supervise` per process, every process listed."""
+        return {n: p.restarts for n, p in self.procs.items()}
 
     def stop(self, names: list[str], timeout_s: float | None = None) -> None:
         """SIGTERM ``names`` together, wait up to ``timeout_s`` (default: the grace period), SIGKILL the rest."""

@@ -6,15 +6,23 @@ rate (about 20 Hz, like turtlebot3_node). Like the real robot, odometry starts a
 command is kept until another arrives: nothing here ever stops a robot on its own. Commands are clipped
 at the model's limits (Burger 0.22 m/s, 2.84 rad/s; Waffle Pi 0.26 m/s, 1.82 rad/s).
 
+Each robot's Zenoh side is, by default, a client of the fleet's router, as zenoh-bridge-ros2dds on a robot whose
+agent and bridge run on the base station (deploy ``runs: base``). Given an endpoint for a robot, its Zenoh side is a
+router of its own listening there and linked to the fleet's router instead, as zenoh-bridge-ros2dds in router mode
+on a robot whose agent and bridge run on it (``runs: robot``): that robot's bridge, guard and agent connect to it,
+so its commands, the zero included, still reach it when the fleet's router is gone. The robot and its router live
+and die together, in this process.
+
 Motion is exact: between two commands the pose follows the arc of the command in force
 (:func:`agent.kinematics.integrate_unicycle`), integrated up to each command's arrival and each odometry tick.
 """
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,7 +30,7 @@ import numpy as np
 from agent import codec, keys
 from agent.codec import CmdVelType, Odometry2D
 from agent.defaults import ROBOT_MODELS
-from agent.errors import CodecError
+from agent.errors import CodecError, ConfigError
 from agent.fleetfile import Fleet
 from agent.kinematics import integrate_unicycle
 from agent.transport import Publisher, Received, Transport
@@ -82,17 +90,44 @@ class SimRobot:
 
 
 class SimFleetRobots:
-    """Every robot of a fleet on one Zenoh session; :meth:`tick` publishes one odometry sample per robot."""
+    """Every robot of a fleet; :meth:`tick` publishes one odometry sample per robot.
 
-    def __init__(self, fleet: Fleet, transport: Transport) -> None:
+    A robot named in ``routers`` (name -> endpoint) is on a router session of its own listening there and linked
+    to the fleet's router (see the module docstring); the others are on ``transport``.
+    """
+
+    def __init__(self, fleet: Fleet, transport: Transport, routers: Mapping[str, str] | None = None) -> None:
+        from agent.zconfig import build_config
+
+        routers = dict(routers or {})
+        unknown = sorted(set(routers) - set(fleet.robot_names))
+        if unknown:
+            raise ConfigError(fleet.source, [f"robot routers for robots the fleet does not have: {', '.join(unknown)}"])
         self.robots: list[SimRobot] = []
         self._pubs: list[Publisher] = []
-        for r in fleet.spec.robots:
-            v_max, w_max = ROBOT_MODELS[r.model].v_max, ROBOT_MODELS[r.model].w_max
-            robot = SimRobot(r.name, r.cmd_vel, v_max, w_max, time.monotonic)
-            self.robots.append(robot)
-            self._pubs.append(transport.publisher(keys.odom(r.name)))
-            transport.subscribe(keys.cmd_vel(r.name), self._on_cmd(robot))
+        self._own: list[Transport] = []
+        try:
+            for r in fleet.spec.robots:
+                t = transport
+                endpoint = routers.get(r.name)
+                if endpoint is not None:
+                    cfg = build_config(
+                        "router",
+                        connect=fleet.spec.zenoh.router,
+                        listen=[endpoint],
+                        tls=fleet.spec.zenoh.tls,
+                        source=f"{fleet.source} (router of {r.name})",
+                    )
+                    t = Transport(cfg, f"router of {r.name}").__enter__()
+                    self._own.append(t)
+                v_max, w_max = ROBOT_MODELS[r.model].v_max, ROBOT_MODELS[r.model].w_max
+                robot = SimRobot(r.name, r.cmd_vel, v_max, w_max, time.monotonic)
+                self.robots.append(robot)
+                self._pubs.append(t.publisher(keys.odom(r.name)))
+                t.subscribe(keys.cmd_vel(r.name), self._on_cmd(robot))
+        except BaseException:
+            self.close()
+            raise
 
     @staticmethod
     def _on_cmd(robot: SimRobot) -> Callable[[Received], None]:
@@ -108,3 +143,24 @@ class SimFleetRobots:
 
     def counters(self) -> dict[str, dict[str, int]]:
         return {r.name: vars(r.counters).copy() for r in self.robots}
+
+    def published(self) -> dict[str, int]:
+        """Messages put on the robots' own router sessions, per key (those on the shared session it counts)."""
+        out: dict[str, int] = {}
+        for t in self._own:
+            out.update(t.published())
+        return out
+
+    def received(self) -> dict[str, int]:
+        """Samples delivered on the robots' own router sessions, per key expression."""
+        out: dict[str, int] = {}
+        for t in self._own:
+            out.update(t.received())
+        return out
+
+    def close(self) -> None:
+        """Close the robots' own router sessions (the shared one belongs to the caller)."""
+        for t in reversed(self._own):
+            with contextlib.suppress(Exception):
+                t.close()
+        self._own.clear()

@@ -1,7 +1,8 @@
 """Whole fleets as separate OS processes over a real Zenoh router on a free loopback port.
 
-Each test starts a router, the simulated fleet, and an agent and a bridge process per robot, and every
-process ends with the test (``FleetRun`` is a context manager that stops them all, whatever happens).
+Each test starts a router, the simulated fleet (each robot behind a router of its own), and an agent, a bridge and
+a guard process per robot, and every process ends with the test (``FleetRun`` is a context manager that stops them
+all, whatever happens).
 """
 
 from __future__ import annotations
@@ -99,7 +100,7 @@ def test_fleet_up_square_from_a_line_writes_summary_plot_and_a_complete_bag(tmp_
     ):
         assert key in s
     assert sorted(s["processes"]) == sorted(
-        ["simfleet", *(f"{role}-tb3_{i}" for role in ("agent", "bridge") for i in range(4))]
+        ["simfleet", *(f"{role}-tb3_{i}" for role in ("agent", "bridge", "guard") for i in range(4))]
     )
     # nothing lost: the bag holds every message every process says it published
     m = s["messages"]
@@ -129,8 +130,8 @@ def test_hexagon_from_a_line_forms_with_agents_listening_to_each_other_directly(
         res = run.finish()
         assert_same_formation_as_sim(run, res.points)
     assert message_check(res)["complete"], why_incomplete(run, res)
-    assert {r["role"] for r in res.reports.values()} == {"agent", "bridge", "simfleet"}
-    assert len(res.reports) == 13 and "network" not in res.reports["simfleet"]
+    assert {r["role"] for r in res.reports.values()} == {"agent", "bridge", "guard", "simfleet"}
+    assert len(res.reports) == 19 and "network" not in res.reports["simfleet"]
     assert not any("/rel/in/" in k for k in res.published())
 
 
@@ -250,7 +251,7 @@ def test_a_dying_process_ends_the_run_and_every_process(tmp_path: Path) -> None:
         os.killpg(run.procs.procs["simfleet"].pid or 0, signal.SIGKILL)
         run.wait_until(lambda: False, 30.0)
     pids = json.loads((tmp_path / "logs" / "pids.json").read_text())
-    assert len(pids) == 10
+    assert len(pids) == 14
     assert all(not Path(f"/proc/{pid}").exists() for pid in pids.values())
 
 
@@ -265,7 +266,7 @@ def test_ctrl_c_of_fleet_up_ends_every_process_it_started(tmp_path: Path) -> Non
 
         def all_started() -> bool:
             try:
-                return len(json.loads(pids_file.read_text())) == 10
+                return len(json.loads(pids_file.read_text())) == 14
             except (OSError, ValueError):
                 return False
 
@@ -303,7 +304,7 @@ def test_children_end_on_their_own_when_fleet_up_is_killed_outright(tmp_path: Pa
                 pids = json.loads(pids_file.read_text())
             except (OSError, ValueError):
                 return False
-            return len(pids) == 10
+            return len(pids) == 14
 
         assert wait_for(all_started, 120.0)
         os.killpg(proc.pid, signal.SIGKILL)  # no chance to clean up: the children must notice by themselves
