@@ -48,6 +48,8 @@ SLACK_S = 0.1
 """Scheduling allowance (s, at v_max) on top of the timeout and one period: a 2-core machine shared by 17 processes."""
 MOVING_M_S = 0.05
 """A robot counts as moving (worth killing something under) above this speed (m/s)."""
+UP_S = 180.0
+"""How long a restarted process may take to be back (a Python start on a loaded 2-core machine)."""
 NO_LIMIT = RestartPolicy(max_restarts=10_000, interval_s=60.0)
 """Restart however often: the deaths come faster than 5 a minute; the start limit has its own test."""
 
@@ -145,7 +147,7 @@ class Deaths:
         self.resets += 1
         self.run.procs.stop(["simfleet"])
         self.run.procs.start("simfleet", "sim", self.run.procs.procs["simfleet"].args)
-        assert self.run.wait_until(self.all_up, 60.0), "the simulated fleet did not come back"
+        assert self.run.wait_until(self.all_up, UP_S), "the simulated fleet did not come back"
 
     def wait_moving(self, robots: list[str]) -> None:
         """Until one of ``robots`` is moving (resetting the world when the fleet has come to rest instead)."""
@@ -194,13 +196,13 @@ class Deaths:
                 self.distances[kind].append(0.0)
         elif kind == "guard":
             self.sigkill(f"guard-{victim}")
-            assert self.run.wait_until(self.all_up, 60.0)
+            assert self.run.wait_until(self.all_up, UP_S)
             self.wait_moving(robots)
             self.measure(kind, robots, self.sigkill(f"bridge-{victim}")[0])
         else:
             name = "router" if kind == "router" else f"{kind}-{victim}"
             self.measure(kind, robots, self.sigkill(name)[0])
-        assert self.run.wait_until(self.all_up, 60.0), f"the fleet did not come back after the {kind} died"
+        assert self.run.wait_until(self.all_up, UP_S), f"the fleet did not come back after the {kind} died"
 
 
 def kill_each_kind(tmp_path: Path, per_kind: int, seed: int) -> dict[str, list[float]]:
@@ -215,7 +217,9 @@ def kill_each_kind(tmp_path: Path, per_kind: int, seed: int) -> dict[str, list[f
             for kind in order:
                 deaths.one(kind)
         finally:
-            print(f"\n{len(order)} deaths in {time.monotonic() - t0:.0f} s, {deaths.resets} resets of the world")
+            done = sum(len(d) for k, d in deaths.distances.items() if k not in ("router", "simfleet"))
+            done += sum(len(deaths.distances[k]) // len(fleet.robot_names) for k in ("router", "simfleet"))
+            print(f"\n{done} deaths in {time.monotonic() - t0:.0f} s, {deaths.resets} resets of the world")
             deaths.close()
         res = run.finish()
     assert {k: n for k, n in res.restarts.items() if n} == {k: n for k, n in run.procs.restarts().items() if n}
