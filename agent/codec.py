@@ -269,6 +269,16 @@ class AgentStatus:
     malformed: int
     out_of_order: int
     published: int
+    stamp_refused: int = 0
+    late: int = 0
+    out_of_bounds: int = 0
+    implausible_motion: int = 0
+    rate_limited: int = 0
+    restarts: int = 0
+    clock_jumps: int = 0
+    offset_peers: tuple[str, ...] = ()
+    offset_s: tuple[float, ...] = ()
+    """Measured clock offset (s) of each of ``offset_peers``: this agent's clock minus the peer's stamps."""
 
     TYPENAME = f"{FLEET_PACKAGE}/msg/AgentStatus"
 
@@ -289,6 +299,14 @@ class BridgeStatus:
     published: int
     latency_p50: float
     latency_p99: float
+    commands_out_of_order: int = 0
+    commands_stamp_refused: int = 0
+    commands_implausible: int = 0
+    odom_stamp_refused: int = 0
+    late: int = 0
+    odom_implausible: int = 0
+    agent_offset_s: float = 0.0
+    robot_offset_s: float = 0.0
 
     TYPENAME = f"{FLEET_PACKAGE}/msg/BridgeStatus"
 
@@ -313,6 +331,7 @@ M = TypeVar("M", RelativePosition, ControlPoint, ControlVelocity, AgentStatus, B
 
 _FRAME_FIELD = {RelativePosition: "reference", ControlPoint: "frame", ControlVelocity: "frame"}
 _NAME_FIELDS = {"sender", "robot"}
+_FLOAT_ARRAYS = {"offset_s"}
 _UINT32_MAX = 2**32 - 1
 
 
@@ -327,6 +346,8 @@ def encode(msg: FleetMessage) -> bytes:
         if f.name in ("stamp_ns", frame_field):
             continue
         v = getattr(msg, f.name)
+        if f.name in _FLOAT_ARRAYS:
+            v = np.array(v, dtype=np.float64)
         values[f.name] = list(v) if isinstance(v, tuple) else v
     return _serialize(typestore().types[typename](**values), typename)
 
@@ -347,6 +368,9 @@ def decode(raw: bytes | memoryview, cls: type[M]) -> M:
         v = getattr(msg, f.name)
         if isinstance(v, float):
             _finite(typename, **{f.name: v})
+        elif f.name in _FLOAT_ARRAYS:
+            v = tuple(float(x) for x in v)
+            _finite(typename, **{f"{f.name}[{j}]": x for j, x in enumerate(v)})
         elif f.name in _NAME_FIELDS:
             _name(typename, f.name, v)
         elif isinstance(v, list):
@@ -358,6 +382,9 @@ def decode(raw: bytes | memoryview, cls: type[M]) -> M:
         raise CodecError(f"{typename}: state {values['state']} is not one of 0..{len(AGENT_STATES) - 1}")
     if cls is AgentStatus and not 0 <= values["state"] < len(AGENT_STATES):
         raise CodecError(f"{typename}: state {values['state']} is not one of 0..{len(AGENT_STATES) - 1}")
+    if cls is AgentStatus and len(values["offset_peers"]) != len(values["offset_s"]):
+        n, m = len(values["offset_peers"]), len(values["offset_s"])
+        raise CodecError(f"{typename}: {n} offset_peers for {m} offsets")
     if cls is BridgeStatus and not 0 <= values["state"] < len(BRIDGE_STATES):
         raise CodecError(f"{typename}: state {values['state']} is not one of 0..{len(BRIDGE_STATES) - 1}")
     return cls(**values)

@@ -8,16 +8,19 @@ relative-position messages, and says only its command (``FLEET/ROBOT/u``), its o
 (``FLEET/ROBOT/rel/out``) and its status.
 
 Every control period the agent evaluates :func:`agent.law.agent_velocity` on ``l_ij = p_i - p_j`` formed
-from the freshest messages, unless an input is missing or stale (older than its timeout, by the sender's
-stamp or by arrival, whichever is older): then it outputs zero until fresh data returns. A message that
-does not decode, holds a non-finite number, names another sender or frame than expected is counted as
-malformed and dropped; one not newer than the last from its sender (a duplicate or a reordered
-straggler) is counted as out of order and dropped. A restarted sender is accepted at once: order is
-judged by stamps, which keep increasing across restarts.
+from the freshest messages, unless an input is missing or stale (older than its timeout): then it outputs
+zero until fresh data returns. A message that does not decode, holds a non-finite number, names another
+sender or frame than expected is counted as malformed and dropped. Every other message goes through its
+sender's :class:`agent.peers.PeerTrack` (the own control point has one, each neighbour one), which trusts
+neither the sender's clock nor its claims: order by the sender's sequence number (a restart is recognised),
+ages on this agent's monotonic clock with the sender's clock offset measured, stamps outside a window of
+that offset refused, positions beyond the fleet's arena or moving faster than the sender's robot can
+refused, and a rate limit per sender; each refusal is counted by kind (:class:`AgentCounters`).
 """
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from dataclasses import dataclass, field, replace
@@ -26,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from agent import codec, keys
+from agent.clock import WallClock, wall_clock
 from agent.codec import (
     STATE_INVALID,
     STATE_NO_POSE,
@@ -38,15 +42,28 @@ from agent.codec import (
     ControlVelocity,
     RelativePosition,
 )
+from agent.defaults import MAX_COORD_M
 from agent.errors import CodecError
 from agent.fleetfile import Fleet
 from agent.law import agent_velocity
+from agent.peers import (
+    MAX_COMMAND_M_S,
+    PeerTrack,
+    TrackCounters,
+    TrackPolicy,
+    Verdict,
+    fleet_bound_m,
+    point_speed_m_s,
+)
 from agent.process import cpu_seconds
 from agent.runner import Periodic
 from agent.transport import Callback, Received, Transport
 from agent.types import FloatArray
 
-NS = 1_000_000_000
+HEADING_BOUND_RAD = math.pi + 1e-9
+"""Largest |heading| (rad) of a plausible control point (the bridge sends it in (-pi, pi])."""
+PEER_RATE_FACTOR = 5.0
+"""A sender is rate limited at this many times the fastest it legitimately sends."""
 
 
 @dataclass(frozen=True)
@@ -69,6 +86,14 @@ class LocalView:
     neighbour_timeout_s: float = 0.5
     pose_timeout_s: float = 0.5
     emulated: bool = True
+    bound_m: float = MAX_COORD_M
+    """Largest plausible |x|, |y| (m) of any control point (:func:`agent.peers.fleet_bound_m`)."""
+    point_speed_m_s: float | None = None
+    """Fastest (m/s) this robot's control point can move; ``None``: not checked."""
+    neighbour_speed_m_s: tuple[float, ...] = ()
+    """Fastest (m/s) each neighbour's control point can move (in ``neighbours`` order; empty: not checked)."""
+    peer_rate_hz: float = 20.0
+    """Fastest (Hz) a sender legitimately sends (the odometry or the control rate)."""
 
     @classmethod
     def from_fleet(cls, fleet: Fleet, robot: str) -> LocalView:
@@ -96,6 +121,7 @@ class LocalView:
                 areas.append(z)
                 gains.append(g)
         s = fleet.spec
+        L = s.control.L
         return cls(
             fleet=fleet.name,
             robot=robot,
@@ -113,45 +139,69 @@ class LocalView:
             neighbour_timeout_s=s.timeouts.neighbour_s,
             pose_timeout_s=s.timeouts.pose_s,
             emulated=s.network.emulated,
+            bound_m=fleet_bound_m(fleet),
+            point_speed_m_s=point_speed_m_s(fleet.robot(robot).model, L),
+            neighbour_speed_m_s=tuple(point_speed_m_s(fleet.robot(n).model, L) for n in nbrs),
+            peer_rate_hz=max(s.rates.odom_hz, s.rates.agent_hz),
         )
 
-
-@dataclass
-class _Latest:
-    x: float
-    y: float
-    stamp_ns: int
-    received_ns: int
-    seq: int
+    def policy(self, sender: str) -> TrackPolicy:
+        """How this agent judges ``sender``'s messages (its own robot's control point, or a neighbour's)."""
+        if sender == self.robot:
+            speed = self.point_speed_m_s
+        else:
+            speeds = dict(zip(self.neighbours, self.neighbour_speed_m_s, strict=False))
+            speed = speeds.get(sender)
+        return TrackPolicy(max_rate_hz=PEER_RATE_FACTOR * self.peer_rate_hz, bound=self.bound_m, v_max_m_s=speed)
 
 
 @dataclass
 class AgentCounters:
+    """What an agent did: commands computed, and every message taken in or dropped, by why."""
+
     cycles: int = 0
     zero_cycles: int = 0
     received: int = 0
     malformed: int = 0
     out_of_order: int = 0
+    stamp_refused: int = 0
+    late: int = 0
+    out_of_bounds: int = 0
+    implausible_motion: int = 0
+    rate_limited: int = 0
+    restarts: int = 0
+    clock_jumps: int = 0
     state_cycles: dict[str, int] = field(default_factory=dict)
+
+    def add_track(self, t: TrackCounters) -> None:
+        self.received += t.accepted
+        self.out_of_order += t.out_of_order
+        self.stamp_refused += t.stamp_out_of_window
+        self.late += t.late
+        self.out_of_bounds += t.out_of_bounds
+        self.implausible_motion += t.implausible_motion
+        self.rate_limited += t.rate_limited
+        self.restarts += t.restarts
+        self.clock_jumps += t.clock_jumps
 
 
 class AgentCore:
     """The agent's logic without I/O: take messages in, produce each period's command and outgoing message.
 
-    Times are passed in (``mono_ns`` from ``time.monotonic_ns``, ``wall_ns`` from ``time.time_ns``) so the
-    logic is testable. Thread-safe: messages arrive on Zenoh's threads while :meth:`step` runs on the timer.
-    Every read and change of the inputs, counters, state and sequence numbers is under one lock; :meth:`step`
-    takes its inputs in one hold and records its outcome in another, and evaluates the law (up to a
-    millisecond) between them, on the immutable inputs it took, so that messages are not held up meanwhile.
-    Read the counters with :meth:`snapshot` while others run; :attr:`counters`, :attr:`state` and
-    :attr:`stale` are for a caller that is alone.
+    Times are passed in (``mono_ns`` from ``time.monotonic_ns``, ``wall_ns`` from the process's
+    :func:`agent.clock.wall_clock`, both read on a message's receipt) so the logic is testable. Thread-safe:
+    messages arrive on Zenoh's threads while :meth:`step` runs on another. Decoding is done outside the lock;
+    every read and change of the tracks, counters, state and sequence numbers is under it; :meth:`step` takes
+    its inputs in one hold and records its outcome in another, and evaluates the law (up to a millisecond)
+    between them, on the immutable inputs it took, so that messages are not held up meanwhile. Read the
+    counters with :meth:`snapshot` while others run.
     """
 
     def __init__(self, view: LocalView) -> None:
         self.view = view
         self._lock = threading.Lock()
-        self._pose: _Latest | None = None
-        self._nbr: dict[str, _Latest | None] = dict.fromkeys(view.neighbours)
+        self._pose = PeerTrack(view.policy(view.robot))
+        self._nbr = {n: PeerTrack(view.policy(n)) for n in view.neighbours}
         self._index = {n: j for j, n in enumerate(view.neighbours)}
         self._k = np.array(view.k)
         self._alpha = np.array(view.alpha)
@@ -159,72 +209,62 @@ class AgentCore:
         self._tk = np.array([self._index[n] for n in view.tri_k], dtype=np.int64)
         self._gain = np.array(view.tri_gain)
         self._area = np.array(view.tri_area)
-        self.counters = AgentCounters()
+        self._counters = AgentCounters()
         self.state = STATE_STARTING
         self.stale: tuple[str, ...] = view.neighbours
         self._seq_u = 0
         self._seq_rel = 0
-        self._last_rel_pose = -1
+        self._last_rel: object = None
 
-    def _accept(self, last: _Latest | None, stamp_ns: int) -> bool:
-        if last is not None and stamp_ns <= last.stamp_ns:
-            self.counters.out_of_order += 1
+    @property
+    def counters(self) -> AgentCounters:
+        """:meth:`snapshot`'s counters."""
+        return self.snapshot()[0]
+
+    def on_pose(self, raw: bytes, mono_ns: int, wall_ns: int) -> bool:
+        """Take the own control point from the bridge, received at ``mono_ns``/``wall_ns``; ``False`` if dropped."""
+        try:
+            m = codec.decode(raw, ControlPoint)
+            if m.robot != self.view.robot or m.frame != self.view.frame:
+                raise CodecError(f"pose for {m.robot!r} in frame {m.frame!r}")
+        except CodecError:
+            with self._lock:
+                self._counters.malformed += 1
             return False
-        return True
-
-    def on_pose(self, raw: bytes, mono_ns: int) -> bool:
-        """Take the own control point from the bridge; ``False`` if it was dropped."""
+        in_range = abs(m.heading) <= HEADING_BOUND_RAD
         with self._lock:
-            try:
-                m = codec.decode(raw, ControlPoint)
-                if m.robot != self.view.robot or m.frame != self.view.frame:
-                    raise CodecError(f"pose for {m.robot!r} in frame {m.frame!r}")
-            except CodecError:
-                self.counters.malformed += 1
-                return False
-            if not self._accept(self._pose, m.stamp_ns):
-                return False
-            self._pose = _Latest(m.x, m.y, m.stamp_ns, mono_ns, m.seq)
-            self.counters.received += 1
-            return True
+            verdict = self._pose.offer(m.seq, m.stamp_ns, wall_ns, mono_ns, m.x, m.y, in_range=in_range)
+        return verdict is Verdict.ACCEPTED
 
-    def on_neighbour(self, sender: str, raw: bytes, mono_ns: int) -> bool:
+    def on_neighbour(self, sender: str, raw: bytes, mono_ns: int, wall_ns: int) -> bool:
         """Take a relative position expected from ``sender`` (named by the key it came on)."""
+        track = self._nbr.get(sender)
+        try:
+            if track is None:
+                raise CodecError(f"{sender} is not a neighbour")
+            m = codec.decode(raw, RelativePosition)
+            if m.sender != sender or m.reference != self.view.frame:
+                raise CodecError(f"message from {m.sender!r} in frame {m.reference!r} on {sender}'s key")
+        except CodecError:
+            with self._lock:
+                self._counters.malformed += 1
+            return False
         with self._lock:
-            if sender not in self._nbr:
-                self.counters.malformed += 1
-                return False
-            try:
-                m = codec.decode(raw, RelativePosition)
-                if m.sender != sender or m.reference != self.view.frame:
-                    raise CodecError(f"message from {m.sender!r} in frame {m.reference!r} on {sender}'s key")
-            except CodecError:
-                self.counters.malformed += 1
-                return False
-            if not self._accept(self._nbr[sender], m.stamp_ns):
-                return False
-            self._nbr[sender] = _Latest(m.x, m.y, m.stamp_ns, mono_ns, m.seq)
-            self.counters.received += 1
-            return True
-
-    @staticmethod
-    def _age_s(d: _Latest, mono_ns: int, wall_ns: int) -> float:
-        return max(mono_ns - d.received_ns, wall_ns - d.stamp_ns) / NS
+            verdict = track.offer(m.seq, m.stamp_ns, wall_ns, mono_ns, m.x, m.y)
+        return verdict is Verdict.ACCEPTED
 
     def step(self, mono_ns: int, wall_ns: int) -> tuple[ControlVelocity, RelativePosition | None]:
-        """One control period: the command for the bridge, and the relative position for the neighbours.
+        """One command for the bridge, and the relative position for the neighbours.
 
-        The relative position goes out only when the bridge has sent a new control point since the last one
+        The relative position goes out only when a new control point has been accepted since the last one
         (its stamp is the measurement's, so a repeat would be a duplicate to the neighbours).
         """
         v = self.view
         with self._lock:
-            pose = self._pose
-            pose_fresh = pose is not None and self._age_s(pose, mono_ns, wall_ns) <= v.pose_timeout_s
-            stale = tuple(
-                n for n, d in self._nbr.items() if d is None or self._age_s(d, mono_ns, wall_ns) > v.neighbour_timeout_s
-            )
-            nbr = [self._nbr[n] for n in v.neighbours]
+            pose = self._pose.last
+            pose_fresh = pose is not None and self._pose.age_s(mono_ns) <= v.pose_timeout_s
+            stale = tuple(n for n, t in self._nbr.items() if t.age_s(mono_ns) > v.neighbour_timeout_s)
+            nbr = [self._nbr[n].last for n in v.neighbours]
         ux = uy = 0.0
         if pose is None and all(d is None for d in nbr):
             state = STATE_STARTING
@@ -237,13 +277,13 @@ class AgentCore:
             p_i = np.array([pose.x, pose.y])
             p_j = np.array([[d.x, d.y] for d in nbr if d is not None])
             u = self.law(p_i, p_j)
-            if np.isfinite(u).all():
+            if np.isfinite(u).all() and float(np.abs(u).max()) <= MAX_COMMAND_M_S:
                 state, ux, uy = STATE_RUNNING, float(u[0]), float(u[1])
             else:
                 state = STATE_INVALID
         with self._lock:
             self.state, self.stale = state, stale
-            c = self.counters
+            c = self._counters
             c.cycles += 1
             c.zero_cycles += state != STATE_RUNNING
             name = codec.AGENT_STATES[state]
@@ -251,8 +291,8 @@ class AgentCore:
             self._seq_u = codec.wrap_seq(self._seq_u + 1)
             seq_u = self._seq_u
             rel = None
-            if pose is not None and pose_fresh and pose.seq != self._last_rel_pose:
-                self._last_rel_pose = pose.seq
+            if pose is not None and pose_fresh and pose is not self._last_rel:
+                self._last_rel = pose
                 self._seq_rel = codec.wrap_seq(self._seq_rel + 1)
                 rel = RelativePosition(v.robot, v.frame, pose.stamp_ns, self._seq_rel, pose.x, pose.y)
         cmd = ControlVelocity(
@@ -281,14 +321,26 @@ class AgentCore:
             seq = self._seq_u
         return ControlVelocity(self.view.robot, self.view.frame, wall_ns, seq, 0, STATE_STOPPED, 0.0, 0.0)
 
+    def _tracks(self) -> dict[str, PeerTrack]:
+        return {self.view.robot: self._pose, **self._nbr}
+
     def snapshot(self) -> tuple[AgentCounters, int, tuple[str, ...]]:
         """A consistent copy of the counters, the state and the stale neighbours, taken at one instant."""
         with self._lock:
-            c = self.counters
-            return replace(c, state_cycles=dict(c.state_cycles)), self.state, self.stale
+            c = replace(self._counters, state_cycles=dict(self._counters.state_cycles))
+            for t in self._tracks().values():
+                c.add_track(t.counters)
+            return c, self.state, self.stale
+
+    def peers(self) -> dict[str, dict[str, Any]]:
+        """Per sender (this robot's bridge under the robot's own name, then each neighbour): its counters and
+        measured clock offset (s, ``None`` before its first message)."""
+        with self._lock:
+            return {n: {**vars(t.counters), "offset_s": t.offset_s} for n, t in self._tracks().items()}
 
     def status(self, wall_ns: int, published: int) -> AgentStatus:
         c, state, stale = self.snapshot()
+        offsets = {n: p["offset_s"] for n, p in self.peers().items() if p["offset_s"] is not None}
         return AgentStatus(
             robot=self.view.robot,
             stamp_ns=wall_ns,
@@ -300,16 +352,26 @@ class AgentCore:
             malformed=c.malformed,
             out_of_order=c.out_of_order,
             published=published,
+            stamp_refused=c.stamp_refused,
+            late=c.late,
+            out_of_bounds=c.out_of_bounds,
+            implausible_motion=c.implausible_motion,
+            rate_limited=c.rate_limited,
+            restarts=c.restarts,
+            clock_jumps=c.clock_jumps,
+            offset_peers=tuple(offsets),
+            offset_s=tuple(offsets.values()),
         )
 
 
 class AgentNode:
     """The agent process around an :class:`AgentCore`: subscriptions, the control timer, status, liveliness."""
 
-    def __init__(self, view: LocalView, transport: Transport) -> None:
+    def __init__(self, view: LocalView, transport: Transport, wall_ns: WallClock | None = None) -> None:
         self.view = view
         self.core = AgentCore(view)
         self.t = transport
+        self.wall_ns = wall_clock(view.robot) if wall_ns is None else wall_ns
         v = view
         self._pub_u = transport.publisher(keys.command(v.fleet, v.robot))
         self._pub_rel = transport.publisher(keys.rel_out(v.fleet, v.robot))
@@ -322,11 +384,11 @@ class AgentNode:
         self.started = time.monotonic()
 
     def _on_pose(self, rx: Received) -> None:
-        self.core.on_pose(rx.payload, rx.received_ns)
+        self.core.on_pose(rx.payload, rx.received_ns, self.wall_ns())
 
     def _on_nbr(self, sender: str) -> Callback:
         def cb(rx: Received) -> None:
-            self.core.on_neighbour(sender, rx.payload, rx.received_ns)
+            self.core.on_neighbour(sender, rx.payload, rx.received_ns, self.wall_ns())
 
         return cb
 
@@ -338,15 +400,15 @@ class AgentNode:
         status_every = max(1, round(self.view.rate_hz / self.view.status_hz))
 
         def tick(n: int) -> None:
-            cmd, rel = self.core.step(time.monotonic_ns(), time.time_ns())
+            cmd, rel = self.core.step(time.monotonic_ns(), self.wall_ns())
             if rel is not None:
                 self._pub_rel.put(codec.encode(rel))
             self._pub_u.put(codec.encode(cmd))
             if n % status_every == 0:
-                self._pub_status.put(codec.encode(self.core.status(time.time_ns(), self.published_total() + 1)))
+                self._pub_status.put(codec.encode(self.core.status(self.wall_ns(), self.published_total() + 1)))
 
         self.loop.run(tick, stop, duration_s)
-        self._pub_u.put(codec.encode(self.core.stop_command(time.time_ns())))
+        self._pub_u.put(codec.encode(self.core.stop_command(self.wall_ns())))
 
     def close(self) -> None:
         """Nothing to release: what the agent declared goes with its session."""
@@ -358,15 +420,8 @@ class AgentNode:
             "robot": self.view.robot,
             "published": self.t.published(),
             "received": self.t.received(),
-            "counters": {
-                "cycles": c.cycles,
-                "zero_cycles": c.zero_cycles,
-                "received": c.received,
-                "malformed": c.malformed,
-                "out_of_order": c.out_of_order,
-                "state_cycles": c.state_cycles,
-                "callback_errors": self.t.callback_errors,
-            },
+            "counters": {**vars(c), "callback_errors": self.t.callback_errors},
+            "peers": self.core.peers(),
             "loop": self.loop.stats.as_dict(),
             "cpu_s": cpu_seconds(),
             "wall_s": time.monotonic() - self.started,

@@ -3,17 +3,24 @@
 Every stream of measurements an agent or a bridge takes in (a neighbour's relative position, its own control
 point, its agent's command) goes through one :class:`PeerTrack`, which decides per message, in this order:
 
-1. **Rate.** A token bucket (``max_rate_hz``, ``burst``): a sender flooding its key is cut to its fair share.
-2. **Bounds.** Positions beyond ``bound_m`` (the fleet's arena) are implausible, finite or not.
+1. **Bounds.** Values beyond ``bound`` (a position beyond the fleet's arena, a velocity beyond any robot's)
+   are implausible, finite or not; so is a message the caller found out of range in another field. Such a
+   message is refused as that, whatever the rate it comes at.
+2. **Rate.** A token bucket (``max_rate_hz``, ``burst``): a sender flooding its key is cut to its fair share.
 3. **Order** by the sender's own sequence number, never by comparing clocks: a message is newer when its
    ``seq`` is ahead in serial-number arithmetic (RFC 1982); a ``seq`` behind by more than ``reorder_window``,
-   or behind but stamped later than the last accepted message, is the sender's restart (counted) and accepted.
+   or behind but stamped later than the last accepted message, is the sender's restart (counted once it is
+   accepted) and accepted.
    A message from the future cannot hold back the real ones that follow it.
 4. **Clock.** The offset between the sender's clock and ours is measured, not assumed: the smallest
    ``receipt wall time - stamp`` over the last ``offset_window`` accepted messages (the offset plus the
-   fastest delivery). A stamp more than ``stamp_window_s`` away from that estimate is refused (counted); when
-   ``reanchor_after`` such refusals in a row agree with one another, the sender's clock has jumped (an NTP
-   step after boot) and the estimate starts again from them.
+   fastest delivery). A stamp more than ``stamp_window_s`` ahead of that estimate is refused as out of the
+   window, one more than ``stamp_window_s`` behind it as late (delayed on its way, or stamped in the past);
+   both are counted. When ``reanchor_after`` such refusals in a row agree with one another and arrived over
+   at least ``reanchor_span_s``, the sender's clock has jumped (an NTP step after boot) and the estimate starts
+   again from them; a backlog delivered at once (a receiver that stalled) never moves it. Until the estimate
+   rests on ``offset_window`` messages, a message up to ``warmup_ahead_s`` ahead of it is taken as a faster
+   delivery than the first ones had (a receiver that started under load), not as a bad stamp.
 5. **Motion.** A position farther from the last accepted one than the sender's model can move in the time
    between their receipts (``v_max_m_s``, with ``slack_m``) is refused; the same re-anchoring applies, so a
    forged first message cannot lock the real ones out.
@@ -29,12 +36,37 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Final
+from typing import TYPE_CHECKING, Final
 
-from agent.defaults import MAX_COORD_M, NS
+import numpy as np
+
+from agent.defaults import MAX_COORD_M, NS, ROBOT_MODELS
+
+if TYPE_CHECKING:
+    from agent.fleetfile import Fleet
 
 SEQ_MODULUS: Final = 1 << 32
 """Sequence numbers are uint32 on the wire and wrap (``codec.wrap_seq``)."""
+ARENA_MARGIN_M: Final = 10.0
+"""How far (m) beyond its start and the size of its formation a fleet's robots may plausibly be."""
+MAX_COMMAND_M_S: Final = 1e6
+"""Largest |u_x|, |u_y| (m/s) of a plausible command. Any robot saturates far below; the law exceeds it only
+within about a millimetre of ``delta``, where an agent treats its output as invalid and sends zero."""
+
+
+def fleet_bound_m(fleet: Fleet) -> float:
+    """Largest plausible |x|, |y| (m) of a control point of ``fleet``: its starts, widened by the formation's
+    diameter and :data:`ARENA_MARGIN_M`, at most :data:`~agent.defaults.MAX_COORD_M`."""
+    starts = np.abs(fleet.start_points).max()
+    t = fleet.formation.targets
+    diameter = float(np.hypot(*(t[:, None, :] - t[None, :, :]).transpose(2, 0, 1)).max())
+    return min(MAX_COORD_M, float(starts) + diameter + ARENA_MARGIN_M)
+
+
+def point_speed_m_s(model: str, L: float) -> float:
+    """Fastest (m/s) a robot of ``model`` can move its control point ``L`` (m) ahead of the axle."""
+    spec = ROBOT_MODELS[model]
+    return math.hypot(spec.v_max, L * spec.w_max)
 
 
 class Verdict(Enum):
@@ -43,6 +75,7 @@ class Verdict(Enum):
     OUT_OF_BOUNDS = "out_of_bounds"
     OUT_OF_ORDER = "out_of_order"
     STAMP_OUT_OF_WINDOW = "stamp_out_of_window"
+    LATE = "late"
     IMPLAUSIBLE_MOTION = "implausible_motion"
 
 
@@ -52,10 +85,10 @@ class TrackPolicy:
 
     max_rate_hz: float = 100.0
     """Sustained messages per second accepted (5x a TurtleBot3's 20 Hz odometry)."""
-    burst: int = 20
-    """Messages accepted at once above that rate (a reconnect's backlog)."""
-    bound_m: float = MAX_COORD_M
-    """Largest |x|, |y| (m) of a plausible position."""
+    burst: int = 100
+    """Messages accepted at once above that rate (a reconnect's or a stalled receiver's backlog)."""
+    bound: float = MAX_COORD_M
+    """Largest plausible |x|, |y|: m for a position (:func:`fleet_bound_m`), m/s for a velocity."""
     reorder_window: int = 64
     """A ``seq`` at most this far behind the last accepted one is a late duplicate or a reordering."""
     stamp_window_s: float = 2.0
@@ -64,6 +97,10 @@ class TrackPolicy:
     """Accepted messages over which the clock offset is the minimum."""
     reanchor_after: int = 10
     """Consecutive refusals that agree with one another before they are taken as the new truth."""
+    reanchor_span_s: float = 0.25
+    """Shortest time (s) over which those clock refusals must have arrived (a backlog comes at once)."""
+    warmup_ahead_s: float = 10.0
+    """How far (s) ahead of a young offset estimate a stamp may be and still be taken (see the module docstring)."""
     v_max_m_s: float | None = None
     """Fastest the sender's point can move (m/s); ``None`` disables the motion check."""
     slack_m: float = 0.05
@@ -77,6 +114,7 @@ class TrackCounters:
     out_of_bounds: int = 0
     out_of_order: int = 0
     stamp_out_of_window: int = 0
+    late: int = 0
     implausible_motion: int = 0
     restarts: int = 0
     clock_jumps: int = 0
@@ -93,6 +131,7 @@ class TrackCounters:
             + self.out_of_bounds
             + self.out_of_order
             + self.stamp_out_of_window
+            + self.late
             + self.implausible_motion
         )
 
@@ -123,7 +162,7 @@ class PeerTrack:
     _tokens: float = -1.0
     _token_mono_ns: int = 0
     _delays: deque[int] = field(default_factory=deque)
-    _clock_refusals: list[int] = field(default_factory=list)
+    _clock_refusals: list[tuple[int, int]] = field(default_factory=list)
     _motion_refusals: list[tuple[float, float, int]] = field(default_factory=list)
 
     @property
@@ -149,7 +188,8 @@ class PeerTrack:
         self._tokens -= 1.0
         return True
 
-    def _order_ok(self, seq: int, stamp_ns: int) -> bool:
+    def _order(self, seq: int, stamp_ns: int) -> bool | None:
+        """``True``: newer; ``None``: the sender restarted; ``False``: a duplicate or a straggler."""
         last = self.last
         if last is None:
             return True
@@ -157,26 +197,30 @@ class PeerTrack:
         if ahead > 0:
             return True
         if -ahead > self.policy.reorder_window or (ahead < 0 and stamp_ns > last.stamp_ns):
-            self.counters.restarts += 1
-            return True
+            return None
         return False
 
-    def _clock_ok(self, delay_ns: int) -> bool:
-        offset = self.offset_ns
-        window = int(self.policy.stamp_window_s * NS)
-        if offset is None or abs(delay_ns - offset) <= window:
+    def _clock(self, delay_ns: int, mono_ns: int) -> Verdict:
+        """ACCEPTED, or why not: the stamp is too far ahead (STAMP_OUT_OF_WINDOW) or behind (LATE)."""
+        p, offset = self.policy, self.offset_ns
+        window = int(p.stamp_window_s * NS)
+        young = len(self._delays) < p.offset_window
+        if offset is None or -window <= delay_ns - offset <= window:
             self._clock_refusals.clear()
-            return True
+            return Verdict.ACCEPTED
+        if young and 0 < offset - delay_ns <= int(p.warmup_ahead_s * NS):
+            self._clock_refusals.clear()
+            return Verdict.ACCEPTED
         refusals = self._clock_refusals
-        if refusals and abs(delay_ns - refusals[-1]) > window:
+        if refusals and abs(delay_ns - refusals[-1][0]) > window:
             refusals.clear()
-        refusals.append(delay_ns)
-        if len(refusals) < self.policy.reanchor_after:
-            return False
+        refusals.append((delay_ns, mono_ns))
+        if len(refusals) < p.reanchor_after or mono_ns - refusals[0][1] < int(p.reanchor_span_s * NS):
+            return Verdict.LATE if delay_ns > offset else Verdict.STAMP_OUT_OF_WINDOW
         self._delays.clear()
         refusals.clear()
         self.counters.clock_jumps += 1
-        return True
+        return Verdict.ACCEPTED
 
     def _motion_ok(self, x: float, y: float, mono_ns: int) -> bool:
         v_max, last = self.policy.v_max_m_s, self.last
@@ -198,25 +242,46 @@ class PeerTrack:
         self.counters.motion_reanchors += 1
         return True
 
+    @property
+    def offset_s(self) -> float | None:
+        """:attr:`offset_ns` in seconds."""
+        offset = self.offset_ns
+        return None if offset is None else offset / NS
+
     def offer(
-        self, seq: int, stamp_ns: int, wall_ns: int, mono_ns: int, x: float = 0.0, y: float = 0.0
+        self,
+        seq: int,
+        stamp_ns: int,
+        wall_ns: int,
+        mono_ns: int,
+        x: float = 0.0,
+        y: float = 0.0,
+        *,
+        in_range: bool = True,
     ) -> Verdict:
-        """Judge one message (its ``seq``, ``stamp_ns``, position x, y (m)) received at ``wall_ns``, ``mono_ns``."""
-        verdict = self._judge(seq, stamp_ns, wall_ns, mono_ns, x, y)
+        """Judge one message (its ``seq``, ``stamp_ns``, values x, y) received at ``wall_ns``, ``mono_ns``.
+
+        ``in_range=False``: the caller found another field of it implausible (refused as out of bounds).
+        """
+        verdict = self._judge(seq, stamp_ns, wall_ns, mono_ns, x, y, in_range)
         self.counters.count(verdict)
         return verdict
 
-    def _judge(self, seq: int, stamp_ns: int, wall_ns: int, mono_ns: int, x: float, y: float) -> Verdict:
+    def _judge(
+        self, seq: int, stamp_ns: int, wall_ns: int, mono_ns: int, x: float, y: float, in_range: bool
+    ) -> Verdict:
+        bound = self.policy.bound
+        if not (in_range and abs(x) <= bound and abs(y) <= bound):
+            return Verdict.OUT_OF_BOUNDS
         if not self._rate_ok(mono_ns):
             return Verdict.RATE_LIMITED
-        bound = self.policy.bound_m
-        if not (abs(x) <= bound and abs(y) <= bound):
-            return Verdict.OUT_OF_BOUNDS
-        if not self._order_ok(seq, stamp_ns):
+        order = self._order(seq, stamp_ns)
+        if order is False:
             return Verdict.OUT_OF_ORDER
         delay_ns = wall_ns - stamp_ns
-        if not self._clock_ok(delay_ns):
-            return Verdict.STAMP_OUT_OF_WINDOW
+        clock = self._clock(delay_ns, mono_ns)
+        if clock is not Verdict.ACCEPTED:
+            return clock
         if not self._motion_ok(x, y, mono_ns):
             return Verdict.IMPLAUSIBLE_MOTION
         self._delays.append(delay_ns)
@@ -225,4 +290,5 @@ class PeerTrack:
         offset = self.offset_ns
         extra = 0 if offset is None else max(0, delay_ns - offset)
         self.last = _Accepted(seq, stamp_ns, mono_ns, extra, x, y)
+        self.counters.restarts += order is None
         return Verdict.ACCEPTED

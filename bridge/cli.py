@@ -10,6 +10,7 @@ from typing import Annotated, Any
 import typer
 
 from agent.cli_options import ConnectOption, FleetOption, ReportOption
+from agent.clock import WallClock, wall_clock
 from agent.fleetfile import Fleet
 from agent.runner import Periodic
 from agent.transport import Received, Transport
@@ -18,11 +19,13 @@ from agent.transport import Received, Transport
 class BridgeNode:
     """The bridge process: a Zenoh session, the robot link of the robot's backend, a :class:`Tb3Bridge`, a timer."""
 
-    def __init__(self, fleet: Fleet, robot: str, transport: Transport) -> None:
+    def __init__(self, fleet: Fleet, robot: str, transport: Transport, wall_ns: WallClock | None = None) -> None:
         from agent import codec, keys
+        from agent.peers import fleet_bound_m, point_speed_m_s
         from bridge.link import LinkSettings, open_link
         from bridge.tb3 import BridgeSettings, Placement, Tb3Bridge
 
+        self.wall_ns = wall = wall_clock(robot) if wall_ns is None else wall_ns
         entry = fleet.robot(robot)
         v_max, w_max = fleet.limits(robot)
         s = fleet.spec
@@ -40,6 +43,7 @@ class BridgeNode:
                 options=dict(entry.options),
                 v_max=v_max,
                 w_max=w_max,
+                wall_ns=wall,
             ),
         )
         pose_pub = transport.publisher(keys.pose(fleet.name, robot))
@@ -55,10 +59,14 @@ class BridgeNode:
                 w_max=w_max,
                 command_timeout_s=s.timeouts.command_s,
                 odom_timeout_s=s.timeouts.odom_s,
+                bound_m=fleet_bound_m(fleet),
+                point_speed_m_s=point_speed_m_s(entry.model, s.control.L),
+                odom_hz=s.rates.odom_hz,
+                command_hz=max(s.rates.odom_hz, s.rates.agent_hz),
             ),
             self.link,
             pose_pub.put,
-            time.time_ns,
+            wall,
             time.monotonic_ns,
         )
         transport.subscribe(
@@ -93,7 +101,7 @@ class BridgeNode:
     def report(self) -> dict[str, Any]:
         from agent.process import cpu_seconds
 
-        c = self.core.counters
+        c, cmd, odo, cmd_offset, odo_offset = self.core.snapshot()
         p50, p99 = self.core.latency_quantiles(recent=False)
         published = self.t.published()
         link = self.link.stats.snapshot()
@@ -109,14 +117,16 @@ class BridgeNode:
             "link": link,
             "counters": {
                 "odom_received": c.odom_received,
-                "commands_received": c.commands_received,
+                "commands_received": cmd.accepted,
                 "commands_malformed": c.commands_malformed,
-                "commands_out_of_order": c.commands_out_of_order,
+                "commands_out_of_order": cmd.out_of_order,
                 "cmd_sent": c.cmd_sent,
                 "zero_sent": c.zero_sent,
                 "poses_sent": c.poses_sent,
                 "callback_errors": self.t.callback_errors,
             },
+            "commands": {**vars(cmd), "offset_s": cmd_offset},
+            "odometry": {**vars(odo), "offset_s": odo_offset},
             "latency_s": {"p50": p50, "p99": p99, "n": c.latencies_measured, "samples": self.core.latencies()},
             "loop": self.loop.stats.as_dict(),
             "cpu_s": cpu_seconds(),

@@ -8,6 +8,9 @@ uses, but it never sends a command) and through the fleet's router, then reports
   so it includes the network latency, a few ms on a LAN);
 - **bridge**: whether a ``triform bridge`` for the robot holds its liveliness token on the router, and what
   its last status says (driving, no odometry, no command from its agent); likewise the agent;
+- **clocks and refusals**: the clock offsets the robot's agent and bridge have measured (of its bridge and
+  each neighbour; of its agent and its odometry) and the messages they refused (stamped outside the window
+  of the measured offset, out of range, moving faster than a robot can, over the rate limit);
 - **the ROS side**: who subscribes ``cmd_vel`` and publishes ``odom``, seen through DDS discovery (``dds``) or
   the rmw_zenoh graph (``rmw_zenoh``), so a Twist/TwistStamped mismatch or a wrong namespace or domain shows.
 
@@ -52,6 +55,10 @@ class RobotReport:
     bridge_alive: bool = False
     agent_alive: bool = False
     bridge_state: str | None = None
+    offsets_s: dict[str, float] = field(default_factory=dict)
+    """Clock offsets (s) measured by the robot's agent and bridge, by who measured what (``agent: tb3_1``)."""
+    refused: dict[str, int] = field(default_factory=dict)
+    """Messages the robot's agent and bridge refused, by kind (non-zero kinds only)."""
     ros_side: list[str] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
@@ -184,6 +191,55 @@ def _fleet_findings(report: RobotReport, alive: set[str], status: dict[str, Any]
         report.notes.append(f"the bridge of {r} gets no fresh command from its agent: it keeps the robot stopped")
     if not report.agent_alive:
         report.notes.append(f"no agent for {r} is running (`triform agent --fleet FLEET --robot {r}`)")
+    status_findings(report, status.get(f"agent {r}"), bs)
+
+
+def status_findings(report: RobotReport, agent: AgentStatus | None, bridge: BridgeStatus | None) -> None:
+    """The clock offsets and refusals the robot's agent and bridge report, and what they suggest."""
+    if agent is not None:
+        for peer, off in zip(agent.offset_peers, agent.offset_s, strict=True):
+            report.offsets_s[f"agent: {'its bridge' if peer == report.robot else peer}"] = off
+        kinds = {
+            "stamped ahead of the window": agent.stamp_refused,
+            "late": agent.late,
+            "out of bounds": agent.out_of_bounds,
+            "implausible motion": agent.implausible_motion,
+            "over the rate limit": agent.rate_limited,
+            "out of order": agent.out_of_order,
+            "malformed": agent.malformed,
+        }
+        report.refused.update({f"agent: {k}": n for k, n in kinds.items() if n})
+    if bridge is not None:
+        if bridge.commands_received:
+            report.offsets_s["bridge: its agent"] = bridge.agent_offset_s
+        if bridge.odom_received:
+            report.offsets_s["bridge: odometry"] = bridge.robot_offset_s
+        kinds = {
+            "commands stamped ahead of the window": bridge.commands_stamp_refused,
+            "commands out of range or too fast": bridge.commands_implausible,
+            "commands out of order": bridge.commands_out_of_order,
+            "odometry stamped ahead of the window": bridge.odom_stamp_refused,
+            "late": bridge.late,
+            "odometry implausible": bridge.odom_implausible,
+        }
+        report.refused.update({f"bridge: {k}": n for k, n in kinds.items() if n})
+    if report.offsets_s:
+        report.notes.append(
+            "clock offsets measured (this side minus the sender's stamps, delivery included): "
+            + ", ".join(f"{k} {v:+.3f} s" for k, v in report.offsets_s.items())
+        )
+    far = [k for k, v in report.offsets_s.items() if abs(v) > MAX_SKEW_S]
+    if far:
+        report.notes.append(
+            f"clocks more than {MAX_SKEW_S:g} s apart ({', '.join(far)}): the runtime measures and allows for it, "
+            "but run NTP (chrony) on every robot so that recorded stamps agree"
+        )
+    if report.refused:
+        report.notes.append(
+            "refused so far: "
+            + ", ".join(f"{k} {n}" for k, n in report.refused.items())
+            + " (a few at start or after a restart are normal; a steady count is a fault or an intruder)"
+        )
 
 
 class _FleetView:
@@ -299,7 +355,8 @@ def summary_line(r: RobotReport) -> str:
     skew = "-" if r.clock_skew_s is None or math.isnan(r.clock_skew_s) else f"{r.clock_skew_s * 1e3:+.0f} ms"
     bridge = ("running" + (f" ({r.bridge_state})" if r.bridge_state else "")) if r.bridge_alive else "not running"
     state = "ok" if r.ok else "PROBLEM"
+    offsets = ", ".join(f"{k} {v:+.3f} s" for k, v in r.offsets_s.items()) or "-"
     return (
         f"{r.robot} [{r.backend}]: {state}; odometry {r.odom_samples} samples at {rate}, clock skew {skew}, "
-        f"bridge {bridge}"
+        f"bridge {bridge}; offsets {offsets}; refused {sum(r.refused.values())}"
     )

@@ -9,6 +9,12 @@
   and goes out at once as Twist or TwistStamped through the robot link.
 - A TurtleBot3 keeps its last command forever, so the bridge sends zero velocity itself, every tick, while
   the agent's command is older than ``command_s`` or odometry is older than ``odom_s``.
+- Neither stream is trusted (:class:`agent.peers.PeerTrack`, one each): the agent's commands are ordered by
+  its sequence number, dated on this bridge's clock with the agent's clock offset measured, refused when
+  stamped outside a window of that offset, out of range, or above the rate limit; odometry carries no
+  sequence number, so it is taken in the order it arrives and dated by its receipt, and refused when its
+  stamp leaves the window around the robot's measured clock offset, when it places the robot beyond the
+  fleet's arena or jumps farther than the robot can drive, or when it comes too fast.
 
 Latency: each control point sent to the agent has a sequence number; the agent echoes it in its command,
 and the bridge measures odometry arrival -> cmd_vel sent on its own monotonic clock.
@@ -20,7 +26,7 @@ import math
 import threading
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -34,11 +40,14 @@ from agent.codec import (
     ControlPoint,
     ControlVelocity,
 )
+from agent.defaults import MAX_COORD_M, MAX_SPEED_M_S, MAX_TURN_RAD_S, NS
 from agent.errors import CodecError
 from agent.kinematics import unicycle_command
+from agent.peers import MAX_COMMAND_M_S, PeerTrack, TrackCounters, TrackPolicy, Verdict
 from bridge.link import OdometrySample, RobotLink, VelocityCommand
 
-NS = 1_000_000_000
+RATE_FACTOR = 5.0
+"""Odometry and commands are rate limited at this many times their configured rate."""
 LATENCY_WINDOW = 400
 """Latencies behind the p50/p99 of each status message: the last this many commands (20 s at 20 Hz)."""
 LATENCY_SAMPLES = 5000
@@ -76,14 +85,27 @@ class BridgeSettings:
     w_max: float
     command_timeout_s: float = 0.5
     odom_timeout_s: float = 0.5
+    bound_m: float = MAX_COORD_M
+    """Largest plausible |x|, |y| (m) of the robot's control point in the fleet frame."""
+    point_speed_m_s: float | None = None
+    """Fastest (m/s) the robot can move its control point; ``None``: odometry jumps are not checked."""
+    odom_hz: float = 20.0
+    """The robot's odometry rate (Hz)."""
+    command_hz: float = 20.0
+    """The fastest the agent legitimately commands (Hz)."""
+
+    def command_policy(self) -> TrackPolicy:
+        return TrackPolicy(max_rate_hz=RATE_FACTOR * self.command_hz, bound=MAX_COMMAND_M_S)
+
+    def odom_policy(self) -> TrackPolicy:
+        return TrackPolicy(max_rate_hz=RATE_FACTOR * self.odom_hz, bound=self.bound_m, v_max_m_s=self.point_speed_m_s)
 
 
 @dataclass
 class BridgeCounters:
     odom_received: int = 0
-    commands_received: int = 0
+    """Valid odometry samples the link handed over (before they are judged)."""
     commands_malformed: int = 0
-    commands_out_of_order: int = 0
     cmd_sent: int = 0
     zero_sent: int = 0
     poses_sent: int = 0
@@ -117,11 +139,12 @@ class Tb3Bridge:
         self._io = threading.Lock()
         self._closed = False
         self.counters = BridgeCounters()
+        self.commands = PeerTrack(settings.command_policy())
+        """The agent's commands as this bridge judges them (read under :meth:`snapshot`'s lock)."""
+        self.odometry = PeerTrack(settings.odom_policy())
+        """The robot's odometry as this bridge judges it."""
         self._heading: float | None = None
-        self._odom_rx_ns: int | None = None
-        self._odom_stamp_ns = -1
-        self._cmd_rx_ns: int | None = None
-        self._cmd_stamp_ns = -1
+        self._odom_seq = 0
         self._pose_seq = 0
         self._pending: deque[tuple[int, int]] = deque(maxlen=PENDING_POSES)
         self.state = BRIDGE_STARTING
@@ -135,10 +158,17 @@ class Tb3Bridge:
     def _on_odometry(self, o: OdometrySample) -> None:
         x, y, heading = self.s.placement.to_fleet(o.x, o.y, o.yaw)
         px, py = x + self.s.L * math.cos(heading), y + self.s.L * math.sin(heading)
+        in_range = abs(o.linear_x) <= MAX_SPEED_M_S and abs(o.angular_z) <= MAX_TURN_RAD_S
+        wall_rx = self._wall() - (self._mono() - o.received_ns)
         with self._lock:
             self.counters.odom_received += 1
+            self._odom_seq = codec.wrap_seq(self._odom_seq + 1)
+            track = self.odometry
+            if track.offer(self._odom_seq, o.stamp_ns, wall_rx, o.received_ns, px, py, in_range=in_range) is not (
+                Verdict.ACCEPTED
+            ):
+                return
             self._heading = heading
-            self._odom_rx_ns = o.received_ns
             self._pose_seq = codec.wrap_seq(self._pose_seq + 1)
             seq = self._pose_seq
             self._pending.append((seq, o.received_ns))
@@ -146,8 +176,9 @@ class Tb3Bridge:
         stamp = self._wall()
         self._send_pose(codec.encode(ControlPoint(self.s.robot, self.s.frame, stamp, seq, px, py, heading)))
 
-    def _fresh(self, rx_ns: int | None, timeout_s: float, now: int) -> bool:
-        return rx_ns is not None and now - rx_ns <= timeout_s * NS
+    @staticmethod
+    def _fresh(track: PeerTrack, timeout_s: float, now: int) -> bool:
+        return track.age_s(now) <= timeout_s
 
     def on_command(self, raw: bytes, rx_ns: int) -> None:
         """The agent's ``u``: to cmd_vel at once if odometry is fresh (else the watchdog keeps sending zero)."""
@@ -164,16 +195,15 @@ class Tb3Bridge:
             with self._lock:
                 self.counters.commands_malformed += 1
             return
+        in_range = m.state == codec.STATE_RUNNING or m.ux == m.uy == 0.0
+        wall_rx = self._wall() - (self._mono() - rx_ns)
         with self._lock:
-            if m.stamp_ns <= self._cmd_stamp_ns:
-                self.counters.commands_out_of_order += 1
+            track = self.commands
+            if track.offer(m.seq, m.stamp_ns, wall_rx, rx_ns, m.ux, m.uy, in_range=in_range) is not Verdict.ACCEPTED:
                 return
-            self.counters.commands_received += 1
-            if (self._wall() - m.stamp_ns) > self.s.command_timeout_s * NS:
-                return
-            self._cmd_stamp_ns = m.stamp_ns
-            self._cmd_rx_ns = rx_ns
-            if not self._fresh(self._odom_rx_ns, self.s.odom_timeout_s, rx_ns) or self._heading is None:
+            if not self._fresh(track, self.s.command_timeout_s, rx_ns):
+                return  # delayed beyond the timeout on its way: as stale as no command
+            if not self._fresh(self.odometry, self.s.odom_timeout_s, rx_ns) or self._heading is None:
                 return
             heading = self._heading
             odom_rx = None
@@ -206,9 +236,9 @@ class Tb3Bridge:
     def _tick(self) -> int:
         now = self._mono()
         with self._lock:
-            odom_ok = self._fresh(self._odom_rx_ns, self.s.odom_timeout_s, now)
-            cmd_ok = self._fresh(self._cmd_rx_ns, self.s.command_timeout_s, now)
-            started = self._odom_rx_ns is not None
+            odom_ok = self._fresh(self.odometry, self.s.odom_timeout_s, now)
+            cmd_ok = self._fresh(self.commands, self.s.command_timeout_s, now)
+            started = self.odometry.last is not None
         if odom_ok and cmd_ok:
             return self.state
         state = BRIDGE_ODOM_STALE if (started and not odom_ok) else BRIDGE_AGENT_STALE
@@ -241,9 +271,16 @@ class Tb3Bridge:
         q = np.quantile(np.array(data), [0.5, 0.99])
         return float(q[0]), float(q[1])
 
+    def snapshot(self) -> tuple[BridgeCounters, TrackCounters, TrackCounters, float | None, float | None]:
+        """Copies of the counters, the commands' and the odometry's, and their clock offsets (s), at one instant."""
+        with self._lock:
+            c = replace(self.counters, latencies_s=deque())
+            cmd, odo = self.commands, self.odometry
+            return c, replace(cmd.counters), replace(odo.counters), cmd.offset_s, odo.offset_s
+
     def status(self, published: int) -> BridgeStatus:
         p50, p99 = self.latency_quantiles()
-        c = self.counters
+        c, cmd, odo, cmd_offset, odo_offset = self.snapshot()
         st = self.link.stats.snapshot()
         return BridgeStatus(
             robot=self.s.robot,
@@ -251,11 +288,19 @@ class Tb3Bridge:
             state=self.state,
             odom_received=c.odom_received,
             odom_malformed=st["odom_malformed"],
-            commands_received=c.commands_received,
+            commands_received=cmd.accepted,
             commands_malformed=c.commands_malformed,
             cmd_sent=c.cmd_sent,
             zero_sent=c.zero_sent,
             published=published,
             latency_p50=0.0 if math.isnan(p50) else p50,
             latency_p99=0.0 if math.isnan(p99) else p99,
+            commands_out_of_order=cmd.out_of_order,
+            commands_stamp_refused=cmd.stamp_out_of_window,
+            commands_implausible=cmd.out_of_bounds + cmd.rate_limited,
+            odom_stamp_refused=odo.stamp_out_of_window,
+            late=cmd.late + odo.late,
+            odom_implausible=odo.out_of_bounds + odo.implausible_motion + odo.rate_limited,
+            agent_offset_s=cmd_offset or 0.0,
+            robot_offset_s=odo_offset or 0.0,
         )

@@ -4,9 +4,18 @@ std_msgs/Header header
 string robot
 uint8 state
 string[] stale_neighbours
-uint64 cycles           # law evaluations (one per control period)
-uint64 zero_cycles      # periods that output zero (starting, stale, no pose, invalid)
-uint64 received         # valid messages taken in (own pose and neighbours)
+uint64 cycles           # commands computed (one per control point, or per period in timer mode)
+uint64 zero_cycles      # of which zero (starting, stale, no pose, invalid)
+uint64 received         # messages taken in (own pose and neighbours)
 uint64 malformed        # messages dropped: undecodable, non-finite, wrong sender or frame
-uint64 out_of_order     # messages dropped: not newer than the last one from the same sender
+uint64 out_of_order     # messages dropped: a duplicate or straggler by the sender's sequence number
 uint64 published        # messages this agent published (every key)
+uint64 stamp_refused    # messages dropped: stamped ahead of the window around the sender's measured clock offset
+uint64 late             # messages dropped: stamped behind that window (delayed on the way, or a stamp in the past)
+uint64 out_of_bounds    # messages dropped: a position beyond the fleet's arena or a field out of range
+uint64 implausible_motion  # messages dropped: the point moved faster than its robot can
+uint64 rate_limited     # messages dropped: the sender exceeded its rate
+uint64 restarts         # senders seen restarting (their sequence number started again)
+uint64 clock_jumps      # senders whose clock stepped (the offset measured again)
+string[] offset_peers   # senders whose clock offset is measured: this robot (its bridge) and neighbours
+float64[] offset_s      # s, each one's offset: this agent's clock minus its stamps, fastest delivery included

@@ -8,10 +8,18 @@ string robot
 uint8 state
 uint64 odom_received
 uint64 odom_malformed
-uint64 commands_received
+uint64 commands_received   # taken in from the agent
 uint64 commands_malformed
 uint64 cmd_sent         # cmd_vel samples sent (zeros included)
 uint64 zero_sent        # of which zero velocity from the watchdog
 uint64 published        # messages this bridge published on fleet keys (pose, status)
 float64 latency_p50     # s, odometry in -> cmd_vel out, over the last window
 float64 latency_p99     # s
+uint64 commands_out_of_order  # dropped: a duplicate or straggler by the agent's sequence number
+uint64 commands_stamp_refused # dropped: stamped ahead of the window around the agent's measured clock offset
+uint64 commands_implausible   # dropped: a field out of range, or over the rate limit
+uint64 odom_stamp_refused     # odometry dropped: stamped ahead of the window around the robot's measured offset
+uint64 late                   # commands and odometry dropped: stamped behind their window (delayed on the way)
+uint64 odom_implausible       # odometry dropped: beyond the arena, jumping faster than the robot can, or too fast
+float64 agent_offset_s  # s, this bridge's clock minus the agent's stamps, fastest delivery included (0: none yet)
+float64 robot_offset_s  # s, likewise for the robot's odometry stamps

@@ -68,6 +68,47 @@ def test_control_velocity_golden_bytes() -> None:
     )
 
 
+AGENT_STATUS = AgentStatus(
+    "tb3_1", 7, codec.STATE_RUNNING, ("tb3_0",), 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13,
+    ("tb3_1", "tb3_0"), (0.001, -600.0),
+)  # fmt: skip
+BRIDGE_STATUS = BridgeStatus(
+    "tb3_1", 8, codec.BRIDGE_DRIVING, 1, 2, 3, 4, 5, 6, 7, 0.01, 0.09, 10, 11, 12, 13, 14, 15, 0.5, -0.25
+)
+
+
+def test_agent_status_golden_bytes() -> None:
+    raw = codec.encode(AGENT_STATUS)
+    assert raw.hex() == (
+        "0001000000000000070000000100000000000000060000007462335f3100010001000000060000007462335f3000000000000000"
+        "01000000000000000200000000000000030000000000000004000000000000000500000000000000060000000000000007000000"
+        "00000000080000000000000009000000000000000a000000000000000b000000000000000c000000000000000d00000000000000"
+        "02000000060000007462335f31000000060000007462335f3000000002000000fca9f1d24d62503f0000000000c082c0"
+    )
+    assert codec.decode(raw, AgentStatus) == AGENT_STATUS
+
+
+def test_bridge_status_golden_bytes() -> None:
+    raw = codec.encode(BRIDGE_STATUS)
+    assert raw.hex() == (
+        "0001000000000000080000000100000000000000060000007462335f310001000000000001000000000000000200000000000000"
+        "030000000000000004000000000000000500000000000000060000000000000007000000000000007b14ae47e17a843f0ad7a370"
+        "3d0ab73f0a000000000000000b000000000000000c000000000000000d000000000000000e000000000000000f00000000000000"
+        "000000000000e03f000000000000d0bf"
+    )
+    assert codec.decode(raw, BridgeStatus) == BRIDGE_STATUS
+
+
+def test_status_offsets_must_be_finite_and_one_per_peer() -> None:
+    bad = [
+        AgentStatus("tb3_1", 7, 1, (), 1, 2, 3, 4, 5, 6, offset_peers=("tb3_0",), offset_s=(math.inf,)),
+        AgentStatus("tb3_1", 7, 1, (), 1, 2, 3, 4, 5, 6, offset_peers=("tb3_0", "tb3_2"), offset_s=(0.1,)),
+    ]
+    for m in bad:
+        with pytest.raises(CodecError):
+            codec.decode(codec.encode(m), AgentStatus)
+
+
 @pytest.mark.parametrize(
     "msg",
     [
@@ -77,6 +118,8 @@ def test_control_velocity_golden_bytes() -> None:
         AgentStatus("tb3_1", 7, codec.STATE_STALE, ("tb3_0", "tb3_2"), 1, 2, 3, 4, 5, 6),
         AgentStatus("tb3_1", 7, codec.STATE_RUNNING, (), 0, 0, 0, 0, 0, 2**63),
         BridgeStatus("tb3_1", 8, codec.BRIDGE_DRIVING, 1, 2, 3, 4, 5, 6, 7, 0.01, 0.09),
+        AGENT_STATUS,
+        BRIDGE_STATUS,
         NetworkStatus(9, 10, 8, 2, 3, 1, 0),
     ],
 )

@@ -1,4 +1,5 @@
-"""The agent's logic: the law from messages alone, staleness, malformed and out-of-order input, its local view."""
+"""The agent's logic: the law from messages alone, staleness, malformed, out-of-order and implausible input,
+clocks minutes off, its local view."""
 
 from __future__ import annotations
 
@@ -15,7 +16,10 @@ from agent.law import fleet_field, plan
 from agent.node import AgentCore, AgentNode, LocalView
 
 MS = 1_000_000
-T0 = 1_700_000_000 * 1_000_000_000
+NS = 1_000_000_000
+T0 = 1_700_000_000 * NS
+MINUTES_10 = 600 * NS
+YEAR_2038_NS = 2_145_000_000 * NS
 
 
 def fleet(n_robots: int = 4) -> Fleet:
@@ -37,11 +41,16 @@ def rel_msg(sender: str, stamp: int, seq: int, x: float, y: float) -> bytes:
     return codec.encode(RelativePosition(sender, "fleet", stamp, seq, x, y))
 
 
+def wall(mono: int) -> int:
+    """The receiver's wall clock at ``mono``."""
+    return T0 + mono
+
+
 def feed(core: AgentCore, p: np.ndarray, names: list[str], me: int, stamp: int, mono: int, seq: int = 1) -> None:
-    core.on_pose(pose_msg(names[me], stamp, seq, *p[me]), mono)
+    core.on_pose(pose_msg(names[me], stamp, seq, *p[me]), mono, wall(mono))
     for n in core.view.neighbours:
         j = names.index(n)
-        core.on_neighbour(n, rel_msg(n, stamp, seq, *p[j]), mono)
+        core.on_neighbour(n, rel_msg(n, stamp, seq, *p[j]), mono, wall(mono))
 
 
 def test_local_view_holds_only_the_robots_own_edges_and_triplets() -> None:
@@ -73,23 +82,95 @@ def test_a_stale_neighbour_means_zero_until_fresh_data_returns() -> None:
     p = f.formation.targets * 1.2
     feed(core, p, f.robot_names, 1, T0, 0)
     assert core.step(100 * MS, T0 + 100 * MS)[0].state == codec.STATE_RUNNING
-    core.on_pose(pose_msg("tb3_1", T0 + 550 * MS, 2, *p[1]), 550 * MS)
-    core.on_neighbour("tb3_2", rel_msg("tb3_2", T0 + 550 * MS, 2, *p[2]), 550 * MS)
+    core.on_pose(pose_msg("tb3_1", T0 + 550 * MS, 2, *p[1]), 550 * MS, wall(550 * MS))
+    core.on_neighbour("tb3_2", rel_msg("tb3_2", T0 + 550 * MS, 2, *p[2]), 550 * MS, wall(550 * MS))
     cmd, _ = core.step(600 * MS, T0 + 600 * MS)
     assert (cmd.state, cmd.ux, cmd.uy) == (codec.STATE_STALE, 0.0, 0.0)
     assert core.stale == ("tb3_0",)
-    core.on_neighbour("tb3_0", rel_msg("tb3_0", T0 + 590 * MS, 2, *p[0]), 600 * MS)
+    core.on_neighbour("tb3_0", rel_msg("tb3_0", T0 + 590 * MS, 2, *p[0]), 600 * MS, wall(600 * MS))
     cmd, _ = core.step(610 * MS, T0 + 610 * MS)
     assert cmd.state == codec.STATE_RUNNING and math.hypot(cmd.ux, cmd.uy) > 0.0
 
 
-def test_age_counts_from_the_senders_stamp_not_only_arrival() -> None:
+def test_a_message_delayed_on_its_way_is_older_by_its_delay() -> None:
     f = fleet()
     core = AgentCore(LocalView.from_fleet(f, "tb3_1"))
     p = f.formation.targets
-    feed(core, p, f.robot_names, 1, T0 - 800 * MS, 0)  # arrives now, but was measured 0.8 s ago
-    cmd, _ = core.step(MS, T0)
+    feed(core, p, f.robot_names, 1, T0, 0)
+    assert core.step(MS, wall(MS))[0].state == codec.STATE_RUNNING
+    late = 100 * MS
+    assert core.on_pose(pose_msg("tb3_1", T0 + late - 800 * MS, 2, *p[1]), late, wall(late))  # measured 0.8 s ago
+    cmd, _ = core.step(late + MS, wall(late + MS))
     assert cmd.state == codec.STATE_NO_POSE and (cmd.ux, cmd.uy) == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("skew_ns", [MINUTES_10, -MINUTES_10, -(T0 - 30 * NS)])  # ahead, behind, at the epoch
+def test_senders_whose_clocks_are_far_off_are_as_fresh_as_synchronised_ones(skew_ns: int) -> None:
+    f = fleet()
+    core = AgentCore(LocalView.from_fleet(f, "tb3_1"))
+    p = f.formation.targets
+    for i in range(40):  # 2 s at 20 Hz, every sender skew_ns off this agent's clock, 2 ms on the way
+        mono = i * 50 * MS
+        feed(core, p, f.robot_names, 1, T0 + mono - 2 * MS + skew_ns, mono, seq=i + 1)
+        cmd, _ = core.step(mono + 10 * MS, wall(mono + 10 * MS))
+        assert cmd.state == codec.STATE_RUNNING
+    c = core.counters
+    assert c.received == 3 * 40 and c.stamp_refused == c.out_of_order == 0
+    offsets = dict(zip(core.status(T0, 0).offset_peers, core.status(T0, 0).offset_s, strict=True))
+    assert set(offsets) == {"tb3_1", "tb3_0", "tb3_2"}
+    assert all(o == pytest.approx((2 * MS - skew_ns) / NS) for o in offsets.values())
+
+
+def test_a_2038_stamp_on_any_input_is_counted_and_changes_nothing() -> None:
+    f = fleet()
+    core = AgentCore(LocalView.from_fleet(f, "tb3_1"))
+    p = f.formation.targets
+    for i in range(10):
+        feed(core, p, f.robot_names, 1, T0 + i * 50 * MS, i * 50 * MS, seq=i + 1)
+    mono = 500 * MS
+    assert not core.on_pose(pose_msg("tb3_1", YEAR_2038_NS, 11, *p[1]), mono, wall(mono))
+    assert not core.on_neighbour("tb3_0", rel_msg("tb3_0", YEAR_2038_NS, 11, *p[0]), mono, wall(mono))
+    _, rel = core.step(mono, wall(mono))
+    assert rel is not None and rel.stamp_ns == T0 + 450 * MS  # the 2038 pose is never relayed
+    for i in range(11, 30):  # the real messages that follow, with the same sequence numbers as the forged ones
+        m = i * 50 * MS
+        feed(core, p, f.robot_names, 1, T0 + m, m, seq=i)
+        cmd, rel = core.step(m + MS, wall(m + MS))
+        assert cmd.state == codec.STATE_RUNNING and rel is not None and rel.stamp_ns == T0 + m
+    c = core.counters
+    assert (c.stamp_refused, c.out_of_order, c.clock_jumps, c.received) == (2, 0, 0, 3 * 29)
+
+
+def test_a_fake_neighbour_1_km_away_and_1e308_are_refused_at_once() -> None:
+    f = fleet()
+    core = AgentCore(LocalView.from_fleet(f, "tb3_1"))
+    p = f.formation.targets
+    assert not core.on_neighbour("tb3_0", rel_msg("tb3_0", T0, 1, 1e308, 0.0), 0, wall(0))  # the very first one
+    assert not core.on_pose(pose_msg("tb3_1", T0, 1, 0.0, -1e308), 0, wall(0))
+    expected = None
+    for i in range(40):  # the real ones at 20 Hz, each followed by a fake 1 km away stamped 10 ms ahead
+        mono = i * 50 * MS
+        feed(core, p * 1.1, f.robot_names, 1, T0 + mono, mono, seq=i + 1)
+        fake = rel_msg("tb3_0", T0 + mono + 10 * MS, i + 2, 1000.0, 0.0)
+        assert not core.on_neighbour("tb3_0", fake, mono, wall(mono))
+        cmd, _ = core.step(mono + MS, wall(mono + MS))
+        expected = expected or (cmd.ux, cmd.uy)
+        assert cmd.state == codec.STATE_RUNNING and (cmd.ux, cmd.uy) == expected
+    c = core.counters
+    assert (c.out_of_bounds, c.received, c.out_of_order) == (42, 3 * 40, 0)
+    assert core.status(T0, 0).out_of_bounds == 42
+
+
+def test_a_neighbour_jumping_faster_than_its_robot_can_is_refused() -> None:
+    f = fleet()
+    core = AgentCore(LocalView.from_fleet(f, "tb3_1"))
+    p = f.formation.targets.copy()
+    for i in range(10):
+        feed(core, p, f.robot_names, 1, T0 + i * 50 * MS, i * 50 * MS, seq=i + 1)
+    mono = 500 * MS
+    jump = rel_msg("tb3_0", T0 + mono, 11, p[0, 0] + 1.0, p[0, 1])  # 1 m in 50 ms
+    assert not core.on_neighbour("tb3_0", jump, mono, wall(mono))
+    assert core.counters.implausible_motion == 1
 
 
 def test_no_pose_and_starting_states() -> None:
@@ -97,7 +178,7 @@ def test_no_pose_and_starting_states() -> None:
     core = AgentCore(LocalView.from_fleet(f, "tb3_1"))
     cmd, rel = core.step(0, T0)
     assert cmd.state == codec.STATE_STARTING and rel is None
-    core.on_neighbour("tb3_0", rel_msg("tb3_0", T0, 1, 0.0, 0.0), 0)
+    core.on_neighbour("tb3_0", rel_msg("tb3_0", T0, 1, 0.0, 0.0), 0, T0)
     cmd, rel = core.step(0, T0)
     assert cmd.state == codec.STATE_NO_POSE and rel is None
 
@@ -114,16 +195,16 @@ def test_malformed_and_out_of_order_messages_are_counted_and_dropped() -> None:
         pose_msg("tb3_0", T0, 1, 0.0, 0.0),  # a pose on a relative-position key
     ]
     for raw in bad:
-        assert not core.on_neighbour("tb3_0", raw, 0)
-    assert not core.on_neighbour("tb3_3", rel_msg("tb3_3", T0, 1, 0.0, 0.0), 0)  # not a neighbour
-    assert not core.on_pose(pose_msg("tb3_0", T0, 1, 0.0, 0.0), 0)  # someone else's pose
+        assert not core.on_neighbour("tb3_0", raw, 0, T0)
+    assert not core.on_neighbour("tb3_3", rel_msg("tb3_3", T0, 1, 0.0, 0.0), 0, T0)  # not a neighbour
+    assert not core.on_pose(pose_msg("tb3_0", T0, 1, 0.0, 0.0), 0, T0)  # someone else's pose
     assert core.counters.malformed == len(bad) + 2
-    assert core.on_neighbour("tb3_0", rel_msg("tb3_0", T0 + 10, 5, 0.0, 0.0), 0)
-    assert not core.on_neighbour("tb3_0", rel_msg("tb3_0", T0 + 10, 5, 0.0, 0.0), 0)  # duplicate
-    assert not core.on_neighbour("tb3_0", rel_msg("tb3_0", T0 + 5, 4, 0.0, 0.0), 0)  # reordered straggler
+    assert core.on_neighbour("tb3_0", rel_msg("tb3_0", T0 + 10, 5, 0.0, 0.0), 0, T0)
+    assert not core.on_neighbour("tb3_0", rel_msg("tb3_0", T0 + 10, 5, 0.0, 0.0), 0, T0)  # duplicate
+    assert not core.on_neighbour("tb3_0", rel_msg("tb3_0", T0 + 5, 4, 0.0, 0.0), 0, T0)  # reordered straggler
     assert core.counters.out_of_order == 2
-    assert core.on_neighbour("tb3_0", rel_msg("tb3_0", T0 + 20, 1, 0.0, 0.0), 0)  # restarted sender: seq 1 again
-    assert core.counters.received == 2
+    assert core.on_neighbour("tb3_0", rel_msg("tb3_0", T0 + 20, 1, 0.0, 0.0), 0, T0)  # restarted sender: seq 1 again
+    assert core.counters.received == 2 and core.counters.restarts == 1
 
 
 def test_relative_position_goes_out_once_per_new_control_point() -> None:
@@ -132,7 +213,7 @@ def test_relative_position_goes_out_once_per_new_control_point() -> None:
     feed(core, f.formation.targets, f.robot_names, 1, T0, 0)
     assert core.step(MS, T0 + MS)[1] is not None
     assert core.step(2 * MS, T0 + 2 * MS)[1] is None
-    core.on_pose(pose_msg("tb3_1", T0 + 3 * MS, 2, 0.0, 0.0), 3 * MS)
+    assert core.on_pose(pose_msg("tb3_1", T0 + 3 * MS, 2, *f.formation.targets[1]), 3 * MS, wall(3 * MS))
     rel = core.step(4 * MS, T0 + 4 * MS)[1]
     assert rel is not None and rel.seq == 2 and rel.stamp_ns == T0 + 3 * MS
 
@@ -183,23 +264,28 @@ def test_counters_add_up_exactly_under_concurrent_messages_and_steps() -> None:
     torn: list[str] = []
     go, fed, done = threading.Barrier(7), threading.Event(), threading.Event()
 
+    period = 50 * MS  # 20 Hz per sender, a duplicate or straggler after each message
+
     def send_poses() -> None:
         go.wait()
         for i in range(per_thread):  # new, then a duplicate of it, then garbage
-            core.on_pose(pose_msg("tb3_1", T0 + (i + 1) * MS, i + 1, *p[1]), i * MS)
-            core.on_pose(pose_msg("tb3_1", T0 + (i + 1) * MS, i + 1, *p[1]), i * MS)
-            core.on_pose(b"garbage", i * MS)
+            t = i * period
+            core.on_pose(pose_msg("tb3_1", T0 + t, i + 1, *p[1]), t, wall(t))
+            core.on_pose(pose_msg("tb3_1", T0 + t, i + 1, *p[1]), t, wall(t))
+            core.on_pose(b"garbage", t, wall(t))
 
     def send_neighbour(n: str) -> None:
         go.wait()
         for i in range(per_thread):
-            core.on_neighbour(n, rel_msg(n, T0 + (i + 1) * MS, i + 1, *p[f.robot_names.index(n)]), i * MS)
-            core.on_neighbour(n, rel_msg(n, T0 + i * MS, i, 0.0, 0.0), i * MS)  # a straggler
+            t = i * period
+            core.on_neighbour(n, rel_msg(n, T0 + t, i + 1, *p[f.robot_names.index(n)]), t, wall(t))
+            core.on_neighbour(n, rel_msg(n, T0 + t - period, i, 0.0, 0.0), t, wall(t))  # a straggler
 
     def step(out: list[int]) -> None:
         go.wait()
+        end = per_thread * period
         while not fed.is_set():  # all along the messages: starting, then stale, then running
-            out.append(core.step(per_thread * MS, T0 + per_thread * MS)[0].seq)
+            out.append(core.step(end, wall(end))[0].seq)
 
     def read() -> None:
         go.wait()

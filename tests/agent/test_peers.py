@@ -125,7 +125,7 @@ def test_a_late_message_is_older_by_its_extra_delay() -> None:
 
 
 def test_positions_beyond_the_bound_are_refused_finite_or_not() -> None:
-    s = Stream(PeerTrack(TrackPolicy(bound_m=50.0)))
+    s = Stream(PeerTrack(TrackPolicy(bound=50.0)))
     assert s.send(x=1e308) is Verdict.OUT_OF_BOUNDS
     assert s.send(x=float("nan")) is Verdict.OUT_OF_BOUNDS
     assert s.send(x=51.0) is Verdict.OUT_OF_BOUNDS
@@ -160,3 +160,66 @@ def test_a_flood_is_cut_to_the_rate_limit() -> None:
     accepted = verdicts.count(Verdict.ACCEPTED)
     assert 100 <= accepted <= 100 + policy.burst + 1
     assert track.counters.rate_limited == 1000 - accepted
+
+
+def test_a_message_found_out_of_range_elsewhere_is_refused_as_out_of_bounds() -> None:
+    track = PeerTrack()
+    assert track.offer(1, NS, NS, NS, 0.0, 0.0, in_range=False) is Verdict.OUT_OF_BOUNDS
+    assert track.last is None and track.counters.out_of_bounds == 1
+
+
+def test_a_restart_is_counted_only_when_the_message_is_taken() -> None:
+    s = Stream(PeerTrack())
+    for _ in range(30):
+        s.send()
+    assert s.send(seq=1, stamp_ns=YEAR_2038_NS) is Verdict.STAMP_OUT_OF_WINDOW  # looks like a restart, is a forgery
+    assert s.track.counters.restarts == 0
+    assert s.send() is Verdict.ACCEPTED and s.track.offset_s == pytest.approx(0.002)
+
+
+def test_the_fleet_bound_covers_the_fleet_and_not_a_kilometre() -> None:
+    from agent.fleetfile import load_fleet
+    from agent.peers import fleet_bound_m, point_speed_m_s
+
+    fleet = load_fleet("exp1-square-line")
+    bound = fleet_bound_m(fleet)
+    assert float(abs(fleet.start_points).max()) + 10.0 < bound < 100.0
+    assert point_speed_m_s("waffle_pi", 0.05) == pytest.approx((0.26**2 + (0.05 * 1.82) ** 2) ** 0.5)
+
+
+def test_a_backlog_delivered_at_once_is_late_and_never_moves_the_clock() -> None:
+    s = Stream(PeerTrack())
+    for _ in range(100):
+        s.send()
+    stalled_at = s.t_ns + s.delay_ns
+    verdicts = []
+    for _ in range(60):  # 3 s of messages held by a stalled receiver, then handed over within 60 us
+        s.seq += 1
+        s.t_ns += PERIOD_NS
+        rx = stalled_at + 3 * NS + s.seq * 1_000
+        verdicts.append(s.track.offer(s.seq, s.t_ns, rx, rx - 1_000 * NS, s.x, 0.0))
+    assert verdicts.count(Verdict.LATE) == 20 and verdicts[20:] == [Verdict.ACCEPTED] * 40
+    assert s.send() is Verdict.ACCEPTED and s.track.age_s(s.mono_now) == 0.0
+    assert s.track.counters.clock_jumps == 0 and s.track.counters.rate_limited == 0
+
+
+def test_a_receiver_that_started_late_takes_the_faster_messages_that_follow() -> None:
+    s = Stream(PeerTrack())
+    s.delay_ns = 3 * NS  # the first ones sat in a queue while the receiver started
+    for _ in range(3):
+        assert s.send() is Verdict.ACCEPTED
+    s.delay_ns = 2_000_000
+    assert all(s.send() is Verdict.ACCEPTED for _ in range(100))
+    assert s.track.counters.refused == s.track.counters.clock_jumps == 0
+    assert s.track.offset_s == pytest.approx(0.002)
+    assert s.send(stamp_ns=YEAR_2038_NS) is Verdict.STAMP_OUT_OF_WINDOW
+
+
+def test_a_forged_first_stamp_cannot_lock_the_real_ones_out() -> None:
+    policy = TrackPolicy(reanchor_after=10)
+    s = Stream(PeerTrack(policy))
+    assert s.send(stamp_ns=YEAR_2038_NS) is Verdict.ACCEPTED
+    verdicts = [s.send() for _ in range(30)]
+    assert verdicts[: policy.reanchor_after - 1] == [Verdict.LATE] * (policy.reanchor_after - 1)
+    assert verdicts[policy.reanchor_after - 1 :] == [Verdict.ACCEPTED] * 21
+    assert s.track.counters.clock_jumps == 1 and s.track.offset_s == pytest.approx(0.002)

@@ -150,3 +150,31 @@ def test_ros2dds_robots_odometry_on_the_zenoh_keys(tmp_path: Path) -> None:
     assert [p for p in reports["tb3_0"].problems if "bridge" not in p] == []
     assert any("nothing arrives on the Zenoh key tb3_1/odom: is zenoh-bridge-ros2dds running" in p
                for p in reports["tb3_1"].problems)  # fmt: skip
+
+
+def test_the_offsets_and_refusals_of_agent_and_bridge_are_shown() -> None:
+    from agent import codec
+    from agent.codec import AgentStatus, BridgeStatus
+    from bridge.doctor import status_findings, summary_line
+
+    agent = AgentStatus(
+        "tb3_0", 1, codec.STATE_RUNNING, (), 100, 0, 300, 0, 0, 310, stamp_refused=2, out_of_bounds=40,
+        offset_peers=("tb3_0", "tb3_1"), offset_s=(0.002, -600.0),
+    )  # fmt: skip
+    bridge = BridgeStatus(
+        "tb3_0", 1, codec.BRIDGE_DRIVING, 100, 0, 100, 0, 100, 0, 100, 0.001, 0.002, commands_stamp_refused=1,
+        agent_offset_s=0.001, robot_offset_s=0.004,
+    )  # fmt: skip
+    r = RobotReport("tb3_0", "ros2dds")
+    status_findings(r, agent, bridge)
+    assert r.offsets_s == {
+        "agent: its bridge": 0.002, "agent: tb3_1": -600.0, "bridge: its agent": 0.001, "bridge: odometry": 0.004,
+    }  # fmt: skip
+    assert r.refused == {
+        "agent: stamped ahead of the window": 2,
+        "agent: out of bounds": 40,
+        "bridge: commands stamped ahead of the window": 1,
+    }
+    assert any("agent: tb3_1 -600.000 s" in n for n in r.notes)
+    assert any("more than 0.5 s apart (agent: tb3_1)" in n and "NTP" in n for n in r.notes)
+    assert r.ok and "refused 43" in summary_line(r)

@@ -1,4 +1,5 @@
-"""The TurtleBot3 bridge's logic: odometry into the fleet frame, u into limited (v, w), the watchdog, latency."""
+"""The TurtleBot3 bridge's logic: odometry into the fleet frame, u into limited (v, w), the watchdog, latency,
+and neither the agent's commands nor the robot's odometry trusted."""
 
 from __future__ import annotations
 
@@ -14,7 +15,10 @@ from bridge.link import LinkStats, OdometryHandler, OdometrySample, VelocityComm
 from bridge.tb3 import LATENCY_SAMPLES, LATENCY_WINDOW, BridgeSettings, Placement, Tb3Bridge
 
 MS = 1_000_000
-T0 = 1_700_000_000 * 1_000_000_000
+NS = 1_000_000_000
+T0 = 1_700_000_000 * NS
+MINUTES_10 = 600 * NS
+YEAR_2038_NS = 2_145_000_000 * NS
 
 
 class FakeLink:
@@ -61,17 +65,20 @@ class Clock:
 def make(start: tuple[float, float, float] = (1.0, 2.0, math.pi / 2)) -> tuple[Tb3Bridge, FakeLink, list[bytes], Clock]:
     link, clock = FakeLink(), Clock()
     poses: list[bytes] = []
-    s = BridgeSettings("sq", "tb3_0", "fleet", Placement(*start), L=0.05, v_max=0.2, w_max=0.9)
+    s = BridgeSettings(
+        "sq", "tb3_0", "fleet", Placement(*start), L=0.05, v_max=0.2, w_max=0.9, bound_m=20.0, point_speed_m_s=0.27
+    )
     b = Tb3Bridge(s, link, poses.append, lambda: clock.wall, lambda: clock.mono)
     return b, link, poses, clock
 
 
-def odom(clock: Clock, x: float = 0.0, y: float = 0.0, yaw: float = 0.0) -> OdometrySample:
-    return OdometrySample(x, y, yaw, 0.0, 0.0, clock.wall, clock.mono)
+def odom(clock: Clock, x: float = 0.0, y: float = 0.0, yaw: float = 0.0, skew_ns: int = 0) -> OdometrySample:
+    return OdometrySample(x, y, yaw, 0.0, 0.0, clock.wall + skew_ns, clock.mono)
 
 
-def command(clock: Clock, ux: float, uy: float, seq: int = 1, pose_seq: int = 0) -> bytes:
-    return codec.encode(ControlVelocity("tb3_0", "fleet", clock.wall, seq, pose_seq, codec.STATE_RUNNING, ux, uy))
+def command(clock: Clock, ux: float, uy: float, seq: int = 1, pose_seq: int = 0, skew_ns: int = 0) -> bytes:
+    stamp = clock.wall + skew_ns
+    return codec.encode(ControlVelocity("tb3_0", "fleet", stamp, seq, pose_seq, codec.STATE_RUNNING, ux, uy))
 
 
 def test_placement_puts_odometry_in_the_fleet_frame() -> None:
@@ -138,7 +145,83 @@ def test_bad_old_and_foreign_commands_are_counted_and_ignored() -> None:
     assert b.counters.commands_malformed == 3 and not link.sent
     b.on_command(command(clock, 0.1, 0.0, seq=2), clock.mono)
     b.on_command(command(clock, 0.1, 0.0, seq=1), clock.mono)  # same stamp: not newer
-    assert len(link.sent) == 1 and b.counters.commands_out_of_order == 1
+    assert len(link.sent) == 1 and b.commands.counters.out_of_order == 1
+    assert b.status(published=0).commands_out_of_order == 1
+
+
+def moving(link: FakeLink) -> list[VelocityCommand]:
+    return [c for c in link.sent if (c.linear_x, c.angular_z) != (0.0, 0.0)]
+
+
+@pytest.mark.parametrize("skew_ns", [MINUTES_10, -MINUTES_10])
+def test_an_agent_and_a_robot_with_clocks_minutes_off_drive_the_robot(skew_ns: int) -> None:
+    b, link, _, clock = make()
+    for k in range(40):
+        b.on_odometry(odom(clock, skew_ns=-skew_ns))
+        clock.advance(2)
+        b.on_command(command(clock, 0.1, 0.0, seq=k + 1, skew_ns=skew_ns), clock.mono)
+        clock.advance(48)
+        assert b.tick() == codec.BRIDGE_DRIVING
+    assert len(moving(link)) == 40 == len(link.sent)
+    st = b.status(published=0)
+    assert st.agent_offset_s == pytest.approx(-skew_ns / NS) and st.robot_offset_s == pytest.approx(skew_ns / NS)
+    assert st.commands_stamp_refused == st.odom_stamp_refused == 0
+
+
+def test_one_2038_command_and_one_2038_odometry_are_counted_and_change_nothing() -> None:
+    b, link, _, clock = make()
+    for k in range(10):
+        b.on_odometry(odom(clock))
+        b.on_command(command(clock, 0.1, 0.0, seq=k + 1), clock.mono)
+        clock.advance(50)
+    b.on_odometry(OdometrySample(0.0, 0.0, 0.0, 0.0, 0.0, YEAR_2038_NS, clock.mono))
+    b.on_command(codec.encode(ControlVelocity("tb3_0", "fleet", YEAR_2038_NS, 11, 0, 1, 0.2, 0.2)), clock.mono)
+    for k in range(11, 30):  # the real ones go on, with the sequence number the forged one took
+        b.on_odometry(odom(clock))
+        b.on_command(command(clock, 0.1, 0.0, seq=k), clock.mono)
+        clock.advance(50)
+        assert b.tick() == codec.BRIDGE_DRIVING
+    assert len(moving(link)) == len(link.sent) == 29
+    st = b.status(published=0)
+    assert (st.commands_stamp_refused, st.odom_stamp_refused, st.commands_received) == (1, 1, 29)
+
+
+def test_a_restarted_agent_is_obeyed_at_once() -> None:
+    b, link, _, clock = make()
+    for k in range(10):
+        b.on_odometry(odom(clock))
+        b.on_command(command(clock, 0.1, 0.0, seq=1000 + k), clock.mono)
+        clock.advance(50)
+    b.on_odometry(odom(clock))
+    b.on_command(command(clock, 0.1, 0.0, seq=1), clock.mono)
+    assert len(moving(link)) == 11 and b.commands.counters.restarts == 1
+
+
+def test_out_of_range_commands_and_implausible_odometry_are_refused() -> None:
+    b, link, poses, clock = make()
+    b.on_odometry(odom(clock))
+    b.on_command(command(clock, 1e308, 0.0, seq=1), clock.mono)  # finite, but no robot's command
+    stopped = codec.encode(ControlVelocity("tb3_0", "fleet", clock.wall, 2, 0, codec.STATE_STALE, 0.1, 0.0))
+    b.on_command(stopped, clock.mono)  # not running, yet not zero
+    assert not link.sent and b.status(published=0).commands_implausible == 2
+    n = len(poses)
+    clock.advance(50)
+    b.on_odometry(odom(clock, x=1000.0))  # beyond the arena
+    b.on_odometry(odom(clock, x=1.0))  # 1 m in 50 ms
+    assert len(poses) == n and b.status(published=0).odom_implausible == 2
+    b.on_odometry(odom(clock, x=0.01))
+    assert len(poses) == n + 1
+
+
+def test_a_flood_of_commands_is_cut_to_the_rate_limit() -> None:
+    b, _, _, clock = make()
+    b.on_odometry(odom(clock))
+    for k in range(1000):  # 1000 commands in 0.1 s
+        b.on_command(command(clock, 0.1, 0.0, seq=k + 1), clock.mono)
+        clock.advance(0.1)
+    rate, policy = b.commands.counters, b.commands.policy
+    assert rate.accepted <= policy.burst + 0.1 * policy.max_rate_hz + 1
+    assert rate.accepted + rate.rate_limited == 1000
 
 
 def test_latency_is_odometry_in_to_command_out_on_the_bridges_clock() -> None:
@@ -159,7 +242,7 @@ def test_a_long_running_bridge_keeps_the_last_latencies_only_and_counts_them_all
         b.on_odometry(odom(clock))
         seq = codec.decode(poses[-1], ControlPoint).seq
         clock.advance(1 + i % 400)
-        b.on_command(command(clock, 0.1, 0.0, pose_seq=seq), clock.mono)
+        b.on_command(command(clock, 0.1, 0.0, seq=i + 1, pose_seq=seq), clock.mono)
     c = b.counters
     assert c.latencies_measured == n and len(c.latencies_s) == LATENCY_SAMPLES
     kept = (1 + np.arange(n - LATENCY_SAMPLES, n) % 400) / 1e3
