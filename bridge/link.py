@@ -208,12 +208,17 @@ BACKEND_MODULES: dict[str, str] = {
 
 
 def fleet_link_settings(
-    fleet: Fleet, robot: str, session: zenoh.Session | None, node_name: str | None = None
+    fleet: Fleet,
+    robot: str,
+    session: zenoh.Session | None,
+    node_name: str | None = None,
+    wall_ns: Callable[[], int] | None = None,
 ) -> LinkSettings:
     """The settings of ``robot``'s link as its fleet file gives them: cmd_vel type, domain, options, limits.
 
     ``node_name`` names the link's node where the backend has nodes (``rmw_zenoh``), so a second process on the
-    same robot (the guard) shows up in the robot's ROS graph under a name of its own.
+    same robot (the guard) shows up in the robot's ROS graph under a name of its own; ``wall_ns`` is the clock
+    that stamps commands (default: the system's).
     """
     entry = fleet.robot(robot)
     v_max, w_max = fleet.limits(robot)
@@ -228,6 +233,7 @@ def fleet_link_settings(
         options=options,
         v_max=v_max,
         w_max=w_max,
+        **({} if wall_ns is None else {"wall_ns": wall_ns}),
     )
 
 
