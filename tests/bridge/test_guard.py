@@ -10,7 +10,7 @@ from agent import codec, keys
 from agent.fleetfile import build_fleet, load_fleet
 from agent.transport import Received
 from bridge.guard import GuardCore, GuardNode
-from tests.loopback import client, router_session, wait_for
+from tests.loopback import client, must_happen, router_session
 
 NS = 1_000_000_000
 
@@ -67,20 +67,20 @@ def test_a_guard_on_zenoh_sends_zero_only_while_the_bridge_token_is_gone() -> No
         loop = threading.Thread(target=guard.run, args=(stop,), daemon=True)
         loop.start()
         try:
-            assert wait_for(lambda: guard.core.bridge_present)
-            assert wait_for(lambda: guard.loop.stats.ticks > 20)  # over a second of ticks with the bridge there
+            must_happen(lambda: guard.core.bridge_present)
+            must_happen(lambda: guard.loop.stats.ticks > 20)  # over a second of ticks with the bridge there
             assert got == [] and guard.link is None
             bridge.close()  # its token goes, as when the process dies
-            assert wait_for(lambda: len(got) >= 3)
+            must_happen(lambda: len(got) >= 3)
             for rx in got:
                 c = codec.decode_cmd_vel(rx.payload, "TwistStamped")
                 assert (c.linear_x, c.angular_z, c.frame_id) == (0.0, 0.0, "tb3_0/base_footprint")
             bridge = client(ep, "bridge again").__enter__()
             bridge.token(keys.bridge_alive(fleet.name, "tb3_0"))
-            assert wait_for(lambda: guard.link is None and guard.core.bridge_present)
+            must_happen(lambda: guard.link is None and guard.core.bridge_present)
             n = len(got)
             ticks = guard.loop.stats.ticks
-            assert wait_for(lambda: guard.loop.stats.ticks > ticks + 10)
+            must_happen(lambda: guard.loop.stats.ticks > ticks + 10)
             assert len(got) == n  # nothing more once the bridge is back
             c = vars(guard.core.counters).copy()
         finally:

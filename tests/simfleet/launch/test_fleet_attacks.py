@@ -21,7 +21,7 @@ from agent.defaults import NS
 from agent.fleetfile import Fleet, load_fleet
 from agent.transport import Transport
 from simfleet.launch.fleet import FleetRun, RunOptions
-from tests.loopback import client, wait_for
+from tests.loopback import client, must_happen
 from tests.simfleet.launch.test_fleet import FORM_TIMEOUT_S, assert_same_formation_as_sim, moving
 
 pytestmark = [pytest.mark.multiprocess, pytest.mark.timeout(300)]
@@ -51,7 +51,7 @@ def forged_messages(fleet: Fleet, stamp_ns: int, value: float) -> dict[str, tupl
 def inject(g: Transport, messages: dict[str, tuple[str, str, bytes]]) -> None:
     """Put each message once, after its key has a subscriber (Zenoh's matching status, not a sleep)."""
     pubs = {k: g.publisher(k) for k in messages}
-    assert wait_for(lambda: all(p.matching() for p in pubs.values()), 30.0)
+    must_happen(lambda: all(p.matching() for p in pubs.values()), 30.0)
     for k, (_, _, raw) in messages.items():
         pubs[k].put(raw)
 
@@ -154,7 +154,7 @@ def test_a_fake_neighbour_1_km_away_at_20_hz_does_not_steer_the_robot(tmp_path: 
             lambda rx: commands.append(float(np.hypot(*codec_u(rx.payload)))),
         )
         pub = g.publisher(keys.rel_in(fleet.name, victim, faked))
-        assert wait_for(pub.matching, 30.0)
+        must_happen(pub.matching, 30.0)
 
         def fake_at_20_hz() -> None:
             seq = 1000

@@ -12,7 +12,7 @@ import pytest
 
 from simfleet.errors import FleetError
 from simfleet.launch.processes import ProcessFleet, RestartPolicy, free_port
-from tests.loopback import wait_for
+from tests.loopback import must_happen
 
 pytestmark = [pytest.mark.multiprocess, pytest.mark.timeout(180)]
 
@@ -23,7 +23,7 @@ def test_a_killed_process_is_restarted_and_counted(tmp_path: Path) -> None:
         assert procs.supervise() == []
         first = p.pid
         os.killpg(first or 0, signal.SIGKILL)
-        assert wait_for(lambda: procs.supervise() == ["router"], 30.0)
+        must_happen(lambda: procs.supervise() == ["router"], 30.0)
         assert p.running and p.pid != first and p.starts == 2
         assert procs.restarts() == {"router": 1}
         assert "--- exited with code -9: restart 1" in p.log.read_text()
@@ -43,7 +43,7 @@ def test_a_process_that_keeps_failing_hits_the_start_limit(tmp_path: Path) -> No
 def test_a_restart_waits_for_its_delay(tmp_path: Path) -> None:
     with ProcessFleet(tmp_path, restart=RestartPolicy(delay_s=1.0)) as procs:
         p = procs.start("agent", "agent", ["agent", "--fleet", str(tmp_path / "missing.yaml"), "--robot", "tb3_0"])
-        assert wait_for(lambda: not p.running, 30.0)
+        must_happen(lambda: not p.running, 30.0)
         assert procs.supervise(now=100.0) == [] and p.died_at == 100.0
         assert procs.supervise(now=100.9) == []
         assert procs.supervise(now=101.0) == ["agent"] and p.starts == 2
@@ -52,6 +52,6 @@ def test_a_restart_waits_for_its_delay(tmp_path: Path) -> None:
 def test_without_a_policy_a_death_ends_the_run(tmp_path: Path) -> None:
     with ProcessFleet(tmp_path) as procs:
         p = procs.start("agent", "agent", ["agent", "--fleet", str(tmp_path / "missing.yaml"), "--robot", "tb3_0"])
-        assert wait_for(lambda: not p.running, 30.0)
+        must_happen(lambda: not p.running, 30.0)
         with pytest.raises(FleetError, match="exited with code 2"):
             procs.supervise()
