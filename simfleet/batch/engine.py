@@ -1,6 +1,6 @@
 """Batch simulation: many independent fleets at once (trials x agents), under the law of ``agent.law``.
 
-:class:`BatchSim` holds every trial's state in the blocked layout of :mod:`simfleet.batch.kernels.field` and
+:class:`BatchSim` holds every trial's state in the blocked layout of :mod:`simfleet.batch.kernels.layout` and
 advances all of them one output step ``dt`` at a time: rounds of compiled gathering and summing, with the law's
 :func:`agent.law.pair_sinh` evaluated by numpy over the whole round in between. Holonomic or unicycle robots
 (commands saturated at the robot's ``v_max``/``w_max``), the proposed method or the conventional one (a
@@ -27,6 +27,7 @@ from agent.law import edge_lengths
 from agent.metrics import shape_tolerance
 from agent.types import FloatArray, IntArray
 from simfleet.batch.kernels import field as kn
+from simfleet.batch.kernels import layout
 from simfleet.batch.kernels import step as ks
 from simfleet.world.scenario import BaselineSpec, Method, RobotSpec, Scenario
 
@@ -134,21 +135,97 @@ def check_starts(points: FloatArray, formation: Formation, offset: int = 0) -> N
         )
 
 
-@dataclass(frozen=True)
-class _Constants:
-    dt: float
-    delta: float
-    unicycle: bool
-    v_max: float
-    w_max: float
-    delay: int
-    loss: float
-    noise: float
-    order: int
+def kernel_batch(spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | None, lanes: int) -> layout.Batch:
+    """The kernels' data for trials of start poses ``pose`` (T, N, 3), in blocks of ``lanes`` (the last one padded).
+
+    Positions are not checked here (see :func:`check_starts`); :func:`simfleet.batch.kernels.step.prepare` then
+    completes the state.
+    """
+    f = spec.formation
+    n_trials, n = pose.shape[0], f.n_agents
+    n_blocks = -(-n_trials // lanes)
+    conventional = spec.method == "conventional"
+    measured = spec.network.active
+
+    padded = np.concatenate((pose, np.repeat(pose[:1], n_blocks * lanes - n_trials, axis=0)))
+    agents = np.zeros((n_blocks, layout.N_FIELDS, n, lanes))
+    for c, fld in enumerate(layout.POSE_FIELDS):
+        agents[:, fld] = padded[..., c].reshape(n_blocks, lanes, n).transpose(0, 2, 1)
+    trials = np.zeros((n_blocks, layout.N_SCALARS, lanes))
+    trials[:, layout.MIN_DIST2] = np.inf
+    status = np.full(n_blocks * lanes, float(layout.OK))
+    status[n_trials:] = layout.PADDING
+    trials[:, layout.STATUS] = status.reshape(n_blocks, lanes)
+    seed_lanes = np.zeros(n_blocks * lanes, dtype=np.uint64)
+    if seeds is not None:
+        seed_lanes[:n_trials] = np.asarray(seeds, dtype=np.uint64)
+    heard_agents = n if measured else 1
+    state = layout.State(
+        agents=agents,
+        trials=trials,
+        heard=np.zeros((n_blocks, heard_agents, heard_agents, 2, lanes)),
+        history=np.zeros((n_blocks, spec.delay_steps + 1 if measured else 1, heard_agents, 2, lanes)),
+        seeds=seed_lanes.reshape(n_blocks, lanes),
+    )
+
+    def column(a: IntArray, c: int) -> IntArray:
+        return np.ascontiguousarray(a[:, c])
+
+    triplets = np.zeros((0, 3), dtype=np.int64) if conventional else f.triplets
+    law_ = layout.Law(
+        delta=float(f.delta),
+        edge_a=column(f.edges, 0),
+        edge_b=column(f.edges, 1),
+        edge_k=f.edge_k.copy(),
+        edge_alpha=f.edge_alpha.copy(),
+        tri_i=column(triplets, 0),
+        tri_j=column(triplets, 1),
+        tri_k=column(triplets, 2),
+        tri_gain=np.zeros(0) if conventional else f.tri_gain.copy(),
+        tri_area=np.zeros(0) if conventional else f.tri_area.copy(),
+        use_area=not conventional,
+    )
+    robot = layout.Robot(
+        unicycle=spec.unicycle,
+        L=float(spec.robot.L) if spec.unicycle else 0.0,
+        v_max=float(spec.robot.v_max) if spec.robot.v_max is not None else np.inf,
+        w_max=float(spec.robot.w_max) if spec.robot.w_max is not None else np.inf,
+    )
+    if conventional:
+        receivers, senders = np.nonzero(~np.eye(n, dtype=bool))
+    else:
+        receivers = np.concatenate((law_.edge_a, law_.edge_b))
+        senders = np.concatenate((law_.edge_b, law_.edge_a))
+    network = layout.Network(
+        measured=measured,
+        receivers=receivers.astype(np.int64),
+        senders=senders.astype(np.int64),
+        delay_steps=spec.delay_steps,
+        loss=float(spec.network.loss),
+        noise_m=float(spec.network.noise_m),
+    )
+    view_k = np.repeat(law_.edge_k, 2) if measured else law_.edge_k
+    round_ = layout.Round(
+        blocks=np.zeros(n_blocks, dtype=np.int64),
+        active=np.zeros(n_blocks, dtype=np.bool_),
+        dist=np.zeros((n_blocks, view_k.size, lanes)),
+        view_k=np.ascontiguousarray(np.broadcast_to(view_k[None, :, None], (n_blocks, view_k.size, lanes))),
+    )
+    return layout.Batch(state, law_, robot, network, layout.Integrator(float(spec.dt), spec.order), round_)
+
+
+def round_sinh(batch: layout.Batch, m: int) -> FloatArray:
+    """:func:`agent.law.pair_sinh` of the first ``m`` rows of the round's distances (numpy, on all at once)."""
+    r = batch.round
+    return law.pair_sinh(r.dist[:m], r.view_k[:m], batch.law.delta)
 
 
 class BatchSim:
-    """Trials of start poses ``(T, N, 3)`` (x, y, theta; theta unused by holonomic robots), advanced together."""
+    """Trials of start poses ``(T, N, 3)`` (x, y, theta; theta unused by holonomic robots), advanced together.
+
+    The kernels' data is :attr:`batch` (:class:`simfleet.batch.kernels.layout.Batch`): the state in blocks of
+    lanes, the law's parameters, the robot, the network model, the integrator, and a round's scratch.
+    """
 
     def __init__(
         self,
@@ -167,72 +244,29 @@ class BatchSim:
         check_starts(spec.points_of(pose0), f, trial_offset)
         self.spec = spec
         self.n_trials, self.n_agents = n_trials, n = pose0.shape[0], f.n_agents
-        self.L = spec.robot.L if spec.unicycle else 0.0
-        self.lanes = lanes = max(1, min(block, n_trials))
-        self.n_blocks = nb = -(-n_trials // lanes)
-        padded = np.concatenate((pose0, np.repeat(pose0[:1], nb * lanes - n_trials, axis=0)))
-        self.st = np.zeros((nb, kn.N_FIELDS, n, lanes))
-        for c, fld in enumerate(kn.POSE_FIELDS):
-            self.st[:, fld] = padded[..., c].reshape(nb, lanes, n).transpose(0, 2, 1)
-        self.sc = np.zeros((nb, kn.N_SCALARS, lanes))
-        self.sc[:, kn.MIND2] = np.inf
-        status = np.full(nb * lanes, float(ks.OK))
-        status[n_trials:] = ks.PADDING
-        self.sc[:, kn.STATUS] = status.reshape(nb, lanes)
-        seed_arr = np.zeros(nb * lanes, dtype=np.uint64)
-        if seeds is not None:
-            seed_arr[:n_trials] = np.asarray(seeds, dtype=np.uint64)
-        self.seeds = seed_arr.reshape(nb, lanes)
-
+        self.lanes = max(1, min(block, n_trials))
+        self.n_blocks = -(-n_trials // self.lanes)
         self.conventional = spec.method == "conventional"
-        self.e0 = np.ascontiguousarray(f.edges[:, 0])
-        self.e1 = np.ascontiguousarray(f.edges[:, 1])
-        self.ek, self.ea = f.edge_k.copy(), f.edge_alpha.copy()
-        tri = np.zeros((0, 3), dtype=np.int64) if self.conventional else f.triplets
-        self.t0, self.t1, self.t2 = (np.ascontiguousarray(tri[:, c]) for c in range(3))
-        self.tg = np.zeros(0) if self.conventional else f.tri_gain.copy()
-        self.tz = np.zeros(0) if self.conventional else f.tri_area.copy()
-        self.measured = spec.network.active
-        kv = np.repeat(self.ek, 2) if self.measured else self.ek
-        self.view_k = np.ascontiguousarray(np.broadcast_to(kv[None, :, None], (nb, kv.size, lanes)))
-        self.dist = np.zeros((nb, kv.size, lanes))
-        if self.conventional:
-            rr, ss = np.nonzero(~np.eye(n, dtype=bool))
-        else:
-            rr, ss = np.concatenate((self.e0, self.e1)), np.concatenate((self.e1, self.e0))
-        self.links_r, self.links_s = rr.astype(np.int64), ss.astype(np.int64)
-        qn = n if self.measured else 1
-        self.q = np.zeros((nb, qn, qn, 2, lanes))
-        self.hist = np.zeros((nb, spec.delay_steps + 1 if self.measured else 1, qn, 2, lanes))
-        self.active = np.zeros(nb, dtype=np.bool_)
-        self.all_blocks = np.arange(nb, dtype=np.int64)
-        self.blocks = np.zeros(nb, dtype=np.int64)
+        self.batch = kernel_batch(spec, pose0, seeds, self.lanes)
+        self._handle = layout.handle(self.batch)
         self.agent_in = np.tile(np.arange(n, dtype=np.int64), (n_trials, 1))
         """``agent_in[t, slot]``: the agent playing a formation slot (the state is kept in slot order)."""
         self.relabelings = np.zeros(n_trials, dtype=np.int64)
         self.step_index = 0
         self._relabeling = self.conventional and spec.baseline.relabel
         self._relabel_every = max(1, round(spec.baseline.relabel_period / spec.dt))
-        self._c = _Constants(
-            dt=spec.dt,
-            delta=f.delta,
-            unicycle=spec.unicycle,
-            v_max=spec.robot.v_max if spec.robot.v_max is not None else np.inf,
-            w_max=spec.robot.w_max if spec.robot.w_max is not None else np.inf,
-            delay=spec.delay_steps,
-            loss=spec.network.loss,
-            noise=spec.network.noise_m,
-            order=spec.order,
-        )
-        kn.control_points(self.st, spec.unicycle, self.L)
-        if self.measured:
-            self.q[:] = self.st[:, None, [kn.PX, kn.PY]].transpose(0, 1, 3, 2, 4)
-        ks.end_step(self.st, self.sc)
+        ks.prepare(self._handle)
+
+    @property
+    def state(self) -> layout.State:
+        """The state arrays (changed in place as the batch advances)."""
+        return self.batch.state
 
     # ---- the state, per trial, in agent order --------------------------------------------------------------
     def _per_trial(self, fields: list[int]) -> FloatArray:
         """Per-agent fields as (T, N, len(fields)), agent order."""
-        a = self.st[:, fields].transpose(0, 3, 2, 1).reshape(-1, self.n_agents, len(fields))[: self.n_trials]
+        agents = self.batch.state.agents
+        a = agents[:, fields].transpose(0, 3, 2, 1).reshape(-1, self.n_agents, len(fields))[: self.n_trials]
         if not self.conventional:
             return np.ascontiguousarray(a)
         out = np.empty_like(a)
@@ -242,62 +276,54 @@ class BatchSim:
     @property
     def points(self) -> FloatArray:
         """Control points (T, N, 2), agent order (m)."""
-        return self._per_trial([kn.PX, kn.PY])
+        return self._per_trial([layout.PX, layout.PY])
 
     @property
     def pose(self) -> FloatArray:
         """Poses (T, N, 3), agent order; headings wrapped to (-pi, pi]."""
-        p = self._per_trial([kn.X, kn.Y, kn.TH])
+        p = self._per_trial([layout.X, layout.Y, layout.TH])
         p[..., 2] = np.arctan2(np.sin(p[..., 2]), np.cos(p[..., 2]))
         return p
 
     def _scalar(self, idx: int) -> FloatArray:
-        return self.sc[:, idx].reshape(-1)[: self.n_trials]
+        return self.batch.state.trials[:, idx].reshape(-1)[: self.n_trials]
 
     @property
     def status(self) -> IntArray:
-        """Per trial: ``kernels_step.OK`` or the code of why it was frozen (``kernels_step.STATUS_NAMES``)."""
-        return self._scalar(kn.STATUS).astype(np.int64)
+        """Per trial: ``OK`` or the code of why it was frozen (``simfleet.batch.kernels.layout.STATUS_NAMES``)."""
+        return self._scalar(layout.STATUS).astype(np.int64)
 
     @property
     def left_at_step(self) -> IntArray:
         """The output step during which each trial was frozen; -1 while it runs."""
-        return np.where(self.status != ks.OK, self._scalar(kn.LEFT).astype(np.int64), -1)
+        return np.where(self.status != layout.OK, self._scalar(layout.LEFT_AT).astype(np.int64), -1)
 
     @property
     def substeps(self) -> IntArray:
         """Accepted substeps per trial so far."""
-        return self._scalar(kn.SUBSTEPS).astype(np.int64)
+        return self._scalar(layout.SUBSTEPS).astype(np.int64)
 
     @property
     def min_pair_distance(self) -> FloatArray:
         """Smallest distance (m) between any two agents, connected or not, over the output steps so far."""
-        return np.asarray(np.sqrt(self._scalar(kn.MIND2)))
+        return np.asarray(np.sqrt(self._scalar(layout.MIN_DIST2)))
 
     @property
     def speed(self) -> FloatArray:
         """Largest agent speed (m/s) at the last evaluation (for unicycles the bound ``|v| + L |w|``)."""
-        return self._scalar(kn.SPEED).copy()
+        return self._scalar(layout.SPEED).copy()
 
     def field(self) -> FloatArray:
         """Every agent's ``pdot`` (T, N, 2) in m/s at the current state, agent order (as each agent measures)."""
-        c = self._c
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            kn.distances(
-                self.st, self.sc, self.q, self.all_blocks, self.e0, self.e1, c.delta, self.measured, c.unicycle,
-                self.L, self.dist,
-            )  # fmt: skip
-            sh = law.pair_sinh(self.dist, self.view_k, c.delta)
-            kn.field_only(
-                self.st, self.sc, self.q, self.all_blocks, self.dist, sh, self.e0, self.e1, self.ek, self.ea,
-                c.delta, self.t0, self.t1, self.t2, self.tg, self.tz, not self.conventional, self.measured,
-            )  # fmt: skip
-        return self._per_trial([kn.UX, kn.UY])
+            m = kn.open_field(self._handle)
+            kn.close_field(self._handle, m, round_sinh(self.batch, m))
+        return self._per_trial([layout.UX, layout.UY])
 
     # ---- stepping ------------------------------------------------------------------------------------------
     def _relabel(self) -> None:
         """Virtual relabeling of every running trial (the conventional method's global broadcast step)."""
-        running = self.status == ks.OK
+        running = self.status == layout.OK
         if not running.any():
             return
         slot_of_new = relabel_batch(self.points, self.spec.formation.targets)
@@ -312,35 +338,28 @@ class BatchSim:
         full = np.tile(np.arange(self.n_agents), (self.n_blocks * self.lanes, 1))
         full[: self.n_trials] = np.take_along_axis(slot_of_old, agent_in_new, axis=1)
         idx = full.reshape(self.n_blocks, self.lanes, self.n_agents).transpose(0, 2, 1)
-        self.st = np.ascontiguousarray(np.take_along_axis(self.st, idx[:, None], axis=2))
-        if self.measured:
-            self.q = np.take_along_axis(self.q, idx[:, :, None, None, :], axis=1)
-            self.q = np.ascontiguousarray(np.take_along_axis(self.q, idx[:, None, :, None, :], axis=2))
-            self.hist = np.ascontiguousarray(np.take_along_axis(self.hist, idx[:, None, :, None, :], axis=2))
+        # in place: the kernels hold these very arrays
+        state = self.batch.state
+        state.agents[...] = np.take_along_axis(state.agents, idx[:, None], axis=2)
+        if self.batch.network.measured:
+            heard = np.take_along_axis(state.heard, idx[:, :, None, None, :], axis=1)
+            state.heard[...] = np.take_along_axis(heard, idx[:, None, :, None, :], axis=2)
+            state.history[...] = np.take_along_axis(state.history, idx[:, None, :, None, :], axis=2)
         self.agent_in = agent_in_new
         self.relabelings += changed
         lane_changed = np.zeros(self.n_blocks * self.lanes, dtype=bool)
         lane_changed[: self.n_trials] = changed
-        mode = self.sc[:, kn.MODE].reshape(-1)
+        mode = state.trials[:, layout.MODE].reshape(-1)
         mode[lane_changed] = ks.EVAL_NEEDED
-        self.sc[:, kn.MODE] = mode.reshape(self.n_blocks, self.lanes)
+        state.trials[:, layout.MODE] = mode.reshape(self.n_blocks, self.lanes)
 
     def step(self) -> None:
         """Advance every running trial by one output step ``dt``."""
         if self._relabeling and self.step_index % self._relabel_every == 0:
             self._relabel()
-        c = self._c
+        handle, batch = self._handle, self.batch
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            m = ks.open_step(
-                self.st, self.sc, self.q, self.hist, self.seeds, self.step_index, c.dt, self.measured, c.unicycle,
-                c.order, self.links_r, self.links_s, c.delay, c.loss, c.noise, self.e0, self.e1, c.delta, self.L,
-                self.active, self.blocks, self.dist,
-            )  # fmt: skip
+            m = ks.open_step(handle, self.step_index)
             while m:
-                sh = law.pair_sinh(self.dist[:m], self.view_k[:m], c.delta)
-                m = ks.close_round(
-                    self.st, self.sc, self.q, self.blocks, m, self.dist, sh, self.e0, self.e1, self.ek, self.ea,
-                    c.delta, self.t0, self.t1, self.t2, self.tg, self.tz, not self.conventional, self.measured,
-                    c.unicycle, self.L, c.v_max, c.w_max, c.order, self.active,
-                )  # fmt: skip
+                m = ks.close_round(handle, m, round_sinh(batch, m))
         self.step_index += 1

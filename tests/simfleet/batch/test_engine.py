@@ -165,8 +165,9 @@ def test_latency_delivers_positions_so_many_steps_late() -> None:
     assert delay == 5
     # after step k (0-based) an agent holds its neighbour's position at the start of step k - delay
     k = sim.step_index - 1
-    for r, s in zip(sim.links_r, sim.links_s, strict=True):
-        held = sim.q[0, r, s, :, :3].T
+    net = sim.batch.network
+    for r, s in zip(net.receivers, net.senders, strict=True):
+        held = sim.state.heard[0, r, s, :, :3].T
         np.testing.assert_array_equal(held, history[k - delay][:, s])
 
 
@@ -175,16 +176,17 @@ def test_loss_drops_about_that_fraction_of_messages_and_holds_the_last_value() -
     spec = BatchSpec(formation=f, duration=1.0, network=NetworkSpec(loss=0.3))
     sim = BatchSim(spec, _random_poses(f, 64, seed=3))
     updates = stale = 0
-    prev = sim.q.copy()
+    heard, net = sim.state.heard, sim.batch.network
+    prev = heard.copy()
     for _ in range(40):
         sim.step()
-        for r, s in zip(sim.links_r, sim.links_s, strict=True):
-            changed = np.any(sim.q[0, r, s] != prev[0, r, s], axis=0)
+        for r, s in zip(net.receivers, net.senders, strict=True):
+            changed = np.any(heard[0, r, s] != prev[0, r, s], axis=0)
             updates += int(changed.sum())
             stale += int((~changed).sum())
-        prev = sim.q.copy()
+        prev = heard.copy()
     # a lost message leaves the held value exactly as it was (not zeroed, not NaN): about 30% of link-steps
-    assert np.isfinite(sim.q).all()
+    assert np.isfinite(heard).all()
     assert abs(stale / (updates + stale) - 0.3) < 0.03
 
 

@@ -1,0 +1,284 @@
+"""The batch kernels' data: the blocked layout of the state and the groups of arrays and settings they work on.
+
+Trials are cut into blocks of ``lanes`` trials. Per-agent values live in ``State.agents[block, field, agent, lane]``
+and per-trial ones in ``State.trials[block, scalar, lane]`` (the field and scalar indices below), so the innermost
+loops run over trials and vectorise.
+
+The kernels take named tuples (:class:`State`, :class:`Law`, :class:`Robot`, :class:`Network`, :class:`Integrator`,
+:class:`Round`, all gathered in :class:`Batch`), which numba compiles to plain structures; from Python, the
+:class:`BatchHandle` of a batch (see :func:`handle`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import NamedTuple
+
+import numba as nb
+import numpy as np
+from numba.core import types
+from numba.experimental import structref
+from numpy.typing import NDArray
+
+from agent import kinematics, law
+from agent.types import BoolArray, FloatArray, IntArray
+
+jit = nb.njit(cache=True, nogil=True, error_model="numpy")
+"""The kernels' compilation: cached, without the GIL, numpy's division semantics (Python's checks stop the
+vectoriser)."""
+inline = nb.njit(cache=True, inline="always", error_model="numpy")
+
+# ---- per-agent fields of State.agents[block, field, agent, lane] ----------------------------------------------------
+X, Y, TH = 0, 1, 2
+"""Pose (m, m, rad)."""
+X_START, Y_START, TH_START = 3, 4, 5
+"""The pose at the start of the current substep."""
+DX, DY, DTH = 6, 7, 8
+"""Pose rate (m/s, m/s, rad/s) at the last evaluation."""
+DX_START, DY_START, DTH_START = 9, 10, 11
+"""Pose rate at the start of the current substep (Heun's first slope)."""
+PX, PY = 12, 13
+"""Control point (m): the position the law sees (the pose's own for holonomic robots)."""
+UX, UY = 14, 15
+"""The law's ``pdot`` (m/s) at the last evaluation."""
+STIFFNESS = 16
+"""Bound (1/s) on the field's Jacobian at the agent (:func:`agent.law.pair_stiffness` and ``area_stiffness``)."""
+COS, SIN = 17, 18
+"""Heading cosine and sine (unicycles)."""
+N_FIELDS = 19
+POSE_FIELDS = (X, Y, TH)
+
+# ---- per-trial scalars of State.trials[block, scalar, lane] ---------------------------------------------------------
+SUBSTEP = 0
+"""The current substep (s)."""
+REMAINING = 1
+"""Time (s) left in the current output step."""
+STATUS = 2
+"""``OK`` or why the trial was frozen (the status codes below)."""
+SUBSTEPS = 3
+"""Accepted substeps since the start."""
+MODE = 4
+"""What the last evaluated state is to the integrator (``kernels.step.EVAL_NEEDED`` ...)."""
+DONE = 5
+"""1 when the trial has finished the current output step."""
+MIN_DIST2 = 6
+"""Smallest squared distance (m^2) between any two agents after any output step so far."""
+SPEED = 7
+"""Largest agent speed (m/s) at the last evaluation (for unicycles the bound ``|v| + L |w|``)."""
+GAP = 8
+"""Smallest ``distance - delta`` (m) over the views the agents evaluated (their measurements when measured)."""
+TRUE_GAP = 9
+"""Smallest ``distance - delta`` (m) over the edges at the true positions."""
+STIFFNESS_MAX = 10
+"""Largest agent :data:`STIFFNESS` (1/s) at the last evaluation."""
+TURN_RATE = 11
+"""Largest ``|w|`` (rad/s) at the last evaluation (unicycles)."""
+FINITE = 12
+"""1 when the last evaluation was finite."""
+ACTION = 13
+"""What the integrator does to the pose next (``kernels.step.KEEP`` ...)."""
+STEP = 14
+"""The output step the trial is in."""
+LEFT_AT = 15
+"""The output step during which the trial was frozen."""
+STEP_SUBSTEPS = 16
+"""Substeps accepted in the current output step."""
+N_SCALARS = 17
+
+# ---- status codes (State.trials[:, STATUS]) -------------------------------------------------------------------------
+OK = 0
+LEFT_DOMAIN = 1
+"""A connected pair reached ``delta`` (the substep would have to shrink below ``kernels.step.MIN_SUBSTEP_S``)."""
+MEASURED_INSIDE = 2
+"""An agent measured a neighbour at or inside ``delta`` (stale or noisy data): the law is undefined there."""
+NON_FINITE = 3
+PADDING = 4
+"""A lane that holds no trial (the last block is padded)."""
+SUBSTEP_LIMIT = 5
+"""More than ``kernels.step.MAX_SUBSTEPS_PER_STEP`` substeps in one output step. Seen when a connected pair is held
+against ``delta`` (saturated unicycles that the law pushes apart faster than they can move: the bounded substeps
+would approach the barrier forever), and when a start is so spread out that the field's speeds (the area term
+grows like ``K |l|^3``) need microsecond steps."""
+STATUS_NAMES = {
+    OK: "ok",
+    LEFT_DOMAIN: "left_domain",
+    MEASURED_INSIDE: "measured_inside",
+    NON_FINITE: "non_finite",
+    SUBSTEP_LIMIT: "substep_limit",
+}
+
+
+class State(NamedTuple):
+    """Every trial's state, in blocks of lanes (changed in place by the kernels)."""
+
+    agents: FloatArray
+    """``[block, field, agent, lane]``, the per-agent fields above."""
+    trials: FloatArray
+    """``[block, scalar, lane]``, the per-trial scalars above."""
+    heard: FloatArray
+    """``[block, receiver, sender, xy, lane]``: the position (m) each agent last received from each other one (only
+    with the network model; else ``[block, 1, 1, 2, lane]`` unused)."""
+    history: FloatArray
+    """``[block, step % depth, agent, xy, lane]``: the control points (m) sent at the last ``depth`` output steps,
+    ``depth`` = the network's delay + 1 (only with the network model)."""
+    seeds: NDArray[np.uint64]
+    """``[block, lane]``: each trial's seed (the network's random numbers)."""
+
+
+class Law(NamedTuple):
+    """The law's parameters over the formation's graph (:class:`agent.law.LawGraph` as flat arrays)."""
+
+    delta: float
+    """Collision distance (m)."""
+    edge_a: IntArray
+    """First agent of each edge."""
+    edge_b: IntArray
+    """Second agent of each edge."""
+    edge_k: FloatArray
+    """Each edge's ``k`` (m), which sets its desired length."""
+    edge_alpha: FloatArray
+    """Each edge's gain ``alpha``."""
+    tri_i: IntArray
+    """First vertex of each triplet (empty for the conventional method)."""
+    tri_j: IntArray
+    tri_k: IntArray
+    tri_gain: FloatArray
+    """Each triplet's area gain ``K``."""
+    tri_area: FloatArray
+    """Each triplet's desired signed area ``Z*`` (m^2)."""
+    use_area: bool
+    """Whether the triplet terms apply (the proposed method)."""
+
+
+class Robot(NamedTuple):
+    """The robot model."""
+
+    unicycle: bool
+    L: float
+    """Control point's offset (m) ahead of the axle; 0 for holonomic robots."""
+    v_max: float
+    """Unicycle speed limit (m/s); ``inf`` for none."""
+    w_max: float
+    """Unicycle turn-rate limit (rad/s); ``inf`` for none."""
+
+
+class Network(NamedTuple):
+    """What the agents' measurements of their neighbours go through (:mod:`simfleet.batch.kernels.net`)."""
+
+    measured: bool
+    """Whether agents see received positions (each edge then has two views) rather than the true ones."""
+    receivers: IntArray
+    """Receiving agent of each directed link."""
+    senders: IntArray
+    """Sending agent of each directed link."""
+    delay_steps: int
+    """Latency in output steps."""
+    loss: float
+    """Probability (0..1) that one message is lost."""
+    noise_m: float
+    """Standard deviation (m) of the noise on each received coordinate."""
+
+
+class Integrator(NamedTuple):
+    """The output step and the substeps' method (:mod:`simfleet.batch.kernels.step`)."""
+
+    dt: float
+    """Output step (s)."""
+    order: int
+    """1: explicit Euler substeps; 2: Heun's explicit trapezoid."""
+
+
+class Round(NamedTuple):
+    """A round (an evaluation of the field at every active trial's current state): its blocks and distances."""
+
+    blocks: IntArray
+    """The blocks of this round in its first ``m`` entries (``m`` is passed along)."""
+    active: BoolArray
+    """``[block]``: whether any trial of the block still needs rounds in the current output step."""
+    dist: FloatArray
+    """``[row, view, lane]``: each view's distance (m) in the ``row``-th block of the round. A view is one agent's
+    measurement of one neighbour: one per edge when positions are exact (both ends see the same distance), two
+    per edge (``2e``: ``edge_a`` sees ``edge_b``, ``2e + 1`` the other way) when measured."""
+    view_k: FloatArray
+    """Each view's ``k`` (m), in the layout of ``dist``: with it ``agent.law.pair_sinh`` runs on whole rows."""
+
+
+class Batch(NamedTuple):
+    """All the kernels work on."""
+
+    state: State
+    law: Law
+    robot: Robot
+    network: Network
+    integrator: Integrator
+    round: Round
+
+
+@structref.register
+class BatchHandleType(types.StructRef):
+    """numba's type of :class:`BatchHandle`."""
+
+
+class BatchHandle(structref.StructRefProxy):
+    """A :class:`Batch` as one compiled object, what the kernels take from Python (make it with :func:`handle`).
+
+    It refers to the very arrays of the batch, so the kernels change them in place.
+    """
+
+
+structref.define_proxy(BatchHandle, BatchHandleType, ["batch"])  # type: ignore[no-untyped-call]
+
+
+@jit
+def _new_handle(batch):  # type: ignore[no-untyped-def]
+    return BatchHandle(batch)  # type: ignore[no-untyped-call]
+
+
+def handle(batch: Batch) -> BatchHandle:
+    """The handle of ``batch`` for the kernels called from Python.
+
+    numba types a named tuple argument in Python, field by field, at every call: for a :class:`Batch` about as
+    long as a whole output step of one hexagon fleet. A handle is typed by one attribute lookup and passed as one
+    pointer; the kernels then read the batch out of it once per call.
+    """
+    new: BatchHandle = _new_handle(batch)
+    return new
+
+
+def purge_stale_cache(folder: Path, stamp: str) -> bool:
+    """Drop numba's cached kernels in ``folder`` unless they were compiled with the source whose hash is ``stamp``.
+
+    numba checks only a cached function's own source file, while the kernels inline ``agent.law``'s and
+    ``agent.kinematics``' functions. Returns whether anything was dropped.
+    """
+    marker = folder / "kernels.law-stamp"
+    try:
+        if marker.read_text() == stamp:
+            return False
+    except OSError:
+        pass
+    stale = [*folder.glob("*.nbi"), *folder.glob("*.nbc")]
+    for f in stale:
+        f.unlink(missing_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        marker.write_text(stamp)
+    except OSError:
+        pass
+    return bool(stale)
+
+
+def law_stamp() -> str:
+    """Hash of the sources the kernels inline."""
+    return hashlib.sha256(b"".join(Path(str(m.__file__)).read_bytes() for m in (law, kinematics))).hexdigest()
+
+
+def _cache_folder() -> Path | None:
+    path = getattr(getattr(_new_handle, "_cache", None), "_cache_path", None)
+    return None if path is None else Path(path)
+
+
+_folder = _cache_folder()
+if _folder is not None:
+    purge_stale_cache(_folder, law_stamp())
