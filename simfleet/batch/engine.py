@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from agent import law
+from agent import law as agent_law
 from agent.baseline import relabel_batch
 from agent.errors import ConfigError, DomainError
 from agent.formation import Formation
@@ -172,7 +172,7 @@ def kernel_batch(spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | 
         return np.ascontiguousarray(a[:, c])
 
     triplets = np.zeros((0, 3), dtype=np.int64) if conventional else f.triplets
-    law_ = layout.Law(
+    law = layout.Law(
         delta=float(f.delta),
         edge_a=column(f.edges, 0),
         edge_b=column(f.edges, 1),
@@ -194,8 +194,8 @@ def kernel_batch(spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | 
     if conventional:
         receivers, senders = np.nonzero(~np.eye(n, dtype=bool))
     else:
-        receivers = np.concatenate((law_.edge_a, law_.edge_b))
-        senders = np.concatenate((law_.edge_b, law_.edge_a))
+        receivers = np.concatenate((law.edge_a, law.edge_b))
+        senders = np.concatenate((law.edge_b, law.edge_a))
     network = layout.Network(
         measured=measured,
         receivers=receivers.astype(np.int64),
@@ -204,20 +204,26 @@ def kernel_batch(spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | 
         loss=float(spec.network.loss),
         noise_m=float(spec.network.noise_m),
     )
-    view_k = np.repeat(law_.edge_k, 2) if measured else law_.edge_k
-    round_ = layout.Round(
-        blocks=np.zeros(n_blocks, dtype=np.int64),
-        active=np.zeros(n_blocks, dtype=np.bool_),
-        dist=np.zeros((n_blocks, view_k.size, lanes)),
-        view_k=np.ascontiguousarray(np.broadcast_to(view_k[None, :, None], (n_blocks, view_k.size, lanes))),
+    view_k = np.repeat(law.edge_k, 2) if measured else law.edge_k
+    return layout.Batch(
+        state=state,
+        law=law,
+        robot=robot,
+        network=network,
+        integrator=layout.Integrator(dt=float(spec.dt), order=spec.order),
+        round=layout.Round(
+            blocks=np.zeros(n_blocks, dtype=np.int64),
+            active=np.zeros(n_blocks, dtype=np.bool_),
+            dist=np.zeros((n_blocks, view_k.size, lanes)),
+            view_k=np.ascontiguousarray(np.broadcast_to(view_k[None, :, None], (n_blocks, view_k.size, lanes))),
+        ),
     )
-    return layout.Batch(state, law_, robot, network, layout.Integrator(float(spec.dt), spec.order), round_)
 
 
 def round_sinh(batch: layout.Batch, m: int) -> FloatArray:
     """:func:`agent.law.pair_sinh` of the first ``m`` rows of the round's distances (numpy, on all at once)."""
     r = batch.round
-    return law.pair_sinh(r.dist[:m], r.view_k[:m], batch.law.delta)
+    return agent_law.pair_sinh(r.dist[:m], r.view_k[:m], batch.law.delta)
 
 
 class BatchSim:

@@ -19,7 +19,8 @@ import math
 
 import numpy as np
 
-from agent import kinematics, law
+from agent import kinematics
+from agent import law as agent_law
 from simfleet.batch.kernels.layout import (
     COS,
     DTH,
@@ -44,12 +45,12 @@ from simfleet.batch.kernels.layout import (
     jit,
 )
 
-pair_distance = inline(law.pair_distance)
-pair_coefficient_from_sinh = inline(law.pair_coefficient_from_sinh)
-pair_stiffness = inline(law.pair_stiffness)
-signed_area_xy = inline(law.signed_area_xy)
-area_coefficient = inline(law.area_coefficient)
-area_stiffness = inline(law.area_stiffness)
+pair_distance = inline(agent_law.pair_distance)
+pair_coefficient_from_sinh = inline(agent_law.pair_coefficient_from_sinh)
+pair_stiffness = inline(agent_law.pair_stiffness)
+signed_area_xy = inline(agent_law.signed_area_xy)
+area_coefficient = inline(agent_law.area_coefficient)
+area_stiffness = inline(agent_law.area_stiffness)
 control_point_xy = inline(kinematics.control_point_xy)
 body_velocity = inline(kinematics.body_velocity)
 
@@ -117,14 +118,14 @@ def distances(batch, m):  # type: ignore[no-untyped-def]
 
 
 @jit
-def _pair_terms(agents, b, j, dist, sinh, law_):  # type: ignore[no-untyped-def]
+def _pair_terms(agents, b, j, dist, sinh, law):  # type: ignore[no-untyped-def]
     """Exact positions: each edge's term on both ends and its Jacobian bound."""
     lanes = agents.shape[3]
-    for e in range(law_.edge_a.shape[0]):
-        a = law_.edge_a[e]
-        c = law_.edge_b[e]
-        k = law_.edge_k[e]
-        alpha = law_.edge_alpha[e]
+    for e in range(law.edge_a.shape[0]):
+        a = law.edge_a[e]
+        c = law.edge_b[e]
+        k = law.edge_k[e]
+        alpha = law.edge_alpha[e]
         for t in range(lanes):
             lx = agents[b, PX, a, t] - agents[b, PX, c, t]
             ly = agents[b, PY, a, t] - agents[b, PY, c, t]
@@ -141,15 +142,15 @@ def _pair_terms(agents, b, j, dist, sinh, law_):  # type: ignore[no-untyped-def]
 
 
 @jit
-def _area_terms(agents, b, law_):  # type: ignore[no-untyped-def]
+def _area_terms(agents, b, law):  # type: ignore[no-untyped-def]
     """Exact positions: each triplet's term on its three vertices (Z is the same from each)."""
     lanes = agents.shape[3]
-    for m in range(law_.tri_i.shape[0]):
-        i = law_.tri_i[m]
-        j = law_.tri_j[m]
-        k = law_.tri_k[m]
-        gain = law_.tri_gain[m]
-        z_star = law_.tri_area[m]
+    for m in range(law.tri_i.shape[0]):
+        i = law.tri_i[m]
+        j = law.tri_j[m]
+        k = law.tri_k[m]
+        gain = law.tri_gain[m]
+        z_star = law.tri_area[m]
         for t in range(lanes):
             lijx = agents[b, PX, i, t] - agents[b, PX, j, t]
             lijy = agents[b, PY, i, t] - agents[b, PY, j, t]
@@ -198,27 +199,27 @@ def _rotation_term(agents, heard, b, x, y, z, t, gain, z_star):  # type: ignore[
 
 
 @jit
-def _measured_terms(state, b, j, dist, sinh, law_):  # type: ignore[no-untyped-def]
+def _measured_terms(state, b, j, dist, sinh, law):  # type: ignore[no-untyped-def]
     """Measured positions: every agent's terms from its own measurements, and the true gap into ``TRUE_GAP``."""
     agents, heard, trials = state.agents, state.heard, state.trials
     lanes = agents.shape[3]
-    for e in range(law_.edge_a.shape[0]):
-        a = law_.edge_a[e]
-        c = law_.edge_b[e]
+    for e in range(law.edge_a.shape[0]):
+        a = law.edge_a[e]
+        c = law.edge_b[e]
         for t in range(lanes):
-            _view_term(agents, heard, b, j, 2 * e, a, c, t, dist, sinh, law_.edge_k[e], law_.edge_alpha[e])
-            _view_term(agents, heard, b, j, 2 * e + 1, c, a, t, dist, sinh, law_.edge_k[e], law_.edge_alpha[e])
+            _view_term(agents, heard, b, j, 2 * e, a, c, t, dist, sinh, law.edge_k[e], law.edge_alpha[e])
+            _view_term(agents, heard, b, j, 2 * e + 1, c, a, t, dist, sinh, law.edge_k[e], law.edge_alpha[e])
             d = pair_distance(agents[b, PX, a, t] - agents[b, PX, c, t], agents[b, PY, a, t] - agents[b, PY, c, t])
-            trials[b, TRUE_GAP, t] = min(trials[b, TRUE_GAP, t], d - law_.delta)
-    if law_.use_area:
-        for m in range(law_.tri_i.shape[0]):
-            i = law_.tri_i[m]
-            jj = law_.tri_j[m]
-            k = law_.tri_k[m]
+            trials[b, TRUE_GAP, t] = min(trials[b, TRUE_GAP, t], d - law.delta)
+    if law.use_area:
+        for m in range(law.tri_i.shape[0]):
+            i = law.tri_i[m]
+            jj = law.tri_j[m]
+            k = law.tri_k[m]
             for t in range(lanes):
-                _rotation_term(agents, heard, b, i, jj, k, t, law_.tri_gain[m], law_.tri_area[m])
-                _rotation_term(agents, heard, b, jj, k, i, t, law_.tri_gain[m], law_.tri_area[m])
-                _rotation_term(agents, heard, b, k, i, jj, t, law_.tri_gain[m], law_.tri_area[m])
+                _rotation_term(agents, heard, b, i, jj, k, t, law.tri_gain[m], law.tri_area[m])
+                _rotation_term(agents, heard, b, jj, k, i, t, law.tri_gain[m], law.tri_area[m])
+                _rotation_term(agents, heard, b, k, i, jj, t, law.tri_gain[m], law.tri_area[m])
 
 
 @jit
@@ -268,7 +269,7 @@ def field_block(batch, j, sinh):  # type: ignore[no-untyped-def]
 
     ``sinh[j]`` is :func:`agent.law.pair_sinh` of ``round.dist[j]``.
     """
-    state, law_, dist = batch.state, batch.law, batch.round.dist
+    state, law, dist = batch.state, batch.law, batch.round.dist
     agents = state.agents
     b = batch.round.blocks[j]
     n, lanes = agents.shape[2], agents.shape[3]
@@ -278,11 +279,11 @@ def field_block(batch, j, sinh):  # type: ignore[no-untyped-def]
             agents[b, UY, i, t] = 0.0
             agents[b, STIFFNESS, i, t] = 0.0
     if batch.network.measured:
-        _measured_terms(state, b, j, dist, sinh, law_)
+        _measured_terms(state, b, j, dist, sinh, law)
     else:
-        _pair_terms(agents, b, j, dist, sinh, law_)
-        if law_.use_area:
-            _area_terms(agents, b, law_)
+        _pair_terms(agents, b, j, dist, sinh, law)
+        if law.use_area:
+            _area_terms(agents, b, law)
 
 
 @jit
