@@ -1,10 +1,12 @@
 """The batch simulator of this tree against another checkout of the project (the base of a change): speed and results.
 
 A benchmark script (``bench_law.py`` by default, or ``bench_batch.py``) is run alternately from each tree, each
-run a fresh process with ``PYTHONPATH`` pointing at its tree, ``--rounds`` times; every path's speed is the
-median over the rounds, and the ratio this/base is printed per path. The rows that do not touch the batch
-simulator (the per-agent loop, the numpy batch) run the same code in both trees: their ratio shows how much the
-machine's load moved between runs.
+run a fresh process with ``PYTHONPATH`` pointing at its tree, ``--rounds`` times; the ratio this/base is printed
+per path and round, of wall time and, for the rows done in the benchmark's own process, of its CPU time (which
+other load on the machine disturbs less). The rows that do not touch the batch simulator (the per-agent loop, the
+numpy batch) run the same code in both trees: their ratio shows how much the machine's load moved between runs.
+
+``--steps`` times ``BatchSim.step`` alone per variant with the thread's CPU clock, best of several short runs.
 
 ``--check`` first runs the same batches in both trees (both methods, holonomic and unicycle, with and without
 the network model, Euler and Heun) and compares every trial's outcome and final state bit for bit.
@@ -150,15 +152,19 @@ def step_times(trees: dict[str, Path], rounds: int, trials: int, steps: int, rep
     return {"rows": rows, "runs": got}
 
 
-def rates(result: dict[str, Any]) -> dict[str, float]:
-    """Every row of a benchmark's JSON with a speed: its name (``path`` or ``variant``) -> agent-steps/s."""
-    found: dict[str, float] = {}
+def rates(result: dict[str, Any]) -> dict[str, dict[str, float]]:
+    """Every row of a benchmark's JSON with a speed: its name (``path`` or ``variant``) -> agent-steps per second
+    of wall time (``wall``) and, where the row has its CPU time, per CPU second of the benchmark's process
+    (``cpu``; meaningless for rows whose work is done in worker processes)."""
+    found: dict[str, dict[str, float]] = {}
 
     def walk(x: Any) -> None:
         if isinstance(x, dict):
             name = x.get("path", x.get("variant"))
             if isinstance(name, str) and "agent_steps_per_s" in x:
-                found[name] = float(x["agent_steps_per_s"])
+                found[name] = {"wall": float(x["agent_steps_per_s"])}
+                if x.get("cpu_s") and x.get("agent_steps"):
+                    found[name]["cpu"] = float(x["agent_steps"]) / float(x["cpu_s"])
             for v in x.values():
                 walk(v)
         elif isinstance(x, list):
@@ -167,6 +173,13 @@ def rates(result: dict[str, Any]) -> dict[str, float]:
 
     walk(result)
     return found
+
+
+def _ratios(this: list[dict[str, dict[str, float]]], base: list[dict[str, dict[str, float]]], name: str, kind: str
+            ) -> list[float]:  # fmt: skip
+    return [
+        t[name][kind] / b[name][kind] for t, b in zip(this, base, strict=True) if kind in t[name] and kind in b[name]
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -192,7 +205,8 @@ def main(argv: list[str] | None = None) -> int:
     steps = None
     if args.steps:
         steps = step_times(trees, args.rounds, args.step_trials, args.step_steps, args.step_repeats)
-    runs: dict[str, list[dict[str, float]]] = {label: [] for label in trees}
+    runs: dict[str, list[dict[str, dict[str, float]]]] = {label: [] for label in trees}
+    loads: dict[str, list[float]] = {label: [] for label in trees}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds if args.script != "none" else 0):
             for label, tree in trees.items() if r % 2 == 0 else reversed(trees.items()):
@@ -200,21 +214,26 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"--- round {r + 1}/{args.rounds}: {label} ({tree})", flush=True)
                 cmd = [sys.executable, str(tree / "bench" / args.script), *args.script_args, "--out", str(out)]
                 subprocess.run(cmd, cwd=tree, env=_env(tree), check=True, stdout=subprocess.DEVNULL)
-                runs[label].append(rates(json.loads(out.read_text())))
+                result = json.loads(out.read_text())
+                runs[label].append(rates(result))
+                loads[label].append(float(result.get("load_average_1m", {}).get("before", float("nan"))))
     rows = []
-    print(f"\n{args.script}, median of {args.rounds} runs per tree (agent-steps/s):")
-    print("| path | this | base | this/base | runs this/base |\n|---|---|---|---|---|")
+    if runs["base"]:
+        print(f"\n{args.script}, {args.rounds} runs per tree; load average (1 min) before each run: "
+              f"this {loads['this']}, base {loads['base']}")  # fmt: skip
+        print("agent-steps/s of wall time (median), and this/base per round of wall time and of the process's CPU time")
+        print("| path | this | base | this/base, wall | this/base, CPU |\n|---|---|---|---|---|")
     for name in runs["base"][0] if runs["base"] else []:
-        this = [r[name] for r in runs["this"] if name in r]
-        base = [r[name] for r in runs["base"]]
-        mt, mb = statistics.median(this), statistics.median(base)
-        each = " ".join(f"{a / b:.3f}" for a, b in zip(this, base, strict=False))
-        rows.append({"path": name, "this": mt, "base": mb, "ratio": mt / mb, "ratios_per_round": each})
-        print(f"| {name} | {mt:.3g} | {mb:.3g} | {mt / mb:.3f} | {each} |")
+        mt = statistics.median(r[name]["wall"] for r in runs["this"])
+        mb = statistics.median(r[name]["wall"] for r in runs["base"])
+        wall, cpu = _ratios(runs["this"], runs["base"], name, "wall"), _ratios(runs["this"], runs["base"], name, "cpu")
+        rows.append({"path": name, "this": mt, "base": mb, "wall_ratios": wall, "cpu_ratios": cpu})
+        fmt = " ".join(f"{x:.3f}" for x in wall), " ".join(f"{x:.3f}" for x in cpu) or "-"
+        print(f"| {name} | {mt:.3g} | {mb:.3g} | {fmt[0]} | {fmt[1]} |")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        result = {"script": args.script, "identical_results": identical, "rows": rows, "steps": steps}
-        args.out.write_text(json.dumps(result, indent=2) + "\n")
+        summary = {"script": args.script, "identical_results": identical, "rows": rows, "steps": steps, "loads": loads}
+        args.out.write_text(json.dumps(summary, indent=2) + "\n")
     return 0 if identical in (None, True) else 1
 
 

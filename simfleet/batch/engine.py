@@ -139,7 +139,8 @@ def kernel_batch(spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | 
     """The kernels' data for trials of start poses ``pose`` (T, N, 3), in blocks of ``lanes`` (the last one padded).
 
     Positions are not checked here (see :func:`check_starts`); :func:`simfleet.batch.kernels.step.prepare` then
-    completes the state.
+    completes the state. Every array is a new writable C-contiguous one, so that batches of any size and
+    formation share one compiled type (a read-only or strided view would make numba compile the kernels again).
     """
     f = spec.formation
     n_trials, n = pose.shape[0], f.n_agents
@@ -169,7 +170,7 @@ def kernel_batch(spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | 
     )
 
     def column(a: IntArray, c: int) -> IntArray:
-        return np.ascontiguousarray(a[:, c])
+        return np.array(a[:, c], dtype=np.int64)
 
     triplets = np.zeros((0, 3), dtype=np.int64) if conventional else f.triplets
     law = layout.Law(
@@ -215,7 +216,7 @@ def kernel_batch(spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | 
             blocks=np.zeros(n_blocks, dtype=np.int64),
             active=np.zeros(n_blocks, dtype=np.bool_),
             dist=np.zeros((n_blocks, view_k.size, lanes)),
-            view_k=np.ascontiguousarray(np.broadcast_to(view_k[None, :, None], (n_blocks, view_k.size, lanes))),
+            view_k=np.tile(view_k[None, :, None], (n_blocks, 1, lanes)),
         ),
     )
 

@@ -98,6 +98,19 @@ def _stiffness(f: Formation, pts: np.ndarray, use_area: bool) -> np.ndarray:
     return lam
 
 
+def test_batches_of_any_size_and_formation_share_the_compiled_kernels() -> None:
+    """The kernels see one type per model (robot, method, network), whatever the trials, lanes and formation."""
+
+    def kernel_type(name: str, trials: int, lanes: int, **spec: object) -> object:
+        f = _formation(name)
+        return layout.handle(_batch(f, _starts(f, trials, seed=trials), lanes=lanes, **spec))._numba_type_
+
+    for spec in ({}, {"method": "conventional"}, {"robot": UNICYCLE, "network": NetworkSpec(loss=0.1)}):
+        want = kernel_type("hexagon", 64, 64, **spec)
+        for name, trials, lanes in (("hexagon", 1, 1), ("square", 3, 2), ("pentagon", 100, 64)):
+            assert kernel_type(name, trials, lanes, **spec) == want
+
+
 @pytest.mark.parametrize("name", ALL)
 @pytest.mark.parametrize("method", ["proposed", "conventional"])
 def test_field_equals_the_laws_fleet_field_on_random_states(name: str, method: str) -> None:
