@@ -20,12 +20,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from agent.defaults import configs_dir
 from simfleet.batch.engine import BatchSpec
 from simfleet.batch.run import run_batch
 from simfleet.experiments.groups import Group, records_of
 from simfleet.experiments.runs import load_named_formation
 from simfleet.sim.engine import run_scenario
-from simfleet.world.scenario import configs_dir, load_scenario
+from simfleet.world.scenario import load_scenario
 from simfleet.world.starts import start_poses, trial_seeds
 
 

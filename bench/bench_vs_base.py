@@ -40,7 +40,11 @@ import numpy as np
 from agent.formation import load_formation
 from simfleet.batch.engine import BatchSpec, NetworkSpec
 from simfleet.batch.run import run_batch
-from simfleet.world.scenario import RobotSpec, configs_dir
+try:
+    from agent.defaults import configs_dir
+except ImportError:  # a tree from before agent/defaults.py
+    from simfleet.world.scenario import configs_dir
+from simfleet.world.scenario import RobotSpec
 from simfleet.world.starts import start_poses, trial_seeds
 
 out, trials, duration = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
@@ -73,7 +77,11 @@ import dataclasses, json, sys, time
 import numpy as np
 from agent.formation import load_formation
 from simfleet.batch.engine import BatchSim, BatchSpec, NetworkSpec
-from simfleet.world.scenario import RobotSpec, configs_dir
+try:
+    from agent.defaults import configs_dir
+except ImportError:  # a tree from before agent/defaults.py
+    from simfleet.world.scenario import configs_dir
+from simfleet.world.scenario import RobotSpec
 from simfleet.world.starts import start_poses, trial_seeds
 
 trials, steps, repeats = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])

@@ -23,10 +23,11 @@ from typing import Any
 import numpy as np
 import pytest
 
+from agent.defaults import configs_dir
 from agent.formation import load_formation
 from simfleet.batch.engine import BatchSpec, NetworkSpec
 from simfleet.batch.run import BatchRun, run_batch
-from simfleet.world.scenario import RobotSpec, configs_dir
+from simfleet.world.scenario import RobotSpec
 from simfleet.world.starts import start_poses, trial_seeds
 
 GOLDEN = Path(__file__).with_name("golden_results.json")
