@@ -25,7 +25,7 @@ def test_a_broken_formation_file_gives_one_line_per_problem_and_exit_2(tmp_path:
     assert r.returncode == 2
     assert "Traceback" not in r.stderr
     lines = r.stderr.strip().splitlines()
-    assert lines == [f"error: {bad}: edges[1].k: Input should be greater than 0"]
+    assert lines == [f"error: {bad}: edges[1].k: Input should be greater than or equal to 0.000001"]
     bad.write_text("name: x\nagents: 4\nedges:\n  - {pair: [0, 9], k: 0.5}\ntriplets: []\n")
     lines = triform("formation", "check", str(bad), optimize=optimize).stderr.strip().splitlines()
     assert lines == [f"error: {bad}: edges[0].pair: agent 9 is not one of 0..3"]
