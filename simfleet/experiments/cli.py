@@ -12,6 +12,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
+from agent.cli import formation_group
 from agent.defaults import PAPER_ROBOT
 from agent.errors import ConfigError
 from simfleet.world.scenario import Method, RobotSpec
@@ -291,3 +292,40 @@ def register(app: typer.Typer) -> None:
         console.print(f"wrote {write_report(folder)}")
 
     app.add_typer(exp, name="experiment")
+
+    @formation_group(app).command("tune")
+    def tune(
+        file: Annotated[Path, typer.Argument(help="a formation file")],
+        out: Annotated[Path, typer.Option(help="the tuned formation file to write")],
+        trials: Annotated[int, typer.Option(min=10, help="random starts per candidate in the search")] = 300,
+        final_trials: Annotated[int, typer.Option(min=10, help="fresh starts measuring the file and the best")] = 2000,
+        time_bound: Annotated[float, typer.Option(min=0.1, help="success = formed within this many seconds")] = 30.0,
+        gains: Annotated[str, typer.Option(help="gain factors tried on the best structure")] = "0.5,2,4",
+        start: Annotated[str, typer.Option(help="random | line | shuffled-line")] = "random",
+        robot: RobotOpt = "holonomic",
+        L: LOpt = PAPER_ROBOT.L,
+        v_max: VMax = None,
+        w_max: WMax = None,
+        seed: Seed = 0,
+        dt: Dt = 0.01,
+        workers: Workers = None,
+    ) -> None:
+        """Choose FILE's triplets, extra edges and gains for success from random starts; write OUT with a table."""
+        from agent.formation import load_formation
+        from simfleet.experiments import tune as tuning
+        from simfleet.world.starts import START_KINDS
+
+        kind = _choices(start, "--start", START_KINDS)[0]
+        base = load_formation(file)
+        setup = tuning.Setup(_robot(robot, L, v_max, w_max), time_bound, dt, kind, seed, workers)
+        with _progress() as p:
+            bar = _RichBar(p, f"tuning {file.stem}")
+            res = tuning.tune(base, setup, trials, final_trials, _floats(gains, "--gains"), bar.advance, bar.total)
+        tab = Table(title=f"{file.stem}: success within {time_bound:g} s from {kind} starts (fresh starts)")
+        for col in ("formation", "edges", "triplets", "success (95% CI)", "t conv p50 (s)", "trials < delta"):
+            tab.add_column(col)
+        for row in tuning.table_rows(res):
+            tab.add_row(*row)
+        console.print(tab)
+        tuning.write_tuned(res, out, _command(), setup)
+        console.print(f"wrote {out}" + ("" if res.improved else " (no candidate did better: the file's own formation)"))
