@@ -136,7 +136,7 @@ def test_hexagon_from_a_line_forms_with_agents_listening_to_each_other_directly(
     assert not any("/rel/in/" in k for k in res.published())
 
 
-@pytest.mark.parametrize("name", ["exp1-square-line", "hexagon-line"])
+@pytest.mark.parametrize("name", [pytest.param("exp1-square-line", marks=pytest.mark.slow), "hexagon-line"])
 def test_formation_still_forms_with_20_percent_loss_and_50_ms_latency(tmp_path: Path, name: str) -> None:
     fleet = with_faults(load_fleet(name), 0.2, 0.05, None)
     with FleetRun(fleet, tmp_path) as run:

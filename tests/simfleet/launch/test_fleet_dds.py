@@ -38,7 +38,7 @@ def dds_fleet_file(tmp_path: Path, domain: int, cmd_vel: list[str], model: str, 
 @pytest.mark.multiprocess
 @pytest.mark.parametrize(
     ("model", "fleet_limits", "limits"),
-    [("waffle_pi", True, (0.2, 0.9)), ("burger", False, (0.22, 2.84))],
+    [("waffle_pi", True, (0.2, 0.9)), pytest.param("burger", False, (0.22, 2.84), marks=pytest.mark.slow)],
     ids=["waffle-pi-fleet-limits", "burger-model-limits"],
 )
 def test_square_from_a_line_forms_with_robots_played_on_dds(
