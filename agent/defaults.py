@@ -8,6 +8,7 @@ imported, not retyped.
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -22,15 +23,31 @@ RobotModel = Literal["burger", "waffle_pi"]
 
 @dataclass(frozen=True)
 class RobotModelSpec:
-    """One TurtleBot3 model's limits: ``v_max`` (m/s) forward speed, ``w_max`` (rad/s) turn rate."""
+    """One TurtleBot3 model's limits: ``v_max`` (m/s) forward speed, ``w_max`` (rad/s) turn rate; and
+    ``footprint_m`` (m), the radius about the axle midpoint of the smallest disc holding the body."""
 
     v_max: float
     w_max: float
+    footprint_m: float
 
+
+def footprint_radius(length_m: float, width_m: float, centre_behind_axle_m: float) -> float:
+    """Distance (m) from the axle midpoint to the farthest corner of a ``length x width`` body box whose centre
+    lies ``centre_behind_axle_m`` behind the axle: ``hypot(length / 2 + offset, width / 2)``."""
+    return math.hypot(0.5 * length_m + centre_behind_axle_m, 0.5 * width_m)
+
+
+BURGER_FOOTPRINT_M: Final = footprint_radius(0.138, 0.178, 0.032)
+"""Burger: body 138 mm long x 178 mm wide (ROBOTIS), collision box centred 0.032 m behind the axle
+(turtlebot3_burger URDF), so the rear corners are 0.101 m behind and 0.089 m beside the axle midpoint:
+sqrt(0.101^2 + 0.089^2) = 0.135 m."""
+WAFFLE_PI_FOOTPRINT_M: Final = footprint_radius(0.281, 0.306, 0.064)
+"""Waffle Pi: body 281 mm long x 306 mm wide (ROBOTIS), collision box centred 0.064 m behind the axle
+(turtlebot3_waffle_pi URDF): sqrt(0.2045^2 + 0.153^2) = 0.255 m."""
 
 ROBOT_MODELS: Final[dict[str, RobotModelSpec]] = {
-    "burger": RobotModelSpec(v_max=0.22, w_max=2.84),
-    "waffle_pi": RobotModelSpec(v_max=0.26, w_max=1.82),
+    "burger": RobotModelSpec(v_max=0.22, w_max=2.84, footprint_m=BURGER_FOOTPRINT_M),
+    "waffle_pi": RobotModelSpec(v_max=0.26, w_max=1.82, footprint_m=WAFFLE_PI_FOOTPRINT_M),
 }
 """TurtleBot3 models by the name a fleet file uses (ROBOTIS specifications)."""
 

@@ -34,7 +34,7 @@ def trajectories() -> list[dict[str, Any]]:
     for path in sorted((configs_dir() / "scenarios").glob("*.yaml")):
         for method in ("proposed", "conventional"):
             sc = load_scenario(str(path)).with_method(method)
-            ref = run_scenario(sc)
+            ref = run_scenario(sc.with_safety(False))  # the batch simulator has no safety filter yet
             row: dict[str, Any] = {"scenario": sc.name, "method": method, "robot": sc.robot.model}
             for order in (1, 2):
                 run = run_batch(BatchSpec.from_scenario(sc, order=order), sc.start_pose[None], sample_every=1,

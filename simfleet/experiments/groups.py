@@ -355,6 +355,7 @@ def failure_scenario(group: Group, rec: TrialRecord, pose: np.ndarray) -> dict[s
         "duration": spec.duration,
         "dt": spec.dt,
         "shape_tolerance": spec.shape_tol,
+        "safety": {"enabled": False},
         "expect": {rec.method: rec.outcome},
     }
 

@@ -27,6 +27,19 @@ def _summary_table(s: Summary) -> Table:
         ("min pair distance (m)", f"{s.min_pair_distance:.3f}"),
         ("simulated (s)", f"{s.duration_s:.2f}"),
     ]
+    if s.min_clearance_margin_m is not None:
+        rows.append(("min clearance margin (m)", f"{s.min_clearance_margin_m:+.4f} (clearance {s.clearance_m:.3f})"))
+        rows.append(("footprint overlaps (pairs)", str(s.footprint_overlaps)))
+    if s.safety_enabled:
+        rows.append(
+            (
+                "safety filter",
+                f"active {s.safety_active_steps} agent-steps, infeasible {s.safety_infeasible_steps}, "
+                f"deadlock escapes {s.deadlock_escapes}",
+            )
+        )
+    else:
+        rows.append(("safety filter", "off"))
     for k, v in rows:
         tab.add_row(k, v)
     return tab
@@ -39,6 +52,10 @@ def register(app: typer.Typer) -> None:
         method: Annotated[Method | None, typer.Option(help="override the scenario's method")] = None,
         out: Annotated[Path | None, typer.Option(help="output folder (default runs/<scenario>-<method>)")] = None,
         progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+        safety: Annotated[
+            bool | None,
+            typer.Option("--safety/--no-safety", help="the safety filter on or off (default: the scenario's, on)"),
+        ] = None,
     ) -> None:
         """Run SCENARIO in one process; write summary.json, trajectory.npz and trajectory.png."""
         from simfleet.sim.engine import run_with_progress, summarize_run
@@ -47,6 +64,8 @@ def register(app: typer.Typer) -> None:
         sc = load_scenario(scenario)
         if method is not None:
             sc = sc.with_method(method)
+        if safety is not None:
+            sc = sc.with_safety(safety)
         res = run_with_progress(sc, show=progress)
         s = summarize_run(res)
         dest = out or Path("runs") / f"{sc.name}-{sc.method}"
@@ -60,11 +79,15 @@ def register(app: typer.Typer) -> None:
     def reproduce(
         out: Annotated[Path, typer.Option(help="output folder")] = Path("runs/reproduce"),
         progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+        safety: Annotated[
+            bool | None,
+            typer.Option("--safety/--no-safety", help="the safety filter on or off (--no-safety: the published law)"),
+        ] = None,
     ) -> None:
         """Every paper scenario with both methods: a table and OUT/report.md with the figures."""
         from simfleet.sim.reproduce import report_markdown, run_all
 
-        rows = run_all(out, progress)
+        rows = run_all(out, progress, safety)
         tab = Table(title="the paper's scenarios")
         for col in ("scenario", "method", "outcome", "paper", "agrees", "t conv (s)", "shape err (m)", "min pair (m)"):
             tab.add_column(col)

@@ -7,10 +7,18 @@ inside RK4's stability interval), by the barrier gap (no pair can close more tha
 gap to ``delta`` in one substep), and, for unicycles, by the turn rate (at most 0.1 rad per
 substep). A substep that still lands outside the domain is retried at half the size; a run whose
 step would have to shrink below ``1e-9`` s stops and says it left the domain.
+
+The safety filter (``agent.safety``) is on unless the scenario's ``safety.enabled`` is false. With it on, each
+substep is what agents do each tick: every agent takes the law's velocity at the substep's start (saturated for
+a unicycle), filters it against every other robot within sensing range, and holds the result for the substep
+(:func:`_held_step`): explicit Euler steps of the control points, exact arcs for unicycles, bounded like the
+batch simulator's Euler substeps. The filter's discrete-time guarantee then holds at every substep. With it off
+the integration is exactly the RK4 above, bit for bit as before the filter existed.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -19,7 +27,7 @@ import numpy as np
 from rich.progress import Progress
 
 from agent.baseline import conventional_field, relabel
-from agent.kinematics import control_point, unicycle_command
+from agent.kinematics import control_point, control_point_velocity, integrate_unicycle, unicycle_command
 from agent.law import (
     FieldPlan,
     area_stiffness,
@@ -31,14 +39,16 @@ from agent.law import (
     pair_stiffness,
     plan,
 )
+from agent.safety import FleetFilter, FleetStep, Solver, held_command, solve_qp
 from agent.types import FloatArray, IntArray
-from simfleet.sim.summary import Summary, summarize
+from simfleet.sim.summary import Summary, clearance_metrics, summarize
 from simfleet.world.scenario import Scenario
 
 MIN_SUBSTEP_S = 1e-9
 STIFF_LIMIT = 1.5
 GAP_FRACTION = 0.2
 MAX_TURN_RAD = 0.1
+EULER_STIFF_LIMIT = 1.0
 
 
 @dataclass
@@ -54,6 +64,12 @@ class SimResult:
     substeps: int = 0
     relabelings: int = 0
     notes: list[str] = field(default_factory=list)
+    safety: bool = False
+    safety_active_steps: int = 0
+    """Agent-steps (agents x output steps) in which the filter changed a nominal velocity."""
+    safety_infeasible_steps: int = 0
+    """Agent-steps in which the filter's constraints could not all be met (a pair already inside its clearance)."""
+    deadlock_escapes: int = 0
 
 
 def stiffness(p: FloatArray, fp: FieldPlan) -> float:
@@ -83,6 +99,7 @@ class _Dynamics:
         self.unicycle = sc.robot.model == "unicycle"
         self.L = sc.robot.L if self.unicycle else 0.0
         self.slot_of = np.arange(graph.n_agents, dtype=np.int64)
+        self.filter = fleet_filter(sc) if sc.safety.enabled else None
 
     def points(self, state: FloatArray) -> FloatArray:
         return control_point(state, self.L) if self.unicycle else state[:, :2]
@@ -119,6 +136,69 @@ class _Dynamics:
         return h
 
 
+@functools.cache
+def compiled_qp() -> Solver:
+    """numba's compilation of :func:`agent.safety.solve_qp` itself (the same numbers, about 100 times faster)."""
+    import numba
+
+    out: Solver = numba.njit(cache=True, nogil=True)(solve_qp)
+    return out
+
+
+def fleet_filter(sc: Scenario) -> FleetFilter:
+    """The filter of every agent of ``sc``: the scenario's clearance for every pair, the unicycles' limits."""
+    n = sc.formation.n_agents
+    r = sc.robot
+    unicycle = r.model == "unicycle"
+    return FleetFilter(
+        sc.safety.params(),
+        np.full((n, n), sc.clearance),
+        v_max=r.v_max if unicycle else None,
+        lateral_max=r.L * r.w_max if unicycle and r.w_max is not None else None,
+        solver=compiled_qp(),
+    )
+
+
+def _held_step(dyn: _Dynamics, state: FloatArray, remaining: float) -> tuple[FloatArray, float, FleetStep] | None:
+    """One substep with the filter: every agent holds its filtered velocity from the substep's start.
+
+    The nominal velocity is the law's at the start (a unicycle's saturated as eq. 4 saturates it); the filter
+    changes it where a barrier binds; each agent then moves its control point by exactly ``h u`` (a unicycle by
+    :func:`agent.safety.held_command`). ``h`` is bounded like the batch simulator's Euler substeps: the field's
+    stiffness (``h * lambda <= 1``), a fifth of the gap to delta at the applied speeds, 0.1 rad of turn. Returns
+    the new state, ``h`` and the filter's step, or ``None`` if ``h`` would have to shrink below ``1e-9`` s.
+    """
+    assert dyn.filter is not None
+    p0 = dyn.points(state)
+    u_nom = dyn.field(p0)
+    th = state[:, 2]
+    r = dyn.sc.robot
+    if dyn.unicycle and (r.v_max is not None or r.w_max is not None):
+        v, w = unicycle_command(u_nom, th, dyn.L, r.v_max, r.w_max)
+        u_nom = control_point_velocity(v, w, th, dyn.L)
+    gap = dyn.gap(state)
+    h = min(remaining, EULER_STIFF_LIMIT / stiffness(dyn.slot_points(state), dyn.fp))
+    while h >= MIN_SUBSTEP_S:
+        fs = dyn.filter.step(p0, u_nom, h, th if dyn.unicycle else None)
+        u = fs.u
+        h_max = GAP_FRACTION * gap / (2.0 * float(np.hypot(u[:, 0], u[:, 1]).max()) + 1e-12)
+        if dyn.unicycle:
+            v, w = held_command(u[:, 0], u[:, 1], np.cos(th), np.sin(th), dyn.L, h)
+            h_max = min(h_max, MAX_TURN_RAD / (float(np.abs(w).max()) + 1e-12))
+        if h > h_max:
+            h = 0.9 * h_max
+            continue
+        if dyn.unicycle:
+            new = integrate_unicycle(state, v, w, h)
+        else:
+            new = state.copy()
+            new[:, :2] += h * u
+        if np.isfinite(new).all() and dyn.gap(new) > 0.0:
+            return new, h, fs
+        h *= 0.5
+    return None
+
+
 def _rk4(dyn: _Dynamics, s: FloatArray, d0: FloatArray, h: float) -> FloatArray:
     k2 = dyn.deriv(s + 0.5 * h * d0)
     k3 = dyn.deriv(s + 0.5 * h * k2)
@@ -140,13 +220,30 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
     substeps = relabelings = 0
     left = False
     last = n_out
+    n = sc.formation.n_agents
+    active_steps = infeasible_steps = escapes = 0
     for step in range(n_out):
         if do_relabel and step % relabel_every == 0:
             new = relabel(dyn.points(state), sc.formation.targets)
             relabelings += int(not np.array_equal(new, dyn.slot_of))
             dyn.slot_of = new
         remaining = sc.dt
+        active = np.zeros(n, dtype=bool)
+        infeasible = np.zeros(n, dtype=bool)
         while remaining > 1e-15:
+            if dyn.filter is not None:
+                held = _held_step(dyn, state, remaining)
+                if held is None:
+                    left = True
+                    break
+                state, h, fs = held
+                dyn.filter.commit(fs)
+                active |= fs.blocked
+                infeasible |= fs.infeasible
+                escapes += int(fs.started.sum())
+                remaining -= h
+                substeps += 1
+                continue
             d0 = dyn.deriv(state)
             h = min(remaining, dyn.max_step(state, d0))
             while True:
@@ -162,6 +259,8 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
             state = cand
             remaining -= h
             substeps += 1
+        active_steps += int(active.sum())
+        infeasible_steps += int(infeasible.sum())
         if left:
             last = step
             break
@@ -180,6 +279,10 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
         left_domain=left,
         substeps=substeps,
         relabelings=relabelings,
+        safety=dyn.filter is not None,
+        safety_active_steps=active_steps,
+        safety_infeasible_steps=infeasible_steps,
+        deadlock_escapes=escapes,
     )
     if left:
         res.notes.append(f"left the law's domain at t = {t[last]:.3f} s (a connected pair reached delta)")
@@ -189,6 +292,15 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
 def summarize_run(res: SimResult, **extra: Any) -> Summary:
     """The ``summary.json`` of a run, with its scenario's tolerance and the integrator's counts."""
     sc = res.scenario
+    r = sc.robot.footprint
+    bodies = res.points if r is None else res.pose[..., :2]
+    safety = clearance_metrics(res.points, sc.clearance, bodies, sc.formation.delta if r is None else 2.0 * r)
+    if res.safety:
+        safety |= {
+            "safety_active_steps": res.safety_active_steps,
+            "safety_infeasible_steps": res.safety_infeasible_steps,
+            "deadlock_escapes": res.deadlock_escapes,
+        }
     return summarize(
         scenario=sc.name,
         method=sc.method,
@@ -200,6 +312,8 @@ def summarize_run(res: SimResult, **extra: Any) -> Summary:
         left_domain=res.left_domain,
         substeps=res.substeps,
         relabelings=res.relabelings,
+        safety_enabled=res.safety,
+        **safety,
         **extra,
     )
 

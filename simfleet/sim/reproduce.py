@@ -49,9 +49,11 @@ def paper_scenarios() -> list[Scenario]:
     return [s for s in scs if s.expect]
 
 
-def run_all(out: Path, show_progress: bool = True) -> list[Row]:
+def run_all(out: Path, show_progress: bool = True, safety: bool | None = None) -> list[Row]:
+    """Every variant of every paper scenario; ``safety`` turns the safety filter on or off (default: the scenario's)."""
     rows: list[Row] = []
-    jobs = [(sc, v, vsc) for sc in paper_scenarios() for v, vsc in variants(sc)]
+    scs = paper_scenarios() if safety is None else [sc.with_safety(safety) for sc in paper_scenarios()]
+    jobs = [(sc, v, vsc) for sc in scs for v, vsc in variants(sc)]
     with Progress(disable=not show_progress, transient=True) as bar:
         task = bar.add_task("reproducing the paper", total=len(jobs))
         for sc, variant, vsc in jobs:

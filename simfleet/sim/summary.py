@@ -43,10 +43,43 @@ class Summary(BaseModel):
     outcome: Outcome
     unordered_shape_error: float
     left_domain: bool = False
+    safety_enabled: bool | None = None
+    clearance_m: float | None = None
+    """Clearance (m) every pair of control points should keep: delta for point robots, else footprints + L + margin."""
+    min_clearance_margin_m: float | None = None
+    """Smallest distance minus clearance (m) over all pairs and output steps; negative: a close approach."""
+    footprint_overlaps: int | None = None
+    """Pairs whose bodies overlapped at some output step (axle midpoints closer than the two footprints, or
+    control points closer than delta for point robots)."""
+    safety_active_steps: int | None = None
+    safety_infeasible_steps: int | None = None
+    deadlock_escapes: int | None = None
 
     def write(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(self.model_dump(), indent=2) + "\n")
+
+
+PAIR_CHUNK = 256
+"""Output steps per chunk when scanning all pairs of a trajectory (bounds the memory to chunk x pairs)."""
+
+
+def pair_min_distances(p: FloatArray) -> FloatArray:
+    """Smallest distance (m) of each pair ``i < j`` (``np.triu_indices`` order) over a trajectory (T, N, 2)."""
+    iu, ju = np.triu_indices(p.shape[-2], 1)
+    out = np.full(iu.size, np.inf)
+    for t0 in range(0, len(p), PAIR_CHUNK):
+        d = p[t0 : t0 + PAIR_CHUNK, iu, :] - p[t0 : t0 + PAIR_CHUNK, ju, :]
+        out = np.minimum(out, np.hypot(d[..., 0], d[..., 1]).min(axis=0))
+    return out
+
+
+def clearance_metrics(points: FloatArray, clearance: float, bodies: FloatArray, overlap_m: float) -> dict[str, Any]:
+    """The summary's clearance fields of control points ``points`` (T, N, 2) that should keep ``clearance`` (m),
+    and of body centres ``bodies`` (T, N, 2) that overlap when closer than ``overlap_m`` (m)."""
+    margin = float((pair_min_distances(points) - clearance).min()) if points.shape[-2] > 1 else float("inf")
+    overlaps = int((pair_min_distances(bodies) < overlap_m).sum())
+    return {"clearance_m": clearance, "min_clearance_margin_m": margin, "footprint_overlaps": overlaps}
 
 
 def classify(final: FloatArray, formation: Formation, tol: float, converged: bool, left: bool) -> tuple[Outcome, float]:

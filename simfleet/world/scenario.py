@@ -2,6 +2,13 @@
 
 Format: ``shared/contracts/scenario.example.yaml``. Start positions are the robots' own positions
 (the axle midpoint for a unicycle); the law acts on control points ``L`` ahead of them.
+
+Bodies and the safety filter (``agent.safety``): a robot that names a TurtleBot3 model (``robot.turtlebot3``) or
+gives a footprint radius (``robot.footprint_m``, m about the axle midpoint, which overrides the model's) has a
+body; two such robots keep the clearance ``2 (footprint + L) + safety.margin_m`` between control points (``L = 0``
+when holonomic). The paper's point robots (no footprint) keep ``delta``. A formation whose target shape puts two
+robots closer than their clearance is refused. ``safety`` holds the filter's settings (on unless
+``enabled: false``, which runs the published law alone).
 """
 
 from __future__ import annotations
@@ -13,11 +20,12 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from agent.defaults import PAPER_ROBOT, find_config, known_configs
+from agent.defaults import PAPER_ROBOT, ROBOT_MODELS, RobotModel, find_config, known_configs
 from agent.errors import ConfigError, DomainError, FormationError
 from agent.formation import Formation, build_formation, load_formation, read_yaml_documents
 from agent.kinematics import control_point
 from agent.law import edge_lengths
+from agent.safety import SafetyParams, pair_clearance
 from agent.types import FloatArray
 
 Method = Literal["proposed", "conventional"]
@@ -34,6 +42,49 @@ class RobotSpec(BaseModel):
     L: float = Field(default=PAPER_ROBOT.L, gt=0.0, description="control point offset (m)")
     v_max: float | None = Field(default=None, gt=0.0, description="|v| limit (m/s); none = no saturation")
     w_max: float | None = Field(default=None, gt=0.0, description="|w| limit (rad/s); none = no saturation")
+    turtlebot3: RobotModel | None = Field(default=None, description="a TurtleBot3 model, for its footprint")
+    footprint_m: float | None = Field(
+        default=None, gt=0.0, description="footprint radius (m) about the axle midpoint; overrides the model's"
+    )
+
+    @property
+    def footprint(self) -> float | None:
+        """Footprint radius (m) about the axle midpoint; ``None`` for the paper's point robots."""
+        if self.footprint_m is not None:
+            return self.footprint_m
+        return None if self.turtlebot3 is None else ROBOT_MODELS[self.turtlebot3].footprint_m
+
+    @property
+    def offset(self) -> float:
+        """Control point offset (m) ahead of the robot's position: ``L`` for a unicycle, 0 for a holonomic robot."""
+        return self.L if self.model == "unicycle" else 0.0
+
+    def describe_body(self) -> str:
+        name = self.turtlebot3 if self.footprint_m is None else "given"
+        return f"{name} footprint {self.footprint:.3g} m + L {self.offset:g} m each"
+
+
+_SAFETY = SafetyParams()
+
+
+class SafetySpec(BaseModel):
+    """The safety filter's settings (``agent.safety.SafetyParams``); ``enabled: false`` runs the law alone."""
+
+    model_config = ConfigDict(extra="forbid")
+    enabled: bool = True
+    margin_m: float = Field(default=_SAFETY.margin_m, ge=0.0, description="added to two bodies' radii (m)")
+    gamma: float = Field(default=_SAFETY.gamma, gt=0.0, description="barrier rate (1/s); gamma * dt < 1")
+    share: float = Field(default=_SAFETY.share, gt=0.0, le=1.0, description="each agent's part of a pair's constraint")
+    sensing_range_m: float = Field(default=_SAFETY.sensing_range_m, gt=0.0, description="how far an agent sees (m)")
+    escape: bool = Field(default=_SAFETY.escape, description="escape deadlocks by the right-hand rule")
+    escape_angle_deg: float = Field(default=_SAFETY.escape_angle_deg, gt=0.0, lt=180.0, description="clockwise")
+    escape_s: float = Field(default=_SAFETY.escape_s, gt=0.0, description="longest escape (s)")
+    stall_ratio: float = Field(default=_SAFETY.stall_ratio, gt=0.0, lt=1.0)
+    stall_speed_mps: float = Field(default=_SAFETY.stall_speed_mps, ge=0.0, description="m/s")
+    stall_hold_s: float = Field(default=_SAFETY.stall_hold_s, gt=0.0, description="s held still before escaping")
+
+    def params(self) -> SafetyParams:
+        return SafetyParams(**self.model_dump(exclude={"enabled"}))
 
 
 class LineStart(BaseModel):
@@ -85,6 +136,7 @@ class ScenarioSpec(BaseModel):
     duration: float = Field(default=30.0, gt=0.0, description="simulated seconds")
     dt: float = Field(default=0.01, gt=0.0, le=1.0, description="output and control step (s)")
     baseline: BaselineSpec = BaselineSpec()
+    safety: SafetySpec = SafetySpec()
     shape_tolerance: float | None = Field(default=None, gt=0.0, description="m; default 5% of the target RMS radius")
     description: str = ""
     expect: dict[Method, Outcome | list[Outcome]] = Field(
@@ -108,15 +160,56 @@ class Scenario:
     source: str
     description: str = ""
     expect: dict[Method, Outcome | list[Outcome]] = field(default_factory=dict)
+    safety: SafetySpec = field(default_factory=SafetySpec)
 
     @property
     def start_points(self) -> FloatArray:
         """Start control points (N, 2): the law's state."""
-        L = self.robot.L if self.robot.model == "unicycle" else 0.0
-        return control_point(self.start_pose, L)
+        return control_point(self.start_pose, self.robot.offset)
+
+    @property
+    def clearance(self) -> float:
+        """Clearance (m) between any two control points (every robot of a scenario is alike)."""
+        return robot_clearance(self.robot, self.formation.delta, self.safety.margin_m)
 
     def with_method(self, method: Method) -> Scenario:
         return Scenario(**{**self.__dict__, "method": method})
+
+    def with_safety(self, enabled: bool) -> Scenario:
+        """The same scenario with the safety filter on or off."""
+        return Scenario(**{**self.__dict__, "safety": self.safety.model_copy(update={"enabled": enabled})})
+
+
+def robot_clearance(robot: RobotSpec, delta: float, margin: float) -> float:
+    """Clearance (m) between two such robots' control points: ``delta`` for point robots, else
+    ``2 (footprint + offset) + margin`` (:func:`agent.safety.pair_clearance`)."""
+    r = robot.footprint
+    if r is None:
+        return delta
+    return float(pair_clearance(r, robot.offset, r, robot.offset, margin))  # type: ignore[arg-type]
+
+
+def clearance_problems(formation: Formation, robot: RobotSpec, safety: SafetySpec, dt: float) -> list[str]:
+    """The safety settings' problems, then the tightest pair of the target shape closer than the clearance.
+
+    One line each; the formation's line names the edge (or the unconnected pair) and the robots.
+    """
+    clearance = robot_clearance(robot, formation.delta, safety.margin_m)
+    problems = [f"safety.{p}" for p in safety.params().problems(dt, clearance)]
+    t = formation.targets
+    d = np.hypot(t[:, None, 0] - t[None, :, 0], t[:, None, 1] - t[None, :, 1])
+    np.fill_diagonal(d, np.inf)
+    a, b = (int(x) for x in np.unravel_index(int(np.argmin(d)), d.shape))
+    if d[a, b] < clearance:
+        a, b = min(a, b), max(a, b)
+        edges = {(int(x), int(y)) for x, y in np.sort(formation.edges, axis=1).tolist()}
+        what = f"edge {a}-{b}" if (a, b) in edges else f"unconnected agents {a} and {b}"
+        body = "point robots" if robot.footprint is None else robot.describe_body()
+        problems.append(
+            f"formation: {what} wants {d[a, b]:.4g} m between robots {a} and {b}, below their clearance "
+            f"{clearance:.4g} m ({body}, margin {safety.margin_m:g} m)"
+        )
+    return problems
 
 
 def resolve_config(name_or_path: str, kind: str) -> Path:
@@ -196,6 +289,7 @@ def build_scenario(data: Any, source: str, base: Path | None = None) -> Scenario
         except FormationError as err:
             raise ConfigError(source, [f"formation: {p}" for p in err.problems]) from None
     pose, problems = _start_pose(spec.start, formation.n_agents, formation.delta, spec.robot.model)
+    problems += clearance_problems(formation, spec.robot, spec.safety, spec.dt)
     if problems:
         raise ConfigError(source, problems)
     sc = Scenario(
@@ -211,6 +305,7 @@ def build_scenario(data: Any, source: str, base: Path | None = None) -> Scenario
         source=source,
         description=spec.description,
         expect=spec.expect,
+        safety=spec.safety,
     )
     check_in_domain(sc.start_points, formation, f"{source}: start")
     return sc

@@ -89,7 +89,7 @@ def test_unicycle_field_is_taken_at_the_control_points() -> None:
 @pytest.mark.parametrize(("order", "bound"), [(2, 2e-3), (1, 2.5e-2)])
 def test_trajectories_match_the_single_scenario_simulator(scenario: str, method: str, order: int, bound: float) -> None:
     sc = dataclasses.replace(load_scenario(scenario).with_method(method), duration=12.0)  # type: ignore[arg-type]
-    ref = run_scenario(sc)
+    ref = run_scenario(sc.with_safety(False))  # the batch simulator has no safety filter yet
     assert not ref.left_domain
     run = run_batch(BatchSpec.from_scenario(sc, order=order), sc.start_pose[None], sample_every=1, record=True)
     assert run.trajectory is not None
