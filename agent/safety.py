@@ -83,7 +83,7 @@ class SafetyParams:
     """
 
     margin_m: float = 0.02
-    gamma: float = 5.0
+    gamma: float = 10.0
     share: float = 0.5
     sensing_range_m: float = 2.0
     escape: bool = True

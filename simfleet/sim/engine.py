@@ -166,7 +166,8 @@ def _held_step(dyn: _Dynamics, state: FloatArray, remaining: float) -> tuple[Flo
     changes it where a barrier binds; each agent then moves its control point by exactly ``h u`` (a unicycle by
     :func:`agent.safety.held_command`). ``h`` is bounded like the batch simulator's Euler substeps: the field's
     stiffness (``h * lambda <= 1``), a fifth of the gap to delta at the applied speeds, 0.1 rad of turn. Returns
-    the new state, ``h`` and the filter's step, or ``None`` if ``h`` would have to shrink below ``1e-9`` s.
+    the new state, ``h`` and the filter's step, or ``None`` if a step that lands outside the domain would have to
+    shrink below ``1e-9`` s.
     """
     assert dyn.filter is not None
     p0 = dyn.points(state)
@@ -178,7 +179,7 @@ def _held_step(dyn: _Dynamics, state: FloatArray, remaining: float) -> tuple[Flo
         u_nom = control_point_velocity(v, w, th, dyn.L)
     gap = dyn.gap(state)
     h = min(remaining, EULER_STIFF_LIMIT / stiffness(dyn.slot_points(state), dyn.fp))
-    while h >= MIN_SUBSTEP_S:
+    while True:
         fs = dyn.filter.step(p0, u_nom, h, th if dyn.unicycle else None)
         u = fs.u
         h_max = GAP_FRACTION * gap / (2.0 * float(np.hypot(u[:, 0], u[:, 1]).max()) + 1e-12)
@@ -196,7 +197,8 @@ def _held_step(dyn: _Dynamics, state: FloatArray, remaining: float) -> tuple[Flo
         if np.isfinite(new).all() and dyn.gap(new) > 0.0:
             return new, h, fs
         h *= 0.5
-    return None
+        if h < MIN_SUBSTEP_S:
+            return None
 
 
 def _rk4(dyn: _Dynamics, s: FloatArray, d0: FloatArray, h: float) -> FloatArray:
