@@ -14,48 +14,57 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from agent.defaults import MAX_AGENTS, Coord
 from agent.errors import FormationError
+from agent.files import pydantic_problems, read_yaml_documents
 from agent.law import LawGraph, distance_from_k, k_from_distance, signed_area
 from agent.types import FloatArray, IntArray
 
 K_DISTANCE_TOL_M = 1e-3
+MAX_EDGE_M = 100.0
+"""Longest desired distance (m) of an edge: a formation larger than this is no lab's (and k grows as d^2)."""
+MIN_K_M = 1e-6
+"""Smallest ``k`` (m) accepted: it already puts the desired distance within 10 um of ``delta``."""
+MAX_K_M = 1e6
+"""Largest ``k`` (m) accepted; it encodes a desired distance of about 100 m."""
+MAX_GAIN = 1e4
+"""Largest ``alpha`` or area gain accepted: beyond it the law is too stiff for any step."""
 MIN_AREA_M2 = 1e-9
 
 
 class EdgeSpec(BaseModel):
     """One edge: ``k`` (m), or the desired ``distance`` (m) from which ``k`` is solved, or both if they agree."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     pair: tuple[int, int]
-    k: float | None = Field(default=None, gt=0.0)
+    k: float | None = Field(default=None, ge=MIN_K_M, le=MAX_K_M)
     distance: float | None = None
-    alpha: float | None = Field(default=None, gt=0.0)
+    alpha: float | None = Field(default=None, gt=0.0, le=MAX_GAIN)
 
 
 class TripletSpec(BaseModel):
     """One triplet (i, j, k) with its desired signed area Z* (m^2), positive when anticlockwise."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     nodes: tuple[int, int, int]
     area: float | None = None
-    gain: float | None = Field(default=None, gt=0.0)
+    gain: float | None = Field(default=None, gt=0.0, le=MAX_GAIN)
 
 
 class FormationSpec(BaseModel):
     """The formation file as written (see ``shared/contracts/formation.example.yaml``)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str = "formation"
-    agents: int = Field(ge=3, le=10_000)
-    delta: float = Field(default=0.2, gt=0.0)
-    alpha: float = Field(default=0.7, gt=0.0)
-    area_gain: float = Field(default=10.0, gt=0.0)
-    edges: list[EdgeSpec] | None = None
-    triplets: list[TripletSpec] | None = None
-    targets: list[tuple[float, float]] | None = None
+    agents: int = Field(ge=3, le=MAX_AGENTS)
+    delta: float = Field(default=0.2, gt=0.0, le=100.0)
+    alpha: float = Field(default=0.7, gt=0.0, le=MAX_GAIN)
+    area_gain: float = Field(default=10.0, gt=0.0, le=MAX_GAIN)
+    edges: list[EdgeSpec] | None = Field(default=None, max_length=4 * MAX_AGENTS)
+    triplets: list[TripletSpec] | None = Field(default=None, max_length=4 * MAX_AGENTS)
+    targets: list[tuple[Coord, Coord]] | None = Field(default=None, max_length=MAX_AGENTS)
 
 
 @dataclass(frozen=True)
@@ -116,14 +125,6 @@ class Formation:
             ],
             "targets": [[float(x), float(y)] for x, y in self.targets],
         }
-
-
-def _pydantic_problems(err: ValidationError) -> list[str]:
-    out = []
-    for e in err.errors():
-        loc = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in e["loc"]).lstrip(".")
-        out.append(f"{loc or '<root>'}: {e['msg']}")
-    return out
 
 
 def _connected(n: int, edges: list[tuple[int, int]]) -> bool:
@@ -218,7 +219,7 @@ def build_formation(data: Mapping[str, Any], source: str = "<formation>") -> For
     try:
         spec = FormationSpec.model_validate(data)
     except ValidationError as err:
-        raise FormationError(source, _pydantic_problems(err)) from None
+        raise FormationError(source, pydantic_problems(err)) from None
     problems: list[str] = []
     n = spec.agents
     targets = None
@@ -277,8 +278,15 @@ def build_formation(data: Mapping[str, Any], source: str = "<formation>") -> For
         if d_given is not None and not d_given > spec.delta:
             problems.append(f"{where}.distance: {d_given:g} m is not above delta = {spec.delta:g} m")
             continue
+        if d_given is not None and d_given > MAX_EDGE_M:
+            problems.append(f"{where}.distance: {d_given:g} m is longer than {MAX_EDGE_M:g} m")
+            continue
         if e.k is not None:
-            d_k = distance_from_k(e.k, spec.delta)
+            try:
+                d_k = distance_from_k(e.k, spec.delta)
+            except (ValueError, RuntimeError):
+                problems.append(f"{where}.k: {e.k:g} encodes no desired distance with delta = {spec.delta:g} m")
+                continue
             if d_given is not None and abs(d_k - d_given) > K_DISTANCE_TOL_M:
                 problems.append(
                     f"{where}: k = {e.k:g} encodes distance {d_k:.4f} m, inconsistent with distance = {d_given:g} m"
@@ -286,7 +294,10 @@ def build_formation(data: Mapping[str, Any], source: str = "<formation>") -> For
                 continue
             kval[e_idx], dist[e_idx] = e.k, d_k
         elif d_given is not None:
-            kval[e_idx], dist[e_idx] = k_from_distance(d_given, spec.delta), d_given
+            try:
+                kval[e_idx], dist[e_idx] = k_from_distance(d_given, spec.delta), d_given
+            except (ValueError, RuntimeError):
+                problems.append(f"{where}.distance: no k holds {d_given:g} m with delta = {spec.delta:g} m")
         else:
             problems.append(f"{where}: give k or distance")
 
@@ -361,21 +372,9 @@ def build_formation(data: Mapping[str, Any], source: str = "<formation>") -> For
     )
 
 
-def read_yaml_documents(path: Path) -> list[Any]:
-    """Every YAML document of ``path``; a missing or unparsable file raises :class:`FormationError`."""
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise FormationError(str(path), [f"cannot read: {exc.strerror}"]) from None
-    try:
-        return [d for d in yaml.safe_load_all(text) if d is not None]
-    except yaml.YAMLError as exc:
-        raise FormationError(str(path), [f"not valid YAML: {exc}".replace("\n", " ")]) from None
-
-
 def load_formations(path: Path) -> list[Formation]:
     """All formations of a file (one per YAML document)."""
-    docs = read_yaml_documents(path)
+    docs = read_yaml_documents(path, FormationError)
     if not docs:
         raise FormationError(str(path), ["the file holds no formation"])
     out = []

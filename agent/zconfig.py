@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from agent.errors import ConfigError
+from agent.files import read_text_file
 
 if TYPE_CHECKING:
     import zenoh
@@ -28,17 +29,40 @@ ENDPOINT_RE = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/[^\s]+$")
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 
 
+HOST_PORT_RE = re.compile(r"^(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(?P<port>[0-9]{1,5})$")
+
+
 def check_endpoint(endpoint: str) -> str:
-    """``endpoint`` if it looks like ``proto/address`` (``tcp/127.0.0.1:7447``), else ``ValueError``."""
+    """``endpoint`` if it is ``proto/host:port`` (``tcp/127.0.0.1:7447``) with a port of 1-65535 (or a
+    ``unixsock-stream`` path), else ``ValueError``. Zenoh's own options after ``#`` or ``?`` are kept."""
     if not ENDPOINT_RE.match(endpoint):
         raise ValueError(f"{endpoint!r} is not a Zenoh endpoint like tcp/127.0.0.1:7447 or tls/host:7447")
+    proto, _, rest = endpoint.partition("/")
+    if proto == "unixsock-stream":
+        return endpoint
+    address = re.split(r"[#?]", rest, maxsplit=1)[0]
+    m = HOST_PORT_RE.match(address)
+    if m is None or not 0 < int(m["port"]) < 65536:
+        raise ValueError(f"{endpoint!r}: the address must be host:port with a port from 1 to 65535")
+    if re.fullmatch(r"[0-9.]+", m["host"]) and not _ipv4(m["host"]):
+        raise ValueError(f"{endpoint!r}: {m['host']} is not an IPv4 address")
     return endpoint
+
+
+def _ipv4(host: str) -> bool:
+    parts = host.split(".")
+    return len(parts) == 4 and all(p.isdigit() and int(p) < 256 for p in parts)
+
+
+def zenoh_reason(exc: Exception) -> str:
+    """Zenoh's error text without the source locations it appends (`` at /path/file.rs:NN``)."""
+    return re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(exc)).strip()
 
 
 class TlsSettings(BaseModel):
     """Zenoh's ``transport.link.tls``: file paths of PEM certificates and keys, and mutual TLS."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     root_ca_certificate: Path | None = Field(default=None, description="CA that signed the peer's certificate")
     listen_certificate: Path | None = Field(default=None, description="this side's certificate when listening")
     listen_private_key: Path | None = Field(default=None, description="its private key")
@@ -71,7 +95,7 @@ class ZenohSettings(BaseModel):
     the module docstring (``access_control`` goes to the router only).
     """
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     router: list[str] = Field(default_factory=lambda: [DEFAULT_ROUTER])
     mode: Literal["client", "peer"] = "client"
     tls: TlsSettings | None = None
@@ -156,10 +180,7 @@ def load_zenoh_file(path: Path) -> zenoh.Config:
     """
     import zenoh
 
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError(str(path), [f"cannot read: {exc.strerror}"]) from None
+    text = read_text_file(path, ConfigError)
     try:
         cfg = zenoh.Config.from_json5(text)
         cfg.insert_json5("scouting/multicast/enabled", "false")

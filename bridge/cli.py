@@ -10,18 +10,22 @@ from typing import Annotated, Any
 import typer
 
 from agent.cli_options import ConnectOption, FleetOption, ReportOption
+from agent.clock import WallClock, wall_clock
 from agent.fleetfile import Fleet
-from agent.transport import Received, Transport, TransportStopped
+from agent.runner import Periodic
+from agent.transport import Received, Transport
 
 
 class BridgeNode:
     """The bridge process: a Zenoh session, the robot link of the robot's backend, a :class:`Tb3Bridge`, a timer."""
 
-    def __init__(self, fleet: Fleet, robot: str, transport: Transport) -> None:
+    def __init__(self, fleet: Fleet, robot: str, transport: Transport, wall_ns: WallClock | None = None) -> None:
         from agent import codec, keys
-        from bridge.link import LinkSettings, open_link
+        from agent.peers import fleet_bound_m, point_speed_m_s
+        from bridge.link import fleet_link_settings, open_link
         from bridge.tb3 import BridgeSettings, Placement, Tb3Bridge
 
+        self.wall_ns = wall = wall_clock(robot) if wall_ns is None else wall_ns
         entry = fleet.robot(robot)
         v_max, w_max = fleet.limits(robot)
         s = fleet.spec
@@ -29,16 +33,7 @@ class BridgeNode:
         self.backend = entry.backend
         self.rate_hz, self.status_hz = s.rates.bridge_hz, s.rates.status_hz
         self._codec = codec
-        self.link = open_link(
-            entry.backend,
-            LinkSettings(
-                robot=robot,
-                cmd_vel_type=entry.cmd_vel,
-                session=transport.session,
-                ros_domain_id=entry.ros_domain_id,
-                options=dict(entry.options),
-            ),
-        )
+        self.link = open_link(entry.backend, fleet_link_settings(fleet, robot, transport.session, wall_ns=wall))
         pose_pub = transport.publisher(keys.pose(fleet.name, robot))
         self._status_pub = transport.publisher(keys.bridge_status(fleet.name, robot))
         self.core = Tb3Bridge(
@@ -52,10 +47,14 @@ class BridgeNode:
                 w_max=w_max,
                 command_timeout_s=s.timeouts.command_s,
                 odom_timeout_s=s.timeouts.odom_s,
+                bound_m=fleet_bound_m(fleet),
+                point_speed_m_s=point_speed_m_s(entry.model, s.control.L),
+                odom_hz=s.rates.odom_hz,
+                command_hz=max(s.rates.odom_hz, s.rates.agent_hz),
             ),
             self.link,
             pose_pub.put,
-            time.time_ns,
+            wall,
             time.monotonic_ns,
         )
         transport.subscribe(
@@ -63,6 +62,7 @@ class BridgeNode:
         )
         self.link.set_odometry_handler(self.core.on_odometry)
         transport.token(keys.bridge_alive(fleet.name, robot))
+        self.loop = Periodic(self.rate_hz)
         self.started = time.monotonic()
 
     def _on_command(self, rx: Received) -> None:
@@ -70,36 +70,32 @@ class BridgeNode:
 
     def run(self, stop: threading.Event, duration_s: float | None = None) -> None:
         """The watchdog at ``bridge_hz`` and status at ``status_hz`` until ``stop``; zero velocity on the way out."""
-        period = 1.0 / self.rate_hz
         status_every = max(1, round(self.rate_hz / self.status_hz))
-        t_next = time.monotonic()
-        end = None if duration_s is None else t_next + duration_s
-        n = 0
-        while not stop.is_set() and (end is None or time.monotonic() < end):
+
+        def tick(n: int) -> None:
             self.core.tick()
             if n % status_every == 0:
                 published = sum(self.t.published().values()) + 1
                 self._status_pub.put(self._codec.encode(self.core.status(published)))
-            n += 1
-            t_next += period
-            now = time.monotonic()
-            if t_next < now - period:
-                t_next = now
-            stop.wait(max(0.0, t_next - now))
+
+        self.loop.run(tick, stop, duration_s)
         self.core.stop()
         self.link.set_odometry_handler(None)
 
-    def report(self) -> dict[str, Any]:
-        from agent.node import cpu_seconds
+    def close(self) -> None:
+        """Close the robot link (after the report, which reads the link's counters)."""
+        self.link.close()
 
-        c = self.core.counters
+    def report(self) -> dict[str, Any]:
+        from agent.process import cpu_seconds
+
+        c, cmd, odo, cmd_offset, odo_offset = self.core.snapshot()
         p50, p99 = self.core.latency_quantiles(recent=False)
         published = self.t.published()
         link = self.link.stats.snapshot()
-        from agent import keys
+        from bridge.link import zenoh_published
 
-        if self.backend == "ros2dds":  # other backends put cmd_vel elsewhere than this Zenoh key
-            published[keys.cmd_vel(self.robot)] = link["cmd_sent"]
+        published.update(zenoh_published(self.backend, self.robot, link["cmd_sent"]))
         return {
             "role": "bridge",
             "robot": self.robot,
@@ -108,43 +104,40 @@ class BridgeNode:
             "link": link,
             "counters": {
                 "odom_received": c.odom_received,
-                "commands_received": c.commands_received,
+                "commands_received": cmd.accepted,
                 "commands_malformed": c.commands_malformed,
-                "commands_out_of_order": c.commands_out_of_order,
+                "commands_out_of_order": cmd.out_of_order,
                 "cmd_sent": c.cmd_sent,
                 "zero_sent": c.zero_sent,
                 "poses_sent": c.poses_sent,
                 "callback_errors": self.t.callback_errors,
             },
-            "latency_s": {"p50": p50, "p99": p99, "n": len(c.latencies_s), "samples": c.latencies_s[-5000:]},
+            "commands": {**vars(cmd), "offset_s": cmd_offset},
+            "odometry": {**vars(odo), "offset_s": odo_offset},
+            "latency_s": {"p50": p50, "p99": p99, "n": c.latencies_measured, "samples": self.core.latencies()},
+            "loop": self.loop.stats.as_dict(),
             "cpu_s": cpu_seconds(),
             "wall_s": time.monotonic() - self.started,
         }
 
 
 def run_bridge(fleet_name: str, robot: str, connect: list[str] | None, report: Path | None) -> None:
+    """Load the fleet file and drive ``robot`` until SIGTERM/SIGINT (see :func:`agent.process.run_node`)."""
     from agent.fleetfile import load_fleet
-    from agent.node import write_report
-    from agent.runtime_cli import stop_on_signals
+    from agent.process import run_node
     from agent.zconfig import node_config
 
     fleet = load_fleet(fleet_name)
     fleet.robot(robot)
-    stop = stop_on_signals()
     cfg = node_config(fleet.spec.zenoh, connect, source=fleet.source)
-    try:
-        with Transport(cfg, f"bridge {robot}", stop=stop) as t:
-            node = BridgeNode(fleet, robot, t)
-            with node.link:
-                node.run(stop)
-                time.sleep(0.05)
-                if report is not None:
-                    write_report(report, node.report())
-    except TransportStopped:
-        return
+    run_node(f"bridge {robot}", cfg, lambda t: BridgeNode(fleet, robot, t), report)
 
 
 def register(app: typer.Typer) -> None:
+    from bridge import guard
+
+    guard.register(app)
+
     @app.command("bridge")
     def bridge(
         fleet: FleetOption,

@@ -31,13 +31,23 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from agent.codec import NAME_RE
 from agent.defaults import RobotModel, repeated
 from agent.errors import ConfigError
+from agent.files import pydantic_problems, read_yaml
 from agent.fleetfile import Fleet, build_fleet, load_fleet
 from agent.zconfig import TlsSettings, config_dict
 from bridge.ddsconfig import LOOPBACK_XML
 from bridge.rosnames import MAX_DOMAIN_ID
-from bridge.security import BASE_IDENTITY, MONITOR_IDENTITY, ROUTER_IDENTITY, RobotIdentity, fleet_policy
+from bridge.security import (
+    BASE_IDENTITY,
+    MONITOR_IDENTITY,
+    OPERATOR_IDENTITY,
+    ROUTER_IDENTITY,
+    RobotIdentity,
+    fleet_policy,
+)
 
 Distro = Literal["humble", "jazzy"]
+ROLES = ("bridge", "guard", "agent")
+"""The triform units of each robot, where its agent and bridge run (the guard always beside the bridge)."""
 CMD_VEL_OF: dict[str, Literal["Twist", "TwistStamped"]] = {"humble": "Twist", "jazzy": "TwistStamped"}
 
 
@@ -45,7 +55,7 @@ class BaseStation(BaseModel):
     """The base station: the name or address robots use to reach its router (it must be in the router's
     certificate), and the router's port."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     host: str
     port: int = Field(default=7447, gt=0, lt=65536)
 
@@ -53,7 +63,7 @@ class BaseStation(BaseModel):
 class Paths(BaseModel):
     """Where things live on every machine (the same layout on the base and on each robot)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     config: str = "/etc/triform"
     certs: str = "/etc/triform/certs"
     triform: str = "/opt/triform/bin/triform"
@@ -63,7 +73,7 @@ class Paths(BaseModel):
 class InventoryRobot(BaseModel):
     """One robot of the inventory (see the module docstring)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str
     host: str
     distro: Distro
@@ -92,8 +102,8 @@ class InventoryRobot(BaseModel):
     @field_validator("name")
     @classmethod
     def _name(cls, v: str) -> str:
-        if not NAME_RE.match(v) or v in (BASE_IDENTITY, MONITOR_IDENTITY, ROUTER_IDENTITY):
-            raise ValueError(f"{v!r} is not a usable robot name (like tb3_0; not base, monitor or router)")
+        if not NAME_RE.match(v) or v in (BASE_IDENTITY, MONITOR_IDENTITY, OPERATOR_IDENTITY, ROUTER_IDENTITY):
+            raise ValueError(f"{v!r} is not a usable robot name (like tb3_0; not base, monitor, operator or router)")
         return v
 
     @model_validator(mode="after")
@@ -106,7 +116,7 @@ class InventoryRobot(BaseModel):
 class Inventory(BaseModel):
     """The inventory file as written: the fleet file it deploys, the base station, paths, robots."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     fleet: str = Field(description="the fleet file (formation, start poses, control); robots are matched by name")
     base: BaseStation
     paths: Paths = Paths()
@@ -122,17 +132,11 @@ class Inventory(BaseModel):
 
 def load_inventory(path: Path) -> tuple[Inventory, Fleet]:
     """The inventory and its fleet (robots' backend, cmd_vel, model and domain taken from the inventory)."""
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise ConfigError(str(path), [f"cannot read: {exc.strerror}"]) from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(str(path), [f"not valid YAML: {exc}".replace("\n", " ")]) from None
+    data = read_yaml(path, ConfigError)
     try:
         inv = Inventory.model_validate(data)
     except ValidationError as err:
-        problems = [f"{'.'.join(str(x) for x in e['loc']) or '<root>'}: {e['msg']}" for e in err.errors()]
-        raise ConfigError(str(path), problems) from None
+        raise ConfigError(str(path), pydantic_problems(err)) from None
     fleet_path = Path(inv.fleet)
     if not fleet_path.is_absolute() and (path.parent / fleet_path).is_file():
         fleet_path = path.parent / fleet_path
@@ -263,7 +267,7 @@ def render(inv: Inventory, fleet: Fleet, out: Path) -> list[Path]:
     write("base/triform.env", _env({"TRIFORM": p.triform, "TRIFORM_FLEET": fleet_file}))
     on_base = [r for r in inv.robots if r.runs == "base"]
     units = ["triform-router.service"]
-    units += [f"triform-{role}@{r.name}.service" for r in on_base for role in ("bridge", "agent")]
+    units += [f"triform-{role}@{r.name}.service" for r in on_base for role in ROLES]
     write("base/units.txt", "\n".join(units) + "\n")
     for r in inv.robots:
         env = {"TRIFORM": p.triform, "TRIFORM_FLEET": fleet_file, "ROS_DOMAIN_ID": str(r.ros_domain_id)}
@@ -273,7 +277,7 @@ def render(inv: Inventory, fleet: Fleet, out: Path) -> list[Path]:
                 write(f"{r.name}/fleet.yaml", _fleet_yaml(fleet, None, None, router=r.loopback()[:1]))
             else:
                 write(f"{r.name}/fleet.yaml", _fleet_yaml(fleet, _tls(inv, r.name, listen=False), None))
-            robot_units += [f"triform-bridge@{r.name}.service", f"triform-agent@{r.name}.service"]
+            robot_units += [f"triform-{role}@{r.name}.service" for role in ROLES]
             if r.backend == "dds":
                 env["CYCLONEDDS_URI"] = LOOPBACK_XML
         zc = robot_zenoh_config(inv, r)
@@ -287,7 +291,7 @@ def render(inv: Inventory, fleet: Fleet, out: Path) -> list[Path]:
         write(f"{r.name}/triform.env", _env(env))
         write(f"{r.name}/units.txt", "\n".join(robot_units) + ("\n" if robot_units else ""))
         write(f"{r.name}/BRINGUP.md", bringup(inv, fleet, r))
-    identities = " ".join([BASE_IDENTITY, MONITOR_IDENTITY, *(r.name for r in inv.robots)])
+    identities = " ".join([BASE_IDENTITY, MONITOR_IDENTITY, OPERATOR_IDENTITY, *(r.name for r in inv.robots)])
     write(
         "make-certs.sh",
         "#!/usr/bin/env bash\n# Rendered by `triform deploy render`: the fleet CA and every certificate it needs.\n"
@@ -343,7 +347,7 @@ def bringup(inv: Inventory, fleet: Fleet, r: InventoryRobot) -> str:
         f"On {where} (systemd units listed in units.txt):",
         "",
         "```bash",
-        f"systemctl enable --now triform-bridge@{r.name} triform-agent@{r.name}",
+        f"systemctl enable --now {' '.join(f'triform-{role}@{r.name}' for role in ROLES)}",
         "```",
         "",
         "Check each link from the base station:",

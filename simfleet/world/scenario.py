@@ -20,13 +20,33 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from agent.defaults import PAPER_ROBOT, ROBOT_MODELS, RobotModel, find_config, known_configs
+from agent.defaults import (
+    L_RANGE_M,
+    MAX_AGENTS,
+    MAX_COORD_M,
+    MAX_DURATION_S,
+    MAX_SIM_SAMPLES,
+    MAX_SPEED_M_S,
+    MAX_TURN_RAD_S,
+    MIN_DT_S,
+    PAPER_ROBOT,
+    ROBOT_MODELS,
+    Coord,
+    Heading,
+    RobotModel,
+    find_config,
+    known_configs,
+)
 from agent.errors import ConfigError, DomainError, FormationError
-from agent.formation import Formation, build_formation, load_formation, read_yaml_documents
+from agent.files import pydantic_problems, read_yaml
+from agent.formation import Formation, build_formation, load_formation
 from agent.kinematics import control_point
 from agent.law import edge_lengths
 from agent.safety import SafetyParams, pair_clearance
 from agent.types import FloatArray
+
+SAMPLE_BYTES = 24
+"""Bytes one agent-step takes in a recorded trajectory (control point x, y and heading, float64)."""
 
 Method = Literal["proposed", "conventional"]
 Outcome = Literal["formed", "out_of_order", "reflected", "folded", "not_formed", "left_domain"]
@@ -37,14 +57,18 @@ in a wrong shape; none of these (stuck); or outside the law's domain."""
 class RobotSpec(BaseModel):
     """``holonomic`` (the control point is driven directly) or ``unicycle`` (eq. 1-4)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     model: Literal["holonomic", "unicycle"] = "holonomic"
-    L: float = Field(default=PAPER_ROBOT.L, gt=0.0, description="control point offset (m)")
-    v_max: float | None = Field(default=None, gt=0.0, description="|v| limit (m/s); none = no saturation")
-    w_max: float | None = Field(default=None, gt=0.0, description="|w| limit (rad/s); none = no saturation")
+    L: float = Field(default=PAPER_ROBOT.L, ge=L_RANGE_M[0], le=L_RANGE_M[1], description="control point offset (m)")
+    v_max: float | None = Field(
+        default=None, gt=0.0, le=MAX_SPEED_M_S, description="|v| limit (m/s); none = no saturation"
+    )
+    w_max: float | None = Field(
+        default=None, gt=0.0, le=MAX_TURN_RAD_S, description="|w| limit (rad/s); none = no saturation"
+    )
     turtlebot3: RobotModel | None = Field(default=None, description="a TurtleBot3 model, for its footprint")
     footprint_m: float | None = Field(
-        default=None, gt=0.0, description="footprint radius (m) about the axle midpoint; overrides the model's"
+        default=None, gt=0.0, le=10.0, description="footprint radius (m) about the axle midpoint; overrides the model's"
     )
 
     @property
@@ -70,43 +94,47 @@ _SAFETY = SafetyParams()
 class SafetySpec(BaseModel):
     """The safety filter's settings (``agent.safety.SafetyParams``); ``enabled: false`` runs the law alone."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     enabled: bool = True
-    margin_m: float = Field(default=_SAFETY.margin_m, ge=0.0, description="added to two bodies' radii (m)")
-    gamma: float = Field(default=_SAFETY.gamma, gt=0.0, description="barrier rate (1/s); gamma * dt < 1")
+    margin_m: float = Field(default=_SAFETY.margin_m, ge=0.0, le=10.0, description="added to two bodies' radii (m)")
+    gamma: float = Field(default=_SAFETY.gamma, gt=0.0, le=1e4, description="barrier rate (1/s); gamma * dt < 1")
     share: float = Field(default=_SAFETY.share, gt=0.0, le=1.0, description="each agent's part of a pair's constraint")
-    sensing_range_m: float = Field(default=_SAFETY.sensing_range_m, gt=0.0, description="how far an agent sees (m)")
+    sensing_range_m: float = Field(
+        default=_SAFETY.sensing_range_m, gt=0.0, le=MAX_COORD_M, description="how far an agent sees (m)"
+    )
     escape: bool = Field(default=_SAFETY.escape, description="escape deadlocks by the right-hand rule")
     escape_angle_deg: float = Field(default=_SAFETY.escape_angle_deg, gt=0.0, lt=180.0, description="clockwise")
-    escape_s: float = Field(default=_SAFETY.escape_s, gt=0.0, description="longest escape (s)")
+    escape_s: float = Field(default=_SAFETY.escape_s, gt=0.0, le=MAX_DURATION_S, description="longest escape (s)")
     stall_ratio: float = Field(default=_SAFETY.stall_ratio, gt=0.0, lt=1.0)
-    stall_speed_mps: float = Field(default=_SAFETY.stall_speed_mps, ge=0.0, description="m/s")
-    stall_hold_s: float = Field(default=_SAFETY.stall_hold_s, gt=0.0, description="s held still before escaping")
+    stall_speed_mps: float = Field(default=_SAFETY.stall_speed_mps, ge=0.0, le=MAX_SPEED_M_S, description="m/s")
+    stall_hold_s: float = Field(
+        default=_SAFETY.stall_hold_s, gt=0.0, le=MAX_DURATION_S, description="s held still before escaping"
+    )
 
     def params(self) -> SafetyParams:
         return SafetyParams(**self.model_dump(exclude={"enabled"}))
 
 
 class LineStart(BaseModel):
-    model_config = ConfigDict(extra="forbid", populate_by_name=True)
-    from_: tuple[float, float] = Field(alias="from")
-    to: tuple[float, float]
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, populate_by_name=True)
+    from_: tuple[Coord, Coord] = Field(alias="from")
+    to: tuple[Coord, Coord]
 
 
 class RandomStart(BaseModel):
     """Uniform in the box ``[low, high]``, every pair farther apart than ``min_separation`` (m)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     seed: int = 0
-    low: tuple[float, float] = (-1.0, -1.0)
-    high: tuple[float, float] = (1.0, 1.0)
+    low: tuple[Coord, Coord] = (-1.0, -1.0)
+    high: tuple[Coord, Coord] = (1.0, 1.0)
     min_separation: float | None = Field(default=None, gt=0.0, description="default 1.5 delta")
 
 
 class StartSpec(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    positions: list[tuple[float, float]] | None = None
-    headings: list[float] | None = None
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    positions: list[tuple[Coord, Coord]] | None = Field(default=None, max_length=MAX_AGENTS)
+    headings: list[Heading] | None = Field(default=None, max_length=MAX_AGENTS)
     line: LineStart | None = None
     random: RandomStart | None = None
 
@@ -121,20 +149,20 @@ class StartSpec(BaseModel):
 class BaselineSpec(BaseModel):
     """Settings of the conventional method (a reconstruction, see ``agent.baseline``)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     relabel: bool = True
     relabel_period: float = Field(default=0.5, gt=0.0, description="seconds between virtual relabelings")
 
 
 class ScenarioSpec(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str
     formation: str | dict[str, Any]
     method: Method = "proposed"
     robot: RobotSpec = RobotSpec()
     start: StartSpec
-    duration: float = Field(default=30.0, gt=0.0, description="simulated seconds")
-    dt: float = Field(default=0.01, gt=0.0, le=1.0, description="output and control step (s)")
+    duration: float = Field(default=30.0, gt=0.0, le=MAX_DURATION_S, description="simulated seconds")
+    dt: float = Field(default=0.01, ge=MIN_DT_S, le=1.0, description="output and control step (s)")
     baseline: BaselineSpec = BaselineSpec()
     safety: SafetySpec = SafetySpec()
     shape_tolerance: float | None = Field(default=None, gt=0.0, description="m; default 5% of the target RMS radius")
@@ -271,11 +299,7 @@ def build_scenario(data: Any, source: str, base: Path | None = None) -> Scenario
     try:
         spec = ScenarioSpec.model_validate(data)
     except ValidationError as err:
-        probs = []
-        for e in err.errors():
-            loc = ".".join(str(x) for x in e["loc"]) or "<root>"
-            probs.append(f"{loc}: {e['msg']}")
-        raise ConfigError(source, probs) from None
+        raise ConfigError(source, pydantic_problems(err)) from None
     if isinstance(spec.formation, str):
         fpath = Path(spec.formation)
         if not fpath.is_absolute() and base is not None:
@@ -290,6 +314,13 @@ def build_scenario(data: Any, source: str, base: Path | None = None) -> Scenario
             raise ConfigError(source, [f"formation: {p}" for p in err.problems]) from None
     pose, problems = _start_pose(spec.start, formation.n_agents, formation.delta, spec.robot.model)
     problems += clearance_problems(formation, spec.robot, spec.safety, spec.dt)
+    samples = (spec.duration / spec.dt + 1.0) * formation.n_agents
+    if samples > MAX_SIM_SAMPLES:
+        gib = samples * SAMPLE_BYTES / 2**30
+        problems.append(
+            f"duration/dt: {spec.duration:g} s at {spec.dt:g} s for {formation.n_agents} agents records "
+            f"{samples:.3g} samples (~{gib:.3g} GiB), more than {MAX_SIM_SAMPLES:.3g}"
+        )
     if problems:
         raise ConfigError(source, problems)
     sc = Scenario(
@@ -326,7 +357,5 @@ def check_in_domain(points: FloatArray, formation: Formation, where: str) -> Non
 def load_scenario(name_or_path: str) -> Scenario:
     """A scenario from a path, or by name from ``configs/scenarios``."""
     path = resolve_config(name_or_path, "scenarios")
-    docs = read_yaml_documents(path)
-    if len(docs) != 1:
-        raise ConfigError(str(path), [f"holds {len(docs)} YAML documents; a scenario file holds one"])
-    return build_scenario(docs[0], str(path), path.parent)
+    data = read_yaml(path, ConfigError)
+    return build_scenario(data, str(path), path.parent)

@@ -1,58 +1,41 @@
-"""The stop signal of every triform process: SIGTERM stops it, and a shutdown that hangs still ends with its stacks."""
+"""``triform router``: a listen endpoint that cannot be opened is one ``error:`` line and exit 2, at once."""
 
 from __future__ import annotations
 
-import signal
+import socket
 import subprocess
 import sys
-from pathlib import Path
 
-from simfleet.launch.processes import REPO_ROOT
-from tests.loopback import wait_for
-
-CHILD = """
-import pathlib, sys, time
-import agent.runtime_cli as rc
-rc.EXIT_GRACE_S = 0.5
-stop = rc.stop_on_signals()
-pathlib.Path(sys.argv[1]).touch()
-stop.wait(30)
-print("stopping", flush=True)
-if sys.argv[2] == "hang":
-    time.sleep(30)
-"""
+import pytest
 
 
-def run_child(tmp_path: Path, mode: str) -> subprocess.CompletedProcess[str]:
-    ready = tmp_path / "ready"
-    proc = subprocess.Popen(
-        [sys.executable, "-c", CHILD, str(ready), mode],
-        cwd=REPO_ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
+def _router(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "triform", "router", *args], capture_output=True, text=True, timeout=60, check=False
     )
-    try:
-        assert wait_for(ready.exists, 30.0)
-        proc.send_signal(signal.SIGTERM)
-        out, _ = proc.communicate(timeout=20)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    return subprocess.CompletedProcess(proc.args, proc.returncode, out)
 
 
-def test_sigterm_sets_the_stop_event_and_a_clean_shutdown_exits_0(tmp_path: Path) -> None:
-    res = run_child(tmp_path, "clean")
-    assert res.returncode == 0, res.stdout
-    assert "stopping" in res.stdout
-    assert "Thread" not in res.stdout
+def test_a_port_in_use_is_reported_at_once() -> None:
+    with socket.socket() as held:
+        held.bind(("127.0.0.1", 0))
+        held.listen()
+        port = held.getsockname()[1]
+        res = _router("--listen", f"tcp/127.0.0.1:{port}")
+    assert res.returncode == 2
+    assert res.stderr.count("error:") == 1 and "Address already in use" in res.stderr
+    assert "Traceback" not in res.stderr and ".rs:" not in res.stderr
 
 
-def test_a_shutdown_that_hangs_prints_every_threads_stack_and_exits_1(tmp_path: Path) -> None:
-    res = run_child(tmp_path, "hang")
-    assert res.returncode == 1, res.stdout
-    assert "stopping" in res.stdout
-    assert "Timeout (0:00:00.500000)!" in res.stdout
-    assert 'File "<string>", line 10 in <module>' in res.stdout
+@pytest.mark.parametrize(
+    ("endpoint", "says"),
+    [
+        ("tcp/999.1.1.1:7000", "999.1.1.1 is not an IPv4 address"),
+        ("tcp/127.0.0.1:99999", "a port from 1 to 65535"),
+        ("tcp/127.0.0.1", "host:port"),
+        ("carrier-pigeon/127.0.0.1:7447", "is not a Zenoh endpoint"),
+    ],
+)
+def test_an_invalid_endpoint_is_one_line(endpoint: str, says: str) -> None:
+    res = _router("--listen", endpoint)
+    assert res.returncode == 2
+    assert res.stderr.count("error:") == 1 and says in res.stderr and "Traceback" not in res.stderr

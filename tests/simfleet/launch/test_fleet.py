@@ -1,7 +1,8 @@
 """Whole fleets as separate OS processes over a real Zenoh router on a free loopback port.
 
-Each test starts a router, the simulated fleet, and an agent and a bridge process per robot, and every
-process ends with the test (``FleetRun`` is a context manager that stops them all, whatever happens).
+Each test starts a router, the simulated fleet (each robot behind a router of its own), and an agent, a bridge and
+a guard process per robot, and every process ends with the test (``FleetRun`` is a context manager that stops them
+all, whatever happens).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -28,7 +30,7 @@ from simfleet.launch.cli import message_check, sim_twin, with_faults
 from simfleet.launch.fleet import FleetRun, RunResult
 from simfleet.launch.processes import REPO_ROOT, child_env, wait_port
 from simfleet.world.recorder import bag_counts
-from tests.loopback import client, wait_for
+from tests.loopback import client, must_happen
 
 pytestmark = [pytest.mark.multiprocess, pytest.mark.timeout(300)]
 
@@ -99,7 +101,7 @@ def test_fleet_up_square_from_a_line_writes_summary_plot_and_a_complete_bag(tmp_
     ):
         assert key in s
     assert sorted(s["processes"]) == sorted(
-        ["simfleet", *(f"{role}-tb3_{i}" for role in ("agent", "bridge") for i in range(4))]
+        ["simfleet", *(f"{role}-tb3_{i}" for role in ("agent", "bridge", "guard") for i in range(4))]
     )
     # nothing lost: the bag holds every message every process says it published
     m = s["messages"]
@@ -129,8 +131,8 @@ def test_hexagon_from_a_line_forms_with_agents_listening_to_each_other_directly(
         res = run.finish()
         assert_same_formation_as_sim(run, res.points)
     assert message_check(res)["complete"], why_incomplete(run, res)
-    assert {r["role"] for r in res.reports.values()} == {"agent", "bridge", "simfleet"}
-    assert len(res.reports) == 13 and "network" not in res.reports["simfleet"]
+    assert {r["role"] for r in res.reports.values()} == {"agent", "bridge", "guard", "simfleet"}
+    assert len(res.reports) == 19 and "network" not in res.reports["simfleet"]
     assert not any("/rel/in/" in k for k in res.published())
 
 
@@ -165,8 +167,9 @@ def test_kill_9_of_an_agent_stops_its_robot_and_holds_its_neighbours_and_a_resta
             )
 
         assert run.wait_until(stopped, 20.0)
-        run.wait_until(lambda: False, 0.3)
-        assert still(run, [victim, *nbrs]) < 0.002
+        halted = [victim, *nbrs]  # their odometry's twist is the command in force: zero once the zeros arrived
+        assert run.wait_until(lambda: all(m.twist.get(n) == (0.0, 0.0) for n in halted), 20.0)
+        assert still(run, halted) < 0.002
         assert not run.formed()
         run.restart(f"agent-{victim}")
         assert run.wait_until(run.formed, FORM_TIMEOUT_S)
@@ -181,8 +184,12 @@ def test_killing_and_restarting_the_router_is_survived(tmp_path: Path) -> None:
     with FleetRun(fleet, tmp_path) as run:
         assert run.wait_until(lambda: moving(run), FORM_TIMEOUT_S)
         run.kill("router")
+        observer = run.transport
+        assert observer is not None
+        must_happen(
+            lambda: not list(observer.session.info.routers_zid()), what="the monitor's session without a router"
+        )
         n_before = run.monitor.messages
-        time.sleep(1.0)
         run.restart("router")
         host, port = run.router.split("/", 1)[1].rsplit(":", 1)
         assert wait_port(host, int(port), 30.0)
@@ -218,8 +225,8 @@ def test_garbage_on_every_key_agents_and_bridges_subscribe_to_changes_nothing(tm
             targets[keys.command(fleet.name, r)] = (f"bridge-{r}", ControlVelocity.TYPENAME)
             targets[keys.odom(r)] = (f"bridge-{r}", codec.ODOMETRY)
         pubs = {k: g.publisher(k) for k in targets}
-        assert wait_for(lambda: all(p.matching() for p in pubs.values()), 30.0)
-        time.sleep(0.5)
+        # every agent's and bridge's subscriptions preceded the token FleetRun waited for: the router has them all
+        must_happen(lambda: all(p.matching() for p in pubs.values()), 30.0, "every garbage key routed")
         sent: dict[str, int] = {}
         rounds = 8
         for _ in range(rounds):
@@ -250,7 +257,7 @@ def test_a_dying_process_ends_the_run_and_every_process(tmp_path: Path) -> None:
         os.killpg(run.procs.procs["simfleet"].pid or 0, signal.SIGKILL)
         run.wait_until(lambda: False, 30.0)
     pids = json.loads((tmp_path / "logs" / "pids.json").read_text())
-    assert len(pids) == 10
+    assert len(pids) == 14
     assert all(not Path(f"/proc/{pid}").exists() for pid in pids.values())
 
 
@@ -265,12 +272,26 @@ def test_ctrl_c_of_fleet_up_ends_every_process_it_started(tmp_path: Path) -> Non
 
         def all_started() -> bool:
             try:
-                return len(json.loads(pids_file.read_text())) == 10
+                return len(json.loads(pids_file.read_text())) == 14
             except (OSError, ValueError):
                 return False
 
-        assert wait_for(all_started, 120.0)
-        time.sleep(1.0)
+        must_happen(all_started, 120.0, "every process started")
+        fleet = load_fleet(str(out / "fleet.yaml"))  # the run's own, with the router fleet up chose
+        alive: set[str] = set()
+        lock = threading.Lock()
+
+        def on_alive(key: str, present: bool) -> None:
+            with lock:
+                (alive.add if present else alive.discard)(key)
+
+        def up_and_running() -> bool:
+            with lock:
+                return sum(k.endswith(("/alive/agent", "/alive/bridge")) for k in alive) == 8
+
+        with client(fleet.spec.zenoh.router[0], "watcher") as watcher:
+            watcher.watch_liveliness(keys.all_alive(fleet.name), on_alive)
+            must_happen(up_and_running, 60.0, "every agent and bridge alive")
         os.killpg(proc.pid, signal.SIGINT)
         proc.wait(timeout=60)
         pids: dict[str, Any] = json.loads(pids_file.read_text())
@@ -303,12 +324,12 @@ def test_children_end_on_their_own_when_fleet_up_is_killed_outright(tmp_path: Pa
                 pids = json.loads(pids_file.read_text())
             except (OSError, ValueError):
                 return False
-            return len(pids) == 10
+            return len(pids) == 14
 
-        assert wait_for(all_started, 120.0)
+        must_happen(all_started, 120.0, "every process started")
         os.killpg(proc.pid, signal.SIGKILL)  # no chance to clean up: the children must notice by themselves
         proc.wait(timeout=10)
-        assert wait_for(lambda: not any(Path(f"/proc/{pid}").exists() for pid in pids.values()), 60.0)
+        must_happen(lambda: not any(Path(f"/proc/{pid}").exists() for pid in pids.values()), 60.0, "every child gone")
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
