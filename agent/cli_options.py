@@ -13,3 +13,11 @@ ConnectOption = Annotated[
     typer.Option(metavar="ENDPOINT", help="Zenoh endpoint to connect to (default: the fleet file's router)"),
 ]
 ReportOption = Annotated[Path | None, typer.Option(metavar="PATH", help="write final counters (JSON) here on exit")]
+SafetyOption = Annotated[
+    bool,
+    typer.Option(
+        "--safety/--no-safety",
+        help="the safety filter against every robot near (on unless the fleet file's safety.enabled is false); "
+        "--no-safety runs the law alone",
+    ),
+]

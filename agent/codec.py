@@ -36,6 +36,17 @@ NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,63}$")
 FRAME_RE = re.compile(r"^[A-Za-z0-9_/.\-]{0,128}$")
 
 
+LEGACY_PACKAGE = "triform_msgs_v0"
+LEGACY_RELATIVE_POSITION = f"{LEGACY_PACKAGE}/msg/RelativePosition"
+"""The earlier RelativePosition (no velocity), kept apart from the fleet's types so that it is decoded only."""
+_LEGACY_RELATIVE_POSITION_MSG = """std_msgs/Header header
+string sender
+uint32 seq
+float64 x
+float64 y
+"""
+
+
 @cache
 def typestore() -> Any:
     """The one typestore: ROS 2 Jazzy plus every ``agent/msg/*.msg`` as ``triform_msgs/msg/<Name>``."""
@@ -46,6 +57,7 @@ def typestore() -> Any:
     for entry in sorted(resources.files("agent").joinpath("msg").iterdir(), key=lambda e: e.name):
         if entry.name.endswith(".msg"):
             types.update(get_types_from_msg(entry.read_text(), f"{FLEET_PACKAGE}/msg/{entry.name[:-4]}"))
+    types.update(get_types_from_msg(_LEGACY_RELATIVE_POSITION_MSG, LEGACY_RELATIVE_POSITION))
     ts.register(types)
     return ts
 
@@ -204,15 +216,25 @@ def decode_odometry(raw: bytes | memoryview) -> Odometry2D:
 # ---------------------------------------------------------------------------------------------------------
 # Fleet messages (agent/msg/*.msg)
 
-STATE_STARTING, STATE_RUNNING, STATE_STALE, STATE_NO_POSE, STATE_INVALID, STATE_STOPPED = range(6)
-AGENT_STATES = ("starting", "running", "stale", "no_pose", "invalid", "stopped")
+(
+    STATE_STARTING,
+    STATE_RUNNING,
+    STATE_STALE,
+    STATE_NO_POSE,
+    STATE_INVALID,
+    STATE_STOPPED,
+    STATE_NEAR_STALE,
+    STATE_INFEASIBLE,
+) = range(8)
+AGENT_STATES = ("starting", "running", "stale", "no_pose", "invalid", "stopped", "near_stale", "infeasible")
 BRIDGE_STARTING, BRIDGE_DRIVING, BRIDGE_AGENT_STALE, BRIDGE_ODOM_STALE = range(4)
 BRIDGE_STATES = ("starting", "driving", "agent_stale", "odom_stale")
 
 
 @dataclass(frozen=True)
 class RelativePosition:
-    """``triform_msgs/msg/RelativePosition``: ``sender``'s control point (x, y) m relative to ``reference``'s origin."""
+    """``triform_msgs/msg/RelativePosition``: ``sender``'s control point (x, y) m relative to ``reference``'s origin,
+    and the velocity (vx, vy) m/s it applies from then on (zero in a message of the earlier format)."""
 
     sender: str
     reference: str
@@ -220,6 +242,8 @@ class RelativePosition:
     seq: int
     x: float
     y: float
+    vx: float = 0.0
+    vy: float = 0.0
 
     TYPENAME = f"{FLEET_PACKAGE}/msg/RelativePosition"
 
@@ -279,6 +303,12 @@ class AgentStatus:
     offset_peers: tuple[str, ...] = ()
     offset_s: tuple[float, ...] = ()
     """Measured clock offset (s) of each of ``offset_peers``: this agent's clock minus the peer's stamps."""
+    filter_active: int = 0
+    filter_infeasible: int = 0
+    escapes: int = 0
+    unknown_senders: int = 0
+    near: tuple[str, ...] = ()
+    """Robots within sensing range at the last cycle (neighbours included)."""
 
     TYPENAME = f"{FLEET_PACKAGE}/msg/AgentStatus"
 
@@ -355,7 +385,13 @@ def encode(msg: FleetMessage) -> bytes:
 def decode(raw: bytes | memoryview, cls: type[M]) -> M:
     """Decode and validate a fleet message of class ``cls``; :class:`CodecError` when it is not one."""
     typename = cls.TYPENAME
-    msg = deserialize(raw, typename)
+    try:
+        msg = deserialize(raw, typename)
+    except CodecError:
+        if cls is not RelativePosition:
+            raise
+        msg = deserialize(raw, LEGACY_RELATIVE_POSITION)  # the earlier format: no velocity
+        msg.vx = msg.vy = 0.0
     frame_field = _FRAME_FIELD.get(cls)
     values: dict[str, Any] = {"stamp_ns": _stamp_ns(msg.header)}
     if frame_field:

@@ -47,6 +47,7 @@ from agent.files import pydantic_problems, read_yaml
 from agent.formation import Formation, build_formation, load_formation
 from agent.kinematics import control_point
 from agent.law import edge_lengths
+from agent.safetyspec import SafetySpec, body_clearance
 from agent.types import FloatArray
 from agent.zconfig import ZenohSettings
 
@@ -164,6 +165,9 @@ class FleetSpec(BaseModel):
     zenoh: ZenohSettings = ZenohSettings()
     network: NetworkSpec = NetworkSpec()
     run: RunSpec = RunSpec()
+    safety: SafetySpec = Field(
+        default_factory=SafetySpec, description="the safety filter every agent applies (enabled: false, the law alone)"
+    )
     description: str = ""
 
     @field_validator("name", "frame")
@@ -222,6 +226,22 @@ class Fleet:
         c = self.spec.control
         return (min(v_model, c.v_max or v_model), min(w_model, c.w_max or w_model))
 
+    def clearance(self, a: str, b: str) -> float:
+        """Clearance (m) robots ``a`` and ``b`` keep between their control points (:func:`body_clearance`):
+        their models' footprints, each with the control point offset ``L``, and ``safety.margin_m``."""
+        L = self.spec.control.L
+        fa, fb = (ROBOT_MODELS[self.robot(n).model].footprint_m for n in (a, b))
+        return body_clearance(fa, L, fb, L, self.spec.safety.margin_m, self.formation.delta)
+
+    def with_safety(self, enabled: bool) -> Fleet:
+        """The same fleet with the safety filter on or off."""
+        spec = self.spec.model_copy(update={"safety": self.spec.safety.model_copy(update={"enabled": enabled})})
+        fleet = Fleet(spec=spec, formation=self.formation, source=self.source)
+        problems = safety_problems(fleet) if enabled else []
+        if problems:
+            raise ConfigError(self.source, problems)
+        return fleet
+
     @property
     def start_pose(self) -> FloatArray:
         """Start poses (N, 3) in the fleet frame, robot order."""
@@ -274,7 +294,34 @@ def build_fleet(data: Any, source: str, base: Path | None = None) -> Fleet:
             source,
             [f"robots: {a} and {b} start {d[bad[0]]:.4g} m apart, not above delta = {formation.delta:g} m"],
         )
+    if spec.safety.enabled:
+        problems = safety_problems(fleet)
+        if problems:
+            raise ConfigError(source, problems)
     return fleet
+
+
+def safety_problems(fleet: Fleet) -> list[str]:
+    """What makes the fleet's ``safety`` unusable (one line each): the filter's settings at the agents' period
+    against the largest clearance, and the first pair of robots that starts inside its clearance (the filter
+    could not be met from the first step)."""
+    names = fleet.robot_names
+    pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
+    clearance = {(a, b): fleet.clearance(a, b) for a, b in pairs}
+    s = fleet.spec
+    largest = max(clearance.values(), default=0.0)
+    problems = [f"safety.{p}" for p in s.safety.params().problems(1.0 / s.rates.agent_hz, largest)]
+    p = fleet.start_points
+    for a, b in pairs:
+        i, j = fleet.index(a), fleet.index(b)
+        d = float(np.hypot(*(p[i] - p[j])))
+        if d < clearance[a, b]:
+            problems.append(
+                f"robots: {a} and {b} start {d:.4g} m apart, inside their clearance {clearance[a, b]:.4g} m "
+                f"(footprints and L = {s.control.L:g} m each, safety.margin_m {s.safety.margin_m:g} m)"
+            )
+            break
+    return problems
 
 
 def load_fleet(name_or_path: str) -> Fleet:

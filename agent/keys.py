@@ -30,8 +30,10 @@ The ROS keys are exactly those of a TurtleBot3 launched in namespace ``ROBOT`` b
 Neighbour messages: an agent always *publishes* on its own ``rel/out``. Where it *listens* depends on
 the fleet file's ``network.emulated``: in simulation each agent listens on ``FLEET/ROBOT/rel/in/SENDER``
 for each configured neighbour and the emulator relays ``rel/out`` there (with loss, latency, ...); on real
-robots an agent listens straight on each neighbour's ``FLEET/SENDER/rel/out``. Either way an agent
-subscribes only to keys naming its configured neighbours: it never sees anyone else's messages.
+robots an agent listens straight on each neighbour's ``FLEET/SENDER/rel/out``. With the safety filter off an agent
+subscribes only to keys naming its configured neighbours. With it on (the default) it hears every robot of its fleet
+that comes near: it listens on ``FLEET/ROBOT/rel/in/*`` (the emulator relays each robot within range, neighbour or
+not) or on ``FLEET/*/rel/out``, and names each sender by the key (:func:`sender_of_relative`).
 """
 
 from __future__ import annotations
@@ -79,6 +81,22 @@ def rel_in(fleet: str, robot: str, sender: str) -> str:
 def neighbour_source(fleet: str, robot: str, sender: str, emulated: bool) -> str:
     """Where ``robot``'s agent listens for ``sender``: the emulator's relay, or the sender's own key."""
     return rel_in(fleet, robot, sender) if emulated else rel_out(fleet, sender)
+
+
+def relative_sources(fleet: str, robot: str, neighbours: tuple[str, ...], emulated: bool, near: bool) -> list[str]:
+    """Every key ``robot``'s agent listens on for relative positions: its neighbours' (:func:`neighbour_source`),
+    or with ``near`` (the safety filter on) one pattern that takes in every robot of the fleet as well."""
+    if not near:
+        return [neighbour_source(fleet, robot, n, emulated) for n in neighbours]
+    return [f"{fleet}/{robot}/rel/in/*" if emulated else all_rel_out(fleet)]
+
+
+def sender_of_relative(key: str) -> str | None:
+    """``SENDER`` of a ``FLEET/ROBOT/rel/in/SENDER`` key, ``ROBOT`` of a ``FLEET/ROBOT/rel/out`` key, else ``None``."""
+    parts = key.split("/")
+    if len(parts) == 5 and parts[2:4] == ["rel", "in"]:
+        return parts[4]
+    return sender_of_rel_out(key)
 
 
 def agent_status(fleet: str, robot: str) -> str:

@@ -1,17 +1,28 @@
-"""The agent process: one robot's controller, knowing only its own control point and its neighbours' messages.
+"""The agent process: one robot's controller, knowing only its own control point and the messages it hears.
 
 What an agent knows is its :class:`LocalView`, cut from the fleet file at start: its own name, the names
 of its configured neighbours with each edge's ``k`` and ``alpha``, the triplets it belongs to (as seen
-from it), ``delta``, rates and timeouts. It never holds other robots' start poses, the rest of the graph,
-or anyone's labels; at run time it hears only its own bridge (``FLEET/ROBOT/pose``) and its neighbours'
-relative-position messages, and says only its command (``FLEET/ROBOT/u``), its own relative position
-(``FLEET/ROBOT/rel/out``) and its status.
+from it), ``delta``, rates and timeouts, its limits, and for the safety filter the names, speeds and
+clearances of the fleet's other robots. It never holds other robots' start poses, the rest of the graph,
+or anyone's labels; at run time it hears only its own bridge (``FLEET/ROBOT/pose``) and relative-position
+messages (its neighbours', and with the safety filter on those of every robot of its fleet near it), and
+says only its command (``FLEET/ROBOT/u``), its own relative position and velocity (``FLEET/ROBOT/rel/out``)
+and its status.
 
 Every control period the agent evaluates :func:`agent.law.agent_velocity` on ``l_ij = p_i - p_j`` formed
-from the freshest messages, unless an input is missing or stale (older than its timeout): then it outputs
-zero until fresh data returns. A message that does not decode, holds a non-finite number, names another
-sender or frame than expected is counted as malformed and dropped. Every other message goes through its
-sender's :class:`agent.peers.PeerTrack` (the own control point has one, each neighbour one), which trusts
+from the freshest messages, each point predicted to the present (:func:`agent.predict.predicted_point`, by
+its message's age as this agent measures it and the velocity the message carries; its own by its last
+applied velocity), unless an input is missing or stale (older than its timeout): then it outputs zero until
+fresh data returns. With the safety filter on, the law's velocity then goes through
+:func:`agent.safety.filter_agent` against every robot within ``safety.sensing_range_m`` (neighbours and
+others), with the robot's box limits and each pair's clearance; the deadlock clocks are the core's state. A
+robot last seen within sensing range whose data has gone stale stops the agent (``near_stale``: it cannot
+tell where that robot is); one never heard is not in range. A filter that cannot meet every constraint stops
+it too (``infeasible``). A message that does not decode, holds a non-finite number, names another
+sender or frame than expected is counted as malformed and dropped; one from a sender that is no robot of the
+fleet as an unknown sender (no track is made for it, so the tracks are at most the fleet's robots). Every other
+message goes through its sender's :class:`agent.peers.PeerTrack` (the own control point has one, each other
+robot heard one), which trusts
 neither the sender's clock nor its claims: order by the sender's sequence number (a restart is recognised),
 ages on this agent's monotonic clock with the sender's clock offset measured, stamps outside a window of
 that offset refused, positions beyond the fleet's arena or moving faster than the sender's robot can
@@ -31,7 +42,9 @@ import numpy as np
 from agent import codec, keys
 from agent.clock import WallClock, wall_clock
 from agent.codec import (
+    STATE_INFEASIBLE,
     STATE_INVALID,
+    STATE_NEAR_STALE,
     STATE_NO_POSE,
     STATE_RUNNING,
     STATE_STALE,
@@ -42,9 +55,10 @@ from agent.codec import (
     ControlVelocity,
     RelativePosition,
 )
-from agent.defaults import MAX_COORD_M
+from agent.defaults import MAX_COORD_M, NS, PAPER_ROBOT
 from agent.errors import CodecError
 from agent.fleetfile import Fleet
+from agent.kinematics import control_point_velocity, unicycle_command
 from agent.law import agent_velocity
 from agent.peers import (
     MAX_COMMAND_M_S,
@@ -55,15 +69,19 @@ from agent.peers import (
     fleet_bound_m,
     point_speed_m_s,
 )
+from agent.predict import predicted_point
 from agent.process import cpu_seconds
 from agent.runner import Periodic
-from agent.transport import Callback, Received, Transport
+from agent.safety import AgentFilterStep, SafetyParams, filter_agent
+from agent.transport import Received, Transport
 from agent.types import FloatArray
 
 HEADING_BOUND_RAD = math.pi + 1e-9
 """Largest |heading| (rad) of a plausible control point (the bridge sends it in (-pi, pi])."""
 PEER_RATE_FACTOR = 5.0
 """A sender is rate limited at this many times the fastest it legitimately sends."""
+VELOCITY_SLACK_M_S = 0.05
+"""A message's velocity may exceed its sender's fastest control-point speed by this much (m/s) and be plausible."""
 
 
 @dataclass(frozen=True)
@@ -90,10 +108,22 @@ class LocalView:
     """Largest plausible |x|, |y| (m) of any control point (:func:`agent.peers.fleet_bound_m`)."""
     point_speed_m_s: float | None = None
     """Fastest (m/s) this robot's control point can move; ``None``: not checked."""
-    neighbour_speed_m_s: tuple[float, ...] = ()
-    """Fastest (m/s) each neighbour's control point can move (in ``neighbours`` order; empty: not checked)."""
+    peers: tuple[str, ...] = ()
+    """Every other robot of the fleet (neighbours included): the only senders this agent keeps a track for."""
+    peer_speed_m_s: tuple[float, ...] = ()
+    """Fastest (m/s) each of ``peers``' control point can move (empty: not checked)."""
     peer_rate_hz: float = 20.0
     """Fastest (Hz) a sender legitimately sends (the odometry or the control rate)."""
+    L: float = PAPER_ROBOT.L
+    """Control point offset (m) ahead of the axle."""
+    v_max: float | None = None
+    """Forward speed limit (m/s): the tighter of the model's and the fleet's."""
+    w_max: float | None = None
+    """Turn rate limit (rad/s): the tighter of the model's and the fleet's."""
+    safety: SafetyParams | None = None
+    """The safety filter's settings; ``None``: off (the agent hears its neighbours only)."""
+    clearance_m: tuple[float, ...] = ()
+    """Clearance (m) this robot keeps from each of ``peers`` (:meth:`agent.fleetfile.Fleet.clearance`)."""
 
     @classmethod
     def from_fleet(cls, fleet: Fleet, robot: str) -> LocalView:
@@ -122,6 +152,8 @@ class LocalView:
                 gains.append(g)
         s = fleet.spec
         L = s.control.L
+        peers = tuple(n for n in names if n != robot)
+        v_max, w_max = fleet.limits(robot)
         return cls(
             fleet=fleet.name,
             robot=robot,
@@ -141,16 +173,22 @@ class LocalView:
             emulated=s.network.emulated,
             bound_m=fleet_bound_m(fleet),
             point_speed_m_s=point_speed_m_s(fleet.robot(robot).model, L),
-            neighbour_speed_m_s=tuple(point_speed_m_s(fleet.robot(n).model, L) for n in nbrs),
+            peers=peers,
+            peer_speed_m_s=tuple(point_speed_m_s(fleet.robot(n).model, L) for n in peers),
             peer_rate_hz=max(s.rates.odom_hz, s.rates.agent_hz),
+            L=L,
+            v_max=v_max,
+            w_max=w_max,
+            safety=s.safety.params() if s.safety.enabled else None,
+            clearance_m=tuple(fleet.clearance(robot, n) for n in peers),
         )
 
     def policy(self, sender: str) -> TrackPolicy:
-        """How this agent judges ``sender``'s messages (its own robot's control point, or a neighbour's)."""
+        """How this agent judges ``sender``'s messages (its own robot's control point, or another robot's)."""
         if sender == self.robot:
             speed = self.point_speed_m_s
         else:
-            speeds = dict(zip(self.neighbours, self.neighbour_speed_m_s, strict=False))
+            speeds = dict(zip(self.peers, self.peer_speed_m_s, strict=False))
             speed = speeds.get(sender)
         return TrackPolicy(max_rate_hz=PEER_RATE_FACTOR * self.peer_rate_hz, bound=self.bound_m, v_max_m_s=speed)
 
@@ -171,6 +209,10 @@ class AgentCounters:
     rate_limited: int = 0
     restarts: int = 0
     clock_jumps: int = 0
+    unknown_senders: int = 0
+    filter_active: int = 0
+    filter_infeasible: int = 0
+    escapes: int = 0
     state_cycles: dict[str, int] = field(default_factory=dict)
 
     def add_track(self, t: TrackCounters) -> None:
@@ -185,6 +227,18 @@ class AgentCounters:
         self.clock_jumps += t.clock_jumps
 
 
+@dataclass(frozen=True)
+class _Seen:
+    """One other robot at a step's start: its last accepted message, that message's age (s), its velocity."""
+
+    name: str
+    x: float
+    y: float
+    vx: float
+    vy: float
+    age_s: float
+
+
 class AgentCore:
     """The agent's logic without I/O: take messages in, produce each period's command and outgoing message.
 
@@ -192,9 +246,9 @@ class AgentCore:
     :func:`agent.clock.wall_clock`, both read on a message's receipt) so the logic is testable. Thread-safe:
     messages arrive on Zenoh's threads while :meth:`step` runs on another. Decoding is done outside the lock;
     every read and change of the tracks, counters, state and sequence numbers is under it; :meth:`step` takes
-    its inputs in one hold and records its outcome in another, and evaluates the law (up to a millisecond)
-    between them, on the immutable inputs it took, so that messages are not held up meanwhile. Read the
-    counters with :meth:`snapshot` while others run.
+    its inputs in one hold and records its outcome in another, and evaluates the law and the filter (up to a
+    millisecond) between them, on the immutable inputs it took, so that messages are not held up meanwhile.
+    Read the counters with :meth:`snapshot` while others run.
     """
 
     def __init__(self, view: LocalView) -> None:
@@ -202,6 +256,12 @@ class AgentCore:
         self._lock = threading.Lock()
         self._pose = PeerTrack(view.policy(view.robot))
         self._nbr = {n: PeerTrack(view.policy(n)) for n in view.neighbours}
+        near = () if view.safety is None else tuple(n for n in view.peers if n not in self._nbr)
+        self._peer = {**self._nbr, **{n: PeerTrack(view.policy(n)) for n in near}}
+        """Every sender this agent keeps a track for: its neighbours, and with the filter on every other robot."""
+        self._known = frozenset(view.peers) | frozenset(view.neighbours)
+        self._clearance = dict(zip(view.peers, view.clearance_m, strict=False))
+        self._vel: dict[str, tuple[object, float, float]] = {}
         self._index = {n: j for j, n in enumerate(view.neighbours)}
         self._k = np.array(view.k)
         self._alpha = np.array(view.alpha)
@@ -212,9 +272,16 @@ class AgentCore:
         self._counters = AgentCounters()
         self.state = STATE_STARTING
         self.stale: tuple[str, ...] = view.neighbours
+        self.near: tuple[str, ...] = ()
         self._seq_u = 0
         self._seq_rel = 0
         self._last_rel: object = None
+        self._heading: float | None = None
+        self._applied = (0.0, 0.0)
+        """The control point's velocity (m/s) the last command makes the robot drive (after its bridge's clipping)."""
+        self._stall_s = 0.0
+        self._escape_left_s = 0.0
+        self._last_step_ns: int | None = None
 
     @property
     def counters(self) -> AgentCounters:
@@ -234,11 +301,20 @@ class AgentCore:
         in_range = abs(m.heading) <= HEADING_BOUND_RAD
         with self._lock:
             verdict = self._pose.offer(m.seq, m.stamp_ns, wall_ns, mono_ns, m.x, m.y, in_range=in_range)
+            if verdict is Verdict.ACCEPTED:
+                self._heading = m.heading
         return verdict is Verdict.ACCEPTED
 
     def on_neighbour(self, sender: str, raw: bytes, mono_ns: int, wall_ns: int) -> bool:
-        """Take a relative position expected from ``sender`` (named by the key it came on)."""
-        track = self._nbr.get(sender)
+        """Take a relative position from ``sender`` (named by the key it came on): a neighbour, or with the
+        safety filter on any robot of the fleet. Its own, heard back on a pattern, is ignored uncounted."""
+        if sender == self.view.robot:
+            return False
+        track = self._peer.get(sender)
+        if track is None and sender not in self._known:
+            with self._lock:
+                self._counters.unknown_senders += 1
+            return False
         try:
             if track is None:
                 raise CodecError(f"{sender} is not a neighbour")
@@ -249,23 +325,44 @@ class AgentCore:
             with self._lock:
                 self._counters.malformed += 1
             return False
+        speed = track.policy.v_max_m_s
+        in_range = speed is None or math.hypot(m.vx, m.vy) <= speed + VELOCITY_SLACK_M_S
         with self._lock:
-            verdict = track.offer(m.seq, m.stamp_ns, wall_ns, mono_ns, m.x, m.y)
+            verdict = track.offer(m.seq, m.stamp_ns, wall_ns, mono_ns, m.x, m.y, in_range=in_range)
+            if verdict is Verdict.ACCEPTED:
+                self._vel[sender] = (track.last, m.vx, m.vy)
         return verdict is Verdict.ACCEPTED
 
+    def _seen(self, name: str, track: PeerTrack, mono_ns: int) -> _Seen | None:
+        last = track.last
+        if last is None:
+            return None
+        vel = self._vel.get(name)
+        vx, vy = (vel[1], vel[2]) if vel is not None and vel[0] is last else (0.0, 0.0)
+        return _Seen(name, last.x, last.y, vx, vy, track.age_s(mono_ns))
+
     def step(self, mono_ns: int, wall_ns: int) -> tuple[ControlVelocity, RelativePosition | None]:
-        """One command for the bridge, and the relative position for the neighbours.
+        """One command for the bridge, and the relative position for the others.
 
         The relative position goes out only when a new control point has been accepted since the last one
-        (its stamp is the measurement's, so a repeat would be a duplicate to the neighbours).
+        (its stamp is the measurement's, so a repeat would be a duplicate to the others).
         """
         v = self.view
+        timeout = v.neighbour_timeout_s
         with self._lock:
             pose = self._pose.last
-            pose_fresh = pose is not None and self._pose.age_s(mono_ns) <= v.pose_timeout_s
-            stale = tuple(n for n, t in self._nbr.items() if t.age_s(mono_ns) > v.neighbour_timeout_s)
-            nbr = [self._nbr[n].last for n in v.neighbours]
+            pose_age = self._pose.age_s(mono_ns)
+            pose_fresh = pose is not None and pose_age <= v.pose_timeout_s
+            stale = tuple(n for n, t in self._nbr.items() if t.age_s(mono_ns) > timeout)
+            seen = {n: self._seen(n, t, mono_ns) for n, t in self._peer.items()}
+            heading, applied = self._heading, self._applied
+            clocks = (self._stall_s, self._escape_left_s)
+            h = 1.0 / v.rate_hz if self._last_step_ns is None else (mono_ns - self._last_step_ns) / NS
+        h = min(max(h, 0.0), 1.0)
         ux = uy = 0.0
+        near: tuple[str, ...] = ()
+        outcome = None
+        nbr = [seen[n] for n in v.neighbours]
         if pose is None and all(d is None for d in nbr):
             state = STATE_STARTING
         elif not pose_fresh:
@@ -274,27 +371,48 @@ class AgentCore:
             state = STATE_STALE
         else:
             assert pose is not None
-            p_i = np.array([pose.x, pose.y])
-            p_j = np.array([[d.x, d.y] for d in nbr if d is not None])
-            u = self.law(p_i, p_j)
-            if np.isfinite(u).all() and float(np.abs(u).max()) <= MAX_COMMAND_M_S:
+            p_i = np.array(predicted_point(pose.x, pose.y, *applied, pose_age, v.pose_timeout_s))
+            pts = {n: np.array(predicted_point(d.x, d.y, d.vx, d.vy, d.age_s, timeout)) for n, d in seen.items() if d}
+            u = self.law(p_i, np.array([pts[n] for n in v.neighbours]).reshape(-1, 2))
+            if not (np.isfinite(u).all() and float(np.abs(u).max()) <= MAX_COMMAND_M_S):
+                state = STATE_INVALID
+            elif v.safety is None:
                 state, ux, uy = STATE_RUNNING, float(u[0]), float(u[1])
             else:
-                state = STATE_INVALID
+                r2 = v.safety.sensing_range_m**2
+                near = tuple(n for n, q in pts.items() if float(np.sum((p_i - q) ** 2)) <= r2)
+                silent = tuple(n for n in near if (d := seen[n]) is not None and d.age_s > timeout)
+                if silent:
+                    state, stale = STATE_NEAR_STALE, silent
+                else:
+                    outcome = self._filter(u, p_i, [pts[n] for n in near], near, heading, clocks, h)
+                    state = STATE_INFEASIBLE if outcome.status.infeasible else STATE_RUNNING
+                    if state == STATE_RUNNING:
+                        ux, uy = (float(x) for x in (outcome.u if outcome.blocked else u))
+        vel = self._applied_velocity(ux, uy, heading)
         with self._lock:
-            self.state, self.stale = state, stale
+            self.state, self.stale, self.near = state, stale, near
+            self._last_step_ns = mono_ns
+            self._applied = vel
             c = self._counters
             c.cycles += 1
             c.zero_cycles += state != STATE_RUNNING
             name = codec.AGENT_STATES[state]
             c.state_cycles[name] = c.state_cycles.get(name, 0) + 1
+            if outcome is None:
+                self._stall_s = self._escape_left_s = 0.0
+            else:
+                self._stall_s, self._escape_left_s = outcome.stall_s, outcome.escape_left_s
+                c.filter_active += outcome.blocked
+                c.filter_infeasible += outcome.status.infeasible
+                c.escapes += outcome.started
             self._seq_u = codec.wrap_seq(self._seq_u + 1)
             seq_u = self._seq_u
             rel = None
             if pose is not None and pose_fresh and pose is not self._last_rel:
                 self._last_rel = pose
                 self._seq_rel = codec.wrap_seq(self._seq_rel + 1)
-                rel = RelativePosition(v.robot, v.frame, pose.stamp_ns, self._seq_rel, pose.x, pose.y)
+                rel = RelativePosition(v.robot, v.frame, pose.stamp_ns, self._seq_rel, pose.x, pose.y, *vel)
         cmd = ControlVelocity(
             robot=v.robot,
             frame=v.frame,
@@ -306,6 +424,39 @@ class AgentCore:
             uy=uy,
         )
         return cmd, rel
+
+    def _filter(
+        self,
+        u: FloatArray,
+        p_i: FloatArray,
+        p_near: list[FloatArray],
+        near: tuple[str, ...],
+        heading: float | None,
+        clocks: tuple[float, float],
+        h: float,
+    ) -> AgentFilterStep:
+        """The safety filter on the law's ``u`` against the robots ``near`` at ``p_near``."""
+        v = self.view
+        assert v.safety is not None
+        rel = (p_i[None, :] - np.array(p_near)).reshape(-1, 2)
+        clearance = np.array([self._clearance[n] for n in near])
+        lateral = None if v.w_max is None else v.L * v.w_max
+        u_nom = u
+        if heading is not None:  # the velocity the robot will drive: the law's, clipped by the bridge (eq. 4)
+            cmd_v, cmd_w = unicycle_command(u, np.array(heading), v.L, v.v_max, v.w_max)
+            u_nom = control_point_velocity(cmd_v, cmd_w, np.array(heading), v.L)
+        return filter_agent(
+            u_nom, rel, clearance, v.safety, *clocks, h, heading=heading, v_max=v.v_max, lateral_max=lateral
+        )
+
+    def _applied_velocity(self, ux: float, uy: float, heading: float | None) -> tuple[float, float]:
+        """The control point's velocity (m/s) the command ``(ux, uy)`` drives, the bridge's clipping included."""
+        if heading is None or ux == uy == 0.0:
+            return ux, uy
+        v = self.view
+        cmd_v, cmd_w = unicycle_command(np.array([ux, uy]), np.array(heading), v.L, v.v_max, v.w_max)
+        q = control_point_velocity(cmd_v, cmd_w, np.array(heading), v.L)
+        return float(q[0]), float(q[1])
 
     def law(self, p_i: FloatArray, p_j: FloatArray) -> FloatArray:
         """``u_i`` from the own control point ``p_i`` and the neighbours' ``p_j`` (rows in neighbour order)."""
@@ -322,7 +473,7 @@ class AgentCore:
         return ControlVelocity(self.view.robot, self.view.frame, wall_ns, seq, 0, STATE_STOPPED, 0.0, 0.0)
 
     def _tracks(self) -> dict[str, PeerTrack]:
-        return {self.view.robot: self._pose, **self._nbr}
+        return {self.view.robot: self._pose, **self._peer}
 
     def snapshot(self) -> tuple[AgentCounters, int, tuple[str, ...]]:
         """A consistent copy of the counters, the state and the stale neighbours, taken at one instant."""
@@ -333,13 +484,15 @@ class AgentCore:
             return c, self.state, self.stale
 
     def peers(self) -> dict[str, dict[str, Any]]:
-        """Per sender (this robot's bridge under the robot's own name, then each neighbour): its counters and
-        measured clock offset (s, ``None`` before its first message)."""
+        """Per sender (this robot's bridge under the robot's own name, then each other robot with a track): its
+        counters and measured clock offset (s, ``None`` before its first message)."""
         with self._lock:
             return {n: {**vars(t.counters), "offset_s": t.offset_s} for n, t in self._tracks().items()}
 
     def status(self, wall_ns: int, published: int) -> AgentStatus:
         c, state, stale = self.snapshot()
+        with self._lock:
+            near = self.near
         offsets = {n: p["offset_s"] for n, p in self.peers().items() if p["offset_s"] is not None}
         return AgentStatus(
             robot=self.view.robot,
@@ -361,6 +514,11 @@ class AgentCore:
             clock_jumps=c.clock_jumps,
             offset_peers=tuple(offsets),
             offset_s=tuple(offsets.values()),
+            filter_active=c.filter_active,
+            filter_infeasible=c.filter_infeasible,
+            escapes=c.escapes,
+            unknown_senders=c.unknown_senders,
+            near=near,
         )
 
 
@@ -377,8 +535,8 @@ class AgentNode:
         self._pub_rel = transport.publisher(keys.rel_out(v.fleet, v.robot))
         self._pub_status = transport.publisher(keys.agent_status(v.fleet, v.robot))
         transport.subscribe(keys.pose(v.fleet, v.robot), self._on_pose)
-        for n in v.neighbours:
-            transport.subscribe(keys.neighbour_source(v.fleet, v.robot, n, v.emulated), self._on_nbr(n))
+        for key in keys.relative_sources(v.fleet, v.robot, v.neighbours, v.emulated, near=v.safety is not None):
+            transport.subscribe(key, self._on_relative)
         transport.token(keys.agent_alive(v.fleet, v.robot))
         self.loop = Periodic(v.rate_hz)
         self.started = time.monotonic()
@@ -386,11 +544,9 @@ class AgentNode:
     def _on_pose(self, rx: Received) -> None:
         self.core.on_pose(rx.payload, rx.received_ns, self.wall_ns())
 
-    def _on_nbr(self, sender: str) -> Callback:
-        def cb(rx: Received) -> None:
-            self.core.on_neighbour(sender, rx.payload, rx.received_ns, self.wall_ns())
-
-        return cb
+    def _on_relative(self, rx: Received) -> None:
+        sender = keys.sender_of_relative(rx.key) or ""
+        self.core.on_neighbour(sender, rx.payload, rx.received_ns, self.wall_ns())
 
     def published_total(self) -> int:
         return sum(self.t.published().values())

@@ -7,17 +7,21 @@ from typing import Annotated, Any
 
 import typer
 
-from agent.cli_options import ConnectOption, FleetOption, ReportOption
+from agent.cli_options import ConnectOption, FleetOption, ReportOption, SafetyOption
 
 
-def run_agent(fleet_name: str, robot: str, connect: list[str] | None, report: Path | None) -> None:
-    """Load the fleet file, cut this robot's :class:`LocalView` from it, and run until SIGTERM/SIGINT."""
+def run_agent(fleet_name: str, robot: str, connect: list[str] | None, report: Path | None, safety: bool = True) -> None:
+    """Load the fleet file, cut this robot's :class:`LocalView` from it, and run until SIGTERM/SIGINT.
+
+    ``safety=False`` turns the safety filter off whatever the fleet file says."""
     from agent.fleetfile import load_fleet
     from agent.node import AgentNode, LocalView
     from agent.process import run_node
     from agent.zconfig import node_config
 
     fleet = load_fleet(fleet_name)
+    if not safety:
+        fleet = fleet.with_safety(False)
     view = LocalView.from_fleet(fleet, robot)
     cfg = node_config(fleet.spec.zenoh, connect, source=fleet.source)
     del fleet  # the agent keeps its local view only
@@ -67,9 +71,11 @@ def register(app: typer.Typer) -> None:
         robot: Annotated[str, typer.Option(help="the robot this agent controls (e.g. tb3_0)")],
         connect: ConnectOption = None,
         report: ReportOption = None,
+        safety: SafetyOption = True,
     ) -> None:
-        """Run ROBOT's controller: the law at a fixed rate on its own control point and its neighbours' messages."""
-        run_agent(fleet, robot, connect, report)
+        """Run ROBOT's controller: the law at a fixed rate on its own control point and its neighbours' messages,
+        then the safety filter against every robot near."""
+        run_agent(fleet, robot, connect, report, safety)
 
     @app.command("router")
     def router(

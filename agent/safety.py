@@ -466,3 +466,65 @@ class FleetFilter:
         """Keep the deadlock clocks of a step that was taken."""
         self.stall_s = s.stall_s
         self.escape_left_s = s.escape_left_s
+
+
+class AgentFilterStep(NamedTuple):
+    """One agent's filter step: its velocity (2,) m/s, how the filter treated it, and its next deadlock clocks."""
+
+    u: FloatArray
+    status: FilterStatus
+    blocked: bool
+    stall_s: float
+    escape_left_s: float
+    started: bool
+
+
+def filter_agent(
+    u_nom: FloatArray,
+    rel: FloatArray,
+    clearance: FloatArray,
+    params: SafetyParams,
+    stall_s: float,
+    escape_left_s: float,
+    h: float,
+    *,
+    heading: float | None = None,
+    v_max: float | None = None,
+    lateral_max: float | None = None,
+) -> AgentFilterStep:
+    """What :meth:`FleetFilter.step` does for one agent, for an agent that runs alone (the runtime's).
+
+    ``rel`` (M, 2) m and ``clearance`` (M,) m of the robots within sensing range; ``stall_s``, ``escape_left_s``
+    the deadlock clocks before a step of ``h`` seconds. The nominal velocity is kept exactly unless a barrier row
+    binds it (``blocked``).
+    """
+    ax, ay, b = barrier_row(rel[:, 0], rel[:, 1], clearance, params.gamma, params.share)
+    blocked = bool((ax * u_nom[0] + ay * u_nom[1] < b - FEASIBILITY_TOL).any())
+    u, st = np.array(u_nom, dtype=np.float64), FilterStatus(0, False, False)
+    if blocked:
+        u, st = filter_rows(
+            u_nom,
+            ax,
+            ay,
+            b,
+            params,
+            heading=heading,
+            v_max=v_max,
+            lateral_max=lateral_max,
+            escaping=params.escape and escape_left_s > 0.0,
+        )
+    started = False
+    if params.escape and (blocked or stall_s > 0.0 or escape_left_s > 0.0):
+        stall_s, escape_left_s, started = escape_update(
+            float(np.hypot(u[0], u[1])),
+            float(np.hypot(u_nom[0], u_nom[1])),
+            blocked,
+            stall_s,
+            escape_left_s,
+            h,
+            params.stall_ratio,
+            params.stall_speed_mps,
+            params.stall_hold_s,
+            params.escape_s,
+        )
+    return AgentFilterStep(u, st, blocked, stall_s, escape_left_s, started)

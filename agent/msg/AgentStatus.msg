@@ -3,7 +3,7 @@
 std_msgs/Header header
 string robot
 uint8 state
-string[] stale_neighbours
+string[] stale_neighbours  # neighbours, and robots last seen within sensing range, whose data is stale
 uint64 cycles           # commands computed (one per control point, or per period in timer mode)
 uint64 zero_cycles      # of which zero (starting, stale, no pose, invalid)
 uint64 received         # messages taken in (own pose and neighbours)
@@ -19,3 +19,8 @@ uint64 restarts         # senders seen restarting (their sequence number started
 uint64 clock_jumps      # senders whose clock stepped (the offset measured again)
 string[] offset_peers   # senders whose clock offset is measured: this robot (its bridge) and neighbours
 float64[] offset_s      # s, each one's offset: this agent's clock minus its stamps, fastest delivery included
+uint64 filter_active    # cycles in which the safety filter changed the law's velocity
+uint64 filter_infeasible  # cycles in which its constraints could not all be met (u is zero)
+uint64 escapes          # deadlock escapes started
+uint64 unknown_senders  # relative positions dropped: the sender is no robot of the fleet
+string[] near           # robots within sensing range at the last cycle (neighbours included)

@@ -6,6 +6,8 @@ uint8 STATE_STALE=2     # a neighbour's data is older than the timeout: u is zer
 uint8 STATE_NO_POSE=3   # the own control point is missing or stale: u is zero
 uint8 STATE_INVALID=4   # the law gave a non-finite value: u is zero
 uint8 STATE_STOPPED=5   # the agent is shutting down: u is zero
+uint8 STATE_NEAR_STALE=6  # a robot last seen within sensing range has gone silent: u is zero
+uint8 STATE_INFEASIBLE=7  # the safety filter's constraints cannot all be met (a pair inside its clearance): u is zero
 std_msgs/Header header
 string robot
 uint32 seq              # the agent's counter

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import typer
 
-from agent.cli_options import FleetOption, ReportOption
+from agent.cli_options import FleetOption, ReportOption, SafetyOption
 from agent.defaults import MAX_DURATION_S
 
 Robots = Literal["sim", "ros2dds", "rmw_zenoh", "dds"]
@@ -116,7 +116,9 @@ class SimFleetNode:
 
 
 def fleet_from_scenario(name: str) -> Fleet:
-    """The fleet of a ``triform sim`` scenario's unicycle version: robots ``tb3_0..``, Waffle Pi, TwistStamped.
+    """The fleet of a ``triform sim`` scenario's unicycle version: robots ``tb3_0..``, TwistStamped, of the
+    scenario's ``robot.turtlebot3`` model, else Burgers (the smaller TurtleBot3: the paper's starts, 0.4 m apart
+    at the closest, are outside two Burgers' clearance, not two Waffle Pis').
 
     A holonomic scenario becomes unicycles with the paper's real-robot settings (L = 0.05 m, 0.2 m/s, 0.9 rad/s).
     """
@@ -134,7 +136,7 @@ def fleet_from_scenario(name: str) -> Fleet:
         "formation": sc.formation.to_spec(),
         "control": {"L": rob.L, "v_max": rob.v_max if unicycle else 0.2, "w_max": rob.w_max if unicycle else 0.9},
         "robots": [
-            {"name": f"tb3_{i}", "model": "waffle_pi", "start": [float(x) for x in pose]}
+            {"name": f"tb3_{i}", "model": rob.turtlebot3 or "burger", "start": [float(x) for x in pose]}
             for i, pose in enumerate(sc.start_pose)
         ],
     }
@@ -282,11 +284,13 @@ def fleet_up(
     router: str | None = None,
     progress: bool = True,
     robots: str = "sim",
+    safety: bool = True,
 ) -> dict[str, Any]:
     """The demo: run the fleet as processes until the formation holds or the timeout; write the outputs.
 
     ``robots``: ``sim`` starts the simulated fleet; ``ros2dds``, ``rmw_zenoh`` or ``dds`` starts no robots and
     drives whatever answers on those topics (real TurtleBot3s, or ``triform dds-robots``) through that backend.
+    ``safety=False`` runs every agent without the safety filter (the fleet file every process reads says so).
     """
     from rich.console import Console
     from rich.live import Live
@@ -297,6 +301,8 @@ def fleet_up(
     fleet = with_faults(resolve_fleet(name), loss, latency, jitter)
     if robots != "sim":
         fleet = with_backend(fleet, robots)
+    if not safety:
+        fleet = fleet.with_safety(False)
     timeout = timeout_s if timeout_s is not None else fleet.spec.run.timeout_s
     out.mkdir(parents=True, exist_ok=True)
     console = Console(stderr=True)
@@ -398,6 +404,7 @@ def register(app: typer.Typer) -> None:
             Robots,
             typer.Option(help="sim: simulated robots; a backend: no simulation, drive what answers on its topics"),
         ] = "sim",
+        safety: SafetyOption = True,
     ) -> None:
         """Start router, simulated fleet, and an agent and a bridge per robot; stop when the formation holds.
 
@@ -425,6 +432,7 @@ def register(app: typer.Typer) -> None:
             router=router,
             progress=progress,
             robots=robots,
+            safety=safety,
         )
         msgs = s["messages"]
         typer.echo(

@@ -1,8 +1,13 @@
-"""The network emulator: relays agents' relative-position messages to their neighbours, with faults.
+"""The network emulator: relays agents' relative-position messages to their neighbours and to robots near, with faults.
 
 It subscribes to every ``FLEET/ROBOT/rel/out`` and, for each neighbour ``R`` of the sender ``S`` in the
-formation graph, forwards the bytes untouched to ``FLEET/R/rel/in/S`` (see :mod:`agent.keys`). Each directed
-link ``S -> R`` has its own faults (the fleet file's ``network.default``, or a ``network.links`` entry):
+formation graph, forwards the bytes untouched to ``FLEET/R/rel/in/S`` (see :mod:`agent.keys`). With the safety
+filter on it also forwards them to every other robot ``R`` within :func:`relay_range_m` of ``S``, judged on the
+last position each robot's own message gave (a robot not heard yet is nowhere, and gets nothing but its
+neighbours'). That range is the filter's ``sensing_range_m`` plus how far two robots can move within a staleness
+timeout, so the last message a receiver gets from a robot leaving its range places that robot outside the
+sensing range (a receiver stops for a robot that goes silent inside it). Each directed link ``S -> R``, neighbour
+or not, has its own faults (the fleet file's ``network.default``, or a ``network.links`` entry):
 
 - ``loss``: the probability a message is dropped;
 - ``latency_s`` and ``jitter_s``: the delay, ``latency + uniform(-jitter, +jitter)``, at least zero;
@@ -10,8 +15,9 @@ link ``S -> R`` has its own faults (the fleet file's ``network.default``, or a `
 - ``reorder``: the probability a message is held back by :data:`REORDER_HOLD_S` more, so the next overtakes it.
 
 Every link draws from its own generator seeded by ``(network.seed, sender index, receiver index)``, and draws
-the same five numbers per message whatever happens to it, so the k-th message on a link meets the same fate
-in every run. The emulator counts, per link, what was offered, passed (copies included), dropped, delayed
+the same five numbers per message offered to it whatever happens to it, so the k-th message on a link meets the
+same fate in every run (a link between robots that are not neighbours is offered the messages sent while they are
+in range). The emulator counts, per link, what was offered, passed (copies included), dropped, delayed
 (delivered later than it arrived), duplicated and reordered.
 """
 
@@ -19,6 +25,7 @@ from __future__ import annotations
 
 import heapq
 import itertools
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -27,12 +34,24 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agent import codec, keys
-from agent.codec import NetworkStatus
+from agent.codec import NetworkStatus, RelativePosition
+from agent.errors import CodecError
 from agent.fleetfile import Fleet, LinkFault
+from agent.peers import point_speed_m_s
 from agent.transport import Publisher, Received, Transport
 
 REORDER_HOLD_S = 0.1
 DUPLICATE_SPREAD_S = 0.02
+RELAY_SLACK_M = 0.05
+"""Added (m) to the relay range beyond the motion within a staleness timeout (a message's own spacing)."""
+
+
+def relay_range_m(fleet: Fleet) -> float:
+    """How near (m) a robot must be for the emulator to relay it another robot's messages: ``sensing_range_m``
+    plus twice the fastest control point's travel within the neighbour timeout, plus :data:`RELAY_SLACK_M`."""
+    s = fleet.spec
+    fastest = max(point_speed_m_s(r.model, s.control.L) for r in s.robots)
+    return s.safety.sensing_range_m + 2.0 * fastest * s.timeouts.neighbour_s + RELAY_SLACK_M
 
 
 @dataclass
@@ -56,6 +75,8 @@ class _Link:
     fault: LinkFault
     rng: np.random.Generator
     pub: Publisher
+    neighbours: bool = True
+    """The formation graph joins the two (always relayed); otherwise relayed while they are in range."""
     counters: LinkCounters = field(default_factory=LinkCounters)
 
 
@@ -94,14 +115,21 @@ class NetworkEmulator:
         self.unknown_sender = 0
         overrides = {(o.from_, o.to): o for o in net.links}
         names = fleet.robot_names
+        near = fleet.spec.safety.enabled
+        self.relay_range_m = relay_range_m(fleet) if near else 0.0
+        self._where: dict[str, tuple[float, float]] = {}
+        """Each robot's control point (m) as its last decodable message of its own gave it."""
         for i, s in enumerate(names):
             out = []
-            for r in fleet.neighbours(s):
-                j = names.index(r)
+            nbrs = set(fleet.neighbours(s))
+            for j, r in enumerate(names):
+                if r == s or not (near or r in nbrs):
+                    continue
                 given = overrides.get((s, r), net.default)
                 rng = np.random.default_rng([net.seed, i, j])
                 fault = LinkFault(**given.model_dump(include=set(LinkFault.model_fields)))
-                out.append(_Link(s, r, fault, rng, transport.publisher(keys.rel_in(fleet.name, r, s))))
+                pub = transport.publisher(keys.rel_in(fleet.name, r, s))
+                out.append(_Link(s, r, fault, rng, pub, neighbours=r in nbrs))
             self._links[s] = out
         self._heap: list[tuple[float, int, _Link, bytes]] = []
         self._order = itertools.count()
@@ -115,8 +143,9 @@ class NetworkEmulator:
         transport.subscribe(keys.all_rel_out(fleet.name), self._on_message)
 
     def routed(self) -> bool:
-        """Every link's output has a subscriber Zenoh knows of (so nothing passed is dropped for want of a route)."""
-        return all(link.pub.matching() for links in self._links.values() for link in links)
+        """Every neighbour link's output has a subscriber Zenoh knows of (so nothing passed is dropped for want of a
+        route; a link between robots that are not neighbours has one too when its receiver filters)."""
+        return all(link.pub.matching() for links in self._links.values() for link in links if link.neighbours)
 
     def _on_message(self, rx: Received) -> None:
         sender = keys.sender_of_rel_out(rx.key)
@@ -125,15 +154,28 @@ class NetworkEmulator:
             with self._cv:
                 self.unknown_sender += 1
             return
+        assert sender is not None
         with self._io:
             if not self._closed:
-                self._relay(links, rx)
+                self._relay(sender, links, rx)
 
-    def _relay(self, links: list[_Link], rx: Received) -> None:
+    def _in_range(self, sender: str, receiver: str) -> bool:
+        a, b = self._where.get(sender), self._where.get(receiver)
+        return a is not None and b is not None and math.hypot(a[0] - b[0], a[1] - b[1]) <= self.relay_range_m
+
+    def _relay(self, sender: str, links: list[_Link], rx: Received) -> None:
         now = self._clock()
         at_once: list[_Link] = []
+        try:
+            m = codec.decode(rx.payload, RelativePosition)
+        except CodecError:
+            m = None  # the neighbours get it as it is, and count it
         with self._cv:
+            if m is not None and m.sender == sender:
+                self._where[sender] = (m.x, m.y)
             for link in links:
+                if not link.neighbours and not self._in_range(sender, link.receiver):
+                    continue
                 fate = decide(link.fault, link.rng)
                 c = link.counters
                 c.offered += 1

@@ -23,7 +23,6 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from agent.defaults import (
     L_RANGE_M,
     MAX_AGENTS,
-    MAX_COORD_M,
     MAX_DURATION_S,
     MAX_SIM_SAMPLES,
     MAX_SPEED_M_S,
@@ -42,7 +41,7 @@ from agent.files import pydantic_problems, read_yaml
 from agent.formation import Formation, build_formation, load_formation
 from agent.kinematics import control_point
 from agent.law import edge_lengths
-from agent.safety import SafetyParams, pair_clearance
+from agent.safetyspec import SafetySpec, body_clearance
 from agent.types import FloatArray
 
 SAMPLE_BYTES = 24
@@ -86,33 +85,6 @@ class RobotSpec(BaseModel):
     def describe_body(self) -> str:
         name = self.turtlebot3 if self.footprint_m is None else "given"
         return f"{name} footprint {self.footprint:.3g} m + L {self.offset:g} m each"
-
-
-_SAFETY = SafetyParams()
-
-
-class SafetySpec(BaseModel):
-    """The safety filter's settings (``agent.safety.SafetyParams``); ``enabled: false`` runs the law alone."""
-
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    enabled: bool = True
-    margin_m: float = Field(default=_SAFETY.margin_m, ge=0.0, le=10.0, description="added to two bodies' radii (m)")
-    gamma: float = Field(default=_SAFETY.gamma, gt=0.0, le=1e4, description="barrier rate (1/s); gamma * dt < 1")
-    share: float = Field(default=_SAFETY.share, gt=0.0, le=1.0, description="each agent's part of a pair's constraint")
-    sensing_range_m: float = Field(
-        default=_SAFETY.sensing_range_m, gt=0.0, le=MAX_COORD_M, description="how far an agent sees (m)"
-    )
-    escape: bool = Field(default=_SAFETY.escape, description="escape deadlocks by the right-hand rule")
-    escape_angle_deg: float = Field(default=_SAFETY.escape_angle_deg, gt=0.0, lt=180.0, description="clockwise")
-    escape_s: float = Field(default=_SAFETY.escape_s, gt=0.0, le=MAX_DURATION_S, description="longest escape (s)")
-    stall_ratio: float = Field(default=_SAFETY.stall_ratio, gt=0.0, lt=1.0)
-    stall_speed_mps: float = Field(default=_SAFETY.stall_speed_mps, ge=0.0, le=MAX_SPEED_M_S, description="m/s")
-    stall_hold_s: float = Field(
-        default=_SAFETY.stall_hold_s, gt=0.0, le=MAX_DURATION_S, description="s held still before escaping"
-    )
-
-    def params(self) -> SafetyParams:
-        return SafetyParams(**self.model_dump(exclude={"enabled"}))
 
 
 class LineStart(BaseModel):
@@ -210,11 +182,9 @@ class Scenario:
 
 def robot_clearance(robot: RobotSpec, delta: float, margin: float) -> float:
     """Clearance (m) between two such robots' control points: ``delta`` for point robots, else
-    ``2 (footprint + offset) + margin`` (:func:`agent.safety.pair_clearance`)."""
+    ``2 (footprint + offset) + margin`` (:func:`agent.safetyspec.body_clearance`)."""
     r = robot.footprint
-    if r is None:
-        return delta
-    return float(pair_clearance(r, robot.offset, r, robot.offset, margin))  # type: ignore[arg-type]
+    return body_clearance(r, robot.offset, r, robot.offset, margin, delta)
 
 
 def clearance_problems(formation: Formation, robot: RobotSpec, safety: SafetySpec, dt: float) -> list[str]:

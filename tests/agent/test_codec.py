@@ -47,17 +47,30 @@ def test_twist_stamped_golden_bytes() -> None:
     )
 
 
+RELATIVE_POSITION_V0 = (
+    "0001000000f1536515cd5b0706000000666c656574000000060000007462335f300000000700000000000000000000000000e03f"
+    "000000000000f4bf"
+)
+"""A RelativePosition of the earlier format (no velocity), as agents before latency compensation sent it."""
+
+
 def test_relative_position_golden_bytes() -> None:
-    m = RelativePosition("tb3_0", "fleet", 1_700_000_000_123_456_789, 7, 0.5, -1.25)
+    m = RelativePosition("tb3_0", "fleet", 1_700_000_000_123_456_789, 7, 0.5, -1.25, 0.125, -0.0625)
     raw = codec.encode(m)
-    assert raw.hex() == (
-        "0001000000f1536515cd5b0706000000666c656574000000060000007462335f300000000700000000000000000000000000e03f"
-        "000000000000f4bf"
-    )
+    assert raw.hex() == RELATIVE_POSITION_V0 + "000000000000c03f000000000000b0bf"
     body = struct.pack("<iI", 1_700_000_000, 123_456_789) + cdr_string("fleet") + b"\x00" * 2
-    body += cdr_string("tb3_0") + b"\x00" * 2 + struct.pack("<I", 7) + b"\x00" * 4 + struct.pack("<2d", 0.5, -1.25)
+    body += cdr_string("tb3_0") + b"\x00" * 2 + struct.pack("<I", 7) + b"\x00" * 4
+    body += struct.pack("<4d", 0.5, -1.25, 0.125, -0.0625)
     assert raw == CDR_LE + body
     assert codec.decode(raw, RelativePosition) == m
+
+
+def test_a_relative_position_of_the_earlier_format_decodes_with_zero_velocity() -> None:
+    m = codec.decode(bytes.fromhex(RELATIVE_POSITION_V0), RelativePosition)
+    assert m == RelativePosition("tb3_0", "fleet", 1_700_000_000_123_456_789, 7, 0.5, -1.25, 0.0, 0.0)
+    with pytest.raises(CodecError):  # cut short: neither format
+        codec.decode(bytes.fromhex(RELATIVE_POSITION_V0)[:-4], RelativePosition)
+    assert codec.LEGACY_RELATIVE_POSITION not in codec.fleet_typenames()
 
 
 def test_control_velocity_golden_bytes() -> None:
@@ -70,7 +83,7 @@ def test_control_velocity_golden_bytes() -> None:
 
 AGENT_STATUS = AgentStatus(
     "tb3_1", 7, codec.STATE_RUNNING, ("tb3_0",), 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13,
-    ("tb3_1", "tb3_0"), (0.001, -600.0),
+    ("tb3_1", "tb3_0"), (0.001, -600.0), 14, 15, 16, 17, ("tb3_0",),
 )  # fmt: skip
 BRIDGE_STATUS = BridgeStatus(
     "tb3_1", 8, codec.BRIDGE_DRIVING, 1, 2, 3, 4, 5, 6, 7, 0.01, 0.09, 10, 11, 12, 13, 14, 15, 0.5, -0.25
@@ -84,6 +97,7 @@ def test_agent_status_golden_bytes() -> None:
         "01000000000000000200000000000000030000000000000004000000000000000500000000000000060000000000000007000000"
         "00000000080000000000000009000000000000000a000000000000000b000000000000000c000000000000000d00000000000000"
         "02000000060000007462335f31000000060000007462335f3000000002000000fca9f1d24d62503f0000000000c082c0"
+        "0e000000000000000f000000000000001000000000000000110000000000000001000000060000007462335f3000"
     )
     assert codec.decode(raw, AgentStatus) == AGENT_STATUS
 

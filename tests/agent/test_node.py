@@ -147,15 +147,16 @@ def test_a_fake_neighbour_1_km_away_and_1e308_are_refused_at_once() -> None:
     p = f.formation.targets
     assert not core.on_neighbour("tb3_0", rel_msg("tb3_0", T0, 1, 1e308, 0.0), 0, wall(0))  # the very first one
     assert not core.on_pose(pose_msg("tb3_1", T0, 1, 0.0, -1e308), 0, wall(0))
-    expected = None
+    twin = AgentCore(LocalView.from_fleet(f, "tb3_1"))  # the same messages without the fakes
     for i in range(40):  # the real ones at 20 Hz, each followed by a fake 1 km away stamped 10 ms ahead
         mono = i * 50 * MS
         feed(core, p * 1.1, f.robot_names, 1, T0 + mono, mono, seq=i + 1)
+        feed(twin, p * 1.1, f.robot_names, 1, T0 + mono, mono, seq=i + 1)
         fake = rel_msg("tb3_0", T0 + mono + 10 * MS, i + 2, 1000.0, 0.0)
         assert not core.on_neighbour("tb3_0", fake, mono, wall(mono))
         cmd, _ = core.step(mono + MS, wall(mono + MS))
-        expected = expected or (cmd.ux, cmd.uy)
-        assert cmd.state == codec.STATE_RUNNING and (cmd.ux, cmd.uy) == expected
+        expected, _ = twin.step(mono + MS, wall(mono + MS))
+        assert cmd.state == codec.STATE_RUNNING and (cmd.ux, cmd.uy) == (expected.ux, expected.uy)
     c = core.counters
     assert (c.out_of_bounds, c.received, c.out_of_order) == (42, 3 * 40, 0)
     assert core.status(T0, 0).out_of_bounds == 42
@@ -196,9 +197,12 @@ def test_malformed_and_out_of_order_messages_are_counted_and_dropped() -> None:
     ]
     for raw in bad:
         assert not core.on_neighbour("tb3_0", raw, 0, T0)
-    assert not core.on_neighbour("tb3_3", rel_msg("tb3_3", T0, 1, 0.0, 0.0), 0, T0)  # not a neighbour
+    assert not core.on_neighbour("tb3_0", rel_msg("tb3_3", T0, 1, 0.0, 0.0), 0, T0)  # tb3_3's message on tb3_0's key
     assert not core.on_pose(pose_msg("tb3_0", T0, 1, 0.0, 0.0), 0, T0)  # someone else's pose
     assert core.counters.malformed == len(bad) + 2
+    for name in ("tb3_9", "_ops", "x" * 200):  # no robot of the fleet: dropped, counted, no track made for it
+        assert not core.on_neighbour(name, rel_msg("tb3_9", T0, 1, 0.0, 0.0), 0, T0)
+    assert core.counters.unknown_senders == 3 and set(core.peers()) == {f"tb3_{i}" for i in range(4)}
     assert core.on_neighbour("tb3_0", rel_msg("tb3_0", T0 + 10, 5, 0.0, 0.0), 0, T0)
     assert not core.on_neighbour("tb3_0", rel_msg("tb3_0", T0 + 10, 5, 0.0, 0.0), 0, T0)  # duplicate
     assert not core.on_neighbour("tb3_0", rel_msg("tb3_0", T0 + 5, 4, 0.0, 0.0), 0, T0)  # reordered straggler
@@ -238,8 +242,8 @@ class RecordingTransport:
 
 
 @pytest.mark.parametrize("emulated", [True, False])
-def test_an_agent_listens_only_to_its_bridge_and_its_neighbours(emulated: bool) -> None:
-    f = fleet()
+def test_without_the_filter_an_agent_listens_only_to_its_bridge_and_its_neighbours(emulated: bool) -> None:
+    f = fleet().with_safety(False)
     view = LocalView.from_fleet(f, "tb3_3")
     view = LocalView(**{**vars(view), "emulated": emulated})
     t = RecordingTransport()
@@ -247,6 +251,19 @@ def test_an_agent_listens_only_to_its_bridge_and_its_neighbours(emulated: bool) 
     nbr = [keys.neighbour_source("sq", "tb3_3", n, emulated) for n in ("tb3_2", "tb3_0")]
     assert sorted(t.subscribed) == sorted([keys.pose("sq", "tb3_3"), *nbr])
     assert all("tb3_1" not in k for k in t.subscribed)
+    assert sorted(t.publishers) == sorted(["sq/tb3_3/u", "sq/tb3_3/rel/out", "sq/tb3_3/status"])
+    assert t.tokens == ["sq/tb3_3/alive/agent"]
+
+
+@pytest.mark.parametrize("emulated", [True, False])
+def test_with_the_filter_an_agent_hears_every_robot_of_its_fleet_by_one_pattern(emulated: bool) -> None:
+    view = LocalView.from_fleet(fleet(), "tb3_3")
+    view = LocalView(**{**vars(view), "emulated": emulated})
+    t = RecordingTransport()
+    AgentNode(view, t)  # type: ignore[arg-type]
+    heard = "sq/tb3_3/rel/in/*" if emulated else "sq/*/rel/out"
+    assert sorted(t.subscribed) == sorted([keys.pose("sq", "tb3_3"), heard])
+    assert keys.sender_of_relative("sq/tb3_3/rel/in/tb3_1") == keys.sender_of_relative("sq/tb3_1/rel/out") == "tb3_1"
     assert sorted(t.publishers) == sorted(["sq/tb3_3/u", "sq/tb3_3/rel/out", "sq/tb3_3/status"])
     assert t.tokens == ["sq/tb3_3/alive/agent"]
 

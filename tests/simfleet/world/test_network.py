@@ -69,3 +69,58 @@ def test_the_emulator_relays_to_neighbours_only_and_counts() -> None:
         assert links["tb3_1->tb3_2"]["dropped"] == 0 and links["tb3_1->tb3_2"]["passed"] == t.passed
         assert all(c["offered"] == 0 for name, c in links.items() if not name.startswith("tb3_1->"))
         emu.flush()
+
+
+def test_the_emulator_relays_robots_that_are_not_neighbours_while_they_are_in_range() -> None:
+    fleet = build_fleet(
+        {
+            "name": "sq",
+            "formation": "square",
+            "robots": [{"name": f"tb3_{i}", "start": [float(i), 0.0, 0.0]} for i in range(4)],
+            "network": {"seed": 3, "links": [{"from": "tb3_3", "to": "tb3_1", "loss": 1.0}]},
+        },
+        "test",
+    )
+    with router_session() as ep, client(ep, "emu") as te, client(ep, "agents") as ta:
+        emu = NetworkEmulator(fleet, te)
+        assert 2.0 < emu.relay_range_m < 3.0  # the sensing range, and 0.5 s of two Burgers' fastest motion
+        got: list[Received] = []
+        ta.subscribe("sq/*/rel/in/*", got.append)  # tb3_1 and tb3_3 are not neighbours (0-1, 1-2, 2-3, 0-3, 0-2)
+        pub1, pub3 = ta.publisher(keys.rel_out("sq", "tb3_1")), ta.publisher(keys.rel_out("sq", "tb3_3"))
+        must_happen(lambda: pub1.matching() and pub3.matching() and emu.routed(), what="every hop routed")
+
+        def send(pub: object, sender: str, seq: int, x: float) -> None:
+            pub.put(codec.encode(RelativePosition(sender, "fleet", seq, seq, x, 0.0)))  # type: ignore[attr-defined]
+
+        send(pub3, "tb3_3", 1, 3.0)
+        send(pub1, "tb3_1", 1, 1.0)  # 2 m from tb3_3: relayed to it
+        must_happen(lambda: any(r.key == "sq/tb3_3/rel/in/tb3_1" for r in got), what="tb3_1 relayed to tb3_3")
+        send(pub3, "tb3_3", 2, 4.0)
+        send(pub1, "tb3_1", 2, 1.0)  # now 3 m away: not relayed, and not offered
+        send(pub1, "tb3_1", 3, 2.0)  # 2 m again
+        must_happen(lambda: emu.per_link()["tb3_1->tb3_3"]["passed"] == 2, what="the second message in range")
+        links = emu.per_link()
+        assert links["tb3_1->tb3_3"] == {**links["tb3_1->tb3_3"], "offered": 2, "dropped": 0}
+        to_3 = [codec.decode(r.payload, RelativePosition).seq for r in got if r.key == "sq/tb3_3/rel/in/tb3_1"]
+        assert to_3 == [1, 3]
+        send(pub3, "tb3_3", 3, 3.0)  # in range of tb3_1 again, on a link that loses everything
+        must_happen(lambda: emu.per_link()["tb3_3->tb3_1"]["dropped"] == 1, what="tb3_3's message lost")
+        assert emu.per_link()["tb3_3->tb3_1"]["passed"] == 0
+        emu.flush()
+
+
+def test_without_the_filter_the_emulator_makes_links_between_neighbours_only() -> None:
+    fleet = build_fleet(
+        {
+            "name": "sq",
+            "formation": "square",
+            "robots": [{"name": f"tb3_{i}", "start": [float(i), 0.0, 0.0]} for i in range(4)],
+            "safety": {"enabled": False},
+        },
+        "test",
+    )
+    with router_session() as ep, client(ep, "emu") as te:
+        emu = NetworkEmulator(fleet, te)
+        edges = fleet.formation.edges.tolist()
+        assert sorted(emu.per_link()) == sorted(f"tb3_{a}->tb3_{b}" for x, y in edges for a, b in ((x, y), (y, x)))
+        emu.flush()
