@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
+from agent.defaults import ROBOT_MODELS
 from agent.errors import ConfigError
 from agent.fleetfile import build_fleet, load_fleet
 
@@ -76,6 +77,13 @@ def test_neighbours_come_from_the_formation_graph() -> None:
         ({"robots": [{"name": f"t{i}", "start": [i, 0, 0], "model": "kobuki"} for i in range(4)]}, "robots[0].model"),
         ({"zenoh": {"router": ["localhost"]}}, "zenoh.router"),
         ({"formation": "no-such-formation"}, "t: formation:"),
+        ({"safety": {"sensing_range_m": 0.3}}, "t: safety.sensing_range_m: 0.3 m does not exceed"),
+        ({"safety": {"gamma": 30.0}}, "t: safety.gamma: gamma * dt = 30 * 0.05 s = 1.5; it must stay below 1"),
+        ({"safety": {"radius": 1.0}}, "t: safety.radius: Extra inputs are not permitted"),
+        (
+            {"robots": [{"name": f"r{i}", "model": "waffle_pi", "start": [0.5 * i, 0, 0]} for i in range(4)]},
+            "t: robots: r0 and r1 start 0.5 m apart, inside their clearance 0.6308 m",
+        ),
     ],
 )
 def test_bad_fleets_name_the_field(over: dict[str, Any], message: str) -> None:
@@ -94,3 +102,33 @@ def test_load_fleet_errors_name_the_file(tmp_path: Path) -> None:
         load_fleet(str(bad))
     with pytest.raises(ConfigError, match="nor a fleet in configs/fleets"):
         load_fleet("no-such-fleet")
+
+
+def test_the_clearance_of_a_pair_is_their_footprints_and_l_each_and_the_margin() -> None:
+    f = build_fleet(square(robots=[{"name": f"r{i}", "model": m, "start": [i, 0, 0]} for i, m in enumerate(
+        ["burger", "waffle_pi", "burger", "burger"])], safety={"margin_m": 0.1}), "t")  # fmt: skip
+    b, w = ROBOT_MODELS["burger"].footprint_m, ROBOT_MODELS["waffle_pi"].footprint_m
+    assert f.clearance("r0", "r1") == pytest.approx(b + 0.05 + w + 0.05 + 0.1)
+    assert f.clearance("r0", "r2") == pytest.approx(2 * (b + 0.05) + 0.1)
+
+
+def test_a_fleet_without_the_filter_may_start_its_robots_inside_their_clearance() -> None:
+    robots = [{"name": f"r{i}", "model": "waffle_pi", "start": [0.5 * i, 0, 0]} for i in range(4)]
+    f = build_fleet(square(robots=robots, safety={"enabled": False, "sensing_range_m": 0.1}), "t")
+    assert not f.spec.safety.enabled
+    with pytest.raises(ConfigError, match="inside their clearance"):
+        f.with_safety(True)
+
+
+def test_a_bad_safety_setting_is_one_error_line_naming_the_file_and_field(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    bad = tmp_path / "f.yaml"
+    bad.write_text(yaml.safe_dump(square(safety={"sensing_range_m": 0.2})))
+    res = subprocess.run(
+        [sys.executable, "-m", "triform", "agent", "--fleet", str(bad), "--robot", "tb3_0"],
+        capture_output=True, text=True, timeout=60, check=False,
+    )  # fmt: skip
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert res.stderr.count("error:") == 1 and f"{bad}: safety.sensing_range_m: 0.2 m" in res.stderr
