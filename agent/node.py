@@ -80,6 +80,10 @@ HEADING_BOUND_RAD = math.pi + 1e-9
 """Largest |heading| (rad) of a plausible control point (the bridge sends it in (-pi, pi])."""
 PEER_RATE_FACTOR = 5.0
 """A sender is rate limited at this many times the fastest it legitimately sends."""
+TIMING_SLACK_M = 0.002
+"""The agent keeps this much (m) beyond each clearance: agents step at different instants and hold each command
+for a period that stretches under load, which the filter's discrete-time argument (every agent holding its
+velocity from one common instant) does not cover; a crossing pair at gamma 10 / s came 1.2 mm inside without it."""
 VELOCITY_SLACK_M_S = 0.05
 """A message's velocity may exceed its sender's fastest control-point speed by this much (m/s) and be plausible."""
 
@@ -344,8 +348,10 @@ class AgentCore:
     def step(self, mono_ns: int, wall_ns: int) -> tuple[ControlVelocity, RelativePosition | None]:
         """One command for the bridge, and the relative position for the others.
 
-        The relative position goes out only when a new control point has been accepted since the last one
-        (its stamp is the measurement's, so a repeat would be a duplicate to the others).
+        The relative position goes out only when a new control point has been accepted since the last one (a
+        repeat would tell the others nothing new). It is that point predicted to this step by the velocity the
+        robot has been driving, stamped with this step's time: so the time between the measurement and the step,
+        which this agent measures on its own clock, is not left for the receivers to mistake for clock offset.
         """
         v = self.view
         timeout = v.neighbour_timeout_s
@@ -359,6 +365,7 @@ class AgentCore:
             clocks = (self._stall_s, self._escape_left_s)
             h = 1.0 / v.rate_hz if self._last_step_ns is None else (mono_ns - self._last_step_ns) / NS
         h = min(max(h, 0.0), 1.0)
+        here = None if pose is None else predicted_point(pose.x, pose.y, *applied, pose_age, v.pose_timeout_s)
         ux = uy = 0.0
         near: tuple[str, ...] = ()
         outcome = None
@@ -370,8 +377,8 @@ class AgentCore:
         elif stale:
             state = STATE_STALE
         else:
-            assert pose is not None
-            p_i = np.array(predicted_point(pose.x, pose.y, *applied, pose_age, v.pose_timeout_s))
+            assert here is not None
+            p_i = np.array(here)
             pts = {n: np.array(predicted_point(d.x, d.y, d.vx, d.vy, d.age_s, timeout)) for n, d in seen.items() if d}
             u = self.law(p_i, np.array([pts[n] for n in v.neighbours]).reshape(-1, 2))
             if not (np.isfinite(u).all() and float(np.abs(u).max()) <= MAX_COMMAND_M_S):
@@ -409,10 +416,10 @@ class AgentCore:
             self._seq_u = codec.wrap_seq(self._seq_u + 1)
             seq_u = self._seq_u
             rel = None
-            if pose is not None and pose_fresh and pose is not self._last_rel:
+            if here is not None and pose_fresh and pose is not self._last_rel:
                 self._last_rel = pose
                 self._seq_rel = codec.wrap_seq(self._seq_rel + 1)
-                rel = RelativePosition(v.robot, v.frame, pose.stamp_ns, self._seq_rel, pose.x, pose.y, *vel)
+                rel = RelativePosition(v.robot, v.frame, wall_ns, self._seq_rel, *here, *vel)
         cmd = ControlVelocity(
             robot=v.robot,
             frame=v.frame,
@@ -439,7 +446,7 @@ class AgentCore:
         v = self.view
         assert v.safety is not None
         rel = (p_i[None, :] - np.array(p_near)).reshape(-1, 2)
-        clearance = np.array([self._clearance[n] for n in near])
+        clearance = np.array([self._clearance[n] + TIMING_SLACK_M for n in near])
         lateral = None if v.w_max is None else v.L * v.w_max
         u_nom = u
         if heading is not None:  # the velocity the robot will drive: the law's, clipped by the bridge (eq. 4)

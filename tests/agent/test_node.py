@@ -131,12 +131,12 @@ def test_a_2038_stamp_on_any_input_is_counted_and_changes_nothing() -> None:
     assert not core.on_pose(pose_msg("tb3_1", YEAR_2038_NS, 11, *p[1]), mono, wall(mono))
     assert not core.on_neighbour("tb3_0", rel_msg("tb3_0", YEAR_2038_NS, 11, *p[0]), mono, wall(mono))
     _, rel = core.step(mono, wall(mono))
-    assert rel is not None and rel.stamp_ns == T0 + 450 * MS  # the 2038 pose is never relayed
+    assert rel is not None and rel.stamp_ns == wall(mono) and (rel.x, rel.y) == tuple(p[1])  # the 2038 pose is not
     for i in range(11, 30):  # the real messages that follow, with the same sequence numbers as the forged ones
         m = i * 50 * MS
         feed(core, p, f.robot_names, 1, T0 + m, m, seq=i)
         cmd, rel = core.step(m + MS, wall(m + MS))
-        assert cmd.state == codec.STATE_RUNNING and rel is not None and rel.stamp_ns == T0 + m
+        assert cmd.state == codec.STATE_RUNNING and rel is not None and rel.stamp_ns == wall(m + MS)
     c = core.counters
     assert (c.stamp_refused, c.out_of_order, c.clock_jumps, c.received) == (2, 0, 0, 3 * 29)
 
@@ -219,7 +219,7 @@ def test_relative_position_goes_out_once_per_new_control_point() -> None:
     assert core.step(2 * MS, T0 + 2 * MS)[1] is None
     assert core.on_pose(pose_msg("tb3_1", T0 + 3 * MS, 2, *f.formation.targets[1]), 3 * MS, wall(3 * MS))
     rel = core.step(4 * MS, T0 + 4 * MS)[1]
-    assert rel is not None and rel.seq == 2 and rel.stamp_ns == T0 + 3 * MS
+    assert rel is not None and rel.seq == 2 and rel.stamp_ns == T0 + 4 * MS  # stamped with the step that sends it
 
 
 class RecordingTransport:
