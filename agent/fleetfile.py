@@ -311,6 +311,21 @@ def safety_problems(fleet: Fleet) -> list[str]:
     s = fleet.spec
     largest = max(clearance.values(), default=0.0)
     problems = [f"safety.{p}" for p in s.safety.params().problems(1.0 / s.rates.agent_hz, largest)]
+    t = fleet.formation.targets
+    edges = {(int(x), int(y)) for x, y in np.sort(fleet.formation.edges, axis=1).tolist()}
+    tight = min(pairs, key=lambda ab: float(np.hypot(*(t[fleet.index(ab[0])] - t[fleet.index(ab[1])]))) - clearance[ab],
+                default=None)  # fmt: skip
+    if tight is not None:
+        a, b = tight
+        i, j = sorted((fleet.index(a), fleet.index(b)))
+        d = float(np.hypot(*(t[i] - t[j])))
+        if d < clearance[tight]:
+            what = f"edge {i}-{j}" if (i, j) in edges else f"unconnected agents {i} and {j}"
+            problems.append(
+                f"formation: {what} wants {d:.4g} m between robots {a} and {b}, below their clearance "
+                f"{clearance[tight]:.4g} m ({fleet.robot(a).model} and {fleet.robot(b).model} footprints and "
+                f"L = {s.control.L:g} m each, safety.margin_m {s.safety.margin_m:g} m)"
+            )
     p = fleet.start_points
     for a, b in pairs:
         i, j = fleet.index(a), fleet.index(b)

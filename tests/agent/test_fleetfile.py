@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from agent.defaults import ROBOT_MODELS
+from agent.defaults import ROBOT_MODELS, configs_dir
 from agent.errors import ConfigError
 from agent.fleetfile import build_fleet, load_fleet
 
@@ -132,3 +132,21 @@ def test_a_bad_safety_setting_is_one_error_line_naming_the_file_and_field(tmp_pa
     )  # fmt: skip
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert res.stderr.count("error:") == 1 and f"{bad}: safety.sensing_range_m: 0.2 m" in res.stderr
+
+
+def test_a_formation_the_footprints_cannot_hold_is_refused_naming_the_edge_and_the_robots(tmp_path: Path) -> None:
+    hexagon = yaml.safe_load((configs_dir() / "fleets" / "hexagon-line.yaml").read_text())
+    hexagon["formation"] = str(configs_dir() / "formations" / "hexagon.yaml")
+    for r in hexagon["robots"]:
+        r["model"] = "waffle_pi"
+        r["start"][0] *= 2.0
+    path = tmp_path / "waffles.yaml"
+    path.write_text(yaml.safe_dump(hexagon))
+    with pytest.raises(ConfigError) as err:
+        load_fleet(str(path))
+    lines = str(err.value).splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"{path}: formation: edge ")
+    assert "below their clearance 0.63" in lines[0] and "waffle_pi and waffle_pi footprints" in lines[0]
+    hexagon["safety"] = {"enabled": False}
+    path.write_text(yaml.safe_dump(hexagon))
+    assert load_fleet(str(path)).formation.n_agents == 6
