@@ -2,6 +2,13 @@
 
 Format: ``shared/contracts/scenario.example.yaml``. Start positions are the robots' own positions
 (the axle midpoint for a unicycle); the law acts on control points ``L`` ahead of them.
+
+Bodies and the safety filter (``agent.safety``): a robot that names a TurtleBot3 model (``robot.turtlebot3``) or
+gives a footprint radius (``robot.footprint_m``, m about the axle midpoint, which overrides the model's) has a
+body; two such robots keep the clearance ``2 (footprint + L) + safety.margin_m`` between control points (``L = 0``
+when holonomic). The paper's point robots (no footprint) keep ``delta``. A formation whose target shape puts two
+robots closer than their clearance is refused. ``safety`` holds the filter's settings (on unless
+``enabled: false``, which runs the published law alone).
 """
 
 from __future__ import annotations
@@ -22,8 +29,10 @@ from agent.defaults import (
     MAX_TURN_RAD_S,
     MIN_DT_S,
     PAPER_ROBOT,
+    ROBOT_MODELS,
     Coord,
     Heading,
+    RobotModel,
     find_config,
     known_configs,
 )
@@ -32,6 +41,7 @@ from agent.files import pydantic_problems, read_yaml
 from agent.formation import Formation, build_formation, load_formation
 from agent.kinematics import control_point
 from agent.law import edge_lengths
+from agent.safetyspec import SafetySpec, body_clearance
 from agent.types import FloatArray
 
 SAMPLE_BYTES = 24
@@ -55,6 +65,26 @@ class RobotSpec(BaseModel):
     w_max: float | None = Field(
         default=None, gt=0.0, le=MAX_TURN_RAD_S, description="|w| limit (rad/s); none = no saturation"
     )
+    turtlebot3: RobotModel | None = Field(default=None, description="a TurtleBot3 model, for its footprint")
+    footprint_m: float | None = Field(
+        default=None, gt=0.0, le=10.0, description="footprint radius (m) about the axle midpoint; overrides the model's"
+    )
+
+    @property
+    def footprint(self) -> float | None:
+        """Footprint radius (m) about the axle midpoint; ``None`` for the paper's point robots."""
+        if self.footprint_m is not None:
+            return self.footprint_m
+        return None if self.turtlebot3 is None else ROBOT_MODELS[self.turtlebot3].footprint_m
+
+    @property
+    def offset(self) -> float:
+        """Control point offset (m) ahead of the robot's position: ``L`` for a unicycle, 0 for a holonomic robot."""
+        return self.L if self.model == "unicycle" else 0.0
+
+    def describe_body(self) -> str:
+        name = self.turtlebot3 if self.footprint_m is None else "given"
+        return f"{name} footprint {self.footprint:.3g} m + L {self.offset:g} m each"
 
 
 class LineStart(BaseModel):
@@ -106,6 +136,7 @@ class ScenarioSpec(BaseModel):
     duration: float = Field(default=30.0, gt=0.0, le=MAX_DURATION_S, description="simulated seconds")
     dt: float = Field(default=0.01, ge=MIN_DT_S, le=1.0, description="output and control step (s)")
     baseline: BaselineSpec = BaselineSpec()
+    safety: SafetySpec = SafetySpec()
     shape_tolerance: float | None = Field(default=None, gt=0.0, description="m; default 5% of the target RMS radius")
     description: str = ""
     expect: dict[Method, Outcome | list[Outcome]] = Field(
@@ -129,15 +160,54 @@ class Scenario:
     source: str
     description: str = ""
     expect: dict[Method, Outcome | list[Outcome]] = field(default_factory=dict)
+    safety: SafetySpec = field(default_factory=SafetySpec)
 
     @property
     def start_points(self) -> FloatArray:
         """Start control points (N, 2): the law's state."""
-        L = self.robot.L if self.robot.model == "unicycle" else 0.0
-        return control_point(self.start_pose, L)
+        return control_point(self.start_pose, self.robot.offset)
+
+    @property
+    def clearance(self) -> float:
+        """Clearance (m) between any two control points (every robot of a scenario is alike)."""
+        return robot_clearance(self.robot, self.formation.delta, self.safety.margin_m)
 
     def with_method(self, method: Method) -> Scenario:
         return Scenario(**{**self.__dict__, "method": method})
+
+    def with_safety(self, enabled: bool) -> Scenario:
+        """The same scenario with the safety filter on or off."""
+        return Scenario(**{**self.__dict__, "safety": self.safety.model_copy(update={"enabled": enabled})})
+
+
+def robot_clearance(robot: RobotSpec, delta: float, margin: float) -> float:
+    """Clearance (m) between two such robots' control points: ``delta`` for point robots, else
+    ``2 (footprint + offset) + margin`` (:func:`agent.safetyspec.body_clearance`)."""
+    r = robot.footprint
+    return body_clearance(r, robot.offset, r, robot.offset, margin, delta)
+
+
+def clearance_problems(formation: Formation, robot: RobotSpec, safety: SafetySpec, dt: float) -> list[str]:
+    """The safety settings' problems, then the tightest pair of the target shape closer than the clearance.
+
+    One line each; the formation's line names the edge (or the unconnected pair) and the robots.
+    """
+    clearance = robot_clearance(robot, formation.delta, safety.margin_m)
+    problems = [f"safety.{p}" for p in safety.params().problems(dt, clearance)]
+    t = formation.targets
+    d = np.hypot(t[:, None, 0] - t[None, :, 0], t[:, None, 1] - t[None, :, 1])
+    np.fill_diagonal(d, np.inf)
+    a, b = (int(x) for x in np.unravel_index(int(np.argmin(d)), d.shape))
+    if d[a, b] < clearance:
+        a, b = min(a, b), max(a, b)
+        edges = {(int(x), int(y)) for x, y in np.sort(formation.edges, axis=1).tolist()}
+        what = f"edge {a}-{b}" if (a, b) in edges else f"unconnected agents {a} and {b}"
+        body = "point robots" if robot.footprint is None else robot.describe_body()
+        problems.append(
+            f"formation: {what} wants {d[a, b]:.4g} m between robots {a} and {b}, below their clearance "
+            f"{clearance:.4g} m ({body}, margin {safety.margin_m:g} m)"
+        )
+    return problems
 
 
 def resolve_config(name_or_path: str, kind: str) -> Path:
@@ -213,6 +283,7 @@ def build_scenario(data: Any, source: str, base: Path | None = None) -> Scenario
         except FormationError as err:
             raise ConfigError(source, [f"formation: {p}" for p in err.problems]) from None
     pose, problems = _start_pose(spec.start, formation.n_agents, formation.delta, spec.robot.model)
+    problems += clearance_problems(formation, spec.robot, spec.safety, spec.dt)
     samples = (spec.duration / spec.dt + 1.0) * formation.n_agents
     if samples > MAX_SIM_SAMPLES:
         gib = samples * SAMPLE_BYTES / 2**30
@@ -235,6 +306,7 @@ def build_scenario(data: Any, source: str, base: Path | None = None) -> Scenario
         source=source,
         description=spec.description,
         expect=spec.expect,
+        safety=spec.safety,
     )
     check_in_domain(sc.start_points, formation, f"{source}: start")
     return sc
