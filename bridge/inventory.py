@@ -23,7 +23,7 @@ from __future__ import annotations
 import json
 import shlex
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -51,12 +51,23 @@ ROLES = ("bridge", "guard", "agent")
 CMD_VEL_OF: dict[str, Literal["Twist", "TwistStamped"]] = {"humble": "Twist", "jazzy": "TwistStamped"}
 
 
+Host = Annotated[
+    str,
+    Field(
+        min_length=1,
+        max_length=253,
+        pattern=r"^[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?$",
+        description="a host name or an IPv4 address (letters, digits, dots and hyphens)",
+    ),
+]
+
+
 class BaseStation(BaseModel):
     """The base station: the name or address robots use to reach its router (it must be in the router's
     certificate), and the router's port."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    host: str
+    host: Host
     port: int = Field(default=7447, gt=0, lt=65536)
 
 
@@ -75,7 +86,7 @@ class InventoryRobot(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str
-    host: str
+    host: Host
     distro: Distro
     model: RobotModel = "waffle_pi"
     backend: Literal["ros2dds", "rmw_zenoh", "dds"] = "ros2dds"

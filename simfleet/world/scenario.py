@@ -275,7 +275,10 @@ def build_scenario(data: Any, source: str, base: Path | None = None) -> Scenario
         if not fpath.is_absolute() and base is not None:
             fpath = base / fpath
         if not fpath.is_file():
-            fpath = resolve_config(spec.formation, "formations")
+            try:
+                fpath = resolve_config(spec.formation, "formations")
+            except ConfigError as err:
+                raise ConfigError(source, [f"formation: {spec.formation!r}: {p}" for p in err.problems]) from None
         formation = load_formation(fpath)
     else:
         try:

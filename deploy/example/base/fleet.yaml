@@ -510,5 +510,17 @@ run:
   timeout_s: 60.0
   hold_s: 2.0
   shape_tolerance: null
+safety:
+  enabled: true
+  margin_m: 0.02
+  gamma: 10.0
+  share: 0.5
+  sensing_range_m: 2.0
+  escape: true
+  escape_angle_deg: 90.0
+  escape_s: 2.0
+  stall_ratio: 0.1
+  stall_speed_mps: 0.02
+  stall_hold_s: 0.5
 description: 'Experiment 1: square from a line, four Waffle Pi, L = 0.05 m, |v| <=
   0.2 m/s, |w| <= 0.9 rad/s'
