@@ -54,10 +54,16 @@ def unicycle_command(
     return np.asarray(v), np.asarray(w)
 
 
+def control_point_velocity_xy(
+    v: FloatArray, w: FloatArray, cos_th: FloatArray, sin_th: FloatArray, L: float
+) -> tuple[FloatArray, FloatArray]:
+    """Components of the control point's velocity (m/s) for commands ``v``, ``w`` (eq. 3); elementwise."""
+    return cos_th * v - L * sin_th * w, sin_th * v + L * cos_th * w
+
+
 def control_point_velocity(v: FloatArray, w: FloatArray, theta: FloatArray, L: float) -> FloatArray:
     """Velocity (..., 2) of the control point for commands ``v``, ``w`` (eq. 3)."""
-    c, s = np.cos(theta), np.sin(theta)
-    return np.stack((c * v - L * s * w, s * v + L * c * w), axis=-1)
+    return np.stack(control_point_velocity_xy(v, w, np.cos(theta), np.sin(theta), L), axis=-1)
 
 
 def integrate_unicycle(pose: FloatArray, v: FloatArray, w: FloatArray, dt: float) -> FloatArray:

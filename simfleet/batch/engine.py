@@ -4,8 +4,12 @@
 advances all of them one output step ``dt`` at a time: rounds of compiled gathering and summing, with the law's
 :func:`agent.law.pair_sinh` evaluated by numpy over the whole round in between. Holonomic or unicycle robots
 (commands saturated at the robot's ``v_max``/``w_max``), the proposed method or the conventional one (a
-reconstruction, see ``agent.baseline``: edge tension + virtual relabeling), and an optional network model
-(per-link latency, Bernoulli loss with the last value held, sensor noise).
+reconstruction, see ``agent.baseline``: edge tension + virtual relabeling), an optional network model
+(per-link latency, Bernoulli loss with the last value held, sensor noise), and the safety filter of
+``agent.safety`` (on unless the spec's ``safety.enabled`` is false; each substep then holds every agent's filtered
+velocity, as ``simfleet.sim.engine`` does; off, the results are bit for bit those of the law alone). The clearance
+metrics (smallest margin to the clearance over all pairs, footprint overlaps) are those of
+``simfleet.sim.summary.clearance_metrics``, with the filter on or off.
 
 Deterministic from the trials' seeds, trial by trial: trial ``t`` of a batch equals that trial run alone.
 Starts inside the law's domain boundary are refused; trials that leave it are flagged and frozen.
@@ -13,7 +17,7 @@ Starts inside the law's domain boundary are refused; trials that leave it are fl
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,8 +32,9 @@ from agent.metrics import shape_tolerance
 from agent.types import FloatArray, IntArray
 from simfleet.batch.kernels import field as kn
 from simfleet.batch.kernels import layout
+from simfleet.batch.kernels import safety as ksafe
 from simfleet.batch.kernels import step as ks
-from simfleet.world.scenario import BaselineSpec, Method, RobotSpec, Scenario
+from simfleet.world.scenario import BaselineSpec, Method, RobotSpec, SafetySpec, Scenario, robot_clearance
 
 DEFAULT_BLOCK = 64
 """Trials per block: the innermost (vectorised) loop length of the kernels."""
@@ -68,7 +73,7 @@ class NetworkSpec:
 
 @dataclass(frozen=True)
 class BatchSpec:
-    """What every trial of one batch shares: formation, method, robot, steps, network, integrator."""
+    """What every trial of one batch shares: formation, method, robot, steps, network, integrator, safety filter."""
 
     formation: Formation
     method: Method = "proposed"
@@ -79,15 +84,29 @@ class BatchSpec:
     network: NetworkSpec = field(default_factory=NetworkSpec)
     tolerance: float | None = None
     order: int = 1
-    """Substeps: 1 = explicit Euler, 2 = Heun's explicit trapezoid (two evaluations, closer to
-    ``simfleet.sim.engine``)."""
+    """Substeps of the law alone: 1 = explicit Euler, 2 = Heun's explicit trapezoid (two evaluations, closer to
+    ``simfleet.sim.engine``'s RK4). With the safety filter on, every substep holds the filtered velocities (1 only)."""
+    safety: SafetySpec = field(default_factory=SafetySpec)
+    """The safety filter's settings (a scenario's ``safety``); on by default."""
 
     def __post_init__(self) -> None:
         if self.order not in (1, 2):
             raise ConfigError("batch", [f"order: {self.order} is not 1 (Euler) or 2 (Heun)"])
+        if self.safety.enabled:
+            problems = [f"safety.{p}" for p in self.safety.params().problems(self.dt, self.clearance)]
+            if self.order != 1:
+                problems.append(
+                    f"order: {self.order} needs the safety filter off (with it on, each substep holds the filtered "
+                    "velocities, as agents do: order 1)"
+                )
+            if problems:
+                raise ConfigError("batch", problems)
 
     @classmethod
-    def from_scenario(cls, sc: Scenario, network: NetworkSpec | None = None, order: int = 1) -> BatchSpec:
+    def from_scenario(
+        cls, sc: Scenario, network: NetworkSpec | None = None, order: int = 1, safety: bool | None = None
+    ) -> BatchSpec:
+        """The scenario's settings; ``safety`` turns its filter on or off (default: as the scenario says)."""
         return cls(
             formation=sc.formation,
             method=sc.method,
@@ -98,6 +117,7 @@ class BatchSpec:
             network=network or NetworkSpec(),
             tolerance=sc.shape_tolerance,
             order=order,
+            safety=sc.safety if safety is None else sc.safety.model_copy(update={"enabled": safety}),
         )
 
     @property
@@ -116,6 +136,22 @@ class BatchSpec:
     @property
     def unicycle(self) -> bool:
         return self.robot.model == "unicycle"
+
+    @property
+    def clearance(self) -> float:
+        """Clearance (m) between any two control points (``simfleet.world.scenario.robot_clearance``)."""
+        return robot_clearance(self.robot, self.formation.delta, self.safety.margin_m)
+
+    @property
+    def overlap_m(self) -> float:
+        """Distance (m) below which two bodies overlap: ``2 footprint`` between axle midpoints, else ``delta``
+        between control points (point robots), as in ``simfleet.sim.engine.summarize_run``."""
+        r = self.robot.footprint
+        return self.formation.delta if r is None else 2.0 * r
+
+    def with_safety(self, enabled: bool) -> BatchSpec:
+        """The same spec with the safety filter on or off."""
+        return replace(self, safety=self.safety.model_copy(update={"enabled": enabled}))
 
     def points_of(self, pose: FloatArray) -> FloatArray:
         """Control points (..., N, 2) of poses (..., N, 3) for this robot model."""
@@ -161,12 +197,16 @@ def kernel_batch(spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | 
     if seeds is not None:
         seed_lanes[:n_trials] = np.asarray(seeds, dtype=np.uint64)
     heard_agents = n if measured else 1
+    pair_a, pair_b = (np.array(x, dtype=np.int64) for x in np.triu_indices(n, 1))
+    enabled = spec.safety.enabled
     state = layout.State(
         agents=agents,
         trials=trials,
         heard=np.zeros((n_blocks, heard_agents, heard_agents, 2, lanes)),
         history=np.zeros((n_blocks, spec.delay_steps + 1 if measured else 1, heard_agents, 2, lanes)),
         seeds=seed_lanes.reshape(n_blocks, lanes),
+        guard=np.zeros((n_blocks, layout.N_GUARD, n if enabled else 1, lanes)),
+        body_min2=np.full((n_blocks, pair_a.size, lanes), np.inf),
     )
 
     def column(a: IntArray, c: int) -> IntArray:
@@ -206,17 +246,40 @@ def kernel_batch(spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | 
         noise_m=float(spec.network.noise_m),
     )
     view_k = np.repeat(law.edge_k, 2) if measured else law.edge_k
+    sp = spec.safety.params()
+    r = spec.robot
+    safety = layout.Safety(
+        enabled=enabled,
+        clearance=float(spec.clearance),
+        gamma=float(sp.gamma),
+        share=float(sp.share),
+        sensing_range2=float(sp.sensing_range_m**2),
+        escape=bool(sp.escape),
+        escape_angle=float(np.radians(sp.escape_angle_deg)),
+        escape_s=float(sp.escape_s),
+        stall_ratio=float(sp.stall_ratio),
+        stall_speed=float(sp.stall_speed_mps),
+        stall_hold_s=float(sp.stall_hold_s),
+        saturated=spec.unicycle and (r.v_max is not None or r.w_max is not None),
+        lateral_max=float(r.L * r.w_max) if spec.unicycle and r.w_max is not None else np.inf,
+        disc_v_max=np.inf,
+        axle_bodies=r.footprint is not None,
+        pair_a=pair_a,
+        pair_b=pair_b,
+    )
     return layout.Batch(
         state=state,
         law=law,
         robot=robot,
         network=network,
         integrator=layout.Integrator(dt=float(spec.dt), order=spec.order),
+        safety=safety,
         round=layout.Round(
             blocks=np.zeros(n_blocks, dtype=np.int64),
             active=np.zeros(n_blocks, dtype=np.bool_),
             dist=np.zeros((n_blocks, view_k.size, lanes)),
             view_k=np.tile(view_k[None, :, None], (n_blocks, 1, lanes)),
+            rows=np.zeros((3, ksafe.row_capacity(n))),
         ),
     )
 
@@ -316,6 +379,32 @@ class BatchSim:
         return np.asarray(np.sqrt(self._scalar(layout.MIN_DIST2)))
 
     @property
+    def min_clearance_margin(self) -> FloatArray:
+        """Smallest distance minus clearance (m) over all pairs, connected or not, and the output steps so far."""
+        return np.asarray(np.sqrt(self._scalar(layout.MIN_DIST2)) - self.spec.clearance)
+
+    @property
+    def footprint_overlaps(self) -> IntArray:
+        """Pairs whose bodies overlapped at an output step so far (:attr:`BatchSpec.overlap_m`)."""
+        d = np.sqrt(self.batch.state.body_min2).transpose(0, 2, 1).reshape(-1, self.batch.safety.pair_a.size)
+        return np.asarray((d[: self.n_trials] < self.spec.overlap_m).sum(axis=1), dtype=np.int64)
+
+    @property
+    def safety_active_steps(self) -> IntArray:
+        """Agent-steps (agents x output steps) in which the filter changed a nominal velocity."""
+        return self._scalar(layout.SAFETY_ACTIVE).astype(np.int64)
+
+    @property
+    def safety_infeasible_steps(self) -> IntArray:
+        """Agent-steps in which the filter's constraints could not all be met (a pair already inside its clearance)."""
+        return self._scalar(layout.SAFETY_INFEASIBLE).astype(np.int64)
+
+    @property
+    def deadlock_escapes(self) -> IntArray:
+        """Deadlock escapes started."""
+        return self._scalar(layout.ESCAPES).astype(np.int64)
+
+    @property
     def speed(self) -> FloatArray:
         """Largest agent speed (m/s) at the last evaluation (for unicycles the bound ``|v| + L |w|``)."""
         return self._scalar(layout.SPEED).copy()
@@ -348,6 +437,13 @@ class BatchSim:
         # in place: the kernels hold these very arrays
         state = self.batch.state
         state.agents[...] = np.take_along_axis(state.agents, idx[:, None], axis=2)
+        if self.batch.safety.enabled:
+            state.guard[...] = np.take_along_axis(state.guard, idx[:, None], axis=2)
+        pairs = self.batch.safety
+        pair_of = np.zeros((self.n_agents, self.n_agents), dtype=np.int64)
+        pair_of[pairs.pair_a, pairs.pair_b] = pair_of[pairs.pair_b, pairs.pair_a] = np.arange(pairs.pair_a.size)
+        src = pair_of[idx[:, pairs.pair_a], idx[:, pairs.pair_b]]
+        state.body_min2[...] = np.take_along_axis(state.body_min2, src, axis=1)
         if self.batch.network.measured:
             heard = np.take_along_axis(state.heard, idx[:, :, None, None, :], axis=1)
             state.heard[...] = np.take_along_axis(heard, idx[:, None, :, None, :], axis=2)

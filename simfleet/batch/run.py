@@ -48,6 +48,15 @@ class BatchRun:
     """Smallest distance (m) between any two agents, connected or not, over the output steps."""
     final_speed: FloatArray
     relabelings: IntArray
+    min_clearance_margin: FloatArray
+    """Smallest distance minus clearance (m) over all pairs and output steps (``BatchSpec.clearance``)."""
+    footprint_overlaps: IntArray
+    """Pairs whose bodies overlapped at some output step (``BatchSpec.overlap_m``)."""
+    safety_active_steps: IntArray
+    """Agent-steps in which the safety filter changed a nominal velocity (0 with it off)."""
+    safety_infeasible_steps: IntArray
+    """Agent-steps in which the filter's constraints could not all be met."""
+    deadlock_escapes: IntArray
     trajectory: FloatArray | None = None
     """(S, trials, N, 2) control points at the sample times, when recorded."""
 
@@ -101,6 +110,11 @@ def run_chunk(
         min_pair_distance=sim.min_pair_distance,
         final_speed=sim.speed,
         relabelings=sim.relabelings.copy(),
+        min_clearance_margin=sim.min_clearance_margin,
+        footprint_overlaps=sim.footprint_overlaps,
+        safety_active_steps=sim.safety_active_steps,
+        safety_infeasible_steps=sim.safety_infeasible_steps,
+        deadlock_escapes=sim.deadlock_escapes,
         trajectory=np.stack(traj) if record else None,
     )
 
@@ -124,6 +138,11 @@ def concat_runs(parts: list[BatchRun]) -> BatchRun:
         min_pair_distance=np.concatenate([p.min_pair_distance for p in parts]),
         final_speed=np.concatenate([p.final_speed for p in parts]),
         relabelings=np.concatenate([p.relabelings for p in parts]),
+        min_clearance_margin=np.concatenate([p.min_clearance_margin for p in parts]),
+        footprint_overlaps=np.concatenate([p.footprint_overlaps for p in parts]),
+        safety_active_steps=np.concatenate([p.safety_active_steps for p in parts]),
+        safety_infeasible_steps=np.concatenate([p.safety_infeasible_steps for p in parts]),
+        deadlock_escapes=np.concatenate([p.deadlock_escapes for p in parts]),
         trajectory=traj,
     )
 

@@ -55,6 +55,13 @@ control_point_xy = inline(kinematics.control_point_xy)
 body_velocity = inline(kinematics.body_velocity)
 
 
+@inline
+def saturated_command(ux, uy, cos_th, sin_th, L, v_max, w_max):  # type: ignore[no-untyped-def]
+    """A unicycle's ``v`` (m/s), ``w`` (rad/s) for control-point velocity ``(ux, uy)``, clipped to its limits."""
+    v, w = body_velocity(ux, uy, cos_th, sin_th, L)
+    return min(max(v, -v_max), v_max), min(max(w, -w_max), w_max)
+
+
 @jit
 def control_points(agents, b, robot):  # type: ignore[no-untyped-def]
     """Control points (and heading cosines and sines) of block ``b`` from its poses."""
@@ -241,9 +248,7 @@ def rates(state, b, robot):  # type: ignore[no-untyped-def]
             if unicycle:
                 c = agents[b, COS, i, t]
                 s = agents[b, SIN, i, t]
-                v, w = body_velocity(ux, uy, c, s, L)
-                v = min(max(v, -v_max), v_max)
-                w = min(max(w, -w_max), w_max)
+                v, w = saturated_command(ux, uy, c, s, L, v_max, w_max)
                 agents[b, DX, i, t] = v * c
                 agents[b, DY, i, t] = v * s
                 agents[b, DTH, i, t] = w

@@ -1,12 +1,13 @@
 """The batch kernels' data: the blocked layout of the state and the groups of arrays and settings they work on.
 
 Trials are cut into blocks of ``lanes`` trials. Per-agent values live in ``State.agents[block, field, agent, lane]``
-and per-trial ones in ``State.trials[block, scalar, lane]`` (the field and scalar indices below), so the innermost
-loops run over trials and vectorise.
+(the safety filter's in ``State.guard[block, guard field, agent, lane]``) and per-trial ones in
+``State.trials[block, scalar, lane]`` (the field and scalar indices below), so the innermost loops run over trials
+and vectorise.
 
 The kernels take named tuples (:class:`State`, :class:`Law`, :class:`Robot`, :class:`Network`, :class:`Integrator`,
-:class:`Round`, all gathered in :class:`Batch`), which numba compiles to plain structures; from Python, the
-:class:`BatchHandle` of a batch (see :func:`handle`).
+:class:`Safety`, :class:`Round`, all gathered in :class:`Batch`), which numba compiles to plain structures; from
+Python, the :class:`BatchHandle` of a batch (see :func:`handle`).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from numba.core import types
 from numba.experimental import structref
 from numpy.typing import NDArray
 
-from agent import kinematics, law
+from agent import kinematics, law, safety
 from agent.types import BoolArray, FloatArray, IntArray
 
 jit = nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -84,7 +85,38 @@ LEFT_AT = 15
 """The output step during which the trial was frozen."""
 STEP_SUBSTEPS = 16
 """Substeps accepted in the current output step."""
-N_SCALARS = 17
+SAFETY_ACTIVE = 17
+"""Agent-steps (agents x output steps) in which the safety filter changed a nominal velocity."""
+SAFETY_INFEASIBLE = 18
+"""Agent-steps in which the filter's constraints could not all be met (a pair already inside its clearance)."""
+ESCAPES = 19
+"""Deadlock escapes started."""
+N_SCALARS = 20
+
+# ---- the safety filter's per-agent fields of State.guard[block, guard field, agent, lane] ----------------------------
+NOMINAL_UX, NOMINAL_UY = 0, 1
+"""The nominal velocity (m/s) of the control point at the substep's start: the law's, a unicycle's saturated."""
+NOMINAL_SPEED = 2
+"""Its magnitude (m/s)."""
+HELD_UX, HELD_UY = 3, 4
+"""The filtered velocity (m/s) the control point holds over the substep."""
+BLOCKED = 5
+"""1 when a barrier row bound the nominal velocity at the substep's start."""
+INFEASIBLE = 6
+"""1 when the filter's rows could not all be met at the substep's start."""
+STALL_S = 7
+"""Deadlock clock: how long (s) the filter has held the agent nearly still (``agent.safety.escape_update``)."""
+ESCAPE_LEFT_S = 8
+"""Deadlock clock: time (s) left in the current escape."""
+ACTIVE_IN_STEP = 9
+"""1 when the filter changed the agent's velocity in an accepted substep of the current output step."""
+INFEASIBLE_IN_STEP = 10
+"""1 when an accepted substep of the current output step was infeasible for the agent."""
+START_PX, START_PY = 11, 12
+"""Control point (m) at the substep's start."""
+START_COS, START_SIN = 13, 14
+"""Heading cosine and sine at the substep's start (unicycles)."""
+N_GUARD = 15
 
 # ---- status codes (State.trials[:, STATUS]) -------------------------------------------------------------------------
 OK = 0
@@ -124,6 +156,12 @@ class State(NamedTuple):
     ``depth`` = the network's delay + 1 (only with the network model)."""
     seeds: NDArray[np.uint64]
     """``[block, lane]``: each trial's seed (the network's random numbers)."""
+    guard: FloatArray
+    """``[block, guard field, agent, lane]``: the safety filter's per-agent fields above (``[block, N_GUARD, 1, lane]``
+    unused when the filter is off)."""
+    body_min2: FloatArray
+    """``[block, pair, lane]``: smallest squared distance (m^2) between the bodies' centres of each pair
+    (:attr:`Safety.pair_a` and ``pair_b``) after any output step so far."""
 
 
 class Law(NamedTuple):
@@ -189,6 +227,40 @@ class Integrator(NamedTuple):
     """1: explicit Euler substeps; 2: Heun's explicit trapezoid."""
 
 
+class Safety(NamedTuple):
+    """The safety filter's settings (``agent.safety.SafetyParams``), the robots' limits as its rows, and what the
+    clearance metrics measure (:mod:`simfleet.batch.kernels.safety`)."""
+
+    enabled: bool
+    clearance: float
+    """Clearance (m) between any two control points."""
+    gamma: float
+    """Barrier rate (1/s)."""
+    share: float
+    """Each agent's part of a pair's constraint."""
+    sensing_range2: float
+    """Squared sensing range (m^2)."""
+    escape: bool
+    escape_angle: float
+    """Clockwise turn (rad) of the nominal velocity during an escape."""
+    escape_s: float
+    stall_ratio: float
+    stall_speed: float
+    """m/s."""
+    stall_hold_s: float
+    saturated: bool
+    """Whether a unicycle's nominal velocity is its saturated command's (``v_max`` or ``w_max`` finite)."""
+    lateral_max: float
+    """A unicycle's ``L w_max`` (m/s) for its box rows; ``inf`` for none (``Robot.v_max`` is the other side)."""
+    disc_v_max: float
+    """A holonomic robot's speed limit (m/s) as a polygon of ``agent.safety.DISC_SIDES`` rows; ``inf`` for none."""
+    axle_bodies: bool
+    """Whether the bodies are centred at the axle midpoints (robots with a footprint) or at the control points."""
+    pair_a: IntArray
+    """First agent of every pair ``a < b`` (``np.triu_indices`` order)."""
+    pair_b: IntArray
+
+
 class Round(NamedTuple):
     """A round (an evaluation of the field at every active trial's current state): its blocks and distances."""
 
@@ -202,6 +274,8 @@ class Round(NamedTuple):
     per edge (``2e``: ``edge_a`` sees ``edge_b``, ``2e + 1`` the other way) when measured."""
     view_k: FloatArray
     """Each view's ``k`` (m), in the layout of ``dist``: with it ``agent.law.pair_sinh`` runs on whole rows."""
+    rows: FloatArray
+    """``[3, row]``: one agent's half-planes ``rows[0] u_x + rows[1] u_y >= rows[2]`` for the filter's QP (scratch)."""
 
 
 class Batch(NamedTuple):
@@ -212,6 +286,7 @@ class Batch(NamedTuple):
     robot: Robot
     network: Network
     integrator: Integrator
+    safety: Safety
     round: Round
 
 
@@ -249,8 +324,8 @@ def handle(batch: Batch) -> BatchHandle:
 def purge_stale_cache(folder: Path, stamp: str) -> bool:
     """Drop numba's cached kernels in ``folder`` unless they were compiled with the source whose hash is ``stamp``.
 
-    numba checks only a cached function's own source file, while the kernels inline ``agent.law``'s and
-    ``agent.kinematics``' functions. Returns whether anything was dropped.
+    numba checks only a cached function's own source file, while the kernels inline ``agent.law``'s,
+    ``agent.kinematics``' and ``agent.safety``'s functions. Returns whether anything was dropped.
     """
     marker = folder / "kernels.law-stamp"
     try:
@@ -271,7 +346,7 @@ def purge_stale_cache(folder: Path, stamp: str) -> bool:
 
 def law_stamp() -> str:
     """Hash of the sources the kernels inline."""
-    return hashlib.sha256(b"".join(Path(str(m.__file__)).read_bytes() for m in (law, kinematics))).hexdigest()
+    return hashlib.sha256(b"".join(Path(str(m.__file__)).read_bytes() for m in (law, kinematics, safety))).hexdigest()
 
 
 def _cache_folder() -> Path | None:

@@ -7,6 +7,14 @@ Heun's explicit trapezoid (``order`` 2, one more evaluation). A candidate landin
 non-finite) is retried at half the size; a trial whose substep would fall below ``MIN_SUBSTEP_S`` gets a
 status code and is frozen at its last valid state, never written as NaN.
 
+With the safety filter on (``Safety.enabled``), each substep is what the agents do each tick, as in
+``simfleet.sim.engine``'s ``_held_step``: every agent filters its nominal velocity at the substep's start
+(:mod:`simfleet.batch.kernels.safety`) and holds the result, so its control point moves by exactly ``h u`` (a
+unicycle along the arc of ``agent.safety.held_command``). ``h`` is bounded by the stiffness (``h * lambda <= 1``),
+a fifth of the gap to ``delta`` at the held speeds and 0.1 rad of turn (:func:`held_substep`); a candidate landing
+outside the domain is retried at half the size as above, and the deadlock clocks move on when it is accepted.
+``order`` does not apply (a held velocity has no second slope).
+
 Trials move through rounds together (:func:`open_step`, then ``pair_sinh`` and :func:`close_round` until no
 block is active), but each lane's arithmetic depends on its own data only, so trial ``t`` of a batch is the
 same trial run alone. The status codes a frozen trial gets are in :mod:`simfleet.batch.kernels.layout` (and
@@ -15,14 +23,19 @@ here under the same names).
 
 from __future__ import annotations
 
-from simfleet.batch.kernels.field import control_points, distances, field_block, rates
+import math
+
+from simfleet.batch.kernels.field import control_point_xy, control_points, distances, field_block, rates
 from simfleet.batch.kernels.layout import (
     ACTION,
+    COS,
     DONE,
     DX,
     DX_START,
     FINITE,
     GAP,
+    HELD_UX,
+    HELD_UY,
     LEFT_AT,
     LEFT_DOMAIN,
     MEASURED_INSIDE,
@@ -34,7 +47,12 @@ from simfleet.batch.kernels.layout import (
     PX,
     PY,
     REMAINING,
+    SIN,
     SPEED,
+    START_COS,
+    START_PX,
+    START_PY,
+    START_SIN,
     STATUS,
     STATUS_NAMES,
     STEP,
@@ -43,13 +61,18 @@ from simfleet.batch.kernels.layout import (
     SUBSTEP,
     SUBSTEP_LIMIT,
     SUBSTEPS,
+    TH,
+    TH_START,
     TRUE_GAP,
     TURN_RATE,
     X_START,
+    Y_START,
     X,
+    Y,
     jit,
 )
 from simfleet.batch.kernels.net import receive
+from simfleet.batch.kernels.safety import commit_lane, count_step, filter_lane, held_command, nominal_and_blocked
 
 __all__ = [
     "LEFT_DOMAIN",
@@ -71,6 +94,8 @@ GAP_FRACTION = 0.2
 MAX_TURN_RAD = 0.1
 REMAINING_EPS_S = 1e-15
 MAX_SUBSTEPS_PER_STEP = 1000
+MAX_BOUND_CUTS = 64
+"""Held substeps: most cuts of ``h`` to the turn bound (it converges in a few, the bound growing as ``h`` shrinks)."""
 # integrator modes: the evaluated state is unchecked, an end-of-substep candidate, accepted, or Heun's predictor
 EVAL_NEEDED, CANDIDATE, READY, PREDICTOR = 0, 1, 2, 3
 # what a lane's pose does after a decision: nothing, start a substep from here, retry the (predictor) step at
@@ -178,12 +203,199 @@ def _apply(agents, trials, b, unicycle):  # type: ignore[no-untyped-def]
 
 
 @jit
+def held_substep(batch, b, t):  # type: ignore[no-untyped-def]
+    """The substep (s) over which lane ``t``'s agents hold their filtered velocities (``simfleet.sim.engine``'s
+    ``_held_step`` bounds): the time left and the stiffness (``h * lambda <= STIFF_LIMIT``), then a fifth of the
+    gap to ``delta`` at the held speeds and, for unicycles, ``MAX_TURN_RAD`` of turn at the held commands, each
+    overshoot cut to 0.9 of the bound."""
+    agents, trials, guard = batch.state.agents, batch.state.trials, batch.state.guard
+    robot = batch.robot
+    n = agents.shape[2]
+    remaining = trials[b, REMAINING, t]
+    stiffness = trials[b, STIFFNESS_MAX, t]
+    h = min(remaining, STIFF_LIMIT / stiffness if stiffness > 0.0 else remaining)
+    speed = 0.0
+    for i in range(n):
+        speed = max(speed, math.hypot(guard[b, HELD_UX, i, t], guard[b, HELD_UY, i, t]))
+    h_gap = GAP_FRACTION * trials[b, GAP, t] / (2.0 * speed + 1e-12)
+    if not robot.unicycle:
+        return 0.9 * h_gap if h > h_gap else h
+    for _ in range(MAX_BOUND_CUTS):
+        turn = 0.0
+        for i in range(n):
+            _, w = held_command(
+                guard[b, HELD_UX, i, t], guard[b, HELD_UY, i, t], agents[b, COS, i, t], agents[b, SIN, i, t],
+                robot.L, h,
+            )  # fmt: skip
+            turn = max(turn, abs(float(w)))
+        bound = min(h_gap, MAX_TURN_RAD / (turn + 1e-12))
+        if h <= bound:
+            break
+        h = 0.9 * bound
+    return h
+
+
+@jit
+def _start_held(batch, b):  # type: ignore[no-untyped-def]
+    """Filter the agents of every lane of block ``b`` whose ``ACTION`` is ``START`` and pick their substeps."""
+    agents, trials = batch.state.agents, batch.state.trials
+    nominal_and_blocked(agents, batch.state.guard, b, batch.robot, batch.safety)
+    for t in range(agents.shape[3]):
+        if trials[b, ACTION, t] == START:
+            filter_lane(batch, b, t)
+            trials[b, SUBSTEP, t] = held_substep(batch, b, t)
+
+
+@jit
+def _apply_held(batch, b):  # type: ignore[no-untyped-def]
+    """Carry out every lane's ``ACTION`` on its pose: from the substep's start, each control point moves by ``h u``
+    (``u`` held); a unicycle's heading turns by ``h w`` of :func:`agent.safety.held_command`, its axle lies ``L``
+    behind the new control point."""
+    agents, trials, guard = batch.state.agents, batch.state.trials, batch.state.guard
+    unicycle, L = batch.robot.unicycle, batch.robot.L
+    n, lanes = agents.shape[2], agents.shape[3]
+    for i in range(n):
+        for t in range(lanes):
+            act = trials[b, ACTION, t]
+            if act == START:
+                agents[b, X_START, i, t] = agents[b, X, i, t]
+                agents[b, Y_START, i, t] = agents[b, Y, i, t]
+                agents[b, TH_START, i, t] = agents[b, TH, i, t]
+                guard[b, START_PX, i, t] = agents[b, PX, i, t]
+                guard[b, START_PY, i, t] = agents[b, PY, i, t]
+                guard[b, START_COS, i, t] = agents[b, COS, i, t]
+                guard[b, START_SIN, i, t] = agents[b, SIN, i, t]
+            if act in (START, RETRY):
+                h = trials[b, SUBSTEP, t]
+                ux = guard[b, HELD_UX, i, t]
+                uy = guard[b, HELD_UY, i, t]
+                if unicycle:
+                    _, w = held_command(ux, uy, guard[b, START_COS, i, t], guard[b, START_SIN, i, t], L, h)
+                    th = agents[b, TH_START, i, t] + h * w
+                    px = guard[b, START_PX, i, t] + h * ux
+                    py = guard[b, START_PY, i, t] + h * uy
+                    x, y = control_point_xy(px, py, math.cos(th), math.sin(th), -L)  # type: ignore[arg-type]
+                    agents[b, X, i, t] = x
+                    agents[b, Y, i, t] = y
+                    agents[b, TH, i, t] = th
+                else:
+                    agents[b, X, i, t] = agents[b, X_START, i, t] + h * ux
+                    agents[b, Y, i, t] = agents[b, Y_START, i, t] + h * uy
+            elif act == RESTORE:
+                agents[b, X, i, t] = agents[b, X_START, i, t]
+                agents[b, Y, i, t] = agents[b, Y_START, i, t]
+                agents[b, TH, i, t] = agents[b, TH_START, i, t]
+
+
+@jit
+def _decide_held(batch, b, t):  # type: ignore[no-untyped-def]
+    """One move of a held-step trial after its evaluation (sets ``ACTION``; ``START`` lanes get their substep
+    in :func:`_start_held`)."""
+    trials = batch.state.trials
+    trials[b, ACTION, t] = KEEP
+    finite = trials[b, FINITE, t] != 0.0
+    if trials[b, MODE, t] == EVAL_NEEDED:
+        if not trials[b, TRUE_GAP, t] > 0.0:
+            _freeze(trials, b, t, LEFT_DOMAIN, False)
+        elif not trials[b, GAP, t] > 0.0:
+            _freeze(trials, b, t, MEASURED_INSIDE, False)
+        elif not finite:
+            _freeze(trials, b, t, NON_FINITE, False)
+        else:
+            trials[b, MODE, t] = CANDIDATE
+            trials[b, ACTION, t] = START
+        return
+    h = trials[b, SUBSTEP, t]
+    if finite and trials[b, GAP, t] > 0.0 and trials[b, TRUE_GAP, t] > 0.0:
+        commit_lane(batch, b, t, h)
+        trials[b, REMAINING, t] -= h
+        trials[b, SUBSTEPS, t] += 1.0
+        trials[b, STEP_SUBSTEPS, t] += 1.0
+        if trials[b, REMAINING, t] <= REMAINING_EPS_S:
+            trials[b, DONE, t] = 1.0
+            trials[b, MODE, t] = READY
+        elif trials[b, STEP_SUBSTEPS, t] >= MAX_SUBSTEPS_PER_STEP:
+            _freeze(trials, b, t, SUBSTEP_LIMIT, False)
+        else:
+            trials[b, ACTION, t] = START
+        return
+    h *= 0.5
+    if h < MIN_SUBSTEP_S:
+        code = LEFT_DOMAIN if not trials[b, TRUE_GAP, t] > 0.0 else (NON_FINITE if not finite else MEASURED_INSIDE)
+        _freeze(trials, b, t, code, True)
+        return
+    trials[b, SUBSTEP, t] = h
+    trials[b, ACTION, t] = RETRY
+
+
+@jit
+def _held_field_and_step(batch, m, sinh):  # type: ignore[no-untyped-def]
+    """:func:`field_and_step` with the safety filter: the field, then each lane's held-step move."""
+    agents, trials = batch.state.agents, batch.state.trials
+    lanes = agents.shape[3]
+    for j in range(m):
+        b = batch.round.blocks[j]
+        field_block(batch, j, sinh)
+        rates(batch.state, b, batch.robot)
+        moves = False
+        starts = False
+        more = False
+        for t in range(lanes):
+            if trials[b, STATUS, t] == OK and trials[b, DONE, t] == 0.0:
+                _decide_held(batch, b, t)
+                moves = moves or trials[b, ACTION, t] != KEEP
+                starts = starts or trials[b, ACTION, t] == START
+                more = more or trials[b, DONE, t] == 0.0
+        if starts:
+            _start_held(batch, b)
+        if moves:
+            _apply_held(batch, b)
+            for t in range(lanes):
+                if trials[b, ACTION, t] == RESTORE:
+                    control_points(agents, b, batch.robot)
+                    break
+        batch.round.active[b] = more
+
+
+@jit
+def _begin_held_step(batch, step):  # type: ignore[no-untyped-def]
+    """:func:`begin_step` with the safety filter: a trial whose state was accepted and evaluated at the end of the
+    last output step (exact positions) starts its first held substep at once; the others are evaluated first."""
+    agents, trials = batch.state.agents, batch.state.trials
+    measured = batch.network.measured
+    n_blocks, lanes = agents.shape[0], agents.shape[3]
+    for b in range(n_blocks):
+        more = False
+        starts = False
+        for t in range(lanes):
+            ok = trials[b, STATUS, t] == OK
+            ready = ok and not measured and trials[b, MODE, t] == READY
+            trials[b, ACTION, t] = START if ready else KEEP
+            trials[b, MODE, t] = CANDIDATE if ready else (EVAL_NEEDED if ok else trials[b, MODE, t])
+            trials[b, REMAINING, t] = batch.integrator.dt if ok else trials[b, REMAINING, t]
+            trials[b, DONE, t] = 0.0 if ok else trials[b, DONE, t]
+            trials[b, STEP, t] = step if ok else trials[b, STEP, t]
+            trials[b, STEP_SUBSTEPS, t] = 0.0
+            more = more or ok
+            starts = starts or ready
+        if measured:
+            receive(batch.state, batch.network, b, step)
+        elif starts:
+            _start_held(batch, b)
+            _apply_held(batch, b)
+        batch.round.active[b] = more
+
+
+@jit
 def field_and_step(batch, m, sinh):  # type: ignore[no-untyped-def]
     """Phase 2 of a round on ``round.blocks[:m]``: the field from the distances and their ``sinh``, the rates, one
     integrator move.
 
     ``round.active[block]`` is set to whether any trial of the block still needs rounds in this output step.
     """
+    if batch.safety.enabled:
+        _held_field_and_step(batch, m, sinh)
+        return
     agents, trials = batch.state.agents, batch.state.trials
     unicycle, order = batch.robot.unicycle, batch.integrator.order
     lanes = agents.shape[3]
@@ -228,6 +440,9 @@ def field_and_step(batch, m, sinh):  # type: ignore[no-untyped-def]
 @jit
 def begin_step(batch, step):  # type: ignore[no-untyped-def]
     """Start output step ``step``: deliver messages (measured), reset the time left, start the first substep."""
+    if batch.safety.enabled:
+        _begin_held_step(batch, step)
+        return
     agents, trials = batch.state.agents, batch.state.trials
     unicycle, measured = batch.robot.unicycle, batch.network.measured
     dt, order = batch.integrator.dt, batch.integrator.order
@@ -259,9 +474,13 @@ def begin_step(batch, step):  # type: ignore[no-untyped-def]
 
 
 @jit
-def end_step(state):  # type: ignore[no-untyped-def]
-    """After an output step: the smallest squared distance between any two agents so far (m^2)."""
-    agents, trials = state.agents, state.trials
+def end_step(batch):  # type: ignore[no-untyped-def]
+    """After an output step: the smallest squared distance between any two agents so far (m^2), each pair's
+    between their bodies (``State.body_min2``), and the safety filter's counts of the step."""
+    state = batch.state
+    agents, trials, body_min2 = state.agents, state.trials, state.body_min2
+    pair_a, pair_b = batch.safety.pair_a, batch.safety.pair_b
+    bx, by = (X, Y) if batch.safety.axle_bodies else (PX, PY)
     n_blocks, n, lanes = agents.shape[0], agents.shape[2], agents.shape[3]
     for b in range(n_blocks):
         for i in range(n):
@@ -270,6 +489,15 @@ def end_step(state):  # type: ignore[no-untyped-def]
                     dx = agents[b, PX, i, t] - agents[b, PX, k, t]
                     dy = agents[b, PY, i, t] - agents[b, PY, k, t]
                     trials[b, MIN_DIST2, t] = min(trials[b, MIN_DIST2, t], dx * dx + dy * dy)
+        for q in range(pair_a.shape[0]):
+            i = pair_a[q]
+            k = pair_b[q]
+            for t in range(lanes):
+                dx = agents[b, bx, i, t] - agents[b, bx, k, t]
+                dy = agents[b, by, i, t] - agents[b, by, k, t]
+                body_min2[b, q, t] = min(body_min2[b, q, t], dx * dx + dy * dy)
+        if batch.safety.enabled:
+            count_step(state.guard, trials, b)
 
 
 @jit
@@ -288,7 +516,7 @@ def prepare(handle):  # type: ignore[no-untyped-def]
                     for t in range(lanes):
                         heard[b, r, s, 0, t] = agents[b, PX, s, t]
                         heard[b, r, s, 1, t] = agents[b, PY, s, t]
-    end_step(batch.state)
+    end_step(batch)
 
 
 @jit
@@ -308,7 +536,7 @@ def open_step(handle, step):  # type: ignore[no-untyped-def]
     if m:
         distances(batch, m)
     else:
-        end_step(batch.state)
+        end_step(batch)
     return m
 
 
@@ -331,5 +559,5 @@ def close_round(handle, m, sinh):  # type: ignore[no-untyped-def]
     if k:
         distances(batch, k)
     else:
-        end_step(batch.state)
+        end_step(batch)
     return k

@@ -2,8 +2,9 @@
 
 Every combination of formation (hexagon, rectangle), robot (holonomic, saturated unicycle), network model (none,
 latency + loss + noise), method and integrator order runs ``TRIALS`` random starts in blocks of ``BLOCK`` lanes (the
-last block padded). Per trial the outcome (status, when it left, substeps, relabelings) must be the same, and a
-checksum of the final state (poses, smallest pair distance, last speed) equal to within 1e-12 of its magnitude.
+last block padded), with the safety filter off (the law alone, as when the numbers were computed). Per trial the
+outcome (status, when it left, substeps, relabelings) must be the same, and a checksum of the final state (poses,
+smallest pair distance, last speed) equal to within 1e-12 of its magnitude.
 
 The numbers were computed by the code before its kernels' parameters were grouped (commit d487171). A change of the
 law or of the integrator changes them on purpose; then regenerate the file and say why in the commit:
@@ -27,7 +28,7 @@ from agent.defaults import configs_dir
 from agent.formation import load_formation
 from simfleet.batch.engine import BatchSpec, NetworkSpec
 from simfleet.batch.run import BatchRun, run_batch
-from simfleet.world.scenario import RobotSpec
+from simfleet.world.scenario import RobotSpec, SafetySpec
 from simfleet.world.starts import start_poses, trial_seeds
 
 GOLDEN = Path(__file__).with_name("golden_results.json")
@@ -54,6 +55,7 @@ def run_case(name: str) -> BatchRun:
         duration=DURATION_S,
         network=NETWORK if network == "network" else NetworkSpec(),
         order=int(order.removeprefix("order")),
+        safety=SafetySpec(enabled=False),
     )
     seeds = trial_seeds(CASES.index(name), np.arange(TRIALS))
     return run_batch(spec, start_poses("random", f, seeds), seeds, block=BLOCK, workers=1)

@@ -1,0 +1,181 @@
+"""Compiled safety filter of the batch simulator: ``agent.safety``'s own functions over every agent of every trial.
+
+The filter is not restated here. numba compiles ``agent.safety``'s hot functions (``barrier_row``, ``box_rows``,
+``disc_rows``, ``solve_qp``, ``escape_nominal``, ``escape_update``, ``held_command``) and these kernels gather
+their inputs as :class:`agent.safety.FleetFilter` does in the single-process simulator: at the start of each
+substep, every agent takes its nominal velocity (the law's, a unicycle's saturated command's), checks it against
+its share of every pair's constraint with the robots within sensing range (:func:`nominal_and_blocked`, over all
+lanes of a block at once, each pair's row computed once for both ends), and only an agent that one of them binds
+solves its QP over those rows and its velocity limits (:func:`filter_lane`). The deadlock clocks and the counts
+move on when the substep is accepted (:func:`commit_lane`, :func:`count_step`).
+
+The filter sees the true positions (it stands for each robot's own range sensing), also when the law sees positions
+received over the network model. The integrator that holds the filtered velocities is in
+:mod:`simfleet.batch.kernels.step`; the fields it uses are in :mod:`simfleet.batch.kernels.layout`.
+"""
+
+from __future__ import annotations
+
+import math
+
+from agent import kinematics
+from agent import safety as agent_safety
+from simfleet.batch.kernels.field import saturated_command
+from simfleet.batch.kernels.layout import (
+    ACTIVE_IN_STEP,
+    BLOCKED,
+    COS,
+    ESCAPE_LEFT_S,
+    ESCAPES,
+    HELD_UX,
+    HELD_UY,
+    INFEASIBLE,
+    INFEASIBLE_IN_STEP,
+    NOMINAL_SPEED,
+    NOMINAL_UX,
+    NOMINAL_UY,
+    PX,
+    PY,
+    SAFETY_ACTIVE,
+    SAFETY_INFEASIBLE,
+    SIN,
+    STALL_S,
+    UX,
+    UY,
+    inline,
+    jit,
+)
+
+barrier_row = inline(agent_safety.barrier_row)
+box_rows = inline(agent_safety.box_rows)
+disc_rows = inline(agent_safety.disc_rows)
+solve_qp = jit(agent_safety.solve_qp)
+escape_nominal = inline(agent_safety.escape_nominal)
+escape_update = inline(agent_safety.escape_update)
+held_command = inline(agent_safety.held_command)
+control_point_velocity_xy = inline(kinematics.control_point_velocity_xy)
+
+FEASIBILITY_TOL = agent_safety.FEASIBILITY_TOL
+DISC_SIDES = agent_safety.DISC_SIDES
+
+
+def row_capacity(n_agents: int) -> int:
+    """Rows one agent's QP may need: a barrier row per other robot, then its velocity limits."""
+    return max(n_agents - 1, 1) + max(4, DISC_SIDES)
+
+
+@jit
+def nominal_and_blocked(agents, guard, b, robot, safety):  # type: ignore[no-untyped-def]
+    """Every agent's nominal velocity in block ``b`` (all lanes), and whether a barrier row binds it (``BLOCKED``).
+
+    Needs the block's field (``UX``, ``UY``) and control points at the substep's start. Agent ``j``'s row of the
+    pair is ``i``'s negated (``l_ji = -l_ij``), bit for bit what ``barrier_row`` gives for ``l_ji``.
+    """
+    n, lanes = agents.shape[2], agents.shape[3]
+    saturated = robot.unicycle and safety.saturated
+    for i in range(n):
+        for t in range(lanes):
+            ux = agents[b, UX, i, t]
+            uy = agents[b, UY, i, t]
+            if saturated:
+                c = agents[b, COS, i, t]
+                s = agents[b, SIN, i, t]
+                v, w = saturated_command(ux, uy, c, s, robot.L, robot.v_max, robot.w_max)
+                ux, uy = control_point_velocity_xy(v, w, c, s, robot.L)
+            guard[b, NOMINAL_UX, i, t] = ux
+            guard[b, NOMINAL_UY, i, t] = uy
+            guard[b, NOMINAL_SPEED, i, t] = math.hypot(ux, uy)
+            guard[b, BLOCKED, i, t] = 0.0
+    for i in range(n):
+        for j in range(i + 1, n):
+            for t in range(lanes):
+                lx = agents[b, PX, i, t] - agents[b, PX, j, t]
+                ly = agents[b, PY, i, t] - agents[b, PY, j, t]
+                seen = lx * lx + ly * ly <= safety.sensing_range2
+                ax, ay, bb = barrier_row(lx, ly, safety.clearance, safety.gamma, safety.share)
+                lim = bb - FEASIBILITY_TOL
+                bi = seen and ax * guard[b, NOMINAL_UX, i, t] + ay * guard[b, NOMINAL_UY, i, t] < lim
+                bj = seen and -ax * guard[b, NOMINAL_UX, j, t] - ay * guard[b, NOMINAL_UY, j, t] < lim
+                guard[b, BLOCKED, i, t] = 1.0 if bi else guard[b, BLOCKED, i, t]
+                guard[b, BLOCKED, j, t] = 1.0 if bj else guard[b, BLOCKED, j, t]
+
+
+@jit
+def filter_lane(batch, b, t):  # type: ignore[no-untyped-def]
+    """The velocity each agent of lane ``t`` holds over the substep (``HELD_UX``, ``HELD_UY``), after
+    :func:`nominal_and_blocked`: its nominal one, or where a barrier row binds it the QP's (turned first while it
+    escapes a deadlock), as :meth:`agent.safety.FleetFilter.step` gives it."""
+    agents, guard = batch.state.agents, batch.state.guard
+    robot, safety = batch.robot, batch.safety
+    rows = batch.round.rows
+    ax, ay, bb = rows[0], rows[1], rows[2]
+    n = agents.shape[2]
+    for i in range(n):
+        ux = guard[b, NOMINAL_UX, i, t]
+        uy = guard[b, NOMINAL_UY, i, t]
+        infeasible = False
+        if guard[b, BLOCKED, i, t] != 0.0:
+            pxi = agents[b, PX, i, t]
+            pyi = agents[b, PY, i, t]
+            m = 0
+            for j in range(n):
+                lx = pxi - agents[b, PX, j, t]
+                ly = pyi - agents[b, PY, j, t]
+                if j != i and lx * lx + ly * ly <= safety.sensing_range2:
+                    ax[m], ay[m], bb[m] = barrier_row(lx, ly, safety.clearance, safety.gamma, safety.share)
+                    m += 1
+            m_bar = m
+            if robot.unicycle:
+                m += box_rows(
+                    agents[b, COS, i, t], agents[b, SIN, i, t], robot.v_max, safety.lateral_max, ax, ay, bb, m
+                )
+            elif math.isfinite(safety.disc_v_max):
+                m += disc_rows(safety.disc_v_max, DISC_SIDES, ax, ay, bb, m)
+            if safety.escape and guard[b, ESCAPE_LEFT_S, i, t] > 0.0:
+                ux, uy = escape_nominal(ux, uy, safety.escape_angle)
+            ux, uy, _, infeasible = solve_qp(ux, uy, ax, ay, bb, m, m_bar)
+        guard[b, HELD_UX, i, t] = ux
+        guard[b, HELD_UY, i, t] = uy
+        guard[b, INFEASIBLE, i, t] = 1.0 if infeasible else 0.0
+
+
+@jit
+def commit_lane(batch, b, t, h):  # type: ignore[no-untyped-def]
+    """Lane ``t``'s deadlock clocks and counts after it accepted a substep of ``h`` seconds (``agent.safety``'s
+    ``escape_update``, as :meth:`agent.safety.FleetFilter.commit` keeps them)."""
+    guard, trials, safety = batch.state.guard, batch.state.trials, batch.safety
+    for i in range(guard.shape[2]):
+        blocked = guard[b, BLOCKED, i, t] != 0.0
+        if safety.escape:
+            stall, left, started = escape_update(
+                math.hypot(guard[b, HELD_UX, i, t], guard[b, HELD_UY, i, t]),
+                guard[b, NOMINAL_SPEED, i, t],
+                blocked,
+                guard[b, STALL_S, i, t],
+                guard[b, ESCAPE_LEFT_S, i, t],
+                h,
+                safety.stall_ratio,
+                safety.stall_speed,
+                safety.stall_hold_s,
+                safety.escape_s,
+            )
+            guard[b, STALL_S, i, t] = stall
+            guard[b, ESCAPE_LEFT_S, i, t] = left
+            if started:
+                trials[b, ESCAPES, t] += 1.0
+        if blocked:
+            guard[b, ACTIVE_IN_STEP, i, t] = 1.0
+        if guard[b, INFEASIBLE, i, t] != 0.0:
+            guard[b, INFEASIBLE_IN_STEP, i, t] = 1.0
+
+
+@jit
+def count_step(guard, trials, b):  # type: ignore[no-untyped-def]
+    """At the end of an output step: add its agent-steps with the filter active (or infeasible) to the counts."""
+    n, lanes = guard.shape[2], guard.shape[3]
+    for i in range(n):
+        for t in range(lanes):
+            trials[b, SAFETY_ACTIVE, t] += guard[b, ACTIVE_IN_STEP, i, t]
+            trials[b, SAFETY_INFEASIBLE, t] += guard[b, INFEASIBLE_IN_STEP, i, t]
+            guard[b, ACTIVE_IN_STEP, i, t] = 0.0
+            guard[b, INFEASIBLE_IN_STEP, i, t] = 0.0
