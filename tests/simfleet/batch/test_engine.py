@@ -20,7 +20,7 @@ from simfleet.batch.kernels import net as kernels_net
 from simfleet.batch.kernels import step as kernels_step
 from simfleet.batch.run import run_batch, shutdown_pool
 from simfleet.sim.engine import run_scenario
-from simfleet.world.scenario import RandomStart, RobotSpec, load_scenario, random_positions
+from simfleet.world.scenario import RandomStart, RobotSpec, SafetySpec, load_scenario, random_positions
 
 FORMATIONS = Path(__file__).resolve().parents[3] / "configs" / "formations"
 PAPER = ("hexagon", "rectangle", "square", "two-triangles")
@@ -89,9 +89,11 @@ def test_unicycle_field_is_taken_at_the_control_points() -> None:
 @pytest.mark.parametrize(("order", "bound"), [(2, 2e-3), (1, 2.5e-2)])
 def test_trajectories_match_the_single_scenario_simulator(scenario: str, method: str, order: int, bound: float) -> None:
     sc = dataclasses.replace(load_scenario(scenario).with_method(method), duration=12.0)  # type: ignore[arg-type]
-    ref = run_scenario(sc.with_safety(False))  # the batch simulator has no safety filter yet
+    ref = run_scenario(sc.with_safety(False))
     assert not ref.left_domain
-    run = run_batch(BatchSpec.from_scenario(sc, order=order), sc.start_pose[None], sample_every=1, record=True)
+    run = run_batch(
+        BatchSpec.from_scenario(sc, order=order, safety=False), sc.start_pose[None], sample_every=1, record=True
+    )
     assert run.trajectory is not None
     traj = run.trajectory[:, 0]
     assert traj.shape == ref.points.shape
@@ -133,8 +135,10 @@ def test_starts_inside_the_domain_boundary_are_refused() -> None:
 
 
 def test_trials_that_leave_the_domain_are_flagged_and_frozen_not_nan() -> None:
+    """The law alone: half a second of latency drives a connected pair into delta (the safety filter, which sees the
+    true positions, keeps that pair apart: the same trial with it on stays in the domain)."""
     f = _formation("square")
-    spec = BatchSpec(formation=f, duration=10.0, network=NetworkSpec(latency_s=0.5))
+    spec = BatchSpec(formation=f, duration=10.0, network=NetworkSpec(latency_s=0.5), safety=SafetySpec(enabled=False))
     line = np.zeros((2, 4, 3))
     line[:, :, 0] = [0.0, 3.0, 6.0, 9.0]
     line[1, :, 0] *= 0.2
@@ -146,6 +150,8 @@ def test_trials_that_leave_the_domain_are_flagged_and_frozen_not_nan() -> None:
     assert (min_edge_gap(run.final_points, f.law_graph()) > 0).all()
     frozen = run.shape_error[0, run.t > run.left_at_s[0] + 0.2]
     np.testing.assert_array_equal(frozen, frozen[0])
+    safe = run_batch(spec.with_safety(True), line[:1], np.array([1], dtype=np.uint64))
+    assert safe.status[0] == kernels_step.OK and safe.min_clearance_margin[0] >= 0.0
     noisy = BatchSpec(formation=f, duration=2.0, network=NetworkSpec(noise_m=0.3))
     start = np.concatenate((f.targets, np.zeros((4, 1))), axis=1)[None]
     run = run_batch(noisy, start, np.array([5], dtype=np.uint64))
@@ -198,9 +204,10 @@ def test_counter_random_numbers_are_uniform_and_depend_on_their_counter_only() -
 
 
 def test_unicycle_commands_saturate() -> None:
+    """The law alone (the filter's held commands may pass the limits by a fraction of order ``w h``)."""
     f = _formation("square")
     robot = RobotSpec(model="unicycle", L=0.05, v_max=0.2, w_max=0.9)
-    spec = BatchSpec(formation=f, robot=robot, duration=2.0)
+    spec = BatchSpec(formation=f, robot=robot, duration=2.0, safety=SafetySpec(enabled=False))
     sim = BatchSim(spec, _random_poses(f, 8, seed=5))
     before = sim.pose
     sim.step()

@@ -27,7 +27,7 @@ from simfleet.batch.kernels import field as kn
 from simfleet.batch.kernels import layout
 from simfleet.batch.kernels import net as knet
 from simfleet.batch.kernels import step as ks
-from simfleet.world.scenario import RobotSpec
+from simfleet.world.scenario import RobotSpec, SafetySpec
 from simfleet.world.starts import start_poses, trial_seeds
 
 FORMATIONS = Path(__file__).resolve().parents[3] / "configs" / "formations"
@@ -51,6 +51,8 @@ def _starts(f: Formation, n: int, seed: int, near: int = 0) -> np.ndarray:
 def _batch(
     f: Formation, pose: np.ndarray, lanes: int = 16, seeds: np.ndarray | None = None, **spec: object
 ) -> layout.Batch:
+    """The kernels' data of ``pose``; the law alone unless ``spec`` turns the safety filter on."""
+    spec.setdefault("safety", SafetySpec(enabled=False))
     return kernel_batch(BatchSpec(formation=f, **spec), pose, seeds, lanes)  # type: ignore[arg-type]
 
 
