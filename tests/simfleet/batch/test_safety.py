@@ -14,7 +14,7 @@ import pytest
 from agent.errors import ConfigError
 from agent.formation import Formation, load_formation
 from agent.kinematics import control_point_velocity, unicycle_command
-from agent.safety import FleetFilter, solve_qp
+from agent.safety import FleetFilter
 from simfleet.batch.engine import BatchSpec, kernel_batch
 from simfleet.batch.kernels import layout
 from simfleet.batch.kernels import safety as ksafe
