@@ -94,6 +94,8 @@ def _table(res: dict[str, Any], title: str) -> Table:
         "unsettled",
         "left domain",
         "t conv p50 (s)",
+        "below clearance",
+        "overlaps",
     ):
         tab.add_column(col)
     for g in res["groups"]:
@@ -109,6 +111,8 @@ def _table(res: dict[str, Any], title: str) -> Table:
             pct(s.get("unsettled")),
             pct(s["left_domain"]),
             "-" if not t else f"{t['p50']:.2f}",
+            pct(s.get("below_clearance")),
+            pct(s.get("footprint_overlap")),
         )
     return tab
 
@@ -132,6 +136,10 @@ VMax = Annotated[float | None, typer.Option(help="unicycle |v| limit (m/s); none
 WMax = Annotated[float | None, typer.Option(help="unicycle |w| limit (rad/s); none = no saturation")]
 Workers = Annotated[int | None, typer.Option(help="threads (default NUMBA_NUM_THREADS, i.e. the CPU count)")]
 Fresh = Annotated[bool, typer.Option(help="discard the folder's earlier results instead of resuming")]
+SafetyOpt = Annotated[
+    bool,
+    typer.Option("--safety/--no-safety", help="the safety filter (agent.safety) on every robot, or the law alone"),
+]
 
 
 def register(app: typer.Typer) -> None:
@@ -159,6 +167,7 @@ def register(app: typer.Typer) -> None:
         max_failures: Annotated[int, typer.Option(help="failed trials saved as scenario files, per group")] = 50,
         workers: Workers = None,
         fresh: Fresh = False,
+        safety: SafetyOpt = True,
     ) -> None:
         """Success rate, outcomes, convergence times, reflections, collisions and stuck runs over many trials."""
         from simfleet.batch.engine import NetworkSpec
@@ -167,7 +176,9 @@ def register(app: typer.Typer) -> None:
         from simfleet.world.starts import START_KINDS
 
         starts = _choices(start, "--start", START_KINDS)
-        c = Common(trials, seed, duration, dt, order, _robot(robot, L, v_max, w_max), workers, fresh, _command())
+        c = Common(
+            trials, seed, duration, dt, order, _robot(robot, L, v_max, w_max), workers, fresh, _command(), safety
+        )
         dest = out or Path("runs") / "experiments" / f"montecarlo-{Path(formation).stem}"
         with _progress() as p:
             res = run(formation, dest, c, _methods(method), starts, NetworkSpec(latency, loss, noise), max_failures,
@@ -194,6 +205,7 @@ def register(app: typer.Typer) -> None:
         w_max: WMax = None,
         workers: Workers = None,
         fresh: Fresh = False,
+        safety: SafetyOpt = True,
     ) -> None:
         """The loss x latency grid for each method: results.json, a CSV and heatmaps."""
         from simfleet.experiments.runs import Common
@@ -201,7 +213,9 @@ def register(app: typer.Typer) -> None:
         from simfleet.world.starts import START_KINDS
 
         (start_kind,) = _choices(start, "--start", START_KINDS)[:1]
-        c = Common(trials, seed, duration, dt, order, _robot(robot, L, v_max, w_max), workers, fresh, _command())
+        c = Common(
+            trials, seed, duration, dt, order, _robot(robot, L, v_max, w_max), workers, fresh, _command(), safety
+        )
         dest = out or Path("runs") / "experiments" / f"sweep-{Path(formation).stem}"
         with _progress() as p:
             res = run(formation, dest, c, _floats(loss, "--loss"), _floats(latency, "--latency"), _methods(method),
@@ -221,6 +235,7 @@ def register(app: typer.Typer) -> None:
         order: Order = 1,
         workers: Workers = None,
         fresh: Fresh = False,
+        safety: SafetyOpt = True,
     ) -> None:
         """Triangulated formations of many agents from random starts: convergence time and cost per step vs N."""
         from simfleet.experiments.runs import Common
@@ -228,7 +243,7 @@ def register(app: typer.Typer) -> None:
         from simfleet.world.starts import SHAPE_KINDS
 
         ns = [int(x) for x in _floats(sizes, "--sizes")]
-        c = Common(trials, seed, duration, dt, order, RobotSpec(), workers, fresh, _command())
+        c = Common(trials, seed, duration, dt, order, RobotSpec(), workers, fresh, _command(), safety)
         with _progress() as p:
             res = run(out, c, ns, _choices(shapes, "--shapes", SHAPE_KINDS), _methods(method), "random",
                       _RichBar(p, "large formations"))  # fmt: skip

@@ -9,7 +9,11 @@ Success means the right shape in the right order without reflection: ``agent.met
 tolerance at the end and staying there from the convergence time on (sampled every ``sample_every`` steps).
 Outcomes are ``simfleet.sim.summary.classify``'s. A collision is any pair (connected or not) closer than delta
 at an output step; a run is stuck when it did not converge and its agents had all but stopped (every speed
-below ``STUCK_SPEED_M_S``), unsettled when it did not converge and was still moving at the end.
+below ``STUCK_SPEED_M_S``), unsettled when it did not converge and was still moving at the end. The clearance
+fields are ``simfleet.sim.summary.clearance_metrics``': the smallest distance minus clearance over all pairs and
+output steps (below clearance when negative) and the pairs whose bodies overlapped; with the safety filter on
+(``BatchSpec.safety``, the default) the records also count its active and infeasible agent-steps and its
+deadlock escapes.
 """
 
 from __future__ import annotations
@@ -74,6 +78,16 @@ class TrialRecord(BaseModel):
     substeps: int
     relabelings: int
     final_speed: float
+    safety: bool = False
+    """Whether the safety filter ran."""
+    min_clearance_margin_m: float | None = None
+    """Smallest distance minus clearance (m) over all pairs, connected or not, and output steps."""
+    below_clearance: bool = False
+    footprint_overlaps: int = 0
+    """Pairs whose bodies overlapped at some output step."""
+    safety_active_steps: int = 0
+    safety_infeasible_steps: int = 0
+    deadlock_escapes: int = 0
     duration_s: float
     final_positions: list[list[float]]
     wall_s: float
@@ -184,6 +198,13 @@ def records_of(
                 substeps=int(run.substeps[i]),
                 relabelings=int(run.relabelings[i]),
                 final_speed=float(run.final_speed[i]),
+                safety=spec.safety.enabled,
+                min_clearance_margin_m=float(run.min_clearance_margin[i]),
+                below_clearance=bool(run.min_clearance_margin[i] < 0.0),
+                footprint_overlaps=int(run.footprint_overlaps[i]),
+                safety_active_steps=int(run.safety_active_steps[i]),
+                safety_infeasible_steps=int(run.safety_infeasible_steps[i]),
+                deadlock_escapes=int(run.deadlock_escapes[i]),
                 duration_s=float(run.t[-1]),
                 final_positions=[[float(x), float(y)] for x, y in final[i]],
                 wall_s=wall_s / n,
@@ -292,6 +313,7 @@ def summarize_group(recs: list[TrialRecord], spec: BatchSpec) -> dict[str, Any]:
     times = np.array([r.convergence_time_s for r in recs if r.success and r.convergence_time_s is not None])
     outcomes = sorted({r.outcome for r in recs})
     agent_steps = n * spec.formation.n_agents * spec.n_steps
+    margins = [r.min_clearance_margin_m for r in recs if r.min_clearance_margin_m is not None]
     wall = float(sum(r.wall_s for r in recs))
     cpu = float(sum(r.cpu_s for r in recs))
     return {
@@ -310,6 +332,12 @@ def summarize_group(recs: list[TrialRecord], spec: BatchSpec) -> dict[str, Any]:
             else None
         ),
         "min_pair_distance_m": float(min(r.min_pair_distance for r in recs)) if recs else None,
+        "below_clearance": rate(lambda r: r.below_clearance),
+        "footprint_overlap": rate(lambda r: r.footprint_overlaps > 0),
+        "min_clearance_margin_m": min(margins) if margins else None,
+        "safety_active_share": sum(r.safety_active_steps for r in recs) / agent_steps if agent_steps else None,
+        "safety_infeasible_steps": sum(r.safety_infeasible_steps for r in recs),
+        "deadlock_escapes": sum(r.deadlock_escapes for r in recs),
         "wall_s": wall,
         "cpu_s": cpu,
         "agent_steps": agent_steps,
@@ -356,7 +384,7 @@ def failure_scenario(group: Group, rec: TrialRecord, pose: np.ndarray) -> dict[s
         "duration": spec.duration,
         "dt": spec.dt,
         "shape_tolerance": spec.shape_tol,
-        "safety": {"enabled": False},
+        "safety": spec.safety.model_dump(),
         "expect": {rec.method: rec.outcome},
     }
 

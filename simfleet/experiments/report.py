@@ -26,6 +26,12 @@ def _outcome_cells(s: dict[str, Any]) -> list[str]:
     return [f"{100 * s['outcomes'][o]['rate']:.1f}%" if o in s["outcomes"] else "0%" for o in OUTCOMES]
 
 
+def _clearance_cells(s: dict[str, Any]) -> str:
+    """Trials below clearance, trials with overlapping footprints, deadlock escapes (``-`` before they were kept)."""
+    esc = s.get("deadlock_escapes")
+    return f"{pct(s.get('below_clearance'))} | {pct(s.get('footprint_overlap'))} | {'-' if esc is None else esc}"
+
+
 def _settings(exp: dict[str, Any]) -> list[str]:
     skip = {"formation_spec", "command"}
     lines = ["| setting | value |", "|---|---|"]
@@ -66,8 +72,8 @@ def report_markdown(folder: Path) -> str:
     if kind == "montecarlo":
         out += [
             "| group | trials | success (95% CI) | " + " | ".join(OUTCOMES) + " | collisions | stuck | unsettled | "
-            "convergence s, median (p10-p90) |",
-            "|---" * (7 + len(OUTCOMES)) + "|",
+            "convergence s, median (p10-p90) | below clearance | footprint overlaps | deadlock escapes |",
+            "|---" * (10 + len(OUTCOMES)) + "|",
         ]
         for g in groups:
             s = g["summary"]
@@ -75,7 +81,7 @@ def report_markdown(folder: Path) -> str:
                 f"| {g['name']} | {s['trials']} | {pct(s['success'])} | "
                 + " | ".join(_outcome_cells(s))
                 + f" | {pct(s['collided'])} | {pct(s['stuck'])} | {pct(s.get('unsettled'))} | "
-                f"{_times(s['convergence_time_s'])} |"
+                f"{_times(s['convergence_time_s'])} | {_clearance_cells(s)} |"
             )
         failed = sorted((folder / "failed").glob("*.yaml")) if (folder / "failed").is_dir() else []
         if failed:
@@ -88,20 +94,21 @@ def report_markdown(folder: Path) -> str:
     elif kind == "sweep":
         out += [
             "| method | loss | latency (ms) | trials | success (95% CI) | convergence s, median (p10-p90) | "
-            "left domain | collisions |",
-            "|---|---|---|---|---|---|---|---|",
+            "left domain | collisions | below clearance | footprint overlaps | deadlock escapes |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for g in groups:
             s = g["summary"]
             out.append(
                 f"| {g['method']} | {g['loss']:g} | {1000 * g['latency_s']:g} | {s['trials']} | {pct(s['success'])} | "
-                f"{_times(s['convergence_time_s'])} | {pct(s['left_domain'])} | {pct(s['collided'])} |"
+                f"{_times(s['convergence_time_s'])} | {pct(s['left_domain'])} | {pct(s['collided'])} | "
+                f"{_clearance_cells(s)} |"
             )
     elif kind == "large":
         out += [
             "| method | shape | agents | edges | trials | success (95% CI) | convergence s, median (p10-p90) | "
-            "collisions | CPU ns per agent-step |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "collisions | below clearance | footprint overlaps | deadlock escapes | CPU ns per agent-step |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for g in groups:
             s = g["summary"]
@@ -109,7 +116,7 @@ def report_markdown(folder: Path) -> str:
             out.append(
                 f"| {g['method']} | {g['shape']} | {g['agents']} | {g['edges']} | {s['trials']} | "
                 f"{pct(s['success'])} | {_times(s['convergence_time_s'])} | {pct(s['collided'])} | "
-                f"{'-' if cost is None else f'{cost:.0f}'} |"
+                f"{_clearance_cells(s)} | {'-' if cost is None else f'{cost:.0f}'} |"
             )
     elif kind == "crosscheck":
         out += [

@@ -28,7 +28,7 @@ from simfleet.experiments.groups import (
     summarize_group,
     write_csv,
 )
-from simfleet.world.scenario import Method, RobotSpec, resolve_config
+from simfleet.world.scenario import Method, RobotSpec, SafetySpec, resolve_config
 from simfleet.world.starts import ShapeKind, StartKind, shape_targets
 
 METHODS: tuple[Method, ...] = ("proposed", "conventional")
@@ -55,6 +55,8 @@ class Common:
     fresh: bool = False
     command: str = ""
     """The command line that asked for the run (recorded, not compared on resume)."""
+    safety: bool = True
+    """Whether the safety filter runs (``agent.safety``, default settings)."""
 
     def meta(self) -> dict[str, Any]:
         return {
@@ -65,7 +67,11 @@ class Common:
             "dt_s": self.dt,
             "order": self.order,
             "robot": self.robot.model_dump(),
+            "safety": self.safety_spec().model_dump(),
         }
+
+    def safety_spec(self) -> SafetySpec:
+        return SafetySpec(enabled=self.safety)
 
 
 def load_named_formation(name_or_path: str) -> Formation:
@@ -82,7 +88,12 @@ def _spec(f: Formation, method: Method, c: Common, network: NetworkSpec | None =
         duration=c.duration,
         network=network or NetworkSpec(),
         order=c.order,
+        safety=c.safety_spec(),
     )
+
+
+def _filter(c: Common) -> str:
+    return "safety filter on" if c.safety else "law alone"
 
 
 def _run(
@@ -155,7 +166,7 @@ def montecarlo(
         }
         for g in groups
     ]
-    title = f"{f.name}, {c.robot.model}, {c.trials} trials per group, {c.duration:g} s"
+    title = f"{f.name}, {c.robot.model}, {c.trials} trials per group, {c.duration:g} s, {_filter(c)}"
     figs = [
         exp_plots.plot_outcomes({x["name"]: x["summary"] for x in cells}, f"outcomes: {title}", out / "outcomes.png"),
         exp_plots.plot_convergence(by_group, c.duration, f"convergence: {title}", out / "convergence.png"),
@@ -203,7 +214,7 @@ def sweep(
         }
         for g in groups
     ]
-    title = f"{f.name}, {c.robot.model}, {start} starts, {c.trials} trials per cell, {c.duration:g} s"
+    title = f"{f.name}, {c.robot.model}, {start} starts, {c.trials} trials per cell, {c.duration:g} s, {_filter(c)}"
     figs = [
         exp_plots.plot_sweep(cells, "success", "success rate", f"success: {title}", out / "sweep_success.png"),
         exp_plots.plot_sweep(

@@ -73,6 +73,12 @@ def test_montecarlo_writes_results_plots_and_replayable_failures(tmp_path: Path)
         assert sum(o["k"] for o in s["outcomes"].values()) == 24
     assert res["groups"][0]["summary"]["success"]["rate"] > res["groups"][1]["summary"]["success"]["rate"]
     assert len((tmp_path / "trials.jsonl").read_text().splitlines()) == 48
+    recs = load_records(tmp_path / "trials.jsonl")
+    assert all(r.safety and not r.below_clearance and r.footprint_overlaps == 0 for r in recs)
+    assert all(r.min_clearance_margin_m is not None and r.min_clearance_margin_m >= 0.0 for r in recs)
+    assert sum(r.safety_active_steps for r in recs) > 0
+    assert res["experiment"]["safety"]["enabled"] is True
+    assert res["groups"][0]["summary"]["below_clearance"]["k"] == 0
     assert len((tmp_path / "trials.csv").read_text().splitlines()) == 49
     for fig in res["figures"]:
         assert (tmp_path / fig).stat().st_size > 10_000
@@ -85,8 +91,10 @@ def test_montecarlo_writes_results_plots_and_replayable_failures(tmp_path: Path)
     final = ref.points[-1]
     np.testing.assert_allclose(final, np.array(rec.final_positions), atol=0.02)
     assert sc.expect["proposed"] == rec.outcome
+    assert sc.safety.enabled
     md = report_markdown(tmp_path)
     assert "| proposed/random | 24 |" in md and "![outcomes](outcomes.png)" in md
+    assert "| below clearance | footprint overlaps | deadlock escapes |" in md
     rep = replay(tmp_path, limit=1, timeout_s=300.0)
     assert rep["groups"]["proposed_random"] == {"replayed": 1, "same": 1, "timeout": 0}
     assert "| proposed_random | 1 | 1 | 0 |" in report_markdown(tmp_path)
@@ -125,6 +133,18 @@ def test_a_folder_holds_one_experiment(tmp_path: Path) -> None:
     assert again["groups"][0]["summary"]["trials"] == 3
 
 
+def test_the_safety_setting_is_part_of_the_experiment(tmp_path: Path) -> None:
+    """Filter on and off are different experiments; the law alone brings pairs below clearance, the filter none."""
+    on = montecarlo("hexagon", tmp_path, Common(trials=12, duration=4.0), methods=("proposed",), max_failures=0)
+    with pytest.raises(ConfigError, match="safety"):
+        montecarlo("hexagon", tmp_path, Common(trials=12, duration=4.0, safety=False), methods=("proposed",))
+    off = montecarlo("hexagon", tmp_path / "off", Common(trials=12, duration=4.0, safety=False), methods=("proposed",))
+    s_on, s_off = on["groups"][0]["summary"], off["groups"][0]["summary"]
+    assert s_on["below_clearance"]["k"] == 0 and s_on["min_clearance_margin_m"] >= 0.0
+    assert s_off["below_clearance"]["k"] > 0 and s_off["min_clearance_margin_m"] < 0.0
+    assert s_off["deadlock_escapes"] == 0 and s_off["safety_active_share"] == 0.0 < s_on["safety_active_share"]
+
+
 def test_sweep_grid_and_heatmaps(tmp_path: Path) -> None:
     c = Common(trials=6, duration=3.0)
     res = sweep("square", tmp_path, c, losses=[0.0, 0.5], latencies=[0.0, 0.1])
@@ -149,12 +169,14 @@ def test_cli_runs_and_reports_bad_options(tmp_path: Path) -> None:
     triform = [sys.executable, "-m", "triform"]
     ok = subprocess.run(
         [*triform, "experiment", "montecarlo", "square", "--trials", "3", "--duration", "1", "--method", "proposed",
-         "--start", "line", "--robot", "unicycle", "--out", str(tmp_path / "mc")],
+         "--start", "line", "--robot", "unicycle", "--no-safety", "--out", str(tmp_path / "mc")],
         capture_output=True, text=True, timeout=600, cwd=REPO,
     )  # fmt: skip
     assert ok.returncode == 0, ok.stderr
     res = json.loads((tmp_path / "mc" / "results.json").read_text())
     assert res["experiment"]["robot"]["model"] == "unicycle"
+    assert res["experiment"]["safety"]["enabled"] is False
+    assert not any(r.safety for r in load_records(tmp_path / "mc" / "trials.jsonl"))
     assert (tmp_path / "mc" / "report.md").is_file()
     bad = subprocess.run(
         [*triform, "experiment", "montecarlo", "square", "--start", "spiral", "--out", str(tmp_path / "bad")],
@@ -201,8 +223,10 @@ def test_classify_batch_is_classify_trial_by_trial() -> None:
 
 @pytest.mark.slow
 def test_the_documented_hexagon_rates_hold_on_a_fresh_sample(tmp_path: Path) -> None:
-    """docs/experiments.md: 86.4% [85.7, 87.0] from 10,000 random starts, lines always, conventional never."""
-    res = montecarlo("hexagon", tmp_path, Common(trials=2000, seed=7), starts=("random", "line"), max_failures=0)
+    """docs/experiments.md (the law alone): 86.4% [85.7, 87.0] from 10,000 random starts, lines always, conventional
+    never."""
+    c = Common(trials=2000, seed=7, safety=False)
+    res = montecarlo("hexagon", tmp_path, c, starts=("random", "line"), max_failures=0)
     rates = {g["name"]: g["summary"]["success"] for g in res["groups"]}
     assert rates["proposed/random"]["lo"] < 0.87 and rates["proposed/random"]["hi"] > 0.857
     assert rates["proposed/line"]["rate"] == 1.0
