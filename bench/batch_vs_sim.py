@@ -1,8 +1,10 @@
 """How closely the batch simulator follows ``simfleet.sim.engine`` (classical RK4 substeps), and what Euler costs.
 
 1. Every paper scenario, both methods: largest and final distance (m) between the batch's control points and
-   ``simfleet.sim.engine``'s over the whole run, for Euler (order 1, the experiments' default) and Heun (order 2).
-2. The same random starts under both orders (paired): how many trials change outcome, and the success rates.
+   ``simfleet.sim.engine``'s over the whole run, the law alone for Euler (order 1) and Heun (order 2), and with the
+   safety filter on (both simulators then hold the filtered velocities over each substep).
+2. The same random starts under both orders (paired, the law alone): how many trials change outcome, and the
+   success rates.
 
     .venv/bin/python bench/batch_vs_sim.py --trials 2000 --out runs/batch-vs-sim.json
 """
@@ -35,20 +37,21 @@ def trajectories() -> list[dict[str, Any]]:
     for path in sorted((configs_dir() / "scenarios").glob("*.yaml")):
         for method in ("proposed", "conventional"):
             sc = load_scenario(str(path)).with_method(method)
-            ref = run_scenario(sc.with_safety(False))  # the batch simulator has no safety filter yet
             row: dict[str, Any] = {"scenario": sc.name, "method": method, "robot": sc.robot.model}
-            for order in (1, 2):
-                run = run_batch(BatchSpec.from_scenario(sc, order=order), sc.start_pose[None], sample_every=1,
-                                record=True)  # fmt: skip
+            for key, order, safety in (("order1", 1, False), ("order2", 2, False), ("safety", 1, True)):
+                ref = run_scenario(sc.with_safety(safety))
+                spec = BatchSpec.from_scenario(sc, order=order, safety=safety)
+                run = run_batch(spec, sc.start_pose[None], sample_every=1, record=True)
                 assert run.trajectory is not None
                 tr = run.trajectory[:, 0]
                 n = min(len(tr), len(ref.points))
                 dev = np.abs(tr[:n] - ref.points[:n]).max(axis=(1, 2))
-                row[f"order{order}"] = {"max_m": float(dev.max()), "final_m": float(dev[-1])}
+                row[key] = {"max_m": float(dev.max()), "final_m": float(dev[-1])}
             rows.append(row)
             print(f"{sc.name:30s} {method:12s} Euler max {row['order1']['max_m']:.1e} m, final "
                   f"{row['order1']['final_m']:.1e} m; Heun max {row['order2']['max_m']:.1e} m, final "
-                  f"{row['order2']['final_m']:.1e} m", flush=True)  # fmt: skip
+                  f"{row['order2']['final_m']:.1e} m; filter on max {row['safety']['max_m']:.1e} m",
+                  flush=True)  # fmt: skip
     return rows
 
 
@@ -61,7 +64,7 @@ def paired(trials: int) -> list[dict[str, Any]]:
         poses = start_poses("random", f, seeds)
         outcomes = {}
         for order in (1, 2):
-            spec = dataclasses.replace(BatchSpec(formation=f), order=order)
+            spec = dataclasses.replace(BatchSpec(formation=f).with_safety(False), order=order)
             run = run_batch(spec, poses, seeds)
             recs = records_of(Group(f"order{order}", spec, "random"), run, idx.tolist(), seeds.tolist(), 0.0, 0.0)
             outcomes[order] = [r.outcome for r in recs]

@@ -8,11 +8,16 @@
 2. Variants of the 10,000-trial hexagon run: threads, integrator order, method, the network model, unicycles.
 3. Cost per agent-step against the number of agents (grid formations, one thread).
 
+Sections 1-3 time the law alone (the safety filter off). ``--safety`` times only what the filter costs: the same
+random starts of the hexagon and of a 30-robot grid, filter off and on alternately (``--rounds`` times), one chunk
+on one thread, CPU agent-steps/s (the thread's clock) and their ratio on/off.
+
 Speeds are agent-steps/s of wall time, with ratios against the plain per-agent loop of ``bench_law.py`` timed
 in the same run; the profile is CPU time, so other load on the machine counts less. With worker processes the
 CPU time of the parent alone is not the work done, so the variants report wall time only.
 
     .venv/bin/python bench/bench_batch.py --trials 10000 --out runs/bench-batch.json
+    .venv/bin/python bench/bench_batch.py --safety --trials 1024 --duration 30 --out runs/bench-batch-safety.json
 """
 
 from __future__ import annotations
@@ -42,7 +47,7 @@ from simfleet.batch.engine import BatchSpec, NetworkSpec
 from simfleet.batch.kernels import step as kernels_step
 from simfleet.batch.run import default_workers, run_batch, run_chunk
 from simfleet.experiments.runs import large_formation
-from simfleet.world.scenario import RobotSpec
+from simfleet.world.scenario import RobotSpec, SafetySpec
 from simfleet.world.starts import start_poses, trial_seeds
 
 
@@ -117,6 +122,47 @@ def primitives() -> dict[str, float]:
     return res
 
 
+def safety_cost(trials: int, duration: float, rounds: int) -> list[dict[str, Any]]:
+    """CPU agent-steps/s of one chunk on this thread, the filter off and on alternately; best of ``rounds`` each."""
+    rows = []
+    for f in (load_formation(configs_dir() / "formations" / "hexagon.yaml"), large_formation("grid", 30)):
+        seeds = trial_seeds(0, np.arange(trials))
+        pose = start_poses("random", f, seeds)
+        specs = {on: BatchSpec(formation=f, duration=duration, dt=DT).with_safety(on) for on in (False, True)}
+        for spec in specs.values():
+            run_chunk(dataclasses.replace(spec, duration=0.1), pose[:8], seeds[:8])
+        best = {False: np.inf, True: np.inf}
+        runs = {}
+        for _ in range(rounds):
+            for on, spec in specs.items():
+                t0 = time.thread_time()
+                runs[on] = run_chunk(spec, pose, seeds)
+                best[on] = min(best[on], time.thread_time() - t0)
+        steps = trials * f.n_agents * specs[False].n_steps
+        rate = {on: steps / best[on] for on in best}
+        row = {
+            "formation": f.name,
+            "agents": f.n_agents,
+            "trials": trials,
+            "duration_s": duration,
+            "agent_steps_per_cpu_s_off": rate[False],
+            "agent_steps_per_cpu_s_on": rate[True],
+            "ratio_on_off": rate[True] / rate[False],
+            "substeps_per_step_off": float(runs[False].substeps.mean() / specs[False].n_steps),
+            "substeps_per_step_on": float(runs[True].substeps.mean() / specs[True].n_steps),
+            "filter_active_share": float(runs[True].safety_active_steps.sum() / steps),
+            "trials_below_clearance_off": int((runs[False].min_clearance_margin < 0).sum()),
+            "trials_below_clearance_on": int((runs[True].min_clearance_margin < 0).sum()),
+        }
+        rows.append(row)
+        print(f"{f.name:>10s} ({f.n_agents} agents, {trials} trials, {duration:g} s): off {rate[False]:.3g}, "
+              f"on {rate[True]:.3g} CPU agent-steps/s, on/off {row['ratio_on_off']:.2f}; substeps per step "
+              f"{row['substeps_per_step_off']:.2f} / {row['substeps_per_step_on']:.2f}; filter active in "
+              f"{100 * row['filter_active_share']:.1f}% of agent-steps; trials below clearance "
+              f"{row['trials_below_clearance_off']} / {row['trials_below_clearance_on']}", flush=True)  # fmt: skip
+    return rows
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--trials", type=int, default=10_000)
@@ -124,12 +170,17 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--profile-trials", type=int, default=1024)
     ap.add_argument("--sizes", type=int, nargs="*", default=[10, 25, 50, 100])
     ap.add_argument("--out", type=Path)
+    ap.add_argument("--safety", action="store_true", help="only the safety filter's cost (on against off)")
+    ap.add_argument("--rounds", type=int, default=2, help="--safety: alternate runs per setting (best kept)")
     args = ap.parse_args(argv)
 
     load_before = os.getloadavg()[0]
+    if args.safety:
+        rows = safety_cost(args.trials, args.duration, args.rounds)
+        return write_result({"safety_cost": rows}, load_before, args.out)
     f = load_formation(configs_dir() / "formations" / "hexagon.yaml")
     pose = starts(f, args.trials)
-    spec = BatchSpec(formation=f, duration=args.duration, dt=DT)
+    spec = BatchSpec(formation=f, duration=args.duration, dt=DT, safety=SafetySpec(enabled=False))
     run_batch(spec, pose[:64], workers=1)
     loop = AgentLoop(f)
     w0 = time.perf_counter()
@@ -181,7 +232,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     print()
     for n in args.sizes:
         fn = large_formation("grid", n)
-        sp = BatchSpec(formation=fn, duration=2.0, dt=DT)
+        sp = BatchSpec(formation=fn, duration=2.0, dt=DT, safety=SafetySpec(enabled=False))
         seeds = trial_seeds(0, np.arange(256))
         p = start_poses("random", fn, seeds)
         run_chunk(sp, p[:8])

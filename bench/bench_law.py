@@ -42,7 +42,7 @@ from agent.law import agent_velocity, fleet_field, plan
 from agent.types import FloatArray
 from simfleet.batch.engine import BatchSim, BatchSpec
 from simfleet.batch.run import default_workers, run_batch
-from simfleet.world.scenario import RandomStart, random_positions
+from simfleet.world.scenario import RandomStart, SafetySpec, random_positions
 
 DT = 0.01
 
@@ -162,7 +162,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     one = pose[:1]
     loop = AgentLoop(f)
     np.testing.assert_allclose(loop.velocities(one[0, :, :2]), fleet_field(one[0, :, :2], plan(f.law_graph())))
-    spec = BatchSpec(formation=f, duration=args.duration, dt=DT)
+    spec = BatchSpec(formation=f, duration=args.duration, dt=DT, safety=SafetySpec(enabled=False))
     batch_run(spec, pose[:64], 2)  # compile (or load) the kernels and start the worker processes before timing
     run_batch(spec, pose[:64], workers=1)
     run_batch(spec, pose[:2048], workers=default_workers())

@@ -48,6 +48,10 @@ from simfleet.world.scenario import RobotSpec
 from simfleet.world.starts import start_poses, trial_seeds
 
 out, trials, duration = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+LAW = {}  # the law alone (a tree with the safety filter has it on by default)
+if "safety" in {fl.name for fl in dataclasses.fields(BatchSpec)}:
+    from simfleet.world.scenario import SafetySpec
+    LAW = {"safety": SafetySpec(enabled=False)}
 uni = RobotSpec(model="unicycle", L=0.05, v_max=0.2, w_max=0.9)
 net = NetworkSpec(latency_s=0.05, loss=0.1, noise_m=0.002)
 arrays = {}
@@ -59,7 +63,7 @@ for name in ("hexagon", "rectangle"):
         for robot in ("holonomic", "unicycle"):
             for network in ("exact", "network"):
                 for order in (1, 2):
-                    spec = BatchSpec(formation=f, method=method, duration=duration, order=order,
+                    spec = BatchSpec(formation=f, method=method, duration=duration, order=order, **LAW,
                                      robot=uni if robot == "unicycle" else RobotSpec(),
                                      network=net if network == "network" else NetworkSpec())
                     run = run_batch(spec, pose, seeds, workers=1)
@@ -88,7 +92,11 @@ trials, steps, repeats = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
 f = load_formation(configs_dir() / "formations" / "hexagon.yaml")
 seeds = trial_seeds(3, np.arange(trials))
 pose = start_poses("random", f, seeds)
-base = BatchSpec(formation=f, duration=1e3)
+LAW = {}  # the law alone (a tree with the safety filter has it on by default)
+if "safety" in {fl.name for fl in dataclasses.fields(BatchSpec)}:
+    from simfleet.world.scenario import SafetySpec
+    LAW = {"safety": SafetySpec(enabled=False)}
+base = BatchSpec(formation=f, duration=1e3, **LAW)
 variants = {
     f"step, {trials} trials": (base, trials),
     "step, one fleet": (base, 1),
