@@ -43,11 +43,12 @@ import simfleet.batch.run as batchrun_mod
 from agent import law
 from agent.defaults import configs_dir
 from agent.formation import load_formation
+from agent.safetyspec import SafetySpec
 from simfleet.batch.engine import BatchSpec, NetworkSpec
 from simfleet.batch.kernels import step as kernels_step
 from simfleet.batch.run import default_workers, run_batch, run_chunk
 from simfleet.experiments.runs import large_formation
-from simfleet.world.scenario import RobotSpec, SafetySpec
+from simfleet.world.scenario import RobotSpec
 from simfleet.world.starts import start_poses, trial_seeds
 
 

@@ -39,10 +39,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from agent.defaults import configs_dir
 from agent.formation import Formation, load_formation
 from agent.law import agent_velocity, fleet_field, plan
+from agent.safetyspec import SafetySpec
 from agent.types import FloatArray
 from simfleet.batch.engine import BatchSim, BatchSpec
 from simfleet.batch.run import default_workers, run_batch
-from simfleet.world.scenario import RandomStart, SafetySpec, random_positions
+from simfleet.world.scenario import RandomStart, random_positions
 
 DT = 0.01
 

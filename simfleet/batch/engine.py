@@ -29,12 +29,13 @@ from agent.formation import Formation
 from agent.kinematics import control_point
 from agent.law import edge_lengths
 from agent.metrics import shape_tolerance
+from agent.safetyspec import SafetySpec
 from agent.types import FloatArray, IntArray
 from simfleet.batch.kernels import field as kn
 from simfleet.batch.kernels import layout
 from simfleet.batch.kernels import safety as ksafe
 from simfleet.batch.kernels import step as ks
-from simfleet.world.scenario import BaselineSpec, Method, RobotSpec, SafetySpec, Scenario, robot_clearance
+from simfleet.world.scenario import BaselineSpec, Method, RobotSpec, Scenario, robot_clearance
 
 DEFAULT_BLOCK = 64
 """Trials per block: the innermost (vectorised) loop length of the kernels."""

@@ -17,6 +17,7 @@ import numpy as np
 
 from agent.files import write_json
 from agent.formation import Formation, build_formation, load_formation
+from agent.safetyspec import SafetySpec
 from simfleet.batch.engine import BatchSpec, NetworkSpec
 from simfleet.experiments import plots as exp_plots
 from simfleet.experiments.groups import (
@@ -28,7 +29,7 @@ from simfleet.experiments.groups import (
     summarize_group,
     write_csv,
 )
-from simfleet.world.scenario import Method, RobotSpec, SafetySpec, resolve_config
+from simfleet.world.scenario import Method, RobotSpec, resolve_config
 from simfleet.world.starts import ShapeKind, StartKind, shape_targets
 
 METHODS: tuple[Method, ...] = ("proposed", "conventional")

@@ -41,7 +41,8 @@ from agent.files import pydantic_problems, read_yaml
 from agent.formation import Formation, build_formation, load_formation
 from agent.kinematics import control_point
 from agent.law import edge_lengths
-from agent.safetyspec import SafetySpec, body_clearance
+from agent.safetyspec import SafetySpec as SafetySpec
+from agent.safetyspec import body_clearance
 from agent.types import FloatArray
 
 SAMPLE_BYTES = 24

@@ -15,12 +15,13 @@ from agent.errors import ConfigError, DomainError
 from agent.formation import Formation, load_formation
 from agent.kinematics import control_point
 from agent.law import fleet_field, min_edge_gap, plan
+from agent.safetyspec import SafetySpec
 from simfleet.batch.engine import BatchSim, BatchSpec, NetworkSpec
 from simfleet.batch.kernels import net as kernels_net
 from simfleet.batch.kernels import step as kernels_step
 from simfleet.batch.run import run_batch, shutdown_pool
 from simfleet.sim.engine import run_scenario
-from simfleet.world.scenario import RandomStart, RobotSpec, SafetySpec, load_scenario, random_positions
+from simfleet.world.scenario import RandomStart, RobotSpec, load_scenario, random_positions
 
 FORMATIONS = Path(__file__).resolve().parents[3] / "configs" / "formations"
 PAPER = ("hexagon", "rectangle", "square", "two-triangles")

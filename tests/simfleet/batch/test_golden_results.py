@@ -26,9 +26,10 @@ import pytest
 
 from agent.defaults import configs_dir
 from agent.formation import load_formation
+from agent.safetyspec import SafetySpec
 from simfleet.batch.engine import BatchSpec, NetworkSpec
 from simfleet.batch.run import BatchRun, run_batch
-from simfleet.world.scenario import RobotSpec, SafetySpec
+from simfleet.world.scenario import RobotSpec
 from simfleet.world.starts import start_poses, trial_seeds
 
 GOLDEN = Path(__file__).with_name("golden_results.json")

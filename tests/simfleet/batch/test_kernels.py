@@ -22,12 +22,13 @@ from agent.law import (
     pair_stiffness,
     plan,
 )
+from agent.safetyspec import SafetySpec
 from simfleet.batch.engine import BatchSpec, NetworkSpec, kernel_batch, round_sinh
 from simfleet.batch.kernels import field as kn
 from simfleet.batch.kernels import layout
 from simfleet.batch.kernels import net as knet
 from simfleet.batch.kernels import step as ks
-from simfleet.world.scenario import RobotSpec, SafetySpec
+from simfleet.world.scenario import RobotSpec
 from simfleet.world.starts import start_poses, trial_seeds
 
 FORMATIONS = Path(__file__).resolve().parents[3] / "configs" / "formations"

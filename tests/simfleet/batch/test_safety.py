@@ -15,6 +15,7 @@ from agent.errors import ConfigError
 from agent.formation import Formation, load_formation
 from agent.kinematics import control_point_velocity, unicycle_command
 from agent.safety import FleetFilter
+from agent.safetyspec import SafetySpec
 from simfleet.batch.engine import BatchSpec, kernel_batch
 from simfleet.batch.kernels import layout
 from simfleet.batch.kernels import safety as ksafe
@@ -22,7 +23,7 @@ from simfleet.batch.kernels import step as ks
 from simfleet.batch.run import BatchRun, run_batch, shutdown_pool
 from simfleet.experiments.groups import Group, records_of
 from simfleet.sim.engine import run_scenario, summarize_run
-from simfleet.world.scenario import RobotSpec, SafetySpec, Scenario, load_scenario
+from simfleet.world.scenario import RobotSpec, Scenario, load_scenario
 from simfleet.world.starts import start_poses, trial_seeds
 
 FORMATIONS = Path(__file__).resolve().parents[3] / "configs" / "formations"
