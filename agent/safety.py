@@ -52,7 +52,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -83,7 +83,7 @@ class SafetyParams:
     """
 
     margin_m: float = 0.02
-    gamma: float = 10.0
+    gamma: float = 15.0
     share: float = 0.5
     sensing_range_m: float = 2.0
     escape: bool = True
@@ -269,9 +269,10 @@ def escape_update(
     the stall clock counts how long the agent has been held below ``stall_ratio`` of a nominal speed above
     ``stall_speed`` and starts an escape at ``stall_hold_s``.
     """
+    stalled = blocked and nominal_speed > stall_speed and speed < stall_ratio * nominal_speed
     if escape_left_s > 0.0:
-        return 0.0, max(escape_left_s - h, 0.0) if blocked else 0.0, False
-    if blocked and nominal_speed > stall_speed and speed < stall_ratio * nominal_speed:
+        return 0.0, max(escape_left_s - h, 0.0) if stalled else 0.0, False
+    if stalled:
         stall_s += h
     else:
         stall_s = 0.0
@@ -432,24 +433,23 @@ class FleetFilter:
         left = self.escape_left_s.copy()
         nominal_speed = np.hypot(u_nom[:, 0], u_nom[:, 1])
         for i in np.flatnonzero(blocked | (stall > 0.0) | (left > 0.0)).tolist():
+            plain_speed = 0.0
             if blocked[i]:
                 js = seen[i]
-                u[i], st = filter_rows(
-                    u_nom[i],
-                    ax[i, js],
-                    ay[i, js],
-                    b[i, js],
-                    pr,
-                    heading=None if heading is None else float(heading[i]),
-                    v_max=self.v_max,
-                    lateral_max=self.lateral_max,
-                    escaping=pr.escape and left[i] > 0.0,
-                    solver=self.solver,
-                )
+                kw: dict[str, Any] = {
+                    "heading": None if heading is None else float(heading[i]),
+                    "v_max": self.v_max,
+                    "lateral_max": self.lateral_max,
+                    "solver": self.solver,
+                }
+                u[i], st = filter_rows(u_nom[i], ax[i, js], ay[i, js], b[i, js], pr, **kw)
+                plain_speed = float(np.hypot(u[i, 0], u[i, 1]))
+                if pr.escape and left[i] > 0.0:
+                    u[i], st = filter_rows(u_nom[i], ax[i, js], ay[i, js], b[i, js], pr, escaping=True, **kw)
                 n_active[i], infeasible[i], escaping[i] = st
             if pr.escape:
                 stall[i], left[i], started[i] = escape_update(
-                    float(np.hypot(u[i, 0], u[i, 1])),
+                    plain_speed,
                     float(nominal_speed[i]),
                     bool(blocked[i]),
                     float(stall[i]),

@@ -80,13 +80,13 @@ def test_a_velocity_that_meets_every_row_is_kept_exactly() -> None:
 
 def test_two_robots_head_on_both_yield_alike_and_close_at_exactly_the_barrier_rate() -> None:
     p = np.array([[-0.5, 0.0], [0.5, 0.0]])
-    u_nom = np.array([[3.0, 0.0], [-3.0, 0.0]])
+    u_nom = np.array([[5.0, 0.0], [-5.0, 0.0]])
     d_clear = 0.4
     f = FleetFilter(PARAMS, np.full((2, 2), d_clear))
     s = f.step(p, u_nom, 0.01)
     assert s.blocked.all() and (s.n_active == 1).all()
     np.testing.assert_allclose(s.u[0], -s.u[1], atol=1e-15)
-    assert 0.0 < s.u[0, 0] < 3.0 and s.u[0, 1] == 0.0
+    assert 0.0 < s.u[0, 0] < 5.0 and s.u[0, 1] == 0.0
     rel = p[0] - p[1]
     h = rel @ rel - (d_clear + safety.CLEARANCE_SLACK_M) ** 2
     np.testing.assert_allclose(2.0 * rel @ (s.u[0] - s.u[1]), -PARAMS.gamma * h, rtol=1e-12)
@@ -207,6 +207,9 @@ def test_the_escape_turns_clockwise_and_is_bounded_in_time() -> None:
         assert stall == 0.0 and not started
     assert steps in (200, 201)
     assert safety.escape_update(0.0, 0.3, False, 0.0, 1.5, 0.01, 0.1, 0.02, 0.5, 2.0) == (0.0, 0.0, False)
+    # the escape ends as soon as the filter would let the unturned nominal velocity through again
+    assert safety.escape_update(0.2, 0.3, True, 0.0, 1.5, 0.01, 0.1, 0.02, 0.5, 2.0) == (0.0, 0.0, False)
+    assert safety.escape_update(0.01, 0.3, True, 0.0, 1.5, 0.01, 0.1, 0.02, 0.5, 2.0) == (0.0, 1.49, False)
 
 
 def test_the_held_command_moves_the_control_point_by_exactly_the_filtered_velocity() -> None:
@@ -255,3 +258,37 @@ def test_numba_compiles_the_hot_functions_and_gives_the_same_numbers() -> None:
         _same(safety.escape_update, 0.01, 0.3, True, float(rng.uniform(0, 0.6)), 0.0, 0.01, 0.1, 0.02, 0.5, 2.0)
         _same(safety.held_command, ux, uy, 0.6, -0.8, 0.05, 0.01)
         _same(safety.pair_clearance, 0.135, 0.05, 0.255, 0.05, 0.02)
+
+
+@pytest.mark.parametrize("robot", ["holonomic", "burger"])
+def test_two_agents_meeting_head_on_pass_each_other_and_reach_their_goals(robot: str) -> None:
+    """Exactly symmetric: without a tie-breaker both would stop for good; the right-hand rule lets them pass."""
+    L, dt, d_clear = 0.05, 0.01, 0.4
+    unicycle = robot != "holonomic"
+    spec = ROBOT_MODELS["burger"]
+    pose = np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, np.pi]])
+    goal = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    f = FleetFilter(
+        PARAMS,
+        np.full((2, 2), d_clear),
+        v_max=spec.v_max if unicycle else None,
+        lateral_max=L * spec.w_max if unicycle else None,
+    )
+    escapes = 0
+    for _ in range(4000):
+        p = control_point(pose, L) if unicycle else pose[:, :2]
+        to_goal = goal - p
+        u_nom = 0.2 * to_goal / np.maximum(np.hypot(to_goal[:, 0], to_goal[:, 1]), 0.2)[:, None]
+        s = f.step(p, u_nom, dt, pose[:, 2] if unicycle else None)
+        f.commit(s)
+        escapes += int(s.started.sum())
+        if unicycle:
+            v, w = safety.held_command(s.u[:, 0], s.u[:, 1], np.cos(pose[:, 2]), np.sin(pose[:, 2]), L, dt)
+            pose = integrate_unicycle(pose, v, w, dt)
+        else:
+            pose = pose.copy()
+            pose[:, :2] += dt * s.u
+        p = control_point(pose, L) if unicycle else pose[:, :2]
+        assert np.hypot(*(p[0] - p[1])) >= d_clear
+    assert 1 <= escapes <= 4
+    np.testing.assert_allclose(p, goal, atol=0.02)
