@@ -31,11 +31,73 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agent.defaults import configs_dir
 from simfleet.sim.engine import run_scenario, summarize_run
-from simfleet.world.scenario import Scenario, load_scenario
+from simfleet.world.scenario import RandomStart, Scenario, build_scenario, load_scenario, random_positions
 from simfleet.world.starts import start_pose, trial_seeds
 
 VARIANTS = ("off", "on, no escape", "on")
-TEMPLATE = "fig3-hexagon-scattered"
+SHAPES = ("hexagon", "rectangle", "square", "two-triangles")
+TB3 = {"model": "unicycle", "L": 0.05, "v_max": 0.22, "w_max": 2.84, "turtlebot3": "burger"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    """A family of trials: a formation (a configs file, or ``random-N`` for N random target points), a robot, a
+    start kind (``random`` or ``line``) and the simulated seconds per trial."""
+
+    name: str
+    formation: str
+    robot: dict[str, Any]
+    start: str
+    duration: float
+    dt: float = 0.01
+
+
+def cases(duration: float) -> list[Case]:
+    out = [Case(f"{f}/{k}", f, {"model": "holonomic"}, k, duration) for f in SHAPES for k in ("random", "line")]
+    out += [Case(f"random-{n}/random", f"random-{n}", {"model": "holonomic"}, "random", 40.0, 0.02) for n in (10, 30)]
+    out += [Case(f"burger-{f}/random", f, TB3, "random", 40.0) for f in ("hexagon", "square")]
+    return out
+
+
+def random_targets(n: int, seed: int) -> list[list[float]]:
+    """``n`` target points 0.45 m apart or more in a box of side ``0.8 sqrt(n)`` m (as the simulator's tests)."""
+    half = 0.4 * n**0.5
+    box = RandomStart(seed=seed, low=(-half, -half), high=(half, half), min_separation=0.45)
+    pts: list[list[float]] = random_positions(n, box, 0.2).tolist()
+    return pts
+
+
+def trial_scenario(case: Case, trial: int, seed: int, safety: dict[str, Any]) -> Scenario:
+    """One trial of ``case``: its own start (and its own targets for a random formation), from (seed, trial) only."""
+    s = int(trial_seeds(seed, np.array([trial]))[0] % 2**31)
+    if case.formation.startswith("random-"):
+        n = int(case.formation.split("-")[1])
+        formation: Any = {"name": case.formation, "agents": n, "targets": random_targets(n, s)}
+    else:
+        formation = str(configs_dir() / "formations" / f"{case.formation}.yaml")
+    spec: dict[str, Any] = {
+        "name": f"{case.name}-{trial}",
+        "formation": formation,
+        "robot": case.robot,
+        "start": {"positions": [[0.0, 0.0]]},
+        "duration": case.duration,
+        "dt": case.dt,
+        "safety": safety,
+    }
+    if case.robot["model"] == "unicycle":
+        # bodies apart at the start: a pair that starts inside its clearance is no test of the filter
+        half = 1.5 + 0.3 * (len(formation["targets"]) if isinstance(formation, dict) else 6) ** 0.5
+        spec["start"] = {"random": {"seed": s, "low": [-half, -half], "high": [half, half], "min_separation": 0.5}}
+        return build_scenario(spec, f"{case.name}.yaml")
+    sc = build_scenario({**spec, "start": {"line": {"from": [0.0, 0.0], "to": [9.0, 0.0]}}}, f"{case.name}.yaml")
+    if case.formation.startswith("random-"):
+        n = sc.formation.n_agents
+        half = 0.6 * n**0.5
+        box = RandomStart(seed=s, low=(-half, -half), high=(half, half))
+        pose = np.column_stack((random_positions(n, box, 1.5 * sc.formation.delta), np.zeros(n)))
+    else:
+        pose = start_pose(case.start, sc.formation, np.uint64(s))  # type: ignore[arg-type]
+    return dataclasses.replace(sc, start_pose=pose)
 
 
 def variant(sc: Scenario, name: str) -> Scenario:
@@ -60,17 +122,10 @@ def one_run(sc: Scenario) -> dict[str, Any]:
     }
 
 
-def random_trial(args: tuple[int, int, float, dict[str, Any]]) -> dict[str, Any]:
-    trial, seed, duration, safety = args
-    base = load_scenario(TEMPLATE)
-    base = dataclasses.replace(
-        base,
-        name=f"hexagon-random-{trial}",
-        duration=duration,
-        safety=base.safety.model_copy(update=safety),
-        start_pose=start_pose("random", base.formation, trial_seeds(seed, np.array([trial]))[0]),
-    )
-    return {"trial": trial, **{v: one_run(variant(base, v)) for v in VARIANTS}}
+def trial_job(args: tuple[Case, int, int, dict[str, Any]]) -> dict[str, Any]:
+    case, trial, seed, safety = args
+    sc = trial_scenario(case, trial, seed, safety)
+    return {"case": case.name, "trial": trial, **{v: one_run(variant(sc, v)) for v in VARIANTS}}
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -92,6 +147,9 @@ def digest(rows: list[dict[str, Any]]) -> dict[str, Any]:
         close = sum(r["margin"] < 0.0 for r in runs)
         times = [r["t_conv"] for r in runs if r["outcome"] == "formed"]
         out[v] = {
+            "n": n,
+            "formed": k,
+            "close": close,
             "success": k / n,
             "success_ci": wilson(k, n),
             "close_approach": close / n,
@@ -130,41 +188,50 @@ def paper(show: bool) -> list[dict[str, Any]]:
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--n", type=int, default=200, help="random hexagon starts")
-    ap.add_argument("--duration", type=float, default=15.0, help="simulated seconds per random trial")
+    ap.add_argument("--n", type=int, default=12, help="trials per case (a 30-robot case: a third of them)")
+    ap.add_argument("--duration", type=float, default=15.0, help="simulated seconds per trial of a fixed shape")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--workers", type=int, default=1, help="processes (the machine may be shared)")
+    ap.add_argument("--workers", type=int, default=1, choices=(1, 2), help="processes (the machine is shared)")
+    ap.add_argument("--cases", help="comma-separated case names or prefixes (default: all)")
     ap.add_argument("--gamma", type=float, help="override the filter's gamma (1/s)")
     ap.add_argument("--no-paper", action="store_true", help="skip the paper scenarios")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args(argv)
     safety = {} if args.gamma is None else {"gamma": args.gamma}
-    jobs = [(t, args.seed, args.duration, safety) for t in range(args.n)]
+    chosen = cases(args.duration)
+    if args.cases:
+        want = args.cases.split(",")
+        chosen = [c for c in chosen if any(c.name.startswith(w) for w in want)]
+    jobs = [
+        (c, t, args.seed, safety)
+        for c in chosen
+        for t in range(max(1, args.n // 3) if c.formation == "random-30" else args.n)
+    ]
     rows: list[dict[str, Any]] = []
     with (
         Progress(disable=args.no_progress) as bar,
         ProcessPoolExecutor(args.workers) as pool,
     ):
-        task = bar.add_task(f"{args.n} random hexagon starts x {len(VARIANTS)} variants", total=args.n)
-        for r in pool.map(random_trial, jobs):
+        task = bar.add_task(f"{len(jobs)} trials x {len(VARIANTS)} variants", total=len(jobs))
+        for r in pool.map(trial_job, jobs):
             rows.append(r)
             bar.advance(task)
     res: dict[str, Any] = {
         "settings": {"n": args.n, "duration_s": args.duration, "seed": args.seed, "safety": safety},
-        "random_hexagon": digest(rows),
+        "cases": {c.name: digest([r for r in rows if r["case"] == c.name]) for c in chosen},
         "trials": rows,
     }
-    for v in VARIANTS:
-        d = res["random_hexagon"][v]
-        lo, hi = d["success_ci"]
-        print(
-            f"{v:14s} success {100 * d['success']:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}]  close approaches "
-            f"{100 * d['close_approach']:.1f}%  min margin {d['min_margin_m']:+.4f} m  t_conv median "
-            f"{d['t_conv_median_s']} s  escapes {d['escapes_total']} in {d['trials_with_escape']} trials  "
-            f"outcomes {d['outcomes']}"
-        )
-    print(f"paired: {res['random_hexagon']['paired']}")
+    head = f"{'case':24s} {'variant':14s} {'formed':>7s} {'close':>6s} {'min margin m':>12s} {'t_conv med s':>12s}"
+    print(head + " escapes")
+    for name, d in res["cases"].items():
+        for v in VARIANTS:
+            x = d[v]
+            t = "-" if x["t_conv_median_s"] is None else f"{x['t_conv_median_s']:.2f}"
+            print(
+                f"{name:24s} {v:14s} {x['formed']:>3d}/{x['n']:<3d} {x['close']:>6d} {x['min_margin_m']:>+12.4f} "
+                f"{t:>12s} {x['escapes_total']}"
+            )
     if not args.no_paper:
         res["paper"] = paper(not args.no_progress)
         for row in res["paper"]:
