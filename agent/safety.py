@@ -34,9 +34,11 @@ and ``|w| <= w_max`` has ``|u . e_th| <= v_max`` and ``|u . e_perp| <= L w_max``
 Deadlocks: two agents facing each other both stop, each held by the other's constraint while its nominal
 velocity points through it. When the filter has held an agent nearly still (``|u| < stall_ratio |u_nom|``)
 against a nominal velocity above ``stall_speed_mps`` for ``stall_hold_s`` seconds, the agent turns its nominal
-velocity clockwise by ``escape_angle_deg`` before filtering, for at most ``escape_s`` seconds and only while a
-barrier constraint still binds (:func:`escape_update`, :func:`escape_nominal`): every agent veers the same way
-(a right-hand rule), so two that meet pass each other. The turn keeps the nominal speed and is filtered like any
+velocity clockwise by ``escape_angle_deg`` before filtering (:func:`escape_update`, :func:`escape_nominal`): every
+agent veers the same way (a right-hand rule), so two that meet pass each other. The escape ends as soon as the
+filter would let ``release_ratio`` of the *unturned* nominal speed through (the agent is free again), or when no
+barrier binds, and after ``escape_s`` seconds at most: it lasts only as long as the deadlock, so it does not send
+an agent on a detour that the law then has to undo. The turn keeps the nominal speed and is filtered like any
 nominal velocity, so it never costs safety; it depends on the state and the elapsed time only (deterministic).
 
 The hot functions (:func:`pair_clearance`, :func:`barrier_row`, :func:`box_rows`, :func:`disc_rows`,
@@ -92,6 +94,7 @@ class SafetyParams:
     stall_ratio: float = 0.1
     stall_speed_mps: float = 0.02
     stall_hold_s: float = 0.5
+    release_ratio: float = 0.9
 
     def problems(self, dt: float, clearance_m: float) -> list[str]:
         """What makes these settings unusable with steps of ``dt`` (s) and the largest clearance (m); one line each."""
@@ -261,17 +264,20 @@ def escape_update(
     stall_speed: float,
     stall_hold_s: float,
     escape_s: float,
+    release_ratio: float,
 ) -> tuple[float, float, bool]:
     """One agent's deadlock clocks after a step of ``h`` seconds: ``(stall_s, escape_left_s, escape started)``.
 
-    ``speed`` and ``nominal_speed`` (m/s) are the filtered and the nominal velocity's magnitudes, ``blocked`` says
-    whether a barrier row bound the nominal velocity. An escape runs while it binds, for at most ``escape_s``;
-    the stall clock counts how long the agent has been held below ``stall_ratio`` of a nominal speed above
-    ``stall_speed`` and starts an escape at ``stall_hold_s``.
+    ``speed`` (m/s) is the magnitude of what the filter makes of the *unturned* nominal velocity, ``nominal_speed``
+    (m/s) that velocity's, ``blocked`` says whether a barrier row bound it. The stall clock counts how long the
+    agent has been held below ``stall_ratio`` of a nominal speed above ``stall_speed`` and starts an escape at
+    ``stall_hold_s``; an escape runs while the agent would still be held below ``release_ratio`` of its nominal
+    speed, for at most ``escape_s``.
     """
     stalled = blocked and nominal_speed > stall_speed and speed < stall_ratio * nominal_speed
     if escape_left_s > 0.0:
-        return 0.0, max(escape_left_s - h, 0.0) if stalled else 0.0, False
+        held = blocked and nominal_speed > stall_speed and speed < release_ratio * nominal_speed
+        return 0.0, max(escape_left_s - h, 0.0) if held else 0.0, False
     if stalled:
         stall_s += h
     else:
@@ -459,6 +465,7 @@ class FleetFilter:
                     pr.stall_speed_mps,
                     pr.stall_hold_s,
                     pr.escape_s,
+                    pr.release_ratio,
                 )
         return FleetStep(u, blocked, n_active, infeasible, escaping, started, stall, left)
 

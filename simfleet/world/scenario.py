@@ -110,6 +110,9 @@ class SafetySpec(BaseModel):
     stall_hold_s: float = Field(
         default=_SAFETY.stall_hold_s, gt=0.0, le=MAX_DURATION_S, description="s held still before escaping"
     )
+    release_ratio: float = Field(
+        default=_SAFETY.release_ratio, gt=0.0, le=1.0, description="an escape ends once this part of u_nom passes"
+    )
 
     def params(self) -> SafetyParams:
         return SafetyParams(**self.model_dump(exclude={"enabled"}))

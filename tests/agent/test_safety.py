@@ -196,20 +196,20 @@ def test_the_escape_turns_clockwise_and_is_bounded_in_time() -> None:
     )
     stall, left, started = 0.0, 0.0, False
     for _ in range(49):
-        stall, left, started = safety.escape_update(0.0, 0.3, True, stall, left, 0.01, 0.1, 0.02, 0.5, 2.0)
+        stall, left, started = safety.escape_update(0.0, 0.3, True, stall, left, 0.01, 0.1, 0.02, 0.5, 2.0, 0.9)
         assert not started
-    stall, left, started = safety.escape_update(0.0, 0.3, True, stall, left, 0.0100001, 0.1, 0.02, 0.5, 2.0)
+    stall, left, started = safety.escape_update(0.0, 0.3, True, stall, left, 0.0100001, 0.1, 0.02, 0.5, 2.0, 0.9)
     assert started and left == 2.0
     steps = 0
     while left > 0.0:
-        stall, left, started = safety.escape_update(0.0, 0.3, True, stall, left, 0.01, 0.1, 0.02, 0.5, 2.0)
+        stall, left, started = safety.escape_update(0.0, 0.3, True, stall, left, 0.01, 0.1, 0.02, 0.5, 2.0, 0.9)
         steps += 1
         assert stall == 0.0 and not started
     assert steps in (200, 201)
-    assert safety.escape_update(0.0, 0.3, False, 0.0, 1.5, 0.01, 0.1, 0.02, 0.5, 2.0) == (0.0, 0.0, False)
-    # the escape ends as soon as the filter would let the unturned nominal velocity through again
-    assert safety.escape_update(0.2, 0.3, True, 0.0, 1.5, 0.01, 0.1, 0.02, 0.5, 2.0) == (0.0, 0.0, False)
-    assert safety.escape_update(0.01, 0.3, True, 0.0, 1.5, 0.01, 0.1, 0.02, 0.5, 2.0) == (0.0, 1.49, False)
+    assert safety.escape_update(0.0, 0.3, False, 0.0, 1.5, 0.01, 0.1, 0.02, 0.5, 2.0, 0.9) == (0.0, 0.0, False)
+    # the escape ends once the filter would let most of the unturned nominal velocity through
+    assert safety.escape_update(0.28, 0.3, True, 0.0, 1.5, 0.01, 0.1, 0.02, 0.5, 2.0, 0.9) == (0.0, 0.0, False)
+    assert safety.escape_update(0.2, 0.3, True, 0.0, 1.5, 0.01, 0.1, 0.02, 0.5, 2.0, 0.9) == (0.0, 1.49, False)
 
 
 def test_the_held_command_moves_the_control_point_by_exactly_the_filtered_velocity() -> None:
@@ -255,7 +255,7 @@ def test_numba_compiles_the_hot_functions_and_gives_the_same_numbers() -> None:
         _same(safety.box_rows, 0.6, 0.8, 0.2, 0.045, buf, buf.copy(), buf.copy(), 2)
         _same(safety.disc_rows, 0.3, 16, buf, buf.copy(), buf.copy(), 0)
         _same(safety.escape_nominal, ux, uy, 1.2)
-        _same(safety.escape_update, 0.01, 0.3, True, float(rng.uniform(0, 0.6)), 0.0, 0.01, 0.1, 0.02, 0.5, 2.0)
+        _same(safety.escape_update, 0.01, 0.3, True, float(rng.uniform(0, 0.6)), 0.0, 0.01, 0.1, 0.02, 0.5, 2.0, 0.9)
         _same(safety.held_command, ux, uy, 0.6, -0.8, 0.05, 0.01)
         _same(safety.pair_clearance, 0.135, 0.05, 0.255, 0.05, 0.02)
 
