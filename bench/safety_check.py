@@ -1,16 +1,20 @@
-"""What the safety filter costs and buys: random hexagon starts and the paper's scenarios, filter off and on.
+"""What the safety filter costs and buys: every shape from random and line starts, filter off and on.
 
 Each trial runs in the single-process simulator (:func:`simfleet.sim.engine.run_scenario`) three times from the
 same start: the filter off (the published law alone), on without the deadlock escape, and on with it (the
-default). Random starts are the Monte-Carlo experiments' (``simfleet.world.starts``, kind ``random``, trial
-seeds from ``--seed``), holonomic point robots as in the paper's Figure 3, so the clearance is ``delta``.
+default). Cases (:func:`cases`): the hexagon, rectangle, square and two-triangles formations of ``configs/``
+from the Monte-Carlo experiments' ``random`` and ``line`` starts (``simfleet.world.starts``), holonomic point
+robots (clearance ``delta``), ``--duration`` s each; random 10- and 30-robot shapes (random target points, random
+starts, 40 s at 0.02 s, as the simulator's tests); TurtleBot3 burger unicycles (footprint, L = 0.05 m,
+0.22 m/s, 2.84 rad/s) forming the hexagon and the square from random starts with their bodies apart, 40 s.
+Starts and random targets come from ``(--seed, trial)`` alone.
 
-Per variant: success (outcome ``formed``) with its 95% Wilson interval, close approaches (trials in which some
-pair, connected or not, came closer than its clearance at an output step), the smallest clearance margin, the
-median convergence time of the successful trials, and the filter's counts. Then each paper scenario
-(``configs/scenarios/*.yaml``, its own duration) with the filter off and on.
+Per case and variant: trials formed (outcome ``formed``) with a 95% Wilson interval in the JSON, close
+approaches (trials in which some pair, connected or not, came closer than its clearance at an output step), the
+smallest clearance margin, the median convergence time of the formed trials, and the escapes. Then each paper
+scenario (``configs/scenarios/*.yaml``, its own duration) with the filter off and on, unless ``--no-paper``.
 
-    .venv/bin/python bench/safety_check.py --n 200 --duration 15 --out runs/safety-check.json
+    .venv/bin/python bench/safety_check.py --n 6 --workers 2 --no-paper --out runs/safety-check.json
 """
 
 from __future__ import annotations
