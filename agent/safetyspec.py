@@ -34,6 +34,10 @@ class SafetySpec(BaseModel):
         default=_SAFETY.stall_hold_s, gt=0.0, le=MAX_DURATION_S, description="s held still before escaping"
     )
 
+    release_ratio: float = Field(
+        default=_SAFETY.release_ratio, gt=0.0, le=1.0, description="an escape ends once this much speed is let through"
+    )
+
     def params(self) -> SafetyParams:
         return SafetyParams(**self.model_dump(exclude={"enabled"}))
 

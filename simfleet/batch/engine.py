@@ -261,6 +261,7 @@ def kernel_batch(spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | 
         stall_ratio=float(sp.stall_ratio),
         stall_speed=float(sp.stall_speed_mps),
         stall_hold_s=float(sp.stall_hold_s),
+        release_ratio=float(sp.release_ratio),
         saturated=spec.unicycle and (r.v_max is not None or r.w_max is not None),
         lateral_max=float(r.L * r.w_max) if spec.unicycle and r.w_max is not None else np.inf,
         disc_v_max=np.inf,

@@ -116,7 +116,10 @@ START_PX, START_PY = 11, 12
 """Control point (m) at the substep's start."""
 START_COS, START_SIN = 13, 14
 """Heading cosine and sine at the substep's start (unicycles)."""
-N_GUARD = 15
+PLAIN_SPEED = 15
+"""Speed (m/s) the filter lets through of the unturned nominal velocity (0 when no barrier row binds it): what
+the deadlock clocks judge, as in ``agent.safety.FleetFilter.step``."""
+N_GUARD = 16
 
 # ---- status codes (State.trials[:, STATUS]) -------------------------------------------------------------------------
 OK = 0
@@ -248,6 +251,8 @@ class Safety(NamedTuple):
     stall_speed: float
     """m/s."""
     stall_hold_s: float
+    release_ratio: float
+    """An escape ends once the filter lets this part of the unturned nominal speed through."""
     saturated: bool
     """Whether a unicycle's nominal velocity is its saturated command's (``v_max`` or ``w_max`` finite)."""
     lateral_max: float

@@ -34,6 +34,7 @@ from simfleet.batch.kernels.layout import (
     NOMINAL_SPEED,
     NOMINAL_UX,
     NOMINAL_UY,
+    PLAIN_SPEED,
     PX,
     PY,
     SAFETY_ACTIVE,
@@ -131,9 +132,14 @@ def filter_lane(batch, b, t):  # type: ignore[no-untyped-def]
                 )
             elif math.isfinite(safety.disc_v_max):
                 m += disc_rows(safety.disc_v_max, DISC_SIDES, ax, ay, bb, m)
+            nx, ny = ux, uy
+            ux, uy, _, infeasible = solve_qp(nx, ny, ax, ay, bb, m, m_bar)
+            guard[b, PLAIN_SPEED, i, t] = math.hypot(ux, uy)
             if safety.escape and guard[b, ESCAPE_LEFT_S, i, t] > 0.0:
-                ux, uy = escape_nominal(ux, uy, safety.escape_angle)
-            ux, uy, _, infeasible = solve_qp(ux, uy, ax, ay, bb, m, m_bar)
+                nx, ny = escape_nominal(nx, ny, safety.escape_angle)
+                ux, uy, _, infeasible = solve_qp(float(nx), float(ny), ax, ay, bb, m, m_bar)
+        else:
+            guard[b, PLAIN_SPEED, i, t] = 0.0
         guard[b, HELD_UX, i, t] = ux
         guard[b, HELD_UY, i, t] = uy
         guard[b, INFEASIBLE, i, t] = 1.0 if infeasible else 0.0
@@ -148,7 +154,7 @@ def commit_lane(batch, b, t, h):  # type: ignore[no-untyped-def]
         blocked = guard[b, BLOCKED, i, t] != 0.0
         if safety.escape:
             stall, left, started = escape_update(
-                math.hypot(guard[b, HELD_UX, i, t], guard[b, HELD_UY, i, t]),
+                guard[b, PLAIN_SPEED, i, t],
                 guard[b, NOMINAL_SPEED, i, t],
                 blocked,
                 guard[b, STALL_S, i, t],
@@ -158,6 +164,7 @@ def commit_lane(batch, b, t, h):  # type: ignore[no-untyped-def]
                 safety.stall_speed,
                 safety.stall_hold_s,
                 safety.escape_s,
+                safety.release_ratio,
             )
             guard[b, STALL_S, i, t] = stall
             guard[b, ESCAPE_LEFT_S, i, t] = left
