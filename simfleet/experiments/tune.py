@@ -278,7 +278,7 @@ def write_tuned(res: TuneResult, out: Path, command: str, setup: Setup) -> None:
     header += [f"#   {r[0]}: {r[1]} edges, {r[2]} triplets, success {r[3]}, median {r[4]} s" for r in table_rows(res)]
     if not res.improved:
         header.append("#   no candidate did better: this is the file's own formation")
-    spec = res.after.formation.to_spec()
+    spec = {**res.after.formation.to_spec(), "name": out.stem}
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text("\n".join(header) + "\n" + yaml.safe_dump(spec, sort_keys=False, default_flow_style=None))

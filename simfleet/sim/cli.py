@@ -82,11 +82,11 @@ def register(app: typer.Typer) -> None:
         out: Annotated[Path, typer.Option(help="output folder")] = Path("runs/reproduce"),
         progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
         safety: Annotated[
-            bool | None,
-            typer.Option("--safety/--no-safety", help="the safety filter on or off (--no-safety: the published law)"),
-        ] = None,
+            bool,
+            typer.Option("--safety/--no-safety", help="add the proposed method with the safety filter beside the law"),
+        ] = True,
     ) -> None:
-        """Every paper scenario with both methods: a table and OUT/report.md with the figures."""
+        """Every paper scenario with both methods as published (and the filter beside): a table and OUT/report.md."""
         from simfleet.sim.reproduce import report_markdown, run_all
 
         rows = run_all(out, progress, safety)

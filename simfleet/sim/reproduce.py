@@ -14,6 +14,7 @@ from simfleet.sim.summary import Summary, write_run_outputs
 from simfleet.world.scenario import BaselineSpec, Outcome, Scenario, load_scenario
 
 NO_RELABEL = "conventional, no relabel"
+WITH_FILTER = "proposed + safety filter"
 
 
 @dataclass(frozen=True)
@@ -33,13 +34,17 @@ class Row:
         return " or ".join(self.paper or [])
 
 
-def variants(sc: Scenario) -> list[tuple[str, Scenario]]:
-    """The proposed method, the baseline as the scenario sets it, and the baseline without relabeling
-    when the scenario relabels (so the effect of relabeling is visible on its own)."""
-    out = [("proposed", sc.with_method("proposed")), ("conventional", sc.with_method("conventional"))]
+def variants(sc: Scenario, safety: bool = True) -> list[tuple[str, Scenario]]:
+    """The law as published: the proposed method, the baseline as the scenario sets it, and the baseline without
+    relabeling when the scenario relabels (so the effect of relabeling is visible on its own); then, with
+    ``safety``, the proposed method with the safety filter beside it (the paper says nothing of that one)."""
+    law = sc.with_safety(False)
+    out = [("proposed", law.with_method("proposed")), ("conventional", law.with_method("conventional"))]
     if sc.baseline.relabel:
-        plain = dataclasses.replace(sc.with_method("conventional"), baseline=BaselineSpec(relabel=False))
+        plain = dataclasses.replace(law.with_method("conventional"), baseline=BaselineSpec(relabel=False))
         out.append((NO_RELABEL, plain))
+    if safety:
+        out.append((WITH_FILTER, sc.with_method("proposed").with_safety(True)))
     return out
 
 
@@ -49,11 +54,10 @@ def paper_scenarios() -> list[Scenario]:
     return [s for s in scs if s.expect]
 
 
-def run_all(out: Path, show_progress: bool = True, safety: bool | None = None) -> list[Row]:
-    """Every variant of every paper scenario; ``safety`` turns the safety filter on or off (default: the scenario's)."""
+def run_all(out: Path, show_progress: bool = True, safety: bool = True) -> list[Row]:
+    """Every variant of every paper scenario (:func:`variants`); ``safety`` adds the safety filter's row."""
     rows: list[Row] = []
-    scs = paper_scenarios() if safety is None else [sc.with_safety(safety) for sc in paper_scenarios()]
-    jobs = [(sc, v, vsc) for sc in scs for v, vsc in variants(sc)]
+    jobs = [(sc, v, vsc) for sc in paper_scenarios() for v, vsc in variants(sc, safety)]
     with Progress(disable=not show_progress, transient=True) as bar:
         task = bar.add_task("reproducing the paper", total=len(jobs))
         for sc, variant, vsc in jobs:
@@ -64,7 +68,7 @@ def run_all(out: Path, show_progress: bool = True, safety: bool | None = None) -
             )
             d = out / sc.name / variant.replace(", ", "-").replace(" ", "-")
             write_run_outputs(d, s, sc.formation, res.t, res.points, res.pose, f"{sc.name}: {variant}: {s.outcome}")
-            said = sc.expect.get(vsc.method) if variant != NO_RELABEL else None
+            said = sc.expect.get(vsc.method) if variant not in (NO_RELABEL, WITH_FILTER) else None
             paper = None if said is None else ([said] if isinstance(said, str) else list(said))
             rows.append(Row(sc, variant, s, paper, d / "trajectory.png"))
             bar.advance(task)
@@ -87,6 +91,8 @@ def report_markdown(rows: list[Row], out: Path) -> str:
         "agents in the paper's order, no reflection (shape error below tolerance to the end); `out_of_order` = the",
         "shape is right but agents hold other slots; `reflected` = the mirror image; `folded` = every edge length",
         "met in a wrong shape; `not_formed` = none of these (stuck). Tolerance: 5% of the target's RMS radius.",
+        f"Every method runs the law as published, without the safety filter; `{WITH_FILTER}` is the proposed",
+        "method with it (`agent.safety`, docs/safety.md), beside it: the paper reports nothing of that row.",
         "",
         "| scenario | method | outcome | paper | agrees | convergence (s) | final shape error (m) "
         "| min pair distance (m) |",
@@ -118,7 +124,7 @@ def report_markdown(rows: list[Row], out: Path) -> str:
                 "reconstruction reassigns slots by anticlockwise order, which here swaps two agents' slots and so "
                 "resolves the ambiguity that the paper's relabeling left in place."
             )
-    close = [r for r in rows if r.summary.min_pair_distance < r.scenario.formation.delta]
+    close = [r for r in rows if r.summary.min_pair_distance < r.scenario.formation.delta and r.variant != WITH_FILTER]
     if close:
         lines += ["", "## Close approaches", ""]
         for r in close:

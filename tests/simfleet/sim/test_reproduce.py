@@ -4,22 +4,40 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from simfleet.sim.reproduce import NO_RELABEL, report_markdown, run_all
+import pytest
+
+from simfleet.sim.reproduce import NO_RELABEL, WITH_FILTER, paper_scenarios, report_markdown, run_all, variants
 
 
-def test_every_paper_scenario_is_formed_by_the_proposed_method_and_reported(tmp_path: Path) -> None:
-    rows = run_all(tmp_path, show_progress=False)
+def test_the_published_law_runs_alone_and_the_filter_beside_it() -> None:
+    for sc in paper_scenarios():
+        vs = dict(variants(sc))
+        assert all(not v.safety.enabled for name, v in vs.items() if name != WITH_FILTER)
+        assert vs[WITH_FILTER].safety.enabled and vs[WITH_FILTER].method == "proposed"
+        assert WITH_FILTER not in dict(variants(sc, safety=False))
+
+
+@pytest.mark.parametrize("safety", [False, pytest.param(True, marks=[pytest.mark.slow, pytest.mark.timeout(1800)])])
+def test_every_paper_scenario_is_formed_by_the_proposed_method_and_reported(tmp_path: Path, safety: bool) -> None:
+    rows = run_all(tmp_path, show_progress=False, safety=safety)
     names = {r.scenario.name for r in rows}
     assert len(names) == 8
     for r in rows:
         if r.variant == "proposed":
             assert r.summary.outcome == "formed", r.scenario.name
             assert r.summary.max_distance_error < 0.01 and r.summary.max_area_error < 0.01
+        if r.variant == WITH_FILTER:
+            assert r.summary.outcome == "formed", r.scenario.name
+            assert r.summary.min_clearance_margin_m is not None and r.summary.min_clearance_margin_m >= 0.0
+            assert r.summary.footprint_overlaps == 0 and r.paper is None
+        else:
+            assert not r.summary.safety_enabled
         if r.variant == NO_RELABEL:
             assert r.summary.outcome in ("not_formed", "folded"), r.scenario.name
         assert r.figure.is_file()
     lines = [r for r in rows if "line" in r.scenario.name or "diagonal" in r.scenario.name]
-    assert all(r.summary.outcome == "not_formed" for r in lines if r.variant != "proposed")
+    assert all(r.summary.outcome == "not_formed" for r in lines if r.variant not in ("proposed", WITH_FILTER))
+    assert sum(r.variant == WITH_FILTER for r in rows) == (8 if safety else 0)
     text = report_markdown(rows, tmp_path)
     assert "## Where this disagrees with the paper" in text
     assert text.count("![") == len(rows)
