@@ -80,10 +80,11 @@ HEADING_BOUND_RAD = math.pi + 1e-9
 """Largest |heading| (rad) of a plausible control point (the bridge sends it in (-pi, pi])."""
 PEER_RATE_FACTOR = 5.0
 """A sender is rate limited at this many times the fastest it legitimately sends."""
-TIMING_SLACK_M = 0.002
-"""The agent keeps this much (m) beyond each clearance: agents step at different instants and hold each command
-for a period that stretches under load, which the filter's discrete-time argument (every agent holding its
-velocity from one common instant) does not cover; a crossing pair at gamma 10 / s came 1.2 mm inside without it."""
+TIMING_SLACK_M = 0.01
+"""The agent keeps this much (m) beyond each clearance: agents step at different instants and a robot holds a
+command for a period that stretches under load (a missed period at 0.22 m/s is 1 cm), which the filter's
+discrete-time argument (every agent holding its velocity from one common instant) does not cover; a crossing pair
+came 1.2 mm inside its clearance with no slack and at 2 mm it kept 0.9 mm, not enough under load."""
 VELOCITY_SLACK_M_S = 0.05
 """A message's velocity may exceed its sender's fastest control-point speed by this much (m/s) and be plausible."""
 

@@ -513,7 +513,7 @@ run:
 safety:
   enabled: true
   margin_m: 0.02
-  gamma: 10.0
+  gamma: 15.0
   share: 0.5
   sensing_range_m: 2.0
   escape: true
@@ -522,5 +522,6 @@ safety:
   stall_ratio: 0.1
   stall_speed_mps: 0.02
   stall_hold_s: 0.5
+  release_ratio: 0.9
 description: 'Experiment 1: square from a line, four Waffle Pi, L = 0.05 m, |v| <=
   0.2 m/s, |w| <= 0.9 rad/s'
