@@ -437,36 +437,25 @@ class FleetFilter:
         started = np.zeros(n, dtype=bool)
         stall = self.stall_s.copy()
         left = self.escape_left_s.copy()
-        nominal_speed = np.hypot(u_nom[:, 0], u_nom[:, 1])
         for i in np.flatnonzero(blocked | (stall > 0.0) | (left > 0.0)).tolist():
-            plain_speed = 0.0
-            if blocked[i]:
-                js = seen[i]
-                kw: dict[str, Any] = {
-                    "heading": None if heading is None else float(heading[i]),
-                    "v_max": self.v_max,
-                    "lateral_max": self.lateral_max,
-                    "solver": self.solver,
-                }
-                u[i], st = filter_rows(u_nom[i], ax[i, js], ay[i, js], b[i, js], pr, **kw)
-                plain_speed = float(np.hypot(u[i, 0], u[i, 1]))
-                if pr.escape and left[i] > 0.0:
-                    u[i], st = filter_rows(u_nom[i], ax[i, js], ay[i, js], b[i, js], pr, escaping=True, **kw)
-                n_active[i], infeasible[i], escaping[i] = st
-            if pr.escape:
-                stall[i], left[i], started[i] = escape_update(
-                    plain_speed,
-                    float(nominal_speed[i]),
-                    bool(blocked[i]),
-                    float(stall[i]),
-                    float(left[i]),
-                    h,
-                    pr.stall_ratio,
-                    pr.stall_speed_mps,
-                    pr.stall_hold_s,
-                    pr.escape_s,
-                    pr.release_ratio,
-                )
+            js = seen[i]
+            a = filter_agent_rows(
+                u_nom[i],
+                ax[i, js],
+                ay[i, js],
+                b[i, js],
+                bool(blocked[i]),
+                pr,
+                float(stall[i]),
+                float(left[i]),
+                h,
+                heading=None if heading is None else float(heading[i]),
+                v_max=self.v_max,
+                lateral_max=self.lateral_max,
+                solver=self.solver,
+            )
+            u[i], stall[i], left[i], started[i] = a.u, a.stall_s, a.escape_left_s, a.started
+            n_active[i], infeasible[i], escaping[i] = a.status
         return FleetStep(u, blocked, n_active, infeasible, escaping, started, stall, left)
 
     def commit(self, s: FleetStep) -> None:
@@ -507,15 +496,39 @@ def filter_agent(
     """
     ax, ay, b = barrier_row(rel[:, 0], rel[:, 1], clearance, params.gamma, params.share)
     blocked = bool((ax * u_nom[0] + ay * u_nom[1] < b - FEASIBILITY_TOL).any())
+    return filter_agent_rows(
+        u_nom, ax, ay, b, blocked, params, stall_s, escape_left_s, h, heading=heading, v_max=v_max,
+        lateral_max=lateral_max,
+    )  # fmt: skip
+
+
+def filter_agent_rows(
+    u_nom: FloatArray,
+    ax: FloatArray,
+    ay: FloatArray,
+    b: FloatArray,
+    blocked: bool,
+    params: SafetyParams,
+    stall_s: float,
+    escape_left_s: float,
+    h: float,
+    *,
+    heading: float | None = None,
+    v_max: float | None = None,
+    lateral_max: float | None = None,
+    solver: Solver = solve_qp,
+) -> AgentFilterStep:
+    """:func:`filter_agent` from the barrier rows ``ax u_x + ay u_y >= b`` of the robots in range and whether they
+    bind ``u_nom`` (``blocked``): the one step :meth:`FleetFilter.step` and an agent both take. The filter judges
+    the unturned nominal velocity for the deadlock clocks and, while an escape runs, drives the turned one."""
+    kw: dict[str, Any] = {"heading": heading, "v_max": v_max, "lateral_max": lateral_max, "solver": solver}
     u, st = np.array(u_nom, dtype=np.float64), FilterStatus(0, False, False)
     plain_speed = 0.0
     if blocked:
-        u, st = filter_rows(u_nom, ax, ay, b, params, heading=heading, v_max=v_max, lateral_max=lateral_max)
+        u, st = filter_rows(u_nom, ax, ay, b, params, **kw)
         plain_speed = float(np.hypot(u[0], u[1]))
         if params.escape and escape_left_s > 0.0:
-            u, st = filter_rows(
-                u_nom, ax, ay, b, params, heading=heading, v_max=v_max, lateral_max=lateral_max, escaping=True
-            )
+            u, st = filter_rows(u_nom, ax, ay, b, params, escaping=True, **kw)
     started = False
     if params.escape and (blocked or stall_s > 0.0 or escape_left_s > 0.0):
         stall_s, escape_left_s, started = escape_update(
