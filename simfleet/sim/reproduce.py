@@ -54,10 +54,14 @@ def paper_scenarios() -> list[Scenario]:
     return [s for s in scs if s.expect]
 
 
-def run_all(out: Path, show_progress: bool = True, safety: bool = True) -> list[Row]:
-    """Every variant of every paper scenario (:func:`variants`); ``safety`` adds the safety filter's row."""
+def run_all(
+    out: Path, show_progress: bool = True, safety: bool = True, scenarios: list[Scenario] | None = None
+) -> list[Row]:
+    """Every variant (:func:`variants`) of every paper scenario, or of ``scenarios``; ``safety`` adds the safety
+    filter's row."""
     rows: list[Row] = []
-    jobs = [(sc, v, vsc) for sc in paper_scenarios() for v, vsc in variants(sc, safety)]
+    chosen = paper_scenarios() if scenarios is None else scenarios
+    jobs = [(sc, v, vsc) for sc in chosen for v, vsc in variants(sc, safety)]
     with Progress(disable=not show_progress, transient=True) as bar:
         task = bar.add_task("reproducing the paper", total=len(jobs))
         for sc, variant, vsc in jobs:

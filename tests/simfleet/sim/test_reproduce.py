@@ -17,11 +17,21 @@ def test_the_published_law_runs_alone_and_the_filter_beside_it() -> None:
         assert WITH_FILTER not in dict(variants(sc, safety=False))
 
 
+PAPER = {sc.name: sc for sc in paper_scenarios()}
+
+
+def test_the_report_covers_all_eight_paper_scenarios() -> None:
+    assert len(PAPER) == 8
+
+
+# One test per scenario so parallel workers share the work.
 @pytest.mark.parametrize("safety", [False, pytest.param(True, marks=[pytest.mark.slow, pytest.mark.timeout(1800)])])
-def test_every_paper_scenario_is_formed_by_the_proposed_method_and_reported(tmp_path: Path, safety: bool) -> None:
-    rows = run_all(tmp_path, show_progress=False, safety=safety)
-    names = {r.scenario.name for r in rows}
-    assert len(names) == 8
+@pytest.mark.parametrize("name", sorted(PAPER))
+def test_every_paper_scenario_is_formed_by_the_proposed_method_and_reported(
+    tmp_path: Path, safety: bool, name: str
+) -> None:
+    rows = run_all(tmp_path, show_progress=False, safety=safety, scenarios=[PAPER[name]])
+    assert {r.scenario.name for r in rows} == {name}
     for r in rows:
         if r.variant == "proposed":
             assert r.summary.outcome == "formed", r.scenario.name
@@ -35,9 +45,9 @@ def test_every_paper_scenario_is_formed_by_the_proposed_method_and_reported(tmp_
         if r.variant == NO_RELABEL:
             assert r.summary.outcome in ("not_formed", "folded"), r.scenario.name
         assert r.figure.is_file()
-    lines = [r for r in rows if "line" in r.scenario.name or "diagonal" in r.scenario.name]
-    assert all(r.summary.outcome == "not_formed" for r in lines if r.variant not in ("proposed", WITH_FILTER))
-    assert sum(r.variant == WITH_FILTER for r in rows) == (8 if safety else 0)
+    if "line" in name or "diagonal" in name:
+        assert all(r.summary.outcome == "not_formed" for r in rows if r.variant not in ("proposed", WITH_FILTER))
+    assert sum(r.variant == WITH_FILTER for r in rows) == (1 if safety else 0)
     text = report_markdown(rows, tmp_path)
     assert "## Where this disagrees with the paper" in text
     assert text.count("![") == len(rows)
