@@ -22,21 +22,20 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from agent.defaults import configs_dir
 from simfleet.batch.engine import BatchSpec
 from simfleet.batch.run import run_batch
 from simfleet.experiments.groups import Group, records_of
 from simfleet.experiments.runs import load_named_formation
 from simfleet.sim.engine import run_scenario
-from simfleet.world.scenario import load_scenario
+from simfleet.sim.reproduce import paper_scenarios
 from simfleet.world.starts import start_poses, trial_seeds
 
 
 def trajectories() -> list[dict[str, Any]]:
     rows = []
-    for path in sorted((configs_dir() / "scenarios").glob("*.yaml")):
+    for paper_sc in paper_scenarios():  # the batch simulator holds formations still: no moving scenarios
         for method in ("proposed", "conventional"):
-            sc = load_scenario(str(path)).with_method(method)
+            sc = paper_sc.with_method(method)
             row: dict[str, Any] = {"scenario": sc.name, "method": method, "robot": sc.robot.model}
             for key, order, safety in (("order1", 1, False), ("order2", 2, False), ("safety", 1, True)):
                 ref = run_scenario(sc.with_safety(safety))

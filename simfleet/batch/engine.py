@@ -108,6 +108,10 @@ class BatchSpec:
         cls, sc: Scenario, network: NetworkSpec | None = None, order: int = 1, safety: bool | None = None
     ) -> BatchSpec:
         """The scenario's settings; ``safety`` turns its filter on or off (default: as the scenario says)."""
+        if sc.move is not None:
+            raise ConfigError(
+                sc.source, ["move: the batch simulator holds formations still; run a moving formation with triform sim"]
+            )
         return cls(
             formation=sc.formation,
             method=sc.method,

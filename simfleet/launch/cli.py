@@ -122,10 +122,15 @@ def fleet_from_scenario(name: str) -> Fleet:
 
     A holonomic scenario becomes unicycles with the paper's real-robot settings (L = 0.05 m, 0.2 m/s, 0.9 rad/s).
     """
+    from agent.errors import ConfigError
     from agent.fleetfile import build_fleet
     from simfleet.world.scenario import load_scenario
 
     sc = load_scenario(name)
+    if sc.move is not None:
+        raise ConfigError(
+            sc.source, ["move: the runtime holds formations still; run a moving formation with triform sim"]
+        )
     rob = sc.robot
     unicycle = rob.model == "unicycle"
     name = "".join(ch if ch.isalnum() else "_" for ch in sc.name).strip("_") or "fleet"

@@ -42,6 +42,11 @@ def _summary_table(s: Summary) -> Table:
         )
     else:
         rows.append(("safety filter", "off"))
+    if s.move_path_m is not None:
+        during = "never formed" if s.move_max_shape_error_m is None else f"{s.move_max_shape_error_m:.4f}"
+        rows.append(("moved along (m)", f"{s.move_path_m:.3f}"))
+        rows.append(("max shape error while moving (m)", during))
+        rows.append(("max centroid lag behind the leader (m)", f"{s.move_max_centroid_lag_m:.4f}"))
     for k, v in rows:
         tab.add_row(k, v)
     return tab

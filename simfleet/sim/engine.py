@@ -100,14 +100,17 @@ class _Dynamics:
         self.L = sc.robot.L if self.unicycle else 0.0
         self.slot_of = np.arange(graph.n_agents, dtype=np.int64)
         self.filter = fleet_filter(sc) if sc.safety.enabled else None
+        self.feed_forward = np.zeros(2)
+        """The virtual leader's velocity (m/s) held over the current step, added to every agent's command."""
 
     def points(self, state: FloatArray) -> FloatArray:
         return control_point(state, self.L) if self.unicycle else state[:, :2]
 
     def field(self, p: FloatArray) -> FloatArray:
-        if self.conventional:
-            return conventional_field(p, self.fp, self.slot_of)
-        return fleet_field(p, self.fp)
+        """Every agent's command before the filter: the law's, plus the leader's velocity when the fleet moves."""
+        u = conventional_field(p, self.fp, self.slot_of) if self.conventional else fleet_field(p, self.fp)
+        out: FloatArray = u + self.feed_forward
+        return out
 
     def deriv(self, state: FloatArray) -> FloatArray:
         u = self.field(self.points(state))
@@ -224,7 +227,10 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
     last = n_out
     n = sc.formation.n_agents
     active_steps = infeasible_steps = escapes = 0
+    ref = sc.reference
     for step in range(n_out):
+        if ref is not None:
+            dyn.feed_forward = ref.step_velocity(float(t[step]), sc.dt)
         if do_relabel and step % relabel_every == 0:
             new = relabel(dyn.points(state), sc.formation.targets)
             relabelings += int(not np.array_equal(new, dyn.slot_of))
@@ -315,6 +321,7 @@ def summarize_run(res: SimResult, **extra: Any) -> Summary:
         substeps=res.substeps,
         relabelings=res.relabelings,
         safety_enabled=res.safety,
+        reference=sc.reference,
         **safety,
         **extra,
     )

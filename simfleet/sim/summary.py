@@ -20,6 +20,7 @@ from agent.metrics import (
     shape_error,
     shape_tolerance,
 )
+from agent.reference import Reference
 from agent.types import FloatArray
 from simfleet.world.scenario import Outcome
 
@@ -54,6 +55,15 @@ class Summary(BaseModel):
     safety_active_steps: int | None = None
     safety_infeasible_steps: int | None = None
     deadlock_escapes: int | None = None
+    move_path_m: float | None = None
+    """Length (m) of the virtual leader's path, when the formation is moved."""
+    move_max_shape_error_m: float | None = None
+    """Largest shape error (m) while the leader moves, from the time the shape first met its tolerance on (``None``:
+    it never did while the leader moved)."""
+    move_max_centroid_lag_m: float | None = None
+    """Largest distance (m) between the fleet's centroid displacement and the leader's, from the leader's start on."""
+    move_final_centroid_error_m: float | None = None
+    """The same distance (m) at the end of the run."""
 
     def write(self, path: Path) -> None:
         write_json(path, self.model_dump())
@@ -79,6 +89,23 @@ def clearance_metrics(points: FloatArray, clearance: float, bodies: FloatArray, 
     margin = float((pair_min_distances(points) - clearance).min()) if points.shape[-2] > 1 else float("inf")
     overlaps = int((pair_min_distances(bodies) < overlap_m).sum())
     return {"clearance_m": clearance, "min_clearance_margin_m": margin, "footprint_overlaps": overlaps}
+
+
+def move_metrics(t: FloatArray, points: FloatArray, ref: Reference, err: FloatArray, tol: float) -> dict[str, Any]:
+    """The summary's move fields of control points ``points`` (T, N, 2) at ``t`` (T,) with shape error ``err`` (T,)
+    led by ``ref`` with tolerance ``tol`` (m)."""
+    moving = (t >= ref.start_s) & (t <= ref.end_s)
+    k0 = int(np.argmax(t >= ref.start_s)) if (t >= ref.start_s).any() else len(t) - 1
+    centroid = points[k0:].mean(axis=1)
+    lag = np.hypot(*(centroid - centroid[0] - ref.displacement(t[k0:])).T)
+    formed = np.flatnonzero(moving & (err <= tol))
+    during = err[formed[0] :][moving[formed[0] :]] if formed.size else err[:0]
+    return {
+        "move_path_m": ref.length_m,
+        "move_max_shape_error_m": float(during.max()) if during.size else None,
+        "move_max_centroid_lag_m": float(lag.max()),
+        "move_final_centroid_error_m": float(lag[-1]),
+    }
 
 
 def classify(final: FloatArray, formation: Formation, tol: float, converged: bool, left: bool) -> tuple[Outcome, float]:
@@ -113,6 +140,7 @@ def summarize(
     points: FloatArray,
     tolerance: float | None = None,
     left_domain: bool = False,
+    reference: Reference | None = None,
     **extra: Any,
 ) -> Summary:
     """Build the summary of a trajectory of control points ``points`` (T, N, 2) sampled at ``t`` (T,)."""
@@ -122,6 +150,8 @@ def summarize(
     final = points[-1]
     converged = t_conv is not None
     outcome, unordered = classify(final, formation, tol, converged, left_domain)
+    if reference is not None:
+        extra |= move_metrics(t, points, reference, err, tol)
     return Summary(
         scenario=scenario,
         method=method,

@@ -13,6 +13,7 @@ robots closer than their clearance is refused. ``safety`` holds the filter's set
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -41,6 +42,7 @@ from agent.files import pydantic_problems, read_yaml
 from agent.formation import Formation, build_formation, load_formation
 from agent.kinematics import control_point
 from agent.law import edge_lengths
+from agent.reference import Reference
 from agent.safetyspec import SafetySpec as SafetySpec
 from agent.safetyspec import body_clearance
 from agent.types import FloatArray
@@ -127,6 +129,47 @@ class BaselineSpec(BaseModel):
     relabel_period: float = Field(default=0.5, gt=0.0, description="seconds between virtual relabelings")
 
 
+MAX_WAYPOINTS = 10_000
+
+
+class MoveSpec(BaseModel):
+    """The formation led by a virtual leader (``agent.reference``): along ``path`` (waypoints, m; only their
+    differences matter) at ``speed_mps`` (m/s), or at a constant ``velocity`` (m/s) until the run ends; from
+    ``start_s`` (s) on."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    path: list[tuple[Coord, Coord]] | None = Field(default=None, min_length=2, max_length=MAX_WAYPOINTS)
+    speed_mps: float | None = Field(default=None, gt=0.0, le=MAX_SPEED_M_S, description="m/s along the path")
+    velocity: tuple[float, float] | None = Field(default=None, description="m/s, instead of a path")
+    start_s: float = Field(default=0.0, ge=0.0, le=MAX_DURATION_S, description="s before the leader sets off")
+
+    @model_validator(mode="after")
+    def _one_way(self) -> MoveSpec:
+        if (self.path is None) == (self.velocity is None):
+            raise ValueError("give either path (with speed_mps) or velocity")
+        if self.path is not None and self.speed_mps is None:
+            raise ValueError("a path needs speed_mps")
+        if self.velocity is not None and self.speed_mps is not None:
+            raise ValueError("speed_mps goes with a path; a velocity carries its own speed")
+        if self.velocity is not None and not 0.0 < math.hypot(*self.velocity) <= MAX_SPEED_M_S:
+            raise ValueError(f"velocity: its speed must be above 0 and at most {MAX_SPEED_M_S:g} m/s")
+        if self.path is not None and not np.any(np.diff(np.array(self.path), axis=0)):
+            raise ValueError("path: its waypoints are all the same point")
+        return self
+
+    def reference(self, duration_s: float) -> Reference:
+        """The leader of a run ``duration_s`` seconds long."""
+        if self.velocity is not None:
+            return Reference.constant(np.array(self.velocity), max(duration_s - self.start_s, 0.0) + 1.0, self.start_s)
+        assert self.speed_mps is not None and self.path is not None
+        return Reference(np.array(self.path, dtype=np.float64), self.speed_mps, self.start_s)
+
+    @property
+    def speed(self) -> float:
+        """The leader's speed (m/s)."""
+        return self.speed_mps if self.speed_mps is not None else math.hypot(*(self.velocity or (0.0, 0.0)))
+
+
 class ScenarioSpec(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str
@@ -138,6 +181,7 @@ class ScenarioSpec(BaseModel):
     dt: float = Field(default=0.01, ge=MIN_DT_S, le=1.0, description="output and control step (s)")
     baseline: BaselineSpec = BaselineSpec()
     safety: SafetySpec = SafetySpec()
+    move: MoveSpec | None = None
     shape_tolerance: float | None = Field(default=None, gt=0.0, description="m; default 5% of the target RMS radius")
     description: str = ""
     expect: dict[Method, Outcome | list[Outcome]] = Field(
@@ -162,6 +206,12 @@ class Scenario:
     description: str = ""
     expect: dict[Method, Outcome | list[Outcome]] = field(default_factory=dict)
     safety: SafetySpec = field(default_factory=SafetySpec)
+    move: MoveSpec | None = None
+
+    @property
+    def reference(self) -> Reference | None:
+        """The virtual leader the formation follows, if it moves."""
+        return None if self.move is None else self.move.reference(self.duration)
 
     @property
     def start_points(self) -> FloatArray:
@@ -288,6 +338,11 @@ def build_scenario(data: Any, source: str, base: Path | None = None) -> Scenario
             raise ConfigError(source, [f"formation: {p}" for p in err.problems]) from None
     pose, problems = _start_pose(spec.start, formation.n_agents, formation.delta, spec.robot.model)
     problems += clearance_problems(formation, spec.robot, spec.safety, spec.dt)
+    if spec.move is not None and spec.robot.v_max is not None and spec.move.speed >= spec.robot.v_max:
+        problems.append(
+            f"move: the leader's {spec.move.speed:g} m/s is not below robot.v_max {spec.robot.v_max:g} m/s "
+            "(the robots could not keep up and shape at once)"
+        )
     samples = (spec.duration / spec.dt + 1.0) * formation.n_agents
     if samples > MAX_SIM_SAMPLES:
         gib = samples * SAMPLE_BYTES / 2**30
@@ -311,6 +366,7 @@ def build_scenario(data: Any, source: str, base: Path | None = None) -> Scenario
         description=spec.description,
         expect=spec.expect,
         safety=spec.safety,
+        move=spec.move,
     )
     check_in_domain(sc.start_points, formation, f"{source}: start")
     return sc

@@ -36,9 +36,8 @@ def test_the_contract_example_validates(tmp_path: Path) -> None:
 
 def test_every_config_scenario_loads() -> None:
     names = sorted(p.stem for p in (configs_dir() / "scenarios").glob("*.yaml"))
-    assert len(names) >= 8
-    for n in names:
-        assert load_scenario(n).expect
+    loaded = [load_scenario(n) for n in names]
+    assert sum(bool(sc.expect) for sc in loaded) == 8  # the paper's eight say what the paper reports
 
 
 def test_random_start_keeps_pairs_apart_and_is_seeded() -> None:

@@ -1,0 +1,78 @@
+"""A moving formation in ``triform sim``: the leader's feed-forward moves the shape without bending it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from agent.errors import ConfigError
+from simfleet.batch.engine import BatchSpec
+from simfleet.sim.engine import run_scenario, summarize_run
+from simfleet.world.scenario import build_scenario, load_scenario
+
+SQUARE = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]
+
+
+def scenario(move: dict[str, Any], robot: dict[str, Any] | None = None, duration: float = 20.0) -> dict[str, Any]:
+    return {
+        "name": "moving-square",
+        "formation": "square",
+        "robot": robot or {"model": "holonomic"},
+        "start": {"positions": SQUARE},
+        "move": move,
+        "duration": duration,
+        "dt": 0.01,
+    }
+
+
+def test_a_holonomic_square_moves_as_a_rigid_body_and_its_centroid_follows_the_leader() -> None:
+    data = scenario({"velocity": [0.2, 0.1]}, duration=10.0)
+    data["start"] = {"positions": [[0.0, 0.0], [1.3, 0.1], [1.0, 1.2], [-0.2, 0.9]]}
+    res = run_scenario(build_scenario(data, "t.yaml"))
+    still = run_scenario(build_scenario({k: v for k, v in data.items() if k != "move"}, "t.yaml"))
+    s = summarize_run(res)
+    moved = res.points[-1].mean(axis=0) - res.points[0].mean(axis=0)
+    np.testing.assert_allclose(moved, [2.0, 1.0], atol=1e-9)
+    shape = res.points - res.points.mean(axis=1, keepdims=True)
+    np.testing.assert_allclose(shape, still.points - still.points.mean(axis=1, keepdims=True), atol=1e-9)
+    assert s.outcome == "formed" and s.convergence_time_s == summarize_run(still).convergence_time_s
+    assert s.move_max_centroid_lag_m is not None and s.move_max_centroid_lag_m < 1e-9
+
+
+def test_the_square_of_experiment_1_forms_then_follows_a_3_m_path_within_the_documented_bound(tmp_path: Path) -> None:
+    sc = load_scenario("move-square-path")
+    assert sc.reference is not None and sc.reference.length_m == pytest.approx(3.0)
+    s = summarize_run(run_scenario(sc))
+    assert s.outcome == "formed" and s.footprint_overlaps == 0
+    assert s.min_clearance_margin_m is not None and s.min_clearance_margin_m > 0.0
+    # docs/moving.md states 2 mm of shape error and 1 cm of lag for this scenario
+    assert s.move_max_shape_error_m is not None and s.move_max_shape_error_m < 0.002
+    assert s.move_max_centroid_lag_m is not None and s.move_max_centroid_lag_m < 0.01
+
+
+def test_a_leader_faster_than_the_robots_or_without_a_way_is_refused_in_one_line_each() -> None:
+    robot = {"model": "unicycle", "L": 0.05, "v_max": 0.2, "w_max": 0.9}
+    with pytest.raises(ConfigError) as err:
+        build_scenario(scenario({"path": [[0, 0], [1, 0]], "speed_mps": 0.3}, robot), "t.yaml")
+    assert err.value.problems == [
+        "move: the leader's 0.3 m/s is not below robot.v_max 0.2 m/s (the robots could not keep up and shape at once)"
+    ]
+    for move in ({"path": [[0, 0], [1, 0]]}, {"velocity": [0, 0]}, {"path": [[1, 1], [1, 1]], "speed_mps": 0.1}, {}):
+        with pytest.raises(ConfigError) as err:
+            build_scenario(scenario(move), "t.yaml")
+        assert len(err.value.problems) == 1 and err.value.problems[0].startswith("move"), err.value.problems
+
+
+def test_the_batch_simulator_refuses_a_moving_formation_instead_of_holding_it_still() -> None:
+    with pytest.raises(ConfigError, match="move: the batch simulator holds formations still"):
+        BatchSpec.from_scenario(load_scenario("move-square-path"))
+
+
+def test_fleet_up_refuses_a_moving_scenario_instead_of_holding_it_still() -> None:
+    from simfleet.launch.cli import fleet_from_scenario
+
+    with pytest.raises(ConfigError, match="move: the runtime holds formations still"):
+        fleet_from_scenario("move-square-path")
