@@ -249,6 +249,20 @@ class RelativePosition:
 
 
 @dataclass(frozen=True)
+class LeaderVelocity:
+    """``triform_msgs/msg/LeaderVelocity``: the virtual leader's velocity (vx, vy) m/s in ``frame``, which every
+    agent adds to its command while it is fresh (``triform fleet move``)."""
+
+    frame: str
+    stamp_ns: int
+    seq: int
+    vx: float
+    vy: float
+
+    TYPENAME = f"{FLEET_PACKAGE}/msg/LeaderVelocity"
+
+
+@dataclass(frozen=True)
 class ControlPoint:
     """``triform_msgs/msg/ControlPoint``: a robot's own control point (m) and heading (rad) in ``frame``."""
 
@@ -356,10 +370,14 @@ class NetworkStatus:
     TYPENAME = f"{FLEET_PACKAGE}/msg/NetworkStatus"
 
 
-FleetMessage = RelativePosition | ControlPoint | ControlVelocity | AgentStatus | BridgeStatus | NetworkStatus
-M = TypeVar("M", RelativePosition, ControlPoint, ControlVelocity, AgentStatus, BridgeStatus, NetworkStatus)
+FleetMessage = (
+    RelativePosition | ControlPoint | ControlVelocity | AgentStatus | BridgeStatus | NetworkStatus | LeaderVelocity
+)
+M = TypeVar(
+    "M", RelativePosition, ControlPoint, ControlVelocity, AgentStatus, BridgeStatus, NetworkStatus, LeaderVelocity
+)
 
-_FRAME_FIELD = {RelativePosition: "reference", ControlPoint: "frame", ControlVelocity: "frame"}
+_FRAME_FIELD = {RelativePosition: "reference", ControlPoint: "frame", ControlVelocity: "frame", LeaderVelocity: "frame"}
 _NAME_FIELDS = {"sender", "robot"}
 _FLOAT_ARRAYS = {"offset_s"}
 _UINT32_MAX = 2**32 - 1

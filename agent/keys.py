@@ -22,6 +22,7 @@ key                                       type                    who publishes 
 ``FLEET/ROBOT/alive/guard``               liveliness token        guard (presence)
 ``FLEET/_sim/alive/sim``                  liveliness token        simulated fleet (presence)
 ``FLEET/_ops/**``                         operator commands       operator (``triform fleet stop`` ...) -> every robot
+``FLEET/_ops/leader``                     LeaderVelocity          operator (``triform fleet move``) -> every agent
 ========================================  ======================  ===============================================
 
 The ROS keys are exactly those of a TurtleBot3 launched in namespace ``ROBOT`` behind zenoh-bridge-ros2dds
@@ -44,6 +45,7 @@ from agent.codec import (
     BridgeStatus,
     ControlPoint,
     ControlVelocity,
+    LeaderVelocity,
     NetworkStatus,
     RelativePosition,
 )
@@ -132,6 +134,11 @@ def ops(fleet: str) -> str:
     return f"{fleet}/{OPS}/**"
 
 
+def leader(fleet: str) -> str:
+    """The virtual leader's velocity (:class:`~agent.codec.LeaderVelocity`) a moving formation follows."""
+    return f"{fleet}/{OPS}/leader"
+
+
 def all_rel_out(fleet: str) -> str:
     """Every agent's outgoing relative position (what the emulator relays)."""
     return f"{fleet}/*/rel/out"
@@ -158,6 +165,8 @@ def typename_for(key: str, cmd_vel_typename: str | None = None) -> str | None:
         return cmd_vel_typename
     if len(parts) == 3 and parts[1] == SIM and parts[2] == "network":
         return NetworkStatus.TYPENAME
+    if len(parts) == 3 and parts[1] == OPS and parts[2] == "leader":
+        return LeaderVelocity.TYPENAME
     if len(parts) == 3 and parts[2] in _LOCAL_TYPES:
         return _LOCAL_TYPES[parts[2]]
     if len(parts) == 4 and parts[2:] == ["rel", "out"]:

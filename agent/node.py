@@ -53,9 +53,10 @@ from agent.codec import (
     AgentStatus,
     ControlPoint,
     ControlVelocity,
+    LeaderVelocity,
     RelativePosition,
 )
-from agent.defaults import MAX_COORD_M, NS, PAPER_ROBOT
+from agent.defaults import MAX_COORD_M, MAX_SPEED_M_S, NS, PAPER_ROBOT
 from agent.errors import CodecError
 from agent.fleetfile import Fleet
 from agent.kinematics import control_point_velocity, unicycle_command
@@ -265,6 +266,9 @@ class AgentCore:
         self._peer = {**self._nbr, **{n: PeerTrack(view.policy(n)) for n in near}}
         """Every sender this agent keeps a track for: its neighbours, and with the filter on every other robot."""
         self._known = frozenset(view.peers) | frozenset(view.neighbours)
+        lead_max = min(view.point_speed_m_s or MAX_SPEED_M_S, MAX_SPEED_M_S)
+        self._leader = PeerTrack(replace(view.policy(keys.OPS), bound=lead_max, v_max_m_s=None))
+        """The virtual leader's velocity (m/s, as the track's x and y) a moving formation follows."""
         self._clearance = dict(zip(view.peers, view.clearance_m, strict=False))
         self._vel: dict[str, tuple[object, float, float]] = {}
         self._index = {n: j for j, n in enumerate(view.neighbours)}
@@ -338,6 +342,29 @@ class AgentCore:
                 self._vel[sender] = (track.last, m.vx, m.vy)
         return verdict is Verdict.ACCEPTED
 
+    def on_leader(self, raw: bytes, mono_ns: int, wall_ns: int) -> bool:
+        """Take the virtual leader's velocity (``triform fleet move``); ``False`` if dropped. A velocity faster than
+        this robot's control point can move is out of bounds."""
+        try:
+            m = codec.decode(raw, LeaderVelocity)
+            if m.frame != self.view.frame:
+                raise CodecError(f"leader velocity in frame {m.frame!r}")
+        except CodecError:
+            with self._lock:
+                self._counters.malformed += 1
+            return False
+        with self._lock:
+            verdict = self._leader.offer(m.seq, m.stamp_ns, wall_ns, mono_ns, m.vx, m.vy)
+        return verdict is Verdict.ACCEPTED
+
+    def _leader_velocity(self, mono_ns: int) -> tuple[float, float]:
+        """The leader's velocity (m/s) to add at ``mono_ns``: its last, while fresh; else nothing (the formation
+        stops moving but keeps forming). Called under the lock."""
+        last = self._leader.last
+        if last is None or self._leader.age_s(mono_ns) > self.view.neighbour_timeout_s:
+            return 0.0, 0.0
+        return last.x, last.y
+
     def _seen(self, name: str, track: PeerTrack, mono_ns: int) -> _Seen | None:
         last = track.last
         if last is None:
@@ -363,6 +390,7 @@ class AgentCore:
             stale = tuple(n for n, t in self._nbr.items() if t.age_s(mono_ns) > timeout)
             seen = {n: self._seen(n, t, mono_ns) for n, t in self._peer.items()}
             heading, applied = self._heading, self._applied
+            lead = self._leader_velocity(mono_ns)
             clocks = (self._stall_s, self._escape_left_s)
             h = 1.0 / v.rate_hz if self._last_step_ns is None else (mono_ns - self._last_step_ns) / NS
         h = min(max(h, 0.0), 1.0)
@@ -381,7 +409,7 @@ class AgentCore:
             assert here is not None
             p_i = np.array(here)
             pts = {n: np.array(predicted_point(d.x, d.y, d.vx, d.vy, d.age_s, timeout)) for n, d in seen.items() if d}
-            u = self.law(p_i, np.array([pts[n] for n in v.neighbours]).reshape(-1, 2))
+            u = self.law(p_i, np.array([pts[n] for n in v.neighbours]).reshape(-1, 2)) + np.array(lead)
             if not (np.isfinite(u).all() and float(np.abs(u).max()) <= MAX_COMMAND_M_S):
                 state = STATE_INVALID
             elif v.safety is None:
@@ -487,7 +515,7 @@ class AgentCore:
         """A consistent copy of the counters, the state and the stale neighbours, taken at one instant."""
         with self._lock:
             c = replace(self._counters, state_cycles=dict(self._counters.state_cycles))
-            for t in self._tracks().values():
+            for t in (*self._tracks().values(), self._leader):
                 c.add_track(t.counters)
             return c, self.state, self.stale
 
@@ -543,6 +571,7 @@ class AgentNode:
         self._pub_rel = transport.publisher(keys.rel_out(v.fleet, v.robot))
         self._pub_status = transport.publisher(keys.agent_status(v.fleet, v.robot))
         transport.subscribe(keys.pose(v.fleet, v.robot), self._on_pose)
+        transport.subscribe(keys.leader(v.fleet), self._on_leader)
         for key in keys.relative_sources(v.fleet, v.robot, v.neighbours, v.emulated, near=v.safety is not None):
             transport.subscribe(key, self._on_relative)
         transport.token(keys.agent_alive(v.fleet, v.robot))
@@ -551,6 +580,9 @@ class AgentNode:
 
     def _on_pose(self, rx: Received) -> None:
         self.core.on_pose(rx.payload, rx.received_ns, self.wall_ns())
+
+    def _on_leader(self, rx: Received) -> None:
+        self.core.on_leader(rx.payload, rx.received_ns, self.wall_ns())
 
     def _on_relative(self, rx: Received) -> None:
         sender = keys.sender_of_relative(rx.key) or ""

@@ -390,6 +390,9 @@ def register(app: typer.Typer) -> None:
         run_simfleet(fleet, connect, report, parse_robot_routers(robot_router))
 
     fleet_app = typer.Typer(help="Run a whole fleet as separate processes over Zenoh.", no_args_is_help=True)
+    from bridge.move_cli import register as register_move
+
+    register_move(fleet_app)
 
     @fleet_app.command("up")
     def up(
