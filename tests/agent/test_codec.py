@@ -135,6 +135,7 @@ def test_status_offsets_must_be_finite_and_one_per_peer() -> None:
         AGENT_STATUS,
         BRIDGE_STATUS,
         NetworkStatus(9, 10, 8, 2, 3, 1, 0),
+        codec.LeaderVelocity("fleet", 11, 12, 0.05, -0.02),
     ],
 )
 def test_fleet_messages_round_trip(msg: codec.FleetMessage) -> None:
@@ -145,8 +146,11 @@ def test_every_fleet_type_is_registered_with_a_ros2_hash() -> None:
     names = codec.fleet_typenames()
     assert names == [
         f"triform_msgs/msg/{n}"
-        for n in ("AgentStatus", "BridgeStatus", "ControlPoint", "ControlVelocity", "NetworkStatus", "RelativePosition")
-    ]
+        for n in (
+            "AgentStatus", "BridgeStatus", "ControlPoint", "ControlVelocity", "LeaderVelocity", "NetworkStatus",
+            "RelativePosition",
+        )
+    ]  # fmt: skip
     for n in names:
         assert codec.rihs01(n).startswith("RIHS01_") and len(codec.rihs01(n)) == 7 + 64
 
