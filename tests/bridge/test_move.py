@@ -3,6 +3,7 @@ is done; path files."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +47,7 @@ def test_done_when_walked_and_arrived_or_given_up_waiting() -> None:
 
 def test_a_leader_the_robots_cannot_keep_up_with_is_refused() -> None:
     fleet = load_fleet("exp1-square-line")
-    with pytest.raises(ConfigError, match="speed: 0.25 m/s is not below the slowest robot's 0.2 m/s"):
+    with pytest.raises(ConfigError, match=re.escape("speed: 0.25 m/s is not below the slowest robot's 0.2 m/s")):
         leader_for(fleet, REF.waypoints, 0.25, "x")
     assert leader_for(fleet, REF.waypoints, 0.1, "x").speed_mps == 0.1
 
