@@ -88,9 +88,14 @@ class ControlSpec(BaseModel):
 
 
 class RatesSpec(BaseModel):
-    """Rates (Hz): the agent's law, the bridge's watchdog tick, simulated odometry, status messages."""
+    """Rates (Hz): the agent's law, the bridge's watchdog tick, simulated odometry, status messages.
+
+    ``agent_mode``: ``arrival`` (an agent computes its command as soon as its own control point arrives) or
+    ``timer`` (every ``1 / agent_hz`` s from whatever has arrived: the earlier design, kept for comparison).
+    """
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    agent_mode: Literal["arrival", "timer"] = "arrival"
     agent_hz: float = Field(default=AGENT_HZ, ge=MIN_RATE_HZ, le=MAX_RATE_HZ)
     bridge_hz: float = Field(default=BRIDGE_HZ, ge=MIN_RATE_HZ, le=MAX_RATE_HZ)
     odom_hz: float = Field(default=ODOM_HZ, ge=MIN_RATE_HZ, le=MAX_RATE_HZ)

@@ -9,11 +9,16 @@ messages (its neighbours', and with the safety filter on those of every robot of
 says only its command (``FLEET/ROBOT/u``), its own relative position and velocity (``FLEET/ROBOT/rel/out``)
 and its status.
 
-Every control period the agent evaluates :func:`agent.law.agent_velocity` on ``l_ij = p_i - p_j`` formed
-from the freshest messages, each point predicted to the present (:func:`agent.predict.predicted_point`, by
+As soon as its own control point arrives (``rates.agent_mode: arrival``, the default) the agent evaluates
+:func:`agent.law.agent_velocity` on ``l_ij = p_i - p_j`` formed from the freshest messages as they stand, each
+point predicted to the present (:func:`agent.predict.predicted_point`, by
 its message's age as this agent measures it and the velocity the message carries; its own by its last
 applied velocity), unless an input is missing or stale (older than its timeout): then it outputs zero until
-fresh data returns. With the safety filter on, the law's velocity then goes through
+fresh data returns; it then puts the command and its own relative position at once. A slow fallback tick
+(:attr:`LocalView.tick_hz`) publishes the status and, when no control point came since the last tick, computes a
+command anyway, so that a timeout is noticed and a zero said. With ``agent_mode: timer`` it computes every
+``1 / rates.agent_hz`` s from whatever has arrived instead (the earlier design, kept for comparison). With the
+safety filter on, the law's velocity then goes through
 :func:`agent.safety.filter_agent` against every robot within ``safety.sensing_range_m`` (neighbours and
 others), with the robot's box limits and each pair's clearance; the deadlock clocks are the core's state. A
 robot last seen within sensing range whose data has gone stale stops the agent (``near_stale``: it cannot
@@ -34,8 +39,10 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -59,6 +66,7 @@ from agent.defaults import MAX_COORD_M, NS, PAPER_ROBOT
 from agent.errors import CodecError
 from agent.fleetfile import Fleet
 from agent.kinematics import control_point_velocity, unicycle_command
+from agent.latest import LatestSlot
 from agent.law import agent_velocity
 from agent.peers import (
     MAX_COMMAND_M_S,
@@ -87,6 +95,10 @@ discrete-time argument (every agent holding its velocity from one common instant
 came 1.2 mm inside its clearance with no slack and at 2 mm it kept 0.9 mm, not enough under load."""
 VELOCITY_SLACK_M_S = 0.05
 """A message's velocity may exceed its sender's fastest control-point speed by this much (m/s) and be plausible."""
+TIMES_KEPT = 5000
+"""Commands whose :class:`CommandTimes` an agent keeps for its report (the last ones; memory stays bounded)."""
+
+AgentMode = Literal["arrival", "timer"]
 
 
 @dataclass(frozen=True)
@@ -105,7 +117,10 @@ class LocalView:
     tri_gain: tuple[float, ...]
     tri_area: tuple[float, ...]
     rate_hz: float = 20.0
+    """The control rate (Hz) in ``timer`` mode."""
     status_hz: float = 2.0
+    mode: AgentMode = "arrival"
+    """``arrival``: a command per own control point; ``timer``: a command every ``1 / rate_hz`` s."""
     neighbour_timeout_s: float = 0.5
     pose_timeout_s: float = 0.5
     emulated: bool = True
@@ -173,6 +188,7 @@ class LocalView:
             tri_area=tuple(areas),
             rate_hz=s.rates.agent_hz,
             status_hz=s.rates.status_hz,
+            mode=s.rates.agent_mode,
             neighbour_timeout_s=s.timeouts.neighbour_s,
             pose_timeout_s=s.timeouts.pose_s,
             emulated=s.network.emulated,
@@ -187,6 +203,12 @@ class LocalView:
             safety=s.safety.params() if s.safety.enabled else None,
             clearance_m=tuple(fleet.clearance(robot, n) for n in peers),
         )
+
+    @property
+    def tick_hz(self) -> float:
+        """The fallback tick (Hz) in ``arrival`` mode: status at ``status_hz``, and at least twice per timeout so
+        that a silent input is noticed within one and a half of its timeouts."""
+        return max(self.status_hz, 2.0 / min(self.pose_timeout_s, self.neighbour_timeout_s))
 
     def policy(self, sender: str) -> TrackPolicy:
         """How this agent judges ``sender``'s messages (its own robot's control point, or another robot's)."""
@@ -230,6 +252,18 @@ class AgentCounters:
         self.rate_limited += t.rate_limited
         self.restarts += t.restarts
         self.clock_jumps += t.clock_jumps
+
+
+@dataclass(frozen=True)
+class Arrival:
+    """What one own control point led to: the command, the relative position for the others (``None`` when no
+    new one), and ``time.monotonic_ns`` when the point had been decoded and judged (the step's instant) and when
+    the law (and the filter) were done."""
+
+    command: ControlVelocity
+    rel: RelativePosition | None
+    decoded_ns: int
+    computed_ns: int
 
 
 @dataclass(frozen=True)
@@ -309,6 +343,15 @@ class AgentCore:
             if verdict is Verdict.ACCEPTED:
                 self._heading = m.heading
         return verdict is Verdict.ACCEPTED
+
+    def on_arrival(self, raw: bytes, mono_ns: int, wall_ns: int, clock: Callable[[], int]) -> Arrival | None:
+        """The own control point received at ``mono_ns``/``wall_ns`` and, if accepted, the step it makes at once:
+        ``None`` if dropped. ``clock`` (``time.monotonic_ns``) dates the step after the decoding, and its end."""
+        if not self.on_pose(raw, mono_ns, wall_ns):
+            return None
+        now = clock()
+        cmd, rel = self.step(now, wall_ns + (now - mono_ns))
+        return Arrival(cmd, rel, now, clock())
 
     def on_neighbour(self, sender: str, raw: bytes, mono_ns: int, wall_ns: int) -> bool:
         """Take a relative position from ``sender`` (named by the key it came on): a neighbour, or with the
@@ -530,8 +573,41 @@ class AgentCore:
         )
 
 
+@dataclass(frozen=True)
+class CommandTimes:
+    """When (``time.monotonic_ns``) one command went through the agent, for the time of each stage.
+
+    ``received_ns``: the control point it answers reached the session's callback; ``decode_start_ns`` and
+    ``decoded_ns``: its decoding and judging (on the computing thread on arrival, in the callback in timer mode);
+    ``step_ns``: the step began (at once on arrival, at the next tick in timer mode); ``computed_ns``: the law
+    and the filter were done; ``encoded_ns``; ``sent_ns``: the command was put on the session.
+    """
+
+    pose_seq: int
+    received_ns: int
+    decode_start_ns: int
+    decoded_ns: int
+    step_ns: int
+    computed_ns: int
+    encoded_ns: int
+    sent_ns: int
+
+
+_Times = tuple[int, int, int, int, int]
+"""A command's ``received_ns`` to ``computed_ns`` (:class:`CommandTimes`)."""
+
+
 class AgentNode:
-    """The agent process around an :class:`AgentCore`: subscriptions, the control timer, status, liveliness."""
+    """The agent process around an :class:`AgentCore`: subscriptions, commands, status, liveliness.
+
+    In ``arrival`` mode the session's callback only leaves the own control point in a :class:`LatestSlot`
+    (newest only: a point superseded before it was computed on would make a command from the past) and the
+    thread that runs :meth:`run` takes it at once, decodes it, steps, and puts the command, then the relative
+    position; between arrivals it waits on the slot, and the fallback tick (:attr:`LocalView.tick_hz`) publishes
+    the status and steps when no control point came since the last tick. One thread puts every command, so they
+    leave in the order of their sequence numbers. In ``timer`` mode the callback takes the control point in
+    and a step runs every ``1 / rate_hz`` s.
+    """
 
     def __init__(self, view: LocalView, transport: Transport, wall_ns: WallClock | None = None) -> None:
         self.view = view
@@ -542,15 +618,27 @@ class AgentNode:
         self._pub_u = transport.publisher(keys.command(v.fleet, v.robot))
         self._pub_rel = transport.publisher(keys.rel_out(v.fleet, v.robot))
         self._pub_status = transport.publisher(keys.agent_status(v.fleet, v.robot))
+        self._slot: LatestSlot[tuple[bytes, int, int]] = LatestSlot()
+        self._last_pose: tuple[int, int, int] | None = None
+        """Timer mode: (received_ns, decode start, decoded) of the last control point taken in."""
+        self._times: deque[CommandTimes] = deque(maxlen=TIMES_KEPT)
+        self._times_lock = threading.Lock()
+        self.on_arrival = self.on_tick = 0
+        """Commands computed on a control point's arrival, and by the fallback tick (or the timer)."""
         transport.subscribe(keys.pose(v.fleet, v.robot), self._on_pose)
         for key in keys.relative_sources(v.fleet, v.robot, v.neighbours, v.emulated, near=v.safety is not None):
             transport.subscribe(key, self._on_relative)
         transport.token(keys.agent_alive(v.fleet, v.robot))
-        self.loop = Periodic(v.rate_hz)
+        self.loop = Periodic(v.rate_hz if v.mode == "timer" else v.tick_hz)
         self.started = time.monotonic()
 
     def _on_pose(self, rx: Received) -> None:
-        self.core.on_pose(rx.payload, rx.received_ns, self.wall_ns())
+        if self.view.mode == "arrival":
+            self._slot.put((rx.payload, rx.received_ns, self.wall_ns()))
+            return
+        start = time.monotonic_ns()
+        if self.core.on_pose(rx.payload, rx.received_ns, self.wall_ns()):
+            self._last_pose = (rx.received_ns, start, time.monotonic_ns())
 
     def _on_relative(self, rx: Received) -> None:
         sender = keys.sender_of_relative(rx.key) or ""
@@ -559,32 +647,86 @@ class AgentNode:
     def published_total(self) -> int:
         return sum(self.t.published().values())
 
+    def _put(
+        self, cmd: ControlVelocity, rel: RelativePosition | None, times: tuple[int, int, int, int, int] | None
+    ) -> None:
+        """Put the command (first: it is what the latency is about) and the relative position; note the times
+        (``received_ns`` to ``computed_ns``) of a command that answers the control point they are of."""
+        raw = codec.encode(cmd)
+        encoded = time.monotonic_ns()
+        self._pub_u.put(raw)
+        sent = time.monotonic_ns()
+        if rel is not None:
+            self._pub_rel.put(codec.encode(rel))
+        if times is not None and cmd.pose_seq:
+            with self._times_lock:
+                self._times.append(CommandTimes(cmd.pose_seq, *times, encoded, sent))
+
+    def _arrive(self, item: tuple[bytes, int, int]) -> None:
+        raw, received, wall_rx = item
+        start = time.monotonic_ns()
+        arr = self.core.on_arrival(raw, received, wall_rx, time.monotonic_ns)
+        if arr is not None:
+            self.on_arrival += 1
+            times = (received, start, arr.decoded_ns, arr.decoded_ns, arr.computed_ns)
+            self._put(arr.command, arr.rel, times)
+
+    def _wait_arriving(self, stop: threading.Event) -> Callable[[float], None]:
+        """The fallback tick's wait: compute on every control point that arrives meanwhile."""
+
+        def wait(s: float) -> None:
+            end = time.monotonic() + s
+            while not stop.is_set() and (left := end - time.monotonic()) > 0.0:
+                item = self._slot.take(left)
+                if item is not None:
+                    self._arrive(item)
+
+        return wait
+
     def run(self, stop: threading.Event, duration_s: float | None = None) -> None:
-        """Run the control loop at ``rate_hz`` until ``stop`` is set (or ``duration_s`` passes); a zero command last."""
-        status_every = max(1, round(self.view.rate_hz / self.view.status_hz))
+        """Run until ``stop`` is set (or ``duration_s`` passes); a zero command last."""
+        v = self.view
+        timer = v.mode == "timer"
+        status_every = max(1, round((v.rate_hz if timer else v.tick_hz) / v.status_hz))
+        last = [0]
 
         def tick(n: int) -> None:
-            cmd, rel = self.core.step(time.monotonic_ns(), self.wall_ns())
-            if rel is not None:
-                self._pub_rel.put(codec.encode(rel))
-            self._pub_u.put(codec.encode(cmd))
+            if timer or self.on_arrival == last[0]:
+                step = time.monotonic_ns()
+                cmd, rel = self.core.step(step, self.wall_ns())
+                self.on_tick += 1
+                pose, times = self._last_pose, None
+                if timer and pose is not None:
+                    times = (*pose, step, time.monotonic_ns())
+                self._put(cmd, rel, times)
+            last[0] = self.on_arrival
             if n % status_every == 0:
                 self._pub_status.put(codec.encode(self.core.status(self.wall_ns(), self.published_total() + 1)))
 
-        self.loop.run(tick, stop, duration_s)
+        self.loop.run(tick, stop, duration_s, wait=None if timer else self._wait_arriving(stop))
+        self._slot.close()
         self._pub_u.put(codec.encode(self.core.stop_command(self.wall_ns())))
 
     def close(self) -> None:
         """Nothing to release: what the agent declared goes with its session."""
 
+    def command_times(self) -> list[CommandTimes]:
+        """The last :data:`TIMES_KEPT` commands' :class:`CommandTimes`, oldest first."""
+        with self._times_lock:
+            return list(self._times)
+
     def report(self) -> dict[str, Any]:
         c, _, _ = self.core.snapshot()
+        times = self.command_times()
         return {
             "role": "agent",
             "robot": self.view.robot,
+            "mode": self.view.mode,
             "published": self.t.published(),
             "received": self.t.received(),
             "counters": {**vars(c), "callback_errors": self.t.callback_errors},
+            "commands": {"on_arrival": self.on_arrival, "on_tick": self.on_tick, "superseded": self._slot.superseded},
+            "times_ns": {f: [getattr(x, f) for x in times] for f in CommandTimes.__dataclass_fields__},
             "peers": self.core.peers(),
             "loop": self.loop.stats.as_dict(),
             "cpu_s": cpu_seconds(),

@@ -87,10 +87,13 @@ class BridgeNode:
         self.link.close()
 
     def report(self) -> dict[str, Any]:
+        from agent.defaults import NS
         from agent.process import cpu_seconds
+        from bridge.tb3 import LatencySample
 
         c, cmd, odo, cmd_offset, odo_offset = self.core.snapshot()
         p50, p99 = self.core.latency_quantiles(recent=False)
+        samples = self.core.latency_samples()
         published = self.t.published()
         link = self.link.stats.snapshot()
         from bridge.link import zenoh_published
@@ -114,7 +117,14 @@ class BridgeNode:
             },
             "commands": {**vars(cmd), "offset_s": cmd_offset},
             "odometry": {**vars(odo), "offset_s": odo_offset},
-            "latency_s": {"p50": p50, "p99": p99, "n": c.latencies_measured, "samples": self.core.latencies()},
+            "latency_s": {
+                "p50": p50,
+                "p99": p99,
+                "n": c.latencies_measured,
+                "samples": [x.total_s for x in samples],
+                "at_s": [x.odom_rx_ns / NS for x in samples],
+            },
+            "latency_ns": {f: [getattr(x, f) for x in samples] for f in LatencySample.__dataclass_fields__},
             "loop": self.loop.stats.as_dict(),
             "cpu_s": cpu_seconds(),
             "wall_s": time.monotonic() - self.started,

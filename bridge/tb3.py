@@ -17,7 +17,8 @@
   fleet's arena or jumps farther than the robot can drive, or when it comes too fast.
 
 Latency: each control point sent to the agent has a sequence number; the agent echoes it in its command,
-and the bridge measures odometry arrival -> cmd_vel sent on its own monotonic clock.
+and the bridge measures odometry arrival -> cmd_vel sent on its own monotonic clock, with the instants in
+between that it sees (:class:`LatencySample`).
 """
 
 from __future__ import annotations
@@ -101,6 +102,23 @@ class BridgeSettings:
         return TrackPolicy(max_rate_hz=RATE_FACTOR * self.odom_hz, bound=self.bound_m, v_max_m_s=self.point_speed_m_s)
 
 
+@dataclass(frozen=True)
+class LatencySample:
+    """One command's way through the bridge (``time.monotonic_ns``): its odometry sample arrived, the control point
+    made of it was encoded and handed to the session, the agent's command arrived, cmd_vel was sent."""
+
+    pose_seq: int
+    odom_rx_ns: int
+    pose_sent_ns: int
+    command_rx_ns: int
+    sent_ns: int
+
+    @property
+    def total_s(self) -> float:
+        """Odometry in -> cmd_vel out (s)."""
+        return (self.sent_ns - self.odom_rx_ns) / NS
+
+
 @dataclass
 class BridgeCounters:
     odom_received: int = 0
@@ -111,8 +129,8 @@ class BridgeCounters:
     poses_sent: int = 0
     latencies_measured: int = 0
     """Commands whose latency was measured, over the bridge's life."""
-    latencies_s: deque[float] = field(default_factory=lambda: deque(maxlen=LATENCY_SAMPLES))
-    """The last :data:`LATENCY_SAMPLES` of them (s), oldest first."""
+    latencies: deque[LatencySample] = field(default_factory=lambda: deque(maxlen=LATENCY_SAMPLES))
+    """The last :data:`LATENCY_SAMPLES` of them, oldest first."""
 
 
 class Tb3Bridge:
@@ -146,7 +164,8 @@ class Tb3Bridge:
         self._heading: float | None = None
         self._odom_seq = 0
         self._pose_seq = 0
-        self._pending: deque[tuple[int, int]] = deque(maxlen=PENDING_POSES)
+        self._pending: deque[tuple[int, int, int]] = deque(maxlen=PENDING_POSES)
+        """(pose seq, odometry arrival, control point handed to the session; ns) of the last control points."""
         self.state = BRIDGE_STARTING
 
     def on_odometry(self, o: OdometrySample) -> None:
@@ -171,10 +190,11 @@ class Tb3Bridge:
             self._heading = heading
             self._pose_seq = codec.wrap_seq(self._pose_seq + 1)
             seq = self._pose_seq
-            self._pending.append((seq, o.received_ns))
             self.counters.poses_sent += 1
-        stamp = self._wall()
-        self._send_pose(codec.encode(ControlPoint(self.s.robot, self.s.frame, stamp, seq, px, py, heading)))
+        raw = codec.encode(ControlPoint(self.s.robot, self.s.frame, self._wall(), seq, px, py, heading))
+        with self._lock:
+            self._pending.append((seq, o.received_ns, self._mono()))
+        self._send_pose(raw)
 
     @staticmethod
     def _fresh(track: PeerTrack, timeout_s: float, now: int) -> bool:
@@ -206,19 +226,14 @@ class Tb3Bridge:
             if not self._fresh(self.odometry, self.s.odom_timeout_s, rx_ns) or self._heading is None:
                 return
             heading = self._heading
-            odom_rx = None
-            if m.pose_seq:
-                for seq, t in self._pending:
-                    if seq == m.pose_seq:
-                        odom_rx = t
-                        break
+            pose = next((q for q in self._pending if q[0] == m.pose_seq), None) if m.pose_seq else None
         v, w = unicycle_command(np.array([m.ux, m.uy]), np.array(heading), self.s.L, self.s.v_max, self.s.w_max)
         self._send(float(v), float(w), zero=False)
-        if odom_rx is not None:
-            lat = (self._mono() - odom_rx) / NS
+        if pose is not None:
+            sample = LatencySample(*pose, rx_ns, self._mono())
             with self._lock:
                 self.counters.latencies_measured += 1
-                self.counters.latencies_s.append(lat)
+                self.counters.latencies.append(sample)
 
     def _send(self, v: float, w: float, *, zero: bool) -> None:
         self.link.send_velocity(VelocityCommand(v, w, self._wall(), f"{self.s.robot}/base_footprint"))
@@ -256,11 +271,15 @@ class Tb3Bridge:
                 self._closed = True
                 self._send(0.0, 0.0, zero=True)
 
+    def latency_samples(self) -> list[LatencySample]:
+        """The last :data:`LATENCY_SAMPLES` measured, oldest first."""
+        with self._lock:
+            return list(self.counters.latencies)
+
     def latencies(self, recent: bool = False) -> list[float]:
         """Odometry-in -> cmd_vel-out latencies (s), oldest first: the last :data:`LATENCY_WINDOW` if ``recent``,
         else the last :data:`LATENCY_SAMPLES`."""
-        with self._lock:
-            data = list(self.counters.latencies_s)
+        data = [x.total_s for x in self.latency_samples()]
         return data[-LATENCY_WINDOW:] if recent else data
 
     def latency_quantiles(self, recent: bool = True) -> tuple[float, float]:
@@ -274,7 +293,7 @@ class Tb3Bridge:
     def snapshot(self) -> tuple[BridgeCounters, TrackCounters, TrackCounters, float | None, float | None]:
         """Copies of the counters, the commands' and the odometry's, and their clock offsets (s), at one instant."""
         with self._lock:
-            c = replace(self.counters, latencies_s=deque())
+            c = replace(self.counters, latencies=deque())
             cmd, odo = self.commands, self.odometry
             return c, replace(cmd.counters), replace(odo.counters), cmd.offset_s, odo.offset_s
 

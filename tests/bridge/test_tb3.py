@@ -244,7 +244,7 @@ def test_a_long_running_bridge_keeps_the_last_latencies_only_and_counts_them_all
         clock.advance(1 + i % 400)
         b.on_command(command(clock, 0.1, 0.0, seq=i + 1, pose_seq=seq), clock.mono)
     c = b.counters
-    assert c.latencies_measured == n and len(c.latencies_s) == LATENCY_SAMPLES
+    assert c.latencies_measured == n and len(c.latencies) == LATENCY_SAMPLES
     kept = (1 + np.arange(n - LATENCY_SAMPLES, n) % 400) / 1e3
     np.testing.assert_allclose(b.latencies(), kept)
     np.testing.assert_allclose(b.latency_quantiles(recent=False), np.quantile(kept, [0.5, 0.99]))

@@ -105,6 +105,7 @@ control:
   v_max: 0.2
   w_max: 0.9
 rates:
+  agent_mode: arrival
   agent_hz: 20.0
   bridge_hz: 20.0
   odom_hz: 20.0
