@@ -308,7 +308,7 @@ def fleet_up(
     console = Console(stderr=True)
     formed = False
     with FleetRun(fleet, out, RunOptions(router=router, robots=robots, restart=RestartPolicy())) as run:
-        started = time.monotonic()
+        started = time.monotonic()  # every process is up
         if progress:
             with Live(live_table(run, started, timeout), console=console, refresh_per_second=4) as live:
                 formed = run.wait_until(
@@ -337,7 +337,7 @@ def fleet_up(
         stopped_because="formation held" if formed else "timeout",
         network=network_counts(res),
         messages=message_check(res),
-        latency_s=latency_summary(res),
+        latency_s=latency_summary(res, started),
         processes={k: {"cpu_s": v.get("cpu_s"), "wall_s": v.get("wall_s")} for k, v in res.reports.items()},
         restarts=res.restarts,
         sim_twin={
@@ -357,14 +357,30 @@ def fleet_up(
     return s.model_dump()
 
 
-def latency_summary(res: RunResult) -> dict[str, float | int | None]:
+STARTUP_S = 2.0
+"""Seconds after every process is up whose latencies the summary leaves out: the first commands come while the
+processes still warm up (first law evaluations, Zenoh routes) and compete with each other for the CPU."""
+
+
+def latency_summary(res: RunResult, up_s: float | None = None) -> dict[str, float | int | None]:
+    """p50, p99 (s) and count of every bridge's odometry-in -> cmd_vel-out latencies, leaving out those whose
+    odometry arrived before ``up_s + STARTUP_S`` (``up_s``: ``time.monotonic()`` when every process was up; one
+    machine's processes share that clock). ``up_s=None`` keeps them all."""
     import numpy as np
 
-    samples = [x for k, r in res.reports.items() if k.startswith("bridge-") for x in r["latency_s"]["samples"]]
-    if not samples:
-        return {"p50": None, "p99": None, "n": 0}
-    q = np.quantile(np.array(samples), [0.5, 0.99])
-    return {"p50": float(q[0]), "p99": float(q[1]), "n": len(samples)}
+    after = -np.inf if up_s is None else up_s + STARTUP_S
+    lat: list[float] = []
+    at: list[float] = []
+    for k, r in res.reports.items():
+        if k.startswith("bridge-"):
+            lat += r["latency_s"]["samples"]
+            at += r["latency_s"].get("at_s", [np.inf] * len(r["latency_s"]["samples"]))
+    kept = np.array(lat)[np.array(at) >= after] if lat else np.zeros(0)
+    out: dict[str, float | int | None] = {"startup_s": STARTUP_S, "startup_left_out": len(lat) - int(kept.size)}
+    if not kept.size:
+        return {"p50": None, "p99": None, "n": 0, **out}
+    q = np.quantile(kept, [0.5, 0.99])
+    return {"p50": float(q[0]), "p99": float(q[1]), "n": int(kept.size), **out}
 
 
 def register(app: typer.Typer) -> None:

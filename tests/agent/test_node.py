@@ -14,6 +14,7 @@ from agent.codec import ControlPoint, RelativePosition
 from agent.fleetfile import Fleet, build_fleet
 from agent.law import fleet_field, plan
 from agent.node import AgentCore, AgentNode, LocalView
+from tests.loopback import must_happen
 
 MS = 1_000_000
 NS = 1_000_000_000
@@ -342,3 +343,121 @@ def test_counters_add_up_exactly_under_concurrent_messages_and_steps() -> None:
     assert (c.received, c.out_of_order, c.malformed) == (3 * per_thread, 3 * per_thread, per_thread)
     assert c.state_cycles.get("running", 0) > 0
     assert not torn, torn[:3]
+
+
+def clock_at(*instants: int) -> Any:
+    """A ``time.monotonic_ns`` stand-in returning ``instants`` in turn."""
+    it = iter(instants)
+    return lambda: next(it)
+
+
+def test_each_control_point_that_arrives_makes_one_command_at_once_with_the_neighbours_as_they_stand() -> None:
+    f = fleet()
+    core = AgentCore(LocalView.from_fleet(f, "tb3_1"))
+    p, names = f.formation.targets, f.robot_names
+    feed(core, p + 0.1, names, 1, T0, 0)  # the neighbours' latest, once
+    for seq in range(2, 7):
+        t = seq * 50 * MS
+        arr = core.on_arrival(pose_msg("tb3_1", T0 + t, seq, *p[1] + 0.1), t, wall(t), clock_at(t + MS, t + 2 * MS))
+        assert arr is not None
+        assert (arr.decoded_ns, arr.computed_ns) == (t + MS, t + 2 * MS)
+        assert arr.command.pose_seq == seq and arr.command.state == codec.STATE_RUNNING
+        assert arr.command.stamp_ns == wall(t + MS)  # stamped at the step, on the receipt's wall clock
+        assert arr.rel is not None and arr.rel.seq == seq - 1  # its relative position goes out with it, the first
+    c = core.counters
+    assert (c.cycles, c.zero_cycles) == (5, 0)
+
+
+def test_a_control_point_refused_makes_no_command() -> None:
+    f = fleet()
+    core = AgentCore(LocalView.from_fleet(f, "tb3_1"))
+    p, names = f.formation.targets, f.robot_names
+    feed(core, p, names, 1, T0, 0, seq=5)
+    stale_seq = pose_msg("tb3_1", T0, 4, *p[1])
+    assert core.on_arrival(stale_seq, MS, wall(MS), clock_at()) is None  # out of order: dropped, nothing computed
+    assert core.on_arrival(b"garbage", MS, wall(MS), clock_at()) is None
+    c = core.counters
+    assert (c.cycles, c.out_of_order, c.malformed) == (0, 1, 1)
+
+
+def test_on_arrival_a_stale_neighbour_means_a_zero_command() -> None:
+    f = fleet()
+    core = AgentCore(LocalView.from_fleet(f, "tb3_1"))
+    p, names = f.formation.targets, f.robot_names
+    feed(core, p + 0.1, names, 1, T0, 0)
+    t = 600 * MS  # the neighbours' last messages are 0.6 s old, beyond their 0.5 s timeout
+    arr = core.on_arrival(pose_msg("tb3_1", T0 + t, 2, *p[1] + 0.1), t, wall(t), clock_at(t, t))
+    assert arr is not None and arr.command.state == codec.STATE_STALE
+    assert (arr.command.ux, arr.command.uy) == (0.0, 0.0)
+    assert set(core.stale) == {"tb3_0", "tb3_2"}
+
+
+class LoopbackTransport:
+    """Publishers that collect what is put, and subscriptions the test delivers to (pure logic of the node's loop;
+    tests/agent/test_node_arrival.py runs the process on real Zenoh)."""
+
+    class Pub:
+        def __init__(self, out: list[bytes]) -> None:
+            self.out = out
+
+        def put(self, payload: bytes) -> None:
+            self.out.append(payload)
+
+    def __init__(self) -> None:
+        self.put: dict[str, list[bytes]] = {}
+        self.callbacks: dict[str, Any] = {}
+
+    def publisher(self, key: str) -> Any:
+        return self.Pub(self.put.setdefault(key, []))
+
+    def subscribe(self, key: str, cb: Any) -> None:
+        self.callbacks[key] = cb
+
+    def token(self, key: str) -> None:
+        pass
+
+    def published(self) -> dict[str, int]:
+        return {k: len(v) for k, v in self.put.items()}
+
+    def received(self) -> dict[str, int]:
+        return {}
+
+    callback_errors = 0
+
+
+def test_the_node_answers_every_control_point_and_its_fallback_tick_says_the_status() -> None:
+    import threading
+    import time
+
+    from agent.transport import Received
+
+    f = fleet().with_safety(False)
+    view = LocalView.from_fleet(f, "tb3_1")
+    t = LoopbackTransport()
+    node = AgentNode(view, t)  # type: ignore[arg-type]
+    stop = threading.Event()
+    runner = threading.Thread(target=node.run, args=(stop,))
+    runner.start()
+    u, status = t.put[keys.command("sq", "tb3_1")], t.put[keys.agent_status("sq", "tb3_1")]
+    p = f.formation.targets
+    try:
+        for seq in range(1, 6):
+            now = time.monotonic_ns()
+            for n in view.neighbours:
+                key = keys.neighbour_source("sq", "tb3_1", n, view.emulated)
+                raw = rel_msg(n, time.time_ns(), seq, *p[f.robot_names.index(n)])
+                t.callbacks[key](Received(key, raw, now))
+            key = keys.pose("sq", "tb3_1")
+            t.callbacks[key](Received(key, pose_msg("tb3_1", time.time_ns(), seq, *p[1]), time.monotonic_ns()))
+            must_happen(lambda s=seq: any(codec.decode(x, codec.ControlVelocity).pose_seq == s for x in u), 20.0)
+        must_happen(lambda: len(status) >= 2, 20.0)  # the tick goes on without control points
+    finally:
+        stop.set()
+        runner.join(timeout=20.0)
+    assert not runner.is_alive()
+    assert node.on_arrival == 5
+    cmds = [codec.decode(x, codec.ControlVelocity) for x in u]
+    assert [c.seq for c in cmds] == list(range(1, len(cmds) + 1))  # one thread puts them, in order
+    assert len(cmds) == node.on_arrival + node.on_tick + 1 and cmds[-1].state == codec.STATE_STOPPED
+    assert [x.pose_seq for x in node.command_times()][:5] == [1, 2, 3, 4, 5]
+    assert len(t.put[keys.rel_out("sq", "tb3_1")]) == 5  # one relative position per control point
