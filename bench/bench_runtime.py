@@ -1,16 +1,27 @@
-"""Benchmark of the distributed runtime: latency odometry-in -> cmd_vel-out and CPU per process vs fleet size.
+"""Benchmark of the distributed runtime: where the time from odometry in to cmd_vel out goes, and CPU per process,
+against fleet size, with the agents computing on arrival and on the earlier fixed timer in the same run.
 
-For each fleet size it starts a real fleet (router, simulated robots with their network emulator, an agent
-and a bridge process per robot) on a free loopback port, lets it settle, then measures over a window:
+For each fleet size and each agent mode (``rates.agent_mode``) it starts a real fleet (router, simulated robots
+with their network emulator, an agent and a bridge process per robot) on a free loopback port, lets it settle
+once every process is up, then measures over a window:
 
-- latency, at each bridge, from an odometry sample's arrival to the cmd_vel computed from it (through the
-  agent and back), on the bridge's own clock: p50 and p99 over every robot;
-- CPU per process from ``/proc/<pid>/stat`` (user + system time over the window, as % of one core), by role.
+- latency, at each bridge, from an odometry sample's arrival to the cmd_vel computed from it, and the stages of
+  that way, joined per command by its control point's sequence number (the processes of one machine read the
+  same monotonic clock): ``bridge_in`` (odometry judged, turned into the control point and encoded), ``transport``
+  (the two puts, the hops bridge -> router -> agent and back, and the callback dispatch at each end), ``wait``
+  (the handoff to the agent's computing thread on arrival; the wait for the next tick in timer mode),
+  ``decode`` (the agent decoding and judging its control point), ``law`` (the step: inputs, law, safety filter,
+  state), ``encode`` (the command) and ``bridge_out`` (command decoded, judged, turned into (v, w), sent as
+  cmd_vel); they add up to ``total``;
+- CPU per process from ``/proc/<pid>/stat`` (user + system time over the window, as % of one core), by role;
+- the 1-minute load average before and after, since the machine may be shared.
 
-Growth is reported as ratios against the smallest fleet measured in the same run (the baseline), since the
-absolute numbers depend on the machine and on whatever else it is running.
+Ratios are the arrival mode's against the timer mode's at the same fleet size.
 
-    .venv/bin/python bench/bench_runtime.py --sizes 4 6 12 24 --window 20 --out runs/bench-runtime
+    .venv/bin/python bench/bench_runtime.py --sizes 4 12 24 --modes timer arrival --settle 8 --window 20 \\
+        --out runs/bench-runtime
+
+48 and 100 robots need many robots per process (98 and 202 processes do not fit this 2-core machine).
 """
 
 from __future__ import annotations
@@ -31,7 +42,11 @@ from agent.fleetfile import Fleet, build_fleet
 from simfleet.launch.fleet import FleetRun, RunOptions
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
-SPACING_M = 0.6
+SPACING_M = 0.9
+"""Grid spacing (m): wider than two Waffle Pi clearances need (0.63 m with the safety filter on)."""
+MODES = ("timer", "arrival")
+STAGES = ("bridge_in", "transport", "wait", "decode", "law", "encode", "bridge_out", "total")
+ROLES = ("agent", "bridge", "simfleet", "router")
 
 
 def grid_targets(n: int, seed: int) -> np.ndarray:
@@ -42,7 +57,7 @@ def grid_targets(n: int, seed: int) -> np.ndarray:
     return pts + rng.uniform(-0.05, 0.05, size=pts.shape)
 
 
-def bench_fleet(n: int, seed: int = 0) -> Fleet:
+def bench_fleet(n: int, mode: str, seed: int = 0) -> Fleet:
     """A fleet of ``n`` Waffle Pi starting 30% spread out around their targets, random headings."""
     targets = grid_targets(n, seed)
     rng = np.random.default_rng(seed + 1)
@@ -56,9 +71,10 @@ def bench_fleet(n: int, seed: int = 0) -> Fleet:
                 {"name": f"tb3_{i}", "model": "waffle_pi", "start": [float(x), float(y), float(h)]}
                 for i, ((x, y), h) in enumerate(zip(start, heads, strict=True))
             ],
+            "rates": {"agent_mode": mode},
             "run": {"timeout_s": 600},
         },
-        f"benchmark fleet of {n}",
+        f"benchmark fleet of {n} ({mode})",
     )
 
 
@@ -71,9 +87,46 @@ def cpu_ticks(pid: int) -> int | None:
     return int(fields[11]) + int(fields[12])
 
 
-def measure(n: int, out: Path, settle_s: float, window_s: float) -> dict[str, Any]:
-    fleet = bench_fleet(n)
-    with FleetRun(fleet, out / f"n{n}", RunOptions(record=False)) as run:
+def stage_samples(reports: dict[str, dict[str, Any]], robots: list[str], t0: float, t1: float) -> np.ndarray:
+    """(commands, len(STAGES)) in ms: every command whose odometry arrived within [t0, t1] (monotonic s), its
+    bridge's instants joined with its agent's by the control point's sequence number (the first of each)."""
+    rows = []
+    for r in robots:
+        br, ag = reports[f"bridge-{r}"]["latency_ns"], reports[f"agent-{r}"]["times_ns"]
+        first: dict[int, int] = {}
+        for j, seq in enumerate(ag["pose_seq"]):
+            first.setdefault(seq, j)
+        seen: set[int] = set()
+        for i, seq in enumerate(br["pose_seq"]):
+            j = first.get(seq)
+            odom = br["odom_rx_ns"][i]
+            if j is None or seq in seen or not t0 * 1e9 <= odom <= t1 * 1e9:
+                continue
+            seen.add(seq)
+            pose_sent, cmd_rx, sent = br["pose_sent_ns"][i], br["command_rx_ns"][i], br["sent_ns"][i]
+            rx, d0, d1, step, computed, encoded = (
+                ag[k][j]
+                for k in ("received_ns", "decode_start_ns", "decoded_ns", "step_ns", "computed_ns", "encoded_ns")
+            )
+            rows.append(
+                [
+                    pose_sent - odom,
+                    (rx - pose_sent) + (cmd_rx - encoded),
+                    (d0 - rx) + (step - d1),
+                    d1 - d0,
+                    computed - step,
+                    encoded - computed,
+                    sent - cmd_rx,
+                    sent - odom,
+                ]
+            )
+    return np.array(rows, dtype=float).reshape(-1, len(STAGES)) / 1e6
+
+
+def measure(n: int, mode: str, out: Path, settle_s: float, window_s: float) -> dict[str, Any]:
+    fleet = bench_fleet(n, mode)
+    load0 = os.getloadavg()[0]
+    with FleetRun(fleet, out / f"n{n}-{mode}", RunOptions(record=False)) as run:
         run.wait_until(lambda: False, settle_s)
         pids = {name: p.pid for name, p in run.procs.procs.items() if p.pid is not None}
         t0, c0 = time.monotonic(), {name: cpu_ticks(pid) for name, pid in pids.items()}
@@ -89,58 +142,82 @@ def measure(n: int, out: Path, settle_s: float, window_s: float) -> dict[str, An
             continue
         role = name.split("-", 1)[0]
         cpu.setdefault(role, []).append(100.0 * (b - a) / CLK_TCK / span)
-    # latency: each bridge's samples, without those of the settling period (about bridge_hz per second)
-    skip = int(settle_s * fleet.spec.rates.bridge_hz)
-    lat = np.concatenate(
-        [np.array(res.reports[f"bridge-{r}"]["latency_s"]["samples"][skip:]) for r in fleet.robot_names]
-    )
+    st = stage_samples(res.reports, fleet.robot_names, t0, t1)
+    q = {
+        s: {
+            "p50": float(np.quantile(st[:, k], 0.5)),
+            "p99": float(np.quantile(st[:, k], 0.99)),
+            "mean": float(st[:, k].mean()),
+        }
+        for k, s in enumerate(STAGES)
+    }
+    agents = [res.reports[f"agent-{r}"]["commands"] for r in fleet.robot_names]
     return {
         "robots": n,
+        "mode": mode,
         "processes": len(pids),
         "window_s": span,
-        "latency_p50_ms": 1e3 * float(np.quantile(lat, 0.5)),
-        "latency_p99_ms": 1e3 * float(np.quantile(lat, 0.99)),
-        "latency_samples": int(lat.size),
+        "latency_p50_ms": q["total"]["p50"],
+        "latency_p99_ms": q["total"]["p99"],
+        "latency_samples": int(st.shape[0]),
+        "stages_ms": q,
+        "commands": {k: sum(a[k] for a in agents) for k in ("on_arrival", "on_tick", "superseded")},
         "cpu_pct": {role: {"mean": float(np.mean(v)), "max": float(np.max(v)), "n": len(v)} for role, v in cpu.items()},
         "cpu_total_pct": float(sum(sum(v) for v in cpu.values())),
         "final_shape_error_m": err,
-        "load_avg_1min": os.getloadavg()[0],
+        "load_avg_1min": [load0, os.getloadavg()[0]],
     }
 
 
 def plot(rows: list[dict[str, Any]], path: Path) -> None:
-    """Latency quantiles and CPU per process role against fleet size."""
+    """Latency quantiles and CPU per process role against fleet size, per agent mode."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    n = [r["robots"] for r in rows]
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
-    a1.plot(n, [r["latency_p50_ms"] for r in rows], "o-", label="p50")
-    a1.plot(n, [r["latency_p99_ms"] for r in rows], "s-", label="p99")
-    a1.set(xlabel="robots", ylabel="ms", title="odometry in -> cmd_vel out, at the bridges")
-    for role in ("agent", "bridge", "simfleet", "router"):
-        a2.plot(
-            n,
-            [r["cpu_pct"][role]["mean"] for r in rows],
-            "o-",
-            label=role + (" (each)" if role in ("agent", "bridge") else ""),
-        )
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    for mode, style in (("timer", "--"), ("arrival", "-")):
+        rs = [r for r in rows if r["mode"] == mode]
+        if not rs:
+            continue
+        n = [r["robots"] for r in rs]
+        a1.plot(n, [r["latency_p50_ms"] for r in rs], "o" + style, label=f"{mode} p50")
+        a1.plot(n, [r["latency_p99_ms"] for r in rs], "s" + style, label=f"{mode} p99")
+        for role in ROLES:
+            each = " (each)" if role in ("agent", "bridge") else ""
+            a2.plot(n, [r["cpu_pct"][role]["mean"] for r in rs], "o" + style, label=f"{role}{each}, {mode}")
+    a1.set(xlabel="robots", ylabel="ms", yscale="log", title="odometry in -> cmd_vel out, at the bridges")
     a2.set(xlabel="robots", ylabel="% of one core", title="CPU per process")
     for a in (a1, a2):
         a.grid(alpha=0.3)
-        a.legend()
-        a.set_xticks(n)
+        a.legend(fontsize=7)
+        a.set_xticks(sorted({r["robots"] for r in rows}))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
+def ratios(rows: list[dict[str, Any]]) -> None:
+    """Each arrival row's ``vs_timer``: its numbers over the timer row's of the same size (when both ran)."""
+    timer = {r["robots"]: r for r in rows if r["mode"] == "timer"}
+    for r in rows:
+        b = timer.get(r["robots"])
+        if r["mode"] != "arrival" or b is None:
+            continue
+        r["vs_timer"] = {
+            "latency_p50": r["latency_p50_ms"] / b["latency_p50_ms"],
+            "latency_p99": r["latency_p99_ms"] / b["latency_p99_ms"],
+            **{f"cpu_{role}": r["cpu_pct"][role]["mean"] / b["cpu_pct"][role]["mean"] for role in ROLES},
+            "cpu_total": r["cpu_total_pct"] / b["cpu_total_pct"],
+        }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[4, 6, 12, 24])
-    ap.add_argument("--settle", type=float, default=5.0, help="seconds between start and measurement")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[4, 12, 24])
+    ap.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES), help="agent modes, each size in each")
+    ap.add_argument("--settle", type=float, default=8.0, help="seconds between every process up and measurement")
     ap.add_argument("--window", type=float, default=20.0, help="seconds measured")
     ap.add_argument("--out", type=Path, default=Path("runs/bench-runtime"))
     ap.add_argument("--replot", type=Path, help="only redraw the figure of a results.json")
@@ -155,63 +232,63 @@ def main() -> None:
 
     rows = []
     with Progress() as bar:
-        task = bar.add_task("fleets", total=len(args.sizes))
+        task = bar.add_task("fleets", total=len(args.sizes) * len(args.modes))
         for n in args.sizes:
-            bar.update(task, description=f"fleet of {n} ({2 * n + 2} processes)")
-            rows.append(measure(n, args.out, args.settle, args.window))
-            bar.advance(task)
-    base = rows[0]
-    for r in rows:
-        r["vs_baseline"] = {
-            "robots": r["robots"] / base["robots"],
-            "latency_p50": r["latency_p50_ms"] / base["latency_p50_ms"],
-            "latency_p99": r["latency_p99_ms"] / base["latency_p99_ms"],
-            "cpu_agent": r["cpu_pct"]["agent"]["mean"] / base["cpu_pct"]["agent"]["mean"],
-            "cpu_bridge": r["cpu_pct"]["bridge"]["mean"] / base["cpu_pct"]["bridge"]["mean"],
-            "cpu_sim": r["cpu_pct"]["simfleet"]["mean"] / base["cpu_pct"]["simfleet"]["mean"],
-            "cpu_router": r["cpu_pct"]["router"]["mean"] / base["cpu_pct"]["router"]["mean"],
-            "cpu_total": r["cpu_total_pct"] / base["cpu_total_pct"],
-        }
+            for mode in args.modes:
+                bar.update(task, description=f"fleet of {n} ({2 * n + 2} processes), {mode}")
+                rows.append(measure(n, mode, args.out, args.settle, args.window))
+                bar.advance(task)
+    ratios(rows)
     args.out.mkdir(parents=True, exist_ok=True)
-    meta = {"cpus": os.cpu_count(), "settle_s": args.settle, "window_s": args.window, "baseline_robots": base["robots"]}
+    meta = {"cpus": os.cpu_count(), "settle_s": args.settle, "window_s": args.window, "command": sys.argv}
     (args.out / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
-    tab = Table(title=f"runtime on {os.cpu_count()} CPUs; ratios vs {base['robots']} robots in the same run")
+    stages = Table(title="where the time goes: p50 / p99 (ms) per stage, odometry in -> cmd_vel out")
+    for col in ("robots", "mode", "samples", *STAGES):
+        stages.add_column(col, justify="right")
+    for r in rows:
+        s = r["stages_ms"]
+        stages.add_row(
+            str(r["robots"]),
+            r["mode"],
+            str(r["latency_samples"]),
+            *(f"{s[k]['p50']:.2f} / {s[k]['p99']:.2f}" for k in STAGES),
+        )
+    cpu = Table(title=f"CPU (% of one core) on {os.cpu_count()} CPUs; x: arrival over timer at the same size")
     for col in (
         "robots",
+        "mode",
         "procs",
-        "lat p50 ms",
-        "lat p99 ms",
-        "agent %CPU",
-        "bridge %CPU",
-        "sim %CPU",
-        "router %CPU",
-        "total %CPU",
-        "x lat p50",
-        "x lat p99",
+        "agent",
+        "bridge",
+        "sim",
+        "router",
+        "total",
+        "x p50",
+        "x p99",
         "x agent",
         "x total",
         "load",
     ):
-        tab.add_column(col, justify="right")
+        cpu.add_column(col, justify="right")
     for r in rows:
-        c, v = r["cpu_pct"], r["vs_baseline"]
-        tab.add_row(
-            str(r["robots"]),
-            str(r["processes"]),
-            f"{r['latency_p50_ms']:.1f}",
-            f"{r['latency_p99_ms']:.1f}",
-            f"{c['agent']['mean']:.1f}",
-            f"{c['bridge']['mean']:.1f}",
-            f"{c['simfleet']['mean']:.1f}",
-            f"{c['router']['mean']:.1f}",
-            f"{r['cpu_total_pct']:.0f}",
-            f"{v['latency_p50']:.2f}",
-            f"{v['latency_p99']:.2f}",
-            f"{v['cpu_agent']:.2f}",
-            f"{v['cpu_total']:.2f}",
-            f"{r['load_avg_1min']:.1f}",
+        c, v = r["cpu_pct"], r.get("vs_timer")
+        x = (
+            ["-"] * 4
+            if v is None
+            else [f"{v[k]:.3f}" for k in ("latency_p50", "latency_p99", "cpu_agent", "cpu_total")]
         )
-    Console(width=200).print(tab)
+        cpu.add_row(
+            str(r["robots"]),
+            r["mode"],
+            str(r["processes"]),
+            *(f"{c[role]['mean']:.2f}" for role in ROLES),
+            f"{r['cpu_total_pct']:.0f}",
+            *x,
+            "{:.1f}-{:.1f}".format(*r["load_avg_1min"]),
+        )
+    console = Console(width=220)
+    console.print(stages)
+    console.print(cpu)
     plot(rows, args.out / "results.png")
     print(f"wrote {args.out / 'results.json'} and results.png")
 
