@@ -21,7 +21,7 @@ Ratios are the arrival mode's against the timer mode's at the same fleet size.
     .venv/bin/python bench/bench_runtime.py --sizes 4 12 24 --modes timer arrival --settle 8 --window 20 \\
         --out runs/bench-runtime
 
-48 and 100 robots need many robots per process (98 and 202 processes do not fit this 2-core machine).
+48 and 100 robots need many robots per process (146 and 302 processes do not fit this 2-core machine).
 """
 
 from __future__ import annotations
@@ -47,6 +47,8 @@ SPACING_M = 0.9
 MODES = ("timer", "arrival")
 STAGES = ("bridge_in", "transport", "wait", "decode", "law", "encode", "bridge_out", "total")
 ROLES = ("agent", "bridge", "simfleet", "router")
+START_TIMEOUT_S = 300.0
+"""How long (s) a fleet may take to come up: 74 processes starting on a shared 2-core machine can take minutes."""
 
 
 def grid_targets(n: int, seed: int) -> np.ndarray:
@@ -126,7 +128,7 @@ def stage_samples(reports: dict[str, dict[str, Any]], robots: list[str], t0: flo
 def measure(n: int, mode: str, out: Path, settle_s: float, window_s: float) -> dict[str, Any]:
     fleet = bench_fleet(n, mode)
     load0 = os.getloadavg()[0]
-    with FleetRun(fleet, out / f"n{n}-{mode}", RunOptions(record=False)) as run:
+    with FleetRun(fleet, out / f"n{n}-{mode}", RunOptions(record=False, start_timeout_s=START_TIMEOUT_S)) as run:
         run.wait_until(lambda: False, settle_s)
         pids = {name: p.pid for name, p in run.procs.procs.items() if p.pid is not None}
         t0, c0 = time.monotonic(), {name: cpu_ticks(pid) for name, pid in pids.items()}
@@ -230,18 +232,18 @@ def main() -> None:
     from rich.progress import Progress
     from rich.table import Table
 
-    rows = []
+    rows: list[dict[str, Any]] = []
+    args.out.mkdir(parents=True, exist_ok=True)
+    meta = {"cpus": os.cpu_count(), "settle_s": args.settle, "window_s": args.window, "command": sys.argv}
     with Progress() as bar:
         task = bar.add_task("fleets", total=len(args.sizes) * len(args.modes))
         for n in args.sizes:
             for mode in args.modes:
-                bar.update(task, description=f"fleet of {n} ({2 * n + 2} processes), {mode}")
+                bar.update(task, description=f"fleet of {n} ({3 * n + 2} processes), {mode}")
                 rows.append(measure(n, mode, args.out, args.settle, args.window))
+                ratios(rows)
+                (args.out / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
                 bar.advance(task)
-    ratios(rows)
-    args.out.mkdir(parents=True, exist_ok=True)
-    meta = {"cpus": os.cpu_count(), "settle_s": args.settle, "window_s": args.window, "command": sys.argv}
-    (args.out / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
     stages = Table(title="where the time goes: p50 / p99 (ms) per stage, odometry in -> cmd_vel out")
     for col in ("robots", "mode", "samples", *STAGES):
         stages.add_column(col, justify="right")
