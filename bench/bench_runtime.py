@@ -96,14 +96,15 @@ def stage_samples(reports: dict[str, dict[str, Any]], robots: list[str], t0: flo
     for r in robots:
         br, ag = reports[f"bridge-{r}"]["latency_ns"], reports[f"agent-{r}"]["times_ns"]
         first: dict[int, int] = {}
-        for j, seq in enumerate(ag["pose_seq"]):
-            first.setdefault(seq, j)
+        for k, seq in enumerate(ag["pose_seq"]):
+            first.setdefault(seq, k)
         seen: set[int] = set()
         for i, seq in enumerate(br["pose_seq"]):
-            j = first.get(seq)
+            found = first.get(seq)
             odom = br["odom_rx_ns"][i]
-            if j is None or seq in seen or not t0 * 1e9 <= odom <= t1 * 1e9:
+            if found is None or seq in seen or not t0 * 1e9 <= odom <= t1 * 1e9:
                 continue
+            j = found
             seen.add(seq)
             pose_sent, cmd_rx, sent = br["pose_sent_ns"][i], br["command_rx_ns"][i], br["sent_ns"][i]
             rx, d0, d1, step, computed, encoded = (
