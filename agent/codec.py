@@ -227,8 +227,10 @@ def decode_odometry(raw: bytes | memoryview) -> Odometry2D:
     STATE_INFEASIBLE,
 ) = range(8)
 AGENT_STATES = ("starting", "running", "stale", "no_pose", "invalid", "stopped", "near_stale", "infeasible")
-BRIDGE_STARTING, BRIDGE_DRIVING, BRIDGE_AGENT_STALE, BRIDGE_ODOM_STALE = range(4)
-BRIDGE_STATES = ("starting", "driving", "agent_stale", "odom_stale")
+BRIDGE_STARTING, BRIDGE_DRIVING, BRIDGE_AGENT_STALE, BRIDGE_ODOM_STALE, BRIDGE_STOPPED, BRIDGE_NO_STOP_CHANNEL = range(6)
+BRIDGE_STATES = ("starting", "driving", "agent_stale", "odom_stale", "stopped", "no_stop_channel")
+OPS_STOP, OPS_RESUME = range(2)
+OPS_ACTIONS = ("stop", "resume")
 
 
 @dataclass(frozen=True)
@@ -337,8 +339,23 @@ class BridgeStatus:
     odom_implausible: int = 0
     agent_offset_s: float = 0.0
     robot_offset_s: float = 0.0
+    latched: bool = False
+    """The operator's stop holds."""
+    operator_seq: int = 0
+    """The last operator command the bridge took (:class:`OperatorCommand` ``seq``; 0: none)."""
 
     TYPENAME = f"{FLEET_PACKAGE}/msg/BridgeStatus"
+
+
+@dataclass(frozen=True)
+class OperatorCommand:
+    """``triform_msgs/msg/OperatorCommand``: stop (latched) or resume every bridge (``OPS_*``), ``seq`` echoed."""
+
+    stamp_ns: int
+    action: int
+    seq: int
+
+    TYPENAME = f"{FLEET_PACKAGE}/msg/OperatorCommand"
 
 
 @dataclass(frozen=True)
@@ -356,8 +373,12 @@ class NetworkStatus:
     TYPENAME = f"{FLEET_PACKAGE}/msg/NetworkStatus"
 
 
-FleetMessage = RelativePosition | ControlPoint | ControlVelocity | AgentStatus | BridgeStatus | NetworkStatus
-M = TypeVar("M", RelativePosition, ControlPoint, ControlVelocity, AgentStatus, BridgeStatus, NetworkStatus)
+FleetMessage = (
+    RelativePosition | ControlPoint | ControlVelocity | AgentStatus | BridgeStatus | NetworkStatus | OperatorCommand
+)
+M = TypeVar(
+    "M", RelativePosition, ControlPoint, ControlVelocity, AgentStatus, BridgeStatus, NetworkStatus, OperatorCommand
+)
 
 _FRAME_FIELD = {RelativePosition: "reference", ControlPoint: "frame", ControlVelocity: "frame"}
 _NAME_FIELDS = {"sender", "robot"}
@@ -423,6 +444,8 @@ def decode(raw: bytes | memoryview, cls: type[M]) -> M:
         raise CodecError(f"{typename}: {n} offset_peers for {m} offsets")
     if cls is BridgeStatus and not 0 <= values["state"] < len(BRIDGE_STATES):
         raise CodecError(f"{typename}: state {values['state']} is not one of 0..{len(BRIDGE_STATES) - 1}")
+    if cls is OperatorCommand and not 0 <= values["action"] < len(OPS_ACTIONS):
+        raise CodecError(f"{typename}: action {values['action']} is not one of 0..{len(OPS_ACTIONS) - 1}")
     return cls(**values)
 
 

@@ -150,6 +150,19 @@ class RunSpec(BaseModel):
     shape_tolerance: float | None = Field(default=None, gt=0.0, description="m; default 5% of the target RMS radius")
 
 
+class OpsSpec(BaseModel):
+    """The operator's channel (``triform fleet stop|resume``).
+
+    ``stop_channel``: every bridge holds its robot at zero while it cannot hear the stop channel's liveliness token
+    (:func:`agent.keys.stop_channel`, held by ``triform router --fleet``), since a robot that cannot hear a stop
+    must not move. ``triform fleet up`` and ``triform deploy render`` write it on; off, a bridge drives whoever
+    holds the token (fleets run against a bare router).
+    """
+
+    model_config = ConfigDict(extra="forbid")
+    stop_channel: bool = False
+
+
 class FleetSpec(BaseModel):
     """The fleet file as written."""
 
@@ -162,6 +175,7 @@ class FleetSpec(BaseModel):
     control: ControlSpec = ControlSpec()
     rates: RatesSpec = RatesSpec()
     timeouts: TimeoutsSpec = TimeoutsSpec()
+    ops: OpsSpec = OpsSpec()
     zenoh: ZenohSettings = ZenohSettings()
     network: NetworkSpec = NetworkSpec()
     run: RunSpec = RunSpec()

@@ -22,6 +22,8 @@ key                                       type                    who publishes 
 ``FLEET/ROBOT/alive/guard``               liveliness token        guard (presence)
 ``FLEET/_sim/alive/sim``                  liveliness token        simulated fleet (presence)
 ``FLEET/_ops/**``                         operator commands       operator (``triform fleet stop`` ...) -> every robot
+``FLEET/_ops/estop``                      OperatorCommand         operator (``fleet stop|resume``) -> every bridge
+``FLEET/_ops/stop_channel``               liveliness token        ``triform router --fleet`` -> every bridge
 ========================================  ======================  ===============================================
 
 The ROS keys are exactly those of a TurtleBot3 launched in namespace ``ROBOT`` behind zenoh-bridge-ros2dds
@@ -45,6 +47,7 @@ from agent.codec import (
     ControlPoint,
     ControlVelocity,
     NetworkStatus,
+    OperatorCommand,
     RelativePosition,
 )
 
@@ -132,6 +135,16 @@ def ops(fleet: str) -> str:
     return f"{fleet}/{OPS}/**"
 
 
+def operator_command(fleet: str) -> str:
+    """The operator's stop and resume (:class:`~agent.codec.OperatorCommand`)."""
+    return f"{fleet}/{OPS}/estop"
+
+
+def stop_channel(fleet: str) -> str:
+    """The stop channel's liveliness token: a bridge that cannot hear it cannot be stopped, so it stops."""
+    return f"{fleet}/{OPS}/stop_channel"
+
+
 def all_rel_out(fleet: str) -> str:
     """Every agent's outgoing relative position (what the emulator relays)."""
     return f"{fleet}/*/rel/out"
@@ -158,6 +171,8 @@ def typename_for(key: str, cmd_vel_typename: str | None = None) -> str | None:
         return cmd_vel_typename
     if len(parts) == 3 and parts[1] == SIM and parts[2] == "network":
         return NetworkStatus.TYPENAME
+    if len(parts) == 3 and parts[1] == OPS and parts[2] == "estop":
+        return OperatorCommand.TYPENAME
     if len(parts) == 3 and parts[2] in _LOCAL_TYPES:
         return _LOCAL_TYPES[parts[2]]
     if len(parts) == 4 and parts[2:] == ["rel", "out"]:

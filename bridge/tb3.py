@@ -16,6 +16,12 @@
   stamp leaves the window around the robot's measured clock offset, when it places the robot beyond the
   fleet's arena or jumps farther than the robot can drive, or when it comes too fast.
 
+The operator's stop (:meth:`Tb3Bridge.on_operator`) latches: from the stop on, no command of the agent reaches the
+robot and every tick sends zero, until a resume. The latch is handed in at construction (the bridge process keeps it
+in its state directory, so a restarted bridge is still stopped) and handed out on every change. With
+``stop_channel`` required, a bridge that does not hear the stop channel's liveliness (:meth:`Tb3Bridge.on_stop_channel`)
+holds the robot at zero too: a robot that cannot hear a stop must not move.
+
 Latency: each control point sent to the agent has a sequence number; the agent echoes it in its command,
 and the bridge measures odometry arrival -> cmd_vel sent on its own monotonic clock.
 """
@@ -34,11 +40,15 @@ from agent import codec
 from agent.codec import (
     BRIDGE_AGENT_STALE,
     BRIDGE_DRIVING,
+    BRIDGE_NO_STOP_CHANNEL,
     BRIDGE_ODOM_STALE,
     BRIDGE_STARTING,
+    BRIDGE_STOPPED,
+    OPS_STOP,
     BridgeStatus,
     ControlPoint,
     ControlVelocity,
+    OperatorCommand,
 )
 from agent.defaults import MAX_COORD_M, MAX_SPEED_M_S, MAX_TURN_RAD_S, NS
 from agent.errors import CodecError
@@ -113,6 +123,10 @@ class BridgeCounters:
     """Commands whose latency was measured, over the bridge's life."""
     latencies_s: deque[float] = field(default_factory=lambda: deque(maxlen=LATENCY_SAMPLES))
     """The last :data:`LATENCY_SAMPLES` of them (s), oldest first."""
+    operator_commands: int = 0
+    operator_malformed: int = 0
+    commands_held: int = 0
+    """Accepted commands of the agent not sent to the robot because it is held at zero (stopped)."""
 
 
 class Tb3Bridge:
@@ -129,7 +143,13 @@ class Tb3Bridge:
         send_pose: Callable[[bytes], None],
         wall_ns: Callable[[], int],
         mono_ns: Callable[[], int],
+        *,
+        latched: bool = False,
+        operator_seq: int = 0,
+        stop_channel: bool = False,
     ) -> None:
+        """``latched``/``operator_seq``: the operator's latch as this robot last knew it; ``stop_channel``: hold the
+        robot at zero while :meth:`on_stop_channel` says the stop channel is not heard (until it first is, too)."""
         self.s = settings
         self.link = link
         self._send_pose = send_pose
@@ -148,6 +168,59 @@ class Tb3Bridge:
         self._pose_seq = 0
         self._pending: deque[tuple[int, int]] = deque(maxlen=PENDING_POSES)
         self.state = BRIDGE_STARTING
+        self._latched = latched
+        self._operator_seq = operator_seq
+        self._need_channel = stop_channel
+        self._channel = False
+
+    def on_operator(self, raw: bytes) -> bool:
+        """The operator's stop or resume (CDR :class:`OperatorCommand`); ``True`` when the latch changed (to be
+        persisted). A stop sends zero at once."""
+        with self._io:
+            try:
+                m = codec.decode(raw, OperatorCommand)
+            except CodecError:
+                with self._lock:
+                    self.counters.operator_malformed += 1
+                return False
+            with self._lock:
+                self.counters.operator_commands += 1
+                changed = self._latched != (m.action == OPS_STOP)
+                self._latched = m.action == OPS_STOP
+                self._operator_seq = m.seq
+            if self._latched and not self._closed:
+                self._hold()
+            return changed
+
+    def on_stop_channel(self, heard: bool) -> None:
+        """The stop channel's liveliness token appeared (``heard``) or vanished; losing it (if required) stops."""
+        with self._io:
+            with self._lock:
+                self._channel = heard
+            if not self._closed and self.held:
+                self._hold()
+
+    @property
+    def latched(self) -> tuple[bool, int]:
+        """(the operator's stop holds, the seq of the operator command that set it)."""
+        with self._lock:
+            return self._latched, self._operator_seq
+
+    @property
+    def held(self) -> bool:
+        """The robot is held at zero: stopped by the operator, or (required) the stop channel not heard."""
+        with self._lock:
+            return self._held()
+
+    def _held(self) -> bool:
+        return self._latched or (self._need_channel and not self._channel)
+
+    def _hold(self) -> int:
+        """Send zero; the state says why (caller holds ``_io``, not ``_lock``)."""
+        self._send(0.0, 0.0, zero=True)
+        with self._lock:
+            self.state = BRIDGE_STOPPED if self._latched else BRIDGE_NO_STOP_CHANNEL
+            return self.state
 
     def on_odometry(self, o: OdometrySample) -> None:
         """New odometry: remember the heading, send the control point to the agent."""
@@ -205,6 +278,9 @@ class Tb3Bridge:
                 return  # delayed beyond the timeout on its way: as stale as no command
             if not self._fresh(self.odometry, self.s.odom_timeout_s, rx_ns) or self._heading is None:
                 return
+            if self._held():
+                self.counters.commands_held += 1
+                return
             heading = self._heading
             odom_rx = None
             if m.pose_seq:
@@ -234,6 +310,8 @@ class Tb3Bridge:
             return self.state if self._closed else self._tick()
 
     def _tick(self) -> int:
+        if self.held:
+            return self._hold()
         now = self._mono()
         with self._lock:
             odom_ok = self._fresh(self.odometry, self.s.odom_timeout_s, now)
@@ -303,4 +381,6 @@ class Tb3Bridge:
             odom_implausible=odo.out_of_bounds + odo.implausible_motion + odo.rate_limited,
             agent_offset_s=cmd_offset or 0.0,
             robot_offset_s=odo_offset or 0.0,
+            latched=self._latched,
+            operator_seq=self._operator_seq,
         )

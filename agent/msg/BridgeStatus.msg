@@ -23,3 +23,7 @@ uint64 late                   # commands and odometry dropped: stamped behind th
 uint64 odom_implausible       # odometry dropped: beyond the arena, jumping faster than the robot can, or too fast
 float64 agent_offset_s  # s, this bridge's clock minus the agent's stamps, fastest delivery included (0: none yet)
 float64 robot_offset_s  # s, likewise for the robot's odometry stamps
+uint8 STATE_STOPPED=4          # latched by the operator (triform fleet stop): zero velocity until a resume
+uint8 STATE_NO_STOP_CHANNEL=5  # the operator's stop channel is not heard: zero velocity until it is
+bool latched            # the operator's stop holds (also while the state says why else it is stopped)
+uint32 operator_seq     # the last operator command this bridge took (0: none), its acknowledgement
