@@ -29,7 +29,8 @@ def run_agent(fleet_name: str, robot: str, connect: list[str] | None, report: Pa
 
 
 def run_router(listen: list[str], fleet_name: str | None, config: Path | None) -> None:
-    """A Zenoh session in router mode until SIGTERM/SIGINT."""
+    """A Zenoh session in router mode until SIGTERM/SIGINT; with ``fleet_name``, holding the fleet's stop channel
+    token (:func:`agent.keys.stop_channel`)."""
     import zenoh
 
     from agent.errors import ConfigError
@@ -56,11 +57,20 @@ def run_router(listen: list[str], fleet_name: str | None, config: Path | None) -
         session: Any = zenoh.open(cfg)
     except zenoh.ZError as exc:
         raise ConfigError("router", [f"listen: cannot open the router: {zenoh_reason(exc)}"]) from None
+    token = None
     try:
+        if fleet_name is not None:
+            # the stop channel's liveliness: every bridge of the fleet hears it while this router lives
+            from agent import keys
+            from agent.fleetfile import load_fleet
+
+            token = session.liveliness().declare_token(keys.stop_channel(load_fleet(fleet_name).name))
         print(f"router {session.zid()} listening", flush=True)
         while not stop.wait(0.5):
             pass
     finally:
+        if token is not None:
+            token.undeclare()
         session.close()
 
 

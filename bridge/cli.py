@@ -19,9 +19,19 @@ from agent.transport import Received, Transport
 class BridgeNode:
     """The bridge process: a Zenoh session, the robot link of the robot's backend, a :class:`Tb3Bridge`, a timer."""
 
-    def __init__(self, fleet: Fleet, robot: str, transport: Transport, wall_ns: WallClock | None = None) -> None:
+    def __init__(
+        self,
+        fleet: Fleet,
+        robot: str,
+        transport: Transport,
+        wall_ns: WallClock | None = None,
+        state_dir: Path | None = None,
+    ) -> None:
+        """``state_dir``: where the operator's latch is kept (:func:`bridge.estop.latch_file`), so that a restarted
+        bridge is still stopped; ``None`` keeps it in memory only."""
         from agent import codec, keys
         from agent.peers import fleet_bound_m, point_speed_m_s
+        from bridge.estop import latch_file, read_latch
         from bridge.link import fleet_link_settings, open_link
         from bridge.tb3 import BridgeSettings, Placement, Tb3Bridge
 
@@ -36,6 +46,8 @@ class BridgeNode:
         self.link = open_link(entry.backend, fleet_link_settings(fleet, robot, transport.session, wall_ns=wall))
         pose_pub = transport.publisher(keys.pose(fleet.name, robot))
         self._status_pub = transport.publisher(keys.bridge_status(fleet.name, robot))
+        self.latch_path = None if state_dir is None else latch_file(state_dir, fleet.name, robot)
+        latched, operator_seq = read_latch(self.latch_path)
         self.core = Tb3Bridge(
             BridgeSettings(
                 fleet=fleet.name,
@@ -56,7 +68,13 @@ class BridgeNode:
             pose_pub.put,
             wall,
             time.monotonic_ns,
+            latched=latched,
+            operator_seq=operator_seq,
+            stop_channel=s.ops.stop_channel,
         )
+        self._status_lock = threading.Lock()
+        transport.subscribe(keys.operator_command(fleet.name), self._on_operator)
+        transport.watch_liveliness(keys.stop_channel(fleet.name), lambda key, heard: self.core.on_stop_channel(heard))
         transport.subscribe(
             keys.command(fleet.name, robot), lambda rx: self.core.on_command(rx.payload, rx.received_ns)
         )
@@ -68,6 +86,19 @@ class BridgeNode:
     def _on_command(self, rx: Received) -> None:
         self.core.on_command(rx.payload, rx.received_ns)
 
+    def _on_operator(self, rx: Received) -> None:
+        """A stop or resume: zero at once (in the core), the latch kept on disk, then the status acknowledging it."""
+        from bridge.estop import write_latch
+
+        if self.core.on_operator(rx.payload) and self.latch_path is not None:
+            write_latch(self.latch_path, *self.core.latched)
+        self._publish_status()
+
+    def _publish_status(self) -> None:
+        with self._status_lock:
+            published = sum(self.t.published().values()) + 1
+            self._status_pub.put(self._codec.encode(self.core.status(published)))
+
     def run(self, stop: threading.Event, duration_s: float | None = None) -> None:
         """The watchdog at ``bridge_hz`` and status at ``status_hz`` until ``stop``; zero velocity on the way out."""
         status_every = max(1, round(self.rate_hz / self.status_hz))
@@ -75,8 +106,7 @@ class BridgeNode:
         def tick(n: int) -> None:
             self.core.tick()
             if n % status_every == 0:
-                published = sum(self.t.published().values()) + 1
-                self._status_pub.put(self._codec.encode(self.core.status(published)))
+                self._publish_status()
 
         self.loop.run(tick, stop, duration_s)
         self.core.stop()
@@ -110,6 +140,9 @@ class BridgeNode:
                 "cmd_sent": c.cmd_sent,
                 "zero_sent": c.zero_sent,
                 "poses_sent": c.poses_sent,
+                "operator_commands": c.operator_commands,
+                "operator_malformed": c.operator_malformed,
+                "commands_held": c.commands_held,
                 "callback_errors": self.t.callback_errors,
             },
             "commands": {**vars(cmd), "offset_s": cmd_offset},
@@ -121,7 +154,9 @@ class BridgeNode:
         }
 
 
-def run_bridge(fleet_name: str, robot: str, connect: list[str] | None, report: Path | None) -> None:
+def run_bridge(
+    fleet_name: str, robot: str, connect: list[str] | None, report: Path | None, state_dir: Path | None = None
+) -> None:
     """Load the fleet file and drive ``robot`` until SIGTERM/SIGINT (see :func:`agent.process.run_node`)."""
     from agent.fleetfile import load_fleet
     from agent.process import run_node
@@ -130,7 +165,7 @@ def run_bridge(fleet_name: str, robot: str, connect: list[str] | None, report: P
     fleet = load_fleet(fleet_name)
     fleet.robot(robot)
     cfg = node_config(fleet.spec.zenoh, connect, source=fleet.source)
-    run_node(f"bridge {robot}", cfg, lambda t: BridgeNode(fleet, robot, t), report)
+    run_node(f"bridge {robot}", cfg, lambda t: BridgeNode(fleet, robot, t, state_dir=state_dir), report)
 
 
 def register(app: typer.Typer) -> None:
@@ -144,6 +179,14 @@ def register(app: typer.Typer) -> None:
         robot: Annotated[str, typer.Option(help="the robot this bridge drives (e.g. tb3_0)")],
         connect: ConnectOption = None,
         report: ReportOption = None,
+        state_dir: Annotated[
+            Path | None,
+            typer.Option(
+                envvar="STATE_DIRECTORY",
+                help="keep the operator's stop here, so a restarted bridge is still stopped (systemd's StateDirectory)",
+            ),
+        ] = None,
     ) -> None:
-        """Drive ROBOT: its odometry to its agent's control point, its agent's command to cmd_vel, with a watchdog."""
-        run_bridge(fleet, robot, connect, report)
+        """Drive ROBOT: its odometry to its agent's control point, its agent's command to cmd_vel, with a watchdog;
+        zero while the operator's stop holds."""
+        run_bridge(fleet, robot, connect, report, state_dir)

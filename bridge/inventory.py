@@ -6,7 +6,8 @@ bridge run (``runs: robot`` with triform installed on the robot, or ``runs: base
 :func:`render` writes, under an output folder:
 
 - ``base/``: ``fleet.yaml`` (TLS with the router's and the base's certificates, the access-control policy of
-  :func:`bridge.security.fleet_policy`), ``router.json5`` (the same router for ``zenohd``), ``triform.env``
+  :func:`bridge.security.fleet_policy`), ``operator.yaml`` (the operator's certificate: ``triform fleet stop
+  --fleet base/operator.yaml``), ``router.json5`` (the same router for ``zenohd``), ``triform.env``
   and ``units.txt`` (the systemd units to enable there);
 - ``<robot>/``: ``fleet.yaml`` when the robot runs its agent and bridge (``dds``: to the base with the robot's
   own certificate; ``ros2dds`` and ``rmw_zenoh``: to the robot's own router on loopback, which holds that
@@ -175,6 +176,7 @@ def deployed_fleet(inv: Inventory, fleet: Fleet) -> Fleet:
             backend=r.backend, cmd_vel=CMD_VEL_OF[r.distro], model=r.model, ros_domain_id=r.ros_domain_id
         )  # fmt: skip
     data["network"]["emulated"] = False
+    data["ops"]["stop_channel"] = True  # the base's triform-router holds the stop channel's token
     data["zenoh"] = {"router": [f"tls/{inv.base.host}:{inv.base.port}"], "mode": "client"}
     return build_fleet(data, f"{fleet.source} (deployed)")
 
@@ -270,6 +272,7 @@ def render(inv: Inventory, fleet: Fleet, out: Path) -> list[Path]:
     acl = policy(inv, fleet)
     fleet_file = f"{p.config}/fleet.yaml"
     write("base/fleet.yaml", _fleet_yaml(fleet, _tls(inv, BASE_IDENTITY, listen=True), acl))
+    write("base/operator.yaml", _fleet_yaml(fleet, _tls(inv, OPERATOR_IDENTITY, listen=False), None))
     router_cfg = config_dict(
         "router", listen=[f"tls/0.0.0.0:{inv.base.port}"], tls=_tls(inv, BASE_IDENTITY, listen=True),
         access_control=acl,

@@ -11,7 +11,7 @@ import typer
 from agent.cli_options import ConnectOption, FleetOption
 
 
-def _open_transport(fleet: Any, connect: list[str] | None, timeout_s: float) -> tuple[Any | None, str | None]:
+def open_fleet_transport(fleet: Any, connect: list[str] | None, timeout_s: float) -> tuple[Any | None, str | None]:
     """A :class:`Transport` on the fleet's router, or ``None`` and why not (a TLS failure must not hang the doctor)."""
     from agent.transport import Transport
     from agent.zconfig import node_config
@@ -58,7 +58,7 @@ def run_doctor(fleet_name: str, robots: list[str] | None, duration_s: float, con
     for name in robots or []:
         fleet.robot(name)
     console = Console()
-    transport, why = _open_transport(fleet, connect, timeout_s=10.0)
+    transport, why = open_fleet_transport(fleet, connect, timeout_s=10.0)
     if why is not None:
         console.print(f"[red]router:[/red] {why}")
     try:
@@ -93,6 +93,10 @@ def run_doctor(fleet_name: str, robots: list[str] | None, duration_s: float, con
 
 
 def register(app: typer.Typer) -> None:
+    from bridge import fleet_cli
+
+    fleet_cli.register(app)
+
     @app.command("doctor")
     def doctor(
         fleet: FleetOption,

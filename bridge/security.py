@@ -13,9 +13,11 @@ mutual TLS a client without one cannot even connect. Three kinds of identity:
   process's presence token ``<fleet>/*/alive/*``, and its own ROS keys; not another robot's pose, command,
   status or ROS side.
 - an **operator** (``operator``): ``triform fleet stop|resume|shape|move`` and dashboards; publishes only on the
-  operator's channel and receives everything.
+  operator's channel and receives everything. No other identity may publish there: only an operator stops or
+  resumes the fleet.
 - the **base** (``base``): the base station's agents and bridges when the whole fleet runs on one laptop;
-  one of "the fleet's agents", so it may publish and receive everything, every robot's ``cmd_vel`` included.
+  one of "the fleet's agents", so it may publish and receive everything, every robot's ``cmd_vel`` included, but
+  the operator's channel (a deny rule, which Zenoh puts before every allow).
 - a **monitor** (``monitor``): the doctor, recorders, dashboards; receives everything, publishes nothing.
 
 So a robot's ``cmd_vel`` (and its agent command ``u``) can be put only by that robot's own identity or the
@@ -86,8 +88,10 @@ class RobotIdentity:
         return [f"@ros2_lv/{self.domain_id}/*/*/*/*/*/{mangled}/**"]
 
 
-def _rule(rule_id: str, flows: list[str], messages: list[str], key_exprs: list[str]) -> dict[str, Any]:
-    return {"id": rule_id, "permission": "allow", "flows": flows, "messages": messages, "key_exprs": key_exprs}
+def _rule(
+    rule_id: str, flows: list[str], messages: list[str], key_exprs: list[str], permission: str = "allow"
+) -> dict[str, Any]:
+    return {"id": rule_id, "permission": permission, "flows": flows, "messages": messages, "key_exprs": key_exprs}
 
 
 def fleet_policy(
@@ -127,9 +131,12 @@ def fleet_policy(
         policies.append({"id": f"robot {r.name}", "rules": ids, "subjects": [f"robot {r.name}"]})
     everything = ["**", *(f"@ros2_lv/{d}/**" for d in domains or [0])]
     if base:
-        rules.append(_rule("base: everything", ["ingress", "egress"], EVERY_MESSAGE, everything))
+        rules += [
+            _rule("base: everything", ["ingress", "egress"], EVERY_MESSAGE, everything),
+            _rule("base: not the operator's", ["ingress"], PUBLISH, [keys.ops(fleet)], permission="deny"),
+        ]
         subjects.append({"id": "base", "cert_common_names": list(base)})
-        policies.append({"id": "base", "rules": ["base: everything"], "subjects": ["base"]})
+        policies.append({"id": "base", "rules": ["base: everything", "base: not the operator's"], "subjects": ["base"]})
     if operators:
         rules += [
             _rule("operator: publish", ["ingress"], [*PUBLISH, "liveliness_token"], [keys.ops(fleet)]),

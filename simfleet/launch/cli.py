@@ -384,7 +384,9 @@ def register(app: typer.Typer) -> None:
         """Simulate FLEET's TurtleBot3s (cmd_vel in, odom out, like turtlebot3_node) and its faulty network."""
         run_simfleet(fleet, connect, report, parse_robot_routers(robot_router))
 
-    fleet_app = typer.Typer(help="Run a whole fleet as separate processes over Zenoh.", no_args_is_help=True)
+    from bridge.fleet_cli import fleet_group
+
+    fleet_app = fleet_group(app)  # beside the operator's stop, resume and status
 
     @fleet_app.command("up")
     def up(
@@ -445,5 +447,3 @@ def register(app: typer.Typer) -> None:
         typer.echo(f"wrote {dest}/summary.json, trajectory.png, bag/")
         if not s["converged"]:
             raise typer.Exit(1)
-
-    app.add_typer(fleet_app, name="fleet")

@@ -87,12 +87,13 @@ class RunResult:
 
 
 def clear_run_folder(out: Path) -> None:
-    """Remove what an earlier run left in ``out`` (bag, reports, logs), so nothing of it is counted again."""
+    """Remove what an earlier run left in ``out`` (bag, reports, logs, the bridges' latches), so nothing of it is
+    counted again."""
     import shutil
 
     if (out / "bag").exists():
         shutil.rmtree(out / "bag")
-    for pattern in ("reports/*.json", "logs/*.log", "logs/pids.json"):
+    for pattern in ("reports/*.json", "logs/*.log", "logs/pids.json", "state/*.json"):
         for f in out.glob(pattern):
             f.unlink()
 
@@ -104,6 +105,7 @@ def write_fleet_file(fleet: Fleet, path: Path, router: str) -> None:
     data = fleet.spec.model_dump(mode="json", by_alias=True)
     data["formation"] = fleet.formation.to_spec()
     data["zenoh"]["router"] = [router]
+    data["ops"]["stop_channel"] = True  # the run's router (`triform router --fleet`) holds the stop channel
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(yaml.safe_dump(data, sort_keys=False))
 
@@ -158,6 +160,8 @@ class FleetRun:
         if robot is None:
             return args + [a for r, ep in self.robot_routers.items() for a in ("--robot-router", f"{r}={ep}")]
         args += ["--robot", robot]
+        if role == "bridge":
+            args += ["--state-dir", str(self.out / "state")]
         return args + (["--connect", self.robot_routers[robot]] if robot in self.robot_routers else [])
 
     def _observe_odometry(self, rx: Received) -> None:

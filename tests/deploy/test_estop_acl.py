@@ -1,0 +1,108 @@
+"""Only the operator may stop or resume a fleet under the deploy's mutual TLS and access control.
+
+A real Zenoh router with the policy of :func:`bridge.security.fleet_policy` holds the stop channel's token (as
+``triform router --fleet`` does); a real :class:`~bridge.cli.BridgeNode` of ``tb3_0`` runs on the robot's own
+identity; the operator's, a robot's and the base's sessions each try :class:`~bridge.estop.OperatorChannel`.
+"""
+
+from __future__ import annotations
+
+import shutil
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from agent import keys
+from agent.codec import OPS_RESUME, OPS_STOP
+from agent.fleetfile import Fleet, build_fleet, load_fleet
+from agent.transport import Transport
+from agent.zconfig import TlsSettings, build_config
+from bridge.cli import BridgeNode
+from bridge.estop import OperatorChannel
+from bridge.security import RobotIdentity, fleet_policy
+from tests.deploy.test_security import client_tls, make_certs
+from tests.loopback import free_port, must_happen, zenoh_session
+
+pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl")
+
+FLEET = "square"
+ROBOTS = [RobotIdentity(f"tb3_{i}", 0) for i in range(4)]
+REFUSED_WAIT_S = 3.0
+"""How long a refused identity keeps putting its command (every 0.1 s) before it gives up."""
+
+
+@pytest.fixture(scope="module")
+def certs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("certs")
+    make_certs(d, ["router"], "DNS:localhost", "IP:127.0.0.1")
+    make_certs(d, ["tb3_0", "tb3_1", "base", "operator"])
+    return d
+
+
+@pytest.fixture
+def router(certs: Path) -> Iterator[str]:
+    endpoint = f"tls/localhost:{free_port()}"
+    tls = TlsSettings(
+        root_ca_certificate=certs / "ca.pem",
+        listen_certificate=certs / "router.pem",
+        listen_private_key=certs / "router.key",
+        enable_mtls=True,
+    )
+    with zenoh_session("router", listen=[endpoint], tls=tls, access_control=fleet_policy(FLEET, ROBOTS)) as r:
+        token = r.liveliness().declare_token(keys.stop_channel(FLEET))
+        yield endpoint
+        token.undeclare()
+
+
+def fleet() -> Fleet:
+    """The square of ``configs/fleets``, every robot behind zenoh-bridge-ros2dds (its keys on the router)."""
+    base = load_fleet("exp1-square-line")
+    data = base.spec.model_dump(mode="json", by_alias=True)
+    data["formation"] = base.formation.to_spec()
+    for r in data["robots"]:
+        r["backend"] = "ros2dds"
+    data["network"]["emulated"] = False
+    data["ops"]["stop_channel"] = True
+    return build_fleet(data, "test fleet")
+
+
+def session(router: str, certs: Path, who: str) -> Transport:
+    cfg = build_config("client", connect=[router], tls=client_tls(certs / "ca.pem", certs, who))
+    return Transport(cfg, who, connect_timeout_s=30.0).__enter__()
+
+
+def test_only_the_operator_stops_and_resumes_a_bridge(router: str, certs: Path) -> None:
+    robot = session(router, certs, "tb3_0")
+    stop = threading.Event()
+    node = BridgeNode(fleet(), "tb3_0", robot)
+    loop = threading.Thread(target=node.run, args=(stop,), daemon=True)
+    loop.start()
+    sessions = {who: session(router, certs, who) for who in ("operator", "tb3_1", "base")}
+    try:
+        must_happen(lambda: not node.core.held, what="the bridge hearing the stop channel through the router")
+        channels = {who: OperatorChannel(FLEET, ["tb3_0"], t) for who, t in sessions.items()}
+
+        res = channels["operator"].stop(timeout_s=30.0)
+        assert res.ok and res.acknowledged["tb3_0"].latched and node.core.latched == (True, res.seq)
+        taken = node.core.counters.operator_commands
+        for who in ("tb3_1", "base"):  # a robot identity's resume, and the base's, are refused at the router
+            refused = channels[who].send(OPS_RESUME, REFUSED_WAIT_S)
+            assert refused.missing == ["tb3_0"] and refused.puts >= 10
+            assert node.core.counters.operator_commands == taken and node.core.latched == (True, res.seq)
+        refused = channels["tb3_1"].send(OPS_STOP, REFUSED_WAIT_S)
+        assert refused.missing == ["tb3_0"] and node.core.latched == (True, res.seq)
+
+        res = channels["operator"].resume(timeout_s=30.0)
+        assert res.ok and not res.acknowledged["tb3_0"].latched and node.core.latched == (False, res.seq)
+        for who in ("tb3_1", "base"):
+            assert channels[who].send(OPS_STOP, REFUSED_WAIT_S).missing == ["tb3_0"]
+        assert not node.core.held
+    finally:
+        stop.set()
+        loop.join(30.0)
+        node.close()
+        for t in sessions.values():
+            t.close()
+        robot.close()
