@@ -86,7 +86,9 @@ def test_only_the_operator_stops_and_resumes_a_bridge(router: str, certs: Path) 
 
         res = channels["operator"].stop(timeout_s=30.0)
         assert res.ok and res.acknowledged["tb3_0"].latched and node.core.latched == (True, res.seq)
-        taken = node.core.counters.operator_commands
+        # the operator's repeats put before its acknowledgement arrived, every one taken: the count to hold from here on
+        must_happen(lambda: node.core.counters.operator_commands == res.puts, what="every put of the operator")
+        taken = res.puts
         for who in ("tb3_1", "base"):  # a robot identity's resume, and the base's, are refused at the router
             refused = channels[who].send(OPS_RESUME, REFUSED_WAIT_S)
             assert refused.missing == ["tb3_0"] and refused.puts >= 10
@@ -94,11 +96,13 @@ def test_only_the_operator_stops_and_resumes_a_bridge(router: str, certs: Path) 
         refused = channels["tb3_1"].send(OPS_STOP, REFUSED_WAIT_S)
         assert refused.missing == ["tb3_0"] and node.core.latched == (True, res.seq)
 
+        assert node.core.counters.operator_commands == taken
         res = channels["operator"].resume(timeout_s=30.0)
         assert res.ok and not res.acknowledged["tb3_0"].latched and node.core.latched == (False, res.seq)
+        must_happen(lambda: node.core.counters.operator_commands == taken + res.puts, what="the operator's resume")
         for who in ("tb3_1", "base"):
             assert channels[who].send(OPS_STOP, REFUSED_WAIT_S).missing == ["tb3_0"]
-        assert not node.core.held
+        assert not node.core.held and node.core.counters.operator_commands == taken + res.puts
     finally:
         stop.set()
         loop.join(30.0)
