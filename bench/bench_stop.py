@@ -28,9 +28,6 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from bench_runtime import bench_fleet
 
 from agent import codec, keys
 from agent.codec import ControlPoint, ControlVelocity
@@ -44,13 +41,25 @@ from simfleet.launch.processes import ProcessFleet, free_port, wait_port
 SPEED_M_S = 0.05
 TURN_RAD_S = 0.5
 """The command every robot gets: SPEED_M_S along a direction turning at TURN_RAD_S (a 0.1 m circle)."""
+SPACING_M = 1.0
 
 
-def without_emulator(fleet: Fleet) -> Fleet:
-    data = fleet.spec.model_dump(mode="json", by_alias=True)
-    data["formation"] = fleet.formation.to_spec()
-    data["network"]["emulated"] = False
-    return build_fleet(data, fleet.source)
+def stop_fleet(n: int) -> Fleet:
+    """``n`` Burgers on a grid ``SPACING_M`` apart, each at its target (the formation is the grid); no emulator."""
+    cols = int(np.ceil(np.sqrt(n)))
+    pts = np.array([(i % cols, i // cols) for i in range(n)], dtype=float) * SPACING_M
+    return build_fleet(
+        {
+            "name": f"stop{n}",
+            "formation": {"name": f"grid{n}", "agents": n, "targets": pts.tolist()},
+            "robots": [
+                {"name": f"tb3_{i}", "model": "burger", "start": [float(x), float(y), 0.0]}
+                for i, (x, y) in enumerate(pts)
+            ],
+            "network": {"emulated": False},
+        },
+        f"stop benchmark fleet of {n}",
+    )
 
 
 class Agents:
@@ -111,7 +120,7 @@ def wait(cond: Any, timeout_s: float, what: str, procs: ProcessFleet) -> None:
 
 
 def measure(n: int, out: Path, stops: int) -> dict[str, Any]:
-    fleet = without_emulator(bench_fleet(n))
+    fleet = stop_fleet(n)
     run_dir = out / f"n{n}"
     router = f"tcp/127.0.0.1:{free_port()}"
     fleet_file = run_dir / "fleet.yaml"

@@ -86,7 +86,7 @@ AGENT_STATUS = AgentStatus(
     ("tb3_1", "tb3_0"), (0.001, -600.0), 14, 15, 16, 17, ("tb3_0",),
 )  # fmt: skip
 BRIDGE_STATUS = BridgeStatus(
-    "tb3_1", 8, codec.BRIDGE_DRIVING, 1, 2, 3, 4, 5, 6, 7, 0.01, 0.09, 10, 11, 12, 13, 14, 15, 0.5, -0.25
+    "tb3_1", 8, codec.BRIDGE_DRIVING, 1, 2, 3, 4, 5, 6, 7, 0.01, 0.09, 10, 11, 12, 13, 14, 15, 0.5, -0.25, True, 17
 )
 
 
@@ -109,6 +109,8 @@ def test_bridge_status_golden_bytes() -> None:
         "030000000000000004000000000000000500000000000000060000000000000007000000000000007b14ae47e17a843f0ad7a370"
         "3d0ab73f0a000000000000000b000000000000000c000000000000000d000000000000000e000000000000000f00000000000000"
         "000000000000e03f000000000000d0bf"
+        "01000000"  # latched, padding to 4
+        "11000000"  # operator_seq 17
     )
     assert codec.decode(raw, BridgeStatus) == BRIDGE_STATUS
 
@@ -145,8 +147,11 @@ def test_every_fleet_type_is_registered_with_a_ros2_hash() -> None:
     names = codec.fleet_typenames()
     assert names == [
         f"triform_msgs/msg/{n}"
-        for n in ("AgentStatus", "BridgeStatus", "ControlPoint", "ControlVelocity", "NetworkStatus", "RelativePosition")
-    ]
+        for n in (
+            "AgentStatus", "BridgeStatus", "ControlPoint", "ControlVelocity", "NetworkStatus", "OperatorCommand",
+            "RelativePosition",
+        )
+    ]  # fmt: skip
     for n in names:
         assert codec.rihs01(n).startswith("RIHS01_") and len(codec.rihs01(n)) == 7 + 64
 

@@ -4,9 +4,11 @@ and a bridge that cannot hear the stop channel holding its robot at zero."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 from agent import codec
 from agent.codec import OPS_RESUME, OPS_STOP, OperatorCommand
+from bridge.estop import latch_file, read_latch, write_latch
 from bridge.tb3 import BridgeSettings, Placement, Tb3Bridge
 from tests.bridge.test_tb3 import Clock, FakeLink, command, odom
 
@@ -116,3 +118,14 @@ def test_a_closed_bridge_sends_nothing_on_a_stop() -> None:
     b.on_stop_channel(False)
     assert len(link.sent) == n and b.latched == (True, 1)
     assert math.isnan(b.latency_quantiles()[0])
+
+
+def test_the_latch_file_round_trips_and_an_unreadable_one_stops(tmp_path: Path) -> None:
+    path = latch_file(tmp_path, "sq", "tb3_0")
+    assert read_latch(path) == (False, 0) and read_latch(None) == (False, 0)
+    write_latch(path, True, 42)
+    assert read_latch(path) == (True, 42)
+    write_latch(path, False, 43)
+    assert read_latch(path) == (False, 43)
+    path.write_text("{not json")
+    assert read_latch(path) == (True, 0)

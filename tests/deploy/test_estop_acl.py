@@ -110,3 +110,16 @@ def test_only_the_operator_stops_and_resumes_a_bridge(router: str, certs: Path) 
         for t in sessions.values():
             t.close()
         robot.close()
+
+
+def test_the_deploy_renders_the_operators_fleet_file_and_every_bridge_needs_the_stop_channel(tmp_path: Path) -> None:
+    from bridge.inventory import load_inventory, render
+
+    inv, base_fleet = load_inventory(Path(__file__).resolve().parents[2] / "deploy" / "inventory.example.yaml")
+    render(inv, base_fleet, tmp_path)
+    operator = load_fleet(str(tmp_path / "base" / "operator.yaml"))
+    tls = operator.spec.zenoh.tls
+    assert tls is not None and tls.connect_certificate is not None and tls.connect_certificate.name == "operator.pem"
+    assert operator.spec.zenoh.access_control is None
+    for f in tmp_path.glob("*/fleet.yaml"):
+        assert load_fleet(str(f)).spec.ops.stop_channel, f

@@ -114,6 +114,8 @@ timeouts:
   pose_s: 0.5
   command_s: 0.5
   odom_s: 0.5
+ops:
+  stop_channel: true
 zenoh:
   router:
   - tls/base.local:7447
@@ -379,6 +381,13 @@ zenoh:
       - '@ros2_lv/31/**'
       - '@ros2_lv/32/**'
       - '@ros2_lv/33/**'
+    - id: 'base: not the operator''s'
+      permission: deny
+      flows:
+      - ingress
+      messages: *id001
+      key_exprs:
+      - square/_ops/**
     - id: 'operator: publish'
       permission: allow
       flows:
@@ -481,6 +490,7 @@ zenoh:
     - id: base
       rules:
       - 'base: everything'
+      - 'base: not the operator''s'
       subjects:
       - base
     - id: operator

@@ -114,6 +114,8 @@ timeouts:
   pose_s: 0.5
   command_s: 0.5
   odom_s: 0.5
+ops:
+  stop_channel: true
 zenoh:
   router:
   - tcp/127.0.0.1:7447

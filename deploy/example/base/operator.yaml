@@ -1,0 +1,158 @@
+# Rendered by `triform deploy render`; edit the inventory, not this file.
+name: square
+frame: fleet
+scenario: exp1-square-line
+formation:
+  name: square
+  agents: 4
+  delta: 0.2
+  edges:
+  - pair:
+    - 0
+    - 1
+    k: 0.8517
+    distance: 0.9999683471060875
+    alpha: 0.7
+  - pair:
+    - 1
+    - 2
+    k: 0.8517
+    distance: 0.9999683471060875
+    alpha: 0.7
+  - pair:
+    - 2
+    - 3
+    k: 0.8517
+    distance: 0.9999683471060875
+    alpha: 0.7
+  - pair:
+    - 0
+    - 3
+    k: 0.8517
+    distance: 0.9999683471060875
+    alpha: 0.7
+  - pair:
+    - 0
+    - 2
+    k: 2.2881
+    distance: 1.4141945721828595
+    alpha: 0.7
+  triplets:
+  - nodes:
+    - 0
+    - 1
+    - 2
+    area: 0.5
+    gain: 10.0
+  - nodes:
+    - 0
+    - 2
+    - 3
+    area: 0.5
+    gain: 10.0
+  targets:
+  - - -0.5012264016405814
+    - -0.4987571212248481
+  - - 0.4987494665590436
+    - -0.5012187090776216
+  - - 0.5012264016406177
+    - 0.49875712122487204
+  - - -0.49874946655907987
+    - 0.5012187090775977
+robots:
+- name: tb3_0
+  model: waffle_pi
+  start:
+  - 0.0
+  - 0.0
+  - 0.0
+  cmd_vel: Twist
+  backend: ros2dds
+  ros_domain_id: 30
+  options: {}
+- name: tb3_1
+  model: waffle_pi
+  start:
+  - 1.0
+  - 0.0
+  - 0.0
+  cmd_vel: TwistStamped
+  backend: rmw_zenoh
+  ros_domain_id: 31
+  options: {}
+- name: tb3_2
+  model: waffle_pi
+  start:
+  - 2.0
+  - 0.0
+  - 0.0
+  cmd_vel: TwistStamped
+  backend: dds
+  ros_domain_id: 32
+  options: {}
+- name: tb3_3
+  model: waffle_pi
+  start:
+  - 3.0
+  - 0.0
+  - 0.0
+  cmd_vel: Twist
+  backend: dds
+  ros_domain_id: 33
+  options: {}
+control:
+  L: 0.05
+  v_max: 0.2
+  w_max: 0.9
+rates:
+  agent_hz: 20.0
+  bridge_hz: 20.0
+  odom_hz: 20.0
+  status_hz: 2.0
+timeouts:
+  neighbour_s: 0.5
+  pose_s: 0.5
+  command_s: 0.5
+  odom_s: 0.5
+ops:
+  stop_channel: true
+zenoh:
+  router:
+  - tls/base.local:7447
+  mode: client
+  tls:
+    root_ca_certificate: /etc/triform/certs/ca.pem
+    connect_certificate: /etc/triform/certs/operator.pem
+    connect_private_key: /etc/triform/certs/operator.key
+    enable_mtls: true
+    verify_name_on_connect: true
+  access_control: null
+network:
+  emulated: false
+  seed: 1
+  default:
+    loss: 0.0
+    latency_s: 0.0
+    jitter_s: 0.0
+    duplicate: 0.0
+    reorder: 0.0
+  links: []
+run:
+  timeout_s: 60.0
+  hold_s: 2.0
+  shape_tolerance: null
+safety:
+  enabled: true
+  margin_m: 0.02
+  gamma: 15.0
+  share: 0.5
+  sensing_range_m: 2.0
+  escape: true
+  escape_angle_deg: 90.0
+  escape_s: 2.0
+  stall_ratio: 0.1
+  stall_speed_mps: 0.02
+  stall_hold_s: 0.5
+  release_ratio: 0.9
+description: 'Experiment 1: square from a line, four Waffle Pi, L = 0.05 m, |v| <=
+  0.2 m/s, |w| <= 0.9 rad/s'
