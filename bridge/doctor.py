@@ -189,6 +189,13 @@ def _fleet_findings(report: RobotReport, alive: set[str], status: dict[str, Any]
         report.problems.append(f"the bridge of {r} runs but gets no odometry: it keeps the robot stopped")
     elif report.bridge_state == "agent_stale":
         report.notes.append(f"the bridge of {r} gets no fresh command from its agent: it keeps the robot stopped")
+    elif report.bridge_state == "stopped":
+        report.notes.append(f"{r} is stopped by the operator (`triform fleet stop`) until `triform fleet resume`")
+    elif report.bridge_state == "no_stop_channel":
+        report.problems.append(
+            f"the bridge of {r} does not hear the stop channel (held by `triform router --fleet FLEET`): "
+            "it keeps the robot stopped"
+        )
     if not report.agent_alive:
         report.notes.append(f"no agent for {r} is running (`triform agent --fleet FLEET --robot {r}`)")
     status_findings(report, status.get(f"agent {r}"), bs)
