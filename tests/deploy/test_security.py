@@ -242,12 +242,13 @@ def test_a_robot_receives_only_what_its_agent_needs(certs: Path, router: str) ->
     inbox = Inbox()
     with (
         zenoh_session("client", connect=[router], tls=client_tls(ca, certs, "base")) as base,
+        zenoh_session("client", connect=[router], tls=client_tls(ca, certs, "operator")) as operator,
         zenoh_session("client", connect=[router], tls=client_tls(ca, certs, "tb3_0")) as tb3_0,
     ):
         subs = [tb3_0.declare_subscriber(k, inbox) for k in [*forbidden, *wanted, f"{FLEET}/**", "**"]]
-        fence([base], {"tb3_0": tb3_0})  # tb3_0's subscriptions are at the router before the base puts
+        fence([base, operator], {"tb3_0": tb3_0})  # tb3_0's subscriptions are at the router before anyone puts
         for key in [*forbidden, *wanted]:
-            base.put(key, b"x")
+            (operator if key.startswith(f"{FLEET}/_ops/") else base).put(key, b"x")  # only the operator may there
         # the wanted puts follow the forbidden ones on the same route: once they are in, any forbidden one would be
         must_happen(lambda: set(wanted) <= set(inbox.snapshot()), what="tb3_0's wanted keys")
         assert set(inbox.snapshot()) == set(wanted)
