@@ -238,7 +238,7 @@ def move_main(
     from rich.progress import BarColumn, Progress, TextColumn
 
     from agent.fleetfile import load_fleet
-    from bridge.ops_cli import _open_transport
+    from bridge.ops_cli import open_fleet_transport
 
     fleet = load_fleet(fleet_name)
     if (by is None) == (path is None):
@@ -251,7 +251,7 @@ def move_main(
         assert path is not None
         waypoints, source = load_path(path), str(path)
     ref = leader_for(fleet, waypoints, speed_mps, source)
-    t, why = _open_transport(fleet, connect, 10.0)
+    t, why = open_fleet_transport(fleet, connect, 10.0)
     if t is None:
         raise MoveError(why or "no session")
     try:

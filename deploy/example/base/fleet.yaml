@@ -115,6 +115,8 @@ timeouts:
   pose_s: 0.5
   command_s: 0.5
   odom_s: 0.5
+ops:
+  stop_channel: true
 zenoh:
   router:
   - tls/base.local:7447
@@ -380,6 +382,13 @@ zenoh:
       - '@ros2_lv/31/**'
       - '@ros2_lv/32/**'
       - '@ros2_lv/33/**'
+    - id: 'base: not the operator''s'
+      permission: deny
+      flows:
+      - ingress
+      messages: *id001
+      key_exprs:
+      - square/_ops/**
     - id: 'operator: publish'
       permission: allow
       flows:
@@ -482,6 +491,7 @@ zenoh:
     - id: base
       rules:
       - 'base: everything'
+      - 'base: not the operator''s'
       subjects:
       - base
     - id: operator
