@@ -306,36 +306,40 @@ def safety_problems(fleet: Fleet) -> list[str]:
     against the largest clearance, and the first pair of robots that starts inside its clearance (the filter
     could not be met from the first step)."""
     names = fleet.robot_names
-    pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
-    clearance = {(a, b): fleet.clearance(a, b) for a, b in pairs}
+    models = [r.model for r in fleet.spec.robots]
+    first = {m: names[models.index(m)] for m in dict.fromkeys(models)}  # a clearance depends on the models only
+    kinds = list(first)
+    by_kind = np.array([[fleet.clearance(first[a], first[b]) for b in kinds] for a in kinds])
+    kind = np.array([kinds.index(m) for m in models], dtype=np.intp)
+    iu, ju = np.triu_indices(len(names), 1)  # every pair in the order (0, 1), (0, 2), ..., (1, 2), ...
+    clearance = by_kind[kind[iu], kind[ju]]
     s = fleet.spec
-    largest = max(clearance.values(), default=0.0)
+    largest = float(clearance.max(initial=0.0))
     problems = [f"safety.{p}" for p in s.safety.params().problems(1.0 / s.rates.agent_hz, largest)]
     t = fleet.formation.targets
     edges = {(int(x), int(y)) for x, y in np.sort(fleet.formation.edges, axis=1).tolist()}
-    tight = min(pairs, key=lambda ab: float(np.hypot(*(t[fleet.index(ab[0])] - t[fleet.index(ab[1])]))) - clearance[ab],
-                default=None)  # fmt: skip
-    if tight is not None:
-        a, b = tight
-        i, j = sorted((fleet.index(a), fleet.index(b)))
-        d = float(np.hypot(*(t[i] - t[j])))
-        if d < clearance[tight]:
+    target_d = np.hypot(*(t[iu] - t[ju]).T)
+    if iu.size:
+        k = int(np.argmin(target_d - clearance))
+        i, j = int(iu[k]), int(ju[k])
+        a, b, d = names[i], names[j], float(target_d[k])
+        if d < clearance[k]:
             what = f"edge {i}-{j}" if (i, j) in edges else f"unconnected agents {i} and {j}"
             problems.append(
                 f"formation: {what} wants {d:.4g} m between robots {a} and {b}, below their clearance "
-                f"{clearance[tight]:.4g} m ({fleet.robot(a).model} and {fleet.robot(b).model} footprints and "
+                f"{clearance[k]:.4g} m ({models[i]} and {models[j]} footprints and "
                 f"L = {s.control.L:g} m each, safety.margin_m {s.safety.margin_m:g} m)"
             )
     p = fleet.start_points
-    for a, b in pairs:
-        i, j = fleet.index(a), fleet.index(b)
-        d = float(np.hypot(*(p[i] - p[j])))
-        if d < clearance[a, b]:
-            problems.append(
-                f"robots: {a} and {b} start {d:.4g} m apart, inside their clearance {clearance[a, b]:.4g} m "
-                f"(footprints and L = {s.control.L:g} m each, safety.margin_m {s.safety.margin_m:g} m)"
-            )
-            break
+    inside = np.flatnonzero(np.hypot(*(p[iu] - p[ju]).T) < clearance)
+    if inside.size:
+        k = int(inside[0])
+        i, j = int(iu[k]), int(ju[k])
+        problems.append(
+            f"robots: {names[i]} and {names[j]} start {float(np.hypot(*(p[i] - p[j]))):.4g} m apart, inside their "
+            f"clearance {clearance[k]:.4g} m "
+            f"(footprints and L = {s.control.L:g} m each, safety.margin_m {s.safety.margin_m:g} m)"
+        )
     return problems
 
 

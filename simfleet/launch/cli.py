@@ -151,14 +151,14 @@ def resolve_fleet(name: str) -> Fleet:
     """
     from agent.errors import ConfigError
     from agent.files import read_yaml_documents
-    from agent.fleetfile import find_fleet_file, load_fleet
+    from agent.fleetfile import build_fleet, find_fleet_file, load_fleet
     from simfleet.world.scenario import resolve_config
 
     path = Path(name)
     if path.exists() and not path.is_dir():
         docs = read_yaml_documents(path, ConfigError)
         is_fleet = len(docs) == 1 and isinstance(docs[0], dict) and "robots" in docs[0]
-        return load_fleet(name) if is_fleet else fleet_from_scenario(name)
+        return build_fleet(docs[0], str(path), path.parent) if is_fleet else fleet_from_scenario(name)
     if find_fleet_file(name) is not None:
         return load_fleet(name)
     try:
@@ -273,6 +273,67 @@ def restarts_line(run: FleetRun) -> str:
     return f"{sum(restarted.values())}: {names} (last {last}, {time.monotonic() - last_t:.0f} s ago)"
 
 
+def check_output_folder(out: Path) -> None:
+    """Make ``out`` (and its parents) or find it there and writable; :class:`ConfigError` saying why not."""
+    import os
+
+    from agent.errors import ConfigError
+
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError("--out", [f"{out}: cannot make this folder: {exc.strerror or exc}"]) from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise ConfigError("--out", [f"{out}: this folder is not writable"])
+
+
+def check_router_endpoint(router: str) -> None:
+    """``--router`` as a Zenoh endpoint (``tcp/HOST:PORT``); :class:`ConfigError` naming the problem."""
+    from agent.errors import ConfigError
+    from agent.zconfig import check_endpoint
+
+    try:
+        check_endpoint(router)
+    except ValueError as exc:
+        raise ConfigError("--router", [str(exc)]) from None
+
+
+PROCESS_MB = 80.0
+"""Memory (MB) one process of a fleet run takes: a Python interpreter with Zenoh and NumPy, as measured on an
+agent, a bridge and a guard of ``exp1-square-line`` (55-70 MB resident each), rounded up."""
+PROCESSES_PER_ROBOT = 3
+"""An agent, a bridge and a guard."""
+
+
+def available_memory_mb() -> float | None:
+    """``MemAvailable`` of ``/proc/meminfo`` (MB), ``None`` where there is none (not Linux)."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def check_fleet_fits(n_robots: int, simulated: bool, available_mb: float | None = None) -> None:
+    """:class:`FleetError` when ``fleet up``'s processes for ``n_robots`` robots would not fit in memory.
+
+    ``available_mb`` (MB): default :func:`available_memory_mb`; unknown means no check.
+    """
+    from simfleet.errors import FleetError
+
+    n_procs = PROCESSES_PER_ROBOT * n_robots + (2 if simulated else 1)  # the router, and the simulated fleet
+    need = n_procs * PROCESS_MB
+    have = available_memory_mb() if available_mb is None else available_mb
+    if have is not None and need > have:
+        raise FleetError(
+            f"{n_robots} robots need {n_procs} processes of about {PROCESS_MB:g} MB each, {need / 1024:.1f} GB, "
+            f"and this machine has {have / 1024:.1f} GB available: run fewer robots, or the fleet on its robots "
+            "(triform deploy render)"
+        )
+
+
 def fleet_up(
     name: str,
     out: Path,
@@ -298,13 +359,16 @@ def fleet_up(
     from simfleet.launch.fleet import FleetRun, RestartPolicy, RunOptions
     from simfleet.sim.summary import summarize, write_run_outputs
 
+    check_output_folder(out)
+    if router is not None:
+        check_router_endpoint(router)
     fleet = with_faults(resolve_fleet(name), loss, latency, jitter)
     if robots != "sim":
         fleet = with_backend(fleet, robots)
     if not safety:
         fleet = fleet.with_safety(False)
+    check_fleet_fits(len(fleet.robot_names), robots == "sim")
     timeout = timeout_s if timeout_s is not None else fleet.spec.run.timeout_s
-    out.mkdir(parents=True, exist_ok=True)
     console = Console(stderr=True)
     formed = False
     with FleetRun(fleet, out, RunOptions(router=router, robots=robots, restart=RestartPolicy())) as run:

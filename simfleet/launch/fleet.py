@@ -108,6 +108,15 @@ def write_fleet_file(fleet: Fleet, path: Path, router: str) -> None:
     path.write_text(yaml.safe_dump(data, sort_keys=False))
 
 
+def router_listening(log: Path) -> bool:
+    """The router's log says it listens (``triform router`` prints ``router ZID listening`` once it does)."""
+    try:
+        text = log.read_text(errors="replace")
+    except OSError:
+        return False
+    return any(line.startswith("router ") and line.endswith(" listening") for line in text.splitlines())
+
+
 class FleetRun:
     """A simulated fleet running as separate processes: router, ``simfleet``, a bridge and an agent per robot.
 
@@ -174,11 +183,19 @@ class FleetRun:
             self.monitor.on_message(rx.key, codec.ControlPoint.TYPENAME, msg)
 
     def start_router(self) -> None:
-        self.procs.start("router", "router", ["router", "--listen", self.router, "--fleet", str(self.fleet_file)])
-        host, port = self.router.split("/", 1)[1].rsplit(":", 1)
-        if not wait_port(host, int(port), self.opt.start_timeout_s):
-            self.procs.check_alive()
-            raise FleetError(f"the router did not listen on {self.router} within {self.opt.start_timeout_s:g} s")
+        """Start the router and wait for its own word that it listens, or its death (a bind failure ends it at once).
+
+        Its log line, not a TCP connect: a connect to an address that is not this machine's may be answered by
+        whatever lies on the way, and a router that cannot bind exits within a second.
+        """
+        p = self.procs.start("router", "router", ["router", "--listen", self.router, "--fleet", str(self.fleet_file)])
+        end = time.monotonic() + self.opt.start_timeout_s
+        while not router_listening(p.log):
+            if not p.running:
+                self.procs.check_alive()
+            if time.monotonic() >= end:
+                raise FleetError(f"the router did not listen on {self.router} within {self.opt.start_timeout_s:g} s")
+            time.sleep(0.05)
 
     def start(self) -> None:
         """Router, then this process's recorder and monitor, then the simulated robots, bridges and agents."""

@@ -124,3 +124,96 @@ def test_fleet_up_runs_a_scenario_given_by_path_outside_the_repository(tmp_path:
     assert s["scenario"] == "square-elsewhere" and s["converged"] and s["stopped_because"] == "formation held"
     assert s["messages"]["complete"]
     assert r.stdout.startswith("square-elsewhere: formed")
+
+
+def fleet_up_cli(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
+    cmd = [sys.executable, "-m", "triform", "fleet", "up", *args, "--no-progress"]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, cwd=REPO_ROOT, env=child_env())
+
+
+def one_error_line(r: subprocess.CompletedProcess[str]) -> str:
+    assert r.returncode == 2, r.stdout + r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    return lines[0]
+
+
+def test_an_output_folder_that_cannot_be_made_is_one_error_line_before_anything_starts(tmp_path: Path) -> None:
+    line = one_error_line(fleet_up_cli("exp1-square-line", "--out", "/dev/null/x"))
+    assert line == "error: --out: /dev/null/x: cannot make this folder: Not a directory"
+    (tmp_path / "file").write_text("")
+    line = one_error_line(fleet_up_cli("exp1-square-line", "--out", str(tmp_path / "file" / "run")))
+    assert line.endswith("cannot make this folder: Not a directory")
+
+
+@pytest.mark.parametrize(
+    ("router", "message"),
+    [
+        ("nonsense", "'nonsense' is not a Zenoh endpoint"),
+        ("tcp/999.1.1.1:7447", "999.1.1.1 is not an IPv4 address"),
+        ("tcp/127.0.0.1:70000", "a port from 1 to 65535"),
+    ],
+)
+def test_an_invalid_router_endpoint_is_one_error_line(tmp_path: Path, router: str, message: str) -> None:
+    line = one_error_line(fleet_up_cli("exp1-square-line", "--out", str(tmp_path), "--router", router))
+    assert line.startswith("error: --router: ") and message in line
+    assert not (tmp_path / "logs").exists()
+
+
+@pytest.mark.multiprocess
+def test_a_router_address_not_on_this_machine_fails_as_soon_as_the_router_dies(tmp_path: Path) -> None:
+    """The router cannot bind and exits at once: that is the error, not a 90 s wait for a connection (a connect
+    to an address elsewhere may be answered by whatever lies on the way)."""
+    r = fleet_up_cli("exp1-square-line", "--out", str(tmp_path), "--router", "tcp/192.0.2.1:7447", timeout_s=45.0)
+    line = one_error_line(r)
+    assert line.startswith("error: router (pid ") and "exited with code 2" in line, line
+    assert "cannot open the router" in line and "192.0.2.1:7447" in line
+    assert list(json.loads((tmp_path / "logs" / "pids.json").read_text())) == ["router"]
+
+
+def test_a_fleet_that_does_not_fit_in_memory_is_refused_with_its_numbers() -> None:
+    from simfleet.errors import FleetError
+    from simfleet.launch.cli import check_fleet_fits
+
+    check_fleet_fits(4, True, available_mb=2000.0)
+    with pytest.raises(FleetError) as err:
+        check_fleet_fits(1000, True, available_mb=21_000.0)
+    assert str(err.value).startswith("1000 robots need 3002 processes of about 80 MB each, 234.5 GB, and this machine")
+    assert "20.5 GB available" in str(err.value)
+    with pytest.raises(FleetError, match="4 robots need 13 processes"):
+        check_fleet_fits(4, False, available_mb=500.0)
+
+
+def big_fleet_file(path: Path, n: int) -> Path:
+    """``n`` Burgers 2 m apart on a grid, to form the unit grid (the formation's edges from its targets); written
+    as JSON, which is YAML, since the YAML writer takes tens of seconds for 10,000 robots."""
+    side = int(n**0.5) + 1
+    doc = {
+        "name": "big",
+        "formation": {"name": "grid", "agents": n, "targets": [[float(i % side), float(i // side)] for i in range(n)]},
+        "robots": [
+            {"name": f"r{i}", "model": "burger", "start": [2.0 * (i % side), 2.0 * (i // side) + 0.5, 0.0]}
+            for i in range(n)
+        ],
+    }
+    path.write_text(json.dumps(doc))
+    return path
+
+
+@pytest.mark.slow
+def test_fleet_up_with_10000_robots_is_refused_with_the_limit_before_anything_starts(tmp_path: Path) -> None:
+    fleet = big_fleet_file(tmp_path / "f10000.yaml", 10_000)
+    r = fleet_up_cli(str(fleet), "--out", str(tmp_path / "run"), timeout_s=120.0)
+    assert r.returncode == 2, r.stdout + r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert lines and all(line.startswith(f"error: {fleet}: formation: ") for line in lines), r.stderr
+    assert any("less than or equal to 1000" in line for line in lines)
+    assert not (tmp_path / "run" / "logs").exists()
+
+
+def test_fleet_up_with_1000_robots_is_refused_with_its_memory_before_anything_starts(tmp_path: Path) -> None:
+    """Loading the file is linear in the robots' pairs (it was cubic: minutes), then the estimate refuses it."""
+    fleet = big_fleet_file(tmp_path / "f1000.yaml", 1000)
+    line = one_error_line(fleet_up_cli(str(fleet), "--out", str(tmp_path / "run"), timeout_s=180.0))
+    assert line.startswith("error: 1000 robots need 3002 processes of about 80 MB each, 234.5 GB")
+    assert not (tmp_path / "run" / "logs").exists()
