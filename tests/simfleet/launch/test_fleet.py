@@ -7,8 +7,8 @@ all, whatever happens).
 
 from __future__ import annotations
 
+import contextlib
 import json
-import math
 import os
 import signal
 import subprocess
@@ -22,7 +22,9 @@ import numpy as np
 import pytest
 
 from agent import codec, keys
-from agent.codec import ControlPoint, ControlVelocity, Odometry2D, RelativePosition
+from agent.codec import ControlVelocity, RelativePosition
+from agent.defaults import NS
+from agent.errors import CodecError
 from agent.fleetfile import build_fleet, load_fleet
 from agent.metrics import shape_error
 from simfleet.errors import FleetError
@@ -31,6 +33,7 @@ from simfleet.launch.fleet import FleetRun, RunResult
 from simfleet.launch.processes import REPO_ROOT, child_env, wait_port
 from simfleet.world.recorder import bag_counts
 from tests.loopback import client, must_happen
+from tests.simfleet.launch import fuzz
 
 pytestmark = [pytest.mark.multiprocess, pytest.mark.timeout(300)]
 
@@ -201,53 +204,118 @@ def test_killing_and_restarting_the_router_is_survived(tmp_path: Path) -> None:
     assert run.procs.procs["router"].starts == 2
 
 
-def garbage_for(typename: str, rng: np.random.Generator) -> list[bytes]:
-    """Payloads that must all be refused as ``typename``: noise, wrong types, non-finite values."""
-    out = [b"", rng.bytes(48), b"\x00\x01\x00\x00" + rng.bytes(64), codec.encode_cmd_vel("Twist", 0.1, 0.1)]
-    nan_msgs = {
-        ControlPoint.TYPENAME: codec.encode(ControlPoint("tb3_0", "fleet", time.time_ns(), 1, math.nan, 0.0, 0.0)),
-        ControlVelocity.TYPENAME: codec.encode(ControlVelocity("tb3_0", "fleet", time.time_ns(), 1, 0, 1, math.inf, 0)),
-        RelativePosition.TYPENAME: codec.encode(RelativePosition("tb3_0", "fleet", time.time_ns(), 1, math.nan, 0.0)),
-        codec.ODOMETRY: codec.encode_odometry(Odometry2D(math.nan, 0.0, 0.0, 0.0, 0.0, 1)),
-    }
-    return [*out, nan_msgs[typename]]
+def all_running(run: FleetRun) -> bool:
+    """Every agent running and every bridge driving: each stream an agent or a bridge reads has a clock offset."""
+    m, names = run.monitor, run.fleet.robot_names
+    agents = [m.agent_status.get(r) for r in names]
+    bridges = [m.bridge_status.get(r) for r in names]
+    return all(a is not None and a.state == codec.STATE_RUNNING for a in agents) and all(
+        b is not None and b.state == codec.BRIDGE_DRIVING for b in bridges
+    )
 
 
-def test_garbage_on_every_key_agents_and_bridges_subscribe_to_changes_nothing(tmp_path: Path) -> None:
+def refused_so_far(run: FleetRun, process: str) -> int:
+    """What ``process``'s last status says it refused, by decoding, bounds, stamp or sender, in all."""
+    role, robot = process.split("-", 1)
+    if role == "agent":
+        a = run.monitor.agent_status.get(robot)
+        return -1 if a is None else a.malformed + a.unknown_senders + a.stamp_refused + a.out_of_bounds
+    b = run.monitor.bridge_status.get(robot)
+    if b is None:
+        return -1
+    return (
+        b.commands_malformed + b.odom_malformed + b.commands_stamp_refused + b.odom_stamp_refused
+        + b.commands_implausible + b.odom_implausible
+    )  # fmt: skip
+
+
+def real_commands_m_s(bag: Path, fleet_name: str, robot: str) -> list[float]:
+    """|u| (m/s) of every command ``robot``'s agent published (the forged ones on its key left out)."""
+    from rosbags.rosbag2 import Reader
+
+    topic = "/" + keys.command(fleet_name, robot)
+    out = []
+    with Reader(bag) as reader:
+        for _c, _t, raw in reader.messages(connections=[c for c in reader.connections if c.topic == topic]):
+            with contextlib.suppress(CodecError):
+                u = codec.decode(raw, ControlVelocity)
+                if u.robot == robot and u.seq < fuzz.FORGED_SEQ:
+                    out.append(float(np.hypot(u.ux, u.uy)))
+    return out
+
+
+FUZZ_ROUNDS_CI = 5
+FUZZ_SOAK_MESSAGES = 100_000
+
+
+@pytest.mark.parametrize(
+    "soak", [False, pytest.param(True, marks=[pytest.mark.slow, pytest.mark.timeout(900)], id="soak-1e5")]
+)
+def test_hostile_payloads_on_every_key_agents_and_bridges_subscribe_to_change_nothing(
+    tmp_path: Path, soak: bool
+) -> None:
+    """Every kind of issue 10 (:mod:`tests.simfleet.launch.fuzz`) on every key, seeded, while the robots move,
+    and a fake neighbour 1 km away stamped ahead at 20 Hz throughout: each process counts exactly what was put
+    on its keys, per kind and stream; the fleet forms as its twin does; no cmd_vel is non-finite or beyond its
+    robot's limits; the victim's commands stay those of the law; the bag holds every message published, plus
+    exactly the injected ones that are valid CDR."""
+    from tests.simfleet.launch.test_fleet_attacks import largest_command_m_s
+
     fleet = load_fleet("exp1-square-line")
     rng = np.random.default_rng(11)
-    with FleetRun(fleet, tmp_path) as run, client(run.router, "garbage") as g:
-        targets: dict[str, tuple[str, str]] = {}  # key -> (process, typename)
-        for r in fleet.robot_names:
-            targets[keys.pose(fleet.name, r)] = (f"agent-{r}", ControlPoint.TYPENAME)
-            for n in fleet.neighbours(r):
-                targets[keys.rel_in(fleet.name, r, n)] = (f"agent-{r}", RelativePosition.TYPENAME)
-            targets[keys.command(fleet.name, r)] = (f"bridge-{r}", ControlVelocity.TYPENAME)
-            targets[keys.odom(r)] = (f"bridge-{r}", codec.ODOMETRY)
-        pubs = {k: g.publisher(k) for k in targets}
+    victim, faked = "tb3_1", "tb3_0"
+    ledger = fuzz.Ledger()
+    lock = threading.Lock()
+    stop = threading.Event()
+    with FleetRun(fleet, tmp_path) as run, client(run.router, "intruder") as g:
+        targets = fuzz.targets(run.fleet)
+        frame = run.fleet.spec.frame
+        pubs = {t.key: g.publisher(t.key) for t in targets}
         # every agent's and bridge's subscriptions preceded the token FleetRun waited for: the router has them all
-        must_happen(lambda: all(p.matching() for p in pubs.values()), 30.0, "every garbage key routed")
-        sent: dict[str, int] = {}
-        rounds = 8
-        for _ in range(rounds):
-            for k, (proc, typename) in targets.items():
-                for raw in garbage_for(typename, rng):
-                    pubs[k].put(raw)
-                    sent[proc] = sent.get(proc, 0) + 1
-            run.wait_until(lambda: False, 0.2)
-        assert run.wait_until(run.formed, FORM_TIMEOUT_S)
+        must_happen(lambda: all(p.matching() for p in pubs.values()), 30.0, "every hostile key routed")
+        assert run.wait_until(lambda: moving(run) and all_running(run), FORM_TIMEOUT_S)
+        fake_target = next(t for t in targets if t.robot == victim and t.sender == faked)
+
+        def fake_neighbour_at_20_hz() -> None:
+            seq = fuzz.FORGED_SEQ
+            while not stop.wait(0.05):
+                seq += 1
+                rel = RelativePosition(faked, frame, time.time_ns() + NS // 100, seq, 1000.0, 0.0)
+                raw = codec.encode(rel)
+                pubs[fake_target.key].put(raw)
+                with lock:
+                    ledger.add(fake_target, fuzz.OUT_OF_BOUNDS, raw)
+
+        fake = threading.Thread(target=fake_neighbour_at_20_hz, daemon=True)
+        fake.start()
+        try:
+            n_round = 0
+            while n_round < FUZZ_ROUNDS_CI or (soak and ledger.sent < FUZZ_SOAK_MESSAGES):
+                for t in targets:
+                    for kind, raw in fuzz.payloads(t, frame, rng, big=n_round == 0):
+                        pubs[t.key].put(raw)
+                        with lock:
+                            ledger.add(t, kind, raw)
+                n_round += 1
+                run.wait_until(lambda: False, 0.1 if soak else 0.2)  # the pace of the injection, and sampling
+            assert run.wait_until(run.formed, FORM_TIMEOUT_S)
+        finally:
+            stop.set()
+            fake.join(timeout=10.0)
+        procs = sorted({p for p, _, _ in ledger.counted})
+        assert run.wait_until(lambda: all(refused_so_far(run, p) >= ledger.total(p) for p in procs), 60.0)
         res = run.finish()
         assert_same_formation_as_sim(run, res.points)
-    for r in fleet.robot_names:
-        agent, bridge = res.reports[f"agent-{r}"], res.reports[f"bridge-{r}"]
-        assert agent["counters"]["malformed"] == sent[f"agent-{r}"]
-        bad_bridge = bridge["counters"]["commands_malformed"] + bridge["link"]["odom_malformed"]
-        assert bad_bridge == sent[f"bridge-{r}"]
-        assert agent["counters"]["callback_errors"] == bridge["counters"]["callback_errors"] == 0
+    assert ledger.sent >= (FUZZ_SOAK_MESSAGES if soak else 1500)
+    ledger.check(res.reports, fleet)
+    assert ledger.counted[(f"agent-{victim}", faked, fuzz.OUT_OF_BOUNDS)] > 50
+    assert res.bag is not None
+    assert fuzz.assert_cmd_vel_within_limits(res.bag, fleet) > 1000
+    law = real_commands_m_s(res.bag, fleet.name, victim)
+    assert len(law) > 100 and max(law) <= 2.0 * largest_command_m_s(fleet, victim), max(law)
     # the bag holds every message the fleet published; injected payloads that are valid CDR are extra
-    missing = res.missing()
-    assert all(v < 0 and k in targets for k, v in missing.items())
-    assert -sum(missing.values()) == rounds * len(targets)  # exactly the non-finite but well-formed ones
+    assert res.missing() == {k: -n for k, n in sorted(ledger.decodable.items())}
+    assert not res.unreported
 
 
 def test_a_dying_process_ends_the_run_and_every_process(tmp_path: Path) -> None:

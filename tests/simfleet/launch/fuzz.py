@@ -1,0 +1,230 @@
+"""Hostile payloads for every key agents and bridges subscribe to, and what each must be counted as.
+
+:func:`targets` lists the keys of a fleet that an agent or a bridge reads (an agent with the safety filter on
+hears ``FLEET/ROBOT/rel/in/*``: every robot's relay, an unknown sender's and its own), :func:`payloads` the
+payloads of one round for one key, each with the counter it must land in. The kinds are those of issue 10:
+random bytes, truncated CDR, NaN and inf, 1e308, a finite position 1 km away, wrong names and types, 1 MB
+payloads, a 2038 stamp; each is refused by decoding (``malformed``), by its bounds (``out_of_bounds``), by its
+stamp (``stamp_out_of_window``) or by its key (``unknown_senders``), and nothing else moves.
+
+A stamp can only be judged against a clock offset measured on real messages: 2038 goes to streams that have
+one (the own control point, a neighbour, the command, the odometry), not to robots that may never have been in
+range. Nothing here depends on the rate of real traffic: decoding and bounds come before rate limiting, and at
+most one message per stream per round reaches the clock check.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agent import codec, keys
+from agent.codec import ControlPoint, ControlVelocity, Odometry2D, RelativePosition
+from agent.defaults import NS
+from agent.fleetfile import Fleet
+
+YEAR_2038_NS = 2_145_000_000 * NS
+FORGED_SEQ = 2**31
+"""Ahead of any real sequence number of these runs: a forged message is judged on its stamp and values."""
+MB = 1 << 20
+UNKNOWN = "intruder"
+"""A sender that is no robot of the fleet."""
+
+MALFORMED, OUT_OF_BOUNDS, STAMP, UNKNOWN_SENDER, IGNORED = (
+    "malformed",
+    "out_of_bounds",
+    "stamp_out_of_window",
+    "unknown_senders",
+    "ignored",
+)
+TRACK_REFUSALS = ("stamp_out_of_window", "out_of_bounds", "out_of_order", "implausible_motion")
+"""A stream's refusal counters that real traffic of an undisturbed run leaves at zero. ``late`` and
+``rate_limited`` are not among them: a process stalled by a loaded machine is handed a backlog at once
+(:mod:`agent.peers`), whose late messages may even re-anchor the clock estimate (``clock_jumps``)."""
+
+
+@dataclass(frozen=True)
+class Target:
+    """One key: the process reading it, the stream (an agent's peer; a bridge's ``commands`` or ``odometry``)
+    its messages land in (``None``: refused or ignored by its key alone), what it carries, and whether that
+    stream has a measured clock offset by the time the robots move."""
+
+    key: str
+    process: str
+    stream: str | None
+    typename: str
+    robot: str
+    sender: str
+    clocked: bool
+    role: str
+    """``pose``, ``neighbour``, ``peer``, ``unknown``, ``own``, ``command`` or ``odometry``."""
+
+
+def targets(fleet: Fleet) -> list[Target]:
+    """Every key an agent or a bridge of ``fleet`` subscribes to (simulated network, safety filter on)."""
+    assert fleet.spec.network.emulated and fleet.spec.safety.enabled
+    f = fleet.name
+    out: list[Target] = []
+    rel = RelativePosition.TYPENAME
+    for r in fleet.robot_names:
+        agent, bridge, nbrs = f"agent-{r}", f"bridge-{r}", fleet.neighbours(r)
+        out.append(Target(keys.pose(f, r), agent, r, ControlPoint.TYPENAME, r, r, True, "pose"))
+        for n in fleet.robot_names:
+            if n != r:
+                role = "neighbour" if n in nbrs else "peer"
+                out.append(Target(keys.rel_in(f, r, n), agent, n, rel, r, n, n in nbrs, role))
+        out.append(Target(keys.rel_in(f, r, UNKNOWN), agent, None, rel, r, UNKNOWN, False, "unknown"))
+        out.append(Target(keys.rel_in(f, r, r), agent, None, rel, r, r, False, "own"))
+        out.append(Target(keys.command(f, r), bridge, "commands", ControlVelocity.TYPENAME, r, r, True, "command"))
+        out.append(Target(keys.odom(r), bridge, "odometry", codec.ODOMETRY, r, r, True, "odometry"))
+    return out
+
+
+def _message(t: Target, frame: str, stamp_ns: int, /, **values: Any) -> bytes:
+    """A well-formed message for ``t`` (its sender, its frame) with ``values`` changed."""
+    if t.role == "pose":
+        d: dict[str, Any] = {"robot": t.sender, "frame": frame, "x": 0.5, "y": 0.0, "heading": 0.0}
+        return codec.encode(ControlPoint(stamp_ns=stamp_ns, seq=FORGED_SEQ, **{**d, **values}))
+    if t.role == "command":
+        d = {"robot": t.sender, "frame": frame, "pose_seq": 0, "state": codec.STATE_RUNNING, "ux": 0.1, "uy": 0.0}
+        return codec.encode(ControlVelocity(stamp_ns=stamp_ns, seq=FORGED_SEQ, **{**d, **values}))
+    if t.role == "odometry":
+        d = {"x": 0.0, "y": 0.0, "yaw": 0.0, "linear_x": 0.0, "angular_z": 0.0}
+        return codec.encode_odometry(
+            Odometry2D(stamp_ns=stamp_ns, frame_id=f"{t.robot}/odom", child_frame_id=f"{t.robot}/base_footprint",
+                       **{**d, **values})
+        )  # fmt: skip
+    d = {"sender": t.sender, "reference": frame, "x": 0.5, "y": 0.0}
+    return codec.encode(RelativePosition(stamp_ns=stamp_ns, seq=FORGED_SEQ, **{**d, **values}))
+
+
+def payloads(t: Target, frame: str, rng: np.random.Generator, big: bool) -> list[tuple[str, bytes]]:
+    """One round of hostile payloads for ``t``: (the counter each must land in, the payload). ``big`` adds the
+    1 MB ones."""
+    now = time.time_ns()
+    if t.role == "unknown":
+        return [(UNKNOWN_SENDER, _message(t, frame, now)), (UNKNOWN_SENDER, rng.bytes(48))]
+    if t.role == "own":
+        return [(IGNORED, _message(t, frame, YEAR_2038_NS)), (IGNORED, rng.bytes(48))]
+    good = _message(t, frame, now)
+    garbage = [b"", rng.bytes(48), b"\x00\x01\x00\x00" + rng.bytes(64), good[: len(good) // 2]]
+    out = [(MALFORMED, raw) for raw in garbage]
+    other = "tb3_other" if t.sender != "tb3_other" else "tb3_else"
+    if t.role == "odometry":
+        out += [
+            (MALFORMED, _message(t, frame, now, x=math.nan)),
+            (MALFORMED, _message(t, frame, now, linear_x=math.inf)),
+            (MALFORMED, codec.encode_cmd_vel("Twist", 0.1, 0.1)),
+            (MALFORMED, codec.encode(ControlPoint(t.robot, frame, now, 1, 0.0, 0.0, 0.0))),
+            (OUT_OF_BOUNDS, _message(t, frame, now, x=1e308)),
+            (OUT_OF_BOUNDS, _message(t, frame, now, x=1000.0)),
+            (OUT_OF_BOUNDS, _message(t, frame, now, linear_x=50.0)),
+            (OUT_OF_BOUNDS, _message(t, frame, now, angular_z=100.0)),
+        ]
+        if big:
+            out.append((MALFORMED, rng.bytes(MB)))
+    else:
+        name = "sender" if t.typename == RelativePosition.TYPENAME else "robot"
+        frame_field = "reference" if name == "sender" else "frame"
+        first, second = ("ux", "uy") if t.role == "command" else ("x", "y")
+        out += [
+            (MALFORMED, _message(t, frame, now, **{first: math.nan})),
+            (MALFORMED, _message(t, frame, now, **{second: -math.inf})),
+            (MALFORMED, _message(t, frame, now, **{name: other})),
+            (MALFORMED, _message(t, frame, now, **{frame_field: "elsewhere"})),
+            (MALFORMED, codec.encode_cmd_vel("TwistStamped", 0.1, 0.1, now, "x")),
+            (MALFORMED, codec.encode_odometry(Odometry2D(0.0, 0.0, 0.0, 0.0, 0.0, now))),
+            (OUT_OF_BOUNDS, _message(t, frame, now, **{first: 1e308})),
+        ]  # fmt: skip
+        if t.role == "command":
+            out += [
+                (OUT_OF_BOUNDS, _message(t, frame, now, ux=2e6)),
+                (OUT_OF_BOUNDS, _message(t, frame, now, state=codec.STATE_STALE)),
+            ]
+        else:
+            too_fast = {"heading": 4.0} if t.role == "pose" else {"vx": 50.0}  # beyond pi; beyond its model
+            out += [
+                (OUT_OF_BOUNDS, _message(t, frame, now, x=1000.0)),
+                (OUT_OF_BOUNDS, _message(t, frame, now, **too_fast)),
+            ]
+        if big:
+            out += [(MALFORMED, rng.bytes(MB)), (MALFORMED, _message(t, frame, now, **{name: "x" * MB}))]
+    if t.clocked:
+        out.append((STAMP, _message(t, frame, YEAR_2038_NS)))
+    return out
+
+
+class Ledger:
+    """What was injected: per (process, stream or ``None``, counter) and per key what the recorder can decode."""
+
+    def __init__(self) -> None:
+        self.counted: Counter[tuple[str, str | None, str]] = Counter()
+        self.decodable: Counter[str] = Counter()
+        self.sent = 0
+
+    def add(self, t: Target, kind: str, raw: bytes) -> None:
+        self.sent += 1
+        if kind != IGNORED:
+            self.counted[(t.process, t.stream if kind not in (MALFORMED, UNKNOWN_SENDER) else None, kind)] += 1
+        try:
+            codec.deserialize(raw, t.typename)
+        except codec.CodecError:
+            return
+        self.decodable[t.key] += 1
+
+    def total(self, process: str) -> int:
+        return sum(n for (p, _, _), n in self.counted.items() if p == process)
+
+    def check(self, reports: dict[str, dict[str, Any]], fleet: Fleet) -> None:
+        """Every process counted exactly what was injected into it, per kind and stream, and nothing else."""
+        for r in fleet.robot_names:
+            agent, bridge = reports[f"agent-{r}"], reports[f"bridge-{r}"]
+            a, b = f"agent-{r}", f"bridge-{r}"
+            assert agent["counters"]["malformed"] == self.counted[(a, None, MALFORMED)], (r, agent["counters"])
+            assert agent["counters"]["unknown_senders"] == self.counted[(a, None, UNKNOWN_SENDER)], r
+            assert "invalid" not in agent["counters"]["state_cycles"], (r, agent["counters"]["state_cycles"])
+            for peer, c in agent["peers"].items():
+                want = {k: self.counted[(a, peer, k)] for k in TRACK_REFUSALS}
+                assert {k: c[k] for k in TRACK_REFUSALS} == want, (a, peer, c)
+            malformed = bridge["counters"]["commands_malformed"] + bridge["link"]["odom_malformed"]
+            assert malformed == self.counted[(b, None, MALFORMED)], (r, bridge["counters"], bridge["link"])
+            for stream in ("commands", "odometry"):
+                c = bridge[stream]
+                want = {k: self.counted[(b, stream, k)] for k in TRACK_REFUSALS}
+                assert {k: c[k] for k in TRACK_REFUSALS} == want, (b, stream, c)
+                assert c["accepted"] > 20, (b, stream, c)
+            assert agent["counters"]["callback_errors"] == bridge["counters"]["callback_errors"] == 0
+
+
+def cmd_vel_in_bag(bag: Path, fleet: Fleet) -> dict[str, list[tuple[float, float]]]:
+    """Every cmd_vel the bag holds, per robot, as (v m/s, w rad/s)."""
+    from rosbags.rosbag2 import Reader
+
+    kinds = {f"/{keys.cmd_vel(r.name)}": (r.name, r.cmd_vel) for r in fleet.spec.robots}
+    out: dict[str, list[tuple[float, float]]] = {r: [] for r in fleet.robot_names}
+    with Reader(bag) as reader:
+        conns = [c for c in reader.connections if c.topic in kinds]
+        for conn, _t, raw in reader.messages(connections=conns):
+            robot, kind = kinds[conn.topic]
+            cmd = codec.decode_cmd_vel(raw, kind)
+            out[robot].append((cmd.linear_x, cmd.angular_z))
+    return out
+
+
+def assert_cmd_vel_within_limits(bag: Path, fleet: Fleet) -> int:
+    """No cmd_vel of the run was non-finite or beyond its robot's limits; the number checked."""
+    n = 0
+    for robot, cmds in cmd_vel_in_bag(bag, fleet).items():
+        v_max, w_max = fleet.limits(robot)
+        for v, w in cmds:
+            assert math.isfinite(v) and math.isfinite(w) and abs(v) <= v_max + 1e-9 and abs(w) <= w_max + 1e-9, (
+                robot, v, w
+            )  # fmt: skip
+        n += len(cmds)
+    return n
