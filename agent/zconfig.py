@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from agent.errors import ConfigError
-from agent.files import read_text_file
+from agent.files import MAX_YAML_DEPTH, read_text_file
 
 if TYPE_CHECKING:
     import zenoh
@@ -173,6 +173,38 @@ def router_config(settings: ZenohSettings, listen: list[str] | None = None, sour
     )
 
 
+def json5_depth_problem(text: str, limit: int) -> str | None:
+    """``nested more than LIMIT levels deep (line N)`` when ``text``'s brackets nest deeper than ``limit``
+    (strings and comments skipped), else ``None``."""
+    depth, line, i, n = 0, 1, 0, len(text)
+    while i < n:
+        c = text[i]
+        if c in "\"'":
+            j = i + 1
+            while j < n and text[j] != c:
+                j += 2 if text[j] == "\\" else 1
+            line += text.count("\n", i, j)
+            i = j
+        elif text.startswith("//", i):
+            j = text.find("\n", i)
+            i = n if j < 0 else j - 1
+        elif text.startswith("/*", i):
+            j = text.find("*/", i + 2)
+            j = n if j < 0 else j + 1
+            line += text.count("\n", i, j)
+            i = j
+        elif c == "\n":
+            line += 1
+        elif c in "[{":
+            depth += 1
+            if depth > limit:
+                return f"nested more than {limit} levels deep (line {line})"
+        elif c in "]}":
+            depth -= 1
+        i += 1
+    return None
+
+
 def load_zenoh_file(path: Path) -> zenoh.Config:
     """A Zenoh configuration file (JSON5, as ``configs/zenoh/*.json5``), checked by Zenoh itself.
 
@@ -181,6 +213,9 @@ def load_zenoh_file(path: Path) -> zenoh.Config:
     import zenoh
 
     text = read_text_file(path, ConfigError)
+    problem = json5_depth_problem(text, MAX_YAML_DEPTH)
+    if problem is not None:  # Zenoh's parser recurses: 100,000 levels overflow its stack (SIGSEGV)
+        raise ConfigError(str(path), [problem])
     try:
         cfg = zenoh.Config.from_json5(text)
         cfg.insert_json5("scouting/multicast/enabled", "false")

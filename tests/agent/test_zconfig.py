@@ -90,3 +90,17 @@ def test_invalid_endpoints_are_refused(endpoint: str) -> None:
 
     with pytest.raises(ValueError):
         check_endpoint(endpoint)
+
+
+def test_a_zenoh_file_nested_too_deep_is_one_line_not_a_crash(tmp_path: Path) -> None:
+    """Zenoh's JSON5 parser recurses: 100,000 levels crashed ``triform router --config`` with SIGSEGV."""
+    from agent.zconfig import json5_depth_problem, load_zenoh_file
+
+    deep = tmp_path / "deep.json5"
+    deep.write_text("{a: " * 100_000 + "1" + "}" * 100_000)
+    with pytest.raises(ConfigError) as err:
+        load_zenoh_file(deep)
+    assert str(err.value) == f"{deep}: nested more than 64 levels deep (line 1)"
+    quoted = "{a: \"[[[[\", b: '{{\\'{{', // [[[[\n /* {{{{\n */ c: [[1]]}"
+    assert json5_depth_problem(quoted, 3) is None
+    assert json5_depth_problem("\n\n{a:\n[[[1]]]}", 3) == "nested more than 3 levels deep (line 4)"

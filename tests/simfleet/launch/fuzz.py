@@ -43,10 +43,12 @@ MALFORMED, OUT_OF_BOUNDS, STAMP, UNKNOWN_SENDER, IGNORED = (
     "unknown_senders",
     "ignored",
 )
-TRACK_REFUSALS = ("stamp_out_of_window", "out_of_bounds", "out_of_order", "implausible_motion")
-"""A stream's refusal counters that real traffic of an undisturbed run leaves at zero. ``late`` and
-``rate_limited`` are not among them: a process stalled by a loaded machine is handed a backlog at once
-(:mod:`agent.peers`), whose late messages may even re-anchor the clock estimate (``clock_jumps``)."""
+TRACK_REFUSALS = ("stamp_out_of_window", "out_of_bounds", "out_of_order")
+"""A stream's refusal counters that real traffic of an undisturbed run leaves at zero. ``late``,
+``rate_limited`` and ``implausible_motion`` are not among them: a process stalled by a loaded machine is handed
+a backlog at once (:mod:`agent.peers`), whose late messages may re-anchor the clock estimate (``clock_jumps``),
+after which the next position can be farther from the last accepted one than the time between their receipts
+allows. No injected payload is meant for them, and each one is found in the counter it is meant for."""
 
 
 @dataclass(frozen=True)

@@ -134,3 +134,38 @@ def test_through_a_router_as_a_fleet_run_feeds_it(fleet: Fleet, tmp_path: Path) 
     assert pose is not None
     np.testing.assert_allclose(pose[:, :2], [[0.5, 0.0], [1.0, 0.5], [0.5, 1.0], [0.0, 0.5]], atol=1e-12)
     assert m.agent_status["tb3_0"].state == codec.STATE_RUNNING and m.agent_status["tb3_0"].received == 4
+
+
+def test_non_finite_and_implausible_odometry_never_reaches_the_trajectory_or_the_outputs(
+    fleet: Fleet, tmp_path: Path
+) -> None:
+    """Issue 10: NaN odometry under fuzzing had put a bare ``NaN`` in summary.json, a wrong convergence time and
+    NaN rows in trajectory.npz. Now each such sample is dropped and counted; the pose before it stays."""
+    import json
+
+    from simfleet.sim.summary import summarize, write_run_outputs
+
+    m = Monitor(fleet)
+    for name in fleet.robot_names:
+        m.on_message(keys.odom(name), codec.ODOMETRY, odometry(0.0, 0.0, 0.0))
+    assert m.sample() is not None
+    bad = [(math.nan, 0.0), (0.0, math.inf), (1e308, 0.0), (0.0, -2e6)]
+    for x, y in bad:
+        m.on_message(keys.odom("tb3_2"), codec.ODOMETRY, odometry(x, y, 0.0))
+        assert m.sample() is not None
+    assert m.implausible == len(bad)
+    t, pose, points = m.trajectory()
+    assert np.isfinite(pose).all() and np.isfinite(points).all() and len(t) == 1 + len(bad)
+    np.testing.assert_array_equal(pose[-1], pose[0])
+    s = summarize(
+        scenario="sq", method="proposed", robot_model="unicycle", formation=fleet.formation, t=t, points=points
+    )
+    write_run_outputs(tmp_path, s, fleet.formation, t, points, pose)
+
+    def no_constant(name: str) -> float:
+        raise AssertionError(f"summary.json holds {name}")
+
+    data = json.loads((tmp_path / "summary.json").read_text(), parse_constant=no_constant)
+    assert data["converged"] and data["convergence_time_s"] == 0.0  # the starts are the square; no sample broke it
+    with np.load(tmp_path / "trajectory.npz") as npz:
+        assert all(np.isfinite(npz[k]).all() for k in ("t", "points", "pose"))
