@@ -230,3 +230,12 @@ def assert_cmd_vel_within_limits(bag: Path, fleet: Fleet) -> int:
             )  # fmt: skip
         n += len(cmds)
     return n
+
+
+def largest_command_m_s(fleet: Fleet, robot: str) -> float:
+    """The largest |u| (m/s) the law gives ``robot`` along the ``triform sim`` twin of ``fleet``."""
+    from agent.law import fleet_field, plan
+    from simfleet.launch.cli import sim_twin
+
+    g, i = plan(fleet.formation.law_graph()), fleet.index(robot)
+    return max(float(np.hypot(*fleet_field(p, g)[i])) for p in sim_twin(fleet, 30.0).points)

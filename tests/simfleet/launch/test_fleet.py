@@ -259,8 +259,6 @@ def test_hostile_payloads_on_every_key_agents_and_bridges_subscribe_to_change_no
     on its keys, per kind and stream; the fleet forms as its twin does; no cmd_vel is non-finite or beyond its
     robot's limits; the victim's commands stay those of the law; the bag holds every message published, plus
     exactly the injected ones that are valid CDR."""
-    from tests.simfleet.launch.test_fleet_attacks import largest_command_m_s
-
     fleet = load_fleet("exp1-square-line")
     rng = np.random.default_rng(11)
     victim, faked = "tb3_1", "tb3_0"
@@ -309,10 +307,11 @@ def test_hostile_payloads_on_every_key_agents_and_bridges_subscribe_to_change_no
     assert ledger.sent >= (FUZZ_SOAK_MESSAGES if soak else 1500)
     ledger.check(res.reports, fleet)
     assert ledger.counted[(f"agent-{victim}", faked, fuzz.OUT_OF_BOUNDS)] > 50
+    assert res.reports[f"agent-{victim}"]["peers"][faked]["accepted"] > 50  # the real one went on meanwhile
     assert res.bag is not None
     assert fuzz.assert_cmd_vel_within_limits(res.bag, fleet) > 1000
     law = real_commands_m_s(res.bag, fleet.name, victim)
-    assert len(law) > 100 and max(law) <= 2.0 * largest_command_m_s(fleet, victim), max(law)
+    assert len(law) > 100 and max(law) <= 2.0 * fuzz.largest_command_m_s(fleet, victim), max(law)
     # the bag holds every message the fleet published; injected payloads that are valid CDR are extra
     assert res.missing() == {k: -n for k, n in sorted(ledger.decodable.items())}
     assert not res.unreported
