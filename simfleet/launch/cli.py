@@ -298,9 +298,10 @@ def check_router_endpoint(router: str) -> None:
         raise ConfigError("--router", [str(exc)]) from None
 
 
-PROCESS_MB = 80.0
-"""Memory (MB) one process of a fleet run takes: a Python interpreter with Zenoh and NumPy, as measured on an
-agent, a bridge and a guard of ``exp1-square-line`` (55-70 MB resident each), rounded up."""
+PROCESS_MB = 120.0
+"""Memory (MB) one process of a fleet run takes: a Python interpreter with Zenoh and NumPy. Measured resident
+while fleets of ``exp1-square-line`` ran: 100-155 MB for an agent, a bridge or a guard, 105-150 MB for the
+router, 170 MB for the simulated fleet."""
 PROCESSES_PER_ROBOT = 3
 """An agent, a bridge and a guard."""
 

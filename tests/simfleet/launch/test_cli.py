@@ -178,7 +178,7 @@ def test_a_fleet_that_does_not_fit_in_memory_is_refused_with_its_numbers() -> No
     check_fleet_fits(4, True, available_mb=2000.0)
     with pytest.raises(FleetError) as err:
         check_fleet_fits(1000, True, available_mb=21_000.0)
-    assert str(err.value).startswith("1000 robots need 3002 processes of about 80 MB each, 234.5 GB, and this machine")
+    assert str(err.value).startswith("1000 robots need 3002 processes of about 120 MB each, 351.8 GB, and this machine")
     assert "20.5 GB available" in str(err.value)
     with pytest.raises(FleetError, match="4 robots need 13 processes"):
         check_fleet_fits(4, False, available_mb=500.0)
@@ -215,5 +215,5 @@ def test_fleet_up_with_1000_robots_is_refused_with_its_memory_before_anything_st
     """Loading the file is linear in the robots' pairs (it was cubic: minutes), then the estimate refuses it."""
     fleet = big_fleet_file(tmp_path / "f1000.yaml", 1000)
     line = one_error_line(fleet_up_cli(str(fleet), "--out", str(tmp_path / "run"), timeout_s=180.0))
-    assert line.startswith("error: 1000 robots need 3002 processes of about 80 MB each, 234.5 GB")
+    assert line.startswith("error: 1000 robots need 3002 processes of about 120 MB each, 351.8 GB")
     assert not (tmp_path / "run" / "logs").exists()
