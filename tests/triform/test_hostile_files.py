@@ -12,6 +12,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -98,7 +99,7 @@ def test_every_command_that_reads_a_file_refuses_a_hostile_one_in_error_lines(tm
     assert not bad, "\n".join(bad)
 
 
-def run_commands(argvs: list[list[str]]) -> list[dict[str, object]]:
+def run_commands(argvs: list[list[str]]) -> list[dict[str, Any]]:
     """Each command line through ``triform``'s ``main`` in one child (see :data:`DRIVER`); a crash fails."""
     r = subprocess.run(
         [sys.executable, "-c", DRIVER, json.dumps(argvs), str(SECONDS_PER_COMMAND)],

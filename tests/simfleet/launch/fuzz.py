@@ -27,6 +27,7 @@ import numpy as np
 from agent import codec, keys
 from agent.codec import ControlPoint, ControlVelocity, Odometry2D, RelativePosition
 from agent.defaults import NS
+from agent.errors import CodecError
 from agent.fleetfile import Fleet
 
 YEAR_2038_NS = 2_145_000_000 * NS
@@ -176,7 +177,7 @@ class Ledger:
             self.counted[(t.process, t.stream if kind not in (MALFORMED, UNKNOWN_SENDER) else None, kind)] += 1
         try:
             codec.deserialize(raw, t.typename)
-        except codec.CodecError:
+        except CodecError:
             return
         self.decodable[t.key] += 1
 

@@ -219,11 +219,11 @@ def refused_so_far(run: FleetRun, process: str) -> int:
     role, robot = process.split("-", 1)
     if role == "agent":
         a = run.monitor.agent_status.get(robot)
-        return -1 if a is None else a.malformed + a.unknown_senders + a.stamp_refused + a.out_of_bounds
+        return -1 if a is None else int(a.malformed + a.unknown_senders + a.stamp_refused + a.out_of_bounds)
     b = run.monitor.bridge_status.get(robot)
     if b is None:
         return -1
-    return (
+    return int(
         b.commands_malformed + b.odom_malformed + b.commands_stamp_refused + b.odom_stamp_refused
         + b.commands_implausible + b.odom_implausible
     )  # fmt: skip
