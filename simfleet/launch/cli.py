@@ -15,11 +15,14 @@ Robots = Literal["sim", "ros2dds", "rmw_zenoh", "dds"]
 
 if TYPE_CHECKING:
     import threading
+    from collections.abc import Callable
 
     from agent.fleetfile import Fleet
+    from agent.reference import Reference
     from agent.transport import Transport
     from simfleet.launch.fleet import FleetRun, RunResult
     from simfleet.sim.engine import SimResult
+    from simfleet.world.scenario import Scenario
 
 
 def parse_robot_routers(values: list[str] | None) -> dict[str, str]:
@@ -122,15 +125,10 @@ def fleet_from_scenario(name: str) -> Fleet:
 
     A holonomic scenario becomes unicycles with the paper's real-robot settings (L = 0.05 m, 0.2 m/s, 0.9 rad/s).
     """
-    from agent.errors import ConfigError
     from agent.fleetfile import build_fleet
     from simfleet.world.scenario import load_scenario
 
     sc = load_scenario(name)
-    if sc.move is not None:
-        raise ConfigError(
-            sc.source, ["move: the runtime holds formations still; run a moving formation with triform sim"]
-        )
     rob = sc.robot
     unicycle = rob.model == "unicycle"
     name = "".join(ch if ch.isalnum() else "_" for ch in sc.name).strip("_") or "fleet"
@@ -154,24 +152,31 @@ def resolve_fleet(name: str) -> Fleet:
     A file is a fleet file when it holds ``robots`` and a scenario otherwise; a name is looked for in
     ``configs/fleets`` first, then in ``configs/scenarios``.
     """
+    return resolve_run(name)[0]
+
+
+def resolve_run(name: str) -> tuple[Fleet, Scenario | None]:
+    """:func:`resolve_fleet`, and the scenario ``name`` is, if it is one (``None`` for a fleet file)."""
     from agent.errors import ConfigError
     from agent.files import read_yaml_documents
     from agent.fleetfile import build_fleet, find_fleet_file, load_fleet
-    from simfleet.world.scenario import resolve_config
+    from simfleet.world.scenario import load_scenario, resolve_config
 
     path = Path(name)
     if path.exists() and not path.is_dir():
         docs = read_yaml_documents(path, ConfigError)
         is_fleet = len(docs) == 1 and isinstance(docs[0], dict) and "robots" in docs[0]
-        return build_fleet(docs[0], str(path), path.parent) if is_fleet else fleet_from_scenario(name)
+        if is_fleet:
+            return build_fleet(docs[0], str(path), path.parent), None
+        return fleet_from_scenario(name), load_scenario(name)
     if find_fleet_file(name) is not None:
-        return load_fleet(name)
+        return load_fleet(name), None
     try:
         scenario = resolve_config(name, "scenarios")
     except ConfigError:
         where = "neither a file, nor a fleet in configs/fleets, nor a scenario in configs/scenarios"
         raise ConfigError(name, [where]) from None
-    return fleet_from_scenario(str(scenario))
+    return fleet_from_scenario(str(scenario)), load_scenario(str(scenario))
 
 
 def with_faults(fleet: Fleet, loss: float | None, latency: float | None, jitter: float | None) -> Fleet:
@@ -368,7 +373,9 @@ def fleet_up(
     check_output_folder(out)
     if router is not None:
         check_router_endpoint(router)
-    fleet = with_faults(resolve_fleet(name), loss, latency, jitter)
+    fleet, scenario = resolve_run(name)
+    fleet = with_faults(fleet, loss, latency, jitter)
+    move = None if scenario is None or scenario.move is None else scenario.move
     if robots != "sim":
         fleet = with_backend(fleet, robots)
     if not safety:
@@ -379,13 +386,20 @@ def fleet_up(
     formed = False
     with FleetRun(fleet, out, RunOptions(router=router, robots=robots, restart=RestartPolicy())) as run:
         started = time.monotonic()  # every process is up
+        led = None
         if progress:
             with Live(live_table(run, started, timeout), console=console, refresh_per_second=4) as live:
-                formed = run.wait_until(
-                    run.formed, timeout, tick=lambda: live.update(live_table(run, started, timeout))
-                )
+
+                def tick() -> None:
+                    live.update(live_table(run, started, timeout))
+
+                formed = run.wait_until(run.formed, timeout, tick=tick)
+                if formed and move is not None:
+                    led = lead_formation(run, move.reference(timeout), tick)
         else:
             formed = run.wait_until(run.formed, timeout)
+            if formed and move is not None:
+                led = lead_formation(run, move.reference(timeout))
         res = run.finish()
     if res.t.size == 0:
         from simfleet.errors import FleetError
@@ -414,6 +428,8 @@ def fleet_up(
             "final_shape_error": float(shape_error(twin.points[-1], fleet.formation.targets)),
             "shape_error_vs_fleet": vs_twin,
         },
+        reference=None if led is None else led[0],
+        leader=None if led is None else led[1],
     )
     write_run_outputs(
         out,
@@ -425,6 +441,37 @@ def fleet_up(
         title=f"{fleet.name}: {len(fleet.robot_names)} agent + bridge process pairs over Zenoh, {s.outcome}",
     )
     return s.model_dump()
+
+
+def lead_formation(
+    run: FleetRun, ref: Reference, tick: Callable[[], None] | None = None
+) -> tuple[Reference, dict[str, Any]] | None:
+    """Lead the formed fleet of ``run`` along ``ref`` (a scenario's ``move``) as ``triform fleet move`` does, from
+    now on (the scenario's ``start_s`` is for ``sim``, where nothing says when the shape has formed); the
+    monitor samples meanwhile. Returns the leader as the summary measures it (started at the monitor's time) and
+    the leader's report."""
+    import dataclasses
+    import threading as th
+
+    from bridge.move import SETTLE_S, run_move
+
+    transport = run.transport
+    if transport is None:
+        return None
+    ref = dataclasses.replace(ref, start_s=0.0)
+    out: dict[str, Any] = {}
+
+    def lead() -> None:
+        try:
+            out.update(run_move(run.fleet, ref, transport, run.fleet.spec.rates.agent_hz))
+        except Exception as exc:  # reported in the summary; the run's outputs are still written
+            out["error"] = str(exc)
+
+    started = run.monitor.t[-1] if run.monitor.t else 0.0
+    worker = th.Thread(target=lead, name="leader", daemon=True)
+    worker.start()
+    run.wait_until(lambda: not worker.is_alive(), ref.duration_s + SETTLE_S + 30.0, tick=tick)
+    return dataclasses.replace(ref, start_s=started), out
 
 
 STARTUP_S = 2.0

@@ -297,10 +297,12 @@ class FleetRun:
         received = rec.received() if rec else {}
         recorded = rec.recorded() if rec else {}
         malformed = rec.malformed() if rec else {}
+        own = self.transport.published() if self.transport is not None else {}
         if self.transport is not None:
             self.transport.close()
         self.procs.stop_all()
-        reports = {}
+        # what this process put itself (the leader of a moving scenario) is counted like every other process's
+        reports: dict[str, Any] = {"launcher": {"published": own}} if own else {}
         for f in sorted(self.reports_dir.glob("*.json")):
             with contextlib.suppress(OSError, ValueError):
                 reports[f.stem] = json.loads(f.read_text())

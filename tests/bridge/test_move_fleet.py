@@ -84,3 +84,16 @@ def test_a_bad_move_is_refused_in_one_line_before_anything_is_sent(tmp_path: Pat
     assert res.returncode == 2, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error:") and line in lines[0], res.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.multiprocess
+@pytest.mark.timeout(600)
+def test_fleet_up_of_the_moving_square_keeps_its_shape_along_the_3_m_path(tmp_path: Path) -> None:
+    from simfleet.launch.cli import fleet_up
+
+    s = fleet_up("move-square-path", tmp_path / "run", progress=False)
+    assert s["outcome"] == "formed" and s["messages"]["complete"]
+    assert s["move_path_m"] == pytest.approx(3.0)
+    assert s["move_max_shape_error_m"] is not None and s["move_max_shape_error_m"] < s["shape_tolerance_m"]
+    assert s["leader"]["miss_m"] is not None and s["leader"]["miss_m"] <= 0.01

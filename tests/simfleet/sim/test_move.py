@@ -71,8 +71,10 @@ def test_the_batch_simulator_refuses_a_moving_formation_instead_of_holding_it_st
         BatchSpec.from_scenario(load_scenario("move-square-path"))
 
 
-def test_fleet_up_refuses_a_moving_scenario_instead_of_holding_it_still() -> None:
-    from simfleet.launch.cli import fleet_from_scenario
+def test_fleet_up_of_a_moving_scenario_knows_its_leader() -> None:
+    from simfleet.launch.cli import resolve_run
 
-    with pytest.raises(ConfigError, match="move: the runtime holds formations still"):
-        fleet_from_scenario("move-square-path")
+    fleet, sc = resolve_run("move-square-path")
+    assert sc is not None and sc.move is not None and sc.move.reference(sc.duration).length_m == pytest.approx(3.0)
+    assert fleet.robot_names == ["tb3_0", "tb3_1", "tb3_2", "tb3_3"]
+    assert resolve_run("exp1-square-line")[1] is None  # a fleet file of that name comes first
