@@ -10,7 +10,7 @@ import signal
 import threading
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -19,7 +19,6 @@ from agent.files import write_json
 
 if TYPE_CHECKING:
     from agent.fleetfile import Fleet
-    from simfleet.standins.dds import DdsFleet
     from simfleet.standins.tb3 import StandInSpec
 
 
@@ -43,23 +42,6 @@ def stand_in_specs(fleet: Fleet, clock_offset_s: float = 0.0) -> list[StandInSpe
     return specs
 
 
-def fleet_report(fleet: DdsFleet) -> dict[str, Any]:
-    """Each stand-in's fleet-frame pose and what it was sent (the ground truth of a rehearsal)."""
-    out: dict[str, Any] = {}
-    for name, robot in fleet.robots.items():
-        log = robot.commands
-        out[name] = {
-            "world_pose": [float(x) for x in robot.world_pose()],
-            "odom_published": robot.odom_published,
-            "commands": log.received,
-            "over_limit": log.over_limit,
-            "max_abs_linear": log.max_abs_linear,
-            "max_abs_angular": log.max_abs_angular,
-            "last_command": list(log.last),
-        }
-    return out
-
-
 def run_dds_robots(fleet_name: str, loopback: bool, report: Path | None, clock_offset_s: float) -> None:
     from agent.fleetfile import load_fleet
     from bridge.ddsconfig import require_cyclonedds, use_loopback
@@ -80,7 +62,7 @@ def run_dds_robots(fleet_name: str, loopback: bool, report: Path | None, clock_o
         while not stop.wait(0.5):
             if robots.errors:
                 typer.echo(f"stand-in error: {robots.errors[-1]}", err=True)
-        out = {"role": "dds-robots", "robots": fleet_report(robots), "wall_s": time.monotonic() - started}
+        out = {"role": "dds-robots", "robots": robots.report(), "wall_s": time.monotonic() - started}
     if report is not None:
         report.parent.mkdir(parents=True, exist_ok=True)
         write_json(report, out)

@@ -23,7 +23,7 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from types import TracebackType
-from typing import Generic, Literal, TypeVar
+from typing import Any, Generic, Literal, TypeVar
 
 import numpy as np
 
@@ -194,6 +194,22 @@ class StandInFleet(Generic[R]):
         """Fleet-frame poses (N, 3) of ``names`` (default: every robot, in the order given)."""
         order = list(names) if names is not None else list(self.robots)
         return np.array([self.robots[n].world_pose() for n in order])
+
+    def report(self) -> dict[str, dict[str, Any]]:
+        """Each robot's fleet-frame pose and what it was sent (the ground truth of a rehearsal), as JSON values."""
+        out: dict[str, dict[str, Any]] = {}
+        for name, robot in self.robots.items():
+            log = robot.commands
+            out[name] = {
+                "world_pose": [float(x) for x in robot.world_pose()],
+                "odom_published": robot.odom_published,
+                "commands": log.received,
+                "over_limit": log.over_limit,
+                "max_abs_linear": log.max_abs_linear,
+                "max_abs_angular": log.max_abs_angular,
+                "last_command": list(log.last),
+            }
+        return out
 
     def __getitem__(self, name: str) -> R:
         return self.robots[name]

@@ -1,0 +1,210 @@
+"""The ``dds`` backend against real ROS 2 nodes: TurtleBot3 stand-ins in rclpy (Jazzy's Fast DDS 2.14, Kilted's
+Fast DDS 3.2), from the wheels ``scripts/ros2-venvs.sh`` installs.
+
+Each scenario runs in a loopback-only network namespace of its own (DDS discovery multicasts; nothing leaves it)
+and a PID namespace, so every process of it (the rclpy robots, the rclpy listener, ``triform fleet up``'s router,
+agents and bridges) ends with it. This module is also the scenario's entry point inside the namespace:
+``python -m tests.simfleet.standins.test_rclpy_interop DISTRO MODEL OUT`` writes ``OUT/result.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytest.importorskip("cyclonedds")
+
+REPO = Path(__file__).resolve().parents[3]
+STANDIN = REPO / "simfleet" / "standins" / "rclpy_tb3.py"
+ROS2_HOME = Path(os.environ.get("TRIFORM_ROS2_HOME", Path.home() / ".cache" / "triform" / "ros2"))
+CMD_VEL = ["TwistStamped", "Twist", "TwistStamped", "Twist"]
+"""Jazzy-style (TurtleBot3 2.2.6+) and older robots mixed."""
+LOOPBACK_NETNS = [
+    "unshare", "--net", "--pid", "--fork", "--kill-child", "--mount-proc", "bash", "-c",
+    'ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec "$@"', "_",
+]  # fmt: skip
+SCENARIO_TIMEOUT_S = 240.0
+
+
+def ros2_python(distro: str) -> Path | None:
+    """The Python of the ``distro`` venv made by ``scripts/ros2-venvs.sh``, or ``None`` when it is not there."""
+    python = ROS2_HOME / distro / "bin" / "python"
+    return python if python.is_file() and (ROS2_HOME / distro / ".triform-ready").is_file() else None
+
+
+class RosProcess:
+    """``rclpy_tb3.py ROLE`` in a ROS 2 venv: started, ready (its nodes exist), stopped by SIGTERM, its report."""
+
+    def __init__(self, python: Path, role: str, specs: list[Any], report: Path, log: Path) -> None:
+        self.report_path = report
+        self._log = log.open("wb")
+        payload = json.dumps([asdict(s) for s in specs])
+        self.proc = subprocess.Popen(
+            [str(python), str(STANDIN), role, payload, "--report", str(report)],
+            stdout=subprocess.PIPE, stderr=self._log,
+        )  # fmt: skip
+        assert self.proc.stdout is not None
+        line = self.proc.stdout.readline()
+        if line.strip() != b"ready":
+            self.proc.kill()
+            raise RuntimeError(f"{role} did not start: {line!r}; see {log}")
+
+    def stop(self) -> dict[str, Any]:
+        self.proc.terminate()
+        self.proc.wait(timeout=20)
+        self._log.close()
+        result: dict[str, Any] = json.loads(self.report_path.read_text())
+        return result
+
+
+def scenario(distro: str, model: str, out: Path) -> dict[str, Any]:
+    """The square from a line, driven through the ``dds`` backend against 4 rclpy robots, with a rclpy listener.
+
+    Waffle Pi robots under the fleet's own limits, or Burgers under only the model's (the fleet file's
+    ``v_max``/``w_max`` cleared)."""
+    import yaml
+
+    from agent.fleetfile import load_fleet
+    from bridge.ddsconfig import unused_domain_id
+    from simfleet.errors import FleetError
+    from simfleet.launch.cli import fleet_up
+    from simfleet.standins.cli import stand_in_specs
+
+    python = ros2_python(distro)
+    assert python is not None
+    # Cyclone's defaults inside the namespace: multicast discovery on lo, as Fast DDS's defaults expect.
+    os.environ.pop("CYCLONEDDS_URI", None)
+    domain = unused_domain_id()
+    fleet = load_fleet("exp1-square-line")
+    data = fleet.spec.model_dump(mode="json", by_alias=True)
+    data["formation"] = fleet.formation.to_spec()
+    for r, kind in zip(data["robots"], CMD_VEL, strict=True):
+        r.update(ros_domain_id=domain, cmd_vel=kind, model=model)
+        r.setdefault("options", {})["command_log"] = str(out / "commands" / f"{r['name']}.jsonl")
+    if model == "burger":
+        data["control"].update(v_max=None, w_max=None)
+    (out / "commands").mkdir(parents=True, exist_ok=True)
+    path = out / "square-rclpy.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    fleet = load_fleet(str(path))
+    specs = stand_in_specs(fleet)
+    t0 = time.monotonic()
+    robots = RosProcess(python, "robots", specs, out / "robots.json", out / "robots.log")
+    listener = RosProcess(python, "listen", specs, out / "listener.json", out / "listener.log")
+    t_ros = time.monotonic()
+    summary: dict[str, Any] | None = None
+    error = None
+    try:
+        summary = fleet_up(str(path), out / "run", robots="dds", progress=False, timeout_s=120.0)
+    except FleetError as exc:
+        error = str(exc)
+    finally:
+        t_fleet = time.monotonic()
+        heard = listener.stop()
+        robot_report = robots.stop()
+    phases = {"ros_nodes_s": t_ros - t0, "fleet_up_s": t_fleet - t_ros, "stop_s": time.monotonic() - t_fleet}
+    logs = {
+        name: [json.loads(line) for line in (out / "commands" / f"{name}.jsonl").read_text().splitlines()]
+        for name in fleet.robot_names
+    }
+    return {"domain": domain, "summary": summary, "error": error, "robots": robot_report, "heard": heard["heard"],
+            "bridge_commands": logs, "fleet_file": str(path), "phases": phases}  # fmt: skip
+
+
+def run_in_namespace(distro: str, model: str, out: Path) -> dict[str, Any]:
+    out.mkdir(parents=True, exist_ok=True)
+    module = "tests.simfleet.standins.test_rclpy_interop"
+    cmd = [*LOOPBACK_NETNS, sys.executable, "-m", module, distro, model, str(out)]
+    done = subprocess.run(cmd, cwd=REPO, capture_output=True, timeout=SCENARIO_TIMEOUT_S, check=False)
+    assert done.returncode == 0, f"scenario failed ({done.returncode}): {done.stderr.decode()[-3000:]}"
+    result: dict[str, Any] = json.loads((out / "result.json").read_text())
+    return result
+
+
+VARIANTS = [
+    pytest.param(("jazzy", "waffle_pi"), id="jazzy-waffle_pi"),
+    pytest.param(("kilted", "waffle_pi"), id="kilted-waffle_pi"),
+    pytest.param(("jazzy", "burger"), id="jazzy-burger", marks=pytest.mark.slow),
+    pytest.param(("kilted", "burger"), id="kilted-burger", marks=pytest.mark.slow),
+]
+"""Fast DDS 2.14 and 3.2 robots; the Burger runs (model limits only) are the long variants."""
+
+
+@pytest.fixture(scope="module", params=VARIANTS)
+def square(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> tuple[str, dict[str, Any]]:
+    distro, model = request.param
+    if ros2_python(distro) is None:
+        missing = f"no {distro} rclpy venv under {ROS2_HOME} (make it with scripts/ros2-venvs.sh)"
+        if os.environ.get("TRIFORM_REQUIRE_ROS2"):  # CI (.ci/run) installs them: missing there is a failure
+            pytest.fail(missing)
+        pytest.skip(missing)
+    return distro, run_in_namespace(distro, model, tmp_path_factory.mktemp(f"rclpy-{distro}-{model}"))
+
+
+@pytest.mark.multiprocess
+def test_square_forms_against_rclpy_turtlebots(square: tuple[str, dict[str, Any]]) -> None:
+    from agent.fleetfile import load_fleet
+    from agent.kinematics import control_point
+    from agent.metrics import shape_error, shape_tolerance
+
+    distro, result = square
+    assert result["error"] is None, f"{distro}: {result['error']}"
+    summary = result["summary"]
+    assert summary["converged"], summary["outcome"]
+    fleet = load_fleet(result["fleet_file"])
+    robots = result["robots"]["robots"]
+    assert result["robots"]["errors"] == []
+    truth = [robots[n]["world_pose"] for n in fleet.robot_names]
+    import numpy as np
+
+    targets = fleet.formation.targets
+    true_error = float(shape_error(control_point(np.array(truth), fleet.spec.control.L), targets))
+    assert true_error < shape_tolerance(targets), f"the rclpy robots' own poses are {true_error:.3f} m off the square"
+    for name in fleet.robot_names:
+        v_max, w_max = fleet.limits(name)
+        r = robots[name]
+        assert r["commands"] > 100, f"{name} got {r['commands']} commands"
+        assert r["over_limit"] == 0
+        assert r["max_abs_linear"] <= v_max + 1e-12 and r["max_abs_angular"] <= w_max + 1e-12
+        assert r["last_command"] == [0.0, 0.0], f"{name} was left moving at {r['last_command']}"
+
+
+@pytest.mark.multiprocess
+def test_a_ros2_node_hears_exactly_what_the_bridges_sent(square: tuple[str, dict[str, Any]]) -> None:
+    """Decoded content, not bytes (rclpy's CDR pads arbitrarily). From the first non-zero command on, the listener
+    heard every command the bridge logged, in order, with the same stamp and velocities; before that only zeros
+    may be missing: samples sent while DDS discovery has not yet matched the bridge's writer with the listener
+    (a volatile writer keeps nothing for readers it does not know yet). Nothing was heard that was not sent."""
+    _, result = square
+    for name, sent in result["bridge_commands"].items():
+        heard = result["heard"][name]
+        expected = []
+        for c in sent:
+            entry = {"source_stamp_ns": c["stamp_ns"], "linear": [c["linear_x"], 0.0, 0.0],
+                     "angular": [0.0, 0.0, c["angular_z"]]}  # fmt: skip
+            if "frame_id" in c:
+                entry.update(stamp_ns=c["stamp_ns"], frame_id=c["frame_id"])
+            expected.append(entry)
+        moving = next(i for i, c in enumerate(sent) if c["linear_x"] or c["angular_z"])
+        assert len(sent) - moving > 100, f"{name}: only {len(sent) - moving} commands after the first non-zero one"
+        tail = len(expected) - moving
+        assert heard[-tail:] == expected[moving:], f"{name}: the listener did not hear the driving commands as sent"
+        early = iter(expected[:moving])
+        in_order = all(any(h == e for e in early) for h in heard[:-tail])
+        assert in_order, f"{name}: heard what was not sent, or out of order"
+        missed = [e for e in expected[:moving] if e not in heard]
+        assert all(e["linear"] == [0.0] * 3 and e["angular"] == [0.0] * 3 for e in missed)
+        assert heard[-1]["linear"] == [0.0, 0.0, 0.0] and heard[-1]["angular"] == [0.0, 0.0, 0.0]
+
+
+if __name__ == "__main__":
+    distro_arg, model_arg, out_arg = sys.argv[1], sys.argv[2], Path(sys.argv[3])
+    (out_arg / "result.json").write_text(json.dumps(scenario(distro_arg, model_arg, out_arg)))
