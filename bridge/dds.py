@@ -8,10 +8,17 @@ ROS 2's ``/<ns>/cmd_vel`` is the DDS topic ``rt/<ns>/cmd_vel`` of type ``geometr
 Both use the QoS turtlebot3_node declares (reliable, keep last 10, volatile), so its subscription matches our
 writer and our reader its writer.
 
+Robots on Fast DDS 3 (Kilted and later) need a Cyclone setting the link adds itself
+(:func:`bridge.ddsconfig.use_fastdds3_compat`), or their Odometry never matches.
+
 Cyclone serializes the :mod:`bridge.dds_types` structs itself; their CDR equals rosbags' (pinned in the
 tests). A command's stamp is also its DDS source timestamp (what ROS 2 reports as the message's). Odometry
 is taken on a thread of the link's own (a wait set, not a Cyclone listener: a listener runs on Cyclone's
 receive thread, where writing, as a handler may do, can deadlock).
+
+``options.command_log`` (a path) appends every command as the link wrote it to ``cmd_vel`` to that file, one JSON
+object a line (``stamp_ns`` = the DDS source timestamp, ``linear_x`` m/s, ``angular_z`` rad/s, and ``frame_id``
+for TwistStamped): what interop tests compare with what a ROS 2 node received.
 
 ``cyclonedds`` is optional (``pip install triform[dds]``); without it :func:`open_link` raises a
 :class:`~bridge.errors.LinkError` that says so, and the rest of the package still imports.
@@ -19,14 +26,15 @@ receive thread, where writing, as a handler may do, can deadlock).
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import IO, Any
 
-from bridge.ddsconfig import require_cyclonedds
+from bridge.ddsconfig import fastdds3_problem, require_cyclonedds, use_fastdds3_compat
 from bridge.errors import LinkError
 from bridge.link import LinkSettings, OdometrySample
 from bridge.linkbase import LinkBase, OutgoingCommand
@@ -101,6 +109,7 @@ class DdsLink(LinkBase):
         self._entities: list[Any] = []
         self._stop: Any = None
         self._thread: threading.Thread | None = None
+        self._command_log: IO[str] | None = None
         super().__init__(settings)
 
     def _keep(self, entity: Any) -> Any:
@@ -129,6 +138,8 @@ class DdsLink(LinkBase):
         self.cmd_topic = dds_topic(self.namespace, "cmd_vel")
         self.odom_topic = dds_topic(self.namespace, "odom")
         qos = ros_qos()
+        if not use_fastdds3_compat():
+            log.warning("%s: %s", settings.robot, fastdds3_problem())
         try:
             self._participant: Any = self._keep(DomainParticipant(self.domain_id))
         except Exception as exc:
@@ -145,6 +156,12 @@ class DdsLink(LinkBase):
         self._waitset: Any = self._keep(WaitSet(self._participant))
         self._waitset.attach(ready)
         self._waitset.attach(self._stop)
+        log_path = settings.options.get("command_log")
+        if log_path:
+            try:
+                self._command_log = open(log_path, "a", encoding="utf-8")  # noqa: SIM115 (closed in _release)
+            except OSError as exc:
+                raise LinkError(f"{settings.robot}: cannot open the command log {log_path}: {exc}") from None
         self._thread = threading.Thread(target=self._take_loop, name=f"dds-odom-{settings.robot}", daemon=True)
         self._thread.start()
 
@@ -155,6 +172,12 @@ class DdsLink(LinkBase):
             header = t.Header(stamp=t.Time.from_ns(cmd.stamp_ns), frame_id=cmd.frame_id)
             msg = t.TwistStamped(header=header, twist=msg)
         self._writer.write(msg, timestamp=cmd.stamp_ns)
+        if self._command_log is not None:
+            entry: dict[str, Any] = {"stamp_ns": cmd.stamp_ns, "linear_x": cmd.linear_x, "angular_z": cmd.angular_z}
+            if self._stamped:
+                entry["frame_id"] = cmd.frame_id
+            self._command_log.write(json.dumps(entry) + "\n")
+            self._command_log.flush()
 
     def matched_subscribers(self) -> int:
         """How many DDS readers of ``cmd_vel`` (same topic, type and compatible QoS) our writer reaches now."""
@@ -218,6 +241,9 @@ class DdsLink(LinkBase):
         with self._lock:
             delete_entities(*reversed(self._entities))
             self._entities.clear()
+            if self._command_log is not None:
+                self._command_log.close()
+                self._command_log = None
 
 
 def _is_reliable(qos: Any) -> bool:

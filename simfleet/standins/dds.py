@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from bridge.dds import delete_entities, ros_qos
-from bridge.ddsconfig import check_domain, require_cyclonedds
+from bridge.ddsconfig import check_domain, require_cyclonedds, use_fastdds3_compat
 from bridge.rosnames import dds_topic
 from simfleet.standins.tb3 import PHYSICS_HZ, StandInFleet, StandInSpec, Tb3StandIn
 
@@ -34,6 +34,7 @@ class DdsTurtleBot(Tb3StandIn):
         super().__init__(spec)
         self._t = dds_types
         check_domain(spec.domain_id, f"{spec.name}: domain_id")
+        use_fastdds3_compat()
         qos = ros_qos()
         self._participant = DomainParticipant(spec.domain_id)
         self._cmd_type = dds_types.CMD_VEL_TYPES[spec.cmd_vel_type]
