@@ -9,7 +9,9 @@ agents and bridges) ends with it. This module is also the scenario's entry point
 
 from __future__ import annotations
 
+import itertools
 import json
+import math
 import os
 import subprocess
 import sys
@@ -119,10 +121,94 @@ def scenario(distro: str, model: str, out: Path) -> dict[str, Any]:
             "bridge_commands": logs, "fleet_file": str(path), "phases": phases}  # fmt: skip
 
 
-def run_in_namespace(distro: str, model: str, out: Path) -> dict[str, Any]:
+ONE_COMMAND = {"tb3_0": (0.1, 0.5), "tb3_1": (0.5, -3.5)}
+"""Sent once each: within the Waffle Pi's limits, and above the Burger's (0.22 m/s, 2.84 rad/s)."""
+
+
+def standin_scenario(distro: str, out: Path) -> dict[str, Any]:
+    """One command to each rclpy robot, then none: what DDS discovery shows of them and what their odometry says."""
+    from cyclonedds.builtin import BuiltinDataReader, BuiltinTopicDcpsPublication, BuiltinTopicDcpsSubscription
+    from cyclonedds.core import Policy
+    from cyclonedds.domain import DomainParticipant
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.sub import DataReader
+    from cyclonedds.topic import Topic
+
+    from bridge import dds_types as msgs
+    from bridge.dds import ros_qos
+    from bridge.ddsconfig import unused_domain_id, use_fastdds3_compat
+    from simfleet.standins.tb3 import StandInSpec
+    from tests.loopback import must_happen
+
+    python = ros2_python(distro)
+    assert python is not None
+    os.environ.pop("CYCLONEDDS_URI", None)
+    use_fastdds3_compat()
+    domain = unused_domain_id()
+    specs = [StandInSpec("tb3_0", domain, "TwistStamped", "waffle_pi"), StandInSpec("tb3_1", domain, "Twist", "burger")]
+    robots = RosProcess(python, "robots", specs, out / "robots.json", out / "robots.log")
+    p = DomainParticipant(domain)
+    subs = BuiltinDataReader(p, BuiltinTopicDcpsSubscription)
+    pubs = BuiltinDataReader(p, BuiltinTopicDcpsPublication)
+    endpoints: dict[str, dict[str, Any]] = {}
+
+    def endpoint(sample: Any) -> dict[str, Any]:
+        qos = sample.qos
+        return {"type": sample.type_name, "reliable": isinstance(qos[Policy.Reliability], Policy.Reliability.Reliable),
+                "volatile": qos[Policy.Durability] == Policy.Durability.Volatile}  # fmt: skip
+
+    def discovered() -> bool:
+        for sample in subs.take(N=256):
+            if sample.topic_name.endswith("/cmd_vel"):
+                endpoints[sample.topic_name] = endpoint(sample)
+        for sample in pubs.take(N=256):
+            if sample.topic_name.endswith("/odom"):
+                endpoints[sample.topic_name] = endpoint(sample)
+        return len(endpoints) == 4
+
+    odometry: dict[str, list[Any]] = {s.name: [] for s in specs}
+    links = {}
+    try:
+        for s in specs:
+            cmd_t = Topic(p, f"rt/{s.name}/cmd_vel", msgs.CMD_VEL_TYPES[s.cmd_vel_type], qos=ros_qos())
+            odom_t = Topic(p, f"rt/{s.name}/odom", msgs.Odometry, qos=ros_qos())
+            links[s.name] = (DataWriter(p, cmd_t, qos=ros_qos()), DataReader(p, odom_t, qos=ros_qos()))
+
+        def poll() -> None:
+            for name, (_, reader) in links.items():
+                odometry[name] += [m for m in reader.take(N=64) if isinstance(m, msgs.Odometry)]
+
+        must_happen(discovered, what="the rclpy robots' cmd_vel and odom in DDS discovery")
+        for name, (writer, _) in links.items():
+            must_happen(lambda w=writer: w.get_publication_matched_status().current_count == 1, what=f"{name} matched")
+        must_happen(lambda: poll() is None and all(odometry.values()), what="odometry from every robot")
+        for s in specs:
+            v, w = ONE_COMMAND[s.name]
+            twist = msgs.twist_command(v, w)
+            links[s.name][0].write(msgs.TwistStamped(twist=twist) if s.cmd_vel_type == "TwistStamped" else twist)
+        # The last command is kept for ever: with no second one, the robots drive on (a quarter of a metre of path).
+        must_happen(lambda: poll() is None and all(path_m(odometry[n]) > 0.25 for n in odometry), timeout=60.0,
+                    what="both robots a quarter of a metre along their paths")  # fmt: skip
+    finally:
+        report = robots.stop()
+    last = {}
+    for name, samples in odometry.items():
+        m = samples[-1]
+        last[name] = {"frame_id": m.header.frame_id, "child_frame_id": m.child_frame_id,
+                      "linear_x": m.twist.twist.linear.x, "angular_z": m.twist.twist.angular.z}  # fmt: skip
+    return {"endpoints": endpoints, "robots": report["robots"], "odometry": last}
+
+
+def path_m(odometry: list[Any]) -> float:
+    """Length (m) of the path through the positions of ``odometry`` (dds_types.Odometry samples)."""
+    points = [(m.pose.pose.position.x, m.pose.pose.position.y) for m in odometry]
+    return sum(math.dist(a, b) for a, b in itertools.pairwise(points))
+
+
+def run_in_namespace(*args: str, out: Path) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     module = "tests.simfleet.standins.test_rclpy_interop"
-    cmd = [*LOOPBACK_NETNS, sys.executable, "-m", module, distro, model, str(out)]
+    cmd = [*LOOPBACK_NETNS, sys.executable, "-m", module, *args, str(out)]
     done = subprocess.run(cmd, cwd=REPO, capture_output=True, timeout=SCENARIO_TIMEOUT_S, check=False)
     assert done.returncode == 0, f"scenario failed ({done.returncode}): {done.stderr.decode()[-3000:]}"
     result: dict[str, Any] = json.loads((out / "result.json").read_text())
@@ -146,7 +232,7 @@ def square(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFact
         if os.environ.get("TRIFORM_REQUIRE_ROS2"):  # CI (.ci/run) installs them: missing there is a failure
             pytest.fail(missing)
         pytest.skip(missing)
-    return distro, run_in_namespace(distro, model, tmp_path_factory.mktemp(f"rclpy-{distro}-{model}"))
+    return distro, run_in_namespace(distro, model, out=tmp_path_factory.mktemp(f"rclpy-{distro}-{model}"))
 
 
 @pytest.mark.multiprocess
@@ -205,6 +291,35 @@ def test_a_ros2_node_hears_exactly_what_the_bridges_sent(square: tuple[str, dict
         assert heard[-1]["linear"] == [0.0, 0.0, 0.0] and heard[-1]["angular"] == [0.0, 0.0, 0.0]
 
 
+@pytest.mark.multiprocess
+@pytest.mark.parametrize("distro", ["jazzy", "kilted"])
+def test_the_rclpy_turtlebot_looks_and_acts_like_turtlebot3_node(distro: str, tmp_path: Path) -> None:
+    from agent.defaults import ROBOT_MODELS
+
+    if ros2_python(distro) is None:
+        pytest.skip(f"no {distro} rclpy venv under {ROS2_HOME}")
+    result = run_in_namespace("standin", distro, out=tmp_path)
+    types = {"tb3_0": "geometry_msgs::msg::dds_::TwistStamped_", "tb3_1": "geometry_msgs::msg::dds_::Twist_"}
+    for name, cmd_type in types.items():
+        tb3 = {"reliable": True, "volatile": True}  # (history depth is the endpoint's own: not sent in discovery)
+        assert result["endpoints"][f"rt/{name}/cmd_vel"] == {"type": cmd_type, **tb3}
+        assert result["endpoints"][f"rt/{name}/odom"] == {"type": "nav_msgs::msg::dds_::Odometry_", **tb3}
+        odom = result["odometry"][name]
+        assert (odom["frame_id"], odom["child_frame_id"]) == (f"{name}/odom", f"{name}/base_footprint")
+        robot = result["robots"][name]
+        assert robot["commands"] == 1  # one command, kept: the robot drove on without another
+        assert robot["last_command"] == list(ONE_COMMAND[name])
+    assert (result["odometry"]["tb3_0"]["linear_x"], result["odometry"]["tb3_0"]["angular_z"]) == (0.1, 0.5)
+    burger = ROBOT_MODELS["burger"]
+    assert (result["odometry"]["tb3_1"]["linear_x"], result["odometry"]["tb3_1"]["angular_z"]) == (
+        burger.v_max, -burger.w_max)  # fmt: skip
+    assert result["robots"]["tb3_1"]["over_limit"] == 1
+
+
 if __name__ == "__main__":
-    distro_arg, model_arg, out_arg = sys.argv[1], sys.argv[2], Path(sys.argv[3])
-    (out_arg / "result.json").write_text(json.dumps(scenario(distro_arg, model_arg, out_arg)))
+    out_arg = Path(sys.argv[-1])
+    if sys.argv[1] == "standin":
+        result_json = standin_scenario(sys.argv[2], out_arg)
+    else:
+        result_json = scenario(sys.argv[1], sys.argv[2], out_arg)
+    (out_arg / "result.json").write_text(json.dumps(result_json))
