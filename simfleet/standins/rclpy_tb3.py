@@ -11,7 +11,8 @@ robots: node ``turtlebot3_node`` in namespace ``<name>``, subscribing ``cmd_vel`
 ``<name>/base_footprint``) about every 50 ms, both with turtlebot3_node's QoS (keep last 10, reliable, volatile).
 
 ``listen SPECS_JSON``: one node, ``cmd_vel_listener``, subscribing every robot's ``cmd_vel`` with the robot's type
-and recording each command (its DDS source timestamp, header, velocities) as rclpy decoded it.
+(reliable, volatile, keep all) and recording each command (its DDS source timestamp, header, velocities) as
+rclpy decoded it.
 
 Both print ``ready`` on stdout once their nodes exist and run until SIGTERM or SIGINT, then write their report
 (JSON) to ``--report``. SPECS_JSON is a list of :class:`~simfleet.standins.tb3.StandInSpec` fields.
@@ -49,11 +50,13 @@ def _ros() -> tuple[Any, Any, Any]:
     )
 
 
-def tb3_qos() -> Any:
+def tb3_qos(keep_all: bool = False) -> Any:
+    """turtlebot3_node's QoS; ``keep_all`` for a listener that must not lose a sample it was sent when it falls
+    behind (history is the reader's own business: it matches the same writers)."""
     qos = importlib.import_module("rclpy.qos")
     return qos.QoSProfile(
         depth=QOS_DEPTH,
-        history=qos.HistoryPolicy.KEEP_LAST,
+        history=qos.HistoryPolicy.KEEP_ALL if keep_all else qos.HistoryPolicy.KEEP_LAST,
         reliability=qos.ReliabilityPolicy.RELIABLE,
         durability=qos.DurabilityPolicy.VOLATILE,
     )
@@ -84,10 +87,6 @@ class RclpyTurtleBot(Tb3StandIn):
         twist = twist_of(msg)
         with self._inbox_lock:
             self._inbox.append((float(twist.linear.x), float(twist.angular.z)))
-
-    def matched_writers(self) -> int:
-        """How many ``cmd_vel`` publishers (bridges) this robot's subscription is matched with now."""
-        return int(self._sub.get_publisher_count()) if hasattr(self._sub, "get_publisher_count") else -1
 
     def take_commands(self) -> list[tuple[float, float]]:
         with self._inbox_lock:
@@ -131,7 +130,9 @@ class CommandListener:
             kind = geometry_msgs.TwistStamped if s.cmd_vel_type == "TwistStamped" else geometry_msgs.Twist
             topic = f"/{s.name}/cmd_vel"
             self._subs.append(
-                self.node.create_subscription(kind, topic, lambda m, info, n=s.name: self._on(n, m, info), tb3_qos())
+                self.node.create_subscription(
+                    kind, topic, lambda m, info, n=s.name: self._on(n, m, info), tb3_qos(keep_all=True)
+                )
             )
 
     def _on(self, robot: str, msg: Any, info: Any) -> None:

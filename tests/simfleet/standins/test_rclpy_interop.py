@@ -269,7 +269,8 @@ def test_a_ros2_node_hears_exactly_what_the_bridges_sent(square: tuple[str, dict
     heard every command the bridge logged, in order, with the same stamp and velocities; before that only zeros
     may be missing: samples sent while DDS discovery has not yet matched the bridge's writer with the listener
     (a volatile writer keeps nothing for readers it does not know yet). Nothing was heard that was not sent."""
-    _, result = square
+    distro, result = square
+    assert result["error"] is None, f"{distro}: {result['error']}"
     for name, sent in result["bridge_commands"].items():
         heard = result["heard"][name]
         expected = []
