@@ -606,8 +606,9 @@ class CommandTimes:
     """When (``time.monotonic_ns``) one command went through the agent, for the time of each stage.
 
     ``received_ns``: the control point it answers reached the session's callback; ``decode_start_ns`` and
-    ``decoded_ns``: its decoding and judging (on the computing thread on arrival, in the callback in timer mode);
-    ``step_ns``: the step began (at once on arrival, at the next tick in timer mode); ``computed_ns``: the law
+    ``decoded_ns``: its decoding and judging (in the session's callback);
+    ``step_ns``: the step began (as soon as the computing thread takes it on arrival, at the next tick in timer
+    mode); ``computed_ns``: the law
     and the filter were done; ``encoded_ns``; ``sent_ns``: the command was put on the session.
     """
 
@@ -628,10 +629,11 @@ _Times = tuple[int, int, int, int, int]
 class AgentNode:
     """The agent process around an :class:`AgentCore`: subscriptions, commands, status, liveliness.
 
-    In ``arrival`` mode the session's callback only leaves the own control point in a :class:`LatestSlot`
-    (newest only: a point superseded before it was computed on would make a command from the past) and the
-    thread that runs :meth:`run` takes it at once, decodes it, steps, and puts the command, then the relative
-    position; between arrivals it waits on the slot, and the fallback tick (:attr:`LocalView.tick_hz`) publishes
+    In ``arrival`` mode the session's callback takes the own control point in (decoded and judged there, so
+    every message is counted, however fast they come) and, if it was accepted, leaves its times in a
+    :class:`LatestSlot` (newest only: a step for a point already superseded would only add age); the thread
+    that runs :meth:`run` takes it at once, steps, and puts the command, then the relative position; between
+    arrivals it waits on the slot, and the fallback tick (:attr:`LocalView.tick_hz`) publishes
     the status and steps when no control point came since the last tick. One thread puts every command, so they
     leave in the order of their sequence numbers. In ``timer`` mode the callback takes the control point in
     and a step runs every ``1 / rate_hz`` s.
@@ -646,7 +648,8 @@ class AgentNode:
         self._pub_u = transport.publisher(keys.command(v.fleet, v.robot))
         self._pub_rel = transport.publisher(keys.rel_out(v.fleet, v.robot))
         self._pub_status = transport.publisher(keys.agent_status(v.fleet, v.robot))
-        self._slot: LatestSlot[tuple[bytes, int, int]] = LatestSlot()
+        self._slot: LatestSlot[tuple[int, int, int, int]] = LatestSlot()
+        """Arrival mode: (received_ns, decode start, decoded, wall_ns at receipt) of the newest accepted point."""
         self._last_pose: tuple[int, int, int] | None = None
         """Timer mode: (received_ns, decode start, decoded) of the last control point taken in."""
         self._times: deque[CommandTimes] = deque(maxlen=TIMES_KEPT)
@@ -662,12 +665,15 @@ class AgentNode:
         self.started = time.monotonic()
 
     def _on_pose(self, rx: Received) -> None:
-        if self.view.mode == "arrival":
-            self._slot.put((rx.payload, rx.received_ns, self.wall_ns()))
-            return
         start = time.monotonic_ns()
-        if self.core.on_pose(rx.payload, rx.received_ns, self.wall_ns()):
-            self._last_pose = (rx.received_ns, start, time.monotonic_ns())
+        wall = self.wall_ns()
+        if not self.core.on_pose(rx.payload, rx.received_ns, wall):
+            return
+        decoded = time.monotonic_ns()
+        if self.view.mode == "arrival":
+            self._slot.put((rx.received_ns, start, decoded, wall))
+        else:
+            self._last_pose = (rx.received_ns, start, decoded)
 
     def _on_leader(self, rx: Received) -> None:
         self.core.on_leader(rx.payload, rx.received_ns, self.wall_ns())
@@ -694,14 +700,12 @@ class AgentNode:
             with self._times_lock:
                 self._times.append(CommandTimes(cmd.pose_seq, *times, encoded, sent))
 
-    def _arrive(self, item: tuple[bytes, int, int]) -> None:
-        raw, received, wall_rx = item
-        start = time.monotonic_ns()
-        arr = self.core.on_arrival(raw, received, wall_rx, time.monotonic_ns)
-        if arr is not None:
-            self.on_arrival += 1
-            times = (received, start, arr.decoded_ns, arr.decoded_ns, arr.computed_ns)
-            self._put(arr.command, arr.rel, times)
+    def _arrive(self, item: tuple[int, int, int, int]) -> None:
+        received, start, decoded, wall_rx = item
+        now = time.monotonic_ns()
+        cmd, rel = self.core.step(now, wall_rx + (now - received))
+        self.on_arrival += 1
+        self._put(cmd, rel, (received, start, decoded, now, time.monotonic_ns()))
 
     def _wait_arriving(self, stop: threading.Event) -> Callable[[float], None]:
         """The fallback tick's wait: compute on every control point that arrives meanwhile."""

@@ -296,7 +296,8 @@ class Tb3Bridge:
                 return
             if not self._fresh(track, self.s.command_timeout_s, rx_ns):
                 return  # delayed beyond the timeout on its way: as stale as no command
-            if not self._fresh(self.odometry, self.s.odom_timeout_s, rx_ns) or self._heading is None:
+            # odometry judged now, not at the command's receipt: a zero the watchdog sent meanwhile stays the last word
+            if not self._fresh(self.odometry, self.s.odom_timeout_s, max(rx_ns, self._mono())) or self._heading is None:
                 return
             if self._held():
                 self.counters.commands_held += 1

@@ -309,7 +309,7 @@ def test_hostile_payloads_on_every_key_agents_and_bridges_subscribe_to_change_no
     assert ledger.counted[(f"agent-{victim}", faked, fuzz.OUT_OF_BOUNDS)] > 50
     assert res.reports[f"agent-{victim}"]["peers"][faked]["accepted"] > 50  # the real one went on meanwhile
     assert res.bag is not None
-    assert fuzz.assert_cmd_vel_within_limits(res.bag, fleet) > 1000
+    assert fuzz.assert_cmd_vel_within_limits(res.bag, fleet) > 400  # at least 5 s of every robot's 20 Hz commands
     law = real_commands_m_s(res.bag, fleet.name, victim)
     assert len(law) > 100 and max(law) <= 2.0 * fuzz.largest_command_m_s(fleet, victim), max(law)
     # the bag holds every message the fleet published; injected payloads that are valid CDR are extra
