@@ -26,15 +26,26 @@ def shape_error(p: FloatArray, targets: FloatArray) -> FloatArray:
     Agent i is compared with target i, so a mislabeled or reflected formation scores high.
     """
     pc = p - p.mean(axis=-2, keepdims=True)
+    rx, ry = _fit(pc, targets)
+    err = (rx - pc[..., 0]) ** 2 + (ry - pc[..., 1]) ** 2
+    return np.asarray(np.sqrt(err.mean(axis=-1)))
+
+
+def _fit(pc: FloatArray, targets: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(x, y) (..., N) of ``targets`` centred and turned by the rotation that best fits centred points ``pc``."""
     q = targets - targets.mean(axis=0)
     dot = (q * pc).sum(axis=(-1, -2))
     cross = (q[:, 0] * pc[..., 1] - q[:, 1] * pc[..., 0]).sum(axis=-1)
     th = np.arctan2(cross, dot)
     c, s = np.cos(th)[..., None], np.sin(th)[..., None]
-    rx = c * q[:, 0] - s * q[:, 1]
-    ry = s * q[:, 0] + c * q[:, 1]
-    err = (rx - pc[..., 0]) ** 2 + (ry - pc[..., 1]) ** 2
-    return np.asarray(np.sqrt(err.mean(axis=-1)))
+    return c * q[:, 0] - s * q[:, 1], s * q[:, 0] + c * q[:, 1]
+
+
+def fitted_targets(p: FloatArray, targets: FloatArray) -> FloatArray:
+    """``targets`` (N, 2) moved onto ``p`` (..., N, 2) by the rigid fit :func:`shape_error` measures from (m)."""
+    mean = p.mean(axis=-2, keepdims=True)
+    rx, ry = _fit(p - mean, targets)
+    return np.asarray(np.stack([rx, ry], axis=-1) + mean)
 
 
 def reflected(p: FloatArray, targets: FloatArray) -> FloatArray:

@@ -1,4 +1,5 @@
-"""``triform fleet stop|resume|status``: the operator's commands to a running fleet (``fleet up`` is simfleet's).
+"""``triform fleet stop|resume|status`` and ``triform watch``: the operator's commands to a running fleet (``fleet up``
+is simfleet's).
 
 Each takes the fleet (``--fleet``, a name or a file) and the router (``--connect``) as ``triform doctor`` does; with
 the deploy's access control only the ``operator`` identity may stop or resume (``base/operator.yaml``).
@@ -67,11 +68,10 @@ def run_status(fleet_name: str, connect: list[str] | None, once: bool, wait_s: f
     from rich.console import Console
     from rich.live import Live
 
-    from bridge.fleetstatus import FleetWatch, status_table
+    from bridge.fleetstatus import FleetWatch, heard_window, status_table
 
     fleet, transport = _connect(fleet_name, connect)
-    heard_s = max(2.0, 3.0 / fleet.spec.rates.status_hz)
-    watch = FleetWatch(fleet.name, fleet.robot_names, heard_s)
+    watch = FleetWatch(fleet.name, fleet.robot_names, heard_window(fleet))
     console = Console()
     try:
         watch.attach(transport)
@@ -90,6 +90,31 @@ def run_status(fleet_name: str, connect: list[str] | None, once: bool, wait_s: f
             except KeyboardInterrupt:
                 pass
         return watch.all_heard()
+    finally:
+        transport.close()
+
+
+def run_watch(fleet_name: str, connect: list[str] | None, host: str, port: int) -> None:
+    """Serve the Foxglove view of the fleet until Ctrl-C or SIGTERM."""
+    import signal
+    import threading
+
+    from bridge.watch import serve
+
+    def on_term(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)
+    fleet, transport = _connect(fleet_name, connect)
+    try:
+        view = serve(fleet, transport, host, port)
+        try:
+            typer.echo(f"fleet {fleet.name}: Foxglove view on {view.url} (open it in Foxglove: Open connection)")
+            threading.Event().wait()
+        except KeyboardInterrupt:
+            pass
+        finally:
+            view.close()
     finally:
         transport.close()
 
@@ -134,3 +159,14 @@ def register(app: typer.Typer) -> None:
         command; robots not heard marked."""
         if not run_status(fleet, connect, once, wait) and once:
             raise typer.Exit(1)
+
+    @app.command("watch")
+    def watch(
+        fleet: FleetOption,
+        connect: ConnectOption = None,
+        port: Annotated[int, typer.Option(min=0, max=65535, help="WebSocket port (0: a free one, printed)")] = 8765,
+        host: Annotated[str, typer.Option(help="address to serve on (0.0.0.0: every interface)")] = "127.0.0.1",
+    ) -> None:
+        """Serve a live Foxglove view of a running fleet (foxglove-sdk WebSocket): robots' poses and headings,
+        formation edges and the fitted target shape, each agent's and bridge's state, the shape error over time."""
+        run_watch(fleet, connect, host, port)

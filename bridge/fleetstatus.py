@@ -14,12 +14,15 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from agent import codec, keys
 from agent.codec import AGENT_STATES, BRIDGE_STATES, AgentStatus, BridgeStatus, ControlVelocity
 from agent.errors import CodecError
 from agent.transport import Received, Transport
+
+if TYPE_CHECKING:
+    from agent.fleetfile import Fleet
 
 NS = 1_000_000_000
 
@@ -150,6 +153,11 @@ class FleetWatch:
 
     def all_heard(self) -> bool:
         return all(row.heard for row in self.rows())
+
+
+def heard_window(fleet: Fleet) -> float:
+    """How long (s) a robot counts as heard after its last status: three status periods, at least 2 s."""
+    return max(2.0, 3.0 / fleet.spec.rates.status_hz)
 
 
 def _num(v: float | None, fmt: str, unit: str = "") -> str:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
@@ -357,12 +358,14 @@ def fleet_up(
     progress: bool = True,
     robots: str = "sim",
     safety: bool = True,
+    foxglove: int | None = None,
 ) -> dict[str, Any]:
     """The demo: run the fleet as processes until the formation holds or the timeout; write the outputs.
 
     ``robots``: ``sim`` starts the simulated fleet; ``ros2dds``, ``rmw_zenoh`` or ``dds`` starts no robots and
     drives whatever answers on those topics (real TurtleBot3s, or ``triform dds-robots``) through that backend.
     ``safety=False`` runs every agent without the safety filter (the fleet file every process reads says so).
+    ``foxglove``: serve the Foxglove view (``triform watch``) on this port while the fleet runs.
     """
     from rich.console import Console
     from rich.live import Live
@@ -384,7 +387,16 @@ def fleet_up(
     timeout = timeout_s if timeout_s is not None else fleet.spec.run.timeout_s
     console = Console(stderr=True)
     formed = False
-    with FleetRun(fleet, out, RunOptions(router=router, robots=robots, restart=RestartPolicy())) as run:
+    with (
+        FleetRun(fleet, out, RunOptions(router=router, robots=robots, restart=RestartPolicy())) as run,
+        contextlib.ExitStack() as views,  # the view ends before the run's transport does
+    ):
+        if foxglove is not None and run.transport is not None:
+            from bridge.watch import serve
+
+            view = serve(run.fleet, run.transport, port=foxglove)
+            views.callback(view.close)
+            console.print(f"Foxglove view on {view.url}")
         started = time.monotonic()  # every process is up
         led = None
         if progress:
@@ -543,6 +555,10 @@ def register(app: typer.Typer) -> None:
             typer.Option(help="sim: simulated robots; a backend: no simulation, drive what answers on its topics"),
         ] = "sim",
         safety: SafetyOption = True,
+        foxglove: Annotated[
+            int | None,
+            typer.Option(min=0, max=65535, help="serve the Foxglove view (triform watch) on this port while it runs"),
+        ] = None,
     ) -> None:
         """Start router, simulated fleet, and an agent and a bridge per robot; stop when the formation holds.
 
@@ -571,6 +587,7 @@ def register(app: typer.Typer) -> None:
             progress=progress,
             robots=robots,
             safety=safety,
+            foxglove=foxglove,
         )
         msgs = s["messages"]
         typer.echo(
