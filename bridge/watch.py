@@ -42,6 +42,14 @@ NS = 1_000_000_000
 DEFAULT_PORT = 8765
 PUBLISH_HZ = 10.0
 TOPIC_TF, TOPIC_SCENE, TOPIC_SHAPE_ERROR = "/tf", "/fleet/scene", "/fleet/shape_error"
+TOPIC_MARKERS = "/fleet/markers"
+"""The scene as visualization_msgs/MarkerArray, in a bag (:func:`ros_scene`)."""
+ARROW_M, POINT_M, LABEL_Z_M, EDGE_M, TARGET_M = 0.18, 0.06, 0.25, 0.02, 0.01
+"""Drawing sizes (m): heading arrow length, control point diameter, label height, edge and target line widths."""
+SCENE_TOPICS = frozenset({TOPIC_TF, TOPIC_MARKERS, TOPIC_SHAPE_ERROR})
+"""What :func:`ros_scene` writes: none is a fleet key's topic (``/KEY``: ``ROBOT/odom``, ``ROBOT/cmd_vel``, or three
+parts and more)."""
+EDGE_RGBA, TARGET_RGBA = (0.2, 0.5, 1.0, 1.0), (1.0, 0.6, 0.0, 0.8)
 
 
 def state_topic(robot: str) -> str:
@@ -61,6 +69,21 @@ class RobotView:
     point: tuple[float, float] | None
     heading: float | None
     row: RobotRow
+
+    @property
+    def label(self) -> str:
+        text = f"{self.robot}: agent {self.row.agent or 'not heard'}, bridge {self.row.bridge or 'not heard'}"
+        return text + " (latched)" if self.row.latched else text
+
+    @property
+    def colour(self) -> tuple[float, float, float]:
+        """RGB: grey not heard, red stopped or not running, green driving."""
+        row = self.row
+        if not row.heard:
+            return 0.5, 0.5, 0.5
+        if row.latched or row.bridge in ("stopped", "no_stop_channel") or row.agent != "running":
+            return 0.9, 0.2, 0.1
+        return 0.1, 0.7, 0.3
 
     def base(self, L: float) -> tuple[float, float] | None:
         """The axle midpoint (m), ``L`` m behind the control point; ``None`` without a heading."""
@@ -82,6 +105,26 @@ class SceneFrame:
     targets: FloatArray | None
     shape_error_m: float | None
     tolerance_m: float
+
+    def edge_segments(self) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+        """The formation's edges between the robots' control points (m), those of robots placed."""
+        out = []
+        for a, b in self.edges:
+            pa, pb = self.robots[a].point, self.robots[b].point
+            if pa is not None and pb is not None:
+                out.append((pa, pb))
+        return out
+
+    def target_segments(self) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+        """The formation's edges between the fitted targets (m); none until every robot is placed."""
+        if self.targets is None:
+            return []
+        tg = [(float(x), float(y)) for x, y in self.targets]
+        return [(tg[a], tg[b]) for a, b in self.edges]
+
+    @property
+    def robots_heard(self) -> int:
+        return sum(v.point is not None for v in self.robots)
 
 
 class FleetScene:
@@ -201,14 +244,6 @@ SHAPE_ERROR_SCHEMA: dict[str, Any] = {
 }
 
 
-def _colour(row: RobotRow) -> tuple[float, float, float]:
-    if not row.heard:
-        return 0.5, 0.5, 0.5
-    if row.latched or row.bridge in ("stopped", "no_stop_channel") or row.agent != "running":
-        return 0.9, 0.2, 0.1
-    return 0.1, 0.7, 0.3
-
-
 class FoxgloveView:
     """Serve :class:`SceneFrame`\\ s on a Foxglove WebSocket server (``host``:``port``; 0: a free port) at
     ``rate_hz`` until :meth:`close`; its own foxglove context, so several views can share a process."""
@@ -265,8 +300,7 @@ class FoxgloveView:
 
         transforms, entities = [], []
         for v in f.robots:
-            r, g, b = _colour(v.row)
-            colour = m.Color(r=r, g=g, b=b, a=1.0)
+            colour = m.Color(r=v.colour[0], g=v.colour[1], b=v.colour[2], a=1.0)
             base = v.base(f.L)
             if base is not None and v.heading is not None:
                 transforms.append(
@@ -281,77 +315,52 @@ class FoxgloveView:
             if v.point is None:
                 entities.append(m.SceneEntity(timestamp=ts, frame_id=f.frame, id=f"robot/{v.robot}"))
                 continue
-            label = f"{v.robot}: agent {v.row.agent or 'not heard'}, bridge {v.row.bridge or 'not heard'}"
-            if v.row.latched:
-                label += " (latched)"
             arrows = []
             if base is not None and v.heading is not None:
                 arrows.append(
                     m.ArrowPrimitive(
                         pose=at(base[0], base[1], v.heading),
-                        shaft_length=0.12,
+                        shaft_length=ARROW_M * 2 / 3,
                         shaft_diameter=0.03,
-                        head_length=0.06,
+                        head_length=ARROW_M / 3,
                         head_diameter=0.07,
                         color=colour,
                     )
                 )
+            size = m.Vector3(x=POINT_M, y=POINT_M, z=POINT_M)
             entities.append(
                 m.SceneEntity(
                     timestamp=ts,
                     frame_id=f.frame,
                     id=f"robot/{v.robot}",
                     arrows=arrows,
-                    spheres=[
-                        m.SpherePrimitive(pose=at(*v.point), size=m.Vector3(x=0.06, y=0.06, z=0.06), color=colour)
-                    ],
+                    spheres=[m.SpherePrimitive(pose=at(*v.point), size=size, color=colour)],
                     texts=[
                         m.TextPrimitive(
-                            pose=m.Pose(position=m.Vector3(x=v.point[0], y=v.point[1], z=0.25)),
+                            pose=m.Pose(position=m.Vector3(x=v.point[0], y=v.point[1], z=LABEL_Z_M)),
                             billboard=True,
                             font_size=14.0,
                             scale_invariant=True,
                             color=colour,
-                            text=label,
+                            text=v.label,
                         )
                     ],
                 )
             )
-        edge_points = []
-        for a, b in f.edges:
-            pa, pb = f.robots[a].point, f.robots[b].point
-            if pa is not None and pb is not None:
-                edge_points += [pt(*pa), pt(*pb)]
         line_list = m.LinePrimitiveLineType.LineList
-        entities.append(
-            m.SceneEntity(
-                timestamp=ts,
-                frame_id=f.frame,
-                id="edges",
-                lines=[
-                    m.LinePrimitive(
-                        type=line_list, thickness=0.02, points=edge_points, color=m.Color(r=0.2, g=0.5, b=1.0, a=1.0)
-                    )
-                ],
-            )
-        )
-        target_lines = []
-        if f.targets is not None:
-            tg = f.targets
-            target_lines.append(
-                m.LinePrimitive(
-                    type=line_list,
-                    thickness=0.01,
-                    points=[pt(*tg[i]) for e in f.edges for i in e],
-                    color=m.Color(r=1.0, g=0.6, b=0.0, a=0.8),
-                )
-            )
-        entities.append(m.SceneEntity(timestamp=ts, frame_id=f.frame, id="targets", lines=target_lines))
+        for name, segments, thickness, rgba in (
+            ("edges", f.edge_segments(), EDGE_M, EDGE_RGBA),
+            ("targets", f.target_segments(), TARGET_M, TARGET_RGBA),
+        ):
+            points = [pt(*p) for seg in segments for p in seg]
+            colour = m.Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+            lines = [m.LinePrimitive(type=line_list, thickness=thickness, points=points, color=colour)]
+            entities.append(m.SceneEntity(timestamp=ts, frame_id=f.frame, id=name, lines=lines))
         self._tf.log(m.FrameTransforms(transforms=transforms), log_time=f.stamp_ns)
         self._scene.log(m.SceneUpdate(entities=entities), log_time=f.stamp_ns)
-        heard = sum(v.point is not None for v in f.robots)
         self._error.log(
-            {"error_m": f.shape_error_m, "tolerance_m": f.tolerance_m, "robots_heard": heard}, log_time=f.stamp_ns
+            {"error_m": f.shape_error_m, "tolerance_m": f.tolerance_m, "robots_heard": f.robots_heard},
+            log_time=f.stamp_ns,
         )
         for v in f.robots:
             self._state[v.robot].log(state_message(v.row), log_time=f.stamp_ns)
@@ -369,3 +378,73 @@ def serve(fleet: Fleet, transport: Transport, host: str = "127.0.0.1", port: int
     scene = FleetScene(fleet, heard_window(fleet))
     scene.attach(transport)
     return FoxgloveView(scene, host, port)
+
+
+TF_MESSAGE, MARKER_ARRAY, FLOAT64 = (
+    "tf2_msgs/msg/TFMessage",
+    "visualization_msgs/msg/MarkerArray",
+    "std_msgs/msg/Float64",
+)
+
+
+def ros_scene(f: SceneFrame) -> list[tuple[str, str, bytes]]:
+    """The scene of ``f`` as ROS 2 messages, (topic, type name, CDR): ``/tf`` (TFMessage, as the live view's),
+    ``/fleet/markers`` (MarkerArray: ``robots`` arrows and ``labels`` per robot placed, ``edges``, ``targets``) and,
+    once every robot is placed, ``/fleet/shape_error`` (Float64, m)."""
+    ts = codec.typestore()
+    T = ts.types
+    header = T["std_msgs/msg/Header"](
+        stamp=T["builtin_interfaces/msg/Time"](sec=f.stamp_ns // NS, nanosec=f.stamp_ns % NS), frame_id=f.frame
+    )
+    vec, point, quat_t = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"]
+    marker_t, rgba_t = T["visualization_msgs/msg/Marker"], T["std_msgs/msg/ColorRGBA"]
+
+    def quat(yaw: float) -> Any:
+        return quat_t(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+
+    def marker(ns: str, ident: int, kind: int, x: float = 0.0, y: float = 0.0, z: float = 0.0, yaw: float = 0.0,
+               scale: tuple[float, float, float] = (1.0, 1.0, 1.0), rgba: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0),
+               points: list[Any] | None = None, text: str = "") -> Any:  # fmt: skip
+        return marker_t(
+            header=header, ns=ns, id=ident, type=kind, action=marker_t.ADD,
+            pose=T["geometry_msgs/msg/Pose"](position=point(x=x, y=y, z=z), orientation=quat(yaw)),
+            scale=vec(x=scale[0], y=scale[1], z=scale[2]), color=rgba_t(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3]),
+            lifetime=T["builtin_interfaces/msg/Duration"](sec=0, nanosec=0), frame_locked=False,
+            points=points or [], colors=[], texture_resource="",
+            texture=T["sensor_msgs/msg/CompressedImage"](header=header, format="", data=np.zeros(0, dtype=np.uint8)),
+            uv_coordinates=[], text=text, mesh_resource="",
+            mesh_file=T["visualization_msgs/msg/MeshFile"](filename="", data=np.zeros(0, dtype=np.uint8)),
+            mesh_use_embedded_materials=False,
+        )  # fmt: skip
+
+    transforms, markers = [], []
+    for i, v in enumerate(f.robots):
+        base = v.base(f.L)
+        if base is not None and v.heading is not None:
+            transforms.append(
+                T["geometry_msgs/msg/TransformStamped"](
+                    header=header,
+                    child_frame_id=base_frame(v.robot),
+                    transform=T["geometry_msgs/msg/Transform"](
+                        translation=vec(x=base[0], y=base[1], z=0.0), rotation=quat(v.heading)
+                    ),
+                )
+            )
+            markers.append(marker("robots", i, marker_t.ARROW, base[0], base[1], 0.0, v.heading,
+                                  (ARROW_M, 0.03, 0.07), (*v.colour, 1.0)))  # fmt: skip
+        if v.point is not None:
+            markers.append(marker("labels", i, marker_t.TEXT_VIEW_FACING, v.point[0], v.point[1], LABEL_Z_M,
+                                  scale=(0.0, 0.0, 0.08), rgba=(*v.colour, 1.0), text=v.label))  # fmt: skip
+    for ns, segments, width, rgba in (
+        ("edges", f.edge_segments(), EDGE_M, EDGE_RGBA),
+        ("targets", f.target_segments(), TARGET_M, TARGET_RGBA),
+    ):
+        pts = [point(x=p[0], y=p[1], z=0.0) for seg in segments for p in seg]
+        markers.append(marker(ns, 0, marker_t.LINE_LIST, scale=(width, 0.0, 0.0), rgba=rgba, points=pts))
+    out = [
+        (TOPIC_TF, TF_MESSAGE, bytes(ts.serialize_cdr(T[TF_MESSAGE](transforms=transforms), TF_MESSAGE))),
+        (TOPIC_MARKERS, MARKER_ARRAY, bytes(ts.serialize_cdr(T[MARKER_ARRAY](markers=markers), MARKER_ARRAY))),
+    ]
+    if f.shape_error_m is not None:
+        out.append((TOPIC_SHAPE_ERROR, FLOAT64, bytes(ts.serialize_cdr(T[FLOAT64](data=f.shape_error_m), FLOAT64))))
+    return out

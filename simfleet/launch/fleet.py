@@ -214,7 +214,7 @@ class FleetRun:
         )
         self.transport.__enter__()
         if self.opt.record:
-            self.recorder = Recorder(self.out / "bag", self.fleet, self.transport)
+            self.recorder = Recorder(self.out / "bag", self.fleet, self.transport, scene=True)
             self.recorder.add_listener(self.monitor.on_message)
         else:
             for r in self.fleet.robot_names:

@@ -6,6 +6,11 @@ fleet's own messages included (their ``.msg`` definitions travel in the bag). A 
 CDR of its key's type (garbage someone injected, or relayed) is counted and left out of the bag: a bag
 must stay readable. :meth:`Recorder.received` is what arrived per key, valid or not; :meth:`recorded`
 is what was written.
+
+With ``scene`` the bag also carries the live view's scene (:func:`bridge.watch.ros_scene`: ``/tf``,
+``/fleet/markers``, ``/fleet/shape_error``), derived from the robots' poses at most ``SCENE_HZ`` times a second as
+their poses arrive, so a replay in Foxglove looks like ``triform watch``; :meth:`Recorder.scene_written` counts them,
+apart from the fleet's own messages.
 """
 
 from __future__ import annotations
@@ -20,11 +25,13 @@ from agent.errors import CodecError
 from agent.fleetfile import Fleet
 from agent.transport import Received, Transport
 
+SCENE_HZ = 10.0
+
 
 class Recorder:
     """Subscribe to ``FLEET/**``, ``ROBOT/odom`` and ``ROBOT/cmd_vel`` of every robot; write ``path`` (a new folder)."""
 
-    def __init__(self, path: Path, fleet: Fleet, transport: Transport) -> None:
+    def __init__(self, path: Path, fleet: Fleet, transport: Transport, scene: bool = False) -> None:
         from rosbags.rosbag2 import StoragePlugin, Writer
 
         self.path = path
@@ -38,6 +45,15 @@ class Recorder:
         self._malformed: dict[str, int] = {}
         self._closed = False
         self._listeners: list[Any] = []
+        self._scene: Any = None
+        self._scene_at = 0
+        self._scene_written: dict[str, int] = {}
+        if scene:
+            from bridge.fleetstatus import heard_window
+            from bridge.watch import FleetScene
+
+            self._scene = FleetScene(fleet, heard_window(fleet))
+            self._scene.attach(transport)
         transport.subscribe(keys.all_fleet(fleet.name), self._on_sample)
         for r in fleet.robot_names:
             transport.subscribe(keys.odom(r), self._on_sample)
@@ -76,8 +92,29 @@ class Recorder:
                 )
             self._writer.write(conn, stamp, rx.payload)
             self._recorded[rx.key] = self._recorded.get(rx.key, 0) + 1
+            if self._scene is not None and typename == codec.ControlPoint.TYPENAME:
+                self._write_scene(stamp)
         for fn in self._listeners:
             fn(rx.key, typename, msg)
+
+    def _write_scene(self, stamp: int) -> None:
+        """The scene now, if the last was written ``1 / SCENE_HZ`` s ago or more (under the lock)."""
+        from bridge.watch import ros_scene
+
+        if stamp - self._scene_at < int(1e9 / SCENE_HZ):
+            return
+        self._scene_at = stamp
+        for topic, typename, raw in ros_scene(self._scene.frame()):
+            conn = self._conns.get(topic)
+            if conn is None:
+                conn = self._conns[topic] = self._writer.add_connection(topic, typename, typestore=codec.typestore())
+            self._writer.write(conn, stamp, raw)
+            self._scene_written[topic] = self._scene_written.get(topic, 0) + 1
+
+    def scene_written(self) -> dict[str, int]:
+        """Scene messages written per topic."""
+        with self._lock:
+            return dict(self._scene_written)
 
     def received(self) -> dict[str, int]:
         with self._lock:
@@ -100,14 +137,18 @@ class Recorder:
             self._writer.close()
 
 
-def bag_counts(path: Path) -> dict[str, int]:
-    """Messages per topic of a rosbag2 folder, read back with rosbags (every message is deserialized)."""
+def bag_counts(path: Path, scene: bool = False) -> dict[str, int]:
+    """Messages per topic of a rosbag2 folder, read back with rosbags (every message is deserialized); the scene's
+    topics (:data:`bridge.watch.SCENE_TOPICS`) only with ``scene``."""
     from rosbags.rosbag2 import Reader
+
+    from bridge.watch import SCENE_TOPICS
 
     counts: dict[str, int] = {}
     ts = codec.typestore()
     with Reader(path) as reader:
         for conn, _t, raw in reader.messages():
             ts.deserialize_cdr(raw, conn.msgtype)
-            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            if scene or conn.topic not in SCENE_TOPICS:
+                counts[conn.topic] = counts.get(conn.topic, 0) + 1
     return counts
