@@ -227,10 +227,16 @@ def decode_odometry(raw: bytes | memoryview) -> Odometry2D:
     STATE_INFEASIBLE,
 ) = range(8)
 AGENT_STATES = ("starting", "running", "stale", "no_pose", "invalid", "stopped", "near_stale", "infeasible")
-(BRIDGE_STARTING, BRIDGE_DRIVING, BRIDGE_AGENT_STALE, BRIDGE_ODOM_STALE, BRIDGE_STOPPED, BRIDGE_NO_STOP_CHANNEL) = (
-    range(6)
-)
-BRIDGE_STATES = ("starting", "driving", "agent_stale", "odom_stale", "stopped", "no_stop_channel")
+(
+    BRIDGE_STARTING,
+    BRIDGE_DRIVING,
+    BRIDGE_AGENT_STALE,
+    BRIDGE_ODOM_STALE,
+    BRIDGE_STOPPED,
+    BRIDGE_NO_STOP_CHANNEL,
+    BRIDGE_CMD_VEL_REFUSED,
+) = range(7)
+BRIDGE_STATES = ("starting", "driving", "agent_stale", "odom_stale", "stopped", "no_stop_channel", "cmd_vel_refused")
 OPS_STOP, OPS_RESUME = range(2)
 OPS_ACTIONS = ("stop", "resume")
 

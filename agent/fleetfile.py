@@ -18,7 +18,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from agent.codec import NAME_RE
+from agent.codec import NAME_RE, CmdVelType
 from agent.defaults import (
     AGENT_HZ,
     BRIDGE_HZ,
@@ -65,8 +65,11 @@ class RobotEntry(BaseModel):
     name: str
     model: RobotModel = "burger"
     start: tuple[Coord, Coord, Heading] = Field(description="x (m), y (m), heading (rad) in the fleet frame")
-    cmd_vel: Literal["Twist", "TwistStamped"] = Field(
-        default="TwistStamped", description="Twist on Humble, TwistStamped on Jazzy and later"
+    cmd_vel: Literal["Twist", "TwistStamped", "auto"] = Field(
+        default="TwistStamped",
+        description="the type the robot's cmd_vel subscription has (Twist on Humble and turtlebot3 <= 2.2.5, "
+        "TwistStamped on Jazzy and later); a bridge refuses to drive a robot that subscribes another. "
+        "auto: the type the robot's subscription is discovered to have (backend dds only)",
     )
     backend: Literal["ros2dds", "rmw_zenoh", "dds"] = "ros2dds"
     ros_domain_id: int = Field(default=0, ge=0, le=232)
@@ -76,6 +79,17 @@ class RobotEntry(BaseModel):
     @classmethod
     def _check_name(cls, v: str) -> str:
         return _robot_name(v)
+
+    @model_validator(mode="after")
+    def _auto_needs_discovery(self) -> RobotEntry:
+        if self.cmd_vel == "auto" and self.backend != "dds":
+            raise ValueError(f"cmd_vel: auto needs backend dds (the {self.backend} backend cannot discover it yet)")
+        return self
+
+    @property
+    def cmd_vel_guess(self) -> CmdVelType:
+        """``cmd_vel``, or TwistStamped (Jazzy's) for ``auto``: what simulators and stand-ins give the robot."""
+        return "TwistStamped" if self.cmd_vel == "auto" else self.cmd_vel
 
 
 class ControlSpec(BaseModel):

@@ -135,6 +135,7 @@ class BridgeNode:
             "published": published,
             "received": self.t.received(),
             "link": link,
+            "cmd_vel_refusal": self.link.stats.cmd_vel_refusal,
             "counters": {
                 "odom_received": c.odom_received,
                 "commands_received": cmd.accepted,

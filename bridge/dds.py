@@ -8,6 +8,14 @@ ROS 2's ``/<ns>/cmd_vel`` is the DDS topic ``rt/<ns>/cmd_vel`` of type ``geometr
 Both use the QoS turtlebot3_node declares (reliable, keep last 10, volatile), so its subscription matches our
 writer and our reader its writer.
 
+The robot's own cmd_vel type: the link reads Cyclone's builtin ``DCPSSubscription`` topic, which gives the topic and
+type name of every reader DDS discovery finds, and keeps the readers of ``rt/<ns>/cmd_vel`` in other participants.
+While one of them has another type than the configured one (a turtlebot3 <= 2.2.5 on Jazzy reads Twist), or readers
+of both types are there, the link refuses to drive (:class:`~bridge.linkbase.LinkBase`: nothing is sent, each command
+is counted in ``stats.cmd_refused``, ``stats.cmd_vel_refusal`` says why). With ``cmd_vel_auto`` it writes in the type
+discovered, once there is one (a writer of that type is created then), and sends nothing before. Until a reader is
+seen the configured type is sent as before: DDS itself delivers it only to readers of the same type name.
+
 Robots on Fast DDS 3 (Kilted and later) need a Cyclone setting the link adds itself
 (:func:`bridge.ddsconfig.use_fastdds3_compat`), or their Odometry never matches.
 
@@ -32,13 +40,13 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import IO, Any
+from typing import IO, Any, get_args
 
 from bridge.ddsconfig import fastdds3_problem, require_cyclonedds, use_fastdds3_compat
 from bridge.errors import LinkError
-from bridge.link import LinkSettings, OdometrySample
+from bridge.link import CmdVelType, LinkSettings, OdometrySample
 from bridge.linkbase import LinkBase, OutgoingCommand
-from bridge.rosnames import dds_topic, ros_domain, ros_namespace
+from bridge.rosnames import dds_topic, dds_type_name, ros_domain, ros_namespace
 
 log = logging.getLogger(__name__)
 
@@ -91,6 +99,45 @@ def odometry_sample(msg: Any, received_ns: int) -> OdometrySample | None:
     )
 
 
+def cmd_vel_type_of(type_name: str) -> CmdVelType | None:
+    """``Twist`` or ``TwistStamped`` for their DDS type names (``geometry_msgs::msg::dds_::Twist_``), else ``None``."""
+    from agent import codec
+
+    kinds: tuple[CmdVelType, ...] = get_args(CmdVelType)
+    return next((k for k in kinds if dds_type_name(codec.CMD_VEL_TYPENAMES[k]) == type_name), None)
+
+
+def cmd_vel_verdict(
+    reader_types: set[str], configured: CmdVelType, auto: bool
+) -> tuple[CmdVelType | None, str | None, bool]:
+    """What to send, given the DDS type names of the robot's cmd_vel readers: ``(type to send or None, why not
+    or None, a mismatch)``. No reader yet: the configured type (``None`` with ``auto``)."""
+    names = sorted(reader_types)
+    shown = " and ".join(sorted(n.split("::")[-1].rstrip("_") for n in names))
+    if not names:
+        return (
+            (None, "no cmd_vel reader of the robot discovered yet (cmd_vel: auto)", False)
+            if auto
+            else (configured, None, False)
+        )
+    if len(names) > 1:
+        return (
+            None,
+            f"the robot's cmd_vel has readers of more than one type ({shown}): cannot tell which it reads",
+            True,
+        )
+    kind = cmd_vel_type_of(names[0])
+    if kind is None:
+        return None, f"the robot subscribes cmd_vel as {names[0]}, neither Twist nor TwistStamped", True
+    if auto or kind == configured:
+        return kind, None, False
+    return (
+        None,
+        f"the robot subscribes cmd_vel as {kind} but the fleet file says {configured} (set cmd_vel: {kind} or auto)",
+        True,
+    )
+
+
 @dataclass(frozen=True)
 class Endpoint:
     """A reader or writer seen through DDS discovery: its topic, DDS type name and reliability."""
@@ -110,6 +157,10 @@ class DdsLink(LinkBase):
         self._stop: Any = None
         self._thread: threading.Thread | None = None
         self._command_log: IO[str] | None = None
+        self._writers: dict[str, Any] = {}
+        self._sending: CmdVelType | None = None
+        self._cmd_readers: dict[str, str] = {}
+        """The robot's cmd_vel readers (other participants'), by their key: their DDS type names."""
         super().__init__(settings)
 
     def _keep(self, entity: Any) -> Any:
@@ -119,9 +170,9 @@ class DdsLink(LinkBase):
 
     def _open(self) -> None:
         require_cyclonedds()
+        from cyclonedds.builtin import BuiltinDataReader, BuiltinTopicDcpsSubscription
         from cyclonedds.core import GuardCondition, InstanceState, ReadCondition, SampleState, ViewState, WaitSet
         from cyclonedds.domain import DomainParticipant
-        from cyclonedds.pub import DataWriter
         from cyclonedds.sub import DataReader
         from cyclonedds.topic import Topic
 
@@ -134,7 +185,6 @@ class DdsLink(LinkBase):
             self.namespace = ros_namespace(settings.robot, settings.options)
         except ValueError as exc:
             raise LinkError(f"{settings.robot}: {exc}") from None
-        self._stamped = settings.cmd_vel_type == "TwistStamped"
         self.cmd_topic = dds_topic(self.namespace, "cmd_vel")
         self.odom_topic = dds_topic(self.namespace, "odom")
         qos = ros_qos()
@@ -146,15 +196,23 @@ class DdsLink(LinkBase):
             raise LinkError(
                 f"{settings.robot}: cannot create a DDS participant in domain {self.domain_id}: {exc}"
             ) from None
-        cmd_t = self._keep(Topic(self._participant, self.cmd_topic, dds_types.CMD_VEL_TYPES[settings.cmd_vel_type],
-                                 qos=qos))  # fmt: skip
+        self._qos = qos
+        if not settings.cmd_vel_auto:
+            self._sending = settings.cmd_vel_type
+            self._writer_for(settings.cmd_vel_type)
+        else:
+            self._refuse(cmd_vel_verdict(set(), settings.cmd_vel_type, True)[1], mismatch=False)
         odom_t = self._keep(Topic(self._participant, self.odom_topic, dds_types.Odometry, qos=qos))
-        self._writer: Any = self._keep(DataWriter(self._participant, cmd_t, qos=qos))
         self._reader: Any = self._keep(DataReader(self._participant, odom_t, qos=qos))
         ready = self._keep(ReadCondition(self._reader, SampleState.NotRead | ViewState.Any | InstanceState.Any))
+        self._subscriptions: Any = self._keep(BuiltinDataReader(self._participant, BuiltinTopicDcpsSubscription))
+        discovered = self._keep(
+            ReadCondition(self._subscriptions, SampleState.NotRead | ViewState.Any | InstanceState.Any)
+        )
         self._stop = self._keep(GuardCondition(self._participant))
         self._waitset: Any = self._keep(WaitSet(self._participant))
         self._waitset.attach(ready)
+        self._waitset.attach(discovered)
         self._waitset.attach(self._stop)
         log_path = settings.options.get("command_log")
         if log_path:
@@ -165,23 +223,55 @@ class DdsLink(LinkBase):
         self._thread = threading.Thread(target=self._take_loop, name=f"dds-odom-{settings.robot}", daemon=True)
         self._thread.start()
 
+    def _writer_for(self, kind: CmdVelType) -> Any:
+        """The ``cmd_vel`` writer of ``kind``, created on first use (under :attr:`_lock` once the link is open)."""
+        writer = self._writers.get(kind)
+        if writer is None:
+            from cyclonedds.pub import DataWriter
+            from cyclonedds.topic import Topic
+
+            topic = self._keep(Topic(self._participant, self.cmd_topic, self._types.CMD_VEL_TYPES[kind], qos=self._qos))
+            writer = self._writers[kind] = self._keep(DataWriter(self._participant, topic, qos=self._qos))
+        return writer
+
+    @property
+    def _writer(self) -> Any:
+        """The writer of the type being sent (the configured one before any is discovered)."""
+        return self._writers.get(self._sending or self._settings.cmd_vel_type)
+
+    def cmd_vel_readers(self) -> dict[str, str]:
+        """The robot's cmd_vel readers discovered so far: DDS type name by reader key."""
+        with self._lock:
+            return dict(self._cmd_readers)
+
+    @property
+    def sending(self) -> CmdVelType | None:
+        """The cmd_vel type commands go out in now (``None``: none, with ``cmd_vel_auto`` before discovery)."""
+        return self._sending
+
     def _publish(self, cmd: OutgoingCommand) -> None:
+        kind = self._sending
+        writer = None if kind is None else self._writers.get(kind)
+        if kind is None or writer is None:
+            return
+        stamped = kind == "TwistStamped"
         t = self._types
         msg: Any = t.twist_command(cmd.linear_x, cmd.angular_z)
-        if self._stamped:
+        if stamped:
             header = t.Header(stamp=t.Time.from_ns(cmd.stamp_ns), frame_id=cmd.frame_id)
             msg = t.TwistStamped(header=header, twist=msg)
-        self._writer.write(msg, timestamp=cmd.stamp_ns)
+        writer.write(msg, timestamp=cmd.stamp_ns)
         if self._command_log is not None:
             entry: dict[str, Any] = {"stamp_ns": cmd.stamp_ns, "linear_x": cmd.linear_x, "angular_z": cmd.angular_z}
-            if self._stamped:
+            if stamped:
                 entry["frame_id"] = cmd.frame_id
             self._command_log.write(json.dumps(entry) + "\n")
             self._command_log.flush()
 
     def matched_subscribers(self) -> int:
         """How many DDS readers of ``cmd_vel`` (same topic, type and compatible QoS) our writer reaches now."""
-        return int(self._writer.get_publication_matched_status().current_count)
+        writer = self._writer
+        return 0 if writer is None else int(writer.get_publication_matched_status().current_count)
 
     def matched_publishers(self) -> int:
         """How many DDS writers of ``odom`` our reader is matched with now."""
@@ -212,6 +302,38 @@ class DdsLink(LinkBase):
             delete_entities(subs, pubs)
         return readers, writers
 
+    def _on_subscriptions(self, samples: list[Any]) -> None:
+        """Discovery news of readers (under :attr:`_lock`): track the robot's cmd_vel readers, judge their type."""
+        from cyclonedds.core import InstanceState
+
+        own = self._participant.guid
+        changed = False
+        for sample in samples:
+            key = str(sample.key)
+            if sample.sample_info.instance_state != InstanceState.Alive:
+                changed |= self._cmd_readers.pop(key, None) is not None
+            elif sample.topic_name == self.cmd_topic and sample.participant_key != own:
+                changed |= self._cmd_readers.get(key) != sample.type_name
+                self._cmd_readers[key] = sample.type_name
+        if not changed:
+            return
+        s = self._settings
+        kind, refusal, mismatch = cmd_vel_verdict(set(self._cmd_readers.values()), s.cmd_vel_type, s.cmd_vel_auto)
+        if kind is not None:
+            self._writer_for(kind)
+            if kind != self._sending:
+                log.info("%s: sending cmd_vel as %s (the robot's reader)", self.robot, kind)
+        self._sending = kind if kind is not None or s.cmd_vel_auto else self._sending
+        self._refuse(refusal, mismatch=mismatch)
+
+    def _discover(self) -> None:
+        try:
+            news = self._subscriptions.take(N=64)
+            if news:
+                self._on_subscriptions(news)
+        except Exception:  # a discovery sample that does not decode must not stop odometry
+            log.warning("%s: reading DDS discovery failed", self.robot, exc_info=True)
+
     def _take_loop(self) -> None:
         odometry_type = self._types.Odometry
         while not self._closed:
@@ -220,6 +342,7 @@ class DdsLink(LinkBase):
                 with self._lock:
                     if self._closed:
                         return
+                    self._discover()
                     samples = self._reader.take(N=32)
             except Exception:
                 if self._closed:

@@ -130,6 +130,12 @@ def _ros_findings_dds(report: RobotReport, link: Any, entry: RobotEntry, want: s
             f"no DDS node subscribes {cmd} in domain {domain}: is turtlebot3_node running with namespace "
             f"{link.namespace or '(none)'} and ROS_DOMAIN_ID={domain}, on the same network as this machine?"
         )
+    elif entry.cmd_vel == "auto":
+        problem = link.stats.cmd_vel_refusal
+        if problem is not None:
+            report.problems.append(f"{report.robot} has cmd_vel: auto, but {problem}")
+        else:
+            report.notes.append(f"cmd_vel: auto, the robot subscribes cmd_vel as {link.sending}")
     elif all(r.type_name != want for r in readers):
         theirs = readers[0].type_name.split("::")[-1].rstrip("_")
         report.problems.append(
@@ -191,6 +197,11 @@ def _fleet_findings(report: RobotReport, alive: set[str], status: dict[str, Any]
         report.notes.append(f"the bridge of {r} gets no fresh command from its agent: it keeps the robot stopped")
     elif report.bridge_state == "stopped":
         report.notes.append(f"{r} is stopped by the operator (`triform fleet stop`) until `triform fleet resume`")
+    elif report.bridge_state == "cmd_vel_refused":
+        report.problems.append(
+            f"the bridge of {r} refuses to drive: the robot's cmd_vel subscription has another type than the fleet "
+            f"file's cmd_vel ({fleet.robot(r).cmd_vel}); nothing is sent to it (see its log)"
+        )
     elif report.bridge_state == "no_stop_channel":
         report.problems.append(
             f"the bridge of {r} does not hear the stop channel (held by `triform router --fleet FLEET`): "
@@ -290,8 +301,8 @@ def _open_doctor_link(entry: RobotEntry, limits: tuple[float, float], session: A
         options.setdefault("node_name", DOCTOR_NODE)
     v_max, w_max = limits
     settings = LinkSettings(
-        robot=entry.name, cmd_vel_type=entry.cmd_vel, session=session, ros_domain_id=entry.ros_domain_id,
-        options=options, v_max=v_max, w_max=w_max,
+        robot=entry.name, cmd_vel_type=entry.cmd_vel_guess, cmd_vel_auto=entry.cmd_vel == "auto", session=session,
+        ros_domain_id=entry.ros_domain_id, options=options, v_max=v_max, w_max=w_max,
     )  # fmt: skip
     return open_link(entry.backend, settings)
 
@@ -344,7 +355,7 @@ def _link_findings(
     odometry_findings(rep, samples, duration_s)
     if link.stats.odom_malformed:
         rep.problems.append(f"{link.stats.odom_malformed} odometry samples could not be decoded")
-    want = dds_type_name(codec.CMD_VEL_TYPENAMES[e.cmd_vel])
+    want = dds_type_name(codec.CMD_VEL_TYPENAMES[e.cmd_vel_guess])
     if e.backend == "dds":
         _ros_findings_dds(rep, link, e, want)
     elif e.backend == "rmw_zenoh":

@@ -126,7 +126,7 @@ class GuardNode:
                 raise LinkError(f"{robot}: backend {self.backend!r} is not available ({exc})") from None
         from agent import codec
 
-        codec.encode_cmd_vel(entry.cmd_vel, 0.0, 0.0)
+        codec.encode_cmd_vel(entry.cmd_vel_guess, 0.0, 0.0)
         self.link: RobotLink | None = None
         self._link_totals: dict[str, int] = {}
         self.core = GuardCore(s.timeouts.command_s, time.monotonic_ns)

@@ -94,7 +94,9 @@ class LinkStats:
     ``cmd_sent`` commands left it, ``cmd_nonfinite`` of them as zero velocity in place of a non-finite one and
     ``cmd_clamped`` clamped to the limits; ``cmd_after_close`` were dropped because the link was closed.
     ``odom_received`` odometry samples reached the handler; ``odom_malformed`` were dropped as undecodable or
-    non-finite, ``odom_unhandled`` for want of a handler.
+    non-finite, ``odom_unhandled`` for want of a handler. ``cmd_refused`` were not sent because the robot's
+    own cmd_vel reader is not known to read the type the link would send; ``cmd_vel_refusal`` says why, in one
+    line, while that lasts (``None``: the link may drive).
     """
 
     cmd_sent: int = 0
@@ -104,6 +106,8 @@ class LinkStats:
     odom_received: int = 0
     odom_malformed: int = 0
     odom_unhandled: int = 0
+    cmd_refused: int = 0
+    cmd_vel_refusal: str | None = None
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
 
     def add(
@@ -116,6 +120,7 @@ class LinkStats:
         odom_received: int = 0,
         odom_malformed: int = 0,
         odom_unhandled: int = 0,
+        cmd_refused: int = 0,
     ) -> None:
         """Thread-safe increment (links count from receive threads)."""
         with self._lock:
@@ -126,6 +131,7 @@ class LinkStats:
             self.odom_received += odom_received
             self.odom_malformed += odom_malformed
             self.odom_unhandled += odom_unhandled
+            self.cmd_refused += cmd_refused
 
     def snapshot(self) -> dict[str, int]:
         with self._lock:
@@ -137,6 +143,7 @@ class LinkStats:
                 "odom_received": self.odom_received,
                 "odom_malformed": self.odom_malformed,
                 "odom_unhandled": self.odom_unhandled,
+                "cmd_refused": self.cmd_refused,
             }
 
 
@@ -150,7 +157,8 @@ class LinkSettings:
     prefix, ``dds``'s DDS domain). ``options`` holds backend-specific settings from the fleet file.
     ``v_max`` (m/s) and ``w_max`` (rad/s) bound every command the link sends (the robot's limits, as the
     bridge applies them: :meth:`agent.fleetfile.Fleet.limits`). ``wall_ns`` is the wall clock (ns since the
-    Unix epoch) that stamps a command sent without a stamp.
+    Unix epoch) that stamps a command sent without a stamp. ``cmd_vel_auto``: send in whatever type the robot's
+    own cmd_vel reader has (learnt from its graph; ``dds`` only so far) rather than ``cmd_vel_type``.
     """
 
     robot: str
@@ -161,6 +169,7 @@ class LinkSettings:
     v_max: float = field(kw_only=True)
     w_max: float = field(kw_only=True)
     wall_ns: Callable[[], int] = field(default=time.time_ns, kw_only=True, repr=False, compare=False)
+    cmd_vel_auto: bool = field(default=False, kw_only=True)
 
 
 @runtime_checkable
@@ -227,7 +236,8 @@ def fleet_link_settings(
         options.setdefault("node_name", node_name)
     return LinkSettings(
         robot=robot,
-        cmd_vel_type=entry.cmd_vel,
+        cmd_vel_type=entry.cmd_vel_guess,
+        cmd_vel_auto=entry.cmd_vel == "auto",
         session=session,
         ros_domain_id=entry.ros_domain_id,
         options=options,

@@ -12,6 +12,9 @@ The contract every backend keeps, because only this module implements it:
 - :meth:`LinkBase.close` releases the transport once; a second close does nothing, and a command sent after
   close is dropped and counted (``stats.cmd_after_close``), not raised: the bridge's timer and Zenoh's
   callback threads may still be sending while the process shuts down;
+- while the link knows the robot's own cmd_vel reader to have another type than the one it would send (or, with
+  ``cmd_vel_auto``, knows no type yet), nothing goes out: every command is counted (``stats.cmd_refused``) and
+  ``stats.cmd_vel_refusal`` says why; a mismatch is logged once, as one warning line, when it starts;
 - settings a link cannot keep its contract with (limits not positive and finite, an unknown ``cmd_vel_type``)
   are a :class:`~bridge.errors.LinkError` before anything is declared, and a transport that fails half-way
   through opening is released before the :class:`~bridge.errors.LinkError` is raised.
@@ -151,11 +154,27 @@ class LinkBase(ABC):
             if self._closed:
                 self._stats.add(cmd_after_close=1)
                 return
+            if self._stats.cmd_vel_refusal is not None:
+                self._stats.add(cmd_refused=1)
+                return
             self._publish(out)
         self._stats.add(cmd_sent=1, cmd_nonfinite=bounding == "nonfinite", cmd_clamped=bounding == "clamped")
 
     def set_odometry_handler(self, handler: OdometryHandler | None) -> None:
         self._handler = handler
+
+    def _refuse(self, reason: str | None, *, mismatch: bool = True) -> None:
+        """Refuse to send (``reason``) or drive again (``None``); a new ``mismatch`` is logged as a warning."""
+        previous = self._stats.cmd_vel_refusal
+        if reason == previous:
+            return
+        self._stats.cmd_vel_refusal = reason
+        if reason is None:
+            log.info("%s: cmd_vel type confirmed, driving", self.robot)
+        elif mismatch:
+            log.warning("%s: refusing to drive: %s", self.robot, reason)
+        else:
+            log.info("%s: not driving yet: %s", self.robot, reason)
 
     def _deliver(self, sample: OdometrySample | None) -> None:
         """Hand one odometry sample to the handler; ``None`` (it did not decode) is counted malformed.
@@ -224,6 +243,8 @@ class ZenohLink(LinkBase):
 
     def _open(self) -> None:
         session = self._settings.session
+        if self._settings.cmd_vel_auto:
+            raise LinkError(f"{self.robot}: cmd_vel: auto is not supported by the {self.backend} backend yet")
         if session is None:
             raise LinkError(f"{self.robot}: the {self.backend} link needs a Zenoh session")
         self._declare(session)

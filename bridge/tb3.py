@@ -22,6 +22,9 @@ in its state directory, so a restarted bridge is still stopped) and handed out o
 ``stop_channel`` required, a bridge that does not hear the stop channel's liveliness (:meth:`Tb3Bridge.on_stop_channel`)
 holds the robot at zero too: a robot that cannot hear a stop must not move.
 
+While the link refuses to drive (the robot's own cmd_vel reader has another type than configured:
+``LinkStats.cmd_vel_refusal``), the state is ``cmd_vel_refused`` whatever else holds: nothing reaches the robot.
+
 Latency: each control point sent to the agent has a sequence number; the agent echoes it in its command,
 and the bridge measures odometry arrival -> cmd_vel sent on its own monotonic clock, with the instants in
 between that it sees (:class:`LatencySample`).
@@ -40,6 +43,7 @@ import numpy as np
 from agent import codec
 from agent.codec import (
     BRIDGE_AGENT_STALE,
+    BRIDGE_CMD_VEL_REFUSED,
     BRIDGE_DRIVING,
     BRIDGE_NO_STOP_CHANNEL,
     BRIDGE_ODOM_STALE,
@@ -238,8 +242,11 @@ class Tb3Bridge:
         """Send zero; the state says why (caller holds ``_io``, not ``_lock``)."""
         self._send(0.0, 0.0, zero=True)
         with self._lock:
-            self.state = BRIDGE_STOPPED if self._latched else BRIDGE_NO_STOP_CHANNEL
+            self.state = self._refused_or(BRIDGE_STOPPED if self._latched else BRIDGE_NO_STOP_CHANNEL)
             return self.state
+
+    def _refused_or(self, state: int) -> int:
+        return BRIDGE_CMD_VEL_REFUSED if self.link.stats.cmd_vel_refusal is not None else state
 
     def on_odometry(self, o: OdometrySample) -> None:
         """New odometry: remember the heading, send the control point to the agent."""
@@ -318,6 +325,7 @@ class Tb3Bridge:
             self.counters.zero_sent += zero
             if not zero:
                 self.state = BRIDGE_DRIVING
+            self.state = self._refused_or(self.state)
 
     def tick(self) -> int:
         """The watchdog: send zero velocity if the command or the odometry is stale; returns the state."""
@@ -333,14 +341,16 @@ class Tb3Bridge:
             cmd_ok = self._fresh(self.commands, self.s.command_timeout_s, now)
             started = self.odometry.last is not None
         if odom_ok and cmd_ok:
-            return self.state
+            with self._lock:
+                self.state = self._refused_or(self.state)
+                return self.state
         state = BRIDGE_ODOM_STALE if (started and not odom_ok) else BRIDGE_AGENT_STALE
         if not started:
             state = BRIDGE_STARTING
         self._send(0.0, 0.0, zero=True)
         with self._lock:
-            self.state = state
-        return state
+            self.state = self._refused_or(state)
+            return self.state
 
     def stop(self) -> None:
         """Send zero velocity a last time and send nothing after (on shutdown, so final counts are exact)."""

@@ -25,5 +25,6 @@ float64 agent_offset_s  # s, this bridge's clock minus the agent's stamps, faste
 float64 robot_offset_s  # s, likewise for the robot's odometry stamps
 uint8 STATE_STOPPED=4          # latched by the operator (triform fleet stop): zero velocity until a resume
 uint8 STATE_NO_STOP_CHANNEL=5  # the operator's stop channel is not heard: zero velocity until it is
+uint8 STATE_CMD_VEL_REFUSED=6  # the robot's cmd_vel reader has another type than configured: nothing sent
 bool latched            # the operator's stop holds (also while the state says why else it is stopped)
 uint32 operator_seq     # the last operator command this bridge took (0: none), its acknowledgement

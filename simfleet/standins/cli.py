@@ -33,7 +33,7 @@ def stand_in_specs(fleet: Fleet, clock_offset_s: float = 0.0) -> list[StandInSpe
             StandInSpec(
                 name=ros_namespace(r.name, r.options),
                 domain_id=ros_domain(r.ros_domain_id, r.options),
-                cmd_vel_type=r.cmd_vel,
+                cmd_vel_type=r.cmd_vel_guess,
                 model=r.model,
                 start_pose=(float(r.start[0]), float(r.start[1]), float(r.start[2])),
                 clock_offset_s=clock_offset_s,

@@ -28,7 +28,7 @@ class Recorder:
         from rosbags.rosbag2 import StoragePlugin, Writer
 
         self.path = path
-        self._cmd_types = {r.name: codec.CMD_VEL_TYPENAMES[r.cmd_vel] for r in fleet.spec.robots}
+        self._cmd_types = {r.name: codec.CMD_VEL_TYPENAMES[r.cmd_vel_guess] for r in fleet.spec.robots}
         self._writer: Any = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
         self._writer.open()
         self._conns: dict[str, Any] = {}

@@ -121,7 +121,7 @@ class SimFleetRobots:
                     t = Transport(cfg, f"router of {r.name}").__enter__()
                     self._own.append(t)
                 v_max, w_max = ROBOT_MODELS[r.model].v_max, ROBOT_MODELS[r.model].w_max
-                robot = SimRobot(r.name, r.cmd_vel, v_max, w_max, time.monotonic)
+                robot = SimRobot(r.name, r.cmd_vel_guess, v_max, w_max, time.monotonic)
                 self.robots.append(robot)
                 self._pubs.append(t.publisher(keys.odom(r.name)))
                 t.subscribe(keys.cmd_vel(r.name), self._on_cmd(robot))

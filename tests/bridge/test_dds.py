@@ -20,9 +20,9 @@ pytest.importorskip("cyclonedds")
 from agent import codec  # noqa: E402
 from agent.defaults import ROBOT_MODELS  # noqa: E402
 from bridge import dds_types as msgs  # noqa: E402
-from bridge.dds import DdsLink, open_link  # noqa: E402
+from bridge.dds import DdsLink, cmd_vel_verdict, open_link  # noqa: E402
 from bridge.errors import LinkError  # noqa: E402
-from bridge.link import LinkSettings, OdometrySample, VelocityCommand  # noqa: E402
+from bridge.link import CmdVelType, LinkSettings, OdometrySample, VelocityCommand  # noqa: E402
 from bridge.rosnames import dds_topic, dds_type_name  # noqa: E402
 from simfleet.standins.dds import DdsFleet  # noqa: E402
 from simfleet.standins.tb3 import StandInSpec  # noqa: E402
@@ -201,3 +201,77 @@ def test_without_cyclonedds_the_package_imports_and_the_dds_backend_says_how_to_
     out = subprocess.run([sys.executable, "-c", script], cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert "LinkError: the dds backend needs the cyclonedds package: pip install 'triform[dds]'" in out.stdout
+
+
+def test_the_cmd_vel_verdict_of_the_robots_readers() -> None:
+    twist, stamped = (dds_type_name(codec.CMD_VEL_TYPENAMES[k]) for k in ("Twist", "TwistStamped"))
+    assert cmd_vel_verdict(set(), "Twist", auto=False) == ("Twist", None, False)
+    assert cmd_vel_verdict(set(), "Twist", auto=True)[:2] == (
+        None,
+        "no cmd_vel reader of the robot discovered yet (cmd_vel: auto)",
+    )
+    assert cmd_vel_verdict({twist}, "Twist", auto=False) == ("Twist", None, False)
+    assert cmd_vel_verdict({twist}, "TwistStamped", auto=True) == ("Twist", None, False)
+    kind, why, mismatch = cmd_vel_verdict({stamped}, "Twist", auto=False)
+    assert (kind, mismatch) == (None, True)
+    assert why == (
+        "the robot subscribes cmd_vel as TwistStamped but the fleet file says Twist (set cmd_vel: TwistStamped or auto)"
+    )
+    kind, why, mismatch = cmd_vel_verdict({twist, stamped}, "Twist", auto=True)
+    assert kind is None and mismatch and why is not None and "Twist and TwistStamped" in why
+    kind, why, mismatch = cmd_vel_verdict({"std_msgs::msg::dds_::String_"}, "Twist", auto=False)
+    assert kind is None and mismatch and why is not None and "neither Twist nor TwistStamped" in why
+
+
+@pytest.mark.parametrize(("robot", "configured"), [("tb3_1", "TwistStamped"), ("tb3_0", "Twist")])
+def test_a_robot_reading_another_cmd_vel_type_is_refused_and_never_sent_a_command(
+    standins: DdsFleet, domain: int, robot: str, configured: CmdVelType
+) -> None:
+    theirs = standins[robot].spec.cmd_vel_type
+    settings = LinkSettings(robot=robot, cmd_vel_type=configured, ros_domain_id=domain, v_max=V_MAX, w_max=W_MAX)
+    with open_link(settings) as link:
+        assert isinstance(link, DdsLink)
+        must_happen(lambda: link.stats.cmd_vel_refusal is not None, what="the mismatch seen through discovery")
+        assert link.stats.cmd_vel_refusal == (
+            f"the robot subscribes cmd_vel as {theirs} but the fleet file says {configured} "
+            f"(set cmd_vel: {theirs} or auto)"
+        )
+        for _ in range(5):
+            link.send_velocity(VelocityCommand(0.1, 0.5))
+        assert (link.stats.cmd_refused, link.stats.cmd_sent) == (5, 0)
+        # a fence: a writer of the robot's own type reaches it; the refused commands never did
+        fence = LinkSettings(robot=robot, cmd_vel_type=theirs, ros_domain_id=domain, v_max=V_MAX, w_max=W_MAX)
+        with open_link(fence) as right:
+            assert isinstance(right, DdsLink)
+            must_happen(lambda: right.matched_subscribers() == 1, what="the robot's own type matched")
+            assert right.stats.cmd_vel_refusal is None
+            right.send_velocity(VelocityCommand(0.0, 0.0))
+            must_happen(lambda: standins[robot].commands.received > 0, what="the fence")
+        assert [(v, w) for _, v, w in standins[robot].commands.history] == [(0.0, 0.0)]
+        assert link.stats.cmd_vel_refusal is not None and link.matched_subscribers() == 0
+
+
+def test_cmd_vel_auto_drives_a_twist_and_a_twiststamped_robot_in_their_own_types(
+    standins: DdsFleet, domain: int
+) -> None:
+    links = [
+        open_link(LinkSettings(robot=r, ros_domain_id=domain, v_max=V_MAX, w_max=W_MAX, cmd_vel_auto=True))
+        for r in ("tb3_0", "tb3_1")
+    ]
+    try:
+        for link in links:
+            assert isinstance(link, DdsLink)
+            theirs = standins[link.robot].spec.cmd_vel_type
+            must_happen(
+                lambda link=link, theirs=theirs: link.sending == theirs and link.matched_subscribers() == 1,
+                what=f"{link.robot} sending as {theirs}",
+            )
+            assert link.stats.cmd_vel_refusal is None
+            link.send_velocity(VelocityCommand(0.1, 0.2))
+        for r in ("tb3_0", "tb3_1"):
+            must_happen(lambda r=r: standins[r].commands.received == 1, what=f"{r}'s command")
+            assert [(v, w) for _, v, w in standins[r].commands.history] == [(0.1, 0.2)]
+        assert all(link.stats.cmd_refused == 0 and link.stats.cmd_sent == 1 for link in links)
+    finally:
+        for link in links:
+            link.close()

@@ -25,7 +25,7 @@ from agent.zconfig import node_config  # noqa: E402
 from bridge.doctor import RobotReport, examine, odometry_findings, router_reachable  # noqa: E402
 from simfleet.standins.cli import stand_in_specs  # noqa: E402
 from simfleet.standins.dds import DdsFleet  # noqa: E402
-from tests.loopback import free_port, zenoh_session  # noqa: E402
+from tests.loopback import free_port, must_happen, zenoh_session  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -178,3 +178,37 @@ def test_the_offsets_and_refusals_of_agent_and_bridge_are_shown() -> None:
     assert any("agent: tb3_1 -600.000 s" in n for n in r.notes)
     assert any("more than 0.5 s apart (agent: tb3_1)" in n and "NTP" in n for n in r.notes)
     assert r.ok and "refused 43" in summary_line(r)
+
+
+def test_a_bridge_refusing_a_robot_of_another_cmd_vel_type_says_so_and_the_robot_gets_nothing(
+    lab: tuple[Fleet, Path, Any], caplog: pytest.LogCaptureFixture
+) -> None:
+    """tb3_3 reads Twist, the fleet file says TwistStamped: its bridge sends nothing; it and the doctor say why."""
+    import threading
+
+    from agent import codec
+    from bridge.cli import BridgeNode
+
+    fleet, _, robots = lab
+    stop = threading.Event()
+    with Transport(node_config(fleet.spec.zenoh), "bridge tb3_3") as t:
+        node = BridgeNode(fleet, "tb3_3", t)
+        runner = threading.Thread(target=node.run, args=(stop,))
+        runner.start()
+        try:
+            must_happen(lambda: node.core.state == codec.BRIDGE_CMD_VEL_REFUSED, what="the bridge refusing")
+            refusals = [r.getMessage() for r in caplog.records if "refusing to drive" in r.getMessage()]
+            with Transport(node_config(fleet.spec.zenoh), "doctor") as d:
+                (report,) = examine(fleet, d, duration_s=1.0, robots=["tb3_3"])
+        finally:
+            stop.set()
+            runner.join(timeout=10)
+            node.close()
+    assert report.bridge_state == "cmd_vel_refused"
+    assert any("the bridge of tb3_3 refuses to drive" in p for p in report.problems)
+    assert node.link.stats.cmd_refused > 0 and node.link.stats.cmd_sent == 0
+    assert robots["tb3_3"].commands.received == 0
+    assert refusals == [
+        "tb3_3: refusing to drive: the robot subscribes cmd_vel as Twist but the fleet file says TwistStamped "
+        "(set cmd_vel: Twist or auto)"
+    ]

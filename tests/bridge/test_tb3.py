@@ -249,3 +249,21 @@ def test_a_long_running_bridge_keeps_the_last_latencies_only_and_counts_them_all
     np.testing.assert_allclose(b.latencies(), kept)
     np.testing.assert_allclose(b.latency_quantiles(recent=False), np.quantile(kept, [0.5, 0.99]))
     np.testing.assert_allclose(b.latency_quantiles(), np.quantile(kept[-LATENCY_WINDOW:], [0.5, 0.99]))
+
+
+def test_a_link_refusing_the_robots_cmd_vel_type_shows_in_the_state_until_it_drives_again() -> None:
+    b, link, _, clock = make()
+    b.on_odometry(odom(clock))
+    b.on_command(command(clock, 0.1, 0.0), clock.mono)
+    assert b.tick() == codec.BRIDGE_DRIVING
+    link.stats.cmd_vel_refusal = "the robot subscribes cmd_vel as Twist but the fleet file says TwistStamped"
+    clock.advance(50)
+    b.on_odometry(odom(clock))
+    b.on_command(command(clock, 0.1, 0.0, seq=2), clock.mono)
+    assert b.state == codec.BRIDGE_CMD_VEL_REFUSED == b.tick() == b.status(published=0).state
+    assert codec.BRIDGE_STATES[b.state] == "cmd_vel_refused"
+    link.stats.cmd_vel_refusal = None
+    clock.advance(50)
+    b.on_odometry(odom(clock))
+    b.on_command(command(clock, 0.1, 0.0, seq=3), clock.mono)
+    assert b.tick() == codec.BRIDGE_DRIVING
