@@ -169,7 +169,7 @@ def status_table(fleet: str, rows: list[RobotRow]) -> Any:
         bridge = "[red]not heard[/red]" if r.bridge is None else r.bridge
         if r.latched:
             bridge = f"[bold red]{bridge} (latched)[/bold red]"
-        elif r.bridge in ("stopped", "no_stop_channel"):
+        elif r.bridge in ("stopped", "no_stop_channel", "cmd_vel_refused"):
             bridge = f"[red]{bridge}[/red]"
         command = "-"
         if r.command is not None:

@@ -81,6 +81,10 @@ def test_neighbours_come_from_the_formation_graph() -> None:
         ({"safety": {"gamma": 30.0}}, "t: safety.gamma: gamma * dt = 30 * 0.05 s = 1.5; it must stay below 1"),
         ({"safety": {"radius": 1.0}}, "t: safety.radius: Extra inputs are not permitted"),
         (
+            {"robots": [{"name": f"r{i}", "start": [i, 0, 0], "cmd_vel": "auto"} for i in range(4)]},
+            "t: robots[0]: Value error, cmd_vel: auto needs backend dds (the ros2dds backend cannot discover it yet)",
+        ),
+        (
             {"robots": [{"name": f"r{i}", "model": "waffle_pi", "start": [0.5 * i, 0, 0]} for i in range(4)]},
             "t: robots: r0 and r1 start 0.5 m apart, inside their clearance 0.6308 m",
         ),

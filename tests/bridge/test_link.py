@@ -38,4 +38,20 @@ def test_stats_count_across_threads() -> None:
         "odom_received": 4000,
         "odom_malformed": 0,
         "odom_unhandled": 0,
+        "cmd_refused": 0,
     }
+
+
+def test_cmd_vel_auto_in_the_fleet_file_is_the_links_and_other_backends_refuse_it() -> None:
+    import dataclasses
+
+    from agent.fleetfile import build_fleet
+    from bridge.link import fleet_link_settings
+    from bridge.ros2dds import Ros2DdsLink
+
+    robots = [{"name": f"tb3_{i}", "start": [i, 0, 0], "backend": "dds", "cmd_vel": "auto"} for i in range(4)]
+    fleet = build_fleet({"name": "sq", "formation": "square", "robots": robots}, "t")
+    settings = fleet_link_settings(fleet, "tb3_0", None)
+    assert settings.cmd_vel_auto and fleet.robot("tb3_0").cmd_vel_guess == "TwistStamped"
+    with pytest.raises(LinkError, match="tb3_0: cmd_vel: auto is not supported by the ros2dds backend yet"):
+        Ros2DdsLink(dataclasses.replace(settings, session=object()))
