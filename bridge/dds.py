@@ -40,13 +40,13 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import IO, Any, get_args
+from typing import IO, Any
 
 from bridge.ddsconfig import fastdds3_problem, require_cyclonedds, use_fastdds3_compat
 from bridge.errors import LinkError
 from bridge.link import CmdVelType, LinkSettings, OdometrySample
-from bridge.linkbase import LinkBase, OutgoingCommand
-from bridge.rosnames import dds_topic, dds_type_name, ros_domain, ros_namespace
+from bridge.linkbase import LinkBase, OutgoingCommand, cmd_vel_verdict
+from bridge.rosnames import dds_topic, ros_domain, ros_namespace
 
 log = logging.getLogger(__name__)
 
@@ -99,45 +99,6 @@ def odometry_sample(msg: Any, received_ns: int) -> OdometrySample | None:
     )
 
 
-def cmd_vel_type_of(type_name: str) -> CmdVelType | None:
-    """``Twist`` or ``TwistStamped`` for their DDS type names (``geometry_msgs::msg::dds_::Twist_``), else ``None``."""
-    from agent import codec
-
-    kinds: tuple[CmdVelType, ...] = get_args(CmdVelType)
-    return next((k for k in kinds if dds_type_name(codec.CMD_VEL_TYPENAMES[k]) == type_name), None)
-
-
-def cmd_vel_verdict(
-    reader_types: set[str], configured: CmdVelType, auto: bool
-) -> tuple[CmdVelType | None, str | None, bool]:
-    """What to send, given the DDS type names of the robot's cmd_vel readers: ``(type to send or None, why not
-    or None, a mismatch)``. No reader yet: the configured type (``None`` with ``auto``)."""
-    names = sorted(reader_types)
-    shown = " and ".join(sorted(n.split("::")[-1].rstrip("_") for n in names))
-    if not names:
-        return (
-            (None, "no cmd_vel reader of the robot discovered yet (cmd_vel: auto)", False)
-            if auto
-            else (configured, None, False)
-        )
-    if len(names) > 1:
-        return (
-            None,
-            f"the robot's cmd_vel has readers of more than one type ({shown}): cannot tell which it reads",
-            True,
-        )
-    kind = cmd_vel_type_of(names[0])
-    if kind is None:
-        return None, f"the robot subscribes cmd_vel as {names[0]}, neither Twist nor TwistStamped", True
-    if auto or kind == configured:
-        return kind, None, False
-    return (
-        None,
-        f"the robot subscribes cmd_vel as {kind} but the fleet file says {configured} (set cmd_vel: {kind} or auto)",
-        True,
-    )
-
-
 @dataclass(frozen=True)
 class Endpoint:
     """A reader or writer seen through DDS discovery: its topic, DDS type name and reliability."""
@@ -159,8 +120,6 @@ class DdsLink(LinkBase):
         self._command_log: IO[str] | None = None
         self._writers: dict[str, Any] = {}
         self._sending: CmdVelType | None = None
-        self._cmd_readers: dict[str, str] = {}
-        """The robot's cmd_vel readers (other participants'), by their key: their DDS type names."""
         super().__init__(settings)
 
     def _keep(self, entity: Any) -> Any:
@@ -239,11 +198,6 @@ class DdsLink(LinkBase):
         """The writer of the type being sent (the configured one before any is discovered)."""
         return self._writers.get(self._sending or self._settings.cmd_vel_type)
 
-    def cmd_vel_readers(self) -> dict[str, str]:
-        """The robot's cmd_vel readers discovered so far: DDS type name by reader key."""
-        with self._lock:
-            return dict(self._cmd_readers)
-
     @property
     def sending(self) -> CmdVelType | None:
         """The cmd_vel type commands go out in now (``None``: none, with ``cmd_vel_auto`` before discovery)."""
@@ -311,20 +265,18 @@ class DdsLink(LinkBase):
         for sample in samples:
             key = str(sample.key)
             if sample.sample_info.instance_state != InstanceState.Alive:
-                changed |= self._cmd_readers.pop(key, None) is not None
+                changed |= self._cmd_vel_reader(key, None)
             elif sample.topic_name == self.cmd_topic and sample.participant_key != own:
-                changed |= self._cmd_readers.get(key) != sample.type_name
-                self._cmd_readers[key] = sample.type_name
+                changed |= self._cmd_vel_reader(key, sample.type_name)
         if not changed:
             return
         s = self._settings
-        kind, refusal, mismatch = cmd_vel_verdict(set(self._cmd_readers.values()), s.cmd_vel_type, s.cmd_vel_auto)
+        kind = self._judge_cmd_vel()
         if kind is not None:
             self._writer_for(kind)
             if kind != self._sending:
                 log.info("%s: sending cmd_vel as %s (the robot's reader)", self.robot, kind)
         self._sending = kind if kind is not None or s.cmd_vel_auto else self._sending
-        self._refuse(refusal, mismatch=mismatch)
 
     def _discover(self) -> None:
         try:

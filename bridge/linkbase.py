@@ -45,6 +45,7 @@ from bridge.link import (
     OdometrySample,
     VelocityCommand,
 )
+from bridge.rosnames import dds_type_name
 
 log = logging.getLogger(__name__)
 
@@ -75,6 +76,45 @@ def command_stamp(cmd: VelocityCommand, wall_ns: Callable[[], int]) -> int:
     return wall_ns() if cmd.stamp_ns is None else int(cmd.stamp_ns)
 
 
+def cmd_vel_type_of(type_name: str) -> CmdVelType | None:
+    """``Twist`` or ``TwistStamped`` for their DDS type names (``geometry_msgs::msg::dds_::Twist_``), else ``None``."""
+    from agent import codec
+
+    kinds: tuple[CmdVelType, ...] = get_args(CmdVelType)
+    return next((k for k in kinds if dds_type_name(codec.CMD_VEL_TYPENAMES[k]) == type_name), None)
+
+
+def cmd_vel_verdict(
+    reader_types: set[str], configured: CmdVelType, auto: bool
+) -> tuple[CmdVelType | None, str | None, bool]:
+    """What to send, given the DDS type names of the robot's cmd_vel readers: ``(type to send or None, why not
+    or None, a mismatch)``. No reader yet: the configured type (``None`` with ``auto``)."""
+    names = sorted(reader_types)
+    shown = " and ".join(sorted(n.split("::")[-1].rstrip("_") for n in names))
+    if not names:
+        return (
+            (None, "no cmd_vel reader of the robot discovered yet (cmd_vel: auto)", False)
+            if auto
+            else (configured, None, False)
+        )
+    if len(names) > 1:
+        return (
+            None,
+            f"the robot's cmd_vel has readers of more than one type ({shown}): cannot tell which it reads",
+            True,
+        )
+    kind = cmd_vel_type_of(names[0])
+    if kind is None:
+        return None, f"the robot subscribes cmd_vel as {names[0]}, neither Twist nor TwistStamped", True
+    if auto or kind == configured:
+        return kind, None, False
+    return (
+        None,
+        f"the robot subscribes cmd_vel as {kind} but the fleet file says {configured} (set cmd_vel: {kind} or auto)",
+        True,
+    )
+
+
 def check_settings(settings: LinkSettings) -> None:
     """:class:`LinkError` unless the limits are positive and finite and ``cmd_vel_type`` is Twist or TwistStamped."""
     for name, value in (("v_max", settings.v_max), ("w_max", settings.w_max)):
@@ -101,6 +141,8 @@ class LinkBase(ABC):
         self._handler: OdometryHandler | None = None
         self._lock = threading.Lock()
         self._closed = False
+        self._cmd_vel_readers: dict[str, str] = {}
+        """The robot's cmd_vel readers seen in its graph (not this link's own), by their key: their DDS type names."""
         try:
             self._open()
         except LinkError:
@@ -162,6 +204,27 @@ class LinkBase(ABC):
 
     def set_odometry_handler(self, handler: OdometryHandler | None) -> None:
         self._handler = handler
+
+    def cmd_vel_readers(self) -> dict[str, str]:
+        """The robot's cmd_vel readers seen so far: DDS type name by reader key (a GUID, a liveliness token)."""
+        with self._lock:
+            return dict(self._cmd_vel_readers)
+
+    def _cmd_vel_reader(self, key: str, type_name: str | None) -> bool:
+        """The robot's cmd_vel reader ``key`` was seen with ``type_name`` (``None``: it went away); whether that
+        changed anything (call under :attr:`_lock`, then :meth:`_judge_cmd_vel` if it did)."""
+        if type_name is None:
+            return self._cmd_vel_readers.pop(key, None) is not None
+        changed = self._cmd_vel_readers.get(key) != type_name
+        self._cmd_vel_readers[key] = type_name
+        return changed
+
+    def _judge_cmd_vel(self) -> CmdVelType | None:
+        """Refuse or drive per :func:`cmd_vel_verdict` of the readers seen; the type to send (under :attr:`_lock`)."""
+        s = self._settings
+        kind, refusal, mismatch = cmd_vel_verdict(set(self._cmd_vel_readers.values()), s.cmd_vel_type, s.cmd_vel_auto)
+        self._refuse(refusal, mismatch=mismatch)
+        return kind
 
     def _refuse(self, reason: str | None, *, mismatch: bool = True) -> None:
         """Refuse to send (``reason``) or drive again (``None``); a new ``mismatch`` is logged as a warning."""

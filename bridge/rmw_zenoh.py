@@ -25,6 +25,10 @@ rmw_zenoh_cpp derives an entity's GID from a hash (XXH3-128) of its token; here 
 token: equally stable and unique, and no subscriber recomputes it. Incoming odometry must carry a well-formed
 attachment, as rmw_zenoh's own publishers always send; a sample without one is counted malformed and dropped.
 Gaps in a publisher's sequence numbers are counted as lost samples.
+
+The robot's own cmd_vel type comes from the liveliness tokens of its subscriptions (``MS`` on ``cmd_vel``: the
+token carries the DDS type name): while one of them has another type than the configured one, the link refuses to
+drive (:class:`~bridge.linkbase.LinkBase`). ``cmd_vel: auto`` is not supported here yet.
 """
 
 from __future__ import annotations
@@ -195,6 +199,20 @@ class RmwZenohLink(ZenohLink):
         self._subscribe_odom(session, self.odom_key, self._on_odom)
         for token in self.tokens.values():
             self._keep(session.liveliness().declare_token(token))
+        self._zid = zid
+        self._keep(session.liveliness().declare_subscriber(f"{ADMIN_SPACE}/{domain}/**", self._on_token, history=True))
+
+    def _on_token(self, sample: Any) -> None:
+        """A liveliness token came or went: track the robot's cmd_vel subscriptions and judge their type."""
+        import zenoh
+
+        key = str(sample.key_expr)
+        entity = parse_token(key)
+        if entity is None or entity.kind != "MS" or entity.topic != self.cmd_topic or entity.session_id == self._zid:
+            return
+        with self._lock:
+            if self._cmd_vel_reader(key, entity.type_name if sample.kind == zenoh.SampleKind.PUT else None):
+                self._judge_cmd_vel()
 
     def _publish(self, cmd: OutgoingCommand) -> None:
         kind = self._settings.cmd_vel_type

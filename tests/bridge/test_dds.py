@@ -20,9 +20,10 @@ pytest.importorskip("cyclonedds")
 from agent import codec  # noqa: E402
 from agent.defaults import ROBOT_MODELS  # noqa: E402
 from bridge import dds_types as msgs  # noqa: E402
-from bridge.dds import DdsLink, cmd_vel_verdict, open_link  # noqa: E402
+from bridge.dds import DdsLink, open_link  # noqa: E402
 from bridge.errors import LinkError  # noqa: E402
 from bridge.link import CmdVelType, LinkSettings, OdometrySample, VelocityCommand  # noqa: E402
+from bridge.linkbase import cmd_vel_verdict  # noqa: E402
 from bridge.rosnames import dds_topic, dds_type_name  # noqa: E402
 from simfleet.standins.dds import DdsFleet  # noqa: E402
 from simfleet.standins.tb3 import StandInSpec  # noqa: E402

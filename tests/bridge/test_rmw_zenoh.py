@@ -14,7 +14,7 @@ from agent import codec
 from agent.defaults import ROBOT_MODELS
 from agent.errors import CodecError
 from bridge.errors import LinkError
-from bridge.link import LinkSettings, OdometrySample, VelocityCommand, open_link
+from bridge.link import CmdVelType, LinkSettings, OdometrySample, VelocityCommand, open_link
 from bridge.rmw_zenoh import (
     Attachment,
     QosProfile,
@@ -222,3 +222,38 @@ def test_links_need_a_session_and_a_sane_domain() -> None:
             "rmw_zenoh",
             LinkSettings(robot="tb3_0", session=session, options={"domain_id": 999}, v_max=V_MAX, w_max=W_MAX),
         )
+
+
+@pytest.mark.parametrize(("theirs", "configured"), [("Twist", "TwistStamped"), ("TwistStamped", "Twist")])
+def test_a_robot_subscribing_another_cmd_vel_type_is_refused_from_its_token_and_gets_nothing(
+    net: tuple[Any, Any, str], theirs: CmdVelType, configured: CmdVelType
+) -> None:
+    from simfleet.standins.rmw_zenoh import RmwZenohFleet
+    from simfleet.standins.tb3 import StandInSpec
+
+    _, bridge_session, endpoint = net
+    with RmwZenohFleet([StandInSpec("tb3_0", 0, theirs, "waffle_pi")], endpoint) as robots:
+        settings = LinkSettings(
+            robot="tb3_0", cmd_vel_type=configured, session=bridge_session, v_max=V_MAX, w_max=W_MAX
+        )
+        with open_link("rmw_zenoh", settings) as link:
+            must_happen(lambda: link.stats.cmd_vel_refusal is not None, what="the robot's cmd_vel token judged")
+            assert link.stats.cmd_vel_refusal == (
+                f"the robot subscribes cmd_vel as {theirs} but the fleet file says {configured} "
+                f"(set cmd_vel: {theirs} or auto)"
+            )
+            for _ in range(3):
+                link.send_velocity(VelocityCommand(0.1, 0.5))
+            assert (link.stats.cmd_refused, link.stats.cmd_sent) == (3, 0)
+            right = LinkSettings(
+                robot="tb3_0", cmd_vel_type=theirs, session=bridge_session, v_max=V_MAX, w_max=W_MAX,
+                options={"node_name": "fence"},
+            )  # fmt: skip
+            with open_link("rmw_zenoh", right) as fence:
+                assert isinstance(fence, RmwZenohLink)
+                must_happen(fence.cmd_vel_matched, what="the robot's own type routed")
+                must_happen(lambda: len(fence.cmd_vel_readers()) == 1, what="the robot's cmd_vel token seen")
+                assert fence.stats.cmd_vel_refusal is None
+                fence.send_velocity(VelocityCommand(0.0, 0.0))
+                must_happen(lambda: robots["tb3_0"].commands.received > 0, what="the fence")
+        assert [(v, w) for _, v, w in robots["tb3_0"].commands.history] == [(0.0, 0.0)]
