@@ -365,6 +365,8 @@ def _link_findings(
             f"nothing arrives on the Zenoh key {keys.odom(e.name)}: is zenoh-bridge-ros2dds running on the robot and "
             f"connected to this router, with the robot's topics under /{e.name}?"
         )
+    if e.backend == "ros2dds" and link.stats.cmd_vel_refusal is not None:
+        rep.problems.append(f"{link.stats.cmd_vel_refusal}: its bridge refuses to drive it")
 
 
 def summary_line(r: RobotReport) -> str:

@@ -6,7 +6,8 @@ samples of ``/cmd_vel`` and ``/odom`` as they are on the Zenoh keys ``<robot>/cm
 own zenoh-bridge-ros2dds when the robot's agent and bridge run on it) that does exactly that; what it does with
 the commands is :class:`simfleet.standins.tb3.Tb3StandIn`'s, its session
 :class:`simfleet.standins.zenoh_base.ZenohStandIn`'s.
-Commands that do not decode as the robot's cmd_vel type are counted malformed.
+Commands that do not decode as the robot's cmd_vel type are counted malformed. Like zenoh-bridge-ros2dds, each
+holds the liveliness token of its cmd_vel route with the robot's type (:func:`bridge.ros2dds.route_token`).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from agent import codec, keys
+from bridge.ros2dds import route_token
 from simfleet.standins.tb3 import PHYSICS_HZ, StandInFleet, StandInSpec, router_of
 from simfleet.standins.zenoh_base import ZenohStandIn
 
@@ -33,6 +35,8 @@ class Ros2DdsTurtleBot(ZenohStandIn):
             s.declare_publisher(keys.odom(spec.name), encoding=zenoh.Encoding.APPLICATION_CDR)
         )
         self.declare(s.declare_subscriber(keys.cmd_vel(spec.name), self.on_command))
+        route = route_token(str(s.zid()), keys.cmd_vel(spec.name), codec.CMD_VEL_TYPENAMES[spec.cmd_vel_type])
+        self.declare(s.liveliness().declare_token(route))
 
     def decode_command(self, sample: Any) -> tuple[float, float]:
         c = codec.decode_cmd_vel(sample.payload.to_bytes(), self.spec.cmd_vel_type)

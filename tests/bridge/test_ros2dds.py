@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import pytest
+
 from agent import codec, keys
 from agent.codec import Odometry2D
 from agent.defaults import ROBOT_MODELS
 from agent.transport import Received
-from bridge.link import LinkSettings, OdometrySample, RobotLink, VelocityCommand, open_link
+from bridge.link import CmdVelType, LinkSettings, OdometrySample, RobotLink, VelocityCommand, open_link
 from bridge.ros2dds import Ros2DdsLink
 from tests.loopback import client, must_happen, router_session
 
@@ -37,3 +39,39 @@ def test_ros2dds_link_sends_cmd_vel_and_delivers_odometry() -> None:
             must_happen(lambda: len(sent) == link.stats.cmd_sent == 1, what="one cmd_vel")
             assert codec.decode_cmd_vel(sent[-1].payload, "Twist") == codec.CmdVel(0.1, -0.2)
             assert sent[-1].payload == codec.encode_cmd_vel("Twist", 0.1, -0.2)
+
+
+@pytest.mark.parametrize(("theirs", "configured"), [("Twist", "TwistStamped"), ("TwistStamped", "Twist")])
+def test_a_robot_whose_route_carries_another_cmd_vel_type_is_refused_and_never_spun(
+    theirs: CmdVelType, configured: CmdVelType
+) -> None:
+    """zenoh-bridge-ros2dds's route token says what the robot reads; the wrong type is never put on the bare key."""
+    from simfleet.standins.ros2dds import Ros2DdsFleet
+    from simfleet.standins.tb3 import StandInSpec
+
+    with (
+        router_session() as ep,
+        client(ep, "bridge") as tb,
+        Ros2DdsFleet([StandInSpec("tb3_0", 0, theirs)], ep) as fleet,
+    ):
+        seen: list[Received] = []
+        with client(ep, "listener") as tl:
+            tl.subscribe(keys.cmd_vel("tb3_0"), seen.append)
+            with open_link("ros2dds", LinkSettings("tb3_0", configured, tb.session, v_max=V_MAX, w_max=W_MAX)) as link:
+                must_happen(lambda: link.stats.cmd_vel_refusal is not None, what="the route token judged")
+                assert link.stats.cmd_vel_refusal == (
+                    f"the robot subscribes cmd_vel as {theirs} but the fleet file says {configured} "
+                    f"(set cmd_vel: {theirs} or auto)"
+                )
+                for _ in range(3):
+                    link.send_velocity(VelocityCommand(0.1, 0.5))
+                assert (link.stats.cmd_refused, link.stats.cmd_sent) == (3, 0)
+            with open_link("ros2dds", LinkSettings("tb3_0", theirs, tb.session, v_max=V_MAX, w_max=W_MAX)) as right:
+                assert isinstance(right, Ros2DdsLink)
+                must_happen(lambda: len(right.cmd_vel_readers()) == 1, what="the route token seen")
+                must_happen(right.cmd_vel_matched, what="the robot's cmd_vel routed")
+                assert right.stats.cmd_vel_refusal is None
+                right.send_velocity(VelocityCommand(0.0, 0.0))
+                must_happen(lambda: fleet["tb3_0"].commands.received > 0 and len(seen) > 0, what="the fence")
+        assert [(v, w) for _, v, w in fleet["tb3_0"].commands.history] == [(0.0, 0.0)]
+        assert len(seen) == 1 and fleet["tb3_0"].commands.malformed == 0
