@@ -4,7 +4,7 @@
 ``rel/out`` for the position while no pose is heard) and, through :class:`~bridge.fleetstatus.FleetWatch`, every
 agent's and bridge's state; :meth:`FleetScene.frame` makes a :class:`SceneFrame` of it (plain data, clock passed in):
 the robots, the formation edges, the target shape fitted onto the robots as the shape error measures it, the shape
-error. :class:`FoxgloveView` serves frames on the foxglove-sdk WebSocket server (the ``sim`` extra):
+error. :class:`FoxgloveView` serves frames on the foxglove-sdk WebSocket server (the ``foxglove`` extra):
 
 =======================  =========================  ===========================================================
 topic                    schema                     what
@@ -255,7 +255,7 @@ class FoxgloveView:
             import foxglove
             from foxglove.channels import FrameTransformsChannel, SceneUpdateChannel
         except ImportError as exc:
-            raise BridgeError("the Foxglove view needs foxglove-sdk: pip install 'triform[sim]'") from exc
+            raise BridgeError("the Foxglove view needs foxglove-sdk: pip install 'triform[foxglove]'") from exc
         self.scene = scene
         self._fx = foxglove
         self._ctx = foxglove.Context()
