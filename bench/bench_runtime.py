@@ -94,6 +94,8 @@ def stage_samples(reports: dict[str, dict[str, Any]], robots: list[str], t0: flo
     bridge's instants joined with its agent's by the control point's sequence number (the first of each)."""
     rows = []
     for r in robots:
+        if f"bridge-{r}" not in reports or f"agent-{r}" not in reports:
+            continue  # a process that left no report (overloaded, killed): its commands are not in the split
         br, ag = reports[f"bridge-{r}"]["latency_ns"], reports[f"agent-{r}"]["times_ns"]
         first: dict[int, int] = {}
         for k, seq in enumerate(ag["pose_seq"]):
