@@ -28,6 +28,7 @@ from bridge.rosnames import dds_topic, dds_type_name  # noqa: E402
 from simfleet.standins.dds import DdsFleet  # noqa: E402
 from simfleet.standins.tb3 import StandInSpec  # noqa: E402
 from tests.bridge.golden import ODOMETRY_FIELDS, ODOMETRY_HEX, TWIST_HEX, TWIST_STAMPED_HEX  # noqa: E402
+from tests.bridge.refusal import assert_refuses_to_drive  # noqa: E402
 from tests.loopback import must_happen  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
@@ -232,14 +233,7 @@ def test_a_robot_reading_another_cmd_vel_type_is_refused_and_never_sent_a_comman
     settings = LinkSettings(robot=robot, cmd_vel_type=configured, ros_domain_id=domain, v_max=V_MAX, w_max=W_MAX)
     with open_link(settings) as link:
         assert isinstance(link, DdsLink)
-        must_happen(lambda: link.stats.cmd_vel_refusal is not None, what="the mismatch seen through discovery")
-        assert link.stats.cmd_vel_refusal == (
-            f"the robot subscribes cmd_vel as {theirs} but the fleet file says {configured} "
-            f"(set cmd_vel: {theirs} or auto)"
-        )
-        for _ in range(5):
-            link.send_velocity(VelocityCommand(0.1, 0.5))
-        assert (link.stats.cmd_refused, link.stats.cmd_sent) == (5, 0)
+        assert_refuses_to_drive(link, theirs, configured, 5, "the mismatch seen through discovery")
         # a fence: a writer of the robot's own type reaches it; the refused commands never did
         fence = LinkSettings(robot=robot, cmd_vel_type=theirs, ros_domain_id=domain, v_max=V_MAX, w_max=W_MAX)
         with open_link(fence) as right:

@@ -27,6 +27,7 @@ from bridge.rmw_zenoh import (
     parse_token,
 )
 from tests.bridge.golden import ODOMETRY_FIELDS, ODOMETRY_HEX, TWIST_HEX, TWIST_STAMPED_HEX
+from tests.bridge.refusal import assert_refuses_to_drive
 from tests.loopback import must_happen, router_and_client, zenoh_session
 
 # Type hashes of ROS 2 Jazzy, as rmw_zenoh puts them in keys (checked against rosidl's generated values).
@@ -237,14 +238,7 @@ def test_a_robot_subscribing_another_cmd_vel_type_is_refused_from_its_token_and_
             robot="tb3_0", cmd_vel_type=configured, session=bridge_session, v_max=V_MAX, w_max=W_MAX
         )
         with open_link("rmw_zenoh", settings) as link:
-            must_happen(lambda: link.stats.cmd_vel_refusal is not None, what="the robot's cmd_vel token judged")
-            assert link.stats.cmd_vel_refusal == (
-                f"the robot subscribes cmd_vel as {theirs} but the fleet file says {configured} "
-                f"(set cmd_vel: {theirs} or auto)"
-            )
-            for _ in range(3):
-                link.send_velocity(VelocityCommand(0.1, 0.5))
-            assert (link.stats.cmd_refused, link.stats.cmd_sent) == (3, 0)
+            assert_refuses_to_drive(link, theirs, configured, 3, "the robot's cmd_vel token judged")
             right = LinkSettings(
                 robot="tb3_0", cmd_vel_type=theirs, session=bridge_session, v_max=V_MAX, w_max=W_MAX,
                 options={"node_name": "fence"},

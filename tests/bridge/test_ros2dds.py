@@ -10,6 +10,7 @@ from agent.defaults import ROBOT_MODELS
 from agent.transport import Received
 from bridge.link import CmdVelType, LinkSettings, OdometrySample, RobotLink, VelocityCommand, open_link
 from bridge.ros2dds import Ros2DdsLink
+from tests.bridge.refusal import assert_refuses_to_drive
 from tests.loopback import client, must_happen, router_session
 
 V_MAX, W_MAX = ROBOT_MODELS["waffle_pi"].v_max, ROBOT_MODELS["waffle_pi"].w_max
@@ -58,14 +59,7 @@ def test_a_robot_whose_route_carries_another_cmd_vel_type_is_refused_and_never_s
         with client(ep, "listener") as tl:
             tl.subscribe(keys.cmd_vel("tb3_0"), seen.append)
             with open_link("ros2dds", LinkSettings("tb3_0", configured, tb.session, v_max=V_MAX, w_max=W_MAX)) as link:
-                must_happen(lambda: link.stats.cmd_vel_refusal is not None, what="the route token judged")
-                assert link.stats.cmd_vel_refusal == (
-                    f"the robot subscribes cmd_vel as {theirs} but the fleet file says {configured} "
-                    f"(set cmd_vel: {theirs} or auto)"
-                )
-                for _ in range(3):
-                    link.send_velocity(VelocityCommand(0.1, 0.5))
-                assert (link.stats.cmd_refused, link.stats.cmd_sent) == (3, 0)
+                assert_refuses_to_drive(link, theirs, configured, 3, "the route token judged")
             with open_link("ros2dds", LinkSettings("tb3_0", theirs, tb.session, v_max=V_MAX, w_max=W_MAX)) as right:
                 assert isinstance(right, Ros2DdsLink)
                 must_happen(lambda: len(right.cmd_vel_readers()) == 1, what="the route token seen")
