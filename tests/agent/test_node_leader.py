@@ -75,3 +75,16 @@ def test_with_the_safety_filter_the_leader_moves_a_robot_that_is_clear_of_the_ot
     led, alone = cores(safety=True)
     led.on_leader(leader(T0 + 10 * MS, 1, 0.03, 0.0), 10 * MS, wall(10 * MS))
     np.testing.assert_allclose(command(led, 20 * MS, 1), np.add(command(alone, 20 * MS, 1), [0.03, 0.0]), atol=1e-12)
+
+
+def test_a_far_future_first_leader_does_not_freeze_the_real_one() -> None:
+    """No clock offset is known before the first leader message, so one stamped 2038 is taken; the real leader
+    that follows is late until the offset re-anchors on it, within a second of 20 Hz messages, not for good."""
+    led, _ = cores()
+    led.on_leader(leader(YEAR_2038_NS, 1, 0.02, 0.0), MS, wall(MS))
+    taken = [
+        led.on_leader(leader(T0 + k * 50 * MS, k, 0.01, 0.0), k * 50 * MS, wall(k * 50 * MS)) for k in range(2, 40)
+    ]
+    assert True in taken and taken.index(True) < 20, taken
+    assert all(taken[taken.index(True) :]), taken
+    assert led.counters.clock_jumps == 1

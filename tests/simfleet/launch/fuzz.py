@@ -25,7 +25,17 @@ from typing import Any
 import numpy as np
 
 from agent import codec, keys
-from agent.codec import ControlPoint, ControlVelocity, Odometry2D, RelativePosition
+from agent.codec import (
+    OPS_ACTIONS,
+    OPS_RESUME,
+    OPS_STOP,
+    ControlPoint,
+    ControlVelocity,
+    LeaderVelocity,
+    Odometry2D,
+    OperatorCommand,
+    RelativePosition,
+)
 from agent.defaults import NS
 from agent.errors import CodecError
 from agent.fleetfile import Fleet
@@ -36,6 +46,8 @@ FORGED_SEQ = 2**31
 MB = 1 << 20
 UNKNOWN = "intruder"
 """A sender that is no robot of the fleet."""
+LEADER = "_leader"
+"""The stream of the virtual leader's velocity in an agent."""
 
 MALFORMED, OUT_OF_BOUNDS, STAMP, UNKNOWN_SENDER, IGNORED = (
     "malformed",
@@ -66,7 +78,10 @@ class Target:
     sender: str
     clocked: bool
     role: str
-    """``pose``, ``neighbour``, ``peer``, ``unknown``, ``own``, ``command`` or ``odometry``."""
+    """``pose``, ``neighbour``, ``peer``, ``unknown``, ``own``, ``command``, ``odometry``, or one of the operator's
+    keys every agent (``leader``) or every bridge (``estop``) reads."""
+    also: tuple[str, ...] = ()
+    """The other processes reading the same key (the operator's keys are the fleet's, not one robot's)."""
 
 
 def targets(fleet: Fleet) -> list[Target]:
@@ -86,6 +101,12 @@ def targets(fleet: Fleet) -> list[Target]:
         out.append(Target(keys.rel_in(f, r, r), agent, None, rel, r, r, False, "own"))
         out.append(Target(keys.command(f, r), bridge, "commands", ControlVelocity.TYPENAME, r, r, True, "command"))
         out.append(Target(keys.odom(r), bridge, "odometry", codec.ODOMETRY, r, r, True, "odometry"))
+    agents = tuple(f"agent-{r}" for r in fleet.robot_names)
+    bridges = tuple(f"bridge-{r}" for r in fleet.robot_names)
+    # No real leader or operator speaks in these runs: nothing anchors a clock offset for them (not clocked).
+    lead, stop = LeaderVelocity.TYPENAME, OperatorCommand.TYPENAME
+    out.append(Target(keys.leader(f), agents[0], LEADER, lead, "", keys.OPS, False, "leader", agents[1:]))
+    out.append(Target(keys.operator_command(f), bridges[0], None, stop, "", keys.OPS, False, "estop", bridges[1:]))
     return out
 
 
@@ -97,6 +118,11 @@ def _message(t: Target, frame: str, stamp_ns: int, /, **values: Any) -> bytes:
     if t.role == "command":
         d = {"robot": t.sender, "frame": frame, "pose_seq": 0, "state": codec.STATE_RUNNING, "ux": 0.1, "uy": 0.0}
         return codec.encode(ControlVelocity(stamp_ns=stamp_ns, seq=FORGED_SEQ, **{**d, **values}))
+    if t.role == "leader":
+        d = {"frame": frame, "vx": 0.0, "vy": 0.0}
+        return codec.encode(LeaderVelocity(stamp_ns=stamp_ns, seq=FORGED_SEQ, **{**d, **values}))
+    if t.role == "estop":
+        return codec.encode(OperatorCommand(stamp_ns=stamp_ns, seq=FORGED_SEQ, **{"action": OPS_RESUME, **values}))
     if t.role == "odometry":
         d = {"x": 0.0, "y": 0.0, "yaw": 0.0, "linear_x": 0.0, "angular_z": 0.0}
         return codec.encode_odometry(
@@ -119,6 +145,26 @@ def payloads(t: Target, frame: str, rng: np.random.Generator, big: bool) -> list
     garbage = [b"", rng.bytes(48), b"\x00\x01\x00\x00" + rng.bytes(64), good[: len(good) // 2]]
     out = [(MALFORMED, raw) for raw in garbage]
     other = "tb3_other" if t.sender != "tb3_other" else "tb3_else"
+    if t.role == "estop":
+        # a well-formed stop or resume is obeyed by design (the deploy's access control keeps it the operator's)
+        out += [
+            (MALFORMED, _message(t, frame, now, action=len(OPS_ACTIONS))),
+            (MALFORMED, _message(t, frame, now, action=255)),
+            (MALFORMED, codec.encode(LeaderVelocity(frame, now, 1, 0.0, 0.0))),
+            (MALFORMED, codec.encode_cmd_vel("Twist", 0.1, 0.1)),
+        ]
+        return out + ([(MALFORMED, rng.bytes(MB))] if big else [])
+    if t.role == "leader":
+        # an in-bounds velocity would move the formation, as `triform fleet move` does: only refusals here
+        out += [
+            (MALFORMED, _message(t, frame, now, vx=math.nan)),
+            (MALFORMED, _message(t, frame, now, vy=-math.inf)),
+            (MALFORMED, _message(t, frame, now, frame="elsewhere")),
+            (MALFORMED, codec.encode(OperatorCommand(now, OPS_STOP, 1))),
+            (OUT_OF_BOUNDS, _message(t, frame, now, vx=1e308)),
+            (OUT_OF_BOUNDS, _message(t, frame, now, vy=50.0)),
+        ]
+        return out + ([(MALFORMED, rng.bytes(MB)), (MALFORMED, _message(t, frame, now, frame="x" * MB))] if big else [])
     if t.role == "odometry":
         out += [
             (MALFORMED, _message(t, frame, now, x=math.nan)),
@@ -169,12 +215,16 @@ class Ledger:
     def __init__(self) -> None:
         self.counted: Counter[tuple[str, str | None, str]] = Counter()
         self.decodable: Counter[str] = Counter()
+        self.unreported: Counter[str] = Counter()
+        """Per process, what its status message does not count (a bridge's operator_malformed is in its report)."""
         self.sent = 0
 
     def add(self, t: Target, kind: str, raw: bytes) -> None:
         self.sent += 1
         if kind != IGNORED:
-            self.counted[(t.process, t.stream if kind not in (MALFORMED, UNKNOWN_SENDER) else None, kind)] += 1
+            for process in (t.process, *t.also):
+                self.counted[(process, t.stream if kind not in (MALFORMED, UNKNOWN_SENDER) else None, kind)] += 1
+                self.unreported[process] += t.role == "estop"
         try:
             codec.deserialize(raw, t.typename)
         except CodecError:
@@ -182,7 +232,8 @@ class Ledger:
         self.decodable[t.key] += 1
 
     def total(self, process: str) -> int:
-        return sum(n for (p, _, _), n in self.counted.items() if p == process)
+        """What ``process``'s status will have counted as refused once it has taken all that was injected."""
+        return sum(n for (p, _, _), n in self.counted.items() if p == process) - self.unreported[process]
 
     def check(self, reports: dict[str, dict[str, Any]], fleet: Fleet) -> None:
         """Every process counted exactly what was injected into it, per kind and stream, and nothing else."""
@@ -195,7 +246,12 @@ class Ledger:
             for peer, c in agent["peers"].items():
                 want = {k: self.counted[(a, peer, k)] for k in TRACK_REFUSALS}
                 assert {k: c[k] for k in TRACK_REFUSALS} == want, (a, peer, c)
-            malformed = bridge["counters"]["commands_malformed"] + bridge["link"]["odom_malformed"]
+            # the leader's track is in the agent's totals, beside its peers'
+            leader_oob = agent["counters"]["out_of_bounds"] - sum(c["out_of_bounds"] for c in agent["peers"].values())
+            assert leader_oob == self.counted[(a, LEADER, OUT_OF_BOUNDS)], (r, agent["counters"])
+            c = bridge["counters"]
+            assert c["operator_commands"] == 0, (r, c)  # no stop or resume was ever decoded from the garbage
+            malformed = c["commands_malformed"] + bridge["link"]["odom_malformed"] + c["operator_malformed"]
             assert malformed == self.counted[(b, None, MALFORMED)], (r, bridge["counters"], bridge["link"])
             for stream in ("commands", "odometry"):
                 c = bridge[stream]
