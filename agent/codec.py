@@ -167,19 +167,25 @@ class Odometry2D:
 
 
 def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
-    """Rotation about z (rad, in (-pi, pi]) of a unit quaternion."""
+    """Rotation about z (rad, in (-pi, pi]) of a unit quaternion (the other two angles are ignored: a TurtleBot3
+    stays flat)."""
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def quaternion_from_yaw(yaw: float) -> tuple[float, float, float, float]:
+    """The unit quaternion (x, y, z, w) of a rotation by ``yaw`` (rad) about z."""
+    return 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)
 
 
 def encode_odometry(o: Odometry2D) -> bytes:
     """CDR of a nav_msgs/Odometry as turtlebot3_node publishes it (planar; covariances zero)."""
     ts = typestore()
     t = ts.types
-    half = 0.5 * o.yaw
+    qx, qy, qz, qw = quaternion_from_yaw(o.yaw)
     pose = t["geometry_msgs/msg/PoseWithCovariance"](
         pose=t["geometry_msgs/msg/Pose"](
             position=t["geometry_msgs/msg/Point"](x=float(o.x), y=float(o.y), z=0.0),
-            orientation=t["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(half), w=math.cos(half)),
+            orientation=t["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw),
         ),
         covariance=np.zeros(36, dtype=np.float64),
     )

@@ -10,11 +10,12 @@ Importing this module needs the optional ``cyclonedds`` package (``pip install t
 outside the DDS backend and the DDS stand-in imports it.
 """
 
-import math
 from dataclasses import dataclass, field
 
 from cyclonedds.idl import IdlStruct
 from cyclonedds.idl.types import array, float64, int32, uint32
+
+from agent.codec import quaternion_from_yaw, yaw_from_quaternion
 
 TWIST = "geometry_msgs/msg/Twist"
 TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
@@ -77,11 +78,12 @@ class Quaternion(IdlStruct, typename="geometry_msgs::msg::dds_::Quaternion_"):
     @classmethod
     def from_yaw(cls, yaw: float) -> "Quaternion":
         """Rotation by ``yaw`` (rad) about z."""
-        return cls(z=math.sin(0.5 * yaw), w=math.cos(0.5 * yaw))
+        x, y, z, w = quaternion_from_yaw(yaw)
+        return cls(x=x, y=y, z=z, w=w)
 
     def yaw(self) -> float:
         """Heading (rad) of the rotation about z (the other two angles are ignored: a TurtleBot3 stays flat)."""
-        return math.atan2(2.0 * (self.w * self.z + self.x * self.y), 1.0 - 2.0 * (self.y * self.y + self.z * self.z))
+        return yaw_from_quaternion(self.x, self.y, self.z, self.w)
 
 
 @dataclass

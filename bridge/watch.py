@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from agent import codec, keys
-from agent.codec import ControlPoint, RelativePosition
+from agent.codec import ControlPoint, RelativePosition, quaternion_from_yaw
 from agent.errors import CodecError
 from agent.fleetfile import Fleet
 from agent.metrics import fitted_targets, shape_error, shape_tolerance
@@ -290,7 +290,7 @@ class FoxgloveView:
         ts = m.Timestamp(f.stamp_ns // NS, f.stamp_ns % NS)
 
         def quat(yaw: float) -> Any:
-            return m.Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+            return m.Quaternion(**dict(zip("xyzw", quaternion_from_yaw(yaw), strict=True)))
 
         def at(x: float, y: float, yaw: float = 0.0) -> Any:
             return m.Pose(position=m.Vector3(x=x, y=y, z=0.0), orientation=quat(yaw))
@@ -400,7 +400,7 @@ def ros_scene(f: SceneFrame) -> list[tuple[str, str, bytes]]:
     marker_t, rgba_t = T["visualization_msgs/msg/Marker"], T["std_msgs/msg/ColorRGBA"]
 
     def quat(yaw: float) -> Any:
-        return quat_t(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+        return quat_t(**dict(zip("xyzw", quaternion_from_yaw(yaw), strict=True)))
 
     def marker(ns: str, ident: int, kind: int, x: float = 0.0, y: float = 0.0, z: float = 0.0, yaw: float = 0.0,
                scale: tuple[float, float, float] = (1.0, 1.0, 1.0), rgba: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0),

@@ -171,6 +171,7 @@ def test_odometry_round_trip_and_yaw() -> None:
     for yaw in np.linspace(-math.pi + 1e-9, math.pi, 13):
         q = (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
         np.testing.assert_allclose(codec.yaw_from_quaternion(*q), math.atan2(math.sin(yaw), math.cos(yaw)), atol=1e-12)
+        np.testing.assert_allclose(codec.quaternion_from_yaw(yaw), q, atol=1e-15)
 
 
 def test_cmd_vel_round_trip_both_kinds() -> None:
