@@ -14,16 +14,15 @@ from pathlib import Path
 
 import pytest
 
-from agent import keys
 from agent.codec import OPS_RESUME, OPS_STOP
 from agent.fleetfile import Fleet, build_fleet, load_fleet
 from agent.transport import Transport
-from agent.zconfig import TlsSettings, build_config
+from agent.zconfig import build_config
 from bridge.cli import BridgeNode
 from bridge.estop import OperatorChannel
-from bridge.security import RobotIdentity, fleet_policy
-from tests.deploy.test_security import client_tls, make_certs
-from tests.loopback import free_port, must_happen, zenoh_session
+from bridge.security import RobotIdentity
+from tests.deploy.tls import client_tls, fleet_certs, tls_router
+from tests.loopback import must_happen
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl")
 
@@ -35,25 +34,13 @@ REFUSED_WAIT_S = 3.0
 
 @pytest.fixture(scope="module")
 def certs(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    d = tmp_path_factory.mktemp("certs")
-    make_certs(d, ["router"], "DNS:localhost", "IP:127.0.0.1")
-    make_certs(d, ["tb3_0", "tb3_1", "base", "operator"])
-    return d
+    return fleet_certs(tmp_path_factory.mktemp("certs"), ["tb3_0", "tb3_1", "base", "operator"])
 
 
 @pytest.fixture
 def router(certs: Path) -> Iterator[str]:
-    endpoint = f"tls/localhost:{free_port()}"
-    tls = TlsSettings(
-        root_ca_certificate=certs / "ca.pem",
-        listen_certificate=certs / "router.pem",
-        listen_private_key=certs / "router.key",
-        enable_mtls=True,
-    )
-    with zenoh_session("router", listen=[endpoint], tls=tls, access_control=fleet_policy(FLEET, ROBOTS)) as r:
-        token = r.liveliness().declare_token(keys.stop_channel(FLEET))
+    with tls_router(certs, FLEET, ROBOTS, stop_channel=True) as endpoint:
         yield endpoint
-        token.undeclare()
 
 
 def fleet() -> Fleet:

@@ -16,31 +16,19 @@ from typing import Any
 import pytest
 import zenoh
 
-from agent.zconfig import TlsSettings
 from bridge.security import RobotIdentity, fleet_policy
+from tests.deploy.tls import client_tls, fleet_certs, make_certs, tls_router
 from tests.loopback import GIVE_UP_CONNECTING, free_port, must_happen, zenoh_session
 
-REPO = Path(__file__).resolve().parents[2]
-MAKE_CERTS = REPO / "deploy" / "make-certs.sh"
 FLEET = "square"
 ROBOTS = [RobotIdentity("tb3_0", 0), RobotIdentity("tb3_1", 0)]
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl")
 
 
-def make_certs(out: Path, names: list[str], *sans: str) -> None:
-    args = ["bash", str(MAKE_CERTS), "-o", str(out), "-d", "2"]
-    for s in sans:
-        args += ["-s", s]
-    subprocess.run([*args, *names], check=True, capture_output=True, timeout=60)
-
-
 @pytest.fixture(scope="module")
 def certs(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    d = tmp_path_factory.mktemp("certs")
-    make_certs(d, ["router"], "DNS:localhost", "IP:127.0.0.1")
-    make_certs(d, ["tb3_0", "tb3_1", "base", "monitor", "operator"])
-    return d
+    return fleet_certs(tmp_path_factory.mktemp("certs"), ["tb3_0", "tb3_1", "base", "monitor", "operator"])
 
 
 @pytest.fixture(scope="module")
@@ -51,27 +39,9 @@ def outsider(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return d
 
 
-def client_tls(ca: Path, cert_dir: Path | None, name: str | None) -> TlsSettings:
-    if cert_dir is None or name is None:
-        return TlsSettings(root_ca_certificate=ca)
-    return TlsSettings(
-        root_ca_certificate=ca,
-        connect_certificate=cert_dir / f"{name}.pem",
-        connect_private_key=cert_dir / f"{name}.key",
-        enable_mtls=True,
-    )
-
-
 @pytest.fixture
 def router(certs: Path) -> Iterator[str]:
-    endpoint = f"tls/localhost:{free_port()}"
-    tls = TlsSettings(
-        root_ca_certificate=certs / "ca.pem",
-        listen_certificate=certs / "router.pem",
-        listen_private_key=certs / "router.key",
-        enable_mtls=True,
-    )
-    with zenoh_session("router", listen=[endpoint], tls=tls, access_control=fleet_policy(FLEET, ROBOTS)):
+    with tls_router(certs, FLEET, ROBOTS) as endpoint:
         yield endpoint
 
 
