@@ -79,6 +79,10 @@ MAX_RATE_HZ: Final = 1000.0
 
 STALE_AFTER_S: Final = 0.5
 """Default age (s) beyond which any input (neighbour, own pose, command, odometry) is stale: the robot stops."""
+LATENCY_ALLOWANCE_S: Final = 0.05
+"""Default one-way delay (s) of another robot's message that the safety filter allows for beyond the age it
+measures: a constant delay is indistinguishable from clock offset, so no receiver can measure it (a Wi-Fi hop and
+a loaded process, docs/safety.md)."""
 
 CONFIGS_ENV: Final = "TRIFORM_CONFIGS"
 

@@ -145,6 +145,9 @@ class LocalView:
     """The safety filter's settings; ``None``: off (the agent hears its neighbours only)."""
     clearance_m: tuple[float, ...] = ()
     """Clearance (m) this robot keeps from each of ``peers`` (:meth:`agent.fleetfile.Fleet.clearance`)."""
+    latency_s: float = 0.0
+    """Delay (s) of the others' messages allowed for beyond their measured age (``safety.latency_s``): each near
+    robot's clearance grows by its speed times this."""
 
     @classmethod
     def from_fleet(cls, fleet: Fleet, robot: str) -> LocalView:
@@ -203,6 +206,7 @@ class LocalView:
             w_max=w_max,
             safety=s.safety.params() if s.safety.enabled else None,
             clearance_m=tuple(fleet.clearance(robot, n) for n in peers),
+            latency_s=s.safety.latency_s,
         )
 
     @property
@@ -464,7 +468,8 @@ class AgentCore:
                 if silent:
                     state, stale = STATE_NEAR_STALE, silent
                 else:
-                    outcome = self._filter(u, p_i, [pts[n] for n in near], near, heading, clocks, h)
+                    speeds = [math.hypot(d.vx, d.vy) if (d := seen[n]) is not None else 0.0 for n in near]
+                    outcome = self._filter(u, p_i, [pts[n] for n in near], near, speeds, heading, clocks, h)
                     state = STATE_INFEASIBLE if outcome.status.infeasible else STATE_RUNNING
                     if state == STATE_RUNNING:
                         ux, uy = (float(x) for x in (outcome.u if outcome.blocked else u))
@@ -510,15 +515,20 @@ class AgentCore:
         p_i: FloatArray,
         p_near: list[FloatArray],
         near: tuple[str, ...],
+        speeds: list[float],
         heading: float | None,
         clocks: tuple[float, float],
         h: float,
     ) -> AgentFilterStep:
-        """The safety filter on the law's ``u`` against the robots ``near`` at ``p_near``."""
+        """The safety filter on the law's ``u`` against the robots ``near`` at ``p_near``, moving at ``speeds``
+        (m/s, as they last said): a delay that no clock shows (``latency_s``) leaves each where it was that much
+        earlier, so its clearance grows by the distance it covers in that time."""
         v = self.view
         assert v.safety is not None
         rel = (p_i[None, :] - np.array(p_near)).reshape(-1, 2)
-        clearance = np.array([self._clearance[n] + TIMING_SLACK_M for n in near])
+        clearance = np.array(
+            [self._clearance[n] + TIMING_SLACK_M + v.latency_s * s for n, s in zip(near, speeds, strict=True)]
+        )
         lateral = None if v.w_max is None else v.L * v.w_max
         u_nom = u
         if heading is not None:  # the velocity the robot will drive: the law's, clipped by the bridge (eq. 4)

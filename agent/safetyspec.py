@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from agent.defaults import MAX_COORD_M, MAX_DURATION_S, MAX_SPEED_M_S
+from agent.defaults import LATENCY_ALLOWANCE_S, MAX_COORD_M, MAX_DURATION_S, MAX_SPEED_M_S, STALE_RANGE_S
 from agent.safety import SafetyParams, pair_clearance
 
 _SAFETY = SafetyParams()
@@ -37,9 +37,16 @@ class SafetySpec(BaseModel):
     release_ratio: float = Field(
         default=_SAFETY.release_ratio, gt=0.0, le=1.0, description="an escape ends once this much speed is let through"
     )
+    latency_s: float = Field(
+        default=LATENCY_ALLOWANCE_S,
+        ge=0.0,
+        le=STALE_RANGE_S[1],
+        description="one-way delay (s) of another robot's message that no clock can show: its clearance grows by "
+        "its speed times this (runtime agents)",
+    )
 
     def params(self) -> SafetyParams:
-        return SafetyParams(**self.model_dump(exclude={"enabled"}))
+        return SafetyParams(**self.model_dump(exclude={"enabled", "latency_s"}))
 
 
 def body_clearance(

@@ -249,6 +249,27 @@ def network_counts(res: RunResult) -> dict[str, Any]:
     return {"emulated": net is not None, **(net or {})}
 
 
+def fleet_safety(fleet: Fleet, res: RunResult) -> dict[str, Any]:
+    """The summary's clearance fields of a run (every pair's own clearance and bodies, from the observed
+    odometry), and what the agents' filters did."""
+    import numpy as np
+
+    from agent.defaults import ROBOT_MODELS
+    from simfleet.sim.summary import clearance_metrics
+
+    names = fleet.robot_names
+    iu, ju = np.triu_indices(len(names), 1)
+    radius = [ROBOT_MODELS[fleet.robot(n).model].footprint_m for n in names]
+    clearance = np.array([fleet.clearance(names[i], names[j]) for i, j in zip(iu, ju, strict=True)])
+    bodies = np.array([radius[i] + radius[j] for i, j in zip(iu, ju, strict=True)])
+    out = clearance_metrics(res.points, clearance, res.pose[..., :2], bodies)
+    agents = [r["counters"] for k, r in res.reports.items() if k.startswith("agent-") and "counters" in r]
+    for field, key in (("filter_active", "safety_active_steps"), ("filter_infeasible", "safety_infeasible_steps"),
+                       ("escapes", "deadlock_escapes")):  # fmt: skip
+        out[key] = sum(int(c.get(field, 0)) for c in agents)
+    return out
+
+
 def live_table(run: FleetRun, started: float, timeout_s: float) -> Any:
     from rich.table import Table
 
@@ -442,6 +463,7 @@ def fleet_up(
         },
         reference=None if led is None else led[0],
         leader=None if led is None else led[1],
+        **fleet_safety(fleet, res),
     )
     write_run_outputs(
         out,

@@ -83,12 +83,16 @@ def pair_min_distances(p: FloatArray) -> FloatArray:
     return out
 
 
-def clearance_metrics(points: FloatArray, clearance: float, bodies: FloatArray, overlap_m: float) -> dict[str, Any]:
+def clearance_metrics(
+    points: FloatArray, clearance: float | FloatArray, bodies: FloatArray, overlap_m: float | FloatArray
+) -> dict[str, Any]:
     """The summary's clearance fields of control points ``points`` (T, N, 2) that should keep ``clearance`` (m),
-    and of body centres ``bodies`` (T, N, 2) that overlap when closer than ``overlap_m`` (m)."""
+    and of body centres ``bodies`` (T, N, 2) that overlap when closer than ``overlap_m`` (m); either one number
+    for every pair or one per pair (``np.triu_indices`` order; ``clearance_m`` is then the smallest)."""
     margin = float((pair_min_distances(points) - clearance).min()) if points.shape[-2] > 1 else float("inf")
     overlaps = int((pair_min_distances(bodies) < overlap_m).sum())
-    return {"clearance_m": clearance, "min_clearance_margin_m": margin, "footprint_overlaps": overlaps}
+    smallest = float(np.min(clearance)) if np.size(clearance) else float("inf")
+    return {"clearance_m": smallest, "min_clearance_margin_m": margin, "footprint_overlaps": overlaps}
 
 
 def move_metrics(t: FloatArray, points: FloatArray, ref: Reference, err: FloatArray, tol: float) -> dict[str, Any]:

@@ -216,3 +216,34 @@ def test_the_outgoing_message_carries_the_velocity_the_robot_drives() -> None:
     expected = control_point_velocity(v, w, np.array(0.3), f.spec.control.L)
     assert out is not None and (out.vx, out.vy) == pytest.approx(tuple(expected), abs=1e-15)
     assert math.hypot(out.vx, out.vy) < math.hypot(cmd.ux, cmd.uy)  # the law asks more than the bridge gives
+
+
+@pytest.mark.parametrize("latency_s", [0.0, 0.1])
+def test_a_robot_coming_closer_is_kept_clear_of_by_what_it_covers_in_the_allowed_latency(latency_s: float) -> None:
+    """A constant delay is not measurable (it looks like clock offset): ``safety.latency_s`` grows the clearance
+    of a robot moving at ``v`` by ``v * latency_s``. Straight ahead of the driven velocity, at a distance where
+    only the grown clearance binds: with 0.1 s the filter holds it, with none the law goes through unchanged."""
+    f = fleet(safety={"latency_s": latency_s})
+    L, (v_max, w_max) = f.spec.control.L, f.limits(ME)
+
+    def driven(ux: float, uy: float) -> np.ndarray:  # the control point's velocity at heading 0, as the bridge clips
+        return control_point_velocity(*unicycle_command(np.array([ux, uy]), np.array(0.0), L, v_max, w_max), 0.0, L)
+
+    law = law_alone(MS)
+    ahead_dir = driven(law.ux, law.uy) / np.linalg.norm(driven(law.ux, law.uy))
+    there = np.array(P1) + 0.437 * ahead_dir
+    core = AgentCore(LocalView.from_fleet(f, ME))
+    feed(core, 0, 1)
+    rel(core, FAR, *(float(x) for x in there), 0, 1, v=(float(-0.2 * ahead_dir[0]), float(-0.2 * ahead_dir[1])))
+    cmd, _ = core.step(MS, wall(MS))
+    assert cmd.state == codec.STATE_RUNNING
+    q, l_ij = driven(cmd.ux, cmd.uy), np.array(P1) - there
+    d, sp = float(np.linalg.norm(l_ij)), f.spec.safety
+
+    def holds(clearance: float) -> bool:
+        return float(l_ij @ q) / d >= -sp.share * sp.gamma * (d * d - clearance * clearance) / (2 * d) - 1e-9
+
+    plain = f.clearance(ME, FAR) + 0.01  # with the timing slack
+    assert holds(plain)
+    assert holds(plain + 0.1 * 0.2) == (latency_s > 0) == (core.counters.filter_active == 1)
+    assert ((cmd.ux, cmd.uy) == (law.ux, law.uy)) == (latency_s == 0)

@@ -148,5 +148,6 @@ safety:
   stall_speed_mps: 0.02
   stall_hold_s: 0.5
   release_ratio: 0.9
+  latency_s: 0.05
 description: 'Experiment 1: square from a line, four Waffle Pi, L = 0.05 m, |v| <=
   0.2 m/s, |w| <= 0.9 rad/s'

@@ -91,6 +91,10 @@ def test_fleet_up_square_from_a_line_writes_summary_plot_and_a_complete_bag(tmp_
     assert s["final_shape_error"] < s["shape_tolerance_m"]
     assert s["sim_twin"]["shape_error_vs_fleet"] < s["shape_tolerance_m"]
     assert s["sim_twin"]["final_shape_error"] < s["shape_tolerance_m"]
+    # four Burgers: every pair's clearance is two footprints and L each plus the margin; kept, no body overlapping
+    assert s["clearance_m"] == pytest.approx(load_fleet("exp1-square-line").clearance("tb3_0", "tb3_1"))
+    assert s["min_clearance_margin_m"] >= 0.0 and s["footprint_overlaps"] == 0
+    assert s["min_pair_distance"] == pytest.approx(s["clearance_m"] + s["min_clearance_margin_m"])
     for key in (
         "scenario",
         "method",
