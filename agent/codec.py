@@ -38,13 +38,18 @@ FRAME_RE = re.compile(r"^[A-Za-z0-9_/.\-]{0,128}$")
 
 LEGACY_PACKAGE = "triform_msgs_v0"
 LEGACY_RELATIVE_POSITION = f"{LEGACY_PACKAGE}/msg/RelativePosition"
-"""The earlier RelativePosition (no velocity), kept apart from the fleet's types so that it is decoded only."""
+"""The earliest RelativePosition (no velocity), kept apart from the fleet's types so that it is decoded only."""
 _LEGACY_RELATIVE_POSITION_MSG = """std_msgs/Header header
 string sender
 uint32 seq
 float64 x
 float64 y
 """
+LEGACY_RELATIVE_POSITION_V1 = "triform_msgs_v1/msg/RelativePosition"
+"""The RelativePosition with velocity but no formation version (decoded as version 0), decoded only."""
+_LEGACY_RELATIVE_POSITION_V1_MSG = _LEGACY_RELATIVE_POSITION_MSG + "float64 vx\nfloat64 vy\n"
+MAX_FORMATION_CHARS = 200_000
+"""Longest formation (characters of JSON) a :class:`FormationShape` may carry: a formation of the most agents."""
 
 
 @cache
@@ -58,6 +63,7 @@ def typestore() -> Any:
         if entry.name.endswith(".msg"):
             types.update(get_types_from_msg(entry.read_text(), f"{FLEET_PACKAGE}/msg/{entry.name[:-4]}"))
     types.update(get_types_from_msg(_LEGACY_RELATIVE_POSITION_MSG, LEGACY_RELATIVE_POSITION))
+    types.update(get_types_from_msg(_LEGACY_RELATIVE_POSITION_V1_MSG, LEGACY_RELATIVE_POSITION_V1))
     ts.register(types)
     return ts
 
@@ -244,7 +250,8 @@ OPS_ACTIONS = ("stop", "resume")
 @dataclass(frozen=True)
 class RelativePosition:
     """``triform_msgs/msg/RelativePosition``: ``sender``'s control point (x, y) m relative to ``reference``'s origin,
-    and the velocity (vx, vy) m/s it applies from then on (zero in a message of the earlier format)."""
+    the velocity (vx, vy) m/s it applies from then on (zero in a message of the earliest format), and the formation
+    ``version`` the sender computes in (0 in a message of an earlier format)."""
 
     sender: str
     reference: str
@@ -254,6 +261,7 @@ class RelativePosition:
     y: float
     vx: float = 0.0
     vy: float = 0.0
+    version: int = 0
 
     TYPENAME = f"{FLEET_PACKAGE}/msg/RelativePosition"
 
@@ -333,6 +341,10 @@ class AgentStatus:
     unknown_senders: int = 0
     near: tuple[str, ...] = ()
     """Robots within sensing range at the last cycle (neighbours included)."""
+    version: int = 0
+    """The formation version the agent computes in (0: the fleet file's)."""
+    version_mismatch: int = 0
+    shape_refused: int = 0
 
     TYPENAME = f"{FLEET_PACKAGE}/msg/AgentStatus"
 
@@ -381,6 +393,18 @@ class OperatorCommand:
 
 
 @dataclass(frozen=True)
+class FormationShape:
+    """``triform_msgs/msg/FormationShape``: the operator's formation ``version`` for the fleet, the formation as JSON
+    of its resolved spec (``triform fleet shape``)."""
+
+    stamp_ns: int
+    version: int
+    formation: str
+
+    TYPENAME = f"{FLEET_PACKAGE}/msg/FormationShape"
+
+
+@dataclass(frozen=True)
 class NetworkStatus:
     """``triform_msgs/msg/NetworkStatus``: the network emulator's counters over every link."""
 
@@ -404,6 +428,7 @@ FleetMessage = (
     | NetworkStatus
     | LeaderVelocity
     | OperatorCommand
+    | FormationShape
 )
 M = TypeVar(
     "M",
@@ -415,12 +440,14 @@ M = TypeVar(
     NetworkStatus,
     LeaderVelocity,
     OperatorCommand,
+    FormationShape,
 )
 
 _FRAME_FIELD = {RelativePosition: "reference", ControlPoint: "frame", ControlVelocity: "frame", LeaderVelocity: "frame"}
 _NAME_FIELDS = {"sender", "robot"}
 _FLOAT_ARRAYS = {"offset_s"}
-_UINT32_MAX = 2**32 - 1
+UINT32_MAX = 2**32 - 1
+_UINT32_MAX = UINT32_MAX
 
 
 def encode(msg: FleetMessage) -> bytes:
@@ -440,6 +467,23 @@ def encode(msg: FleetMessage) -> bytes:
     return _serialize(typestore().types[typename](**values), typename)
 
 
+def _legacy_relative_position(raw: bytes | memoryview) -> Any:
+    """A RelativePosition of an earlier format (no version; the earliest has no velocity either) as the current
+    type's fields; only a payload that is exactly one such message (not a current one cut short)."""
+    for typename in (LEGACY_RELATIVE_POSITION_V1, LEGACY_RELATIVE_POSITION):
+        try:
+            msg = deserialize(raw, typename)
+        except CodecError:
+            continue
+        if len(_serialize(msg, typename)) != len(raw):
+            continue
+        if typename == LEGACY_RELATIVE_POSITION:
+            msg.vx = msg.vy = 0.0
+        msg.version = 0
+        return msg
+    raise CodecError(f"{RelativePosition.TYPENAME}: cannot decode {len(raw)} bytes (nor as an earlier format)")
+
+
 def decode(raw: bytes | memoryview, cls: type[M]) -> M:
     """Decode and validate a fleet message of class ``cls``; :class:`CodecError` when it is not one."""
     typename = cls.TYPENAME
@@ -448,8 +492,7 @@ def decode(raw: bytes | memoryview, cls: type[M]) -> M:
     except CodecError:
         if cls is not RelativePosition:
             raise
-        msg = deserialize(raw, LEGACY_RELATIVE_POSITION)  # the earlier format: no velocity
-        msg.vx = msg.vy = 0.0
+        msg = _legacy_relative_position(raw)
     frame_field = _FRAME_FIELD.get(cls)
     values: dict[str, Any] = {"stamp_ns": _stamp_ns(msg.header)}
     if frame_field:
@@ -481,6 +524,9 @@ def decode(raw: bytes | memoryview, cls: type[M]) -> M:
         raise CodecError(f"{typename}: {n} offset_peers for {m} offsets")
     if cls is BridgeStatus and not 0 <= values["state"] < len(BRIDGE_STATES):
         raise CodecError(f"{typename}: state {values['state']} is not one of 0..{len(BRIDGE_STATES) - 1}")
+    if cls is FormationShape and len(values["formation"]) > MAX_FORMATION_CHARS:
+        n = len(values["formation"])
+        raise CodecError(f"{typename}: a formation of {n} characters (at most {MAX_FORMATION_CHARS})")
     if cls is OperatorCommand and not 0 <= values["action"] < len(OPS_ACTIONS):
         raise CodecError(f"{typename}: action {values['action']} is not one of 0..{len(OPS_ACTIONS) - 1}")
     return cls(**values)

@@ -190,6 +190,12 @@ class FleetSpec(BaseModel):
     frame: str = Field(default="fleet", description="the fleet frame's id in every message header")
     scenario: str | None = Field(default=None, description="the `triform sim` scenario this fleet mirrors")
     formation: str | dict[str, Any]
+    shapes: list[str | dict[str, Any]] = Field(
+        default_factory=list,
+        max_length=64,
+        description="other formations of the same robots the fleet may take live (`triform fleet shape`); "
+        "empty: any formation of the same robots",
+    )
     robots: list[RobotEntry]
     control: ControlSpec = ControlSpec()
     rates: RatesSpec = RatesSpec()
@@ -229,10 +235,34 @@ class Fleet:
     spec: FleetSpec
     formation: Formation
     source: str
+    shapes: tuple[Formation, ...] = ()
+    """The formations of ``spec.shapes``, resolved (the fleet's ``formation`` is always one it may take)."""
 
     @property
     def name(self) -> str:
         return self.spec.name
+
+    def as_data(self) -> dict[str, Any]:
+        """The fleet file as a mapping, its formation and shapes inline (so it reads the same from any folder)."""
+        data = self.spec.model_dump(mode="json", by_alias=True)
+        data["formation"] = self.formation.to_spec()
+        data["shapes"] = [f.to_spec() for f in self.shapes]
+        return data
+
+    def reshaped(self, formation: Mapping[str, Any], source: str) -> Fleet:
+        """The same fleet (robots, starts, limits, safety) in ``formation`` (a formation file's mapping), validated
+        exactly as a fleet file's formation is and, when the fleet lists ``shapes``, one of them or its own
+        formation; :class:`ConfigError` naming each problem otherwise."""
+        data = self.as_data()
+        data["formation"] = dict(formation)
+        fleet = build_fleet(data, source)
+        allowed = (self.formation, *self.shapes)
+        if self.shapes and not any(same_law(fleet.formation, f) for f in allowed):
+            names = ", ".join(f.name for f in allowed)
+            raise ConfigError(
+                source, [f"formation: {fleet.formation.name!r} is not one of the fleet's shapes ({names})"]
+            )
+        return fleet
 
     @property
     def robot_names(self) -> list[str]:
@@ -269,7 +299,7 @@ class Fleet:
     def with_safety(self, enabled: bool) -> Fleet:
         """The same fleet with the safety filter on or off."""
         spec = self.spec.model_copy(update={"safety": self.spec.safety.model_copy(update={"enabled": enabled})})
-        fleet = Fleet(spec=spec, formation=self.formation, source=self.source)
+        fleet = Fleet(spec=spec, formation=self.formation, source=self.source, shapes=self.shapes)
         problems = safety_problems(fleet) if enabled else []
         if problems:
             raise ConfigError(self.source, problems)
@@ -291,8 +321,32 @@ def find_fleet_file(name_or_path: str) -> Path | None:
     return find_config(name_or_path, "fleets")
 
 
+def same_law(a: Formation, b: Formation) -> bool:
+    """``a`` and ``b`` give every agent the same law: the same graph, gains, ``delta`` and areas (names aside)."""
+    if a.n_agents != b.n_agents or a.edges.shape != b.edges.shape or a.triplets.shape != b.triplets.shape:
+        return False
+    if not (np.array_equal(a.edges, b.edges) and np.array_equal(a.triplets, b.triplets)):
+        return False
+    pairs = ((a.edge_k, b.edge_k), (a.edge_alpha, b.edge_alpha), (a.tri_area, b.tri_area), (a.tri_gain, b.tri_gain))
+    return bool(np.isclose(a.delta, b.delta) and all(np.allclose(x, y, rtol=1e-9, atol=0.0) for x, y in pairs))
+
+
+def resolve_formation(value: str | Mapping[str, Any], source: str, base: Path | None = None) -> Formation:
+    """A fleet file's formation: a path (relative to ``base``), a name in ``configs/formations``, or a mapping;
+    :class:`FormationError` otherwise."""
+    if isinstance(value, str):
+        fpath = Path(value)
+        if not fpath.is_absolute() and base is not None and (base / fpath).is_file():
+            fpath = base / fpath
+        if not fpath.is_file():
+            fpath = configs_dir() / "formations" / f"{value}.yaml"
+        return load_formation(fpath)
+    return build_formation(value, source)
+
+
 def build_fleet(data: Any, source: str, base: Path | None = None) -> Fleet:
-    """Validate a fleet mapping; a ``formation`` path is relative to ``base`` (the file's folder)."""
+    """Validate a fleet mapping; a ``formation`` (or ``shapes``) path is relative to ``base`` (the file's folder).
+    Each of ``shapes`` is validated as the formation is, for the same robots."""
     if not isinstance(data, Mapping):
         raise ConfigError(source, ["a fleet file is a mapping"])
     try:
@@ -300,25 +354,33 @@ def build_fleet(data: Any, source: str, base: Path | None = None) -> Fleet:
     except ValidationError as err:
         raise ConfigError(source, pydantic_problems(err)) from None
     try:
-        if isinstance(spec.formation, str):
-            fpath = Path(spec.formation)
-            if not fpath.is_absolute() and base is not None and (base / fpath).is_file():
-                fpath = base / fpath
-            if not fpath.is_file():
-                fpath = configs_dir() / "formations" / f"{spec.formation}.yaml"
-            formation = load_formation(fpath)
-        else:
-            formation = build_formation(spec.formation, f"{source} (formation)")
+        formation = resolve_formation(spec.formation, f"{source} (formation)", base)
     except FormationError as err:
         raise ConfigError(source, [f"formation: {p}" for p in str(err).splitlines()]) from None
+    shapes: list[Formation] = []
     problems = []
+    for n, value in enumerate(spec.shapes):
+        try:
+            shapes.append(resolve_formation(value, f"{source} (shapes[{n}])", base))
+        except FormationError as err:
+            problems += [f"shapes[{n}]: {p}" for p in str(err).splitlines()]
+    if problems:
+        raise ConfigError(source, problems)
+    for n, other in enumerate(shapes):
+        data_n = {**spec.model_dump(mode="json", by_alias=True), "formation": other.to_spec(), "shapes": []}
+        try:
+            build_fleet(data_n, source)
+        except ConfigError as err:
+            problems += [f"shapes[{n}] ({other.name}): {p}" for p in err.problems]
+    if problems:
+        raise ConfigError(source, problems)
     if len(spec.robots) != formation.n_agents:
         problems.append(f"robots: {len(spec.robots)} robots for a formation of {formation.n_agents} agents")
     if not np.isfinite(np.array([r.start for r in spec.robots], dtype=float)).all():
         problems.append("robots: every start coordinate and heading must be finite")
     if problems:
         raise ConfigError(source, problems)
-    fleet = Fleet(spec=spec, formation=formation, source=source)
+    fleet = Fleet(spec=spec, formation=formation, source=source, shapes=tuple(shapes))
     d = edge_lengths(fleet.start_points, formation.law_graph())
     bad = np.flatnonzero(~(d > formation.delta))
     if bad.size:

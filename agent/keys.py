@@ -25,6 +25,8 @@ key                                       type                    who publishes 
 ``FLEET/_ops/leader``                     LeaderVelocity          operator (``triform fleet move``) -> every agent
 ``FLEET/_ops/estop``                      OperatorCommand         operator (``fleet stop|resume``) -> every bridge
 ``FLEET/_ops/stop_channel``               liveliness token        ``triform router --fleet`` -> every bridge
+``FLEET/_ops/shape``                      FormationShape          operator (``fleet shape``) -> every agent; kept
+                                                                  by ``triform router --fleet`` (a queryable)
 ========================================  ======================  ===============================================
 
 The ROS keys are exactly those of a TurtleBot3 launched in namespace ``ROBOT`` behind zenoh-bridge-ros2dds
@@ -47,6 +49,7 @@ from agent.codec import (
     BridgeStatus,
     ControlPoint,
     ControlVelocity,
+    FormationShape,
     LeaderVelocity,
     NetworkStatus,
     OperatorCommand,
@@ -147,6 +150,12 @@ def operator_command(fleet: str) -> str:
     return f"{fleet}/{OPS}/estop"
 
 
+def shape(fleet: str) -> str:
+    """The operator's formation (:class:`~agent.codec.FormationShape`), put by ``triform fleet shape`` and answered
+    to queries by ``triform router --fleet`` (so an agent that starts later learns the current version)."""
+    return f"{fleet}/{OPS}/shape"
+
+
 def stop_channel(fleet: str) -> str:
     """The stop channel's liveliness token: a bridge that cannot hear it cannot be stopped, so it stops."""
     return f"{fleet}/{OPS}/stop_channel"
@@ -182,6 +191,8 @@ def typename_for(key: str, cmd_vel_typename: str | None = None) -> str | None:
         return LeaderVelocity.TYPENAME
     if len(parts) == 3 and parts[1] == OPS and parts[2] == "estop":
         return OperatorCommand.TYPENAME
+    if len(parts) == 3 and parts[1] == OPS and parts[2] == "shape":
+        return FormationShape.TYPENAME
     if len(parts) == 3 and parts[2] in _LOCAL_TYPES:
         return _LOCAL_TYPES[parts[2]]
     if len(parts) == 4 and parts[2:] == ["rel", "out"]:

@@ -60,6 +60,7 @@ from agent.codec import (
     AgentStatus,
     ControlPoint,
     ControlVelocity,
+    FormationShape,
     LeaderVelocity,
     RelativePosition,
 )
@@ -83,7 +84,7 @@ from agent.process import cpu_seconds
 from agent.runner import Periodic
 from agent.safety import AgentFilterStep, SafetyParams, filter_agent
 from agent.transport import Received, Transport
-from agent.types import FloatArray
+from agent.types import FloatArray, IntArray
 
 HEADING_BOUND_RAD = math.pi + 1e-9
 """Largest |heading| (rad) of a plausible control point (the bridge sends it in (-pi, pi])."""
@@ -96,6 +97,8 @@ discrete-time argument (every agent holding its velocity from one common instant
 came 1.2 mm inside its clearance with no slack and at 2 mm it kept 0.9 mm, not enough under load."""
 VELOCITY_SLACK_M_S = 0.05
 """A message's velocity may exceed its sender's fastest control-point speed by this much (m/s) and be plausible."""
+LATCH_QUERY_S = 2.0
+"""How long (s) a starting agent waits for ``triform router --fleet`` to tell it the current shape."""
 TIMES_KEPT = 5000
 """Commands whose :class:`CommandTimes` an agent keeps for its report (the last ones; memory stays bounded)."""
 
@@ -241,7 +244,13 @@ class AgentCounters:
     filter_active: int = 0
     filter_infeasible: int = 0
     escapes: int = 0
+    version_mismatch: int = 0
+    """Cycles without a law evaluation because a neighbour's data was of another formation version."""
+    reshapes: int = 0
+    shape_refused: int = 0
     state_cycles: dict[str, int] = field(default_factory=dict)
+    evaluations: dict[str, int] = field(default_factory=dict)
+    """Law evaluations per formation version (every input of each of the one version)."""
 
     def add_track(self, t: TrackCounters) -> None:
         self.received += t.accepted
@@ -279,6 +288,41 @@ class _Seen:
     age_s: float
 
 
+@dataclass(frozen=True)
+class _Shape:
+    """The formation an agent computes in: its version and view, and the view's law as arrays."""
+
+    version: int
+    view: LocalView
+    k: FloatArray
+    alpha: FloatArray
+    tj: IntArray
+    tk: IntArray
+    gain: FloatArray
+    area: FloatArray
+    clearance: dict[str, float]
+
+    @classmethod
+    def of(cls, version: int, view: LocalView) -> _Shape:
+        index = {n: j for j, n in enumerate(view.neighbours)}
+        return cls(
+            version=version,
+            view=view,
+            k=np.array(view.k),
+            alpha=np.array(view.alpha),
+            tj=np.array([index[n] for n in view.tri_j], dtype=np.int64),
+            tk=np.array([index[n] for n in view.tri_k], dtype=np.int64),
+            gain=np.array(view.tri_gain),
+            area=np.array(view.tri_area),
+            clearance=dict(zip(view.peers, view.clearance_m, strict=False)),
+        )
+
+
+Reshape = Callable[[dict[str, Any]], LocalView]
+"""Validate a formation (a formation file's mapping) for this agent's fleet and cut the robot's view of it;
+:class:`agent.errors.ConfigError` when it is not one the fleet may take."""
+
+
 class AgentCore:
     """The agent's logic without I/O: take messages in, produce each period's command and outgoing message.
 
@@ -291,27 +335,25 @@ class AgentCore:
     Read the counters with :meth:`snapshot` while others run.
     """
 
-    def __init__(self, view: LocalView) -> None:
+    def __init__(self, view: LocalView, reshape: Reshape | None = None) -> None:
         self.view = view
+        """The view of the formation this agent computes in (:attr:`version`); the robot's own part stays."""
+        self._reshape = reshape
         self._lock = threading.Lock()
         self._pose = PeerTrack(view.policy(view.robot))
         self._nbr = {n: PeerTrack(view.policy(n)) for n in view.neighbours}
         near = () if view.safety is None else tuple(n for n in view.peers if n not in self._nbr)
         self._peer = {**self._nbr, **{n: PeerTrack(view.policy(n)) for n in near}}
-        """Every sender this agent keeps a track for: its neighbours, and with the filter on every other robot."""
+        """Every sender this agent keeps a track for: its neighbours (of every version it took), and with the
+        filter on every other robot."""
         self._known = frozenset(view.peers) | frozenset(view.neighbours)
         lead_max = min(view.point_speed_m_s or MAX_SPEED_M_S, MAX_SPEED_M_S)
         self._leader = PeerTrack(replace(view.policy(keys.OPS), bound=lead_max, v_max_m_s=None))
         """The virtual leader's velocity (m/s, as the track's x and y) a moving formation follows."""
-        self._clearance = dict(zip(view.peers, view.clearance_m, strict=False))
+        self._shape = _Shape.of(0, view)
         self._vel: dict[str, tuple[object, float, float]] = {}
-        self._index = {n: j for j, n in enumerate(view.neighbours)}
-        self._k = np.array(view.k)
-        self._alpha = np.array(view.alpha)
-        self._tj = np.array([self._index[n] for n in view.tri_j], dtype=np.int64)
-        self._tk = np.array([self._index[n] for n in view.tri_k], dtype=np.int64)
-        self._gain = np.array(view.tri_gain)
-        self._area = np.array(view.tri_area)
+        self._ver: dict[str, tuple[object, int]] = {}
+        """Each sender's last accepted message and the formation version it carried."""
         self._counters = AgentCounters()
         self.state = STATE_STARTING
         self.stale: tuple[str, ...] = view.neighbours
@@ -330,6 +372,50 @@ class AgentCore:
     def counters(self) -> AgentCounters:
         """:meth:`snapshot`'s counters."""
         return self.snapshot()[0]
+
+    @property
+    def version(self) -> int:
+        """The formation version this agent computes in (0: the fleet file's formation)."""
+        with self._lock:
+            return self._shape.version
+
+    def on_shape(self, raw: bytes) -> bool:
+        """Take the operator's formation (:class:`~agent.codec.FormationShape`); ``True`` if this agent now computes
+        in it. A version not above the current one is a repeat (ignored); one that does not decode is malformed;
+        one whose formation is no valid shape of this fleet (:data:`Reshape`) is refused and counted."""
+        import json
+
+        from agent.errors import ConfigError
+
+        try:
+            m = codec.decode(raw, FormationShape)
+        except CodecError:
+            with self._lock:
+                self._counters.malformed += 1
+            return False
+        with self._lock:
+            if m.version <= self._shape.version:
+                return False
+        try:
+            data = json.loads(m.formation)
+            if not isinstance(data, dict) or self._reshape is None:
+                raise ConfigError("operator shape", ["not a formation this agent can take"])
+            view = self._reshape(data)
+        except (ValueError, ConfigError):
+            with self._lock:
+                self._counters.shape_refused += 1
+            return False
+        with self._lock:
+            if m.version <= self._shape.version:  # a newer one came meanwhile
+                return False
+            for n in view.neighbours:
+                if n not in self._peer:
+                    self._peer[n] = PeerTrack(view.policy(n))
+            self._nbr = {n: self._peer[n] for n in view.neighbours}
+            self._shape = _Shape.of(m.version, view)
+            self.view = view
+            self._counters.reshapes += 1
+        return True
 
     def on_pose(self, raw: bytes, mono_ns: int, wall_ns: int) -> bool:
         """Take the own control point from the bridge, received at ``mono_ns``/``wall_ns``; ``False`` if dropped."""
@@ -383,6 +469,7 @@ class AgentCore:
             verdict = track.offer(m.seq, m.stamp_ns, wall_ns, mono_ns, m.x, m.y, in_range=in_range)
             if verdict is Verdict.ACCEPTED:
                 self._vel[sender] = (track.last, m.vx, m.vy)
+                self._ver[sender] = (track.last, m.version)
         return verdict is Verdict.ACCEPTED
 
     def on_leader(self, raw: bytes, mono_ns: int, wall_ns: int) -> bool:
@@ -424,14 +511,16 @@ class AgentCore:
         robot has been driving, stamped with this step's time: so the time between the measurement and the step,
         which this agent measures on its own clock, is not left for the receivers to mistake for clock offset.
         """
-        v = self.view
-        timeout = v.neighbour_timeout_s
         with self._lock:
+            shape = self._shape
+            v = shape.view
+            timeout = v.neighbour_timeout_s
             pose = self._pose.last
             pose_age = self._pose.age_s(mono_ns)
             pose_fresh = pose is not None and pose_age <= v.pose_timeout_s
             stale = tuple(n for n, t in self._nbr.items() if t.age_s(mono_ns) > timeout)
             seen = {n: self._seen(n, t, mono_ns) for n, t in self._peer.items()}
+            other = tuple(n for n, t in self._nbr.items() if n not in stale and self._version_of(n, t) != shape.version)
             heading, applied = self._heading, self._applied
             lead = self._leader_velocity(mono_ns)
             clocks = (self._stall_s, self._escape_left_s)
@@ -441,18 +530,20 @@ class AgentCore:
         ux = uy = 0.0
         near: tuple[str, ...] = ()
         outcome = None
+        evaluated = False
         nbr = [seen[n] for n in v.neighbours]
         if pose is None and all(d is None for d in nbr):
             state = STATE_STARTING
         elif not pose_fresh:
             state = STATE_NO_POSE
-        elif stale:
-            state = STATE_STALE
+        elif stale or other:  # a neighbour of another version is absent until it computes in this one
+            state, stale = STATE_STALE, stale + other
         else:
             assert here is not None
             p_i = np.array(here)
             pts = {n: np.array(predicted_point(d.x, d.y, d.vx, d.vy, d.age_s, timeout)) for n, d in seen.items() if d}
-            u = self.law(p_i, np.array([pts[n] for n in v.neighbours]).reshape(-1, 2)) + np.array(lead)
+            u = self.law(p_i, np.array([pts[n] for n in v.neighbours]).reshape(-1, 2), shape) + np.array(lead)
+            evaluated = True
             if not (np.isfinite(u).all() and float(np.abs(u).max()) <= MAX_COMMAND_M_S):
                 state = STATE_INVALID
             elif v.safety is None:
@@ -464,7 +555,7 @@ class AgentCore:
                 if silent:
                     state, stale = STATE_NEAR_STALE, silent
                 else:
-                    outcome = self._filter(u, p_i, [pts[n] for n in near], near, heading, clocks, h)
+                    outcome = self._filter(u, p_i, [pts[n] for n in near], near, heading, clocks, h, shape)
                     state = STATE_INFEASIBLE if outcome.status.infeasible else STATE_RUNNING
                     if state == STATE_RUNNING:
                         ux, uy = (float(x) for x in (outcome.u if outcome.blocked else u))
@@ -478,6 +569,9 @@ class AgentCore:
             c.zero_cycles += state != STATE_RUNNING
             name = codec.AGENT_STATES[state]
             c.state_cycles[name] = c.state_cycles.get(name, 0) + 1
+            c.version_mismatch += bool(other) and state == STATE_STALE
+            if evaluated:
+                c.evaluations[str(shape.version)] = c.evaluations.get(str(shape.version), 0) + 1
             if outcome is None:
                 self._stall_s = self._escape_left_s = 0.0
             else:
@@ -491,7 +585,7 @@ class AgentCore:
             if here is not None and pose_fresh and pose is not self._last_rel:
                 self._last_rel = pose
                 self._seq_rel = codec.wrap_seq(self._seq_rel + 1)
-                rel = RelativePosition(v.robot, v.frame, wall_ns, self._seq_rel, *here, *vel)
+                rel = RelativePosition(v.robot, v.frame, wall_ns, self._seq_rel, *here, *vel, shape.version)
         cmd = ControlVelocity(
             robot=v.robot,
             frame=v.frame,
@@ -513,12 +607,14 @@ class AgentCore:
         heading: float | None,
         clocks: tuple[float, float],
         h: float,
+        shape: _Shape,
     ) -> AgentFilterStep:
-        """The safety filter on the law's ``u`` against the robots ``near`` at ``p_near``."""
-        v = self.view
+        """The safety filter on the law's ``u`` against the robots ``near`` at ``p_near``, whatever version their
+        data carries (collision avoidance must not wait for agreement)."""
+        v = shape.view
         assert v.safety is not None
         rel = (p_i[None, :] - np.array(p_near)).reshape(-1, 2)
-        clearance = np.array([self._clearance[n] + TIMING_SLACK_M for n in near])
+        clearance = np.array([shape.clearance[n] + TIMING_SLACK_M for n in near])
         lateral = None if v.w_max is None else v.L * v.w_max
         u_nom = u
         if heading is not None:  # the velocity the robot will drive: the law's, clipped by the bridge (eq. 4)
@@ -537,12 +633,17 @@ class AgentCore:
         q = control_point_velocity(cmd_v, cmd_w, np.array(heading), v.L)
         return float(q[0]), float(q[1])
 
-    def law(self, p_i: FloatArray, p_j: FloatArray) -> FloatArray:
-        """``u_i`` from the own control point ``p_i`` and the neighbours' ``p_j`` (rows in neighbour order)."""
+    def law(self, p_i: FloatArray, p_j: FloatArray, shape: _Shape | None = None) -> FloatArray:
+        """``u_i`` from the own control point ``p_i`` and the neighbours' ``p_j`` (rows in neighbour order) in
+        ``shape`` (default: the current one)."""
+        s = self._shape if shape is None else shape
         l_nbr = p_i[None, :] - p_j
-        return agent_velocity(
-            l_nbr, self._k, self._alpha, self.view.delta, l_nbr[self._tj], l_nbr[self._tk], self._gain, self._area
-        )
+        return agent_velocity(l_nbr, s.k, s.alpha, s.view.delta, l_nbr[s.tj], l_nbr[s.tk], s.gain, s.area)
+
+    def _version_of(self, name: str, track: PeerTrack) -> int | None:
+        """The version ``name``'s last accepted message carried (``None``: none yet). Called under the lock."""
+        ver = self._ver.get(name)
+        return ver[1] if ver is not None and ver[0] is track.last else None
 
     def stop_command(self, wall_ns: int) -> ControlVelocity:
         """The zero command sent once when the agent shuts down."""
@@ -557,7 +658,11 @@ class AgentCore:
     def snapshot(self) -> tuple[AgentCounters, int, tuple[str, ...]]:
         """A consistent copy of the counters, the state and the stale neighbours, taken at one instant."""
         with self._lock:
-            c = replace(self._counters, state_cycles=dict(self._counters.state_cycles))
+            c = replace(
+                self._counters,
+                state_cycles=dict(self._counters.state_cycles),
+                evaluations=dict(self._counters.evaluations),
+            )
             for t in (*self._tracks().values(), self._leader):
                 c.add_track(t.counters)
             return c, self.state, self.stale
@@ -598,6 +703,9 @@ class AgentCore:
             escapes=c.escapes,
             unknown_senders=c.unknown_senders,
             near=near,
+            version=self.version,
+            version_mismatch=c.version_mismatch,
+            shape_refused=c.shape_refused,
         )
 
 
@@ -639,9 +747,16 @@ class AgentNode:
     and a step runs every ``1 / rate_hz`` s.
     """
 
-    def __init__(self, view: LocalView, transport: Transport, wall_ns: WallClock | None = None) -> None:
+    def __init__(
+        self,
+        view: LocalView,
+        transport: Transport,
+        wall_ns: WallClock | None = None,
+        reshape: Reshape | None = None,
+        latch_timeout_s: float = LATCH_QUERY_S,
+    ) -> None:
         self.view = view
-        self.core = AgentCore(view)
+        self.core = AgentCore(view, reshape)
         self.t = transport
         self.wall_ns = wall_clock(view.robot) if wall_ns is None else wall_ns
         v = view
@@ -658,8 +773,12 @@ class AgentNode:
         """Commands computed on a control point's arrival, and by the fallback tick (or the timer)."""
         transport.subscribe(keys.pose(v.fleet, v.robot), self._on_pose)
         transport.subscribe(keys.leader(v.fleet), self._on_leader)
-        for key in keys.relative_sources(v.fleet, v.robot, v.neighbours, v.emulated, near=v.safety is not None):
-            transport.subscribe(key, self._on_relative)
+        self._sources: set[str] = set()
+        self._sources_lock = threading.Lock()
+        self._follow_sources(v)
+        transport.subscribe(keys.shape(v.fleet), self._on_shape)
+        for rx in transport.query(keys.shape(v.fleet), latch_timeout_s):  # the current shape, if one was set
+            self._on_shape(rx)
         transport.token(keys.agent_alive(v.fleet, v.robot))
         self.loop = Periodic(v.rate_hz if v.mode == "timer" else v.tick_hz)
         self.started = time.monotonic()
@@ -674,6 +793,20 @@ class AgentNode:
             self._slot.put((rx.received_ns, start, decoded, wall))
         else:
             self._last_pose = (rx.received_ns, start, decoded)
+
+    def _follow_sources(self, view: LocalView) -> None:
+        """Listen for the relative positions ``view`` needs (kept from earlier shapes too: a subscription more is
+        harmless, one missing would leave a neighbour stale)."""
+        wanted = keys.relative_sources(view.fleet, view.robot, view.neighbours, view.emulated, view.safety is not None)
+        with self._sources_lock:
+            new = [k for k in wanted if k not in self._sources]
+            self._sources.update(new)
+        for key in new:
+            self.t.subscribe(key, self._on_relative)
+
+    def _on_shape(self, rx: Received) -> None:
+        if self.core.on_shape(rx.payload):
+            self._follow_sources(self.core.view)
 
     def _on_leader(self, rx: Received) -> None:
         self.core.on_leader(rx.payload, rx.received_ns, self.wall_ns())
@@ -758,6 +891,7 @@ class AgentNode:
             "role": "agent",
             "robot": self.view.robot,
             "mode": self.view.mode,
+            "version": self.core.version,
             "published": self.t.published(),
             "received": self.t.received(),
             "counters": {**vars(c), "callback_errors": self.t.callback_errors},

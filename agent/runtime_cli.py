@@ -24,8 +24,63 @@ def run_agent(fleet_name: str, robot: str, connect: list[str] | None, report: Pa
         fleet = fleet.with_safety(False)
     view = LocalView.from_fleet(fleet, robot)
     cfg = node_config(fleet.spec.zenoh, connect, source=fleet.source)
-    del fleet  # the agent keeps its local view only
-    run_node(f"agent {robot}", cfg, lambda t: AgentNode(view, t), report)
+    run_node(f"agent {robot}", cfg, lambda t: AgentNode(view, t, reshape=reshaper(fleet, robot)), report)
+
+
+def reshaper(fleet: Any, robot: str) -> Any:
+    """The agent's :data:`agent.node.Reshape`: the operator's formation validated for ``fleet`` as its fleet file's
+    is (:meth:`agent.fleetfile.Fleet.reshaped`), then ``robot``'s view of it (the agent keeps that view only)."""
+    from agent.node import LocalView
+
+    def cut(formation: dict[str, Any]) -> LocalView:
+        return LocalView.from_fleet(fleet.reshaped(formation, "operator shape"), robot)
+
+    return cut
+
+
+class ShapeLatch:
+    """The operator's last valid shape of a fleet, kept by ``triform router --fleet`` for agents that start later:
+    it hears ``FLEET/_ops/shape``, keeps the highest version whose formation is valid for the fleet, and answers
+    queries on that key with it."""
+
+    def __init__(self, fleet: Any) -> None:
+        import threading
+
+        self.fleet = fleet
+        self._lock = threading.Lock()
+        self.version = 0
+        self.raw: bytes | None = None
+        self.refused = 0
+
+    def on_shape(self, raw: bytes) -> bool:
+        """Keep ``raw`` if it is a newer valid shape; ``True`` if kept."""
+        import json
+
+        from agent import codec
+        from agent.codec import FormationShape
+        from agent.errors import ConfigError, TriformError
+
+        try:
+            m = codec.decode(raw, FormationShape)
+            with self._lock:
+                if m.version <= self.version:
+                    return False
+            data = json.loads(m.formation)
+            if not isinstance(data, dict):
+                raise ConfigError("operator shape", ["not a formation"])
+            self.fleet.reshaped(data, "operator shape")
+        except (ValueError, TriformError):  # undecodable, not JSON, or no valid shape of the fleet
+            self.refused += 1
+            return False
+        with self._lock:
+            if m.version <= self.version:
+                return False
+            self.version, self.raw = m.version, raw
+        return True
+
+    def replies(self, key: str) -> list[tuple[str, bytes]]:
+        with self._lock:
+            return [] if self.raw is None else [(key, self.raw)]
 
 
 def run_router(listen: list[str], fleet_name: str | None, config: Path | None) -> None:
@@ -57,20 +112,24 @@ def run_router(listen: list[str], fleet_name: str | None, config: Path | None) -
         session: Any = zenoh.open(cfg)
     except zenoh.ZError as exc:
         raise ConfigError("router", [f"listen: cannot open the router: {zenoh_reason(exc)}"]) from None
-    token = None
+    declared: list[Any] = []
     try:
         if fleet_name is not None:
-            # the stop channel's liveliness: every bridge of the fleet hears it while this router lives
             from agent import keys
             from agent.fleetfile import load_fleet
 
-            token = session.liveliness().declare_token(keys.stop_channel(load_fleet(fleet_name).name))
+            fleet = load_fleet(fleet_name)
+            # the stop channel's liveliness: every bridge of the fleet hears it while this router lives
+            declared.append(session.liveliness().declare_token(keys.stop_channel(fleet.name)))
+            latch, key = ShapeLatch(fleet), keys.shape(fleet.name)
+            declared.append(session.declare_subscriber(key, lambda s: latch.on_shape(s.payload.to_bytes())))
+            declared.append(session.declare_queryable(key, lambda q: [q.reply(*r) for r in latch.replies(key)]))
         print(f"router {session.zid()} listening", flush=True)
         while not stop.wait(0.5):
             pass
     finally:
-        if token is not None:
-            token.undeclare()
+        for entity in reversed(declared):
+            entity.undeclare()
         session.close()
 
 

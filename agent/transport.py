@@ -217,3 +217,22 @@ class Transport:
         self._declared.append(
             self.session.liveliness().declare_subscriber(key_expr, self._guard(key_expr, on_sample), history=True)
         )
+
+    def query(self, key_expr: str, timeout_s: float) -> list[Received]:
+        """Every reply (its key and payload) of the queryables matching ``key_expr``, waiting up to ``timeout_s``;
+        an error reply is left out."""
+        out: list[Received] = []
+        for reply in self.session.get(key_expr, timeout=timeout_s):
+            ok = reply.ok
+            if ok is not None:
+                out.append(Received(str(ok.key_expr), ok.payload.to_bytes(), time.monotonic_ns()))
+        return out
+
+    def queryable(self, key_expr: str, answer: Callable[[], list[tuple[str, bytes]]]) -> None:
+        """Answer every query on ``key_expr`` with ``answer()``'s (key, payload) replies (from Zenoh's threads)."""
+
+        def on_query(query: Any) -> None:
+            for key, payload in answer():
+                query.reply(key, payload)
+
+        self._declared.append(self.session.declare_queryable(key_expr, self._guard(key_expr, on_query)))

@@ -1,5 +1,5 @@
-"""``triform fleet stop|resume|status`` and ``triform watch``: the operator's commands to a running fleet (``fleet up``
-is simfleet's).
+"""``triform fleet stop|resume|status|shape`` and ``triform watch``: the operator's commands to a running fleet
+(``fleet up`` is simfleet's).
 
 Each takes the fleet (``--fleet``, a name or a file) and the router (``--connect``) as ``triform doctor`` does; with
 the deploy's access control only the ``operator`` identity may stop or resume (``base/operator.yaml``).
@@ -133,6 +133,9 @@ def register(app: typer.Typer) -> None:
     from agent.codec import OPS_RESUME, OPS_STOP
 
     fleet_app = fleet_group(app)
+    from bridge.shape_cli import register as register_shape
+
+    register_shape(fleet_app)
 
     @fleet_app.command("stop")
     def stop(fleet: FleetOption, connect: ConnectOption = None, timeout: TimeoutOption = 5.0) -> None:

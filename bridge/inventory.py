@@ -167,8 +167,7 @@ def load_inventory(path: Path) -> tuple[Inventory, Fleet]:
 
 def deployed_fleet(inv: Inventory, fleet: Fleet) -> Fleet:
     """``fleet`` as deployed: each robot's backend, cmd_vel, model and domain from ``inv``; agents talk directly."""
-    data = fleet.spec.model_dump(mode="json", by_alias=True)
-    data["formation"] = fleet.formation.to_spec()
+    data = fleet.as_data()
     by_name = {r.name: r for r in inv.robots}
     for entry in data["robots"]:
         r = by_name[entry["name"]]
@@ -201,8 +200,7 @@ def _fleet_yaml(
     fleet: Fleet, tls: TlsSettings | None, access_control: dict[str, Any] | None, router: list[str] | None = None
 ) -> str:
     """The fleet file of one machine: the base router over TLS with ``tls``, or (``router``) a local router."""
-    data = fleet.spec.model_dump(mode="json", by_alias=True)
-    data["formation"] = fleet.formation.to_spec()
+    data = fleet.as_data()
     if router is not None:
         data["zenoh"] = {"router": router, "mode": "client"}
     if tls is not None:

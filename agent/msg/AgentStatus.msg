@@ -24,3 +24,6 @@ uint64 filter_infeasible  # cycles in which its constraints could not all be met
 uint64 escapes          # deadlock escapes started
 uint64 unknown_senders  # relative positions dropped: the sender is no robot of the fleet
 string[] near           # robots within sensing range at the last cycle (neighbours included)
+uint32 version          # the formation version this agent computes in (0: the fleet file's formation)
+uint64 version_mismatch  # cycles without a law evaluation: a neighbour's data was of another version
+uint64 shape_refused    # operator shapes refused (invalid for this fleet, or not one of its shapes)

@@ -4,6 +4,8 @@
 # header.frame_id: the reference frame (the fleet frame).
 # vx, vy: the control point's velocity the sender applies from then on, so a receiver can predict it to the
 # present; a message without them (the earlier format) decodes with zero velocity.
+# version: the formation version the sender computes in (FormationShape.version; 0: the fleet file's
+# formation); a message without it (the earlier format) decodes as version 0.
 std_msgs/Header header
 string sender           # the robot whose control point this is, e.g. tb3_0
 uint32 seq              # the sender's counter, one more per message (starts at 1)
@@ -11,3 +13,4 @@ float64 x               # m
 float64 y               # m
 float64 vx              # m/s
 float64 vy              # m/s
+uint32 version          # the sender's formation version

@@ -186,8 +186,7 @@ def with_faults(fleet: Fleet, loss: float | None, latency: float | None, jitter:
 
     if loss is None and latency is None and jitter is None:
         return fleet
-    data = fleet.spec.model_dump(mode="json", by_alias=True)
-    data["formation"] = fleet.formation.to_spec()
+    data = fleet.as_data()
     d = data["network"]["default"]
     for key, v in (("loss", loss), ("latency_s", latency), ("jitter_s", jitter)):
         if v is not None:
@@ -199,8 +198,7 @@ def with_backend(fleet: Fleet, backend: str) -> Fleet:
     """``fleet`` with every robot on ``backend`` and agents listening to each other directly (no emulator)."""
     from agent.fleetfile import build_fleet
 
-    data = fleet.spec.model_dump(mode="json", by_alias=True)
-    data["formation"] = fleet.formation.to_spec()
+    data = fleet.as_data()
     for r in data["robots"]:
         r["backend"] = backend
     data["network"]["emulated"] = False

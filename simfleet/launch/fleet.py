@@ -102,8 +102,7 @@ def write_fleet_file(fleet: Fleet, path: Path, router: str) -> None:
     """The fleet file every process of a run reads: the formation inline, the router endpoint filled in."""
     import yaml
 
-    data = fleet.spec.model_dump(mode="json", by_alias=True)
-    data["formation"] = fleet.formation.to_spec()
+    data = fleet.as_data()
     data["zenoh"]["router"] = [router]
     data["ops"]["stop_channel"] = True  # the run's router (`triform router --fleet`) holds the stop channel
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -54,15 +54,34 @@ RELATIVE_POSITION_V0 = (
 """A RelativePosition of the earlier format (no velocity), as agents before latency compensation sent it."""
 
 
+RELATIVE_POSITION_V1 = RELATIVE_POSITION_V0 + "000000000000c03f000000000000b0bf"
+"""A RelativePosition of the format before formation versions (velocity, no version)."""
+
+
 def test_relative_position_golden_bytes() -> None:
-    m = RelativePosition("tb3_0", "fleet", 1_700_000_000_123_456_789, 7, 0.5, -1.25, 0.125, -0.0625)
+    m = RelativePosition("tb3_0", "fleet", 1_700_000_000_123_456_789, 7, 0.5, -1.25, 0.125, -0.0625, 3)
     raw = codec.encode(m)
-    assert raw.hex() == RELATIVE_POSITION_V0 + "000000000000c03f000000000000b0bf"
+    assert raw.hex() == RELATIVE_POSITION_V1 + "03000000"
     body = struct.pack("<iI", 1_700_000_000, 123_456_789) + cdr_string("fleet") + b"\x00" * 2
     body += cdr_string("tb3_0") + b"\x00" * 2 + struct.pack("<I", 7) + b"\x00" * 4
-    body += struct.pack("<4d", 0.5, -1.25, 0.125, -0.0625)
+    body += struct.pack("<4dI", 0.5, -1.25, 0.125, -0.0625, 3)
     assert raw == CDR_LE + body
     assert codec.decode(raw, RelativePosition) == m
+
+
+def test_a_relative_position_without_a_version_decodes_as_version_0() -> None:
+    m = codec.decode(bytes.fromhex(RELATIVE_POSITION_V1), RelativePosition)
+    assert m == RelativePosition("tb3_0", "fleet", 1_700_000_000_123_456_789, 7, 0.5, -1.25, 0.125, -0.0625, 0)
+    assert codec.LEGACY_RELATIVE_POSITION_V1 not in codec.fleet_typenames()
+
+
+def test_a_formation_shape_round_trips_and_a_huge_one_is_refused() -> None:
+    m = codec.FormationShape(5, 2, '{"agents": 3}')
+    assert codec.decode(codec.encode(m), codec.FormationShape) == m
+    with pytest.raises(CodecError, match="characters"):
+        codec.decode(
+            codec.encode(codec.FormationShape(5, 2, "x" * (codec.MAX_FORMATION_CHARS + 1))), codec.FormationShape
+        )
 
 
 def test_a_relative_position_of_the_earlier_format_decodes_with_zero_velocity() -> None:
@@ -83,7 +102,7 @@ def test_control_velocity_golden_bytes() -> None:
 
 AGENT_STATUS = AgentStatus(
     "tb3_1", 7, codec.STATE_RUNNING, ("tb3_0",), 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13,
-    ("tb3_1", "tb3_0"), (0.001, -600.0), 14, 15, 16, 17, ("tb3_0",),
+    ("tb3_1", "tb3_0"), (0.001, -600.0), 14, 15, 16, 17, ("tb3_0",), 18, 19, 20,
 )  # fmt: skip
 BRIDGE_STATUS = BridgeStatus(
     "tb3_1", 8, codec.BRIDGE_DRIVING, 1, 2, 3, 4, 5, 6, 7, 0.01, 0.09, 10, 11, 12, 13, 14, 15, 0.5, -0.25, True, 17
@@ -98,6 +117,7 @@ def test_agent_status_golden_bytes() -> None:
         "00000000080000000000000009000000000000000a000000000000000b000000000000000c000000000000000d00000000000000"
         "02000000060000007462335f31000000060000007462335f3000000002000000fca9f1d24d62503f0000000000c082c0"
         "0e000000000000000f000000000000001000000000000000110000000000000001000000060000007462335f3000"
+        "0000120000000000000013000000000000001400000000000000"
     )
     assert codec.decode(raw, AgentStatus) == AGENT_STATUS
 
@@ -149,7 +169,8 @@ def test_every_fleet_type_is_registered_with_a_ros2_hash() -> None:
     assert names == [
         f"triform_msgs/msg/{n}"
         for n in (
-            "AgentStatus", "BridgeStatus", "ControlPoint", "ControlVelocity", "LeaderVelocity", "NetworkStatus",
+            "AgentStatus", "BridgeStatus", "ControlPoint", "ControlVelocity", "FormationShape", "LeaderVelocity",
+            "NetworkStatus",
             "OperatorCommand",
             "RelativePosition",
         )

@@ -241,6 +241,9 @@ class RecordingTransport:
     def token(self, key: str) -> None:
         self.tokens.append(key)
 
+    def query(self, key: str, timeout_s: float) -> list[Any]:
+        return []
+
 
 @pytest.mark.parametrize("emulated", [True, False])
 def test_without_the_filter_an_agent_listens_only_to_its_bridge_and_its_neighbours(emulated: bool) -> None:
@@ -250,7 +253,7 @@ def test_without_the_filter_an_agent_listens_only_to_its_bridge_and_its_neighbou
     t = RecordingTransport()
     AgentNode(view, t)  # type: ignore[arg-type]
     nbr = [keys.neighbour_source("sq", "tb3_3", n, emulated) for n in ("tb3_2", "tb3_0")]
-    assert sorted(t.subscribed) == sorted([keys.pose("sq", "tb3_3"), keys.leader("sq"), *nbr])
+    assert sorted(t.subscribed) == sorted([keys.pose("sq", "tb3_3"), keys.leader("sq"), keys.shape("sq"), *nbr])
     assert all("tb3_1" not in k for k in t.subscribed)
     assert sorted(t.publishers) == sorted(["sq/tb3_3/u", "sq/tb3_3/rel/out", "sq/tb3_3/status"])
     assert t.tokens == ["sq/tb3_3/alive/agent"]
@@ -263,7 +266,7 @@ def test_with_the_filter_an_agent_hears_every_robot_of_its_fleet_by_one_pattern(
     t = RecordingTransport()
     AgentNode(view, t)  # type: ignore[arg-type]
     heard = "sq/tb3_3/rel/in/*" if emulated else "sq/*/rel/out"
-    assert sorted(t.subscribed) == sorted([keys.pose("sq", "tb3_3"), keys.leader("sq"), heard])
+    assert sorted(t.subscribed) == sorted([keys.pose("sq", "tb3_3"), keys.leader("sq"), keys.shape("sq"), heard])
     assert keys.sender_of_relative("sq/tb3_3/rel/in/tb3_1") == keys.sender_of_relative("sq/tb3_1/rel/out") == "tb3_1"
     assert sorted(t.publishers) == sorted(["sq/tb3_3/u", "sq/tb3_3/rel/out", "sq/tb3_3/status"])
     assert t.tokens == ["sq/tb3_3/alive/agent"]
@@ -415,6 +418,9 @@ class LoopbackTransport:
 
     def token(self, key: str) -> None:
         pass
+
+    def query(self, key: str, timeout_s: float) -> list[Any]:
+        return []
 
     def published(self) -> dict[str, int]:
         return {k: len(v) for k, v in self.put.items()}
