@@ -19,8 +19,10 @@ if TYPE_CHECKING:
     from collections.abc import Callable
 
     from agent.fleetfile import Fleet
+    from agent.formation import Formation
     from agent.reference import Reference
     from agent.transport import Transport
+    from agent.types import FloatArray
     from simfleet.launch.fleet import FleetRun, RunResult
     from simfleet.sim.engine import SimResult
     from simfleet.world.scenario import Scenario
@@ -138,6 +140,7 @@ def fleet_from_scenario(name: str) -> Fleet:
         "scenario": sc.name,
         "description": f"the fleet of scenario {sc.name} ({'as given' if unicycle else 'its unicycle version'})",
         "formation": sc.formation.to_spec(),
+        "shapes": [] if sc.reshape_to is None else [sc.reshape_to.to_spec()],
         "control": {"L": rob.L, "v_max": rob.v_max if unicycle else 0.2, "w_max": rob.w_max if unicycle else 0.9},
         "robots": [
             {"name": f"tb3_{i}", "model": rob.turtlebot3 or "burger", "start": [float(x) for x in pose]}
@@ -377,6 +380,11 @@ def fleet_up(
     fleet, scenario = resolve_run(name)
     fleet = with_faults(fleet, loss, latency, jitter)
     move = None if scenario is None or scenario.move is None else scenario.move
+    reshape_to = None if scenario is None else scenario.reshape_to
+    if move is not None and reshape_to is not None:
+        from agent.errors import ConfigError
+
+        raise ConfigError(fleet.source, ["give move or reshape, not both (fleet up runs one of them)"])
     if robots != "sim":
         fleet = with_backend(fleet, robots)
     if not safety:
@@ -397,33 +405,53 @@ def fleet_up(
             console.print(f"Foxglove view on {view.url}")
         started = time.monotonic()  # every process is up
         led = None
-        if progress:
-            with Live(live_table(run, started, timeout), console=console, refresh_per_second=4) as live:
+        shaped: dict[str, Any] | None = None
+        with contextlib.ExitStack() as shown:
+            tick: Callable[[], None] | None = None
+            if progress:
+                live = shown.enter_context(
+                    Live(live_table(run, started, timeout), console=console, refresh_per_second=4)
+                )
+                tick = lambda: live.update(live_table(run, started, timeout))  # noqa: E731
 
-                def tick() -> None:
-                    live.update(live_table(run, started, timeout))
-
+            if reshape_to is not None:
+                assert scenario is not None and scenario.reshape_at_s is not None
+                shaped = reshape_formation(run, reshape_to, started + scenario.reshape_at_s, timeout, tick)
+                left = max(0.0, started + timeout - time.monotonic())
+                formed = "error" not in shaped and run.wait_until(run.formed, left, tick=tick)
+            else:
                 formed = run.wait_until(run.formed, timeout, tick=tick)
-                if formed and move is not None:
-                    led = lead_formation(run, move.reference(timeout), tick)
-        else:
-            formed = run.wait_until(run.formed, timeout)
             if formed and move is not None:
-                led = lead_formation(run, move.reference(timeout))
+                led = lead_formation(run, move.reference(timeout), tick)
         res = run.finish()
     if res.t.size == 0:
         from simfleet.errors import FleetError
 
         raise FleetError(f"no odometry was observed from every robot; logs in {out / 'logs'}")
-    twin = sim_twin(fleet, float(res.t[-1]))
     from agent.metrics import shape_error
 
-    vs_twin = float(shape_error(res.points[-1], twin.points[-1]))
+    final = fleet.formation if reshape_to is None or shaped is None or "error" in shaped else reshape_to
+    twin_summary = None
+    if final is fleet.formation:  # the twin runs one formation from the start; a reshaped run has none to match
+        twin = sim_twin(fleet, float(res.t[-1]))
+        twin_summary = {
+            "final_shape_error": float(shape_error(twin.points[-1], fleet.formation.targets)),
+            "shape_error_vs_fleet": float(shape_error(res.points[-1], twin.points[-1])),
+        }
+    extra: dict[str, Any] = {}
+    if shaped is not None:
+        extra["reshape"] = shaped
+        if "at_s" in shaped:
+            phases = [(0, fleet.formation, 0.0), (shaped["version"], final, shaped["at_s"])]
+            extra["versions"] = version_summary(res.t, res.points, phases, fleet.spec.run.shape_tolerance)
+        extra["clearance_m"] = min(
+            fleet.clearance(a, b) for a in fleet.robot_names for b in fleet.robot_names if a != b
+        )
     s = summarize(
         scenario=fleet.spec.scenario or fleet.name,
         method="proposed",
         robot_model="unicycle",
-        formation=fleet.formation,
+        formation=final,
         t=res.t,
         points=res.points,
         tolerance=run.monitor.tolerance,
@@ -434,23 +462,88 @@ def fleet_up(
         latency_s=latency_summary(res, started),
         processes={k: {"cpu_s": v.get("cpu_s"), "wall_s": v.get("wall_s")} for k, v in res.reports.items()},
         restarts=res.restarts,
-        sim_twin={
-            "final_shape_error": float(shape_error(twin.points[-1], fleet.formation.targets)),
-            "shape_error_vs_fleet": vs_twin,
-        },
+        sim_twin=twin_summary,
         reference=None if led is None else led[0],
         leader=None if led is None else led[1],
+        **extra,
     )
     write_run_outputs(
         out,
         s,
-        fleet.formation,
+        final,
         res.t,
         res.points,
         res.pose,
         title=f"{fleet.name}: {len(fleet.robot_names)} agent + bridge process pairs over Zenoh, {s.outcome}",
     )
     return s.model_dump()
+
+
+def reshape_formation(
+    run: FleetRun, formation: Formation, at_mono_s: float, timeout_s: float, tick: Callable[[], None] | None = None
+) -> dict[str, Any]:
+    """At ``time.monotonic()`` ``at_mono_s`` once the first formation has held (or ``timeout_s`` later whatever it
+    does), take the running fleet of ``run`` to ``formation`` as ``triform fleet shape`` does (the monitor samples
+    meanwhile); from then on the monitor measures against it. Returns the reshape's report: its version, when (s,
+    the monitor's time) it was first put, when every agent took it."""
+    import threading as th
+
+    from bridge.shape import reshape, summary
+
+    transport = run.transport
+    if transport is None:
+        return {"error": "no transport"}
+    run.wait_until(
+        lambda: time.monotonic() >= at_mono_s and run.formed(),
+        max(0.0, at_mono_s - time.monotonic()) + timeout_s,
+        tick=tick,
+    )
+    out: dict[str, Any] = {"formation": formation.name}
+
+    def put() -> None:
+        try:
+            res = reshape(run.fleet, formation, transport, None, timeout_s=min(timeout_s, 30.0), wait_s=10.0)
+            out.update(summary(res), sent_mono_s=res.sent_mono_ns / 1e9)
+        except Exception as exc:  # reported in the summary; the run's outputs are still written
+            out["error"] = str(exc)
+
+    worker = th.Thread(target=put, name="reshape", daemon=True)
+    worker.start()
+    run.wait_until(lambda: not worker.is_alive(), 60.0, tick=tick)
+    if "sent_mono_s" in out:
+        out["at_s"] = run.monitor.time_of(out.pop("sent_mono_s"))
+        run.monitor.set_formation(formation)
+    return out
+
+
+def version_summary(
+    t: FloatArray, points: FloatArray, phases: list[tuple[int, Formation, float]], tolerance: float | None
+) -> list[dict[str, Any]]:
+    """Per formation version (``phases``: version, formation, from s): its span, its convergence time (s from
+    its start, ``None``: not within it), final shape error (m) and smallest pair distance (m) within it."""
+    import numpy as np
+
+    from agent.metrics import convergence_time, min_pair_distance, shape_error, shape_tolerance
+
+    out = []
+    for n, (version, formation, start) in enumerate(phases):
+        end = phases[n + 1][2] if n + 1 < len(phases) else float(t[-1]) + 1.0
+        k = np.flatnonzero((t >= start) & (t < end))
+        tol = tolerance if tolerance is not None else shape_tolerance(formation.targets)
+        row: dict[str, Any] = {"version": version, "formation": formation.name, "from_s": start, "samples": int(k.size)}
+        if k.size:
+            err = shape_error(points[k], formation.targets)
+            conv = convergence_time(t[k], err, tol)
+            row |= {
+                "to_s": float(t[k[-1]]),
+                "converged": conv is not None,
+                "convergence_time_s": None if conv is None else conv - start,
+                "final_shape_error": float(err[-1]),
+                "shape_tolerance_m": tol,
+                "min_pair_distance": float(min_pair_distance(points[k]).min()),
+            }
+        out.append(row)
+    return out
 
 
 def lead_formation(

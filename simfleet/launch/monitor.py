@@ -18,6 +18,7 @@ import numpy as np
 from agent.codec import yaw_from_quaternion
 from agent.defaults import MAX_COORD_M
 from agent.fleetfile import Fleet
+from agent.formation import Formation
 from agent.kinematics import control_point
 from agent.metrics import shape_error, shape_tolerance
 from agent.types import FloatArray
@@ -36,8 +37,12 @@ class Monitor:
         self._index = {n: i for i, n in enumerate(self.names)}
         self._place = [Placement(*r.start) for r in fleet.spec.robots]
         self.L = fleet.spec.control.L
+        self.targets = fleet.formation.targets
+        """The target shape the shape error is measured against (the formation the fleet was last given)."""
         tol = fleet.spec.run.shape_tolerance
-        self.tolerance = tol if tol is not None else shape_tolerance(fleet.formation.targets)
+        self.tolerance = tol if tol is not None else shape_tolerance(self.targets)
+        self._since = 0
+        """The first sample measured against :attr:`targets` (a reshape starts the hold again)."""
         self._lock = threading.Lock()
         self._pose: list[tuple[float, float, float] | None] = [None] * len(self.names)
         self.agent_status: dict[str, Any] = {}
@@ -53,6 +58,14 @@ class Monitor:
         self.messages = 0
         self.implausible = 0
         """Poses dropped: non-finite, or beyond the plausible coordinates (``agent.defaults.MAX_COORD_M``)."""
+
+    def set_formation(self, formation: Formation) -> None:
+        """Measure from now on against ``formation`` (the fleet was reshaped); its hold starts again."""
+        tol = self.fleet.spec.run.shape_tolerance
+        with self._lock:
+            self.targets = formation.targets
+            self.tolerance = tol if tol is not None else shape_tolerance(self.targets)
+            self._since = len(self.errors)
 
     def on_message(self, key: str, typename: str, msg: Any) -> None:
         with self._lock:
@@ -109,20 +122,25 @@ class Monitor:
         now = time.monotonic()
         if self._t0 is None:
             self._t0 = now
-        err = float(shape_error(control_point(pose, self.L), self.fleet.formation.targets))
         with self._lock:
+            err = float(shape_error(control_point(pose, self.L), self.targets))
             self.t.append(now - self._t0)
             self.poses.append(pose)
             self.errors.append(err)
         return err
 
+    def time_of(self, mono_s: float) -> float:
+        """The monitor's time (s, as in :attr:`t`) of ``time.monotonic()`` ``mono_s``."""
+        with self._lock:
+            return mono_s - (self._t0 if self._t0 is not None else mono_s)
+
     def held_for(self) -> float:
         """How long (s) the shape error has stayed below tolerance up to the last sample (0 if it is above)."""
         with self._lock:
-            if not self.errors or not self.errors[-1] < self.tolerance:
+            if len(self.errors) <= self._since or not self.errors[-1] < self.tolerance:
                 return 0.0
             k = len(self.errors) - 1
-            while k > 0 and self.errors[k - 1] < self.tolerance:
+            while k > self._since and self.errors[k - 1] < self.tolerance:
                 k -= 1
             return self.t[-1] - self.t[k]
 

@@ -170,6 +170,16 @@ class MoveSpec(BaseModel):
         return self.speed_mps if self.speed_mps is not None else math.hypot(*(self.velocity or (0.0, 0.0)))
 
 
+class ReshapeSpec(BaseModel):
+    """The fleet taken to another ``formation`` of the same robots, live, as ``triform fleet shape`` does: in
+    ``triform fleet up``, ``at_s`` seconds after every process is up and once the first formation has held
+    (``triform sim`` runs the first formation only)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    at_s: float = Field(ge=0.0, le=MAX_DURATION_S, description="s after the start")
+    formation: str | dict[str, Any]
+
+
 class ScenarioSpec(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str
@@ -182,6 +192,7 @@ class ScenarioSpec(BaseModel):
     baseline: BaselineSpec = BaselineSpec()
     safety: SafetySpec = SafetySpec()
     move: MoveSpec | None = None
+    reshape: ReshapeSpec | None = None
     shape_tolerance: float | None = Field(default=None, gt=0.0, description="m; default 5% of the target RMS radius")
     description: str = ""
     expect: dict[Method, Outcome | list[Outcome]] = Field(
@@ -207,6 +218,9 @@ class Scenario:
     expect: dict[Method, Outcome | list[Outcome]] = field(default_factory=dict)
     safety: SafetySpec = field(default_factory=SafetySpec)
     move: MoveSpec | None = None
+    reshape_at_s: float | None = None
+    """When (s) the fleet is taken to :attr:`reshape_to` (``triform fleet up``), if it is."""
+    reshape_to: Formation | None = None
 
     @property
     def reference(self) -> Reference | None:
@@ -315,29 +329,40 @@ def _start_pose(start: StartSpec, n: int, delta: float, model: str) -> tuple[Flo
     return np.column_stack((pos, headings)), problems
 
 
+def _formation(value: str | dict[str, Any], field_name: str, source: str, base: Path | None) -> Formation:
+    """A scenario's formation: a path (relative to ``base``), a name in ``configs/formations``, or a mapping."""
+    if isinstance(value, str):
+        fpath = Path(value)
+        if not fpath.is_absolute() and base is not None:
+            fpath = base / fpath
+        if not fpath.is_file():
+            try:
+                fpath = resolve_config(value, "formations")
+            except ConfigError as err:
+                raise ConfigError(source, [f"{field_name}: {value!r}: {p}" for p in err.problems]) from None
+        return load_formation(fpath)
+    try:
+        return build_formation(value, f"{source} ({field_name})")
+    except FormationError as err:
+        raise ConfigError(source, [f"{field_name}: {p}" for p in err.problems]) from None
+
+
 def build_scenario(data: Any, source: str, base: Path | None = None) -> Scenario:
     """Validate a scenario mapping; a ``formation`` path is relative to ``base`` (the file's folder)."""
     try:
         spec = ScenarioSpec.model_validate(data)
     except ValidationError as err:
         raise ConfigError(source, pydantic_problems(err)) from None
-    if isinstance(spec.formation, str):
-        fpath = Path(spec.formation)
-        if not fpath.is_absolute() and base is not None:
-            fpath = base / fpath
-        if not fpath.is_file():
-            try:
-                fpath = resolve_config(spec.formation, "formations")
-            except ConfigError as err:
-                raise ConfigError(source, [f"formation: {spec.formation!r}: {p}" for p in err.problems]) from None
-        formation = load_formation(fpath)
-    else:
-        try:
-            formation = build_formation(spec.formation, f"{source} (formation)")
-        except FormationError as err:
-            raise ConfigError(source, [f"formation: {p}" for p in err.problems]) from None
+    formation = _formation(spec.formation, "formation", source, base)
+    reshape_to = None if spec.reshape is None else _formation(spec.reshape.formation, "reshape.formation", source, base)
     pose, problems = _start_pose(spec.start, formation.n_agents, formation.delta, spec.robot.model)
     problems += clearance_problems(formation, spec.robot, spec.safety, spec.dt)
+    if reshape_to is not None:
+        if reshape_to.n_agents != formation.n_agents:
+            problems.append(
+                f"reshape.formation: {reshape_to.n_agents} agents, not the {formation.n_agents} robots of the run"
+            )
+        problems += [f"reshape.{p}" for p in clearance_problems(reshape_to, spec.robot, spec.safety, spec.dt)]
     if spec.move is not None and spec.robot.v_max is not None and spec.move.speed >= spec.robot.v_max:
         problems.append(
             f"move: the leader's {spec.move.speed:g} m/s is not below robot.v_max {spec.robot.v_max:g} m/s "
@@ -367,6 +392,8 @@ def build_scenario(data: Any, source: str, base: Path | None = None) -> Scenario
         expect=spec.expect,
         safety=spec.safety,
         move=spec.move,
+        reshape_at_s=None if spec.reshape is None else spec.reshape.at_s,
+        reshape_to=reshape_to,
     )
     check_in_domain(sc.start_points, formation, f"{source}: start")
     return sc
