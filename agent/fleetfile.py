@@ -1,6 +1,7 @@
 """The fleet file (``configs/fleets/*.yaml``): robots, formation, rates, timeouts, Zenoh endpoints, network faults.
 
-Robot ``i`` in ``robots`` plays agent ``i`` of the formation. A robot's ``start`` is the pose (x m, y m,
+Robot ``i`` in ``robots`` plays agent ``i`` of the formation (and of each of ``shapes``: other formations of the
+same robots the fleet may be taken to live, ``triform fleet shape``; each validated as the formation is). A robot's ``start`` is the pose (x m, y m,
 heading rad) of its axle midpoint in the *fleet frame* when its odometry reads zero: a TurtleBot3's
 odometry restarts at (0, 0, 0) on every boot, so this is how the bridge places it in the fleet frame.
 
@@ -281,6 +282,12 @@ class Fleet:
         """Names of the robots connected to ``name`` in the formation graph."""
         names = self.robot_names
         return [names[j] for j in self.formation.neighbours(self.index(name))]
+
+    def neighbours_in_any_shape(self, name: str) -> list[str]:
+        """Names of the robots connected to ``name`` in the formation or in any of ``shapes`` (robot order)."""
+        i = self.index(name)
+        linked = {j for f in (self.formation, *self.shapes) for j in f.neighbours(i)}
+        return [n for j, n in enumerate(self.robot_names) if j in linked]
 
     def limits(self, name: str) -> tuple[float, float]:
         """(|v| m/s, |w| rad/s) for ``name``: the tighter of its model's and the fleet's."""

@@ -32,6 +32,19 @@ neither the sender's clock nor its claims: order by the sender's sequence number
 ages on this agent's monotonic clock with the sender's clock offset measured, stamps outside a window of
 that offset refused, positions beyond the fleet's arena or moving faster than the sender's robot can
 refused, and a rate limit per sender; each refusal is counted by kind (:class:`AgentCounters`).
+
+Reshaping live (``triform fleet shape``): the formation carries a version, 0 for the fleet file's. An agent
+computes in one version at a time and takes another only from the operator's key (``FLEET/_ops/shape``, also
+asked of ``triform router --fleet`` once at start, so a late or restarted agent learns the current one), never
+from a peer's claim: the shape must carry a higher version and pass the fleet file's own validation for the same
+robots (:meth:`agent.fleetfile.Fleet.reshaped`, else counted as ``shape_refused``). It switches as soon as it
+takes it: its neighbours, gains and triplets are the new formation's from the next step on, and every relative
+position it sends carries its version. In a step, a neighbour whose last message carries another version is
+treated as absent: no law evaluation uses it, the agent says zero (state ``stale``, the neighbour listed) and
+counts the cycle as ``version_mismatch`` until that neighbour has switched too; every law evaluation is counted
+under its version (``evaluations``). The safety filter keeps every robot near whatever version its message
+carries: collision avoidance must not wait for agreement. Subscriptions follow the neighbours (with the filter off
+they are added for a new shape's neighbours; with it on, one pattern hears every robot already).
 """
 
 from __future__ import annotations

@@ -9,7 +9,8 @@ mutual TLS a client without one cannot even connect. Three kinds of identity:
   statuses, presence), its ROS keys ``<robot>/**`` (zenoh-bridge-ros2dds) and ``<domain>/<robot>/**``
   (rmw_zenoh), and rmw_zenoh graph tokens of entities in its own namespace. It may *receive* only what its
   agent and bridge need (least privilege): its own keys, every robot's relative position ``<fleet>/*/rel/out``
-  (its neighbours', and any robot's that comes near it), the operator's channel ``<fleet>/_ops/**``, every
+  (its neighbours', and any robot's that comes near it; so every neighbour set a live reshape can give it,
+  whatever formation of the same robots, is already allowed), the operator's channel ``<fleet>/_ops/**``, every
   process's presence token ``<fleet>/*/alive/*``, and its own ROS keys; not another robot's pose, command,
   status or ROS side.
 - an **operator** (``operator``): ``triform fleet stop|resume|shape|move`` and dashboards; publishes only on the

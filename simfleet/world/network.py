@@ -121,7 +121,7 @@ class NetworkEmulator:
         """Each robot's control point (m) as its last decodable message of its own gave it."""
         for i, s in enumerate(names):
             out = []
-            nbrs = set(fleet.neighbours(s))
+            nbrs = set(fleet.neighbours_in_any_shape(s))  # a live reshape gives an agent these
             for j, r in enumerate(names):
                 if r == s or not (near or r in nbrs):
                     continue

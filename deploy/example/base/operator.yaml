@@ -59,6 +59,7 @@ formation:
     - 0.49875712122487204
   - - -0.49874946655907987
     - 0.5012187090775977
+shapes: []
 robots:
 - name: tb3_0
   model: waffle_pi
