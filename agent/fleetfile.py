@@ -1,9 +1,10 @@
 """The fleet file (``configs/fleets/*.yaml``): robots, formation, rates, timeouts, Zenoh endpoints, network faults.
 
 Robot ``i`` in ``robots`` plays agent ``i`` of the formation (and of each of ``shapes``: other formations of the
-same robots the fleet may be taken to live, ``triform fleet shape``; each validated as the formation is). A robot's ``start`` is the pose (x m, y m,
-heading rad) of its axle midpoint in the *fleet frame* when its odometry reads zero: a TurtleBot3's
-odometry restarts at (0, 0, 0) on every boot, so this is how the bridge places it in the fleet frame.
+same robots the fleet may be taken to live, ``triform fleet shape``; each validated as the formation is). A
+robot's ``start`` is the pose (x m, y m, heading rad) of its axle midpoint in the *fleet frame* when its odometry
+reads zero: a TurtleBot3's odometry restarts at (0, 0, 0) on every boot, so this is how the bridge places it in
+the fleet frame.
 
 The speed limits a bridge applies are the tighter of the robot model's (Burger 0.22 m/s, 2.84 rad/s;
 Waffle Pi 0.26 m/s, 1.82 rad/s) and the fleet's ``control`` limits (the paper's 0.2 m/s, 0.9 rad/s).

@@ -54,7 +54,7 @@ def test_the_rectangle_becomes_the_hexagon_live_without_collision_or_mixed_versi
         assert run.wait_until(run.formed, FORM_TIMEOUT_S)  # the rectangle holds
         report = tmp_path / "shape.json"
         cmd = triform("fleet", "shape", "hexagon", "--fleet", str(run.fleet_file), "--connect", run.router,
-                      "--report", str(report))  # fmt: skip
+                      "--timeout", "60", "--report", str(report))  # fmt: skip
         log = (tmp_path / "shape.log").open("w")
         with subprocess.Popen(cmd, cwd=REPO_ROOT, env=os.environ, stdout=log, stderr=subprocess.STDOUT) as shaper:
             try:

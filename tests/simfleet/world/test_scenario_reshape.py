@@ -32,7 +32,7 @@ def test_a_reshape_to_another_number_of_agents_is_refused() -> None:
         "start": {"positions": [[0.8, 0.4], [0.4, 0.4], [0.0, 0.4], [0.0, 0.0], [0.4, 0.0], [0.8, 0.0]]},
         "reshape": {"at_s": 1.0, "formation": "square"},
     }
-    with pytest.raises(ConfigError, match="reshape.formation: 4 agents, not the 6 robots"):
+    with pytest.raises(ConfigError, match=r"reshape\.formation: 4 agents, not the 6 robots"):
         build_scenario(data, "test")
 
 
