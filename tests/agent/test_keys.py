@@ -32,5 +32,6 @@ def test_typename_for_every_key() -> None:
     assert keys.typename_for(keys.agent_status(f, r)) == codec.AgentStatus.TYPENAME
     assert keys.typename_for(keys.bridge_status(f, r)) == codec.BridgeStatus.TYPENAME
     assert keys.typename_for(keys.network_status(f)) == codec.NetworkStatus.TYPENAME
+    assert keys.typename_for(keys.shape(f)) == codec.FormationShape.TYPENAME == "triform_msgs/msg/FormationShape"
     assert keys.typename_for("sq/tb3_0/whatever") is None
     assert keys.typename_for(keys.agent_alive(f, r)) is None
