@@ -49,6 +49,7 @@ they are added for a new shape's neighbours; with it on, one pattern hears every
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 import time
@@ -78,7 +79,7 @@ from agent.codec import (
     RelativePosition,
 )
 from agent.defaults import MAX_COORD_M, MAX_SPEED_M_S, NS, PAPER_ROBOT
-from agent.errors import CodecError
+from agent.errors import CodecError, ConfigError
 from agent.fleetfile import Fleet
 from agent.kinematics import control_point_velocity, unicycle_command
 from agent.latest import LatestSlot
@@ -396,10 +397,6 @@ class AgentCore:
         """Take the operator's formation (:class:`~agent.codec.FormationShape`); ``True`` if this agent now computes
         in it. A version not above the current one is a repeat (ignored); one that does not decode is malformed;
         one whose formation is no valid shape of this fleet (:data:`Reshape`) is refused and counted."""
-        import json
-
-        from agent.errors import ConfigError
-
         try:
             m = codec.decode(raw, FormationShape)
         except CodecError:
