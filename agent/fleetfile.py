@@ -69,9 +69,9 @@ class RobotEntry(BaseModel):
         default="TwistStamped",
         description="the type the robot's cmd_vel subscription has (Twist on Humble and turtlebot3 <= 2.2.5, "
         "TwistStamped on Jazzy and later); a bridge refuses to drive a robot that subscribes another. "
-        "auto: the type the robot's subscription is discovered to have (backend dds only)",
+        "auto: the type the robot's subscription is discovered to have (backends dds and rclpy only)",
     )
-    backend: Literal["ros2dds", "rmw_zenoh", "dds"] = "ros2dds"
+    backend: Literal["ros2dds", "rmw_zenoh", "dds", "rclpy"] = "ros2dds"
     ros_domain_id: int = Field(default=0, ge=0, le=232)
     options: dict[str, Any] = Field(default_factory=dict, description="backend-specific settings")
 
@@ -82,8 +82,10 @@ class RobotEntry(BaseModel):
 
     @model_validator(mode="after")
     def _auto_needs_discovery(self) -> RobotEntry:
-        if self.cmd_vel == "auto" and self.backend != "dds":
-            raise ValueError(f"cmd_vel: auto needs backend dds (the {self.backend} backend cannot discover it yet)")
+        if self.cmd_vel == "auto" and self.backend not in ("dds", "rclpy"):
+            raise ValueError(
+                f"cmd_vel: auto needs backend dds or rclpy (the {self.backend} backend cannot discover it yet)"
+            )
         return self
 
     @property

@@ -297,7 +297,7 @@ class _FleetView:
 
 def _open_doctor_link(entry: RobotEntry, limits: tuple[float, float], session: Any) -> RobotLink:
     options = dict(entry.options)
-    if entry.backend == "rmw_zenoh":
+    if entry.backend in ("rmw_zenoh", "rclpy"):
         options.setdefault("node_name", DOCTOR_NODE)
     v_max, w_max = limits
     settings = LinkSettings(
@@ -360,12 +360,18 @@ def _link_findings(
         _ros_findings_dds(rep, link, e, want)
     elif e.backend == "rmw_zenoh":
         _ros_findings_rmw_zenoh(rep, session, e, want)
+    elif e.backend == "rclpy":
+        if not samples:
+            rep.problems.append(
+                f"no odometry on /{e.name}/odom in the ROS 2 graph: is the robot's ROS 2 up, in ROS domain "
+                f"{e.ros_domain_id} (or ROS_DOMAIN_ID) and the same RMW_IMPLEMENTATION as this host?"
+            )
     elif not samples:
         rep.problems.append(
             f"nothing arrives on the Zenoh key {keys.odom(e.name)}: is zenoh-bridge-ros2dds running on the robot and "
             f"connected to this router, with the robot's topics under /{e.name}?"
         )
-    if e.backend == "ros2dds" and link.stats.cmd_vel_refusal is not None:
+    if e.backend in ("ros2dds", "rclpy") and link.stats.cmd_vel_refusal is not None:
         rep.problems.append(f"{link.stats.cmd_vel_refusal}: its bridge refuses to drive it")
 
 

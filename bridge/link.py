@@ -1,13 +1,15 @@
 """The one interface the bridge talks to a robot through: send a velocity command, receive odometry.
 
-A :class:`RobotLink` hides *how* a TurtleBot3's ROS 2 topics are reached. Three paths exist, chosen per
+A :class:`RobotLink` hides *how* a TurtleBot3's ROS 2 topics are reached. Four paths exist, chosen per
 robot by the fleet file's ``backend`` field:
 
 - ``ros2dds``: the robot runs zenoh-bridge-ros2dds; ``<robot>/cmd_vel`` and ``<robot>/odom`` are plain
   Zenoh keys carrying CDR (``bridge/ros2dds.py``);
 - ``rmw_zenoh``: the robot runs ROS 2 with rmw_zenoh; keys carry the domain, type name and type hash, and
   every sample has the 33-byte attachment (``bridge/rmw_zenoh.py``);
-- ``dds``: a stock robot, reached straight over DDS (``bridge/dds.py``).
+- ``dds``: a stock robot, reached straight over DDS (``bridge/dds.py``);
+- ``rclpy``: the bridge as a ROS 2 node of the robot's graph, through the host's rclpy and RMW
+  (``bridge/rclpy_link.py``).
 
 What crosses this interface is already decoded and in SI units: linear velocity in m/s, angular
 velocity in rad/s, positions in m, headings in rad, times in ns. The robot's own odometry frame is used
@@ -43,7 +45,7 @@ if TYPE_CHECKING:
     from agent.fleetfile import Fleet
 
 CmdVelType = Literal["Twist", "TwistStamped"]
-Backend = Literal["ros2dds", "rmw_zenoh", "dds"]
+Backend = Literal["ros2dds", "rmw_zenoh", "dds", "rclpy"]
 
 
 @dataclass(frozen=True)
@@ -158,7 +160,7 @@ class LinkSettings:
     ``v_max`` (m/s) and ``w_max`` (rad/s) bound every command the link sends (the robot's limits, as the
     bridge applies them: :meth:`agent.fleetfile.Fleet.limits`). ``wall_ns`` is the wall clock (ns since the
     Unix epoch) that stamps a command sent without a stamp. ``cmd_vel_auto``: send in whatever type the robot's
-    own cmd_vel reader has (learnt from its graph; ``dds`` only so far) rather than ``cmd_vel_type``.
+    own cmd_vel reader has (learnt from its graph; ``dds`` and ``rclpy`` only so far) rather than ``cmd_vel_type``.
     """
 
     robot: str
@@ -212,6 +214,7 @@ BACKEND_MODULES: dict[str, str] = {
     "ros2dds": "bridge.ros2dds",
     "rmw_zenoh": "bridge.rmw_zenoh",
     "dds": "bridge.dds",
+    "rclpy": "bridge.rclpy_link",
 }
 """Backend name -> module exposing ``open_link(settings: LinkSettings) -> RobotLink`` (imported lazily)."""
 
@@ -225,14 +228,14 @@ def fleet_link_settings(
 ) -> LinkSettings:
     """The settings of ``robot``'s link as its fleet file gives them: cmd_vel type, domain, options, limits.
 
-    ``node_name`` names the link's node where the backend has nodes (``rmw_zenoh``), so a second process on the
-    same robot (the guard) shows up in the robot's ROS graph under a name of its own; ``wall_ns`` is the clock
-    that stamps commands (default: the system's).
+    ``node_name`` names the link's node where the backend has nodes (``rmw_zenoh``, ``rclpy``), so a second process
+    on the same robot (the guard) shows up in the robot's ROS graph under a name of its own; ``wall_ns`` is the
+    clock that stamps commands (default: the system's).
     """
     entry = fleet.robot(robot)
     v_max, w_max = fleet.limits(robot)
     options = dict(entry.options)
-    if node_name is not None and entry.backend == "rmw_zenoh":
+    if node_name is not None and entry.backend in ("rmw_zenoh", "rclpy"):
         options.setdefault("node_name", node_name)
     return LinkSettings(
         robot=robot,

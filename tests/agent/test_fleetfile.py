@@ -82,7 +82,8 @@ def test_neighbours_come_from_the_formation_graph() -> None:
         ({"safety": {"radius": 1.0}}, "t: safety.radius: Extra inputs are not permitted"),
         (
             {"robots": [{"name": f"r{i}", "start": [i, 0, 0], "cmd_vel": "auto"} for i in range(4)]},
-            "t: robots[0]: Value error, cmd_vel: auto needs backend dds (the ros2dds backend cannot discover it yet)",
+            "t: robots[0]: Value error, cmd_vel: auto needs backend dds or rclpy "
+            "(the ros2dds backend cannot discover it yet)",
         ),
         (
             {"robots": [{"name": f"r{i}", "model": "waffle_pi", "start": [0.5 * i, 0, 0]} for i in range(4)]},
