@@ -12,7 +12,7 @@ import typer
 from agent.cli_options import FleetOption, ReportOption, SafetyOption
 from agent.defaults import MAX_DURATION_S
 
-Robots = Literal["sim", "ros2dds", "rmw_zenoh", "dds"]
+Robots = Literal["sim", "ros2dds", "rmw_zenoh", "dds", "rclpy", "fleet"]
 
 if TYPE_CHECKING:
     import threading
@@ -196,13 +196,14 @@ def with_faults(fleet: Fleet, loss: float | None, latency: float | None, jitter:
 
 
 def with_backend(fleet: Fleet, backend: str) -> Fleet:
-    """``fleet`` with every robot on ``backend`` and agents listening to each other directly (no emulator)."""
+    """``fleet`` with every robot on ``backend`` (``fleet``: its own) and agents listening to each other directly
+    (no emulator)."""
     from agent.fleetfile import build_fleet
 
     data = fleet.spec.model_dump(mode="json", by_alias=True)
     data["formation"] = fleet.formation.to_spec()
     for r in data["robots"]:
-        r["backend"] = backend
+        r["backend"] = r["backend"] if backend == "fleet" else backend
     data["network"]["emulated"] = False
     return build_fleet(data, fleet.source)
 
@@ -328,6 +329,30 @@ def available_memory_mb() -> float | None:
     return None
 
 
+def rclpy_python(ros_python: str | None) -> str:
+    """The Python (``ros_python``, default this one) the ``rclpy`` robots' bridges run in, once it imports rclpy
+    and triform; :class:`FleetError` (how to get rclpy) otherwise."""
+    import subprocess
+    import sys
+
+    from bridge.rclpy_link import INSTALL_HINT
+    from simfleet.errors import FleetError
+    from simfleet.launch.processes import child_env
+
+    python = ros_python or sys.executable
+    try:
+        done = subprocess.run(
+            [python, "-c", "import rclpy, geometry_msgs.msg, nav_msgs.msg, triform.cli"],
+            env=child_env(), capture_output=True, timeout=60, check=False,
+        )  # fmt: skip
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise FleetError(f"--ros-python {python}: {exc}") from None
+    if done.returncode != 0:
+        why = (done.stderr.decode(errors="replace").strip().splitlines() or ["?"])[-1]
+        raise FleetError(f"{python} cannot run an rclpy bridge ({why}); {INSTALL_HINT}, or give --ros-python")
+    return python
+
+
 def check_fleet_fits(n_robots: int, simulated: bool, available_mb: float | None = None) -> None:
     """:class:`FleetError` when ``fleet up``'s processes for ``n_robots`` robots would not fit in memory.
 
@@ -359,13 +384,17 @@ def fleet_up(
     robots: str = "sim",
     safety: bool = True,
     foxglove: int | None = None,
+    ros_python: str | None = None,
 ) -> dict[str, Any]:
     """The demo: run the fleet as processes until the formation holds or the timeout; write the outputs.
 
-    ``robots``: ``sim`` starts the simulated fleet; ``ros2dds``, ``rmw_zenoh`` or ``dds`` starts no robots and
-    drives whatever answers on those topics (real TurtleBot3s, or ``triform dds-robots``) through that backend.
+    ``robots``: ``sim`` starts the simulated fleet; ``ros2dds``, ``rmw_zenoh``, ``dds`` or ``rclpy`` starts no robots
+    and drives whatever answers on those topics (real TurtleBot3s, or ``triform dds-robots``) through that backend;
+    ``fleet`` likewise, each robot through the backend its fleet file gives it.
     ``safety=False`` runs every agent without the safety filter (the fleet file every process reads says so).
     ``foxglove``: serve the Foxglove view (``triform watch``) on this port while the fleet runs.
+    ``ros_python``: with ``robots="rclpy"``, the Python of a ROS 2 environment the bridges and guards run in
+    (default: this one); :func:`rclpy_python` checks it has rclpy before anything starts.
     """
     from rich.console import Console
     from rich.live import Live
@@ -384,11 +413,15 @@ def fleet_up(
     if not safety:
         fleet = fleet.with_safety(False)
     check_fleet_fits(len(fleet.robot_names), robots == "sim")
+    uses_rclpy = robots != "sim" and any(fleet.robot(r).backend == "rclpy" for r in fleet.robot_names)
+    link_python = rclpy_python(ros_python) if uses_rclpy else None
     timeout = timeout_s if timeout_s is not None else fleet.spec.run.timeout_s
     console = Console(stderr=True)
     formed = False
     with (
-        FleetRun(fleet, out, RunOptions(router=router, robots=robots, restart=RestartPolicy())) as run,
+        FleetRun(
+            fleet, out, RunOptions(router=router, robots=robots, restart=RestartPolicy(), link_python=link_python)
+        ) as run,
         contextlib.ExitStack() as views,  # the view ends before the run's transport does
     ):
         if foxglove is not None and run.transport is not None:
@@ -552,12 +585,22 @@ def register(app: typer.Typer) -> None:
         progress: Annotated[bool, typer.Option(help="show live progress")] = True,
         robots: Annotated[
             Robots,
-            typer.Option(help="sim: simulated robots; a backend: no simulation, drive what answers on its topics"),
+            typer.Option(
+                help="sim: simulated robots; a backend (fleet: each robot's own): no simulation, drive what answers "
+                "on its topics"
+            ),
         ] = "sim",
         safety: SafetyOption = True,
         foxglove: Annotated[
             int | None,
             typer.Option(min=0, max=65535, help="serve the Foxglove view (triform watch) on this port while it runs"),
+        ] = None,
+        ros_python: Annotated[
+            str | None,
+            typer.Option(
+                envvar="TRIFORM_ROS_PYTHON",
+                help="rclpy robots: the Python of a ROS 2 environment (with rclpy) their bridges run in",
+            ),
         ] = None,
     ) -> None:
         """Start router, simulated fleet, and an agent and a bridge per robot; stop when the formation holds.
@@ -588,6 +631,7 @@ def register(app: typer.Typer) -> None:
             robots=robots,
             safety=safety,
             foxglove=foxglove,
+            ros_python=ros_python,
         )
         msgs = s["messages"]
         typer.echo(

@@ -42,7 +42,8 @@ class RunOptions:
 
     router: str | None = None
     robots: str = "sim"
-    """``sim``: start the simulated fleet; a backend name: start none and drive whatever answers on its topics."""
+    """``sim``: start the simulated fleet; a backend name, or ``fleet`` (each robot's own backend): start none and
+    drive whatever answers on their topics."""
     record: bool = True
     sample_hz: float = 10.0
     start_timeout_s: float = 90.0
@@ -53,6 +54,9 @@ class RunOptions:
     """Start a ``triform guard`` per robot beside its bridge."""
     restart: RestartPolicy | None = None
     """Restart processes that die unasked (``None``: a death ends the run with a :class:`FleetError`)."""
+    link_python: str | None = None
+    """The Python the processes that open ``rclpy`` robots' links (their bridges and guards) run in, when not this
+    one: a ROS 2 environment's."""
 
 
 @dataclass
@@ -233,7 +237,8 @@ class FleetRun:
         roles = ["bridge", *(["guard"] if self.opt.guards else []), "agent"]
         for role in roles:
             for r in self.fleet.robot_names:
-                self.procs.start(f"{role}-{r}", role, self._args(role, r))
+                rclpy = role != "agent" and self.fleet.robot(r).backend == "rclpy"
+                self.procs.start(f"{role}-{r}", role, self._args(role, r), self.opt.link_python if rclpy else None)
         n = len(self.fleet.robot_names)
         self.wait_until(
             lambda: all(self.monitor.alive_count(f"/alive/{role}") == n for role in roles),

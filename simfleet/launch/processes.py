@@ -82,6 +82,8 @@ class Proc:
     """Restarts by :meth:`ProcessFleet.supervise` (a test's own :meth:`ProcessFleet.start` again is not one)."""
     restart_times: list[float] = field(default_factory=list)
     died_at: float | None = None
+    python: str | None = None
+    """The interpreter, where not this one (an rclpy robot's bridge runs in a ROS 2 environment's Python)."""
     _log_file: IO[bytes] | None = field(default=None, repr=False)
 
     @property
@@ -116,13 +118,14 @@ class ProcessFleet:
     ) -> None:
         self.stop_all()
 
-    def start(self, name: str, group: str, args: list[str]) -> Proc:
-        """Start ``python -m triform ARGS`` as ``name`` (a new process, or a restart of a stopped one)."""
+    def start(self, name: str, group: str, args: list[str], python: str | None = None) -> Proc:
+        """Start ``python -m triform ARGS`` as ``name`` (a new process, or a restart of a stopped one, in the
+        interpreter it had); ``python``: the interpreter (default: this one)."""
         p = self.procs.get(name)
         if p is not None and p.running:
             raise FleetError(f"{name} is already running (pid {p.pid})")
         if p is None:
-            p = self.procs[name] = Proc(name, group, list(args), self.log_dir / f"{name}.log")
+            p = self.procs[name] = Proc(name, group, list(args), self.log_dir / f"{name}.log", python=python)
             self._order.append(name)
         p.starts += 1
         p.stopping = False
@@ -132,7 +135,7 @@ class ProcessFleet:
         p._log_file.write(f"--- start {p.starts}: triform {' '.join(p.args)}\n".encode())
         p._log_file.flush()
         p.popen = subprocess.Popen(
-            [sys.executable, "-m", "triform", *p.args],
+            [p.python or sys.executable, "-m", "triform", *p.args],
             stdout=p._log_file,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
