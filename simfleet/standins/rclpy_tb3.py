@@ -9,6 +9,8 @@ robot's model (odometry from zero, last command kept for ever, the board's 0.01 
 robots: node ``turtlebot3_node`` in namespace ``<name>``, subscribing ``cmd_vel`` (``geometry_msgs/Twist`` or
 ``TwistStamped``, per robot) and publishing ``odom`` (``nav_msgs/Odometry``, frames ``<name>/odom`` ->
 ``<name>/base_footprint``) about every 50 ms, both with turtlebot3_node's QoS (keep last 10, reliable, volatile).
+About once a second each robot notes the publishers of its ``cmd_vel`` in its ROS graph (node, namespace, type), as
+``ros2 topic info -v`` would show them on the robot; the report lists every one seen (``cmd_vel_publishers``).
 
 ``listen SPECS_JSON``: one node, ``cmd_vel_listener``, subscribing every robot's ``cmd_vel`` with the robot's type
 (reliable, volatile, keep all) and recording each command (its DDS source timestamp, header, velocities) as
@@ -39,6 +41,8 @@ from simfleet.standins.tb3 import StandInFleet, StandInSpec, Tb3StandIn
 QOS_DEPTH = 10
 """turtlebot3_node's ``rclcpp::QoS(rclcpp::KeepLast(10))`` on ``cmd_vel`` and ``odom`` (reliable, volatile)."""
 NODE_NAME = "turtlebot3_node"
+GRAPH_EVERY = 20
+"""Odometry publishes (50 ms apart) between two looks at the graph."""
 
 
 def _ros() -> tuple[Any, Any, Any]:
@@ -82,6 +86,8 @@ class RclpyTurtleBot(Tb3StandIn):
         self._inbox_lock = threading.Lock()
         self._sub = self.node.create_subscription(cmd_type, "cmd_vel", self._on_cmd_vel, tb3_qos())
         self._pub = self.node.create_publisher(nav_msgs.Odometry, "odom", tb3_qos())
+        self.cmd_vel_publishers: set[tuple[str, str, str]] = set()
+        """(namespace, node, type) of every publisher of this robot's cmd_vel its graph has shown."""
 
     def _on_cmd_vel(self, msg: Any) -> None:
         twist = twist_of(msg)
@@ -104,6 +110,9 @@ class RclpyTurtleBot(Tb3StandIn):
         msg.pose.pose.orientation.w = float(np.cos(0.5 * pose[2]))
         msg.twist.twist.linear.x, msg.twist.twist.angular.z = float(v), float(w)
         self._pub.publish(msg)
+        if self.odom_published % GRAPH_EVERY == 0:
+            for info in self.node.get_publishers_info_by_topic(f"/{ns}/cmd_vel"):
+                self.cmd_vel_publishers.add((info.node_namespace, info.node_name, info.topic_type))
 
     def close(self) -> None:
         if self.closed:
@@ -204,6 +213,8 @@ def main(argv: list[str] | None = None) -> None:
         finally:
             fleet.close()
         report = {"role": "rclpy-robots", "robots": fleet.report(), "errors": fleet.errors}
+        for name, robot in fleet.robots.items():
+            report["robots"][name]["cmd_vel_publishers"] = sorted(robot.cmd_vel_publishers)
     else:
         listener = CommandListener(specs)
         try:

@@ -1,10 +1,11 @@
-"""The ``dds`` backend against real ROS 2 nodes: TurtleBot3 stand-ins in rclpy (Jazzy's Fast DDS 2.14, Kilted's
-Fast DDS 3.2), from the wheels ``scripts/ros2-venvs.sh`` installs.
+"""The ``dds`` and ``rclpy`` backends against real ROS 2 nodes: TurtleBot3 stand-ins in rclpy (Jazzy's Fast DDS
+2.14, Kilted's Fast DDS 3.2), from the wheels ``scripts/ros2-venvs.sh`` installs.
 
 Each scenario runs in a loopback-only network namespace of its own (DDS discovery multicasts; nothing leaves it)
 and a PID namespace, so every process of it (the rclpy robots, the rclpy listener, ``triform fleet up``'s router,
-agents and bridges) ends with it. This module is also the scenario's entry point inside the namespace:
-``python -m tests.simfleet.standins.test_rclpy_interop DISTRO MODEL OUT`` writes ``OUT/result.json``.
+agents, guards and bridges, the rclpy ones in the distro's venv) ends with it. This module is also the square's
+entry point inside the namespace: ``python -m tests.simfleet.standins.test_rclpy_interop DISTRO MODEL BACKEND OUT``
+writes ``OUT/result.json``; the rclpy links' own scenario is ``rclpy_link_scenario.py``, run by the venv's Python.
 """
 
 from __future__ import annotations
@@ -13,10 +14,8 @@ import itertools
 import json
 import math
 import os
-import subprocess
 import sys
 import time
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -24,54 +23,21 @@ import pytest
 
 pytest.importorskip("cyclonedds")
 
-REPO = Path(__file__).resolve().parents[3]
-STANDIN = REPO / "simfleet" / "standins" / "rclpy_tb3.py"
-ROS2_HOME = Path(os.environ.get("TRIFORM_ROS2_HOME", Path.home() / ".cache" / "triform" / "ros2"))
+from tests.simfleet.standins.ros2env import ROS2_HOME, RosProcess, ros2_python, run_in_namespace
+
+MODULE = "tests.simfleet.standins.test_rclpy_interop"
 CMD_VEL = ["TwistStamped", "Twist", "TwistStamped", "Twist"]
 """Jazzy-style (TurtleBot3 2.2.6+) and older robots mixed."""
-LOOPBACK_NETNS = [
-    "unshare", "--net", "--pid", "--fork", "--kill-child", "--mount-proc", "bash", "-c",
-    'ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo && exec "$@"', "_",
-]  # fmt: skip
-SCENARIO_TIMEOUT_S = 240.0
+BACKENDS = {"dds": ["dds"] * 4, "rclpy": ["rclpy"] * 4, "mixed": ["dds", "dds", "rclpy", "rclpy"]}
+"""Each robot's backend in a scenario: ``mixed`` drives a Twist and a TwistStamped robot through each in one run."""
 
 
-def ros2_python(distro: str) -> Path | None:
-    """The Python of the ``distro`` venv made by ``scripts/ros2-venvs.sh``, or ``None`` when it is not there."""
-    python = ROS2_HOME / distro / "bin" / "python"
-    return python if python.is_file() and (ROS2_HOME / distro / ".triform-ready").is_file() else None
-
-
-class RosProcess:
-    """``rclpy_tb3.py ROLE`` in a ROS 2 venv: started, ready (its nodes exist), stopped by SIGTERM, its report."""
-
-    def __init__(self, python: Path, role: str, specs: list[Any], report: Path, log: Path) -> None:
-        self.report_path = report
-        self._log = log.open("wb")
-        payload = json.dumps([asdict(s) for s in specs])
-        self.proc = subprocess.Popen(
-            [str(python), str(STANDIN), role, payload, "--report", str(report)],
-            stdout=subprocess.PIPE, stderr=self._log,
-        )  # fmt: skip
-        assert self.proc.stdout is not None
-        line = self.proc.stdout.readline()
-        if line.strip() != b"ready":
-            self.proc.kill()
-            raise RuntimeError(f"{role} did not start: {line!r}; see {log}")
-
-    def stop(self) -> dict[str, Any]:
-        self.proc.terminate()
-        self.proc.wait(timeout=20)
-        self._log.close()
-        result: dict[str, Any] = json.loads(self.report_path.read_text())
-        return result
-
-
-def scenario(distro: str, model: str, out: Path) -> dict[str, Any]:
-    """The square from a line, driven through the ``dds`` backend against 4 rclpy robots, with a rclpy listener.
+def scenario(distro: str, model: str, out: Path, backend: str = "dds") -> dict[str, Any]:
+    """The square from a line, driven through ``backend`` (``dds``, ``rclpy``: bridges and guards in the distro's
+    venv, or ``mixed``: two robots each, :data:`BACKENDS`) against 4 rclpy robots, with a rclpy listener.
 
     Waffle Pi robots under the fleet's own limits, or Burgers under only the model's (the fleet file's
-    ``v_max``/``w_max`` cleared)."""
+    ``v_max``/``w_max`` cleared). Only the ``dds`` link logs its commands (``options.command_log``)."""
     import yaml
 
     from agent.fleetfile import load_fleet
@@ -88,9 +54,10 @@ def scenario(distro: str, model: str, out: Path) -> dict[str, Any]:
     fleet = load_fleet("exp1-square-line")
     data = fleet.spec.model_dump(mode="json", by_alias=True)
     data["formation"] = fleet.formation.to_spec()
-    for r, kind in zip(data["robots"], CMD_VEL, strict=True):
-        r.update(ros_domain_id=domain, cmd_vel=kind, model=model)
-        r.setdefault("options", {})["command_log"] = str(out / "commands" / f"{r['name']}.jsonl")
+    for r, kind, link in zip(data["robots"], CMD_VEL, BACKENDS[backend], strict=True):
+        r.update(ros_domain_id=domain, cmd_vel=kind, model=model, backend=link)
+        if link == "dds":
+            r.setdefault("options", {})["command_log"] = str(out / "commands" / f"{r['name']}.jsonl")
     if model == "burger":
         data["control"].update(v_max=None, w_max=None)
     (out / "commands").mkdir(parents=True, exist_ok=True)
@@ -105,7 +72,10 @@ def scenario(distro: str, model: str, out: Path) -> dict[str, Any]:
     summary: dict[str, Any] | None = None
     error = None
     try:
-        summary = fleet_up(str(path), out / "run", robots="dds", progress=False, timeout_s=120.0)
+        ros_python = str(python) if "rclpy" in BACKENDS[backend] else None
+        summary = fleet_up(
+            str(path), out / "run", robots="fleet", progress=False, timeout_s=120.0, ros_python=ros_python
+        )
     except FleetError as exc:
         error = str(exc)
     finally:
@@ -116,9 +86,22 @@ def scenario(distro: str, model: str, out: Path) -> dict[str, Any]:
     logs = {
         name: [json.loads(line) for line in (out / "commands" / f"{name}.jsonl").read_text().splitlines()]
         for name in fleet.robot_names
+        if fleet.robot(name).backend == "dds"
     }
     return {"domain": domain, "summary": summary, "error": error, "robots": robot_report, "heard": heard["heard"],
-            "bridge_commands": logs, "fleet_file": str(path), "phases": phases}  # fmt: skip
+            "bridge_commands": logs, "fleet_file": str(path), "phases": phases,
+            "backends": {n: fleet.robot(n).backend for n in fleet.robot_names},
+            "bridges": bridge_reports(out / "run")}  # fmt: skip
+
+
+def bridge_reports(run: Path) -> dict[str, Any]:
+    """Each bridge's state and odom -> cmd_vel latency (s) from its report in ``fleet up``'s run folder."""
+    out = {}
+    for f in sorted((run / "reports").glob("bridge-*.json")):
+        r = json.loads(f.read_text())
+        out[r["robot"]] = {"latency_s": {k: r["latency_s"][k] for k in ("p50", "p99", "n")},
+                           "link": r["link"], "cmd_vel_refusal": r["cmd_vel_refusal"]}  # fmt: skip
+    return out
 
 
 ONE_COMMAND = {"tb3_0": (0.1, 0.5), "tb3_1": (0.5, -3.5)}
@@ -205,34 +188,37 @@ def path_m(odometry: list[Any]) -> float:
     return sum(math.dist(a, b) for a, b in itertools.pairwise(points))
 
 
-def run_in_namespace(*args: str, out: Path) -> dict[str, Any]:
-    out.mkdir(parents=True, exist_ok=True)
-    module = "tests.simfleet.standins.test_rclpy_interop"
-    cmd = [*LOOPBACK_NETNS, sys.executable, "-m", module, *args, str(out)]
-    done = subprocess.run(cmd, cwd=REPO, capture_output=True, timeout=SCENARIO_TIMEOUT_S, check=False)
-    assert done.returncode == 0, f"scenario failed ({done.returncode}): {done.stderr.decode()[-3000:]}"
-    result: dict[str, Any] = json.loads((out / "result.json").read_text())
-    return result
-
-
 VARIANTS = [
-    pytest.param(("jazzy", "waffle_pi"), id="jazzy-waffle_pi"),
-    pytest.param(("kilted", "waffle_pi"), id="kilted-waffle_pi"),
-    pytest.param(("jazzy", "burger"), id="jazzy-burger", marks=pytest.mark.slow),
-    pytest.param(("kilted", "burger"), id="kilted-burger", marks=pytest.mark.slow),
+    pytest.param(("jazzy", "waffle_pi", "mixed"), id="jazzy-waffle_pi-mixed"),
+    pytest.param(("kilted", "waffle_pi", "mixed"), id="kilted-waffle_pi-mixed"),
+    pytest.param(("jazzy", "waffle_pi", "dds"), id="jazzy-waffle_pi-dds", marks=pytest.mark.slow),
+    pytest.param(("kilted", "waffle_pi", "dds"), id="kilted-waffle_pi-dds", marks=pytest.mark.slow),
+    pytest.param(("jazzy", "waffle_pi", "rclpy"), id="jazzy-waffle_pi-rclpy", marks=pytest.mark.slow),
+    pytest.param(("kilted", "waffle_pi", "rclpy"), id="kilted-waffle_pi-rclpy", marks=pytest.mark.slow),
+    pytest.param(("jazzy", "burger", "dds"), id="jazzy-burger", marks=pytest.mark.slow),
+    pytest.param(("kilted", "burger", "dds"), id="kilted-burger", marks=pytest.mark.slow),
 ]
-"""Fast DDS 2.14 and 3.2 robots; the Burger runs (model limits only) are the long variants."""
+"""Fast DDS 2.14 and 3.2 robots, through the ``dds`` and ``rclpy`` backends: both in one run per distro (what CI
+runs), each alone, and the Burger runs (model limits only) as the long variants."""
 
 
-@pytest.fixture(scope="module", params=VARIANTS)
-def square(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> tuple[str, dict[str, Any]]:
-    distro, model = request.param
-    if ros2_python(distro) is None:
+def require_ros2(distro: str, bridge: bool = False) -> Path:
+    """The distro's venv Python, or skip (fail on CI, where ``.ci/run`` installs them) saying it is missing."""
+    python = ros2_python(distro, bridge=bridge)
+    if python is None:
         missing = f"no {distro} rclpy venv under {ROS2_HOME} (make it with scripts/ros2-venvs.sh)"
         if os.environ.get("TRIFORM_REQUIRE_ROS2"):  # CI (.ci/run) installs them: missing there is a failure
             pytest.fail(missing)
         pytest.skip(missing)
-    return distro, run_in_namespace(distro, model, out=tmp_path_factory.mktemp(f"rclpy-{distro}-{model}"))
+    return python
+
+
+@pytest.fixture(scope="module", params=VARIANTS)
+def square(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> tuple[str, dict[str, Any]]:
+    distro, model, backend = request.param
+    require_ros2(distro, bridge="rclpy" in BACKENDS[backend])
+    out = tmp_path_factory.mktemp(f"rclpy-{distro}-{model}-{backend}")
+    return f"{distro} ({backend})", run_in_namespace(sys.executable, MODULE, distro, model, backend, out=out)
 
 
 @pytest.mark.multiprocess
@@ -264,6 +250,50 @@ def test_square_forms_against_rclpy_turtlebots(square: tuple[str, dict[str, Any]
 
 
 @pytest.mark.multiprocess
+def test_the_rclpy_bridge_is_a_node_of_the_robots_graph(square: tuple[str, dict[str, Any]]) -> None:
+    """Each robot saw, in its own ROS graph, the bridge's node in its namespace publishing its cmd_vel in its type;
+    the bridges ended driving, with no refusal and an odom -> cmd_vel latency they measured."""
+    distro, result = square
+    rclpy_robots = [(n, kind) for (n, b), kind in zip(result["backends"].items(), CMD_VEL, strict=True) if b == "rclpy"]
+    if not rclpy_robots:
+        pytest.skip("no robot on the rclpy backend in this run")
+    assert result["error"] is None, f"{distro}: {result['error']}"
+    for name, kind in rclpy_robots:
+        seen = [tuple(p) for p in result["robots"]["robots"][name]["cmd_vel_publishers"]]
+        assert seen == [(f"/{name}", "triform_bridge", f"geometry_msgs/msg/{kind}")], f"{name} saw {seen}"
+        bridge = result["bridges"][name]
+        assert bridge["cmd_vel_refusal"] is None
+        assert bridge["link"]["cmd_refused"] == 0 and bridge["link"]["odom_malformed"] == 0
+        assert bridge["link"]["cmd_sent"] > 100 and bridge["latency_s"]["n"] > 0
+
+
+@pytest.mark.multiprocess
+@pytest.mark.parametrize("distro", ["jazzy", pytest.param("kilted", marks=pytest.mark.slow)])
+def test_the_rclpy_link_refuses_a_robot_of_another_cmd_vel_type(distro: str, tmp_path: Path) -> None:
+    """A Twist robot configured TwistStamped and the reverse: never driven, the reason in the link's status (what
+    the bridge's status shows); a ``cmd_vel: auto`` link drives a Twist robot in its type, within the limits."""
+    python = require_ros2(distro, bridge=True)
+    result = run_in_namespace(str(python), "tests.simfleet.standins.rclpy_link_scenario", out=tmp_path)
+    robots = result["robots"]
+    assert result["errors"] == [] and result["closed"]
+    for name in ("tb3_0", "tb3_1"):
+        assert robots[name]["commands"] == 0 and robots[name]["world_pose"] == [0.0, 0.0, 0.0]
+        assert result["stats"][name]["cmd_sent"] == 0 and result["stats"][name]["cmd_refused"] == 20
+        assert result["refusals"][name] is not None
+    auto = robots["tb3_2"]
+    assert result["refusals"]["tb3_2"] is None
+    assert (auto["commands"], auto["over_limit"], auto["last_command"]) == (3, 0, [0.0, 0.0])
+    assert (auto["max_abs_linear"], auto["max_abs_angular"]) == (0.26, 1.82)
+    assert result["stats"]["tb3_2"] | {"odom_received": 0} == {
+        "cmd_sent": 3, "cmd_nonfinite": 1, "cmd_clamped": 1, "cmd_after_close": 0, "odom_received": 0,
+        "odom_malformed": 0, "odom_unhandled": 0, "cmd_refused": 0}  # fmt: skip
+    assert result["graph"]["tb3_2"] == "/tb3_2/triform_bridge"  # (the robot's view of it: the square's test)
+    refusal = "the robot subscribes cmd_vel as Twist but the fleet file says TwistStamped (set cmd_vel: Twist or auto)"
+    assert f"{refusal}: its bridge refuses to drive it" in result["doctor"]["tb3_0"]
+    assert not any("cmd_vel" in p or "odometry" in p for p in result["doctor"]["tb3_2"]), result["doctor"]["tb3_2"]
+
+
+@pytest.mark.multiprocess
 def test_a_ros2_node_hears_exactly_what_the_bridges_sent(square: tuple[str, dict[str, Any]]) -> None:
     """Decoded content, not bytes (rclpy's CDR pads arbitrarily). Nothing was heard that was not sent, and in the
     order sent; from some point on, every command the bridge logged, with the same stamp and velocities. Before
@@ -273,6 +303,8 @@ def test_a_ros2_node_hears_exactly_what_the_bridges_sent(square: tuple[str, dict
     of the run's commands."""
     distro, result = square
     assert result["error"] is None, f"{distro}: {result['error']}"
+    if not result["bridge_commands"]:
+        pytest.skip("only the dds link logs its commands with the source timestamps it sets (rclpy cannot set them)")
     for name, sent in result["bridge_commands"].items():
         heard = result["heard"][name]
         expected = []
@@ -300,9 +332,8 @@ def test_a_ros2_node_hears_exactly_what_the_bridges_sent(square: tuple[str, dict
 def test_the_rclpy_turtlebot_looks_and_acts_like_turtlebot3_node(distro: str, tmp_path: Path) -> None:
     from agent.defaults import ROBOT_MODELS
 
-    if ros2_python(distro) is None:
-        pytest.skip(f"no {distro} rclpy venv under {ROS2_HOME}")
-    result = run_in_namespace("standin", distro, out=tmp_path)
+    require_ros2(distro)
+    result = run_in_namespace(sys.executable, MODULE, "standin", distro, out=tmp_path)
     types = {"tb3_0": "geometry_msgs::msg::dds_::TwistStamped_", "tb3_1": "geometry_msgs::msg::dds_::Twist_"}
     for name, cmd_type in types.items():
         tb3 = {"reliable": True, "volatile": True}  # (history depth is the endpoint's own: not sent in discovery)
@@ -325,5 +356,5 @@ if __name__ == "__main__":
     if sys.argv[1] == "standin":
         result_json = standin_scenario(sys.argv[2], out_arg)
     else:
-        result_json = scenario(sys.argv[1], sys.argv[2], out_arg)
+        result_json = scenario(sys.argv[1], sys.argv[2], out_arg, backend=sys.argv[3])
     (out_arg / "result.json").write_text(json.dumps(result_json))
