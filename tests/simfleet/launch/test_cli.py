@@ -86,6 +86,18 @@ def test_a_backend_drives_the_fleet_of_a_scenario_given_by_path(tmp_path: Path) 
     assert f.spec.scenario == "square-elsewhere"
 
 
+def test_robots_fleet_keeps_each_robots_own_backend() -> None:
+    from agent.fleetfile import build_fleet
+
+    fleet = resolve_fleet("exp1-square-line")
+    data = fleet.spec.model_dump(mode="json", by_alias=True)
+    data["formation"] = fleet.formation.to_spec()
+    for r, backend in zip(data["robots"], ["dds", "dds", "rclpy", "rclpy"], strict=True):
+        r["backend"] = backend
+    f = with_backend(build_fleet(data, fleet.source), "fleet")
+    assert [r.backend for r in f.spec.robots] == ["dds", "dds", "rclpy", "rclpy"] and not f.spec.network.emulated
+
+
 def test_a_file_that_is_neither_names_itself_and_the_problem(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: x\nformation: square\n")
