@@ -48,6 +48,7 @@ from agent.formation import Formation, build_formation, load_formation
 from agent.kinematics import control_point
 from agent.law import edge_lengths
 from agent.safetyspec import SafetySpec, body_clearance
+from agent.sources import DriftSpec, PoseSpec, RmwZenohSpec
 from agent.types import FloatArray
 from agent.zconfig import ZenohSettings
 
@@ -74,6 +75,9 @@ class RobotEntry(BaseModel):
     backend: Literal["ros2dds", "rmw_zenoh", "dds"] = "ros2dds"
     ros_domain_id: int = Field(default=0, ge=0, le=232)
     options: dict[str, Any] = Field(default_factory=dict, description="backend-specific settings")
+    pose: PoseSpec | None = Field(default=None, description="where the robot's position comes from (default: fleet's)")
+    rmw_zenoh: RmwZenohSpec = RmwZenohSpec()
+    drift: DriftSpec | None = Field(default=None, description="simulated robots: odometry error (default: fleet's)")
 
     @field_validator("name")
     @classmethod
@@ -201,6 +205,8 @@ class FleetSpec(BaseModel):
     safety: SafetySpec = Field(
         default_factory=SafetySpec, description="the safety filter every agent applies (enabled: false, the law alone)"
     )
+    pose: PoseSpec = Field(default_factory=PoseSpec, description="every robot's pose source unless its own says")
+    drift: DriftSpec = Field(default_factory=DriftSpec, description="simulated robots' odometry error")
     description: str = ""
 
     @field_validator("name", "frame")
@@ -251,6 +257,14 @@ class Fleet:
         """Names of the robots connected to ``name`` in the formation graph."""
         names = self.robot_names
         return [names[j] for j in self.formation.neighbours(self.index(name))]
+
+    def pose(self, name: str) -> PoseSpec:
+        """Where ``name``'s position comes from: its own ``pose``, else the fleet's."""
+        return self.robot(name).pose or self.spec.pose
+
+    def drift(self, name: str) -> DriftSpec:
+        """``name``'s simulated odometry error: its own ``drift``, else the fleet's."""
+        return self.robot(name).drift or self.spec.drift
 
     def limits(self, name: str) -> tuple[float, float]:
         """(|v| m/s, |w| rad/s) for ``name``: the tighter of its model's and the fleet's."""

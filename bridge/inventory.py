@@ -118,11 +118,6 @@ class InventoryRobot(BaseModel):
             raise ValueError(f"{v!r} is not a usable robot name (like tb3_0; not base, monitor, operator or router)")
         return v
 
-    @model_validator(mode="after")
-    def _rmw_zenoh_needs_jazzy(self) -> InventoryRobot:
-        if self.backend == "rmw_zenoh" and self.distro == "humble":
-            raise ValueError(f"{self.name}: rmw_zenoh needs ROS 2 Jazzy or later (Humble has no rmw_zenoh_cpp)")
-        return self
 
 
 class Inventory(BaseModel):
@@ -175,6 +170,8 @@ def deployed_fleet(inv: Inventory, fleet: Fleet) -> Fleet:
         entry.update(
             backend=r.backend, cmd_vel=CMD_VEL_OF[r.distro], model=r.model, ros_domain_id=r.ros_domain_id
         )  # fmt: skip
+        if r.backend == "rmw_zenoh" and r.distro == "humble":  # Humble's rmw_zenoh (0.1.x) has no type hashes
+            entry["rmw_zenoh"] = {**entry.get("rmw_zenoh", {}), "type_hash": "none"}
     data["network"]["emulated"] = False
     data["ops"]["stop_channel"] = True  # the base's triform-router holds the stop channel's token
     data["zenoh"] = {"router": [f"tls/{inv.base.host}:{inv.base.port}"], "mode": "client"}
@@ -299,6 +296,7 @@ def render(inv: Inventory, fleet: Fleet, out: Path) -> list[Path]:
             name, cfg = zc
             write(f"{r.name}/{name}", _json(cfg))
             if r.backend == "ros2dds":
+                env["ROS_DISTRO"] = r.distro  # else the bridge takes the robot for Iron and later (type hashes)
                 env["ZENOH_BRIDGE_ROS2DDS"] = p.zenoh_bridge_ros2dds
                 env["ZENOH_BRIDGE_CONFIG"] = f"{p.config}/{name}"
                 robot_units.insert(0, "triform-ros2dds.service")

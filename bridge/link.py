@@ -232,6 +232,9 @@ def fleet_link_settings(
     entry = fleet.robot(robot)
     v_max, w_max = fleet.limits(robot)
     options = dict(entry.options)
+    if entry.backend == "rmw_zenoh":
+        for k, v in entry.rmw_zenoh.model_dump().items():
+            options.setdefault(k, v)
     if node_name is not None and entry.backend == "rmw_zenoh":
         options.setdefault("node_name", node_name)
     return LinkSettings(

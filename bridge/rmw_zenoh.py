@@ -8,8 +8,16 @@ ordinary node ``/<robot>/triform_bridge`` with a publisher on ``cmd_vel`` and a 
   e.g. ``0/tb3_0/cmd_vel/geometry_msgs::msg::dds_::TwistStamped_/RIHS01_5f0f...``; the hash comes from the
   rosbags typestore (:func:`agent.codec.rihs01`);
 - payloads are the CDR of the message with its 4-byte encapsulation header (:mod:`agent.codec`);
-- every sample carries the 33-byte attachment: int64 sequence number (from 1), int64 source timestamp
-  (ns since the Unix epoch), both little-endian, the byte 16, and the publisher's 16-byte GID;
+- every sample carries an attachment: sequence number (from 1), source timestamp (ns since the Unix epoch) and the
+  publisher's 16-byte GID, in one of two layouts (:data:`AttachmentFormat`; both zenoh-ext serializations, integers
+  little-endian, lengths LEB128): ``positional``, 33 bytes, int64, int64, the byte 16 and the GID (Jazzy >= 0.2.4,
+  Kilted, Rolling; ``attachment_helpers.cpp`` at ros2/rmw_zenoh 534747d), or ``labelled``, 77 bytes, each value
+  after its name as a string (``0f "sequence_number"`` int64, ``10 "source_timestamp"`` int64, ``0a "source_gid"``
+  ``10`` GID: Jazzy 0.2.0-0.2.3; ros2/rmw_zenoh 5ae0e3a). Odometry is read in either; commands are written in the
+  robot's (``options.attachment``: ``positional``, ``labelled``, or ``auto``, the default: the layout of the
+  robot's last odometry sample, positional before the first);
+- Humble's rmw_zenoh (0.1.x) has no type hashes: its keys and tokens carry :data:`NO_TYPE_HASH` in their place
+  (``options.type_hash: none`` makes the link use it too);
 - liveliness tokens, one for the node and one per publisher and subscription::
 
     @ros2_lv/<domain>/<session id>/<node id>/<node id>/NN/<enclave>/<namespace>/<node name>
@@ -38,7 +46,7 @@ import hashlib
 import struct
 import time
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 from agent import codec
 from agent.errors import CodecError
@@ -50,7 +58,13 @@ from bridge.rosnames import dds_type_name, fully_qualified, mangle, ros_domain, 
 ADMIN_SPACE = "@ros2_lv"
 GID_SIZE = 16
 ATTACHMENT = struct.Struct("<qqB16s")
-"""sequence number, source timestamp (ns), GID length (16), GID: 33 bytes."""
+"""The positional layout: sequence number, source timestamp (ns), GID length (16), GID: 33 bytes."""
+AttachmentFormat = Literal["positional", "labelled"]
+ATTACHMENT_FORMATS: tuple[AttachmentFormat, ...] = ("positional", "labelled")
+LABELS = ("sequence_number", "source_timestamp", "source_gid")
+"""The names the labelled layout puts before each value, in order."""
+NO_TYPE_HASH = "TypeHashNotSupported"
+"""What Humble's rmw_zenoh writes where later releases write a RIHS01 type hash (Humble has no type hashes)."""
 EntityKind = Literal["NN", "MP", "MS", "SS", "SC"]
 DEFAULT_DEPTH = 42
 """rmw_zenoh's history depth when a profile asks for the system default; a depth equal to it is left out."""
@@ -127,6 +141,48 @@ def entity_gid(token: str) -> bytes:
     return hashlib.blake2b(token.encode(), digest_size=GID_SIZE).digest()
 
 
+def _leb128(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        byte, n = n & 0x7F, n >> 7
+        out.append(byte | (0x80 if n else 0))
+        if not n:
+            return bytes(out)
+
+
+class _Reader:
+    """zenoh-ext's deserializer for the parts attachments use: int64 LE, and LEB128-length-prefixed bytes."""
+
+    def __init__(self, raw: bytes) -> None:
+        self.raw, self.at = raw, 0
+
+    def take(self, n: int) -> bytes:
+        if self.at + n > len(self.raw):
+            raise CodecError(f"rmw_zenoh attachment: {len(self.raw)} bytes end inside a field")
+        out = self.raw[self.at : self.at + n]
+        self.at += n
+        return out
+
+    def int64(self) -> int:
+        return int(struct.unpack("<q", self.take(8))[0])
+
+    def sized(self) -> bytes:
+        n, shift = 0, 0
+        while True:
+            byte = self.take(1)[0]
+            n |= (byte & 0x7F) << shift
+            shift += 7
+            if not byte & 0x80:
+                return self.take(n)
+            if shift > 63:
+                raise CodecError("rmw_zenoh attachment: a length longer than 64 bits")
+
+    def label(self, name: str) -> None:
+        found = self.sized()
+        if found != name.encode():
+            raise CodecError(f"rmw_zenoh attachment: expected the label {name!r}, found {found[:32]!r}")
+
+
 @dataclass(frozen=True)
 class Attachment:
     """rmw_zenoh's per-sample attachment: sequence number, source timestamp (ns since the epoch), publisher GID."""
@@ -135,20 +191,66 @@ class Attachment:
     source_timestamp_ns: int
     gid: bytes
 
-    def pack(self) -> bytes:
+    def pack(self, fmt: AttachmentFormat = "positional") -> bytes:
+        """The attachment in ``fmt``'s layout (see the module docstring)."""
         if len(self.gid) != GID_SIZE:
             raise ValueError(f"a GID has {GID_SIZE} bytes, not {len(self.gid)}")
-        return ATTACHMENT.pack(self.sequence_number, self.source_timestamp_ns, GID_SIZE, self.gid)
+        if fmt == "positional":
+            return ATTACHMENT.pack(self.sequence_number, self.source_timestamp_ns, GID_SIZE, self.gid)
+        seq, stamp, gid = (_leb128(len(label)) + label.encode() for label in LABELS)
+        return b"".join(
+            (seq, struct.pack("<q", self.sequence_number), stamp, struct.pack("<q", self.source_timestamp_ns),
+             gid, _leb128(GID_SIZE), self.gid)
+        )  # fmt: skip
 
     @classmethod
     def unpack(cls, raw: bytes) -> Attachment:
-        """Parse an attachment; :class:`CodecError` unless it is exactly the 33-byte form with a 16-byte GID."""
+        """Parse an attachment of either layout; :class:`CodecError` unless it is one, with a 16-byte GID."""
+        return cls.unpack_format(raw)[0]
+
+    @classmethod
+    def unpack_format(cls, raw: bytes) -> tuple[Attachment, AttachmentFormat]:
+        """The attachment and the layout it came in (the labelled one starts with its first label)."""
+        label = _leb128(len(LABELS[0])) + LABELS[0].encode()
+        if raw.startswith(label):
+            r = _Reader(raw)
+            r.label(LABELS[0])
+            seq = r.int64()
+            r.label(LABELS[1])
+            stamp = r.int64()
+            r.label(LABELS[2])
+            gid = r.sized()
+            if len(gid) != GID_SIZE:
+                raise CodecError(f"rmw_zenoh attachment: a GID of {len(gid)} bytes, expected {GID_SIZE}")
+            if r.at != len(raw):
+                raise CodecError(f"rmw_zenoh attachment: {len(raw) - r.at} bytes after the GID")
+            return cls(seq, stamp, gid), "labelled"
         if len(raw) != ATTACHMENT.size:
-            raise CodecError(f"rmw_zenoh attachment: {len(raw)} bytes, expected {ATTACHMENT.size}")
+            raise CodecError(f"rmw_zenoh attachment: {len(raw)} bytes, expected {ATTACHMENT.size} (or labelled)")
         seq, stamp, n, gid = ATTACHMENT.unpack(raw)
         if n != GID_SIZE:
             raise CodecError(f"rmw_zenoh attachment: GID length byte is {n}, expected {GID_SIZE}")
-        return cls(seq, stamp, gid)
+        return cls(seq, stamp, gid), "positional"
+
+
+def attachment_setting(options: dict[str, Any]) -> AttachmentFormat | None:
+    """``options.attachment``: the layout to write, or ``None`` for ``auto`` (the robot's); :class:`ValueError`
+    for anything else."""
+    value = options.get("attachment", "auto")
+    if value == "auto":
+        return None
+    if value not in ATTACHMENT_FORMATS:
+        raise ValueError(f"attachment must be auto, positional or labelled, not {value!r}")
+    return cast(AttachmentFormat, value)
+
+
+def type_hash(ros_type: str, options: dict[str, Any]) -> str:
+    """The type hash of ``ros_type`` in keys and tokens: RIHS01, or :data:`NO_TYPE_HASH` with
+    ``options.type_hash: none`` (a Humble robot)."""
+    value = options.get("type_hash", "rihs01")
+    if value not in ("rihs01", "none"):
+        raise ValueError(f"type_hash must be rihs01 or none, not {value!r}")
+    return NO_TYPE_HASH if value == "none" else codec.rihs01(ros_type)
 
 
 class RmwZenohLink(ZenohLink):
@@ -165,6 +267,9 @@ class RmwZenohLink(ZenohLink):
     def __init__(self, settings: LinkSettings) -> None:
         self._seq = 1
         self._last_seq: dict[bytes, int] = {}
+        self._write_format: AttachmentFormat | None = None
+        self.robot_format: AttachmentFormat | None = None
+        """The attachment layout of the robot's last odometry sample (``None`` before the first)."""
         self.lost = 0
         """Odometry samples missing from a publisher's sequence numbers."""
         super().__init__(settings)
@@ -174,6 +279,9 @@ class RmwZenohLink(ZenohLink):
         try:
             domain = ros_domain(settings.ros_domain_id, settings.options)
             ns = ros_namespace(settings.robot, settings.options)
+            self._write_format = attachment_setting(settings.options)
+            cmd_hash = type_hash(codec.CMD_VEL_TYPENAMES[settings.cmd_vel_type], settings.options)
+            odom_hash = type_hash(codec.ODOMETRY, settings.options)
         except ValueError as exc:
             raise LinkError(f"{settings.robot}: {exc}") from None
         node_name = str(settings.options.get("node_name", NODE_NAME))
@@ -182,17 +290,15 @@ class RmwZenohLink(ZenohLink):
         self.cmd_vel_type = codec.CMD_VEL_TYPENAMES[settings.cmd_vel_type]
         self.cmd_topic = fully_qualified(ns, "cmd_vel")
         self.odom_topic = fully_qualified(ns, "odom")
-        self.cmd_key = data_key(domain, self.cmd_topic, self.cmd_vel_type, codec.rihs01(self.cmd_vel_type))
-        self.odom_key = data_key(domain, self.odom_topic, codec.ODOMETRY, codec.rihs01(codec.ODOMETRY))
+        self.cmd_key = data_key(domain, self.cmd_topic, self.cmd_vel_type, cmd_hash)
+        self.odom_key = data_key(domain, self.odom_topic, codec.ODOMETRY, odom_hash)
         zid = str(session.zid())
         self.tokens = {
             "node": node_token(domain, zid, NODE_ID, self.namespace, node_name),
             "publisher": entity_token(domain, zid, NODE_ID, PUBLISHER_ID, "MP", self.namespace, node_name,
-                                      self.cmd_topic, self.cmd_vel_type, codec.rihs01(self.cmd_vel_type),
-                                      TURTLEBOT3_QOS),
+                                      self.cmd_topic, self.cmd_vel_type, cmd_hash, TURTLEBOT3_QOS),
             "subscription": entity_token(domain, zid, NODE_ID, SUBSCRIPTION_ID, "MS", self.namespace, node_name,
-                                         self.odom_topic, codec.ODOMETRY, codec.rihs01(codec.ODOMETRY),
-                                         TURTLEBOT3_QOS),
+                                         self.odom_topic, codec.ODOMETRY, odom_hash, TURTLEBOT3_QOS),
         }  # fmt: skip
         self.gid = entity_gid(self.tokens["publisher"])
         self._declare_cmd_publisher(session, self.cmd_key)
@@ -214,10 +320,15 @@ class RmwZenohLink(ZenohLink):
             if self._cmd_vel_reader(key, entity.type_name if sample.kind == zenoh.SampleKind.PUT else None):
                 self._judge_cmd_vel()
 
+    @property
+    def attachment_format(self) -> AttachmentFormat:
+        """The layout commands go out in: the configured one, else the robot's, else positional."""
+        return self._write_format or self.robot_format or "positional"
+
     def _publish(self, cmd: OutgoingCommand) -> None:
         kind = self._settings.cmd_vel_type
         raw = codec.encode_cmd_vel(kind, cmd.linear_x, cmd.angular_z, cmd.stamp_ns, cmd.frame_id)
-        attachment = Attachment(self._seq, cmd.stamp_ns, self.gid).pack()
+        attachment = Attachment(self._seq, cmd.stamp_ns, self.gid).pack(self.attachment_format)
         self._seq += 1
         self._pub.put(raw, attachment=attachment)
 
@@ -226,11 +337,12 @@ class RmwZenohLink(ZenohLink):
         try:
             if sample.attachment is None:
                 raise CodecError("rmw_zenoh sample without an attachment")
-            att = Attachment.unpack(sample.attachment.to_bytes())
+            att, fmt = Attachment.unpack_format(sample.attachment.to_bytes())
         except CodecError:
             self._deliver(None)
             return
         with self._lock:
+            self.robot_format = fmt
             last = self._last_seq.get(att.gid)
             if last is not None and att.sequence_number > last + 1:
                 self.lost += att.sequence_number - last - 1

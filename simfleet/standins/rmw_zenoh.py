@@ -3,8 +3,9 @@
 Each stand-in is what ros2/rmw_zenoh's ``docs/design.md`` says a turtlebot3_node in namespace ``/<ns>`` puts on
 Zenoh: the liveliness tokens of node ``/<ns>/turtlebot3_node``, of its subscription on ``/<ns>/cmd_vel``
 (``Twist`` on Humble-style robots, ``TwistStamped`` otherwise) and its publisher on ``/<ns>/odom``; odometry on
-``<domain>/<ns>/odom/nav_msgs::msg::dds_::Odometry_/RIHS01_...`` with the 33-byte attachment, about every 50 ms.
-Commands are taken from ``<domain>/<ns>/cmd_vel/<type>/<hash>`` only with a well-formed attachment (as
+``<domain>/<ns>/odom/nav_msgs::msg::dds_::Odometry_/RIHS01_...`` with the attachment in the layout of the robot's
+release (``StandInSpec.attachment``: positional, or labelled as Jazzy 0.2.0-0.2.3), about every 50 ms. Commands are
+taken from ``<domain>/<ns>/cmd_vel/<type>/<hash>`` only with a well-formed attachment of either layout (as
 rmw_zenoh's subscriptions do); others are counted malformed. What it does with them is
 :class:`simfleet.standins.tb3.Tb3StandIn`'s. It is built from :mod:`bridge.rmw_zenoh`'s key and token functions,
 so it checks the bridge's side for consistency, not against rmw_zenoh_cpp itself (the golden tests do that).
@@ -70,7 +71,7 @@ class RmwZenohTurtleBot(ZenohStandIn):
             codec.Odometry2D(float(pose[0]), float(pose[1]), float(pose[2]), v, w, stamp_ns, f"{ns}/odom",
                              f"{ns}/base_footprint")
         )  # fmt: skip
-        attachment = Attachment(self._seq, time.time_ns(), self._gid).pack()
+        attachment = Attachment(self._seq, time.time_ns(), self._gid).pack(self.spec.attachment)
         self._seq += 1
         self._pub.put(raw, attachment=attachment)
 

@@ -55,6 +55,8 @@ class StandInSpec:
     start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     clock_offset_s: float = 0.0
     odom_period_s: float = ODOM_PERIOD_S
+    attachment: Literal["positional", "labelled"] = "positional"
+    """The rmw_zenoh attachment layout the robot writes (rmw_zenoh stand-ins only; it reads both)."""
 
 
 @dataclass

@@ -52,15 +52,14 @@ def test_deploy_render_of_a_bad_inventory_is_one_error_line_per_problem_and_exit
     assert (r.returncode, r.stderr.splitlines()) == (2, [f"error: {missing}: cannot read: No such file or directory"])
     data = yaml.safe_load(EXAMPLE.read_text())
     data["fleet"] = str(EXAMPLE.parent / data["fleet"])
-    data["robots"][1]["distro"] = "humble"  # rmw_zenoh needs Jazzy
+    data["robots"][1]["distro"] = "hardy"
     data["robots"][2]["model"] = "tank"
     bad = tmp_path / "inv.yaml"
     bad.write_text(yaml.safe_dump(data))
     r = triform("deploy", "render", str(bad), "--out", str(tmp_path / "out"))
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert r.stderr.splitlines() == [
-        f"error: {bad}: robots[1]: Value error, tb3_1: rmw_zenoh needs ROS 2 Jazzy or later"
-        " (Humble has no rmw_zenoh_cpp)",
+        f"error: {bad}: robots[1].distro: Input should be 'humble' or 'jazzy'",
         f"error: {bad}: robots[2].model: Input should be 'burger' or 'waffle_pi'",
     ]
     assert not (tmp_path / "out").exists()  # nothing written

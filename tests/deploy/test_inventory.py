@@ -59,6 +59,8 @@ def test_the_example_inventory_renders_every_machine(tmp_path: Path) -> None:
     assert rmw["transport"]["link"]["tls"]["connect_certificate"].endswith("/tb3_1.pem")
     env = (tmp_path / "tb3_1" / "triform.env").read_text()
     assert "ROS_DOMAIN_ID=31" in env and "TRIFORM_FLEET=/etc/triform/fleet.yaml" in env
+    # zenoh-bridge-ros2dds takes a robot without ROS_DISTRO for Iron or later: tb3_0 runs Humble
+    assert "ROS_DISTRO=humble" in (tmp_path / "tb3_0" / "triform.env").read_text()
     assert (tmp_path / "tb3_1" / "units.txt").read_text().split() == [
         "triform-bridge@tb3_1.service",
         "triform-guard@tb3_1.service",
@@ -93,11 +95,11 @@ def test_a_robot_running_its_own_agent_and_bridge_reaches_them_through_its_own_r
 def test_inventory_errors_name_the_file_and_field(tmp_path: Path) -> None:
     data = yaml.safe_load(EXAMPLE.read_text())
     data["fleet"] = str(EXAMPLE.parent / data["fleet"])
-    data["robots"][1]["distro"] = "humble"  # rmw_zenoh on Humble
+    data["robots"][1]["distro"] = "humble"  # rmw_zenoh on Humble (0.1.x): keys without type hashes
     bad = tmp_path / "inv.yaml"
     bad.write_text(yaml.safe_dump(data))
-    with pytest.raises(ConfigError, match=r"inv\.yaml: robots\[1\]: .*rmw_zenoh needs ROS 2 Jazzy"):
-        load_inventory(bad)
+    _, humble = load_inventory(bad)
+    assert humble.robot("tb3_1").rmw_zenoh.type_hash == "none" and humble.robot("tb3_1").cmd_vel == "Twist"
     data = yaml.safe_load(EXAMPLE.read_text())
     data["fleet"] = str(EXAMPLE.parent / data["fleet"])
     data["robots"][3]["name"] = "tb3_9"

@@ -70,6 +70,11 @@ robots:
   backend: ros2dds
   ros_domain_id: 30
   options: {}
+  pose: null
+  rmw_zenoh:
+    attachment: auto
+    type_hash: rihs01
+  drift: null
 - name: tb3_1
   model: waffle_pi
   start:
@@ -80,6 +85,11 @@ robots:
   backend: rmw_zenoh
   ros_domain_id: 31
   options: {}
+  pose: null
+  rmw_zenoh:
+    attachment: auto
+    type_hash: rihs01
+  drift: null
 - name: tb3_2
   model: waffle_pi
   start:
@@ -90,6 +100,11 @@ robots:
   backend: dds
   ros_domain_id: 32
   options: {}
+  pose: null
+  rmw_zenoh:
+    attachment: auto
+    type_hash: rihs01
+  drift: null
 - name: tb3_3
   model: waffle_pi
   start:
@@ -100,6 +115,11 @@ robots:
   backend: dds
   ros_domain_id: 33
   options: {}
+  pose: null
+  rmw_zenoh:
+    attachment: auto
+    type_hash: rihs01
+  drift: null
 control:
   L: 0.05
   v_max: 0.2
@@ -155,5 +175,14 @@ safety:
   stall_speed_mps: 0.02
   stall_hold_s: 0.5
   release_ratio: 0.9
+pose:
+  source: odometry
+  topic: null
+  frame: null
+  timeout_s: 1.0
+drift:
+  wheel_scale: 1.0
+  heading_bias_rad_s: 0.0
+  map_noise_m: 0.005
 description: 'Experiment 1: square from a line, four Waffle Pi, L = 0.05 m, |v| <=
   0.2 m/s, |w| <= 0.9 rad/s'

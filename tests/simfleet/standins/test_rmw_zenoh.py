@@ -26,6 +26,7 @@ def rmw_fleet(router: str | None = None) -> Fleet:
     data["formation"] = base.formation.to_spec()
     for r in data["robots"]:
         r["ros_domain_id"] = 7
+    data["robots"][3]["rmw_zenoh"] = {"attachment": "labelled"}  # set; tb3_2's is learnt from its odometry
     if router is not None:
         data["zenoh"]["router"] = [router]
     return build_fleet(data, "square on rmw_zenoh")
@@ -33,10 +34,13 @@ def rmw_fleet(router: str | None = None) -> Fleet:
 
 @pytest.mark.multiprocess
 def test_square_from_a_line_forms_with_robots_on_rmw_zenoh(tmp_path: Path) -> None:
+    """Two robots of Jazzy >= 0.2.4 (positional attachments), two of 0.2.0-0.2.3 (labelled)."""
     fleet = rmw_fleet()
+    specs = stand_in_specs(fleet)
+    specs[2:] = [dataclasses.replace(s, attachment="labelled") for s in specs[2:]]
     with (
         FleetRun(fleet, tmp_path, RunOptions(robots="rmw_zenoh")) as run,
-        RmwZenohFleet(stand_in_specs(fleet), run.router) as robots,
+        RmwZenohFleet(specs, run.router) as robots,
     ):
         formed = run.wait_until(run.formed, 120.0)
         res = run.finish()
