@@ -14,7 +14,7 @@ from __future__ import annotations
 import re
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 PoseSourceKind = Literal["odometry", "amcl", "mocap"]
 POSE_TYPES: dict[str, str] = {
@@ -41,28 +41,34 @@ class PoseSpec(BaseModel):
     def _short_form(cls, data: Any) -> Any:
         return {"source": data} if isinstance(data, str) else data
 
+    @field_validator("topic")
+    @classmethod
+    def _topic(cls, v: str | None) -> str | None:
+        if v is not None and not TOPIC_RE.match(v):
+            raise ValueError(f"{v!r} is not a ROS topic name (like amcl_pose or /mocap/tb3_0)")
+        return v
+
+    @field_validator("frame")
+    @classmethod
+    def _frame(cls, v: str | None) -> str | None:
+        if v is not None and not FRAME_RE.match(v):
+            raise ValueError(f"{v!r} is not a frame id")
+        return v
+
     @model_validator(mode="after")
     def _complete(self) -> PoseSpec:
-        problems: list[str] = []
         if self.source == "odometry":
             if self.topic is not None or self.frame is not None:
-                problems.append("pose: odometry takes no topic or frame (it is the robot's odom)")
-        else:
-            if self.source == "amcl":
-                self.topic = self.topic or AMCL_TOPIC
-                if self.frame not in (None, AMCL_FRAME):
-                    problems.append(f"pose: amcl publishes in frame {AMCL_FRAME}, not {self.frame!r}")
-                self.frame = AMCL_FRAME
-            if self.topic is None:
-                problems.append(f"pose: {self.source} needs a topic (geometry_msgs/PoseStamped)")
-            elif not TOPIC_RE.match(self.topic):
-                problems.append(f"pose: {self.topic!r} is not a ROS topic name (like amcl_pose or /mocap/tb3_0)")
-            if self.frame is None:
-                problems.append(f"pose: {self.source} needs the frame its poses are in (frame: ...)")
-            elif not FRAME_RE.match(self.frame):
-                problems.append(f"pose: {self.frame!r} is not a frame id")
-        if problems:
-            raise ValueError("; ".join(problems))
+                raise ValueError("pose: odometry takes no topic or frame (it is the robot's odom)")
+            return self
+        if self.source == "amcl":
+            if self.frame not in (None, AMCL_FRAME):
+                raise ValueError(f"amcl publishes in frame {AMCL_FRAME}, not {self.frame!r}")
+            self.topic, self.frame = self.topic or AMCL_TOPIC, AMCL_FRAME
+        missing = [f for f in ("topic", "frame") if getattr(self, f) is None]
+        if missing:
+            raise ValueError(f"{self.source} needs {' and '.join(missing)} (geometry_msgs/PoseStamped on a topic, in "
+                             "the frame it names)")  # fmt: skip
         return self
 
     @property

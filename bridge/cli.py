@@ -31,6 +31,7 @@ class BridgeNode:
         bridge is still stopped; ``None`` keeps it in memory only."""
         from agent import codec, keys
         from agent.peers import fleet_bound_m, point_speed_m_s
+        from bridge.errors import LinkError
         from bridge.estop import latch_file, read_latch
         from bridge.link import fleet_link_settings, open_link
         from bridge.tb3 import BridgeSettings, Placement, Tb3Bridge
@@ -43,7 +44,9 @@ class BridgeNode:
         self.backend = entry.backend
         self.rate_hz, self.status_hz = s.rates.bridge_hz, s.rates.status_hz
         self._codec = codec
-        self.link = open_link(entry.backend, fleet_link_settings(fleet, robot, transport.session, wall_ns=wall))
+        link_settings = fleet_link_settings(fleet, robot, transport.session, wall_ns=wall)
+        self.link_pose = link_settings.pose
+        self.link = open_link(entry.backend, link_settings)
         pose_pub = transport.publisher(keys.pose(fleet.name, robot))
         self._status_pub = transport.publisher(keys.bridge_status(fleet.name, robot))
         self.latch_path = None if state_dir is None else latch_file(state_dir, fleet.name, robot)
@@ -63,6 +66,7 @@ class BridgeNode:
                 point_speed_m_s=point_speed_m_s(entry.model, s.control.L),
                 odom_hz=s.rates.odom_hz,
                 command_hz=max(s.rates.odom_hz, s.rates.agent_hz),
+                pose_timeout_s=None if self.link_pose is None else self.link_pose.timeout_s,
             ),
             self.link,
             pose_pub.put,
@@ -79,6 +83,12 @@ class BridgeNode:
             keys.command(fleet.name, robot), lambda rx: self.core.on_command(rx.payload, rx.received_ns)
         )
         self.link.set_odometry_handler(self.core.on_odometry)
+        if self.link_pose is not None:
+            set_pose_handler = getattr(self.link, "set_pose_handler", None)
+            if set_pose_handler is None:
+                self.link.close()
+                raise LinkError(f"{robot}: the {entry.backend} backend cannot take a pose source")
+            set_pose_handler(self.core.on_pose)
         transport.token(keys.bridge_alive(fleet.name, robot))
         self.loop = Periodic(self.rate_hz)
         self.started = time.monotonic()
@@ -147,6 +157,7 @@ class BridgeNode:
                 "operator_commands": c.operator_commands,
                 "operator_malformed": c.operator_malformed,
                 "commands_held": c.commands_held,
+                "poses_applied": c.poses_applied,
                 "callback_errors": self.t.callback_errors,
             },
             "commands": {**vars(cmd), "offset_s": cmd_offset},

@@ -39,6 +39,7 @@ import logging
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import IO, Any
 
@@ -120,6 +121,7 @@ class DdsLink(LinkBase):
         self._command_log: IO[str] | None = None
         self._writers: dict[str, Any] = {}
         self._sending: CmdVelType | None = None
+        self._topic_readers: list[tuple[Any, Callable[[bytes, int], None]]] = []
         super().__init__(settings)
 
     def _keep(self, entity: Any) -> Any:
@@ -181,6 +183,22 @@ class DdsLink(LinkBase):
                 raise LinkError(f"{settings.robot}: cannot open the command log {log_path}: {exc}") from None
         self._thread = threading.Thread(target=self._take_loop, name=f"dds-odom-{settings.robot}", daemon=True)
         self._thread.start()
+
+    def _subscribe_topic(self, topic: str, ros_type: str, deliver: Callable[[bytes, int], None]) -> None:
+        """A reader of ``topic`` (``rt/<topic>``) in the ROS QoS; its samples go to ``deliver`` as CDR (Cyclone's
+        own serialization, the same bytes as the robot's) from the odometry thread."""
+        from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState
+        from cyclonedds.sub import DataReader
+        from cyclonedds.topic import Topic
+
+        kind = self._types.POSE_TYPES.get(ros_type)
+        if kind is None:
+            raise LinkError(f"{self.robot}: the dds backend has no DDS type for {ros_type}")
+        t = self._keep(Topic(self._participant, "rt" + topic, kind, qos=self._qos))
+        reader = self._keep(DataReader(self._participant, t, qos=self._qos))
+        self._waitset.attach(self._keep(ReadCondition(reader, SampleState.NotRead | ViewState.Any | InstanceState.Any)))
+        with self._lock:
+            self._topic_readers.append((reader, deliver))
 
     def _writer_for(self, kind: CmdVelType) -> Any:
         """The ``cmd_vel`` writer of ``kind``, created on first use (under :attr:`_lock` once the link is open)."""
@@ -296,6 +314,7 @@ class DdsLink(LinkBase):
                         return
                     self._discover()
                     samples = self._reader.take(N=32)
+                    topics = [(r.take(N=32), deliver) for r, deliver in self._topic_readers]
             except Exception:
                 if self._closed:
                     return
@@ -306,6 +325,10 @@ class DdsLink(LinkBase):
             for msg in samples:
                 if isinstance(msg, odometry_type):  # else an instance-state notice (a writer went away), not data
                     self._deliver(odometry_sample(msg, now))
+            for taken, deliver in topics:
+                for msg in taken:
+                    if hasattr(msg, "serialize"):
+                        deliver(msg.serialize(), now)
 
     def _release(self) -> None:
         """Stop the odometry thread, then delete the participant and everything in it."""

@@ -114,6 +114,25 @@ class Odometry(IdlStruct, typename="nav_msgs::msg::dds_::Odometry_"):
     twist: TwistWithCovariance = field(default_factory=TwistWithCovariance)
 
 
+@dataclass
+class PoseStamped(IdlStruct, typename="geometry_msgs::msg::dds_::PoseStamped_"):
+    header: Header = field(default_factory=Header)
+    pose: Pose = field(default_factory=Pose)
+
+
+@dataclass
+class PoseWithCovarianceStamped(IdlStruct, typename="geometry_msgs::msg::dds_::PoseWithCovarianceStamped_"):
+    header: Header = field(default_factory=Header)
+    pose: PoseWithCovariance = field(default_factory=PoseWithCovariance)
+
+
+POSE_TYPES: dict[str, type[PoseStamped] | type[PoseWithCovarianceStamped]] = {
+    "geometry_msgs/msg/PoseStamped": PoseStamped,
+    "geometry_msgs/msg/PoseWithCovarianceStamped": PoseWithCovarianceStamped,
+}
+"""A pose source's ROS type -> its DDS type (:mod:`bridge.pose`)."""
+
+
 CMD_VEL_TYPES: dict[str, type[Twist] | type[TwistStamped]] = {"Twist": Twist, "TwistStamped": TwistStamped}
 """``LinkSettings.cmd_vel_type`` -> the DDS type of ``cmd_vel`` (Twist on Humble, TwistStamped on Jazzy)."""
 

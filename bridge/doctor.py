@@ -3,7 +3,10 @@
 For every robot the doctor listens for a few seconds through the robot's own backend (the same link a bridge
 uses, but it never sends a command) and through the fleet's router, then reports:
 
-- **odometry**: how many samples arrived and at what rate (turtlebot3_node publishes about 20 Hz);
+- **odometry**: how many samples arrived and at what rate (turtlebot3_node publishes about 20 Hz), and how many
+  were in other frames than the robot's ``odom``/``base_footprint``;
+- **pose source**: where the robot's position comes from (the fleet file's ``pose``: odometry, or AMCL's or a
+  motion capture system's topic) and, for a map source, how many poses arrived in its frame, and how many not;
 - **clock skew**: the robot's header stamps against this machine's clock (the median of arrival minus stamp,
   so it includes the network latency, a few ms on a LAN);
 - **bridge**: whether a ``triform bridge`` for the robot holds its liveliness token on the router, and what
@@ -34,7 +37,7 @@ from agent.defaults import ODOM_HZ
 from agent.errors import CodecError
 from agent.fleetfile import Fleet, RobotEntry
 from bridge.errors import LinkError
-from bridge.link import LinkSettings, OdometrySample, RobotLink, open_link
+from bridge.link import OdometrySample, RobotLink, fleet_link_settings, open_link
 from bridge.rosnames import dds_type_name, fully_qualified, ros_domain, ros_namespace
 
 EXPECTED_ODOM_HZ = ODOM_HZ
@@ -59,6 +62,10 @@ class RobotReport:
     """Clock offsets (s) measured by the robot's agent and bridge, by who measured what (``agent: tb3_1``)."""
     refused: dict[str, int] = field(default_factory=dict)
     """Messages the robot's agent and bridge refused, by kind (non-zero kinds only)."""
+    pose_source: str = "odometry"
+    """``odometry``, or the map source with its topic and frame (``amcl /tb3_0/amcl_pose (map)``)."""
+    pose_samples: int | None = None
+    """Poses that arrived in the source's frame (``None``: odometry is the source)."""
     ros_side: list[str] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
@@ -295,18 +302,6 @@ class _FleetView:
             return set(self.alive), dict(self.status)
 
 
-def _open_doctor_link(entry: RobotEntry, limits: tuple[float, float], session: Any) -> RobotLink:
-    options = dict(entry.options)
-    if entry.backend == "rmw_zenoh":
-        options.setdefault("node_name", DOCTOR_NODE)
-    v_max, w_max = limits
-    settings = LinkSettings(
-        robot=entry.name, cmd_vel_type=entry.cmd_vel_guess, cmd_vel_auto=entry.cmd_vel == "auto", session=session,
-        ros_domain_id=entry.ros_domain_id, options=options, v_max=v_max, w_max=w_max,
-    )  # fmt: skip
-    return open_link(entry.backend, settings)
-
-
 def examine(
     fleet: Fleet, transport: Any | None, duration_s: float = 3.0, robots: list[str] | None = None
 ) -> list[RobotReport]:
@@ -326,12 +321,16 @@ def examine(
     try:
         for e in entries:
             odo = _Odometry()
+            settings = fleet_link_settings(fleet, e.name, session, node_name=DOCTOR_NODE)
             try:
-                link = _open_doctor_link(e, fleet.limits(e.name), session)
+                link = open_link(e.backend, settings)
             except LinkError as exc:
                 reports[e.name].problems.append(str(exc))
                 continue
             link.set_odometry_handler(odo)
+            source = settings.pose
+            if source is not None:
+                reports[e.name].pose_source = f"{source.kind} {source.topic} ({source.frame})"
             links[e.name] = (link, odo)
         time.sleep(duration_s)
         for e in entries:
@@ -353,8 +352,15 @@ def _link_findings(
     with odo.lock:
         samples = list(odo.samples)
     odometry_findings(rep, samples, duration_s)
+    stats = link.stats.snapshot()
     if link.stats.odom_malformed:
         rep.problems.append(f"{link.stats.odom_malformed} odometry samples could not be decoded")
+    if stats.get("odom_wrong_frame"):
+        rep.problems.append(
+            f"{stats['odom_wrong_frame']} odometry samples were in other frames than odom/base_footprint "
+            f"(or {e.name}/odom, {e.name}/base_footprint): dropped"
+        )
+    pose_findings(rep, stats, duration_s)
     want = dds_type_name(codec.CMD_VEL_TYPENAMES[e.cmd_vel_guess])
     if e.backend == "dds":
         _ros_findings_dds(rep, link, e, want)
@@ -369,6 +375,22 @@ def _link_findings(
         rep.problems.append(f"{link.stats.cmd_vel_refusal}: its bridge refuses to drive it")
 
 
+def pose_findings(rep: RobotReport, stats: dict[str, int], duration_s: float) -> None:
+    """For a map-frame pose source: how many poses arrived in its frame, and what is wrong with them."""
+    if rep.pose_source == "odometry":
+        return
+    rep.pose_samples = stats.get("pose_received", 0)
+    wrong, bad = stats.get("pose_wrong_frame", 0), stats.get("pose_malformed", 0)
+    if wrong:
+        rep.problems.append(f"{wrong} poses of {rep.pose_source} were in another frame: dropped")
+    if bad:
+        rep.problems.append(f"{bad} poses of {rep.pose_source} could not be decoded")
+    if not rep.pose_samples:
+        rep.problems.append(
+            f"no pose arrived from {rep.pose_source} in {duration_s:g} s: its bridge keeps the robot stopped"
+        )
+
+
 def summary_line(r: RobotReport) -> str:
     """One line per robot: the numbers, then ``ok`` or the first problem."""
     rate = "-" if r.odom_rate_hz is None else f"{r.odom_rate_hz:.1f} Hz"
@@ -378,5 +400,6 @@ def summary_line(r: RobotReport) -> str:
     offsets = ", ".join(f"{k} {v:+.3f} s" for k, v in r.offsets_s.items()) or "-"
     return (
         f"{r.robot} [{r.backend}]: {state}; odometry {r.odom_samples} samples at {rate}, clock skew {skew}, "
-        f"bridge {bridge}; offsets {offsets}; refused {sum(r.refused.values())}"
+        f"bridge {bridge}; offsets {offsets}; refused {sum(r.refused.values())}; pose {r.pose_source}"
+        + ("" if r.pose_samples is None else f", {r.pose_samples} poses")
     )

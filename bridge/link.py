@@ -41,6 +41,7 @@ if TYPE_CHECKING:
     import zenoh
 
     from agent.fleetfile import Fleet
+    from bridge.pose import PoseSource
 
 CmdVelType = Literal["Twist", "TwistStamped"]
 Backend = Literal["ros2dds", "rmw_zenoh", "dds"]
@@ -107,6 +108,13 @@ class LinkStats:
     odom_malformed: int = 0
     odom_unhandled: int = 0
     cmd_refused: int = 0
+    odom_wrong_frame: int = 0
+    """Odometry samples dropped for frame ids other than the robot's ``odom``/``base_footprint``."""
+    pose_received: int = 0
+    """Map-frame poses (``LinkSettings.pose``) handed over; ``pose_malformed`` did not decode, ``pose_wrong_frame``
+    were in another frame than the source's: both dropped."""
+    pose_malformed: int = 0
+    pose_wrong_frame: int = 0
     cmd_vel_refusal: str | None = None
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
 
@@ -121,6 +129,10 @@ class LinkStats:
         odom_malformed: int = 0,
         odom_unhandled: int = 0,
         cmd_refused: int = 0,
+        odom_wrong_frame: int = 0,
+        pose_received: int = 0,
+        pose_malformed: int = 0,
+        pose_wrong_frame: int = 0,
     ) -> None:
         """Thread-safe increment (links count from receive threads)."""
         with self._lock:
@@ -132,6 +144,10 @@ class LinkStats:
             self.odom_malformed += odom_malformed
             self.odom_unhandled += odom_unhandled
             self.cmd_refused += cmd_refused
+            self.odom_wrong_frame += odom_wrong_frame
+            self.pose_received += pose_received
+            self.pose_malformed += pose_malformed
+            self.pose_wrong_frame += pose_wrong_frame
 
     def snapshot(self) -> dict[str, int]:
         with self._lock:
@@ -144,6 +160,10 @@ class LinkStats:
                 "odom_malformed": self.odom_malformed,
                 "odom_unhandled": self.odom_unhandled,
                 "cmd_refused": self.cmd_refused,
+                "odom_wrong_frame": self.odom_wrong_frame,
+                "pose_received": self.pose_received,
+                "pose_malformed": self.pose_malformed,
+                "pose_wrong_frame": self.pose_wrong_frame,
             }
 
 
@@ -158,7 +178,8 @@ class LinkSettings:
     ``v_max`` (m/s) and ``w_max`` (rad/s) bound every command the link sends (the robot's limits, as the
     bridge applies them: :meth:`agent.fleetfile.Fleet.limits`). ``wall_ns`` is the wall clock (ns since the
     Unix epoch) that stamps a command sent without a stamp. ``cmd_vel_auto``: send in whatever type the robot's
-    own cmd_vel reader has (learnt from its graph; ``dds`` only so far) rather than ``cmd_vel_type``.
+    own cmd_vel reader has (learnt from its graph; ``dds`` only so far) rather than ``cmd_vel_type``. ``pose``: a
+    map-frame pose topic the link subscribes too (:mod:`bridge.pose`; ``None``: odometry alone).
     """
 
     robot: str
@@ -170,6 +191,7 @@ class LinkSettings:
     w_max: float = field(kw_only=True)
     wall_ns: Callable[[], int] = field(default=time.time_ns, kw_only=True, repr=False, compare=False)
     cmd_vel_auto: bool = field(default=False, kw_only=True)
+    pose: PoseSource | None = field(default=None, kw_only=True)
 
 
 @runtime_checkable
@@ -229,6 +251,9 @@ def fleet_link_settings(
     same robot (the guard) shows up in the robot's ROS graph under a name of its own; ``wall_ns`` is the clock
     that stamps commands (default: the system's).
     """
+    from bridge.pose import pose_source
+    from bridge.rosnames import ros_namespace
+
     entry = fleet.robot(robot)
     v_max, w_max = fleet.limits(robot)
     options = dict(entry.options)
@@ -246,6 +271,7 @@ def fleet_link_settings(
         options=options,
         v_max=v_max,
         w_max=w_max,
+        pose=pose_source(fleet.pose(robot), ros_namespace(robot, options)),
         **({} if wall_ns is None else {"wall_ns": wall_ns}),
     )
 

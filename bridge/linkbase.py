@@ -21,7 +21,11 @@ The contract every backend keeps, because only this module implements it:
 
 A backend implements its transport only: :meth:`LinkBase._open` (declare), :meth:`LinkBase._publish` (one
 bounded, stamped command) and :meth:`LinkBase._release` (undo whatever ``_open`` got done, even half of it);
-the odometry it receives it hands to :meth:`LinkBase._deliver` (decoded) or :meth:`LinkBase._deliver_cdr`.
+the odometry it receives it hands to :meth:`LinkBase._deliver` (decoded) or :meth:`LinkBase._deliver_cdr`. To carry
+a map-frame pose source (``LinkSettings.pose``) it subscribes a topic by name and type
+(:meth:`LinkBase._subscribe_topic`; on Zenoh just the key, :meth:`ZenohLink._topic_key`); decoding, the frame check
+and the counts are done here, once (:meth:`LinkBase._deliver_pose_cdr`). Odometry in other frames than the robot's
+``odom``/``base_footprint`` (with or without its namespace) is counted (``stats.odom_wrong_frame``) and dropped.
 """
 
 from __future__ import annotations
@@ -45,7 +49,8 @@ from bridge.link import (
     OdometrySample,
     VelocityCommand,
 )
-from bridge.rosnames import dds_type_name
+from bridge.pose import PoseHandler, decode_pose, odometry_frames
+from bridge.rosnames import dds_type_name, ros_namespace
 
 log = logging.getLogger(__name__)
 
@@ -143,8 +148,12 @@ class LinkBase(ABC):
         self._closed = False
         self._cmd_vel_readers: dict[str, str] = {}
         """The robot's cmd_vel readers seen in its graph (not this link's own), by their key: their DDS type names."""
+        self._pose_handler: PoseHandler | None = None
+        self._odom_frames = odometry_frames(self._namespace_or_name(settings))
         try:
             self._open()
+            if settings.pose is not None:
+                self._subscribe_topic(settings.pose.topic, settings.pose.ros_type, self._deliver_pose_cdr)
         except LinkError:
             self._abandon()
             raise
@@ -155,6 +164,45 @@ class LinkBase(ABC):
     @abstractmethod
     def _open(self) -> None:
         """Declare the transport: a ``cmd_vel`` publisher and an ``odom`` subscription (raise to give up)."""
+
+    def _subscribe_topic(self, topic: str, ros_type: str, deliver: Callable[[bytes, int], None]) -> None:
+        """Subscribe the ROS topic ``topic`` (fully qualified) of ``ros_type``; hand each sample's CDR and its receipt
+        (``time.monotonic_ns()``) to ``deliver``. What a backend must do to carry a pose source."""
+        raise LinkError(f"{self.robot}: the {self.backend} backend cannot subscribe {topic} (pose sources)")
+
+    @staticmethod
+    def _namespace_or_name(settings: LinkSettings) -> str:
+        try:
+            return ros_namespace(settings.robot, settings.options)
+        except ValueError:
+            return settings.robot
+
+    def set_pose_handler(self, handler: PoseHandler | None) -> None:
+        """The callback given every map-frame pose of ``settings.pose`` in its frame (others counted, dropped)."""
+        self._pose_handler = handler
+
+    def _deliver_pose_cdr(self, raw: bytes, rx_ns: int) -> None:
+        """Decode one pose of the configured source, check its frame, hand it to the pose handler."""
+        from agent.errors import CodecError
+
+        source = self._settings.pose
+        if source is None:
+            return
+        try:
+            pose = decode_pose(raw, source.ros_type, rx_ns)
+        except CodecError:
+            self._stats.add(pose_malformed=1)
+            return
+        if pose.frame_id.lstrip("/") != source.frame:
+            self._stats.add(pose_wrong_frame=1)
+            return
+        self._stats.add(pose_received=1)
+        handler = self._pose_handler
+        if handler is not None:
+            try:
+                handler(pose)
+            except Exception:
+                log.exception("%s: pose handler failed", self.robot)
 
     @abstractmethod
     def _publish(self, cmd: OutgoingCommand) -> None:
@@ -248,6 +296,10 @@ class LinkBase(ABC):
         if sample is None:
             self._stats.add(odom_malformed=1)
             return
+        frames, children = self._odom_frames
+        if sample.frame_id not in frames or sample.child_frame_id not in children:
+            self._stats.add(odom_wrong_frame=1)
+            return
         handler = self._handler
         if handler is None:
             self._stats.add(odom_unhandled=1)
@@ -337,6 +389,29 @@ class ZenohLink(LinkBase):
 
     def _subscribe_odom(self, session: Any, key: str, on_sample: Callable[[Any], None]) -> None:
         self._keep(session.declare_subscriber(key, on_sample))
+
+    def _topic_key(self, topic: str, ros_type: str) -> str:
+        """The Zenoh key of the ROS topic ``topic`` of ``ros_type`` on this backend."""
+        raise NotImplementedError
+
+    def _topic_payload(self, sample: Any) -> bytes | None:
+        """A sample's CDR, or ``None`` when the backend finds it malformed (an rmw_zenoh attachment missing)."""
+        return bytes(sample.payload.to_bytes())
+
+    def _subscribe_topic(self, topic: str, ros_type: str, deliver: Callable[[bytes, int], None]) -> None:
+        import time
+
+        assert self._settings.session is not None  # checked in _open
+
+        def on_sample(sample: Any) -> None:
+            rx = time.monotonic_ns()
+            raw = self._topic_payload(sample)
+            if raw is None:
+                self._stats.add(pose_malformed=1)
+                return
+            deliver(raw, rx)
+
+        self._keep(self._settings.session.declare_subscriber(self._topic_key(topic, ros_type), on_sample))
 
     def cmd_vel_matched(self) -> bool:
         """True once Zenoh routes ``cmd_vel`` to at least one subscriber (the robot is listening)."""

@@ -320,6 +320,18 @@ class RmwZenohLink(ZenohLink):
             if self._cmd_vel_reader(key, entity.type_name if sample.kind == zenoh.SampleKind.PUT else None):
                 self._judge_cmd_vel()
 
+    def _topic_key(self, topic: str, ros_type: str) -> str:
+        return data_key(self.domain_id, topic, ros_type, type_hash(ros_type, self._settings.options))
+
+    def _topic_payload(self, sample: Any) -> bytes | None:
+        try:
+            if sample.attachment is None:
+                raise CodecError("rmw_zenoh sample without an attachment")
+            Attachment.unpack(sample.attachment.to_bytes())
+        except CodecError:
+            return None
+        return bytes(sample.payload.to_bytes())
+
     @property
     def attachment_format(self) -> AttachmentFormat:
         """The layout commands go out in: the configured one, else the robot's, else positional."""

@@ -60,6 +60,9 @@ class Ros2DdsLink(ZenohLink):
             if self._cmd_vel_reader(key, type_name if sample.kind == zenoh.SampleKind.PUT else None):
                 self._judge_cmd_vel()
 
+    def _topic_key(self, topic: str, ros_type: str) -> str:
+        return topic.strip("/")
+
     def _publish(self, cmd: OutgoingCommand) -> None:
         kind = self._settings.cmd_vel_type
         self._pub.put(codec.encode_cmd_vel(kind, cmd.linear_x, cmd.angular_z, cmd.stamp_ns, cmd.frame_id))

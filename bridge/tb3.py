@@ -9,6 +9,10 @@
   and goes out at once as Twist or TwistStamped through the robot link.
 - A TurtleBot3 keeps its last command forever, so the bridge sends zero velocity itself, every tick, while
   the agent's command is older than ``command_s`` or odometry is older than ``odom_s``.
+- With a map-frame pose source (AMCL, motion capture; the fleet file's ``pose``), each pose re-anchors the odometry
+  frame (:meth:`Placement.anchored`): odometry still gives heading and motion between poses, the position is the
+  source's; until the first pose no control point is sent, and a pose older than ``pose_timeout_s`` stops the
+  robot as stale odometry does (state ``odom_stale``).
 - Neither stream is trusted (:class:`agent.peers.PeerTrack`, one each): the agent's commands are ordered by
   its sequence number, dated on this bridge's clock with the agent's clock offset measured, refused when
   stamped outside a window of that offset, out of range, or above the rate limit; odometry carries no
@@ -60,6 +64,7 @@ from agent.errors import CodecError
 from agent.kinematics import unicycle_command
 from agent.peers import MAX_COMMAND_M_S, PeerTrack, TrackCounters, TrackPolicy, Verdict
 from bridge.link import OdometrySample, RobotLink, VelocityCommand
+from bridge.pose import PoseSample
 
 RATE_FACTOR = 5.0
 """Odometry and commands are rate limited at this many times their configured rate."""
@@ -79,6 +84,13 @@ class Placement:
     x0: float
     y0: float
     th0: float
+
+    @classmethod
+    def anchored(cls, odom: tuple[float, float, float], pose: tuple[float, float, float]) -> Placement:
+        """The placement that puts the odometry pose ``odom`` (x, y, yaw in ``odom``) at the fleet-frame ``pose``."""
+        th0 = pose[2] - odom[2]
+        c, s = math.cos(th0), math.sin(th0)
+        return cls(pose[0] - (c * odom[0] - s * odom[1]), pose[1] - (s * odom[0] + c * odom[1]), th0)
 
     def to_fleet(self, x: float, y: float, yaw: float) -> tuple[float, float, float]:
         """An odometry pose in the fleet frame: (x m, y m, heading rad in (-pi, pi])."""
@@ -108,6 +120,9 @@ class BridgeSettings:
     """The robot's odometry rate (Hz)."""
     command_hz: float = 20.0
     """The fastest the agent legitimately commands (Hz)."""
+    pose_timeout_s: float | None = None
+    """With a map-frame pose source (:meth:`Tb3Bridge.on_pose`): the oldest (s) its last pose may be for the robot
+    to drive; ``None``: odometry placed at the start pose alone."""
 
     def command_policy(self) -> TrackPolicy:
         return TrackPolicy(max_rate_hz=RATE_FACTOR * self.command_hz, bound=MAX_COMMAND_M_S)
@@ -149,6 +164,8 @@ class BridgeCounters:
     operator_malformed: int = 0
     commands_held: int = 0
     """Accepted commands of the agent not sent to the robot because it is held at zero (stopped)."""
+    poses_applied: int = 0
+    """Map-frame poses that re-anchored the odometry (a pose source configured)."""
 
 
 class Tb3Bridge:
@@ -195,6 +212,11 @@ class Tb3Bridge:
         self._operator_seq = operator_seq
         self._need_channel = stop_channel
         self._channel = False
+        self._placement: Placement | None = settings.placement if settings.pose_timeout_s is None else None
+        """Where the odometry frame sits in the fleet frame; with a pose source, unknown until its first pose."""
+        self._odom_now: tuple[float, float, float] | None = None
+        self._map_pose: tuple[float, float, float] | None = None
+        self._pose_rx: int | None = None
 
     def on_operator(self, raw: bytes) -> bool:
         """The operator's stop or resume (CDR :class:`OperatorCommand`); ``True`` when the latch changed (to be
@@ -254,8 +276,33 @@ class Tb3Bridge:
             if not self._closed:
                 self._on_odometry(o)
 
+    def on_pose(self, p: PoseSample) -> None:
+        """A map-frame pose (the fleet frame): re-anchor the odometry frame on it, at the latest odometry sample's
+        pose (an odometry period's motion, at most, apart)."""
+        with self._io, self._lock:
+            if self._closed:
+                return
+            self._map_pose = (p.x, p.y, p.yaw)
+            self._pose_rx = p.received_ns
+            if self._odom_now is not None:
+                self._placement = Placement.anchored(self._odom_now, self._map_pose)
+                self.counters.poses_applied += 1
+
+    def _pose_fresh(self, now: int) -> bool:
+        """No pose source, or its last pose is at most ``pose_timeout_s`` old."""
+        timeout = self.s.pose_timeout_s
+        return timeout is None or (self._pose_rx is not None and (now - self._pose_rx) / NS <= timeout)
+
     def _on_odometry(self, o: OdometrySample) -> None:
-        x, y, heading = self.s.placement.to_fleet(o.x, o.y, o.yaw)
+        with self._lock:
+            self._odom_now = (o.x, o.y, o.yaw)
+            if self._placement is None and self._map_pose is not None:
+                self._placement = Placement.anchored(self._odom_now, self._map_pose)
+                self.counters.poses_applied += 1
+            placement = self._placement
+        if placement is None:
+            return  # a pose source configured and no pose yet: the robot is nowhere
+        x, y, heading = placement.to_fleet(o.x, o.y, o.yaw)
         px, py = x + self.s.L * math.cos(heading), y + self.s.L * math.sin(heading)
         in_range = abs(o.linear_x) <= MAX_SPEED_M_S and abs(o.angular_z) <= MAX_TURN_RAD_S
         wall_rx = self._wall() - (self._mono() - o.received_ns)
@@ -304,7 +351,10 @@ class Tb3Bridge:
             if not self._fresh(track, self.s.command_timeout_s, rx_ns):
                 return  # delayed beyond the timeout on its way: as stale as no command
             # odometry judged now, not at the command's receipt: a zero the watchdog sent meanwhile stays the last word
-            if not self._fresh(self.odometry, self.s.odom_timeout_s, max(rx_ns, self._mono())) or self._heading is None:
+            now = max(rx_ns, self._mono())
+            if not self._fresh(self.odometry, self.s.odom_timeout_s, now) or self._heading is None:
+                return
+            if not self._pose_fresh(now):
                 return
             if self._held():
                 self.counters.commands_held += 1
@@ -338,7 +388,7 @@ class Tb3Bridge:
             return self._hold()
         now = self._mono()
         with self._lock:
-            odom_ok = self._fresh(self.odometry, self.s.odom_timeout_s, now)
+            odom_ok = self._fresh(self.odometry, self.s.odom_timeout_s, now) and self._pose_fresh(now)
             cmd_ok = self._fresh(self.commands, self.s.command_timeout_s, now)
             started = self.odometry.last is not None
         if odom_ok and cmd_ok:

@@ -179,6 +179,14 @@ class FleetRun:
         with contextlib.suppress(CodecError):
             self.monitor.on_message(rx.key, codec.ODOMETRY, codec.deserialize(rx.payload, codec.ODOMETRY))
 
+    def _observe_map_pose(self, rx: Received) -> None:
+        from agent import codec
+
+        source = self.fleet.pose(self.fleet.robot_names[self.monitor.map_keys[rx.key]])
+        if source.ros_type is not None:
+            with contextlib.suppress(CodecError):
+                self.monitor.on_message(rx.key, source.ros_type, codec.deserialize(rx.payload, source.ros_type))
+
     def _observe_pose(self, rx: Received) -> None:
         from agent import codec
 
@@ -220,6 +228,8 @@ class FleetRun:
             for r in self.fleet.robot_names:
                 self.transport.subscribe(keys.odom(r), self._observe_odometry)
                 self.transport.subscribe(keys.pose(self.fleet.name, r), self._observe_pose)
+            for key in self.monitor.map_keys:
+                self.transport.subscribe(key, self._observe_map_pose)
         self.transport.watch_liveliness(keys.all_alive(self.fleet.name), self.monitor.on_alive)
         if self.opt.robots == "sim":
             self.procs.start("simfleet", "sim", self._args("simfleet"))

@@ -1,7 +1,8 @@
 """What an outside observer of a running fleet sees, from the messages alone.
 
 The monitor knows the fleet file (it is the experimenter, not an agent): from each robot's odometry and
-its configured start pose it places the robot in the fleet frame, samples every robot's control point at
+its configured start pose it places the robot in the fleet frame (by its map-frame pose instead, for a robot whose
+``pose`` is a map source), samples every robot's control point at
 a fixed rate into a trajectory, and keeps the latest status of every agent, bridge and the network emulator,
 and which processes hold a liveliness token.
 """
@@ -35,6 +36,13 @@ class Monitor:
         self.names = fleet.robot_names
         self._index = {n: i for i, n in enumerate(self.names)}
         self._place = [Placement(*r.start) for r in fleet.spec.robots]
+        self.map_keys: dict[str, int] = {}
+        """Key of the map-frame pose topic of each robot that has one (``pose: amcl`` or ``mocap``) -> its index: the
+        monitor places those robots by it (the fleet frame), not by their odometry, which may drift."""
+        for i, name in enumerate(self.names):
+            topic = fleet.pose(name).resolved_topic(name)
+            if topic is not None:
+                self.map_keys[topic.strip("/")] = i
         self.L = fleet.spec.control.L
         tol = fleet.spec.run.shape_tolerance
         self.tolerance = tol if tol is not None else shape_tolerance(fleet.formation.targets)
@@ -70,8 +78,16 @@ class Monitor:
                 if not all(math.isfinite(v) for v in (p.x, p.y, q.x, q.y, q.z, q.w)):
                     self.implausible += 1
                     return
-                self._take(i, self._place[i].to_fleet(p.x, p.y, yaw_from_quaternion(q.x, q.y, q.z, q.w)))
+                if i not in self.map_keys.values():
+                    self._take(i, self._place[i].to_fleet(p.x, p.y, yaw_from_quaternion(q.x, q.y, q.z, q.w)))
                 self.twist[self.names[i]] = (msg.twist.twist.linear.x, msg.twist.twist.angular.z)
+            elif key in self.map_keys and self.pose_source == "odom":
+                pose = msg.pose.pose if typename.endswith("WithCovarianceStamped") else msg.pose
+                p, q = pose.position, pose.orientation
+                if not all(math.isfinite(v) for v in (p.x, p.y, q.x, q.y, q.z, q.w)):
+                    self.implausible += 1
+                    return
+                self._take(self.map_keys[key], (p.x, p.y, yaw_from_quaternion(q.x, q.y, q.z, q.w)))
             elif typename.endswith("/AgentStatus"):
                 self.agent_status[msg.robot] = msg
             elif typename.endswith("/BridgeStatus"):

@@ -29,13 +29,21 @@ SCENE_HZ = 10.0
 
 
 class Recorder:
-    """Subscribe to ``FLEET/**``, ``ROBOT/odom`` and ``ROBOT/cmd_vel`` of every robot; write ``path`` (a new folder)."""
+    """Subscribe to ``FLEET/**``, ``ROBOT/odom``, ``ROBOT/cmd_vel`` and the map-frame pose topic (``pose``) of every
+    robot; write ``path`` (a new folder)."""
 
     def __init__(self, path: Path, fleet: Fleet, transport: Transport, scene: bool = False) -> None:
         from rosbags.rosbag2 import StoragePlugin, Writer
 
         self.path = path
         self._cmd_types = {r.name: codec.CMD_VEL_TYPENAMES[r.cmd_vel_guess] for r in fleet.spec.robots}
+        self._pose_types: dict[str, str] = {}
+        """Key of each robot's map-frame pose topic (its ``pose`` source, on Zenoh as ros2dds maps it) -> ROS type."""
+        for r in fleet.robot_names:
+            source = fleet.pose(r)
+            topic, ros_type = source.resolved_topic(r), source.ros_type
+            if topic is not None and ros_type is not None:
+                self._pose_types[topic.strip("/")] = ros_type
         self._writer: Any = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
         self._writer.open()
         self._conns: dict[str, Any] = {}
@@ -58,6 +66,8 @@ class Recorder:
         for r in fleet.robot_names:
             transport.subscribe(keys.odom(r), self._on_sample)
             transport.subscribe(keys.cmd_vel(r), self._on_sample)
+        for key in self._pose_types:
+            transport.subscribe(key, self._on_sample)
 
     def add_listener(self, fn: Any) -> None:
         """Also hand every valid sample to ``fn(key, typename, message)`` (the live monitor uses this)."""
@@ -65,7 +75,7 @@ class Recorder:
 
     def _typename(self, key: str) -> str | None:
         robot = key.split("/", 1)[0]
-        return keys.typename_for(key, self._cmd_types.get(robot))
+        return self._pose_types.get(key) or keys.typename_for(key, self._cmd_types.get(robot))
 
     def _on_sample(self, rx: Received) -> None:
         typename = self._typename(rx.key)

@@ -13,6 +13,10 @@ on a robot whose agent and bridge run on it (``runs: robot``): that robot's brid
 so its commands, the zero included, still reach it when the fleet's router is gone. The robot and its router live
 and die together, in this process.
 
+With the fleet file's ``drift`` the odometry errs (a wheel-scale error, a heading bias rate) while the robot moves
+exactly; a robot whose ``pose`` is a map source (``amcl``, ``mocap``) also publishes its true fleet-frame pose plus
+a little noise on that topic (``ROBOT/amcl_pose``, each odometry tick), as AMCL or motion capture would.
+
 Motion is exact: between two commands the pose follows the arc of the command in force
 (:func:`agent.kinematics.integrate_unicycle`), integrated up to each command's arrival and each odometry tick.
 """
@@ -33,7 +37,10 @@ from agent.defaults import ROBOT_MODELS
 from agent.errors import CodecError, ConfigError
 from agent.fleetfile import Fleet
 from agent.kinematics import integrate_unicycle
+from agent.sources import DriftSpec
 from agent.transport import Publisher, Received, Transport
+from bridge.pose import PoseSource, encode_pose, pose_source
+from bridge.tb3 import Placement
 
 
 @dataclass
@@ -44,10 +51,25 @@ class RobotCounters:
 
 
 class SimRobot:
-    """One TurtleBot3's kinematics in its own odometry frame; times in seconds of ``clock``."""
+    """One TurtleBot3's kinematics in its own odometry frame; times in seconds of ``clock``.
+
+    ``drift`` makes its odometry err as a real one does (:class:`agent.sources.DriftSpec`): :attr:`pose` is what the
+    odometry reads, :attr:`truth` where the robot really is (both in the odometry frame, zero at the start);
+    :meth:`map_pose` is the truth in the fleet frame (``start`` composed with it) plus noise, as AMCL or a motion
+    capture system would see it.
+    """
 
     def __init__(
-        self, name: str, cmd_vel_type: CmdVelType, v_max: float, w_max: float, clock: Callable[[], float]
+        self,
+        name: str,
+        cmd_vel_type: CmdVelType,
+        v_max: float,
+        w_max: float,
+        clock: Callable[[], float],
+        *,
+        start: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        drift: DriftSpec | None = None,
+        seed: int = 0,
     ) -> None:
         self.name = name
         self.cmd_vel_type = cmd_vel_type
@@ -55,6 +77,10 @@ class SimRobot:
         self._clock = clock
         self._lock = threading.Lock()
         self.pose = np.zeros(3)
+        self.truth = np.zeros(3)
+        self.start = start
+        self.drift = drift or DriftSpec()
+        self._rng = np.random.default_rng(seed)
         self.v = self.w = 0.0
         self._t = clock()
         self.counters = RobotCounters()
@@ -62,7 +88,10 @@ class SimRobot:
     def _advance(self, now: float) -> None:
         dt = now - self._t
         if dt > 0.0:
-            self.pose = integrate_unicycle(self.pose, np.array(self.v), np.array(self.w), dt)
+            d = self.drift
+            self.truth = integrate_unicycle(self.truth, np.array(self.v), np.array(self.w), dt)
+            v_odom, w_odom = d.wheel_scale * self.v, d.wheel_scale * self.w + d.heading_bias_rad_s
+            self.pose = integrate_unicycle(self.pose, np.array(v_odom), np.array(w_odom), dt)
             self._t = now
 
     def on_cmd_vel(self, raw: bytes) -> bool:
@@ -88,6 +117,21 @@ class SimRobot:
             self.counters.odom_sent += 1
             return Odometry2D(x, y, th, self.v, self.w, stamp_ns, f"{self.name}/odom", f"{self.name}/base_footprint")
 
+    def world_pose(self) -> tuple[float, float, float]:
+        """Where the robot really is in the fleet frame now (x m, y m, heading rad)."""
+        with self._lock:
+            self._advance(self._clock())
+            x, y, th = (float(q) for q in self.truth)
+        return Placement(*self.start).to_fleet(x, y, th)
+
+    def map_pose(self) -> tuple[float, float, float]:
+        """:meth:`world_pose` plus ``drift.map_noise_m`` of Gaussian noise per axis (a tenth of it in rad on the
+        heading)."""
+        x, y, th = self.world_pose()
+        n = self.drift.map_noise_m
+        dx, dy, dth = self._rng.normal(0.0, 1.0, 3) * np.array([n, n, 0.1 * n]) if n > 0 else (0.0, 0.0, 0.0)
+        return x + float(dx), y + float(dy), th + float(dth)
+
 
 class SimFleetRobots:
     """Every robot of a fleet; :meth:`tick` publishes one odometry sample per robot.
@@ -106,6 +150,8 @@ class SimFleetRobots:
         self.robots: list[SimRobot] = []
         self._pubs: list[Publisher] = []
         self._own: list[Transport] = []
+        self._map: list[tuple[SimRobot, Publisher, PoseSource]] = []
+        """The robots whose pose source is a map source, with the publisher of their map pose."""
         try:
             for r in fleet.spec.robots:
                 t = transport
@@ -121,9 +167,14 @@ class SimFleetRobots:
                     t = Transport(cfg, f"router of {r.name}").__enter__()
                     self._own.append(t)
                 v_max, w_max = ROBOT_MODELS[r.model].v_max, ROBOT_MODELS[r.model].w_max
-                robot = SimRobot(r.name, r.cmd_vel_guess, v_max, w_max, time.monotonic)
+                start = (float(r.start[0]), float(r.start[1]), float(r.start[2]))
+                robot = SimRobot(r.name, r.cmd_vel_guess, v_max, w_max, time.monotonic, start=start,
+                                 drift=fleet.drift(r.name), seed=len(self.robots))  # fmt: skip
                 self.robots.append(robot)
                 self._pubs.append(t.publisher(keys.odom(r.name)))
+                source = pose_source(fleet.pose(r.name), r.name)
+                if source is not None:
+                    self._map.append((robot, t.publisher(source.topic.strip("/")), source))
                 t.subscribe(keys.cmd_vel(r.name), self._on_cmd(robot))
         except BaseException:
             self.close()
@@ -140,6 +191,9 @@ class SimFleetRobots:
         now = time.time_ns()
         for robot, pub in zip(self.robots, self._pubs, strict=True):
             pub.put(codec.encode_odometry(robot.odometry(now)))
+        for robot, pub, source in self._map:
+            x, y, th = robot.map_pose()
+            pub.put(encode_pose(source.ros_type, x, y, th, now, source.frame))
 
     def counters(self) -> dict[str, dict[str, int]]:
         return {r.name: vars(r.counters).copy() for r in self.robots}

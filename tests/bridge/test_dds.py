@@ -135,7 +135,7 @@ def test_a_twist_writer_does_not_match_a_jazzy_robot_and_discovery_shows_why(sta
         assert link.matched_subscribers() == 0
 
 
-def test_non_finite_odometry_is_counted_and_dropped(domain: int) -> None:
+def test_non_finite_or_misframed_odometry_is_counted_and_dropped(domain: int) -> None:
     from cyclonedds.domain import DomainParticipant
     from cyclonedds.pub import DataWriter
     from cyclonedds.topic import Topic
@@ -151,14 +151,49 @@ def test_non_finite_odometry_is_counted_and_dropped(domain: int) -> None:
             assert isinstance(link, DdsLink)
             link.set_odometry_handler(got.append)
             must_happen(lambda: link.matched_publishers() == 1, what="odom matched")
-            bad = msgs.Odometry()
+
+            def odometry() -> msgs.Odometry:
+                return msgs.Odometry(header=msgs.Header(frame_id="tb3_5/odom"), child_frame_id="tb3_5/base_footprint")
+
+            bad = odometry()
             bad.pose.pose.position.x = float("nan")
             writer.write(bad)
-            writer.write(msgs.Odometry())
-            must_happen(lambda: link.stats.odom_malformed == 1 and link.stats.odom_received == 1, what="both samples")
-            assert len(got) == 1 and got[0].x == 0.0
+            writer.write(msgs.Odometry(header=msgs.Header(frame_id="map"), child_frame_id="base_footprint"))
+            writer.write(odometry())
+            must_happen(lambda: link.stats.odom_malformed == 1 and link.stats.odom_received == 1, what="all samples")
+            assert len(got) == 1 and got[0].x == 0.0 and link.stats.odom_wrong_frame == 1
     finally:
         delete_entities(writer, topic, participant)
+
+
+def test_a_pose_source_is_read_from_a_dds_writer(domain: int) -> None:
+    from cyclonedds.domain import DomainParticipant
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.topic import Topic
+
+    from agent.sources import PoseSpec
+    from bridge.dds import delete_entities, ros_qos
+    from bridge.pose import PoseSample, pose_source
+
+    got: list[PoseSample] = []
+    participant = DomainParticipant(domain)
+    topic = Topic(participant, "rt/tb3_5/amcl_pose", msgs.PoseWithCovarianceStamped, qos=ros_qos())
+    writer = DataWriter(participant, topic, qos=ros_qos())
+    source = pose_source(PoseSpec.model_validate("amcl"), "tb3_5")
+    settings = LinkSettings(robot="tb3_5", ros_domain_id=domain, v_max=V_MAX, w_max=W_MAX, pose=source)
+    try:
+        with open_link(settings) as link:
+            link.set_pose_handler(got.append)
+            must_happen(lambda: writer.get_publication_matched_status().current_count == 1, what="amcl_pose matched")
+            orientation = msgs.Quaternion.from_yaw(0.4)
+            pose = msgs.PoseWithCovariance(pose=msgs.Pose(position=msgs.Point(x=1.5, y=-0.5), orientation=orientation))
+            header = msgs.Header(stamp=msgs.Time(sec=7), frame_id="map")
+            writer.write(msgs.PoseWithCovarianceStamped(header=header, pose=pose))
+            must_happen(lambda: len(got) == 1, what="one pose")
+    finally:
+        delete_entities(writer, topic, participant)
+    assert (got[0].x, got[0].y, got[0].stamp_ns, got[0].frame_id) == (1.5, -0.5, 7_000_000_000, "map")
+    assert got[0].yaw == pytest.approx(0.4)
 
 
 def test_an_unnamespaced_robot_alone_in_its_domain(domain: int) -> None:

@@ -39,6 +39,10 @@ def test_stats_count_across_threads() -> None:
         "odom_malformed": 0,
         "odom_unhandled": 0,
         "cmd_refused": 0,
+        "odom_wrong_frame": 0,
+        "pose_received": 0,
+        "pose_malformed": 0,
+        "pose_wrong_frame": 0,
     }
 
 
