@@ -365,6 +365,10 @@ class BridgeStatus:
     """The operator's stop holds."""
     operator_seq: int = 0
     """The last operator command the bridge took (:class:`OperatorCommand` ``seq``; 0: none)."""
+    pose_received: int = 0
+    """Map-frame poses of the robot's pose source taken (0 where odometry is the source)."""
+    frames_refused: int = 0
+    """Odometry and poses dropped for a frame id other than the robot's (``odom``, ``map``, the mocap frame)."""
 
     TYPENAME = f"{FLEET_PACKAGE}/msg/BridgeStatus"
 

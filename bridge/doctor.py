@@ -246,6 +246,7 @@ def status_findings(report: RobotReport, agent: AgentStatus | None, bridge: Brid
             "odometry stamped ahead of the window": bridge.odom_stamp_refused,
             "late": bridge.late,
             "odometry implausible": bridge.odom_implausible,
+            "odometry and poses in a wrong frame": bridge.frames_refused,
         }
         report.refused.update({f"bridge: {k}": n for k, n in kinds.items() if n})
     if report.offsets_s:

@@ -463,4 +463,6 @@ class Tb3Bridge:
             robot_offset_s=odo_offset or 0.0,
             latched=self._latched,
             operator_seq=self._operator_seq,
+            pose_received=st.get("pose_received", 0),
+            frames_refused=st.get("odom_wrong_frame", 0) + st.get("pose_wrong_frame", 0),
         )

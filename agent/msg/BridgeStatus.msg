@@ -28,3 +28,5 @@ uint8 STATE_NO_STOP_CHANNEL=5  # the operator's stop channel is not heard: zero 
 uint8 STATE_CMD_VEL_REFUSED=6  # the robot's cmd_vel reader has another type than configured: nothing sent
 bool latched            # the operator's stop holds (also while the state says why else it is stopped)
 uint32 operator_seq     # the last operator command this bridge took (0: none), its acknowledgement
+uint64 pose_received    # map-frame poses of the robot's pose source taken (0: odometry is the source)
+uint64 frames_refused   # odometry and poses dropped: a frame id other than the robot's (odom, map, mocap frame)

@@ -111,6 +111,8 @@ def test_bridge_status_golden_bytes() -> None:
         "000000000000e03f000000000000d0bf"
         "01000000"  # latched, padding to 4
         "11000000"  # operator_seq 17
+        "0000000000000000"  # pose_received 0 (aligned to 8 already)
+        "0000000000000000"  # frames_refused 0
     )
     assert codec.decode(raw, BridgeStatus) == BRIDGE_STATUS
 
