@@ -23,20 +23,25 @@ if TYPE_CHECKING:
 
 
 def stand_in_specs(fleet: Fleet, clock_offset_s: float = 0.0) -> list[StandInSpec]:
-    """One stand-in per robot of ``fleet``: its namespace, domain, cmd_vel type, model and start pose."""
+    """One stand-in per robot of ``fleet``: its namespace, domain, cmd_vel type, model, start pose, odometry drift and
+    map pose (for a robot whose ``pose`` is a map source)."""
+    from bridge.pose import pose_source
     from bridge.rosnames import ros_domain, ros_namespace
     from simfleet.standins.tb3 import StandInSpec
 
     specs = []
     for r in fleet.spec.robots:
+        ns = ros_namespace(r.name, r.options)
         specs.append(
             StandInSpec(
-                name=ros_namespace(r.name, r.options),
+                name=ns,
                 domain_id=ros_domain(r.ros_domain_id, r.options),
                 cmd_vel_type=r.cmd_vel_guess,
                 model=r.model,
                 start_pose=(float(r.start[0]), float(r.start[1]), float(r.start[2])),
                 clock_offset_s=clock_offset_s,
+                drift=fleet.drift(r.name),
+                map_pose=pose_source(fleet.pose(r.name), ns),
             )
         )
     return specs

@@ -42,6 +42,11 @@ class DdsTurtleBot(Tb3StandIn):
         self._odom_t = Topic(self._participant, dds_topic(spec.name, "odom"), dds_types.Odometry, qos=qos)
         self._reader: Any = DataReader(self._participant, self._cmd_t, qos=qos)
         self._writer: Any = DataWriter(self._participant, self._odom_t, qos=qos)
+        self._map: tuple[Any, Any, Any] | None = None
+        if spec.map_pose is not None:
+            kind = dds_types.POSE_TYPES[spec.map_pose.ros_type]
+            topic = Topic(self._participant, "rt" + spec.map_pose.topic, kind, qos=qos)
+            self._map = (kind, topic, DataWriter(self._participant, topic, qos=qos))
 
     def matched_writers(self) -> int:
         """How many ``cmd_vel`` writers (bridges) this robot's reader is matched with now."""
@@ -67,11 +72,17 @@ class DdsTurtleBot(Tb3StandIn):
         )
         self._writer.write(msg)
 
+    def publish_map_pose(self, raw: bytes) -> None:
+        if self._map is not None:
+            kind, _, writer = self._map
+            writer.write(kind.deserialize(raw))
+
     def close(self) -> None:
         if self.closed:
             return
         super().close()
-        delete_entities(self._reader, self._writer, self._cmd_t, self._odom_t, self._participant)
+        map_entities = () if self._map is None else (self._map[2], self._map[1])
+        delete_entities(self._reader, self._writer, *map_entities, self._cmd_t, self._odom_t, self._participant)
 
 
 class DdsFleet(StandInFleet[DdsTurtleBot]):

@@ -57,6 +57,14 @@ class RmwZenohTurtleBot(ZenohStandIn):
             self._session.declare_publisher(self.odom_key, encoding=zenoh.Encoding.APPLICATION_CDR)
         )
         self.declare(self._session.declare_subscriber(self.cmd_key, self.on_command))
+        self._map_pub: Any = None
+        self._map_seq = 1
+        self._map_gid = entity_gid(f"{self.tokens[0]}/map_pose")
+        if spec.map_pose is not None:
+            m = spec.map_pose
+            self._map_pub = self.declare(
+                self._session.declare_publisher(data_key(d, m.topic, m.ros_type, codec.rihs01(m.ros_type)))
+            )
 
     def decode_command(self, sample: Any) -> tuple[float, float]:
         if sample.attachment is None:
@@ -74,6 +82,11 @@ class RmwZenohTurtleBot(ZenohStandIn):
         attachment = Attachment(self._seq, time.time_ns(), self._gid).pack(self.spec.attachment)
         self._seq += 1
         self._pub.put(raw, attachment=attachment)
+
+    def publish_map_pose(self, raw: bytes) -> None:
+        attachment = Attachment(self._map_seq, time.time_ns(), self._map_gid).pack(self.spec.attachment)
+        self._map_seq += 1
+        self._map_pub.put(raw, attachment=attachment)
 
 
 class RmwZenohFleet(StandInFleet[RmwZenohTurtleBot]):

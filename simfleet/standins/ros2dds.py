@@ -35,6 +35,11 @@ class Ros2DdsTurtleBot(ZenohStandIn):
             s.declare_publisher(keys.odom(spec.name), encoding=zenoh.Encoding.APPLICATION_CDR)
         )
         self.declare(s.declare_subscriber(keys.cmd_vel(spec.name), self.on_command))
+        self._map_pub: Any = None
+        if spec.map_pose is not None:
+            self._map_pub = self.declare(
+                s.declare_publisher(spec.map_pose.topic.strip("/"), encoding=zenoh.Encoding.APPLICATION_CDR)
+            )
         route = route_token(str(s.zid()), keys.cmd_vel(spec.name), codec.CMD_VEL_TYPENAMES[spec.cmd_vel_type])
         self.declare(s.liveliness().declare_token(route))
 
@@ -47,6 +52,9 @@ class Ros2DdsTurtleBot(ZenohStandIn):
             codec.Odometry2D(float(pose[0]), float(pose[1]), float(pose[2]), v, w, stamp_ns, "odom", "base_footprint")
         )
         self._pub.put(raw)
+
+    def publish_map_pose(self, raw: bytes) -> None:
+        self._map_pub.put(raw)
 
 
 class Ros2DdsFleet(StandInFleet[Ros2DdsTurtleBot]):

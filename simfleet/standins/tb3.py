@@ -12,7 +12,9 @@ on rmw_zenoh, :mod:`simfleet.standins.ros2dds` behind zenoh-bridge-ros2dds). Lik
 It records what it was sent (largest |v| and |w|, commands over the limits, the time of the last command and of
 the last non-zero one), so tests can check a bridge from the robot's side, and it can fall silent
 (:meth:`Tb3StandIn.mute_odometry`) or skew its clock (``clock_offset_s``) to exercise the watchdogs and the
-doctor. The fleet frame pose (``start_pose`` composed with the odometry) is the ground truth tests measure.
+doctor. Its odometry may drift (``StandInSpec.drift``: a wheel-scale error, a heading bias rate) while it moves
+exactly; with ``map_pose`` it also publishes its true fleet-frame pose plus noise, as AMCL or motion capture would.
+The fleet frame pose (``start_pose`` composed with the true motion) is the ground truth tests measure.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ import numpy as np
 
 from agent.defaults import ROBOT_MODELS
 from agent.kinematics import integrate_unicycle
+from agent.sources import DriftSpec
+from bridge.pose import PoseSource, encode_pose
 
 Model = Literal["burger", "waffle_pi"]
 PHYSICS_HZ = 100.0
@@ -57,6 +61,11 @@ class StandInSpec:
     odom_period_s: float = ODOM_PERIOD_S
     attachment: Literal["positional", "labelled"] = "positional"
     """The rmw_zenoh attachment layout the robot writes (rmw_zenoh stand-ins only; it reads both)."""
+    drift: DriftSpec = field(default_factory=DriftSpec)
+    """How the odometry errs (wheel scale, heading bias rate) and the map pose's noise."""
+    map_pose: PoseSource | None = None
+    """Publish the true fleet-frame pose plus noise on this topic (as AMCL or motion capture would) with each odometry
+    sample."""
 
 
 @dataclass
@@ -84,7 +93,11 @@ class Tb3StandIn:
         self.v_max, self.w_max = ROBOT_MODELS[spec.model].v_max, ROBOT_MODELS[spec.model].w_max
         self._lock = threading.Lock()
         self.pose = np.zeros(3)
-        """Odometry pose (x m, y m, yaw rad) in the robot's own odom frame: zero at start."""
+        """Odometry pose (x m, y m, yaw rad) in the robot's own odom frame: zero at start (drifting per ``drift``)."""
+        self.truth = np.zeros(3)
+        """Where the robot really is, in the same frame."""
+        self._rng = np.random.default_rng(abs(hash(spec.name)) % 2**32)
+        self.map_published = 0
         self.applied = (0.0, 0.0)
         """(v, w) the board drives now: the last command, stepped and clamped."""
         self.commands = CommandLog()
@@ -105,11 +118,15 @@ class Tb3StandIn:
         with self._lock:
             self._muted = muted
 
+    def publish_map_pose(self, raw: bytes) -> None:
+        """Put one CDR map pose (``spec.map_pose``'s type) on ``spec.map_pose``'s topic."""
+        raise NotImplementedError
+
     def world_pose(self) -> np.ndarray:
-        """The robot's pose in the fleet frame: ``start_pose`` composed with its odometry."""
+        """The robot's true pose in the fleet frame: ``start_pose`` composed with its motion."""
         x0, y0, th0 = self.spec.start_pose
         with self._lock:
-            x, y, th = self.pose
+            x, y, th = self.truth
         c, s = math.cos(th0), math.sin(th0)
         yaw = th0 + th
         return np.array([x0 + c * x - s * y, y0 + s * x + c * y, math.atan2(math.sin(yaw), math.cos(yaw))])
@@ -123,13 +140,24 @@ class Tb3StandIn:
         with self._lock:
             v, w = self.applied
             if dt > 0.0:
-                self.pose = integrate_unicycle(self.pose, np.asarray(v), np.asarray(w), dt)
+                d = self.spec.drift
+                self.truth = integrate_unicycle(self.truth, np.asarray(v), np.asarray(w), dt)
+                v_odom, w_odom = d.wheel_scale * v, d.wheel_scale * w + d.heading_bias_rad_s
+                self.pose = integrate_unicycle(self.pose, np.asarray(v_odom), np.asarray(w_odom), dt)
             due = now >= self._next_odom and not self._muted
             pose = self.pose.copy()
         if due:
             self._next_odom = max(self._next_odom + self.spec.odom_period_s, now)
-            self.publish_odometry(pose, v, w, time.time_ns() + int(self.spec.clock_offset_s * 1e9))
+            stamp = time.time_ns() + int(self.spec.clock_offset_s * 1e9)
+            self.publish_odometry(pose, v, w, stamp)
             self.odom_published += 1
+            source = self.spec.map_pose
+            if source is not None:
+                x, y, th = self.world_pose()
+                n = self.spec.drift.map_noise_m
+                dx, dy, dth = self._rng.normal(0.0, 1.0, 3) * np.array([n, n, 0.1 * n])
+                self.publish_map_pose(encode_pose(source.ros_type, x + dx, y + dy, th + dth, stamp, source.frame))
+                self.map_published += 1
 
     def command(self, now: float, v: float, w: float) -> None:
         """Record a command and hand it to the board."""

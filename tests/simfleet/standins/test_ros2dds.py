@@ -61,3 +61,32 @@ def test_a_stand_in_obeys_its_cmd_vel_counts_garbage_and_publishes_odometry() ->
         must_happen(lambda: len(odom) > 5 and odom[-1].x > 0.0, what="odometry of a robot driving forward")
     assert robot.applied == (0.1, 0.0)
     assert odom[-1].frame_id == "odom" and odom[-1].child_frame_id == "base_footprint"
+
+
+def test_a_drifting_stand_in_publishes_its_true_pose_as_amcl_pose_to_a_link() -> None:
+    """The odometry drifts (heading bias), the map pose is the truth; a ros2dds link with ``pose: amcl`` takes it."""
+    import dataclasses
+
+    from agent.sources import DriftSpec, PoseSpec
+    from bridge.link import LinkSettings, open_link
+    from bridge.pose import PoseSample, pose_source
+
+    router = f"tcp/127.0.0.1:{free_port()}"
+    source = pose_source(PoseSpec.model_validate("amcl"), "tb3_0")
+    drift = DriftSpec(wheel_scale=1.0, heading_bias_rad_s=0.1, map_noise_m=0.0)
+    spec = dataclasses.replace(stand_in_specs(load_fleet("exp1-square-line"))[0], drift=drift, map_pose=source)
+    got: list[PoseSample] = []
+    with (
+        zenoh_session("router", listen=[router]),
+        zenoh_session("client", connect=[router]) as s,
+        Ros2DdsFleet([spec], router) as robots,
+    ):
+        settings = LinkSettings(robot="tb3_0", session=s, v_max=0.2, w_max=0.9, pose=source)
+        with open_link("ros2dds", settings) as link:
+            link.set_pose_handler(got.append)  # type: ignore[attr-defined]
+            robot = robots["tb3_0"]
+            must_happen(lambda: len(got) > 5 and robot.pose[2] > 0.02, what="map poses while the odometry turns")
+            truth = robot.world_pose()
+    assert got[-1].frame_id == "map" and link.stats.pose_wrong_frame == 0
+    assert abs(got[-1].yaw - spec.start_pose[2]) < 1e-9 and abs(truth[2] - spec.start_pose[2]) < 1e-9  # not turning
+    assert (got[-1].x, got[-1].y) == pytest.approx(spec.start_pose[:2])
