@@ -119,7 +119,6 @@ class InventoryRobot(BaseModel):
         return v
 
 
-
 class Inventory(BaseModel):
     """The inventory file as written: the fleet file it deploys, the base station, paths, robots."""
 
@@ -221,11 +220,14 @@ def _env(values: dict[str, str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def robot_zenoh_config(inv: Inventory, r: InventoryRobot) -> tuple[str, dict[str, Any]] | None:
+def robot_zenoh_config(
+    inv: Inventory, r: InventoryRobot, pose_topic: str | None = None
+) -> tuple[str, dict[str, Any]] | None:
     """The Zenoh configuration of the robot's own ROS-side bridge (file name, JSON), if its backend has one.
 
     ``ros2dds``: zenoh-bridge-ros2dds connected to the base router over TLS with the robot's certificate, DDS
-    kept on the robot (``ros_localhost_only``), only ``odom`` and ``cmd_vel`` routed, and the robot's topics
+    kept on the robot (``ros_localhost_only``), only ``odom`` and ``cmd_vel`` routed (and ``pose_topic``, the robot's
+    map-frame pose source relative to its namespace, e.g. ``/amcl_pose``), and the robot's topics
     namespaced on the Zenoh side (``namespace``: the robot runs turtlebot3 without a namespace). A client of the
     base when the robot's agent and bridge run on the base; with ``runs: robot`` a router listening on the robot's
     loopback, where they connect.
@@ -245,7 +247,7 @@ def robot_zenoh_config(inv: Inventory, r: InventoryRobot) -> tuple[str, dict[str
                 "domain": r.ros_domain_id,
                 "ros_localhost_only": True,
                 "nodename": "zenoh_bridge_ros2dds",
-                "allow": {"publishers": ["/odom"], "subscribers": ["/cmd_vel"]},
+                "allow": {"publishers": ["/odom", *([pose_topic] if pose_topic else [])], "subscribers": ["/cmd_vel"]},
             }
         }
         return "zenoh-bridge-ros2dds.json5", cfg
@@ -291,7 +293,8 @@ def render(inv: Inventory, fleet: Fleet, out: Path) -> list[Path]:
             robot_units += [f"triform-{role}@{r.name}.service" for role in ROLES]
             if r.backend == "dds":
                 env["CYCLONEDDS_URI"] = LOOPBACK_XML
-        zc = robot_zenoh_config(inv, r)
+        pose = fleet.pose(r.name)
+        zc = robot_zenoh_config(inv, r, None if pose.topic is None else pose.resolved_topic(""))
         if zc is not None:
             name, cfg = zc
             write(f"{r.name}/{name}", _json(cfg))

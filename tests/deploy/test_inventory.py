@@ -178,3 +178,15 @@ def test_the_committed_example_is_what_the_example_inventory_renders(tmp_path: P
     assert sorted(committed) == sorted(rendered), hint
     for rel, text in rendered.items():
         assert committed[rel] == text, f"deploy/example/{rel} is stale; {hint}"
+
+
+def test_a_ros2dds_robot_with_an_amcl_pose_source_has_its_bridge_route_amcl_pose() -> None:
+    from bridge.inventory import robot_zenoh_config
+
+    inv, _ = load_inventory(EXAMPLE)
+    tb3_0 = next(r for r in inv.robots if r.name == "tb3_0")  # ros2dds
+    plain = robot_zenoh_config(inv, tb3_0)
+    amcl = robot_zenoh_config(inv, tb3_0, "/amcl_pose")
+    assert plain is not None and amcl is not None
+    assert plain[1]["plugins"]["ros2dds"]["allow"]["publishers"] == ["/odom"]
+    assert amcl[1]["plugins"]["ros2dds"]["allow"]["publishers"] == ["/odom", "/amcl_pose"]
