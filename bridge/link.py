@@ -252,7 +252,6 @@ def fleet_link_settings(
     that stamps commands (default: the system's).
     """
     from bridge.pose import pose_source
-    from bridge.rosnames import ros_namespace
 
     entry = fleet.robot(robot)
     v_max, w_max = fleet.limits(robot)
@@ -271,9 +270,19 @@ def fleet_link_settings(
         options=options,
         v_max=v_max,
         w_max=w_max,
-        pose=pose_source(fleet.pose(robot), ros_namespace(robot, options)),
+        pose=pose_source(fleet.pose(robot), robot_namespace(robot, options)),
         **({} if wall_ns is None else {"wall_ns": wall_ns}),
     )
+
+
+def robot_namespace(robot: str, options: dict[str, Any]) -> str:
+    """The robot's ROS namespace, or its name when ``options.namespace`` is unusable (its link says why on open)."""
+    from bridge.rosnames import ros_namespace
+
+    try:
+        return ros_namespace(robot, options)
+    except ValueError:
+        return robot
 
 
 def zenoh_published(backend: str, robot: str, cmd_sent: int) -> dict[str, int]:

@@ -48,9 +48,10 @@ from bridge.link import (
     OdometryHandler,
     OdometrySample,
     VelocityCommand,
+    robot_namespace,
 )
 from bridge.pose import PoseHandler, decode_pose, odometry_frames
-from bridge.rosnames import dds_type_name, ros_namespace
+from bridge.rosnames import dds_type_name
 
 log = logging.getLogger(__name__)
 
@@ -149,7 +150,7 @@ class LinkBase(ABC):
         self._cmd_vel_readers: dict[str, str] = {}
         """The robot's cmd_vel readers seen in its graph (not this link's own), by their key: their DDS type names."""
         self._pose_handler: PoseHandler | None = None
-        self._odom_frames = odometry_frames(self._namespace_or_name(settings))
+        self._odom_frames = odometry_frames(robot_namespace(settings.robot, settings.options))
         try:
             self._open()
             if settings.pose is not None:
@@ -169,13 +170,6 @@ class LinkBase(ABC):
         """Subscribe the ROS topic ``topic`` (fully qualified) of ``ros_type``; hand each sample's CDR and its receipt
         (``time.monotonic_ns()``) to ``deliver``. What a backend must do to carry a pose source."""
         raise LinkError(f"{self.robot}: the {self.backend} backend cannot subscribe {topic} (pose sources)")
-
-    @staticmethod
-    def _namespace_or_name(settings: LinkSettings) -> str:
-        try:
-            return ros_namespace(settings.robot, settings.options)
-        except ValueError:
-            return settings.robot
 
     def set_pose_handler(self, handler: PoseHandler | None) -> None:
         """The callback given every map-frame pose of ``settings.pose`` in its frame (others counted, dropped)."""

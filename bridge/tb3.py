@@ -300,8 +300,10 @@ class Tb3Bridge:
                 self._placement = Placement.anchored(self._odom_now, self._map_pose)
                 self.counters.poses_applied += 1
             placement = self._placement
-        if placement is None:
-            return  # a pose source configured and no pose yet: the robot is nowhere
+        if placement is None:  # a pose source configured and no pose yet: the robot is nowhere
+            with self._lock:
+                self.counters.odom_received += 1
+            return
         x, y, heading = placement.to_fleet(o.x, o.y, o.yaw)
         px, py = x + self.s.L * math.cos(heading), y + self.s.L * math.sin(heading)
         in_range = abs(o.linear_x) <= MAX_SPEED_M_S and abs(o.angular_z) <= MAX_TURN_RAD_S
