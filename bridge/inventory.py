@@ -118,12 +118,6 @@ class InventoryRobot(BaseModel):
             raise ValueError(f"{v!r} is not a usable robot name (like tb3_0; not base, monitor, operator or router)")
         return v
 
-    @model_validator(mode="after")
-    def _rmw_zenoh_needs_jazzy(self) -> InventoryRobot:
-        if self.backend == "rmw_zenoh" and self.distro == "humble":
-            raise ValueError(f"{self.name}: rmw_zenoh needs ROS 2 Jazzy or later (Humble has no rmw_zenoh_cpp)")
-        return self
-
 
 class Inventory(BaseModel):
     """The inventory file as written: the fleet file it deploys, the base station, paths, robots."""
@@ -174,6 +168,8 @@ def deployed_fleet(inv: Inventory, fleet: Fleet) -> Fleet:
         entry.update(
             backend=r.backend, cmd_vel=CMD_VEL_OF[r.distro], model=r.model, ros_domain_id=r.ros_domain_id
         )  # fmt: skip
+        if r.backend == "rmw_zenoh" and r.distro == "humble":  # Humble's rmw_zenoh (0.1.x) has no type hashes
+            entry["rmw_zenoh"] = {**entry.get("rmw_zenoh", {}), "type_hash": "none"}
     data["network"]["emulated"] = False
     data["ops"]["stop_channel"] = True  # the base's triform-router holds the stop channel's token
     data["zenoh"] = {"router": [f"tls/{inv.base.host}:{inv.base.port}"], "mode": "client"}
@@ -222,11 +218,14 @@ def _env(values: dict[str, str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def robot_zenoh_config(inv: Inventory, r: InventoryRobot) -> tuple[str, dict[str, Any]] | None:
+def robot_zenoh_config(
+    inv: Inventory, r: InventoryRobot, pose_topic: str | None = None
+) -> tuple[str, dict[str, Any]] | None:
     """The Zenoh configuration of the robot's own ROS-side bridge (file name, JSON), if its backend has one.
 
     ``ros2dds``: zenoh-bridge-ros2dds connected to the base router over TLS with the robot's certificate, DDS
-    kept on the robot (``ros_localhost_only``), only ``odom`` and ``cmd_vel`` routed, and the robot's topics
+    kept on the robot (``ros_localhost_only``), only ``odom`` and ``cmd_vel`` routed (and ``pose_topic``, the robot's
+    map-frame pose source relative to its namespace, e.g. ``/amcl_pose``), and the robot's topics
     namespaced on the Zenoh side (``namespace``: the robot runs turtlebot3 without a namespace). A client of the
     base when the robot's agent and bridge run on the base; with ``runs: robot`` a router listening on the robot's
     loopback, where they connect.
@@ -246,7 +245,7 @@ def robot_zenoh_config(inv: Inventory, r: InventoryRobot) -> tuple[str, dict[str
                 "domain": r.ros_domain_id,
                 "ros_localhost_only": True,
                 "nodename": "zenoh_bridge_ros2dds",
-                "allow": {"publishers": ["/odom"], "subscribers": ["/cmd_vel"]},
+                "allow": {"publishers": ["/odom", *([pose_topic] if pose_topic else [])], "subscribers": ["/cmd_vel"]},
             }
         }
         return "zenoh-bridge-ros2dds.json5", cfg
@@ -292,11 +291,13 @@ def render(inv: Inventory, fleet: Fleet, out: Path) -> list[Path]:
             robot_units += [f"triform-{role}@{r.name}.service" for role in ROLES]
             if r.backend == "dds":
                 env["CYCLONEDDS_URI"] = LOOPBACK_XML
-        zc = robot_zenoh_config(inv, r)
+        pose = fleet.pose(r.name)
+        zc = robot_zenoh_config(inv, r, None if pose.topic is None else pose.resolved_topic(""))
         if zc is not None:
             name, cfg = zc
             write(f"{r.name}/{name}", _json(cfg))
             if r.backend == "ros2dds":
+                env["ROS_DISTRO"] = r.distro  # else the bridge takes the robot for Iron and later (type hashes)
                 env["ZENOH_BRIDGE_ROS2DDS"] = p.zenoh_bridge_ros2dds
                 env["ZENOH_BRIDGE_CONFIG"] = f"{p.config}/{name}"
                 robot_units.insert(0, "triform-ros2dds.service")

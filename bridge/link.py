@@ -43,6 +43,7 @@ if TYPE_CHECKING:
     import zenoh
 
     from agent.fleetfile import Fleet
+    from bridge.pose import PoseSource
 
 CmdVelType = Literal["Twist", "TwistStamped"]
 Backend = Literal["ros2dds", "rmw_zenoh", "dds", "rclpy"]
@@ -109,6 +110,13 @@ class LinkStats:
     odom_malformed: int = 0
     odom_unhandled: int = 0
     cmd_refused: int = 0
+    odom_wrong_frame: int = 0
+    """Odometry samples dropped for frame ids other than the robot's ``odom``/``base_footprint``."""
+    pose_received: int = 0
+    """Map-frame poses (``LinkSettings.pose``) handed over; ``pose_malformed`` did not decode, ``pose_wrong_frame``
+    were in another frame than the source's: both dropped."""
+    pose_malformed: int = 0
+    pose_wrong_frame: int = 0
     cmd_vel_refusal: str | None = None
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
 
@@ -123,6 +131,10 @@ class LinkStats:
         odom_malformed: int = 0,
         odom_unhandled: int = 0,
         cmd_refused: int = 0,
+        odom_wrong_frame: int = 0,
+        pose_received: int = 0,
+        pose_malformed: int = 0,
+        pose_wrong_frame: int = 0,
     ) -> None:
         """Thread-safe increment (links count from receive threads)."""
         with self._lock:
@@ -134,6 +146,10 @@ class LinkStats:
             self.odom_malformed += odom_malformed
             self.odom_unhandled += odom_unhandled
             self.cmd_refused += cmd_refused
+            self.odom_wrong_frame += odom_wrong_frame
+            self.pose_received += pose_received
+            self.pose_malformed += pose_malformed
+            self.pose_wrong_frame += pose_wrong_frame
 
     def snapshot(self) -> dict[str, int]:
         with self._lock:
@@ -146,6 +162,10 @@ class LinkStats:
                 "odom_malformed": self.odom_malformed,
                 "odom_unhandled": self.odom_unhandled,
                 "cmd_refused": self.cmd_refused,
+                "odom_wrong_frame": self.odom_wrong_frame,
+                "pose_received": self.pose_received,
+                "pose_malformed": self.pose_malformed,
+                "pose_wrong_frame": self.pose_wrong_frame,
             }
 
 
@@ -161,6 +181,7 @@ class LinkSettings:
     bridge applies them: :meth:`agent.fleetfile.Fleet.limits`). ``wall_ns`` is the wall clock (ns since the
     Unix epoch) that stamps a command sent without a stamp. ``cmd_vel_auto``: send in whatever type the robot's
     own cmd_vel reader has (learnt from its graph; ``dds`` and ``rclpy`` only so far) rather than ``cmd_vel_type``.
+    ``pose``: a map-frame pose topic the link subscribes too (:mod:`bridge.pose`; ``None``: odometry alone).
     """
 
     robot: str
@@ -172,6 +193,7 @@ class LinkSettings:
     w_max: float = field(kw_only=True)
     wall_ns: Callable[[], int] = field(default=time.time_ns, kw_only=True, repr=False, compare=False)
     cmd_vel_auto: bool = field(default=False, kw_only=True)
+    pose: PoseSource | None = field(default=None, kw_only=True)
 
 
 @runtime_checkable
@@ -232,9 +254,14 @@ def fleet_link_settings(
     on the same robot (the guard) shows up in the robot's ROS graph under a name of its own; ``wall_ns`` is the
     clock that stamps commands (default: the system's).
     """
+    from bridge.pose import pose_source
+
     entry = fleet.robot(robot)
     v_max, w_max = fleet.limits(robot)
     options = dict(entry.options)
+    if entry.backend == "rmw_zenoh":
+        for k, v in entry.rmw_zenoh.model_dump().items():
+            options.setdefault(k, v)
     if node_name is not None and entry.backend in ("rmw_zenoh", "rclpy"):
         options.setdefault("node_name", node_name)
     return LinkSettings(
@@ -246,8 +273,19 @@ def fleet_link_settings(
         options=options,
         v_max=v_max,
         w_max=w_max,
+        pose=pose_source(fleet.pose(robot), robot_namespace(robot, options)),
         **({} if wall_ns is None else {"wall_ns": wall_ns}),
     )
+
+
+def robot_namespace(robot: str, options: dict[str, Any]) -> str:
+    """The robot's ROS namespace, or its name when ``options.namespace`` is unusable (its link says why on open)."""
+    from bridge.rosnames import ros_namespace
+
+    try:
+        return ros_namespace(robot, options)
+    except ValueError:
+        return robot
 
 
 def zenoh_published(backend: str, robot: str, cmd_sent: int) -> dict[str, int]:

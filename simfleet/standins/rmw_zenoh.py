@@ -3,8 +3,9 @@
 Each stand-in is what ros2/rmw_zenoh's ``docs/design.md`` says a turtlebot3_node in namespace ``/<ns>`` puts on
 Zenoh: the liveliness tokens of node ``/<ns>/turtlebot3_node``, of its subscription on ``/<ns>/cmd_vel``
 (``Twist`` on Humble-style robots, ``TwistStamped`` otherwise) and its publisher on ``/<ns>/odom``; odometry on
-``<domain>/<ns>/odom/nav_msgs::msg::dds_::Odometry_/RIHS01_...`` with the 33-byte attachment, about every 50 ms.
-Commands are taken from ``<domain>/<ns>/cmd_vel/<type>/<hash>`` only with a well-formed attachment (as
+``<domain>/<ns>/odom/nav_msgs::msg::dds_::Odometry_/RIHS01_...`` with the attachment in the layout of the robot's
+release (``StandInSpec.attachment``: positional, or labelled as Jazzy 0.2.0-0.2.3), about every 50 ms. Commands are
+taken from ``<domain>/<ns>/cmd_vel/<type>/<hash>`` only with a well-formed attachment of either layout (as
 rmw_zenoh's subscriptions do); others are counted malformed. What it does with them is
 :class:`simfleet.standins.tb3.Tb3StandIn`'s. It is built from :mod:`bridge.rmw_zenoh`'s key and token functions,
 so it checks the bridge's side for consistency, not against rmw_zenoh_cpp itself (the golden tests do that).
@@ -56,6 +57,14 @@ class RmwZenohTurtleBot(ZenohStandIn):
             self._session.declare_publisher(self.odom_key, encoding=zenoh.Encoding.APPLICATION_CDR)
         )
         self.declare(self._session.declare_subscriber(self.cmd_key, self.on_command))
+        self._map_pub: Any = None
+        self._map_seq = 1
+        self._map_gid = entity_gid(f"{self.tokens[0]}/map_pose")
+        if spec.map_pose is not None:
+            m = spec.map_pose
+            self._map_pub = self.declare(
+                self._session.declare_publisher(data_key(d, m.topic, m.ros_type, codec.rihs01(m.ros_type)))
+            )
 
     def decode_command(self, sample: Any) -> tuple[float, float]:
         if sample.attachment is None:
@@ -70,9 +79,14 @@ class RmwZenohTurtleBot(ZenohStandIn):
             codec.Odometry2D(float(pose[0]), float(pose[1]), float(pose[2]), v, w, stamp_ns, f"{ns}/odom",
                              f"{ns}/base_footprint")
         )  # fmt: skip
-        attachment = Attachment(self._seq, time.time_ns(), self._gid).pack()
+        attachment = Attachment(self._seq, time.time_ns(), self._gid).pack(self.spec.attachment)
         self._seq += 1
         self._pub.put(raw, attachment=attachment)
+
+    def publish_map_pose(self, raw: bytes) -> None:
+        attachment = Attachment(self._map_seq, time.time_ns(), self._map_gid).pack(self.spec.attachment)
+        self._map_seq += 1
+        self._map_pub.put(raw, attachment=attachment)
 
 
 class RmwZenohFleet(StandInFleet[RmwZenohTurtleBot]):
