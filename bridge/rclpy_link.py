@@ -33,6 +33,7 @@ import importlib
 import logging
 import threading
 import time
+from collections.abc import Callable
 from types import ModuleType
 from typing import Any
 
@@ -133,6 +134,20 @@ class RclpyLink(LinkBase):
         self._executor.add_node(self._node)
         self._thread = threading.Thread(target=self._spin, name=f"rclpy-{settings.robot}", daemon=True)
         self._thread.start()
+
+    def _subscribe_topic(self, topic: str, ros_type: str, deliver: Callable[[bytes, int], None]) -> None:
+        """A raw subscription of ``topic`` (``pkg/msg/Name``, imported from the ROS 2 installation) in the ROS QoS;
+        each sample's CDR goes to ``deliver`` from the executor's thread."""
+        pkg, _, name = ros_type.split("/")
+        try:
+            kind = getattr(importlib.import_module(f"{pkg}.msg"), name)
+        except (ImportError, AttributeError):
+            raise LinkError(f"{self.robot}: this ROS 2 installation has no {ros_type} (for {topic})") from None
+
+        def on_sample(raw: bytes) -> None:
+            deliver(bytes(raw), time.monotonic_ns())
+
+        self._node.create_subscription(kind, topic, on_sample, self._qos, raw=True)
 
     def _publisher_for(self, kind: CmdVelType) -> Any:
         """The ``cmd_vel`` publisher of ``kind``, created on first use (under :attr:`_lock` once the link is open)."""

@@ -36,6 +36,8 @@ if __package__ in (None, ""):  # run as a script by another venv's Python: find 
 
 import numpy as np
 
+from agent.sources import DriftSpec
+from bridge.pose import PoseSource
 from simfleet.standins.tb3 import StandInFleet, StandInSpec, Tb3StandIn
 
 QOS_DEPTH = 10
@@ -168,6 +170,10 @@ def load_specs(text: str) -> list[StandInSpec]:
     out = []
     for item in json.loads(text):
         item["start_pose"] = tuple(item.get("start_pose", (0.0, 0.0, 0.0)))
+        if "drift" in item:
+            item["drift"] = DriftSpec(**item["drift"])
+        if item.get("map_pose") is not None:
+            item["map_pose"] = PoseSource(**item["map_pose"])
         out.append(StandInSpec(**item))
     return out
 

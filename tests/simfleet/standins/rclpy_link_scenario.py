@@ -6,6 +6,8 @@ writes ``OUT/result.json``.
   (:func:`tests.bridge.refusal.assert_refuses_to_drive`) and the robots receive nothing;
 - ``tb3_2`` subscribes Twist and its link has ``cmd_vel: auto``: it drives once it has seen the robot's
   subscription, clamps an over-limit command and sends zero for a non-finite one;
+- ``tb3_3`` (no robot) has an amcl pose source: a ROS 2 node here publishes PoseWithCovarianceStamped on
+  ``/tb3_3/amcl_pose`` in ``map`` and in ``odom``: the first reach the link's pose handler, the others are counted;
 - then ``triform doctor``'s examination of ``tb3_0`` (as TwistStamped) and ``tb3_2`` (auto) through rclpy.
 """
 
@@ -21,6 +23,7 @@ from agent.fleetfile import Fleet, build_fleet, load_fleet
 from bridge.ddsconfig import unused_domain_id
 from bridge.doctor import examine
 from bridge.link import LinkSettings, OdometrySample, VelocityCommand, open_link
+from bridge.pose import PoseSample, PoseSource
 from bridge.rclpy_link import RclpyLink
 from simfleet.standins.tb3 import StandInSpec
 from tests.bridge.refusal import assert_refuses_to_drive
@@ -62,6 +65,13 @@ def link_scenario(out: Path) -> dict[str, Any]:
         auto.send_velocity(VelocityCommand(float("nan"), 0.2))
         must_happen(lambda: (seen[-1].linear_x, seen[-1].angular_z) == (0.0, 0.0), what="tb3_2 stopped")
         must_happen(lambda: all(odometry.values()), what="odometry from every robot")
+        posed = open_link("rclpy", LinkSettings(
+            robot="tb3_3", ros_domain_id=domain, v_max=V_MAX, w_max=W_MAX, pose=AMCL))  # fmt: skip
+        assert isinstance(posed, RclpyLink)
+        links["tb3_3"] = posed
+        poses: list[PoseSample] = []
+        posed.set_pose_handler(poses.append)
+        publish_poses(domain, posed, poses)
         stats = {name: link.stats.snapshot() for name, link in links.items()}
         refusals = {name: link.stats.cmd_vel_refusal for name, link in links.items()}
         graph = {name: link.graph_name() for name, link in links.items()}
@@ -74,7 +84,39 @@ def link_scenario(out: Path) -> dict[str, Any]:
         report = robots.stop()
     closed = all(link.closed for link in links.values())
     return {"stats": stats, "refusals": refusals, "robots": report["robots"], "errors": report["errors"],
-            "graph": graph, "closed": closed, "doctor": doctor}  # fmt: skip
+            "graph": graph, "closed": closed, "doctor": doctor,
+            "poses": [(p.x, p.y, p.yaw, p.frame_id) for p in poses]}  # fmt: skip
+
+
+AMCL = PoseSource("amcl", "/tb3_3/amcl_pose", "geometry_msgs/msg/PoseWithCovarianceStamped", "map")
+
+
+def publish_poses(domain: int, link: RclpyLink, poses: list[PoseSample]) -> None:
+    """Put map poses (x 1.5, y -0.5, yaw 0) and odom-frame ones on ``AMCL.topic`` until the link has taken three of
+    each kind."""
+    import rclpy
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context, domain_id=domain)
+    node = rclpy.create_node("amcl_stand_in", context=context)
+    try:
+        pub = node.create_publisher(PoseWithCovarianceStamped, AMCL.topic, 10)
+
+        def put() -> bool:
+            for frame in ("map", "odom"):
+                msg = PoseWithCovarianceStamped()
+                msg.header.frame_id = frame
+                msg.pose.pose.position.x, msg.pose.pose.position.y = 1.5, -0.5
+                msg.pose.pose.orientation.w = 1.0
+                pub.publish(msg)
+            st = link.stats.snapshot()
+            return st["pose_received"] >= 3 and st["pose_wrong_frame"] >= 3
+
+        must_happen(put, what="tb3_3's link taking map poses and refusing odom ones")
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
 
 
 def doctor_fleet(domain: int) -> Fleet:

@@ -35,7 +35,7 @@ class RosProcess:
     def __init__(self, python: Path, role: str, specs: list[Any], report: Path, log: Path) -> None:
         self.report_path = report
         self._log = log.open("wb")
-        payload = json.dumps([asdict(s) for s in specs])
+        payload = json.dumps([asdict(s) for s in specs], default=lambda o: o.model_dump())  # DriftSpec
         self.proc = subprocess.Popen(
             [str(python), str(STANDIN), role, payload, "--report", str(report)],
             stdout=subprocess.PIPE, stderr=self._log,

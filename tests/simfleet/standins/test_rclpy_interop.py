@@ -290,7 +290,11 @@ def test_the_rclpy_link_refuses_a_robot_of_another_cmd_vel_type(distro: str, tmp
     assert (auto["max_abs_linear"], auto["max_abs_angular"]) == (0.26, 1.82)
     assert result["stats"]["tb3_2"] | {"odom_received": 0} == {
         "cmd_sent": 3, "cmd_nonfinite": 1, "cmd_clamped": 1, "cmd_after_close": 0, "odom_received": 0,
-        "odom_malformed": 0, "odom_unhandled": 0, "cmd_refused": 0}  # fmt: skip
+        "odom_malformed": 0, "odom_unhandled": 0, "cmd_refused": 0, "odom_wrong_frame": 0,
+        "pose_received": 0, "pose_malformed": 0, "pose_wrong_frame": 0}  # fmt: skip
+    assert result["stats"]["tb3_3"]["pose_received"] == len(result["poses"]) >= 3
+    assert result["stats"]["tb3_3"]["pose_wrong_frame"] >= 3 and result["stats"]["tb3_3"]["pose_malformed"] == 0
+    assert {tuple(p) for p in result["poses"]} == {(1.5, -0.5, 0.0, "map")}
     assert result["graph"]["tb3_2"] == "/tb3_2/triform_bridge"  # (the robot's view of it: the square's test)
     refusal = "the robot subscribes cmd_vel as Twist but the fleet file says TwistStamped (set cmd_vel: Twist or auto)"
     assert f"{refusal}: its bridge refuses to drive it" in result["doctor"]["tb3_0"]
