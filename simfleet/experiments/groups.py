@@ -41,6 +41,8 @@ from simfleet.batch.run import BatchRun, run_batch
 from simfleet.world.scenario import Outcome
 from simfleet.world.starts import StartKind, start_poses, trial_seeds
 
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+"""libyaml's emitter when PyYAML has it (the same YAML, tens of times faster than the pure-Python one)."""
 STUCK_SPEED_M_S = 1e-3
 CHUNK_TRIALS = 4096
 """Trials run (and appended) together; an interrupted run loses at most one chunk per group."""
@@ -281,7 +283,9 @@ def run_groups(
     """
     out.mkdir(parents=True, exist_ok=True)
     path = out / "trials.jsonl"
-    done = {(r.group, r.trial) for r in load_records(path)}
+    names = {g.name for g in groups}
+    keep = {(r.group, r.trial): r for r in load_records(path) if r.group in names and r.trial < trials}
+    done = set(keep)
     for g in groups:
         todo = np.array([t for t in range(trials) if (g.name, t) not in done], dtype=np.int64)
         if progress is not None:
@@ -295,10 +299,9 @@ def run_groups(
             wall, cpu = time.perf_counter() - w0, time.process_time() - c0
             recs = records_of(g, run, idx.tolist(), seeds.tolist(), wall, cpu)
             _append_lines(path, [r.model_dump_json() for r in recs])
+            keep.update(((r.group, r.trial), r) for r in recs)
             if on_chunk is not None:
                 on_chunk(g, recs, poses)
-    names = {g.name for g in groups}
-    keep = {(r.group, r.trial): r for r in load_records(path) if r.group in names and r.trial < trials}
     order = {g.name: n for n, g in enumerate(groups)}
     return sorted(keep.values(), key=lambda r: (order[r.group], r.trial))
 
@@ -399,6 +402,6 @@ def save_failures(folder: Path, group: Group, recs: list[TrialRecord], poses: np
         if rec.success or have + written >= limit:
             continue
         path = folder / f"{prefix}-trial{rec.trial:05d}.yaml"
-        path.write_text(yaml.safe_dump(failure_scenario(group, rec, pose), sort_keys=False))
+        path.write_text(yaml.dump(failure_scenario(group, rec, pose), Dumper=_DUMPER, sort_keys=False))
         written += 1
     return written

@@ -1,16 +1,14 @@
 """Figures of experiment folders: outcome bars and convergence-time curves (Monte-Carlo), loss x latency
-heatmaps (sweeps), growth with the number of agents (large formations). Matplotlib, Agg backend."""
+heatmaps (sweeps), growth with the number of agents (large formations). Matplotlib figures without pyplot (each
+saved by its own canvas: no backend or figure manager to import)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 
 from simfleet.experiments.groups import TrialRecord
 
@@ -24,18 +22,23 @@ OUTCOME_COLORS = {
 }
 
 
+def _subplots(*grid: int, figsize: tuple[float, float], **kw: Any) -> tuple[Figure, Any]:
+    """A figure and its axes, as ``pyplot.subplots`` gives them."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(*grid, **kw)
+
+
 def _save(fig: Any, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
 def plot_outcomes(groups: dict[str, dict[str, Any]], title: str, path: Path) -> Path:
     """Stacked outcome fractions per group, with the success rate's 95% interval."""
     names = list(groups)
-    fig, ax = plt.subplots(figsize=(max(4.5, 1.3 * len(names) + 2.5), 4.2))
+    fig, ax = _subplots(figsize=(max(4.5, 1.3 * len(names) + 2.5), 4.2))
     x = np.arange(len(names))
     bottom = np.zeros(len(names))
     for outcome, color in OUTCOME_COLORS.items():
@@ -64,7 +67,7 @@ def plot_outcomes(groups: dict[str, dict[str, Any]], title: str, path: Path) -> 
 
 def plot_convergence(records: dict[str, list[TrialRecord]], duration: float, title: str, path: Path) -> Path:
     """Fraction of trials formed (and staying formed) by time t, per group; and the histogram of those times."""
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+    fig, (ax, ax2) = _subplots(1, 2, figsize=(10, 4))
     every = [r.convergence_time_s for rs in records.values() for r in rs if r.success and r.convergence_time_s]
     top = min(duration, 1.05 * max(every)) if every else duration
     bins = np.linspace(0.0, top, 41)
@@ -93,7 +96,7 @@ def plot_sweep(cells: list[dict[str, Any]], key: str, label: str, title: str, pa
     methods = sorted({c["method"] for c in cells})
     losses = sorted({c["loss"] for c in cells})
     lats = sorted({c["latency_s"] for c in cells})
-    fig, axes = plt.subplots(1, len(methods), figsize=(4.6 * len(methods) + 0.8, 4.0), squeeze=False)
+    fig, axes = _subplots(1, len(methods), figsize=(4.6 * len(methods) + 0.8, 4.0), squeeze=False)
     is_rate = key == "success"
     for ax, m in zip(axes[0], methods, strict=True):
         grid = np.full((len(lats), len(losses)), np.nan)
@@ -120,7 +123,7 @@ def plot_sweep(cells: list[dict[str, Any]], key: str, label: str, title: str, pa
 
 def plot_large(cells: list[dict[str, Any]], title: str, path: Path) -> Path:
     """Convergence time, success and cost per agent-step against the number of agents, per shape."""
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    fig, axes = _subplots(1, 3, figsize=(14, 4))
     for shape in sorted({c["shape"] for c in cells}):
         cs = sorted((c for c in cells if c["shape"] == shape), key=lambda c: c["agents"])
         n = [c["agents"] for c in cs]

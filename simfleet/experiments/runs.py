@@ -19,7 +19,6 @@ from agent.files import write_json
 from agent.formation import Formation, build_formation, load_formation
 from agent.safetyspec import SafetySpec
 from simfleet.batch.engine import BatchSpec, NetworkSpec
-from simfleet.experiments import plots as exp_plots
 from simfleet.experiments.groups import (
     Group,
     TrialRecord,
@@ -167,6 +166,8 @@ def montecarlo(
         }
         for g in groups
     ]
+    from simfleet.experiments import plots as exp_plots
+
     title = f"{f.name}, {c.robot.model}, {c.trials} trials per group, {c.duration:g} s, {_filter(c)}"
     figs = [
         exp_plots.plot_outcomes({x["name"]: x["summary"] for x in cells}, f"outcomes: {title}", out / "outcomes.png"),
@@ -215,6 +216,8 @@ def sweep(
         }
         for g in groups
     ]
+    from simfleet.experiments import plots as exp_plots
+
     title = f"{f.name}, {c.robot.model}, {start} starts, {c.trials} trials per cell, {c.duration:g} s, {_filter(c)}"
     figs = [
         exp_plots.plot_sweep(cells, "success", "success rate", f"success: {title}", out / "sweep_success.png"),
@@ -253,6 +256,8 @@ def large(
     meta = {"sizes": list(sizes), "shapes": list(shapes), "methods": list(methods), "start": start}
     by_group = _run(out, "large", meta, groups, c, bar)
     cells = [{"name": g.name, **labels[g.name], "summary": summarize_group(by_group[g.name], g.spec)} for g in groups]
+    from simfleet.experiments import plots as exp_plots
+
     figs = []
     for m in methods:
         mine = [x for x in cells if x["method"] == m]

@@ -67,17 +67,17 @@ def start_pose(kind: StartKind, formation: Formation, seed: np.uint64) -> FloatA
 
 def _separated_points(n: int, half: float, sep: float, rng: np.random.Generator) -> FloatArray:
     """``n`` points uniform in ``[-half, half]^2``, each redrawn until farther than ``sep`` from those before."""
-    pts = np.empty((n, 2))
-    k = 0
+    xs: list[float] = []
+    ys: list[float] = []
+    sep2 = sep * sep
     for _ in range(1000):
-        cand = rng.uniform(-half, half, (4 * n, 2))
-        for q in cand:
-            d = pts[:k] - q
-            if k == 0 or float((d * d).sum(axis=1).min()) > sep * sep:
-                pts[k] = q
-                k += 1
-                if k == n:
-                    return pts
+        # Python floats: the same arithmetic as numpy's on pairs, without its per-call cost
+        for x, y in rng.uniform(-half, half, (4 * n, 2)).tolist():
+            if all((px - x) * (px - x) + (py - y) * (py - y) > sep2 for px, py in zip(xs, ys, strict=True)):
+                xs.append(x)
+                ys.append(y)
+                if len(xs) == n:
+                    return np.column_stack((xs, ys))
     raise ValueError(f"cannot place {n} agents {sep:g} m apart in a box of half-width {half:g} m")
 
 
