@@ -7,7 +7,8 @@ substep, every agent takes its nominal velocity (the law's, a unicycle's saturat
 its share of every pair's constraint with the robots within sensing range (:func:`nominal_and_blocked`, over all
 lanes of a block at once, each pair's row computed once for both ends), and only an agent that one of them binds
 solves its QP over those rows and its velocity limits (:func:`filter_lane`). The deadlock clocks and the counts
-move on when the substep is accepted (:func:`commit_lane`, :func:`count_step`).
+move on when the substep is accepted (:func:`commit_lane`, :func:`count_step`). The functions of one lane are
+inlined into their block's loop: called, each took the whole batch as an argument, which cost more than its work.
 
 The filter sees the true positions (it stands for each robot's own range sensing), also when the law sees positions
 received over the network model. The integrator that holds the filtered velocities is in
@@ -101,7 +102,7 @@ def nominal_and_blocked(agents, guard, b, robot, safety):  # type: ignore[no-unt
                 guard[b, BLOCKED, j, t] = 1.0 if bj else guard[b, BLOCKED, j, t]
 
 
-@jit
+@inline
 def filter_lane(batch, b, t):  # type: ignore[no-untyped-def]
     """The velocity each agent of lane ``t`` holds over the substep (``HELD_UX``, ``HELD_UY``), after
     :func:`nominal_and_blocked`: its nominal one, or where a barrier row binds it the QP's (turned first while it
@@ -145,7 +146,7 @@ def filter_lane(batch, b, t):  # type: ignore[no-untyped-def]
         guard[b, INFEASIBLE, i, t] = 1.0 if infeasible else 0.0
 
 
-@jit
+@inline
 def commit_lane(batch, b, t, h):  # type: ignore[no-untyped-def]
     """Lane ``t``'s deadlock clocks and counts after it accepted a substep of ``h`` seconds (``agent.safety``'s
     ``escape_update``, as :meth:`agent.safety.FleetFilter.commit` keeps them)."""

@@ -69,6 +69,7 @@ from simfleet.batch.kernels.layout import (
     Y_START,
     X,
     Y,
+    inline,
     jit,
 )
 from simfleet.batch.kernels.net import receive
@@ -202,7 +203,7 @@ def _apply(agents, trials, b, unicycle):  # type: ignore[no-untyped-def]
                 agents[b, X + f, i, t] = moved if (start or act == RETRY) else keep
 
 
-@jit
+@inline
 def held_substep(batch, b, t):  # type: ignore[no-untyped-def]
     """The substep (s) over which lane ``t``'s agents hold their filtered velocities (``simfleet.sim.engine``'s
     ``_held_step`` bounds): the time left and the stiffness (``h * lambda <= STIFF_LIMIT``), then a fifth of the
@@ -287,7 +288,7 @@ def _apply_held(batch, b):  # type: ignore[no-untyped-def]
                 agents[b, TH, i, t] = agents[b, TH_START, i, t]
 
 
-@jit
+@inline
 def _decide_held(batch, b, t):  # type: ignore[no-untyped-def]
     """One move of a held-step trial after its evaluation (sets ``ACTION``; ``START`` lanes get their substep
     in :func:`_start_held`)."""
