@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from agent.metrics import shape_error
 from agent.types import FloatArray, IntArray
 from simfleet.batch.engine import DEFAULT_BLOCK, BatchSim, BatchSpec, check_starts
+from simfleet.batch.warm import ensure_compiled
 
 DEFAULT_CHUNK = 1024
 """Trials one thread runs start to end; their state (about 1 kB per agent) stays in the core's cache."""
@@ -218,8 +219,11 @@ def run_batch(
     two chunks (``processes=None``), threads if ``processes=False``. Threads share the GIL between the
     compiled calls of every step, which on this machine costs most of the second core; processes do not.
     ``progress`` receives trial-steps as they are done (threads: every step; processes: per finished chunk).
+    The kernels are compiled (or loaded) first, in this process, saying so on stderr when they are compiled
+    (:func:`simfleet.batch.warm.ensure_compiled`).
     On Ctrl-C or an error in one chunk the others stop, then the exception propagates.
     """
+    ensure_compiled()
     pose = np.asarray(start_pose, dtype=np.float64)
     if pose.ndim == 3 and pose.shape[1:] == (spec.formation.n_agents, 3):
         check_starts(spec.points_of(pose), spec.formation)

@@ -299,6 +299,22 @@ def register(app: typer.Typer) -> None:
             console.print(f"{g}: {t['same']}/{t['replayed']} same outcome, {t['timeout']} stopped at {timeout:g} s")
         console.print(f"wrote {folder}/replay.json, {write_report(folder)}")
 
+    @exp.command("warmup")
+    def warmup() -> None:
+        """Compile every batch kernel now (numba caches them), so that the first experiment does not wait for it."""
+        import time
+
+        from simfleet.batch.kernels.layout import _cache_folder
+        from simfleet.batch.warm import ensure_compiled, to_stderr
+
+        t0 = time.perf_counter()
+        kernels = ensure_compiled(to_stderr)
+        for k in kernels:
+            console.print(f"{k.name}: {'compiled' if k.compiled else 'loaded'} in {k.seconds:.2f} s")
+        fresh = sum(k.compiled for k in kernels)
+        console.print(f"{len(kernels)} batch kernels ready in {time.perf_counter() - t0:.1f} s ({fresh} compiled, "
+                      f"{len(kernels) - fresh} from the cache at {_cache_folder()})")  # fmt: skip
+
     @exp.command("report")
     def report(folder: Annotated[Path, typer.Argument(help="an experiment folder")]) -> None:
         """Write FOLDER/report.md: the settings, a table of the results and the figures."""
