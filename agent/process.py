@@ -3,7 +3,8 @@
 :func:`run_node` is the life of a node process: the stop event (:func:`stop_on_signals`), the Zenoh session
 opened as a context manager (still stoppable while it waits for a router), the node built on it and run
 until the stop event, its report written (:func:`write_report`) while the session is still open, then the
-node closed and the session with it.
+node closed and the session with it. :func:`run_nodes` hosts several nodes in one process (the agents, bridges
+or guards of several robots), each with that life on a session of its own.
 
 Nothing waits between a node's last put and the session's close. A put returns once the message is in the
 session's transmission queue (publications are reliable and block rather than drop when the queue is full,
@@ -15,11 +16,15 @@ whatever follows; ``tests/agent/test_process.py`` checks it with a real agent pr
 from __future__ import annotations
 
 import contextlib
+import faulthandler
 import os
 import resource
 import signal
+import sys
 import threading
-from collections.abc import Callable
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -46,8 +51,6 @@ def stop_on_signals() -> threading.Event:
     process that hangs in its shutdown (a native call that never returns) leaves its stacks in its log and
     exits after :data:`EXIT_GRACE_S`, rather than waiting for a SIGKILL that tells nobody why.
     """
-    import faulthandler
-
     faulthandler.register(signal.SIGUSR1)  # `kill -USR1 PID` prints every thread's stack to the log
     stop = threading.Event()
 
@@ -98,21 +101,73 @@ class Node(Protocol):
         """Release what the node opened beside the session (a robot link); called after the report."""
 
 
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node of a process: its session's label and configuration, how to build it, where its report goes."""
+
+    name: str
+    config: zenoh.Config
+    start: Callable[[Transport], Node]
+    report: Path | None = None
+
+
 def run_node(name: str, config: zenoh.Config, start: Callable[[Transport], Node], report: Path | None) -> None:
     """Open a session labelled ``name`` on ``config``, ``start`` the node on it, run it until SIGTERM/SIGINT.
 
     Writes ``report`` (when given) before the node and then the session close, since closing can be slow
     and a launcher reads the report once the process has gone. Returns quietly when asked to stop while
-    still connecting.
+    still connecting. The one-node case of :func:`run_nodes`.
     """
+    run_nodes([NodeSpec(name, config, start, report)])
+
+
+def run_nodes(specs: Sequence[NodeSpec]) -> None:
+    """Host every node of ``specs`` in this process until SIGTERM/SIGINT, each on a session of its own.
+
+    Each node lives in a thread of its own (named after it) with its own session, keys, liveliness tokens and
+    state; they share the process and its stop event only. A node whose thread raises stops every other node
+    (each sends what a stopping node sends and writes its report) and the first exception is raised here once
+    all have ended, so the process exits non-zero and its supervisor restarts the whole of it: no node runs on
+    beside a dead sibling unnoticed. Should the others then not end within :data:`EXIT_GRACE_S`, every thread's
+    stack is printed and the process exits (code 1), as when a signal asked it to stop.
+    """
+    stop = stop_on_signals()
+    failures: list[tuple[str, BaseException]] = []
+    lock = threading.Lock()
+
+    def life(spec: NodeSpec) -> None:
+        try:
+            run_one(spec, stop)
+        except BaseException as exc:
+            with lock:
+                failures.append((spec.name, exc))
+            if not stop.is_set():
+                stop.set()
+                faulthandler.dump_traceback_later(EXIT_GRACE_S, exit=True)
+
+    threads = [threading.Thread(target=life, args=(spec,), name=spec.name) for spec in specs]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    if failures:
+        for name, exc in failures[1:]:
+            print(f"{name} failed as well:", file=sys.stderr)
+            traceback.print_exception(exc, file=sys.stderr)
+        if len(specs) > 1:
+            print(f"{failures[0][0]} failed; every node of this process stopped", file=sys.stderr, flush=True)
+        raise failures[0][1]
+
+
+def run_one(spec: NodeSpec, stop: threading.Event) -> None:
+    """One node's life on its own session: built, run until ``stop``, its report written, then closed."""
     from agent.transport import Transport, TransportStopped
 
-    stop = stop_on_signals()
     with (
         contextlib.suppress(TransportStopped),
-        Transport(config, name, stop=stop) as t,
-        contextlib.closing(start(t)) as node,
+        Transport(spec.config, spec.name, stop=stop) as t,
+        contextlib.closing(spec.start(t)) as node,
     ):
         node.run(stop)
-        if report is not None:
-            write_report(report, node.report())
+        if spec.report is not None:
+            write_report(spec.report, node.report())

@@ -7,25 +7,50 @@ from typing import Annotated, Any
 
 import typer
 
-from agent.cli_options import ConnectOption, FleetOption, ReportOption, SafetyOption
+from agent.cli_options import (
+    ConnectOption,
+    FleetOption,
+    Hosted,
+    ReportDirOption,
+    ReportOption,
+    RobotRouterOption,
+    SafetyOption,
+    hosted_robots,
+)
 
 
 def run_agent(fleet_name: str, robot: str, connect: list[str] | None, report: Path | None, safety: bool = True) -> None:
     """Load the fleet file, cut this robot's :class:`LocalView` from it, and run until SIGTERM/SIGINT.
 
     ``safety=False`` turns the safety filter off whatever the fleet file says."""
-    from agent.fleetfile import load_fleet
+    run_agents(fleet_name, [Hosted(robot, connect, report)], safety)
+
+
+def run_agents(fleet_name: str, hosted: list[Hosted], safety: bool = True) -> None:
+    """:func:`run_agent` for each robot of ``hosted`` in this one process, each on a session of its own
+    (:func:`agent.process.run_nodes`)."""
+    from agent.fleetfile import Fleet, load_fleet
     from agent.node import AgentNode, LocalView
-    from agent.process import run_node
+    from agent.process import NodeSpec, run_nodes
+    from agent.transport import Transport
     from agent.zconfig import node_config
 
     fleet = load_fleet(fleet_name)
     if not safety:
         fleet = fleet.with_safety(False)
-    view = LocalView.from_fleet(fleet, robot)
-    cfg = node_config(fleet.spec.zenoh, connect, source=fleet.source)
-    del fleet  # the agent keeps its local view only
-    run_node(f"agent {robot}", cfg, lambda t: AgentNode(view, t), report)
+
+    def spec(h: Hosted, fleet: Fleet) -> NodeSpec:
+        view = LocalView.from_fleet(fleet, h.robot)
+
+        def start(t: Transport) -> AgentNode:
+            return AgentNode(view, t)
+
+        cfg = node_config(fleet.spec.zenoh, h.connect, source=fleet.source)
+        return NodeSpec(f"agent {h.robot}", cfg, start, h.report)
+
+    specs = [spec(h, fleet) for h in hosted]
+    del fleet  # each agent keeps its local view only
+    run_nodes(specs)
 
 
 def run_router(listen: list[str], fleet_name: str | None, config: Path | None) -> None:
@@ -78,14 +103,20 @@ def register(app: typer.Typer) -> None:
     @app.command("agent")
     def agent(
         fleet: FleetOption,
-        robot: Annotated[str, typer.Option(help="the robot this agent controls (e.g. tb3_0)")],
+        robot: Annotated[
+            list[str],
+            typer.Option(help="the robot this agent controls (e.g. tb3_0); repeated, one process hosts several"),
+        ],
         connect: ConnectOption = None,
+        robot_router: RobotRouterOption = None,
         report: ReportOption = None,
+        report_dir: ReportDirOption = None,
         safety: SafetyOption = True,
     ) -> None:
         """Run ROBOT's controller: the law at a fixed rate on its own control point and its neighbours' messages,
-        then the safety filter against every robot near."""
-        run_agent(fleet, robot, connect, report, safety)
+        then the safety filter against every robot near. With --robot repeated, one process hosts the controllers
+        of several robots, each on a Zenoh session of its own with its own state."""
+        run_agents(fleet, hosted_robots("agent", robot, connect, robot_router, report, report_dir), safety)
 
     @app.command("router")
     def router(

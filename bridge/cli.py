@@ -9,7 +9,15 @@ from typing import Annotated, Any
 
 import typer
 
-from agent.cli_options import ConnectOption, FleetOption, ReportOption
+from agent.cli_options import (
+    ConnectOption,
+    FleetOption,
+    Hosted,
+    ReportDirOption,
+    ReportOption,
+    RobotRouterOption,
+    hosted_robots,
+)
 from agent.clock import WallClock, wall_clock
 from agent.fleetfile import Fleet
 from agent.runner import Periodic
@@ -169,14 +177,28 @@ def run_bridge(
     fleet_name: str, robot: str, connect: list[str] | None, report: Path | None, state_dir: Path | None = None
 ) -> None:
     """Load the fleet file and drive ``robot`` until SIGTERM/SIGINT (see :func:`agent.process.run_node`)."""
+    run_bridges(fleet_name, [Hosted(robot, connect, report)], state_dir)
+
+
+def run_bridges(fleet_name: str, hosted: list[Hosted], state_dir: Path | None = None) -> None:
+    """:func:`run_bridge` for each robot of ``hosted`` in this one process, each on a session of its own
+    (:func:`agent.process.run_nodes`)."""
     from agent.fleetfile import load_fleet
-    from agent.process import run_node
+    from agent.process import NodeSpec, run_nodes
     from agent.zconfig import node_config
 
     fleet = load_fleet(fleet_name)
-    fleet.robot(robot)
-    cfg = node_config(fleet.spec.zenoh, connect, source=fleet.source)
-    run_node(f"bridge {robot}", cfg, lambda t: BridgeNode(fleet, robot, t, state_dir=state_dir), report)
+
+    def spec(h: Hosted) -> NodeSpec:
+        fleet.robot(h.robot)
+
+        def start(t: Transport) -> BridgeNode:
+            return BridgeNode(fleet, h.robot, t, state_dir=state_dir)
+
+        cfg = node_config(fleet.spec.zenoh, h.connect, source=fleet.source)
+        return NodeSpec(f"bridge {h.robot}", cfg, start, h.report)
+
+    run_nodes([spec(h) for h in hosted])
 
 
 def register(app: typer.Typer) -> None:
@@ -187,9 +209,14 @@ def register(app: typer.Typer) -> None:
     @app.command("bridge")
     def bridge(
         fleet: FleetOption,
-        robot: Annotated[str, typer.Option(help="the robot this bridge drives (e.g. tb3_0)")],
+        robot: Annotated[
+            list[str],
+            typer.Option(help="the robot this bridge drives (e.g. tb3_0); repeated, one process hosts several"),
+        ],
         connect: ConnectOption = None,
+        robot_router: RobotRouterOption = None,
         report: ReportOption = None,
+        report_dir: ReportDirOption = None,
         state_dir: Annotated[
             Path | None,
             typer.Option(
@@ -199,5 +226,6 @@ def register(app: typer.Typer) -> None:
         ] = None,
     ) -> None:
         """Drive ROBOT: its odometry to its agent's control point, its agent's command to cmd_vel, with a watchdog;
-        zero while the operator's stop holds."""
-        run_bridge(fleet, robot, connect, report, state_dir)
+        zero while the operator's stop holds. With --robot repeated, one process hosts the bridges of several
+        robots, each on a Zenoh session of its own."""
+        run_bridges(fleet, hosted_robots("bridge", robot, connect, robot_router, report, report_dir), state_dir)

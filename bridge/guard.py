@@ -30,7 +30,15 @@ from typing import Annotated, Any
 
 import typer
 
-from agent.cli_options import ConnectOption, FleetOption, ReportOption
+from agent.cli_options import (
+    ConnectOption,
+    FleetOption,
+    Hosted,
+    ReportDirOption,
+    ReportOption,
+    RobotRouterOption,
+    hosted_robots,
+)
 from agent.fleetfile import Fleet
 from agent.runner import Periodic
 from agent.transport import Transport
@@ -207,23 +215,43 @@ class GuardNode:
 
 def run_guard(fleet_name: str, robot: str, connect: list[str] | None, report: Path | None) -> None:
     """Load the fleet file and guard ``robot`` until SIGTERM/SIGINT (see :func:`agent.process.run_node`)."""
+    run_guards(fleet_name, [Hosted(robot, connect, report)])
+
+
+def run_guards(fleet_name: str, hosted: list[Hosted]) -> None:
+    """:func:`run_guard` for each robot of ``hosted`` in this one process, each on a session of its own
+    (:func:`agent.process.run_nodes`)."""
     from agent.fleetfile import load_fleet
-    from agent.process import run_node
+    from agent.process import NodeSpec, run_nodes
     from agent.zconfig import node_config
 
     fleet = load_fleet(fleet_name)
-    fleet.robot(robot)
-    cfg = node_config(fleet.spec.zenoh, connect, source=fleet.source)
-    run_node(f"guard {robot}", cfg, lambda t: GuardNode(fleet, robot, t), report)
+
+    def spec(h: Hosted) -> NodeSpec:
+        fleet.robot(h.robot)
+
+        def start(t: Transport) -> GuardNode:
+            return GuardNode(fleet, h.robot, t)
+
+        cfg = node_config(fleet.spec.zenoh, h.connect, source=fleet.source)
+        return NodeSpec(f"guard {h.robot}", cfg, start, h.report)
+
+    run_nodes([spec(h) for h in hosted])
 
 
 def register(app: typer.Typer) -> None:
     @app.command("guard")
     def guard(
         fleet: FleetOption,
-        robot: Annotated[str, typer.Option(help="the robot this guard holds at zero when its bridge is gone")],
+        robot: Annotated[
+            list[str],
+            typer.Option(help="the robot this guard holds at zero when its bridge is gone; repeated, several"),
+        ],
         connect: ConnectOption = None,
+        robot_router: RobotRouterOption = None,
         report: ReportOption = None,
+        report_dir: ReportDirOption = None,
     ) -> None:
-        """Hold ROBOT at zero velocity while its bridge is gone (watches the bridge's liveliness token)."""
-        run_guard(fleet, robot, connect, report)
+        """Hold ROBOT at zero velocity while its bridge is gone (watches the bridge's liveliness token). With
+        --robot repeated, one process guards several robots, each on a Zenoh session of its own."""
+        run_guards(fleet, hosted_robots("guard", robot, connect, robot_router, report, report_dir))

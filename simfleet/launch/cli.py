@@ -26,26 +26,6 @@ if TYPE_CHECKING:
     from simfleet.world.scenario import Scenario
 
 
-def parse_robot_routers(values: list[str] | None) -> dict[str, str]:
-    """``NAME=ENDPOINT`` items as a mapping; :class:`ConfigError` for an item without ``=`` or a bad endpoint."""
-    from agent.errors import ConfigError
-    from agent.zconfig import check_endpoint
-
-    out: dict[str, str] = {}
-    problems = []
-    for item in values or []:
-        name, sep, endpoint = item.partition("=")
-        try:
-            if not sep or not name:
-                raise ValueError(f"{item!r} is not NAME=ENDPOINT")
-            out[name] = check_endpoint(endpoint)
-        except ValueError as exc:
-            problems.append(f"--robot-router: {exc}")
-    if problems:
-        raise ConfigError("triform simfleet", problems)
-    return out
-
-
 def run_simfleet(
     fleet_name: str, connect: list[str] | None, report: Path | None, robot_routers: dict[str, str] | None = None
 ) -> None:
@@ -527,7 +507,9 @@ def register(app: typer.Typer) -> None:
         ] = None,
     ) -> None:
         """Simulate FLEET's TurtleBot3s (cmd_vel in, odom out, like turtlebot3_node) and its faulty network."""
-        run_simfleet(fleet, connect, report, parse_robot_routers(robot_router))
+        from agent.cli_options import parse_robot_routers
+
+        run_simfleet(fleet, connect, report, parse_robot_routers(robot_router, "triform simfleet"))
 
     from bridge.fleet_cli import fleet_group
 

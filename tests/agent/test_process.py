@@ -96,3 +96,96 @@ def test_an_agents_last_zero_command_arrives_though_its_session_closes_right_aft
     assert seqs == list(range(seqs[0], n + 1))  # once the route existed, nothing was lost, the last included
     assert rep["counters"]["cycles"] == rep["loop"]["ticks"] == n - 1
     assert rep["published"][keys.agent_status("square", "tb3_0")] >= len(status) > 0
+
+
+@pytest.mark.multiprocess
+def test_one_agent_process_hosts_two_robots_each_on_its_own_session_with_its_own_report(tmp_path: Path) -> None:
+    """``triform agent --robot tb3_0 --robot tb3_1``: each robot's token and commands, each robot's report."""
+    robots = ["tb3_0", "tb3_1"]
+    with router_session() as ep, client(ep, "watcher") as w:
+        got: dict[str, list[ControlVelocity]] = {r: [] for r in robots}
+        alive: set[str] = set()
+        for r in robots:
+            w.subscribe(
+                keys.command("square", r), lambda rx, r=r: got[r].append(codec.decode(rx.payload, ControlVelocity))
+            )
+        w.watch_liveliness(keys.all_alive("square"), lambda key, on: alive.add(key) if on else alive.discard(key))
+        args = ["agent", "--fleet", "exp1-square-line", "--connect", ep, "--report-dir", str(tmp_path)]
+        args += [a for r in robots for a in ("--robot", r)]
+        log = tmp_path / "agents.log"
+        with log.open("wb") as out:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "triform", *args], cwd=REPO_ROOT, env=child_env(), stdout=out, stderr=out
+            )
+            try:
+                want = {keys.agent_alive("square", r) for r in robots}
+                must_happen(lambda: want <= alive and all(len(c) >= 5 for c in got.values()), 60.0, what="both agents")
+                proc.send_signal(signal.SIGTERM)
+                assert proc.wait(timeout=30) == 0, log.read_text()
+            finally:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+        must_happen(lambda: not (want & alive), what="both tokens gone")
+        for r in robots:
+            rep = json.loads((tmp_path / f"agent-{r}.json").read_text())
+            assert rep["robot"] == r and {keys.command("square", r), keys.agent_status("square", r)} <= set(
+                rep["published"]
+            )
+            assert all(k.startswith(f"square/{r}/") for k in rep["published"])  # its own keys only
+            n = rep["published"][keys.command("square", r)]
+            must_happen(lambda r=r, n=n: bool(got[r]) and got[r][-1].seq == n, what=f"{r}'s stop command last")
+            assert got[r][-1].state == codec.STATE_STOPPED
+
+
+FAILING_CHILD = """
+import json, pathlib, sys, threading
+from agent.process import NodeSpec, run_nodes
+from agent.zconfig import build_config
+
+class Node:
+    def __init__(self, name, t):
+        self.name, self.t, self.fail = name, t, threading.Event()
+        t.token(f"test/alive/{name}")
+        t.subscribe(f"test/fail/{name}", lambda rx: self.fail.set())
+    def run(self, stop):
+        while not stop.is_set():
+            if self.fail.wait(0.05):
+                raise RuntimeError(f"{self.name} broke")
+    def report(self):
+        return {"node": self.name}
+    def close(self):
+        pass
+
+cfg = lambda: build_config("client", connect=[sys.argv[1]])
+out = pathlib.Path(sys.argv[2])
+run_nodes([NodeSpec(n, cfg(), lambda t, n=n: Node(n, t), out / f"{n}.json") for n in ("a", "b", "c")])
+"""
+
+
+@pytest.mark.multiprocess
+def test_a_node_that_dies_stops_every_node_of_its_process_which_exits_non_zero(tmp_path: Path) -> None:
+    with router_session() as ep, client(ep, "watcher") as w:
+        alive: set[str] = set()
+        w.watch_liveliness("test/alive/*", lambda key, on: alive.add(key) if on else alive.discard(key))
+        log = tmp_path / "child.log"
+        with log.open("wb") as out:
+            proc = subprocess.Popen(
+                [sys.executable, "-c", FAILING_CHILD, ep, str(tmp_path)], cwd=REPO_ROOT, env=child_env(), stdout=out,
+                stderr=out,
+            )  # fmt: skip
+            try:
+                must_happen(lambda: len(alive) == 3, 60.0, what="three nodes alive")
+                pub = w.publisher("test/fail/b")
+                must_happen(pub.matching, what="node b subscribed")
+                pub.put(b"")
+                assert proc.wait(timeout=30) == 1, log.read_text()
+            finally:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+        must_happen(lambda: not alive, what="every token gone")
+    text = log.read_text()
+    assert "RuntimeError: b broke" in text and "b failed; every node of this process stopped" in text
+    assert [json.loads((tmp_path / f"{n}.json").read_text())["node"] for n in "ac"] == ["a", "c"]
+    assert not (tmp_path / "b.json").exists()
