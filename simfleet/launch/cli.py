@@ -294,7 +294,15 @@ PROCESS_MB = 120.0
 while fleets of ``exp1-square-line`` ran: 100-155 MB for an agent, a bridge or a guard, 105-150 MB for the
 router, 170 MB for the simulated fleet."""
 PROCESSES_PER_ROBOT = 3
-"""An agent, a bridge and a guard."""
+"""An agent, a bridge and a guard (each hosting several robots when packed)."""
+NODE_MB = 3.0
+"""Memory (MB) each further robot adds to a process that hosts several: its Zenoh session and its state. Measured
+resident: an agent process 108 MB with one robot and 107 MB with four, a bridge 107 and 112 MB."""
+PACK_ABOVE = 24
+"""``fleet up`` runs a process per robot and role up to this many robots, and packs them above it."""
+PACKED_HOSTS = 8
+"""Above :data:`PACK_ABOVE` robots, at most this many agent (and bridge, and guard) processes: on a machine of a
+few cores, hundreds of interpreters spend the CPU on themselves rather than on the robots."""
 
 
 def available_memory_mb() -> float | None:
@@ -308,22 +316,44 @@ def available_memory_mb() -> float | None:
     return None
 
 
-def check_fleet_fits(n_robots: int, simulated: bool, available_mb: float | None = None) -> None:
+def fleet_memory_mb(n_robots: int, simulated: bool, pack: int = 1) -> tuple[int, float]:
+    """Processes and memory (MB) of ``fleet up`` for ``n_robots`` robots, ``pack`` robots per agent, bridge and
+    guard process: the router, the simulated fleet (if ``simulated``), and those processes."""
+    hosts = -(-n_robots // pack)
+    n_procs = PROCESSES_PER_ROBOT * hosts + (2 if simulated else 1)
+    return n_procs, n_procs * PROCESS_MB + PROCESSES_PER_ROBOT * (n_robots - hosts) * NODE_MB
+
+
+def check_fleet_fits(n_robots: int, simulated: bool, available_mb: float | None = None, pack: int = 1) -> None:
     """:class:`FleetError` when ``fleet up``'s processes for ``n_robots`` robots would not fit in memory.
 
-    ``available_mb`` (MB): default :func:`available_memory_mb`; unknown means no check.
+    ``available_mb`` (MB): default :func:`available_memory_mb`; unknown means no check. ``pack``: robots per
+    agent, bridge and guard process.
     """
     from simfleet.errors import FleetError
 
-    n_procs = PROCESSES_PER_ROBOT * n_robots + (2 if simulated else 1)  # the router, and the simulated fleet
-    need = n_procs * PROCESS_MB
+    n_procs, need = fleet_memory_mb(n_robots, simulated, pack)
     have = available_memory_mb() if available_mb is None else available_mb
     if have is not None and need > have:
+        per = "" if pack == 1 else f" ({pack} robots per agent, bridge or guard process)"
         raise FleetError(
-            f"{n_robots} robots need {n_procs} processes of about {PROCESS_MB:g} MB each, {need / 1024:.1f} GB, "
+            f"{n_robots} robots need {n_procs} processes of about {PROCESS_MB:g} MB each{per}, {need / 1024:.1f} GB, "
             f"and this machine has {have / 1024:.1f} GB available: run fewer robots, or the fleet on its robots "
             "(triform deploy render)"
         )
+
+
+def choose_pack(n_robots: int, simulated: bool, available_mb: float | None = None) -> int:
+    """Robots per agent, bridge and guard process for ``fleet up``: 1 up to :data:`PACK_ABOVE` robots; above, the
+    fewest that keep :data:`PACKED_HOSTS` processes per role or fewer and fit in memory (``available_mb``, MB:
+    default :func:`available_memory_mb`)."""
+    if n_robots <= PACK_ABOVE:
+        return 1
+    have = available_memory_mb() if available_mb is None else available_mb
+    pack = -(-n_robots // PACKED_HOSTS)
+    while pack < n_robots and have is not None and fleet_memory_mb(n_robots, simulated, pack)[1] > have:
+        pack += 1
+    return pack
 
 
 def fleet_up(
@@ -339,6 +369,7 @@ def fleet_up(
     robots: str = "sim",
     safety: bool = True,
     foxglove: int | None = None,
+    pack: int | None = None,
 ) -> dict[str, Any]:
     """The demo: run the fleet as processes until the formation holds or the timeout; write the outputs.
 
@@ -346,6 +377,7 @@ def fleet_up(
     drives whatever answers on those topics (real TurtleBot3s, or ``triform dds-robots``) through that backend.
     ``safety=False`` runs every agent without the safety filter (the fleet file every process reads says so).
     ``foxglove``: serve the Foxglove view (``triform watch``) on this port while the fleet runs.
+    ``pack``: robots per agent, bridge and guard process (``None``: :func:`choose_pack`).
     """
     from rich.console import Console
     from rich.live import Live
@@ -363,12 +395,14 @@ def fleet_up(
         fleet = with_backend(fleet, robots)
     if not safety:
         fleet = fleet.with_safety(False)
-    check_fleet_fits(len(fleet.robot_names), robots == "sim")
+    n = len(fleet.robot_names)
+    pack = choose_pack(n, robots == "sim") if pack is None else pack
+    check_fleet_fits(n, robots == "sim", pack=pack)
     timeout = timeout_s if timeout_s is not None else fleet.spec.run.timeout_s
     console = Console(stderr=True)
     formed = False
     with (
-        FleetRun(fleet, out, RunOptions(router=router, robots=robots, restart=RestartPolicy())) as run,
+        FleetRun(fleet, out, RunOptions(router=router, robots=robots, restart=RestartPolicy(), pack=pack)) as run,
         contextlib.ExitStack() as views,  # the view ends before the run's transport does
     ):
         if foxglove is not None and run.transport is not None:
@@ -430,7 +464,9 @@ def fleet_up(
         res.t,
         res.points,
         res.pose,
-        title=f"{fleet.name}: {len(fleet.robot_names)} agent + bridge process pairs over Zenoh, {s.outcome}",
+        title=f"{fleet.name}: {n} agent + bridge process pairs over Zenoh, {s.outcome}"
+        if pack == 1
+        else f"{fleet.name}: {n} agents + bridges over Zenoh, {pack} per process, {s.outcome}",
     )
     return s.model_dump()
 
@@ -541,6 +577,14 @@ def register(app: typer.Typer) -> None:
             int | None,
             typer.Option(min=0, max=65535, help="serve the Foxglove view (triform watch) on this port while it runs"),
         ] = None,
+        pack: Annotated[
+            int | None,
+            typer.Option(
+                min=1,
+                help=f"robots per agent, bridge and guard process (default: 1 up to {PACK_ABOVE} robots, above as many "
+                f"as keep {PACKED_HOSTS} processes per role and fit in memory)",
+            ),
+        ] = None,
     ) -> None:
         """Start router, simulated fleet, and an agent and a bridge per robot; stop when the formation holds.
 
@@ -570,6 +614,7 @@ def register(app: typer.Typer) -> None:
             robots=robots,
             safety=safety,
             foxglove=foxglove,
+            pack=pack,
         )
         msgs = s["messages"]
         typer.echo(

@@ -53,6 +53,10 @@ class RunOptions:
     """Start a ``triform guard`` per robot beside its bridge."""
     restart: RestartPolicy | None = None
     """Restart processes that die unasked (``None``: a death ends the run with a :class:`FleetError`)."""
+    pack: int = 1
+    """Robots per agent, bridge and guard process: 1 is a process per robot and role (``agent-ROBOT``); more puts
+    the next ``pack`` robots' agents in one process ``agents-K`` (bridges ``bridges-K``, guards ``guards-K``),
+    each robot still on a Zenoh session of its own, its report still ``agent-ROBOT``."""
 
 
 @dataclass
@@ -68,7 +72,8 @@ class RunResult:
     malformed: dict[str, int]
     bag: Path | None
     unreported: list[str] = field(default_factory=list)
-    """Processes that were started with a report but left none (killed before they could write it)."""
+    """Reports (``agent-ROBOT``, ``simfleet``, ...) of processes started with one that left none (killed before they
+    could write it)."""
     restarts: dict[str, int] = field(default_factory=dict)
     """Restarts of each process after it died unasked (a restarted process reports its last life only)."""
 
@@ -142,6 +147,11 @@ class FleetRun:
         own = self.opt.robots == "sim" and self.opt.robot_routers
         self.robot_routers = {r: f"tcp/127.0.0.1:{free_port()}" for r in self.fleet.robot_names} if own else {}
         """Each simulated robot's own router endpoint (empty: every process on the fleet's router)."""
+        if self.opt.pack < 1:
+            raise FleetError(f"pack: {self.opt.pack} robots per process; at least 1")
+        names = self.fleet.robot_names
+        self.hosts = [names[i : i + self.opt.pack] for i in range(0, len(names), self.opt.pack)]
+        """The robots of each agent, bridge and guard process (one each unless packed)."""
         self.restart_events: list[tuple[float, str]] = []
         """(time.monotonic() s, process) of each restart by the supervision."""
         self.monitor = Monitor(self.fleet, "odom" if self.opt.robots in ("sim", "ros2dds") else "bridge")
@@ -163,15 +173,40 @@ class FleetRun:
     ) -> None:
         self.close()
 
-    def _args(self, role: str, robot: str | None = None) -> list[str]:
-        name = role if robot is None else f"{role}-{robot}"
-        args = [role, "--fleet", str(self.fleet_file), "--report", str(self.reports_dir / f"{name}.json")]
-        if robot is None:
+    def host(self, role: str, robot: str) -> str:
+        """The name of the process running ``robot``'s ``role`` (``agent``, ``bridge``, ``guard``)."""
+        if self.opt.pack == 1:
+            return f"{role}-{robot}"
+        k = next(i for i, rs in enumerate(self.hosts) if robot in rs)
+        return f"{role}s-{k}"
+
+    def _args(self, role: str, robots: list[str] | None = None) -> list[str]:
+        args = [role, "--fleet", str(self.fleet_file)]
+        if robots is None:
+            args += ["--report", str(self.reports_dir / f"{role}.json")]
             return args + [a for r, ep in self.robot_routers.items() for a in ("--robot-router", f"{r}={ep}")]
-        args += ["--robot", robot]
+        if self.opt.pack == 1:
+            (robot,) = robots
+            args += ["--report", str(self.reports_dir / f"{role}-{robot}.json"), "--robot", robot]
+        else:
+            args += ["--report-dir", str(self.reports_dir)] + [a for r in robots for a in ("--robot", r)]
         if role == "bridge":
             args += ["--state-dir", str(self.out / "state")]
-        return args + (["--connect", self.robot_routers[robot]] if robot in self.robot_routers else [])
+        if self.opt.pack == 1:
+            return args + (["--connect", self.robot_routers[robot]] if robot in self.robot_routers else [])
+        return args + [
+            a for r in robots if r in self.robot_routers for a in ("--robot-router", f"{r}={self.robot_routers[r]}")
+        ]
+
+    def expected_reports(self) -> list[str]:
+        """The report of every process started with one: ``simfleet``, and ``ROLE-ROBOT`` for each robot hosted."""
+        out = []
+        for name, p in self.procs.procs.items():
+            if "--report" in p.args:
+                out.append(name)
+            elif "--report-dir" in p.args:
+                out += [f"{p.group}-{a}" for flag, a in zip(p.args, p.args[1:], strict=False) if flag == "--robot"]
+        return out
 
     def _observe_odometry(self, rx: Received) -> None:
         from agent import codec
@@ -232,8 +267,8 @@ class FleetRun:
                     raise FleetError(f"the router of {r} did not listen on {ep} within {self.opt.start_timeout_s:g} s")
         roles = ["bridge", *(["guard"] if self.opt.guards else []), "agent"]
         for role in roles:
-            for r in self.fleet.robot_names:
-                self.procs.start(f"{role}-{r}", role, self._args(role, r))
+            for robots in self.hosts:
+                self.procs.start(self.host(role, robots[0]), role, self._args(role, robots))
         n = len(self.fleet.robot_names)
         self.wait_until(
             lambda: all(self.monitor.alive_count(f"/alive/{role}") == n for role in roles),
@@ -306,8 +341,7 @@ class FleetRun:
         for f in sorted(self.reports_dir.glob("*.json")):
             with contextlib.suppress(OSError, ValueError):
                 reports[f.stem] = json.loads(f.read_text())
-        expected = [n for n, p in self.procs.procs.items() if "--report" in p.args]
-        unreported = sorted(n for n in expected if n not in reports)
+        unreported = sorted(n for n in self.expected_reports() if n not in reports)
         self._result = RunResult(
             t, pose, points, reports, received, recorded, malformed, rec.path if rec else None, unreported,
             self.procs.restarts(),
