@@ -21,7 +21,11 @@ Ratios are the arrival mode's against the timer mode's at the same fleet size.
     .venv/bin/python bench/bench_runtime.py --sizes 4 12 24 --modes timer arrival --settle 8 --window 20 \\
         --out runs/bench-runtime
 
-48 and 100 robots need many robots per process (146 and 302 processes do not fit this 2-core machine).
+48 and 100 robots need many robots per process (146 and 302 processes do not fit this 2-core machine):
+``--pack N`` runs N robots' agents in one process (and their bridges, and their guards), each robot on a Zenoh
+session of its own (``RunOptions.pack``); CPU is then per process and per robot.
+
+    .venv/bin/python bench/bench_runtime.py --sizes 48 100 --pack 6 13 --modes arrival --out runs/bench-packed
 """
 
 from __future__ import annotations
@@ -128,10 +132,15 @@ def stage_samples(reports: dict[str, dict[str, Any]], robots: list[str], t0: flo
     return np.array(rows, dtype=float).reshape(-1, len(STAGES)) / 1e6
 
 
-def measure(n: int, mode: str, out: Path, settle_s: float, window_s: float) -> dict[str, Any]:
+HOST_ROLES = {"agents": "agent", "bridges": "bridge", "guards": "guard"}
+"""The role of a packed process (``agents-K``) by its name's first part."""
+
+
+def measure(n: int, mode: str, out: Path, settle_s: float, window_s: float, pack: int = 1) -> dict[str, Any]:
     fleet = bench_fleet(n, mode)
     load0 = os.getloadavg()[0]
-    with FleetRun(fleet, out / f"n{n}-{mode}", RunOptions(record=False, start_timeout_s=START_TIMEOUT_S)) as run:
+    opt = RunOptions(record=False, start_timeout_s=START_TIMEOUT_S, pack=pack)
+    with FleetRun(fleet, out / f"n{n}-{mode}-p{pack}", opt) as run:
         run.wait_until(lambda: False, settle_s)
         pids = {name: p.pid for name, p in run.procs.procs.items() if p.pid is not None}
         t0, c0 = time.monotonic(), {name: cpu_ticks(pid) for name, pid in pids.items()}
@@ -146,6 +155,7 @@ def measure(n: int, mode: str, out: Path, settle_s: float, window_s: float) -> d
         if a is None or b is None:
             continue
         role = name.split("-", 1)[0]
+        role = HOST_ROLES.get(role, role)
         cpu.setdefault(role, []).append(100.0 * (b - a) / CLK_TCK / span)
     st = stage_samples(res.reports, fleet.robot_names, t0, t1)
     q = {
@@ -161,6 +171,7 @@ def measure(n: int, mode: str, out: Path, settle_s: float, window_s: float) -> d
         "robots": n,
         "mode": mode,
         "processes": len(pids),
+        "pack": pack,
         "window_s": span,
         "latency_p50_ms": q["total"]["p50"],
         "latency_p99_ms": q["total"]["p99"],
@@ -169,6 +180,7 @@ def measure(n: int, mode: str, out: Path, settle_s: float, window_s: float) -> d
         "commands": {k: sum(a[k] for a in agents) for k in ("on_arrival", "on_tick", "superseded")},
         "cpu_pct": {role: {"mean": float(np.mean(v)), "max": float(np.max(v)), "n": len(v)} for role, v in cpu.items()},
         "cpu_total_pct": float(sum(sum(v) for v in cpu.values())),
+        "cpu_per_robot_pct": {role: float(sum(cpu[role]) / n) for role in ("agent", "bridge", "guard") if role in cpu},
         "final_shape_error_m": err,
         "load_avg_1min": [load0, os.getloadavg()[0]],
     }
@@ -224,6 +236,9 @@ def main() -> None:
     ap.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES), help="agent modes, each size in each")
     ap.add_argument("--settle", type=float, default=8.0, help="seconds between every process up and measurement")
     ap.add_argument("--window", type=float, default=20.0, help="seconds measured")
+    ap.add_argument(
+        "--pack", type=int, nargs="+", default=[1], help="robots per agent, bridge and guard process, one per size"
+    )
     ap.add_argument("--out", type=Path, default=Path("runs/bench-runtime"))
     ap.add_argument("--replot", type=Path, help="only redraw the figure of a results.json")
     args = ap.parse_args()
@@ -237,13 +252,15 @@ def main() -> None:
 
     rows: list[dict[str, Any]] = []
     args.out.mkdir(parents=True, exist_ok=True)
+    packs = args.pack if len(args.pack) == len(args.sizes) else [args.pack[0]] * len(args.sizes)
     meta = {"cpus": os.cpu_count(), "settle_s": args.settle, "window_s": args.window, "command": sys.argv}
     with Progress() as bar:
         task = bar.add_task("fleets", total=len(args.sizes) * len(args.modes))
-        for n in args.sizes:
+        for n, pack in zip(args.sizes, packs, strict=True):
             for mode in args.modes:
-                bar.update(task, description=f"fleet of {n} ({3 * n + 2} processes), {mode}")
-                rows.append(measure(n, mode, args.out, args.settle, args.window))
+                procs = 3 * -(-n // pack) + 2
+                bar.update(task, description=f"fleet of {n} ({procs} processes, {pack} per process), {mode}")
+                rows.append(measure(n, mode, args.out, args.settle, args.window, pack))
                 ratios(rows)
                 (args.out / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
                 bar.advance(task)
@@ -263,6 +280,7 @@ def main() -> None:
         "robots",
         "mode",
         "procs",
+        "pack",
         "agent",
         "bridge",
         "sim",
@@ -286,6 +304,7 @@ def main() -> None:
             str(r["robots"]),
             r["mode"],
             str(r["processes"]),
+            str(r.get("pack", 1)),
             *(f"{c[role]['mean']:.2f}" for role in ROLES),
             f"{r['cpu_total_pct']:.0f}",
             *x,
