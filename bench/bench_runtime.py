@@ -136,10 +136,12 @@ HOST_ROLES = {"agents": "agent", "bridges": "bridge", "guards": "guard"}
 """The role of a packed process (``agents-K``) by its name's first part."""
 
 
-def measure(n: int, mode: str, out: Path, settle_s: float, window_s: float, pack: int = 1) -> dict[str, Any]:
+def measure(
+    n: int, mode: str, out: Path, settle_s: float, window_s: float, pack: int = 1, start_s: float = START_TIMEOUT_S
+) -> dict[str, Any]:
     fleet = bench_fleet(n, mode)
     load0 = os.getloadavg()[0]
-    opt = RunOptions(record=False, start_timeout_s=START_TIMEOUT_S, pack=pack)
+    opt = RunOptions(record=False, start_timeout_s=start_s, pack=pack)
     with FleetRun(fleet, out / f"n{n}-{mode}-p{pack}", opt) as run:
         run.wait_until(lambda: False, settle_s)
         pids = {name: p.pid for name, p in run.procs.procs.items() if p.pid is not None}
@@ -239,6 +241,7 @@ def main() -> None:
     ap.add_argument(
         "--pack", type=int, nargs="+", default=[1], help="robots per agent, bridge and guard process, one per size"
     )
+    ap.add_argument("--start-timeout", type=float, default=START_TIMEOUT_S, help="seconds a fleet may take to come up")
     ap.add_argument("--out", type=Path, default=Path("runs/bench-runtime"))
     ap.add_argument("--replot", type=Path, help="only redraw the figure of a results.json")
     args = ap.parse_args()
@@ -260,7 +263,7 @@ def main() -> None:
             for mode in args.modes:
                 procs = 3 * -(-n // pack) + 2
                 bar.update(task, description=f"fleet of {n} ({procs} processes, {pack} per process), {mode}")
-                rows.append(measure(n, mode, args.out, args.settle, args.window, pack))
+                rows.append(measure(n, mode, args.out, args.settle, args.window, pack, args.start_timeout))
                 ratios(rows)
                 (args.out / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
                 bar.advance(task)
