@@ -28,26 +28,6 @@ if TYPE_CHECKING:
     from simfleet.world.scenario import Scenario
 
 
-def parse_robot_routers(values: list[str] | None) -> dict[str, str]:
-    """``NAME=ENDPOINT`` items as a mapping; :class:`ConfigError` for an item without ``=`` or a bad endpoint."""
-    from agent.errors import ConfigError
-    from agent.zconfig import check_endpoint
-
-    out: dict[str, str] = {}
-    problems = []
-    for item in values or []:
-        name, sep, endpoint = item.partition("=")
-        try:
-            if not sep or not name:
-                raise ValueError(f"{item!r} is not NAME=ENDPOINT")
-            out[name] = check_endpoint(endpoint)
-        except ValueError as exc:
-            problems.append(f"--robot-router: {exc}")
-    if problems:
-        raise ConfigError("triform simfleet", problems)
-    return out
-
-
 def run_simfleet(
     fleet_name: str, connect: list[str] | None, report: Path | None, robot_routers: dict[str, str] | None = None
 ) -> None:
@@ -337,7 +317,15 @@ PROCESS_MB = 120.0
 while fleets of ``exp1-square-line`` ran: 100-155 MB for an agent, a bridge or a guard, 105-150 MB for the
 router, 170 MB for the simulated fleet."""
 PROCESSES_PER_ROBOT = 3
-"""An agent, a bridge and a guard."""
+"""An agent, a bridge and a guard (each hosting several robots when packed)."""
+NODE_MB = 3.0
+"""Memory (MB) each further robot adds to a process that hosts several: its Zenoh session and its state. Measured
+resident: an agent process 108 MB with one robot and 107 MB with four, a bridge 107 and 112 MB."""
+PACK_ABOVE = 24
+"""``fleet up`` runs a process per robot and role up to this many robots, and packs them above it."""
+PACKED_HOSTS = 8
+"""Above :data:`PACK_ABOVE` robots, at most this many agent (and bridge, and guard) processes: on a machine of a
+few cores, hundreds of interpreters spend the CPU on themselves rather than on the robots."""
 
 
 def available_memory_mb() -> float | None:
@@ -375,22 +363,44 @@ def rclpy_python(ros_python: str | None) -> str:
     return python
 
 
-def check_fleet_fits(n_robots: int, simulated: bool, available_mb: float | None = None) -> None:
+def fleet_memory_mb(n_robots: int, simulated: bool, pack: int = 1) -> tuple[int, float]:
+    """Processes and memory (MB) of ``fleet up`` for ``n_robots`` robots, ``pack`` robots per agent, bridge and
+    guard process: the router, the simulated fleet (if ``simulated``), and those processes."""
+    hosts = -(-n_robots // pack)
+    n_procs = PROCESSES_PER_ROBOT * hosts + (2 if simulated else 1)
+    return n_procs, n_procs * PROCESS_MB + PROCESSES_PER_ROBOT * (n_robots - hosts) * NODE_MB
+
+
+def check_fleet_fits(n_robots: int, simulated: bool, available_mb: float | None = None, pack: int = 1) -> None:
     """:class:`FleetError` when ``fleet up``'s processes for ``n_robots`` robots would not fit in memory.
 
-    ``available_mb`` (MB): default :func:`available_memory_mb`; unknown means no check.
+    ``available_mb`` (MB): default :func:`available_memory_mb`; unknown means no check. ``pack``: robots per
+    agent, bridge and guard process.
     """
     from simfleet.errors import FleetError
 
-    n_procs = PROCESSES_PER_ROBOT * n_robots + (2 if simulated else 1)  # the router, and the simulated fleet
-    need = n_procs * PROCESS_MB
+    n_procs, need = fleet_memory_mb(n_robots, simulated, pack)
     have = available_memory_mb() if available_mb is None else available_mb
     if have is not None and need > have:
+        per = "" if pack == 1 else f" ({pack} robots per agent, bridge or guard process)"
         raise FleetError(
-            f"{n_robots} robots need {n_procs} processes of about {PROCESS_MB:g} MB each, {need / 1024:.1f} GB, "
+            f"{n_robots} robots need {n_procs} processes of about {PROCESS_MB:g} MB each{per}, {need / 1024:.1f} GB, "
             f"and this machine has {have / 1024:.1f} GB available: run fewer robots, or the fleet on its robots "
             "(triform deploy render)"
         )
+
+
+def choose_pack(n_robots: int, simulated: bool, available_mb: float | None = None) -> int:
+    """Robots per agent, bridge and guard process for ``fleet up``: 1 up to :data:`PACK_ABOVE` robots; above, the
+    fewest that keep :data:`PACKED_HOSTS` processes per role or fewer and fit in memory (``available_mb``, MB:
+    default :func:`available_memory_mb`)."""
+    if n_robots <= PACK_ABOVE:
+        return 1
+    have = available_memory_mb() if available_mb is None else available_mb
+    pack = -(-n_robots // PACKED_HOSTS)
+    while pack < n_robots and have is not None and fleet_memory_mb(n_robots, simulated, pack)[1] > have:
+        pack += 1
+    return pack
 
 
 def fleet_up(
@@ -407,6 +417,7 @@ def fleet_up(
     safety: bool = True,
     foxglove: int | None = None,
     ros_python: str | None = None,
+    pack: int | None = None,
 ) -> dict[str, Any]:
     """The demo: run the fleet as processes until the formation holds or the timeout; write the outputs.
 
@@ -417,6 +428,7 @@ def fleet_up(
     ``foxglove``: serve the Foxglove view (``triform watch``) on this port while the fleet runs.
     ``ros_python``: with ``robots="rclpy"``, the Python of a ROS 2 environment the bridges and guards run in
     (default: this one); :func:`rclpy_python` checks it has rclpy before anything starts.
+    ``pack``: robots per agent, bridge and guard process (``None``: :func:`choose_pack`).
     """
     from rich.console import Console
     from rich.live import Live
@@ -439,7 +451,9 @@ def fleet_up(
         fleet = with_backend(fleet, robots)
     if not safety:
         fleet = fleet.with_safety(False)
-    check_fleet_fits(len(fleet.robot_names), robots == "sim")
+    n = len(fleet.robot_names)
+    pack = choose_pack(n, robots == "sim") if pack is None else pack
+    check_fleet_fits(n, robots == "sim", pack=pack)
     uses_rclpy = robots != "sim" and any(fleet.robot(r).backend == "rclpy" for r in fleet.robot_names)
     link_python = rclpy_python(ros_python) if uses_rclpy else None
     timeout = timeout_s if timeout_s is not None else fleet.spec.run.timeout_s
@@ -447,7 +461,9 @@ def fleet_up(
     formed = False
     with (
         FleetRun(
-            fleet, out, RunOptions(router=router, robots=robots, restart=RestartPolicy(), link_python=link_python)
+            fleet,
+            out,
+            RunOptions(router=router, robots=robots, restart=RestartPolicy(), link_python=link_python, pack=pack),
         ) as run,
         contextlib.ExitStack() as views,  # the view ends before the run's transport does
     ):
@@ -526,7 +542,9 @@ def fleet_up(
         res.t,
         res.points,
         res.pose,
-        title=f"{fleet.name}: {len(fleet.robot_names)} agent + bridge process pairs over Zenoh, {s.outcome}",
+        title=f"{fleet.name}: {n} agent + bridge process pairs over Zenoh, {s.outcome}"
+        if pack == 1
+        else f"{fleet.name}: {n} agents + bridges over Zenoh, {pack} per process, {s.outcome}",
     )
     return s.model_dump()
 
@@ -670,7 +688,9 @@ def register(app: typer.Typer) -> None:
         ] = None,
     ) -> None:
         """Simulate FLEET's TurtleBot3s (cmd_vel in, odom out, like turtlebot3_node) and its faulty network."""
-        run_simfleet(fleet, connect, report, parse_robot_routers(robot_router))
+        from agent.cli_options import parse_robot_routers
+
+        run_simfleet(fleet, connect, report, parse_robot_routers(robot_router, "triform simfleet"))
 
     from bridge.fleet_cli import fleet_group
 
@@ -712,6 +732,14 @@ def register(app: typer.Typer) -> None:
                 help="rclpy robots: the Python of a ROS 2 environment (with rclpy) their bridges run in",
             ),
         ] = None,
+        pack: Annotated[
+            int | None,
+            typer.Option(
+                min=1,
+                help=f"robots per agent, bridge and guard process (default: 1 up to {PACK_ABOVE} robots, above as many "
+                f"as keep {PACKED_HOSTS} processes per role and fit in memory)",
+            ),
+        ] = None,
     ) -> None:
         """Start router, simulated fleet, and an agent and a bridge per robot; stop when the formation holds.
 
@@ -742,6 +770,7 @@ def register(app: typer.Typer) -> None:
             safety=safety,
             foxglove=foxglove,
             ros_python=ros_python,
+            pack=pack,
         )
         msgs = s["messages"]
         typer.echo(
