@@ -321,6 +321,11 @@ PROCESSES_PER_ROBOT = 3
 NODE_MB = 3.0
 """Memory (MB) each further robot adds to a process that hosts several: its Zenoh session and its state. Measured
 resident: an agent process 108 MB with one robot and 107 MB with four, a bridge 107 and 112 MB."""
+CORES_PER_ROBOT = {True: 0.035, False: 0.023}
+"""Cores (fraction of one) each robot takes at 20 Hz, with simulated robots (``True``) or real ones: agent 0.8%,
+bridge 1.3%, guard 0.2% of a core, the simulated fleet 1.1% and the router 0.2% per robot, measured at 48 robots
+packed six per process (``bench/bench_runtime.py --sizes 48 --pack 6``, docs/runtime.md) on a machine that gave
+them less than they asked for: a floor, not an estimate."""
 PACK_ABOVE = 24
 """``fleet up`` runs a process per robot and role up to this many robots, and packs them above it."""
 PACKED_HOSTS = 8
@@ -371,12 +376,18 @@ def fleet_memory_mb(n_robots: int, simulated: bool, pack: int = 1) -> tuple[int,
     return n_procs, n_procs * PROCESS_MB + PROCESSES_PER_ROBOT * (n_robots - hosts) * NODE_MB
 
 
-def check_fleet_fits(n_robots: int, simulated: bool, available_mb: float | None = None, pack: int = 1) -> None:
-    """:class:`FleetError` when ``fleet up``'s processes for ``n_robots`` robots would not fit in memory.
+def check_fleet_fits(
+    n_robots: int, simulated: bool, available_mb: float | None = None, pack: int = 1, cores: int | None = None
+) -> None:
+    """:class:`FleetError` when ``fleet up``'s processes for ``n_robots`` robots would not fit in memory, or would
+    need more cores than this machine has (:data:`CORES_PER_ROBOT`): a starved fleet is a fleet whose messages are
+    late, and late messages are what the safety filter can least afford.
 
     ``available_mb`` (MB): default :func:`available_memory_mb`; unknown means no check. ``pack``: robots per
-    agent, bridge and guard process.
+    agent, bridge and guard process. ``cores``: default ``os.cpu_count()``.
     """
+    import os
+
     from simfleet.errors import FleetError
 
     n_procs, need = fleet_memory_mb(n_robots, simulated, pack)
@@ -386,6 +397,15 @@ def check_fleet_fits(n_robots: int, simulated: bool, available_mb: float | None 
         raise FleetError(
             f"{n_robots} robots need {n_procs} processes of about {PROCESS_MB:g} MB each{per}, {need / 1024:.1f} GB, "
             f"and this machine has {have / 1024:.1f} GB available: run fewer robots, or the fleet on its robots "
+            "(triform deploy render)"
+        )
+
+    have_cores = (os.cpu_count() or 1) if cores is None else cores
+    need_cores = n_robots * CORES_PER_ROBOT[simulated]
+    if need_cores > have_cores:
+        raise FleetError(
+            f"{n_robots} robots need at least {need_cores:.1f} cores ({CORES_PER_ROBOT[simulated] * 100:g}% of a core "
+            f"each, measured) and this machine has {have_cores}: run fewer robots, or the fleet on its robots "
             "(triform deploy render)"
         )
 

@@ -196,6 +196,16 @@ def test_a_fleet_that_does_not_fit_in_memory_is_refused_with_its_numbers() -> No
         check_fleet_fits(4, False, available_mb=500.0)
 
 
+def test_a_fleet_that_would_starve_the_cores_is_refused_with_its_numbers() -> None:
+    from simfleet.errors import FleetError
+    from simfleet.launch.cli import check_fleet_fits
+
+    check_fleet_fits(48, True, available_mb=64_000.0, pack=6, cores=2)  # 1.7 cores of 2
+    with pytest.raises(FleetError, match=r"^100 robots need at least 3\.5 cores \(3\.5% of a core each.*has 2: "):
+        check_fleet_fits(100, True, available_mb=64_000.0, pack=13, cores=2)
+    check_fleet_fits(80, False, available_mb=64_000.0, pack=10, cores=2)  # real robots: no simulated fleet here
+
+
 def big_fleet_file(path: Path, n: int) -> Path:
     """``n`` Burgers 2 m apart on a grid, to form the unit grid (the formation's edges from its targets); written
     as JSON, which is YAML, since the YAML writer takes tens of seconds for 10,000 robots."""
@@ -223,9 +233,13 @@ def test_fleet_up_with_10000_robots_is_refused_with_the_limit_before_anything_st
     assert not (tmp_path / "run" / "logs").exists()
 
 
-def test_fleet_up_with_1000_robots_is_refused_with_its_memory_before_anything_starts(tmp_path: Path) -> None:
-    """Loading the file is linear in the robots' pairs (it was cubic: minutes), then the estimate refuses it."""
+def test_fleet_up_with_1000_robots_is_refused_with_its_needs_before_anything_starts(tmp_path: Path) -> None:
+    """Loading the file is linear in the robots' pairs (it was cubic: minutes), then the estimate refuses it: a
+    process per robot would not fit in memory, and packed the robots need more cores than any laptop has."""
     fleet = big_fleet_file(tmp_path / "f1000.yaml", 1000)
-    line = one_error_line(fleet_up_cli(str(fleet), "--out", str(tmp_path / "run"), timeout_s=180.0))
+    line = one_error_line(fleet_up_cli(str(fleet), "--out", str(tmp_path / "run"), "--pack", "1", timeout_s=180.0))
     assert line.startswith("error: 1000 robots need 3002 processes of about 120 MB each, 351.8 GB")
+    assert not (tmp_path / "run" / "logs").exists()
+    line = one_error_line(fleet_up_cli(str(fleet), "--out", str(tmp_path / "run"), timeout_s=180.0))
+    assert line.startswith("error: 1000 robots need at least 35.0 cores")
     assert not (tmp_path / "run" / "logs").exists()

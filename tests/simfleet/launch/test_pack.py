@@ -25,7 +25,7 @@ def test_fleets_up_to_24_robots_run_a_process_per_robot_and_larger_ones_are_pack
     assert choose_pack(48, True, available_mb=64_000.0) == 6  # 8 processes per role
     assert choose_pack(100, True, available_mb=64_000.0) == 13
     assert choose_pack(100, True, available_mb=2_500.0) == 34  # 3 per role: 11 processes, 2.2 GB
-    check_fleet_fits(100, True, available_mb=4_000.0, pack=13)
+    check_fleet_fits(100, True, available_mb=4_000.0, pack=13, cores=4)
     with pytest.raises(FleetError, match=r"100 robots need 26 processes of about 120 MB each \(13 robots per"):
         check_fleet_fits(100, True, available_mb=3_000.0, pack=13)
 
