@@ -73,6 +73,8 @@ def test_the_rectangle_becomes_the_hexagon_live_without_collision_or_mixed_versi
         run.restart("agent-tb3_0")
         assert run.wait_until(lambda: m.agent_status["tb3_0"].cycles < first, 60.0)  # its new life reports
         assert m.agent_status["tb3_0"].version == 1
+        # the hexagon still holds, so wait for the new life's own law evaluations, not for the shape
+        assert run.wait_until(lambda: m.agent_status["tb3_0"].state == codec.STATE_RUNNING, 60.0)
         assert run.wait_until(run.formed, FORM_TIMEOUT_S), m.last_error()
         res = run.finish()
     assert float(min_pair_distance(res.points).min()) >= clearance

@@ -116,7 +116,7 @@ def test_robots_with_their_own_identities_form_the_square(tmp_path: Path) -> Non
         assert log.last == (0.0, 0.0)
 
 
-@pytest.mark.parametrize("backend", ["ros2dds", "rmw_zenoh"])
+@pytest.mark.parametrize("backend", ["ros2dds", pytest.param("rmw_zenoh", marks=pytest.mark.slow)])
 def test_a_robot_with_its_own_agent_and_bridge_stops_itself_when_the_base_router_is_lost(
     tmp_path: Path, backend: str
 ) -> None:

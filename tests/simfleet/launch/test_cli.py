@@ -124,6 +124,7 @@ def test_the_sim_twin_of_the_square_fleet_forms_the_square() -> None:
 
 
 @pytest.mark.multiprocess
+@pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_fleet_up_runs_a_scenario_given_by_path_outside_the_repository(tmp_path: Path) -> None:
     path = scenario_outside_the_repository(tmp_path / "elsewhere")

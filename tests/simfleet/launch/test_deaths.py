@@ -18,7 +18,7 @@ the dead process, and the run goes on to the next death.
 - ``simfleet``: the robots die with it (and their routers); the restarted robots come back at rest, odometry at
   zero, as a rebooted TurtleBot3.
 
-The default run makes 2 deaths of each kind; ``-m slow`` runs 20 of each and prints the largest distance per kind.
+The default run makes one death of each kind; ``-m slow`` runs 20 of each and prints the largest distance per kind.
 """
 
 from __future__ import annotations
@@ -234,8 +234,8 @@ def kill_each_kind(tmp_path: Path, per_kind: int, seed: int) -> dict[str, list[f
 
 
 @pytest.mark.timeout(420)
-def test_two_deaths_of_each_kind_leave_no_robot_moving_beyond_its_timeout(tmp_path: Path) -> None:
-    kill_each_kind(tmp_path, 2, seed=1)
+def test_a_death_of_each_kind_leaves_no_robot_moving_beyond_its_timeout(tmp_path: Path) -> None:
+    kill_each_kind(tmp_path, 1, seed=1)
 
 
 @pytest.mark.slow

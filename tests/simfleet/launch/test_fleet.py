@@ -128,6 +128,7 @@ def test_fleet_up_square_from_a_line_writes_summary_plot_and_a_complete_bag(tmp_
     assert "formed" in r.stdout
 
 
+@pytest.mark.slow  # every robot backend's square in CI listens directly (no emulator) too
 def test_hexagon_from_a_line_forms_with_agents_listening_to_each_other_directly(tmp_path: Path) -> None:
     """The real-robot layout: no emulator, each agent subscribes to its neighbours' own keys."""
     data = load_fleet("hexagon-line").spec.model_dump(mode="json", by_alias=True)
@@ -186,6 +187,7 @@ def test_kill_9_of_an_agent_stops_its_robot_and_holds_its_neighbours_and_a_resta
     assert run.procs.procs[f"agent-{victim}"].starts == 2
 
 
+@pytest.mark.slow  # CI kills the router in test_deaths.py
 def test_killing_and_restarting_the_router_is_survived(tmp_path: Path) -> None:
     fleet = load_fleet("exp1-square-line")
     with FleetRun(fleet, tmp_path) as run:
@@ -334,7 +336,19 @@ def test_a_dying_process_ends_the_run_and_every_process(tmp_path: Path) -> None:
 
 def test_ctrl_c_of_fleet_up_ends_every_process_it_started(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "triform", "fleet", "up", "exp1-square-line", "--out", str(out), "--no-progress"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "triform",
+        "fleet",
+        "up",
+        "exp1-square-line",
+        "--out",
+        str(out),
+        "--no-progress",
+        "--loss",
+        "1.0",
+    ]
     proc = subprocess.Popen(
         cmd, cwd=REPO_ROOT, env=child_env(), start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
     )
