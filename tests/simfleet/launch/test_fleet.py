@@ -336,28 +336,17 @@ def test_a_dying_process_ends_the_run_and_every_process(tmp_path: Path) -> None:
 
 def test_ctrl_c_of_fleet_up_ends_every_process_it_started(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    cmd = [
-        sys.executable,
-        "-m",
-        "triform",
-        "fleet",
-        "up",
-        "exp1-square-line",
-        "--out",
-        str(out),
-        "--no-progress",
-        "--loss",
-        "1.0",
-    ]
-    proc = subprocess.Popen(
-        cmd, cwd=REPO_ROOT, env=child_env(), start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
-    )
+    # the hexagon from a line takes tens of seconds to form, so it is still running when Ctrl-C comes (the square
+    # could form before); its output goes to a file, which never fills up as an unread pipe does
+    cmd = [sys.executable, "-m", "triform", "fleet", "up", "hexagon-line", "--out", str(out), "--no-progress"]
+    log = (tmp_path / "fleet-up.log").open("wb")
+    proc = subprocess.Popen(cmd, cwd=REPO_ROOT, env=child_env(), start_new_session=True, stdout=log, stderr=log)
     try:
         pids_file = out / "logs" / "pids.json"
 
         def all_started() -> bool:
             try:
-                return len(json.loads(pids_file.read_text())) == 14
+                return len(json.loads(pids_file.read_text())) == 20  # router, simfleet, 3 per robot
             except (OSError, ValueError):
                 return False
 
@@ -372,7 +361,7 @@ def test_ctrl_c_of_fleet_up_ends_every_process_it_started(tmp_path: Path) -> Non
 
         def up_and_running() -> bool:
             with lock:
-                return sum(k.endswith(("/alive/agent", "/alive/bridge")) for k in alive) == 8
+                return sum(k.endswith(("/alive/agent", "/alive/bridge")) for k in alive) == 12
 
         with client(fleet.spec.zenoh.router[0], "watcher") as watcher:
             watcher.watch_liveliness(keys.all_alive(fleet.name), on_alive)
@@ -386,6 +375,7 @@ def test_ctrl_c_of_fleet_up_ends_every_process_it_started(tmp_path: Path) -> Non
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+        log.close()
 
 
 def test_children_end_on_their_own_when_fleet_up_is_killed_outright(tmp_path: Path) -> None:
