@@ -252,7 +252,8 @@ def test_square_forms_against_rclpy_turtlebots(square: tuple[str, dict[str, Any]
 @pytest.mark.multiprocess
 def test_the_rclpy_bridge_is_a_node_of_the_robots_graph(square: tuple[str, dict[str, Any]]) -> None:
     """Each robot saw, in its own ROS graph, the bridge's node in its namespace publishing its cmd_vel in its type,
-    and no other publisher (seen under load: the same endpoint, for a moment, before its node was known); the
+    and no other publisher but its guard's (seen under load: the same endpoint, for a moment, before its node was
+    known); the
     bridges ended driving, with no refusal and an odom -> cmd_vel latency they measured."""
     distro, result = square
     rclpy_robots = [(n, kind) for (n, b), kind in zip(result["backends"].items(), CMD_VEL, strict=True) if b == "rclpy"]
@@ -264,7 +265,9 @@ def test_the_rclpy_bridge_is_a_node_of_the_robots_graph(square: tuple[str, dict[
         bridge_pub = (f"/{name}", "triform_bridge", f"geometry_msgs/msg/{kind}")
         # An endpoint DDS discovered before the node information that names it is, for that while, unknown's.
         unknown = ("_NODE_NAMESPACE_UNKNOWN_", "_NODE_NAME_UNKNOWN_", f"geometry_msgs/msg/{kind}")
-        assert bridge_pub in seen and set(seen) <= {bridge_pub, unknown}, f"{name} saw {seen}"
+        # The guard publishes too while it holds the robot (a bridge slower to come up than timeouts.command_s)
+        guard_pub = (f"/{name}", "triform_guard", f"geometry_msgs/msg/{kind}")
+        assert bridge_pub in seen and set(seen) <= {bridge_pub, guard_pub, unknown}, f"{name} saw {seen}"
         bridge = result["bridges"][name]
         assert bridge["cmd_vel_refusal"] is None
         assert bridge["link"]["cmd_refused"] == 0 and bridge["link"]["odom_malformed"] == 0
