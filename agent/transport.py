@@ -218,6 +218,11 @@ class Transport:
             self.session.liveliness().declare_subscriber(key_expr, self._guard(key_expr, on_sample), history=True)
         )
 
+    def liveliness_present(self, key: str, timeout_s: float) -> bool:
+        """Whether a token on ``key`` is present now, by asking the network (what the routers hold at this moment,
+        not what a subscription was told); waits up to ``timeout_s`` for a first answer."""
+        return any(reply.ok is not None for reply in self.session.liveliness().get(key, timeout=timeout_s))
+
     def query(self, key_expr: str, timeout_s: float) -> list[Received]:
         """Every reply (its key and payload) of the queryables matching ``key_expr``, waiting up to ``timeout_s``;
         an error reply is left out."""

@@ -156,7 +156,12 @@ def register(app: typer.Typer) -> None:
         fleet: FleetOption,
         connect: ConnectOption = None,
         once: Annotated[bool, typer.Option(help="print one table and exit (code 1 if a robot was not heard)")] = False,
-        wait: Annotated[float, typer.Option(min=0.0, max=60.0, help="seconds to wait for every robot first")] = 3.0,
+        wait: Annotated[
+            float,
+            typer.Option(
+                min=0.0, max=60.0, help="seconds to wait at most for every robot (ends as soon as each was heard twice)"
+            ),
+        ] = 10.0,
     ) -> None:
         """A live table of every robot: agent and bridge state (stopped, latched), rates, command latency, last
         command; robots not heard marked."""

@@ -9,6 +9,11 @@ by the path the bridge would use (DDS on the robot's LAN or loopback, or the rob
 router the bridge is connected to), which does not need the dead process. When the token returns, the guard
 closes its link, so while the bridge is alive the robot's graph holds no second publisher of ``cmd_vel``.
 
+The token's subscription is the fast path; every ``RECHECK_S`` the guard also asks the network whether the token
+is there, and an answer that disagrees (with no news from the subscription while it was asked) wins. A
+subscription that was told of the token after its deletion (a late history answer racing the deletion, as a
+restarted guard can see) would otherwise leave the robot unguarded until the bridge returned.
+
 A guard that starts and never sees a bridge holds the robot at zero after ``timeouts.command_s``: a robot is
 not to move with no bridge running. The guard sends nothing else, ever: its own death changes nothing for the
 robot. What it cannot cover (the router the bridge and the guard both use dying, with a Zenoh backend on the
@@ -48,6 +53,10 @@ from bridge.link import BACKEND_MODULES, LinkSettings, RobotLink, VelocityComman
 log = logging.getLogger(__name__)
 
 NS = 1_000_000_000
+RECHECK_S = 0.5
+"""Period (s) of the guard's liveliness query that checks its subscription's word on the bridge's token."""
+RECHECK_TIMEOUT_S = 0.5
+"""How long (s) that query waits for an answer."""
 GUARD_NODE = "triform_guard"
 """The guard link's node name on ``rmw_zenoh`` (the bridge's is ``triform_bridge``)."""
 
@@ -63,6 +72,9 @@ class GuardCounters:
     zero_sent: int = 0
     link_opens: int = 0
     link_errors: int = 0
+    rechecks: int = 0
+    recheck_corrections: int = 0
+    """Rechecks whose answer disagreed with the subscription's word and replaced it."""
 
 
 class GuardCore:
@@ -80,17 +92,39 @@ class GuardCore:
         self._lock = threading.Lock()
         self._present = False
         self._seen = False
+        self._events = 0
         self.counters = GuardCounters()
 
     def on_bridge(self, alive: bool) -> None:
-        """The bridge's token appeared (``alive``) or vanished."""
+        """The subscription: the bridge's token appeared (``alive``) or vanished."""
         with self._lock:
-            if alive and not self._present:
-                self.counters.bridge_appeared += 1
-            elif not alive and self._present:
-                self.counters.bridge_lost += 1
-            self._present = alive
-            self._seen = self._seen or alive
+            self._events += 1
+            self._set(alive)
+
+    def _set(self, alive: bool) -> None:
+        if alive and not self._present:
+            self.counters.bridge_appeared += 1
+        elif not alive and self._present:
+            self.counters.bridge_lost += 1
+        self._present = alive
+        self._seen = self._seen or alive
+
+    def recheck_started(self) -> int:
+        """Call before asking whether the token is there; pass the result to :meth:`on_recheck`."""
+        with self._lock:
+            return self._events
+
+    def on_recheck(self, alive: bool, started: int) -> bool:
+        """The query begun at ``started`` (:meth:`recheck_started`) found the token (``alive``) or not. It replaces
+        the subscription's word only if the subscription said nothing meanwhile (else its news is the newer);
+        ``True`` if it did and they disagreed."""
+        with self._lock:
+            self.counters.rechecks += 1
+            if self._events != started or alive == self._present:
+                return False
+            self.counters.recheck_corrections += 1
+            self._set(alive)
+            return True
 
     @property
     def bridge_present(self) -> bool:
@@ -145,6 +179,7 @@ class GuardNode:
                 self.core.on_bridge(alive)
 
         transport.watch_liveliness(bridge_key, on_alive)
+        self.bridge_key = bridge_key
         transport.token(keys.guard_alive(fleet.name, robot))
         self.loop = Periodic(s.rates.bridge_hz)
         self.started = time.monotonic()
@@ -175,9 +210,34 @@ class GuardNode:
             self._link_totals[k] = self._link_totals.get(k, 0) + v
         link.close()
 
+    def recheck(self) -> None:
+        """Ask the network whether the bridge's token is there, and correct the subscription's word if it is wrong."""
+        started = self.core.recheck_started()
+        alive = self.t.liveliness_present(self.bridge_key, RECHECK_TIMEOUT_S)
+        if self.core.on_recheck(alive, started):
+            state = "there" if alive else "gone"
+            log.warning("%s: the bridge's token is %s, not as its subscription said", self.robot, state)
+
+    def _recheck_loop(self, stop: threading.Event) -> None:
+        while not stop.wait(RECHECK_S):
+            try:
+                self.recheck()
+            except Exception as exc:  # a session closing under the query; the subscription still holds the robot
+                log.debug("%s: recheck failed: %s", self.robot, exc)
+
     def run(self, stop: threading.Event, duration_s: float | None = None) -> None:
-        """Tick at ``bridge_hz`` until ``stop``; a guard stopping while it holds the robot sends zero a last time."""
-        self.loop.run(lambda n: self.tick(), stop, duration_s)
+        """Tick at ``bridge_hz`` until ``stop``; a guard stopping while it holds the robot sends zero a last time.
+
+        The recheck (every ``RECHECK_S``) runs on a thread of its own, so a slow answer never delays a zero.
+        """
+        done = threading.Event()
+        checker = threading.Thread(target=self._recheck_loop, args=(done,), name=f"recheck {self.robot}", daemon=True)
+        checker.start()
+        try:
+            self.loop.run(lambda n: self.tick(), stop, duration_s)
+        finally:
+            done.set()
+            checker.join(RECHECK_TIMEOUT_S + 1.0)
         if self.link is not None:
             self.link.send_velocity(VelocityCommand(0.0, 0.0, None, f"{self.robot}/base_footprint"))
             self.core.counters.zero_sent += 1

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import threading
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
@@ -438,6 +439,7 @@ def fleet_up(
     foxglove: int | None = None,
     ros_python: str | None = None,
     pack: int | None = None,
+    interrupted: threading.Event | None = None,
 ) -> dict[str, Any]:
     """The demo: run the fleet as processes until the formation holds or the timeout; write the outputs.
 
@@ -449,6 +451,7 @@ def fleet_up(
     ``ros_python``: with ``robots="rclpy"``, the Python of a ROS 2 environment the bridges and guards run in
     (default: this one); :func:`rclpy_python` checks it has rclpy before anything starts.
     ``pack``: robots per agent, bridge and guard process (``None``: :func:`choose_pack`).
+    ``interrupted``: an event a signal handler sets; the run ends (:class:`KeyboardInterrupt`) at its next wait.
     """
     from rich.console import Console
     from rich.live import Live
@@ -483,7 +486,14 @@ def fleet_up(
         FleetRun(
             fleet,
             out,
-            RunOptions(router=router, robots=robots, restart=RestartPolicy(), link_python=link_python, pack=pack),
+            RunOptions(
+                router=router,
+                robots=robots,
+                restart=RestartPolicy(),
+                link_python=link_python,
+                pack=pack,
+                interrupted=interrupted,
+            ),
         ) as run,
         contextlib.ExitStack() as views,  # the view ends before the run's transport does
     ):
@@ -772,10 +782,17 @@ def register(app: typer.Typer) -> None:
             if value is not None and not math.isfinite(value):
                 raise typer.BadParameter(f"{value} is not a finite number", param_hint=opt)
 
-        def on_term(signum: int, frame: object) -> None:
-            raise KeyboardInterrupt
+        interrupted = threading.Event()
 
-        signal.signal(signal.SIGTERM, on_term)  # end the fleet's processes on SIGTERM as on Ctrl-C
+        def on_signal(signum: int, frame: object) -> None:
+            # The event ends the run at its next wait even if this exception is swallowed where it lands; a second
+            # signal must not abort the cleanup the first one started.
+            if not interrupted.is_set():
+                interrupted.set()
+                raise KeyboardInterrupt
+
+        for sig in (signal.SIGINT, signal.SIGTERM):  # SIGTERM ends the fleet's processes as Ctrl-C does
+            signal.signal(sig, on_signal)
         dest = out or Path("runs") / f"fleet-{Path(scenario).stem}"
         s = fleet_up(
             scenario,
@@ -791,6 +808,7 @@ def register(app: typer.Typer) -> None:
             foxglove=foxglove,
             ros_python=ros_python,
             pack=pack,
+            interrupted=interrupted,
         )
         msgs = s["messages"]
         typer.echo(

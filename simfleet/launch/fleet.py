@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -61,6 +62,10 @@ class RunOptions:
     """Robots per agent, bridge and guard process: 1 is a process per robot and role (``agent-ROBOT``); more puts
     the next ``pack`` robots' agents in one process ``agents-K`` (bridges ``bridges-K``, guards ``guards-K``),
     each robot still on a Zenoh session of its own, its report still ``agent-ROBOT``."""
+    interrupted: threading.Event | None = None
+    """Set by a signal handler (Ctrl-C, SIGTERM): every wait of the run raises :class:`KeyboardInterrupt` at its next
+    turn, so the run ends even when the signal's own exception was raised where it is swallowed (inside a callback
+    that Zenoh calls on this thread, or a finalizer)."""
 
 
 @dataclass
@@ -241,6 +246,7 @@ class FleetRun:
         p = self.procs.start("router", "router", ["router", "--listen", self.router, "--fleet", str(self.fleet_file)])
         end = time.monotonic() + self.opt.start_timeout_s
         while not router_listening(p.log):
+            self.check_interrupted()
             if not p.running:
                 self.procs.check_alive()
             if time.monotonic() >= end:
@@ -292,6 +298,11 @@ class FleetRun:
             sample=False,
         )
 
+    def check_interrupted(self) -> None:
+        """Raise :class:`KeyboardInterrupt` once :attr:`RunOptions.interrupted` is set."""
+        if self.opt.interrupted is not None and self.opt.interrupted.is_set():
+            raise KeyboardInterrupt
+
     def wait_until(
         self,
         cond: Callable[[], bool],
@@ -307,6 +318,7 @@ class FleetRun:
         period = 1.0 / self.opt.sample_hz
         end = time.monotonic() + timeout_s
         while True:
+            self.check_interrupted()
             for name in self.procs.supervise():
                 self.restart_events.append((time.monotonic(), name))
             if sample:

@@ -125,7 +125,7 @@ def test_stop_latches_through_restarts_until_resume_and_losing_the_stop_channel_
             taps.still_after(marks)
             assert all(t.state() == "stopped" and t.status is not None and t.status.latched for t in taps.taps.values())
 
-            status = triform("fleet", "status", "--fleet", fleet_file, "--once")
+            status = triform("fleet", "status", "--fleet", fleet_file, "--once", "--wait", "30")
             assert status.returncode == 0, status.stdout + status.stderr
             assert status.stdout.count("stopped (latched)") == len(names), status.stdout
 

@@ -48,6 +48,20 @@ def test_the_bridge_vanishing_holds_at_once_and_its_return_lets_go() -> None:
     assert core.counters.bridge_appeared == 2
 
 
+def test_a_recheck_corrects_the_subscription_only_when_it_said_nothing_meanwhile() -> None:
+    core = GuardCore(0.5, Clock())
+    core.on_bridge(True)
+    started = core.recheck_started()
+    assert not core.on_recheck(True, started) and not core.holding()  # agreeing: nothing changes
+    started = core.recheck_started()
+    assert core.on_recheck(False, started) and core.holding()  # the token is gone, whatever the subscription said
+    assert core.counters.bridge_lost == 1 and core.counters.recheck_corrections == 1
+    started = core.recheck_started()
+    core.on_bridge(True)  # news from the subscription while the query was out is newer than its answer
+    assert not core.on_recheck(False, started) and not core.holding()
+    assert core.counters.rechecks == 3 and core.counters.recheck_corrections == 1
+
+
 def fleet_on(endpoint: str) -> Any:
     data = load_fleet("exp1-square-line").spec.model_dump(mode="json", by_alias=True)
     data["zenoh"]["router"] = [endpoint]
@@ -94,3 +108,32 @@ def test_a_guard_on_zenoh_sends_zero_only_while_the_bridge_token_is_gone() -> No
         rep = guard.report()
         assert rep["published"] == {keys.cmd_vel("tb3_0"): c["zero_sent"]} and rep["link"]["cmd_sent"] == c["zero_sent"]
         assert c["zero_sent"] == len(got)
+
+
+def test_a_guard_told_of_a_token_that_is_gone_holds_the_robot_at_its_next_recheck() -> None:
+    with router_session() as ep, client(ep, "robot") as robot, client(ep, "guard") as tg:
+        fleet = fleet_on(ep)
+        got: list[Received] = []
+        robot.subscribe(keys.cmd_vel("tb3_0"), got.append)
+        bridge = client(ep, "bridge").__enter__()
+        bridge.token(keys.bridge_alive(fleet.name, "tb3_0"))
+        guard = GuardNode(fleet, "tb3_0", tg)
+        stop = threading.Event()
+        loop = threading.Thread(target=guard.run, args=(stop,), daemon=True)
+        loop.start()
+        try:
+            must_happen(lambda: guard.core.bridge_present)
+            must_happen(lambda: guard.core.counters.rechecks >= 1)
+            assert guard.core.counters.recheck_corrections == 0 and got == []  # the query agrees with the token
+            bridge.close()
+            must_happen(lambda: len(got) >= 1)
+            guard.core.on_bridge(True)  # a late word that the token is there, as a racing history answer gives
+            assert not guard.core.holding()
+            must_happen(lambda: guard.core.counters.recheck_corrections == 1 and guard.core.holding())
+            n = len(got)
+            must_happen(lambda: len(got) >= n + 3)  # zeros again, from the recheck's word
+        finally:
+            stop.set()
+            loop.join(5.0)
+            guard.close()
+        assert not loop.is_alive()
