@@ -29,7 +29,7 @@ from agent.fleetfile import build_fleet, load_fleet
 from agent.metrics import shape_error
 from simfleet.errors import FleetError
 from simfleet.launch.cli import message_check, sim_twin, with_faults
-from simfleet.launch.fleet import FleetRun, RunResult
+from simfleet.launch.fleet import FleetRun, RunOptions, RunResult
 from simfleet.launch.processes import REPO_ROOT, child_env, wait_port
 from simfleet.world.recorder import bag_counts
 from tests.loopback import client, must_happen
@@ -334,7 +334,15 @@ def test_a_dying_process_ends_the_run_and_every_process(tmp_path: Path) -> None:
     assert all(not Path(f"/proc/{pid}").exists() for pid in pids.values())
 
 
-@pytest.mark.slow  # open: in fresh-clone CI runs fleet up twice exited 0, not 130, after this SIGINT (not reproduced)
+def test_a_set_interrupt_event_ends_every_wait_of_a_run_even_if_its_signal_was_swallowed(tmp_path: Path) -> None:
+    interrupted = threading.Event()
+    run = FleetRun(load_fleet("exp1-square-line"), tmp_path, RunOptions(interrupted=interrupted))
+    assert not run.wait_until(lambda: False, 0.0, sample=False)  # not set: an ordinary timeout
+    interrupted.set()
+    with pytest.raises(KeyboardInterrupt):
+        run.wait_until(lambda: True, 10.0, sample=False)  # raised before the condition is even asked
+
+
 def test_ctrl_c_of_fleet_up_ends_every_process_it_started(tmp_path: Path) -> None:
     out = tmp_path / "run"
     # the hexagon from a line takes tens of seconds to form, so it is still running when Ctrl-C comes (the square
@@ -370,7 +378,8 @@ def test_ctrl_c_of_fleet_up_ends_every_process_it_started(tmp_path: Path) -> Non
         os.killpg(proc.pid, signal.SIGINT)
         proc.wait(timeout=60)
         pids: dict[str, Any] = json.loads(pids_file.read_text())
-        assert proc.returncode == 130
+        log.flush()
+        assert proc.returncode == 130, (tmp_path / "fleet-up.log").read_text(errors="replace")[-4000:]
         assert all(not Path(f"/proc/{pid}").exists() for pid in pids.values())
     finally:
         if proc.poll() is None:
