@@ -12,13 +12,14 @@ topic                    schema                     what
 ``/tf``                  foxglove.FrameTransforms   fleet frame -> ``ROBOT/base_link`` (axle midpoint, heading)
 ``/fleet/scene``         foxglove.SceneUpdate       ``robot/ROBOT`` (heading arrow, control point, state label),
                                                     ``edges`` (the formation's), ``targets`` (the fitted shape)
-``/fleet/shape_error``   JSON                       ``error_m``, ``tolerance_m``, ``robots_heard``
+``/fleet/shape_error``   JSON                       ``error_m``, ``tolerance_m``, ``robots_heard``, ``version``
 ``/ROBOT/state``         JSON                       agent and bridge state, ``latched``, rates (Hz), latency (ms)
 =======================  =========================  ===========================================================
 """
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 import time
@@ -29,9 +30,10 @@ from typing import Any
 import numpy as np
 
 from agent import codec, keys
-from agent.codec import ControlPoint, RelativePosition, quaternion_from_yaw
-from agent.errors import CodecError
+from agent.codec import ControlPoint, FormationShape, RelativePosition, quaternion_from_yaw
+from agent.errors import CodecError, ConfigError, FormationError
 from agent.fleetfile import Fleet
+from agent.formation import Formation
 from agent.metrics import fitted_targets, shape_error, shape_tolerance
 from agent.transport import Received, Transport
 from agent.types import FloatArray
@@ -105,6 +107,8 @@ class SceneFrame:
     targets: FloatArray | None
     shape_error_m: float | None
     tolerance_m: float
+    version: int = 0
+    """The formation version drawn (0: the fleet file's; above: the operator's, ``triform fleet shape``)."""
 
     def edge_segments(self) -> list[tuple[tuple[float, float], tuple[float, float]]]:
         """The formation's edges between the robots' control points (m), those of robots placed."""
@@ -127,8 +131,17 @@ class SceneFrame:
         return sum(v.point is not None for v in self.robots)
 
 
+SHAPE_QUERY_S = 2.0
+"""How long (s) an attaching scene waits for the router's word on the fleet's current shape."""
+
+
 class FleetScene:
-    """The fleet as the view draws it; thread-safe (Zenoh's threads feed it, the publisher reads it)."""
+    """The fleet as the view draws it; thread-safe (Zenoh's threads feed it, the publisher reads it).
+
+    The formation drawn (edges, fitted targets, shape error) follows the operator's shapes as the agents do: one of
+    a higher version that is a valid shape of this fleet (:meth:`agent.fleetfile.Fleet.reshaped`) replaces it, on
+    the shape key or from the router's latch when the scene attaches.
+    """
 
     def __init__(
         self,
@@ -142,18 +155,68 @@ class FleetScene:
         self.heard_ns = int(heard_s * NS)
         self._mono, self._wall = mono_ns, wall_ns
         self.status = FleetWatch(fleet.name, self.names, heard_s, mono_ns)
-        tol = fleet.spec.run.shape_tolerance
-        self.tolerance = tol if tol is not None else shape_tolerance(fleet.formation.targets)
         self._lock = threading.Lock()
         self._pose: dict[str, tuple[int, float, float, float]] = {}
         self._rel: dict[str, tuple[int, float, float]] = {}
+        self._formation, self._version = fleet.formation, 0
+        self.tolerance = self._tolerance(fleet.formation)
+        self.shapes_refused = 0
+        """Operator shapes that did not decode or are no valid shape of this fleet (not drawn)."""
+
+    def _tolerance(self, formation: Formation) -> float:
+        tol = self.fleet.spec.run.shape_tolerance
+        return tol if tol is not None else shape_tolerance(formation.targets)
+
+    @property
+    def version(self) -> int:
+        """The formation version drawn."""
+        with self._lock:
+            return self._version
 
     def attach(self, transport: Transport) -> None:
-        """Subscribe ``transport`` to every robot's pose, ``rel/out``, statuses, commands and presence."""
+        """Subscribe ``transport`` to every robot's pose, ``rel/out``, statuses, commands and presence, and the
+        operator's shapes; ask the router for the current one on a thread of its own (it may not answer)."""
         self.status.attach(transport)
         for r in self.names:
             transport.subscribe(keys.pose(self.fleet.name, r), self._on_pose_sample)
             transport.subscribe(keys.rel_out(self.fleet.name, r), self._on_rel_sample)
+        key = keys.shape(self.fleet.name)
+
+        def on_shape_sample(rx: Received) -> None:
+            self.on_shape(rx.payload)
+
+        transport.subscribe(key, on_shape_sample)
+
+        def ask() -> None:
+            try:
+                for rx in transport.query(key, SHAPE_QUERY_S):
+                    self.on_shape(rx.payload)
+            except Exception:  # the transport closing under the query: the subscription still follows
+                return
+
+        threading.Thread(target=ask, name="scene shape query", daemon=True).start()
+
+    def on_shape(self, raw: bytes) -> bool:
+        """An operator's :class:`~agent.codec.FormationShape`; ``True`` if the scene now draws it."""
+        try:
+            m = codec.decode(raw, FormationShape)
+            with self._lock:
+                if m.version <= self._version:
+                    return False
+            data = json.loads(m.formation)
+            if not isinstance(data, dict):
+                raise ConfigError("operator shape", ["not a formation"])
+            formation = self.fleet.reshaped(data, "operator shape").formation
+        except (CodecError, ValueError, ConfigError, FormationError):
+            with self._lock:
+                self.shapes_refused += 1
+            return False
+        tolerance = self._tolerance(formation)
+        with self._lock:
+            if m.version <= self._version:  # a newer one came meanwhile
+                return False
+            self._formation, self._version, self.tolerance = formation, m.version, tolerance
+        return True
 
     def _on_pose_sample(self, rx: Received) -> None:
         try:
@@ -182,6 +245,7 @@ class FleetScene:
         rows = {row.robot: row for row in self.status.rows()}
         robots = []
         with self._lock:
+            formation, version, tolerance = self._formation, self._version, self.tolerance
             for r in self.names:
                 pose, rel = self._pose.get(r), self._rel.get(r)
                 if pose is not None and now - pose[0] <= self.heard_ns:
@@ -193,17 +257,18 @@ class FleetScene:
         targets, err = None, None
         if all(v.point is not None for v in robots):
             p = np.array([v.point for v in robots], dtype=np.float64)
-            targets = fitted_targets(p, self.fleet.formation.targets)
-            err = float(shape_error(p, self.fleet.formation.targets))
+            targets = fitted_targets(p, formation.targets)
+            err = float(shape_error(p, formation.targets))
         return SceneFrame(
             stamp_ns=self._wall(),
             frame=self.fleet.spec.frame,
             L=self.fleet.spec.control.L,
             robots=robots,
-            edges=[(int(a), int(b)) for a, b in self.fleet.formation.edges.tolist()],
+            edges=[(int(a), int(b)) for a, b in formation.edges.tolist()],
             targets=targets,
             shape_error_m=err,
-            tolerance_m=self.tolerance,
+            tolerance_m=tolerance,
+            version=version,
         )
 
 
@@ -240,7 +305,12 @@ STATE_SCHEMA: dict[str, Any] = {
 }
 SHAPE_ERROR_SCHEMA: dict[str, Any] = {
     "type": "object",
-    "properties": {"error_m": _NUM, "tolerance_m": {"type": "number"}, "robots_heard": {"type": "integer"}},
+    "properties": {
+        "error_m": _NUM,
+        "tolerance_m": {"type": "number"},
+        "robots_heard": {"type": "integer"},
+        "version": {"type": "integer"},
+    },
 }
 
 
@@ -359,7 +429,12 @@ class FoxgloveView:
         self._tf.log(m.FrameTransforms(transforms=transforms), log_time=f.stamp_ns)
         self._scene.log(m.SceneUpdate(entities=entities), log_time=f.stamp_ns)
         self._error.log(
-            {"error_m": f.shape_error_m, "tolerance_m": f.tolerance_m, "robots_heard": f.robots_heard},
+            {
+                "error_m": f.shape_error_m,
+                "tolerance_m": f.tolerance_m,
+                "robots_heard": f.robots_heard,
+                "version": f.version,
+            },
             log_time=f.stamp_ns,
         )
         for v in f.robots:

@@ -121,6 +121,10 @@ class Recorder:
             self._writer.write(conn, stamp, raw)
             self._scene_written[topic] = self._scene_written.get(topic, 0) + 1
 
+    def scene_version(self) -> int | None:
+        """The formation version the bag's scene draws (``None``: no scene recorded)."""
+        return None if self._scene is None else int(self._scene.version)
+
     def scene_written(self) -> dict[str, int]:
         """Scene messages written per topic."""
         with self._lock:

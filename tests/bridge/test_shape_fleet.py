@@ -65,6 +65,8 @@ def test_the_rectangle_becomes_the_hexagon_live_without_collision_or_mixed_versi
         took = json.loads(report.read_text())
         assert took["version"] == 1 and took["missing"] == [] and took["refused"] == []
         m.set_formation(hexagon)
+        assert run.recorder is not None  # the bag's scene draws the hexagon from the operator's shape on
+        assert run.wait_until(lambda: run.recorder is not None and run.recorder.scene_version() == 1, 30.0)
         assert run.wait_until(run.formed, FORM_TIMEOUT_S), m.last_error()  # the hexagon holds
         assert all(st.version == 1 for st in m.agent_status.values())
         # a restarted agent learns the current version from the router, not from its fleet file

@@ -53,6 +53,36 @@ def fed_scene(fleet: Fleet, clock: Clock, offset: tuple[float, float] = (3.0, -1
     return scene
 
 
+def test_the_scene_draws_the_operators_shape_of_a_higher_version_only_if_the_fleet_may_take_it() -> None:
+    import json
+
+    from agent import codec
+    from agent.codec import FormationShape
+    from agent.fleetfile import resolve_formation
+    from simfleet.launch.cli import fleet_from_scenario
+
+    fleet, clock = fleet_from_scenario("fig7-rectangle-to-hexagon-live"), Clock()
+    scene = fed_scene(fleet, clock)
+    hexagon = fleet.shapes[0]
+
+    def shape(version: int, spec: object) -> bytes:
+        return codec.encode(FormationShape(1, version, json.dumps(spec)))
+
+    assert scene.frame().version == 0 and scene.frame().edges == [tuple(e) for e in fleet.formation.edges.tolist()]
+    square = resolve_formation("square", "square").to_spec()
+    assert not scene.on_shape(shape(1, square))  # 4 agents for 6 robots: refused, not drawn
+    assert not scene.on_shape(b"\x00\x01")  # does not decode
+    assert not scene.on_shape(shape(1, "hexagon"))  # not a formation
+    assert scene.shapes_refused == 3 and scene.version == 0
+    assert scene.on_shape(shape(1, hexagon.to_spec()))
+    f = scene.frame()
+    assert f.version == 1 and f.edges == [tuple(e) for e in hexagon.edges.tolist()]
+    assert f.shape_error_m is not None and f.shape_error_m == pytest.approx(shape_error(
+        np.array([v.point for v in f.robots]), hexagon.targets))  # fmt: skip
+    assert not scene.on_shape(shape(1, fleet.formation.to_spec()))  # a repeat of the version drawn
+    assert scene.frame().version == 1 and scene.shapes_refused == 3
+
+
 def test_a_frame_places_every_robot_fits_the_target_shape_and_measures_the_shape_error() -> None:
     fleet, clock = load_fleet("exp1-square-line"), Clock()
     f = fed_scene(fleet, clock).frame()
