@@ -63,6 +63,8 @@ class RobotRow:
     command: tuple[float, float] | None
     command_age_s: float | None
     alive: tuple[str, ...]
+    version: int | None = None
+    """The formation version the agent computes in (0: the fleet file's; ``None``: not heard)."""
 
     @property
     def heard(self) -> bool:
@@ -147,6 +149,7 @@ class FleetWatch:
                         command=(cmd[1].ux, cmd[1].uy) if cmd is not None and cmd_fresh else None,
                         command_age_s=(now - cmd[0]) / NS if cmd is not None else None,
                         alive=tuple(sorted(k[len(prefix) :] for k in self._alive if k.startswith(prefix))),
+                        version=None if a is None else int(a.version),
                     )
                 )
         return out
@@ -170,7 +173,7 @@ def status_table(fleet: str, rows: list[RobotRow]) -> Any:
 
     heard = sum(r.heard for r in rows)
     tab = Table(title=f"fleet {fleet}: {heard} of {len(rows)} robots heard")
-    for col in ("robot", "agent", "bridge", "agent rate", "cmd_vel rate", "odometry", "latency p50/p99",
+    for col in ("robot", "agent", "shape", "bridge", "agent rate", "cmd_vel rate", "odometry", "latency p50/p99",
                 "last command (m/s)", "processes"):  # fmt: skip
         tab.add_column(col)
     for r in rows:
@@ -187,6 +190,7 @@ def status_table(fleet: str, rows: list[RobotRow]) -> Any:
         tab.add_row(
             r.robot,
             "[red]not heard[/red]" if r.agent is None else r.agent,
+            "-" if r.version is None else f"v{r.version}",
             bridge,
             _num(r.agent_hz, ".1f", " Hz"),
             _num(r.cmd_hz, ".1f", " Hz"),

@@ -277,6 +277,7 @@ def state_message(row: RobotRow) -> dict[str, Any]:
     return {
         "robot": row.robot,
         "agent": row.agent,
+        "version": row.version,
         "bridge": row.bridge,
         "latched": row.latched,
         "agent_hz": row.agent_hz,
@@ -296,6 +297,7 @@ STATE_SCHEMA: dict[str, Any] = {
     "properties": {
         "robot": {"type": "string"},
         "agent": _TEXT,
+        "version": {"type": ["integer", "null"]},
         "bridge": _TEXT,
         "latched": {"type": "boolean"},
         **{k: _NUM for k in ("agent_hz", "cmd_hz", "odom_hz", "latency_p50_ms", "latency_p99_ms")},

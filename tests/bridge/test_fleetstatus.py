@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 from rich.console import Console
 
 from agent import codec
@@ -38,7 +40,8 @@ def test_rows_give_states_rates_latency_and_the_last_command() -> None:
     assert (a.agent_hz, a.cmd_hz, a.odom_hz) == (20.0, 20.0, 20.0)
     assert (a.latency_p50_ms, a.latency_p99_ms) == (12.0, 34.0)
     assert a.command == (0.1, -0.2) and a.command_age_s == 1.0 and a.alive == ("agent", "bridge")
-    assert (b.agent, b.bridge, b.heard, b.command, b.alive) == (None, None, False, None, ())
+    assert a.version == 0
+    assert (b.agent, b.bridge, b.heard, b.command, b.alive, b.version) == (None, None, False, None, (), None)
     assert not w.all_heard()
     now[0] = 3 * NS  # nothing since: not heard any more
     a, _ = w.rows()
@@ -47,10 +50,11 @@ def test_rows_give_states_rates_latency_and_the_last_command() -> None:
 
 def test_the_table_marks_latched_robots_and_robots_not_heard() -> None:
     w = FleetWatch("sq", ["tb3_0", "tb3_1"], heard_s=2.0, mono_ns=lambda: 0)
-    w.on_agent(agent("tb3_0", 1.0, 0), 0)
+    w.on_agent(dataclasses.replace(agent("tb3_0", 1.0, 0), version=2), 0)
     w.on_bridge(bridge("tb3_0", 1.0, 0, 0, codec.BRIDGE_STOPPED, latched=True), 0)
     console = Console(width=250, record=True)
     console.print(status_table("sq", w.rows()))
     text = console.export_text()
     assert "fleet sq: 1 of 2 robots heard" in text
     assert "stopped (latched)" in text and text.count("not heard") == 2
+    assert " v2 " in text  # the formation version tb3_0's agent computes in
