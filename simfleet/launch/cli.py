@@ -23,7 +23,6 @@ if TYPE_CHECKING:
     from agent.formation import Formation
     from agent.reference import Reference
     from agent.transport import Transport
-    from agent.types import FloatArray
     from simfleet.launch.fleet import FleetRun, RunResult
     from simfleet.sim.engine import SimResult
     from simfleet.world.scenario import Scenario
@@ -543,6 +542,8 @@ def fleet_up(
         extra["reshape"] = shaped
         if "at_s" in shaped:
             phases = [(0, fleet.formation, 0.0), (shaped["version"], final, shaped["at_s"])]
+            from simfleet.sim.summary import version_summary
+
             extra["versions"] = version_summary(res.t, res.points, phases, fleet.spec.run.shape_tolerance)
     s = summarize(
         scenario=fleet.spec.scenario or fleet.name,
@@ -613,36 +614,6 @@ def reshape_formation(
     if "sent_mono_s" in out:
         out["at_s"] = run.monitor.time_of(out.pop("sent_mono_s"))
         run.monitor.set_formation(formation)
-    return out
-
-
-def version_summary(
-    t: FloatArray, points: FloatArray, phases: list[tuple[int, Formation, float]], tolerance: float | None
-) -> list[dict[str, Any]]:
-    """Per formation version (``phases``: version, formation, from s): its span, its convergence time (s from
-    its start, ``None``: not within it), final shape error (m) and smallest pair distance (m) within it."""
-    import numpy as np
-
-    from agent.metrics import convergence_time, min_pair_distance, shape_error, shape_tolerance
-
-    out = []
-    for n, (version, formation, start) in enumerate(phases):
-        end = phases[n + 1][2] if n + 1 < len(phases) else float(t[-1]) + 1.0
-        k = np.flatnonzero((t >= start) & (t < end))
-        tol = tolerance if tolerance is not None else shape_tolerance(formation.targets)
-        row: dict[str, Any] = {"version": version, "formation": formation.name, "from_s": start, "samples": int(k.size)}
-        if k.size:
-            err = shape_error(points[k], formation.targets)
-            conv = convergence_time(t[k], err, tol)
-            row |= {
-                "to_s": float(t[k[-1]]),
-                "converged": conv is not None,
-                "convergence_time_s": None if conv is None else conv - start,
-                "final_shape_error": float(err[-1]),
-                "shape_tolerance_m": tol,
-                "min_pair_distance": float(min_pair_distance(points[k]).min()),
-            }
-        out.append(row)
     return out
 
 

@@ -47,6 +47,11 @@ def _summary_table(s: Summary) -> Table:
         rows.append(("moved along (m)", f"{s.move_path_m:.3f}"))
         rows.append(("max shape error while moving (m)", during))
         rows.append(("max centroid lag behind the leader (m)", f"{s.move_max_centroid_lag_m:.4f}"))
+    extra = s.model_extra or {}
+    for v in extra.get("versions", []):
+        formed = f"formed {v['convergence_time_s']:.2f} s after" if v.get("converged") else "not formed"
+        span = f"from {v['from_s']:.2f} s" if v["version"] else "from the start"
+        rows.append((f"version {v['version']}: {v['formation']}", f"{span}, {formed}"))
     for k, v in rows:
         tab.add_row(k, v)
     return tab
@@ -76,7 +81,7 @@ def register(app: typer.Typer) -> None:
         res = run_with_progress(sc, show=progress)
         s = summarize_run(res)
         dest = out or Path("runs") / f"{sc.name}-{sc.method}"
-        write_run_outputs(dest, s, sc.formation, res.t, res.points, res.pose)
+        write_run_outputs(dest, s, res.final_formation, res.t, res.points, res.pose)
         console.print(_summary_table(s))
         for note in res.notes:
             console.print(f"[yellow]{note}[/yellow]")

@@ -27,6 +27,7 @@ import numpy as np
 from rich.progress import Progress
 
 from agent.baseline import conventional_field, relabel
+from agent.formation import Formation
 from agent.kinematics import control_point, control_point_velocity, integrate_unicycle, unicycle_command
 from agent.law import (
     FieldPlan,
@@ -41,7 +42,7 @@ from agent.law import (
 )
 from agent.safety import FleetFilter, FleetStep, Solver, held_command, solve_qp
 from agent.types import FloatArray, IntArray
-from simfleet.sim.summary import Summary, clearance_metrics, summarize
+from simfleet.sim.summary import Summary, clearance_metrics, summarize, version_summary
 from simfleet.world.scenario import Scenario
 
 MIN_SUBSTEP_S = 1e-9
@@ -70,6 +71,14 @@ class SimResult:
     safety_infeasible_steps: int = 0
     """Agent-steps in which the filter's constraints could not all be met (a pair already inside its clearance)."""
     deadlock_escapes: int = 0
+    reshaped_at_s: float | None = None
+    """When (s) the run switched to the scenario's ``reshape.formation`` (``None``: it did not)."""
+
+    @property
+    def final_formation(self) -> Formation:
+        """The formation the run ended in."""
+        sc = self.scenario
+        return sc.reshape_to if self.reshaped_at_s is not None and sc.reshape_to is not None else sc.formation
 
 
 def stiffness(p: FloatArray, fp: FieldPlan) -> float:
@@ -93,15 +102,19 @@ class _Dynamics:
 
     def __init__(self, sc: Scenario) -> None:
         self.sc = sc
-        graph = sc.formation.law_graph()
         self.conventional = sc.method == "conventional"
-        self.fp = plan(graph, use_area=not self.conventional)
+        self.take(sc.formation)
         self.unicycle = sc.robot.model == "unicycle"
         self.L = sc.robot.L if self.unicycle else 0.0
-        self.slot_of = np.arange(graph.n_agents, dtype=np.int64)
+        self.slot_of = np.arange(sc.formation.n_agents, dtype=np.int64)
         self.filter = fleet_filter(sc) if sc.safety.enabled else None
         self.feed_forward = np.zeros(2)
         """The virtual leader's velocity (m/s) held over the current step, added to every agent's command."""
+
+    def take(self, formation: Formation) -> None:
+        """Compute in ``formation`` from now on (the start's, or the scenario's reshape)."""
+        self.formation = formation
+        self.fp = plan(formation.law_graph(), use_area=not self.conventional)
 
     def points(self, state: FloatArray) -> FloatArray:
         return control_point(state, self.L) if self.unicycle else state[:, :2]
@@ -228,11 +241,15 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
     n = sc.formation.n_agents
     active_steps = infeasible_steps = escapes = 0
     ref = sc.reference
+    reshaped_at: float | None = None
     for step in range(n_out):
+        if sc.reshape_to is not None and reshaped_at is None and t[step] >= (sc.reshape_at_s or 0.0) - 1e-12:
+            dyn.take(sc.reshape_to)  # every agent at once: the operator's shape reaching all in the same step
+            reshaped_at = float(t[step])
         if ref is not None:
             dyn.feed_forward = ref.step_velocity(float(t[step]), sc.dt)
         if do_relabel and step % relabel_every == 0:
-            new = relabel(dyn.points(state), sc.formation.targets)
+            new = relabel(dyn.points(state), dyn.formation.targets)
             relabelings += int(not np.array_equal(new, dyn.slot_of))
             dyn.slot_of = new
         remaining = sc.dt
@@ -291,6 +308,7 @@ def run_scenario(sc: Scenario, progress: Callable[[float], None] | None = None) 
         safety_active_steps=active_steps,
         safety_infeasible_steps=infeasible_steps,
         deadlock_escapes=escapes,
+        reshaped_at_s=reshaped_at,
     )
     if left:
         res.notes.append(f"left the law's domain at t = {t[last]:.3f} s (a connected pair reached delta)")
@@ -309,11 +327,19 @@ def summarize_run(res: SimResult, **extra: Any) -> Summary:
             "safety_infeasible_steps": res.safety_infeasible_steps,
             "deadlock_escapes": res.deadlock_escapes,
         }
+    if res.reshaped_at_s is not None:
+        final = res.final_formation
+        phases = [(0, sc.formation, 0.0), (1, final, res.reshaped_at_s)]
+        extra = {
+            "reshape": {"version": 1, "at_s": res.reshaped_at_s, "formation": final.name},
+            "versions": version_summary(res.t, res.points, phases, sc.shape_tolerance),
+            **extra,
+        }
     return summarize(
         scenario=sc.name,
         method=sc.method,
         robot_model=sc.robot.model,
-        formation=sc.formation,
+        formation=res.final_formation,
         t=res.t,
         points=res.points,
         tolerance=sc.shape_tolerance,

@@ -176,6 +176,32 @@ def summarize(
     )
 
 
+def version_summary(
+    t: FloatArray, points: FloatArray, phases: list[tuple[int, Formation, float]], tolerance: float | None
+) -> list[dict[str, Any]]:
+    """Per formation version (``phases``: version, formation, from s): its span, its convergence time (s from
+    its start, ``None``: not within it), final shape error (m) and smallest pair distance (m) within it."""
+    out = []
+    for n, (version, formation, start) in enumerate(phases):
+        end = phases[n + 1][2] if n + 1 < len(phases) else float(t[-1]) + 1.0
+        k = np.flatnonzero((t >= start) & (t < end))
+        tol = tolerance if tolerance is not None else shape_tolerance(formation.targets)
+        row: dict[str, Any] = {"version": version, "formation": formation.name, "from_s": start, "samples": int(k.size)}
+        if k.size:
+            err = shape_error(points[k], formation.targets)
+            conv = convergence_time(t[k], err, tol)
+            row |= {
+                "to_s": float(t[k[-1]]),
+                "converged": conv is not None,
+                "convergence_time_s": None if conv is None else conv - start,
+                "final_shape_error": float(err[-1]),
+                "shape_tolerance_m": tol,
+                "min_pair_distance": float(min_pair_distance(points[k]).min()),
+            }
+        out.append(row)
+    return out
+
+
 def write_run_outputs(
     out: Path,
     summary: Summary,

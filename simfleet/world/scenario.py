@@ -219,7 +219,8 @@ class Scenario:
     safety: SafetySpec = field(default_factory=SafetySpec)
     move: MoveSpec | None = None
     reshape_at_s: float | None = None
-    """When (s) the fleet is taken to :attr:`reshape_to` (``triform fleet up``), if it is."""
+    """When (s) the fleet is taken to :attr:`reshape_to` (``triform sim``: every agent in that step; ``fleet up``:
+    by the operator's shape), if it is."""
     reshape_to: Formation | None = None
 
     @property

@@ -9,7 +9,7 @@ import pytest
 
 from agent.formation import build_formation
 from agent.law import edge_lengths
-from simfleet.sim.engine import run_scenario
+from simfleet.sim.engine import run_scenario, summarize_run
 from simfleet.sim.summary import summarize
 from simfleet.world.scenario import BaselineSpec, RandomStart, Scenario, build_scenario, load_scenario, random_positions
 
@@ -82,3 +82,20 @@ def test_baseline_domain_check_follows_the_relabeled_slots() -> None:
     assert dyn.gap(state) > 0.0
     dyn.slot_of = np.array([2, 0, 3, 1])
     assert dyn.gap(state) < 0.0
+
+
+def test_a_scenario_with_a_reshape_switches_every_agent_at_its_time_and_forms_the_new_shape() -> None:
+    sc = dataclasses.replace(load_scenario("fig7-rectangle-to-hexagon-live"), duration=10.0)
+    assert sc.reshape_to is not None and sc.reshape_at_s == 5.0
+    res = run_scenario(sc)
+    assert res.reshaped_at_s == 5.0 and res.final_formation is sc.reshape_to
+    stay = run_scenario(dataclasses.replace(sc, reshape_to=None, reshape_at_s=None))
+    assert stay.reshaped_at_s is None and stay.final_formation is sc.formation
+    k = int(np.flatnonzero(res.t >= 5.0)[0])
+    np.testing.assert_array_equal(res.points[: k + 1], stay.points[: k + 1])  # the same run up to the switch
+    assert not np.allclose(res.points[-1], stay.points[-1], atol=0.05)  # then another shape
+    s = summarize_run(res).model_dump()
+    assert s["outcome"] == "formed" and s["reshape"] == {"version": 1, "at_s": 5.0, "formation": "hexagon"}
+    v0, v1 = s["versions"]
+    assert (v0["formation"], v0["converged"], v1["formation"], v1["converged"]) == ("rectangle", True, "hexagon", True)
+    assert v1["from_s"] == 5.0 and v1["min_pair_distance"] >= sc.clearance
