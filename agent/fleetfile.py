@@ -12,6 +12,7 @@ Waffle Pi 0.26 m/s, 1.82 rad/s) and the fleet's ``control`` limits (the paper's 
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -274,6 +275,12 @@ class Fleet:
             )
         return fleet
 
+    def operator_shape(self, formation_json: str) -> Fleet:
+        """The fleet in an operator's formation (a :class:`~agent.codec.FormationShape`'s JSON), validated as
+        :meth:`reshaped`; a :class:`~agent.errors.TriformError` if it is no JSON of a formation this fleet may
+        take."""
+        return self.reshaped(formation_mapping(formation_json), "operator shape")
+
     @property
     def robot_names(self) -> list[str]:
         return [r.name for r in self.spec.robots]
@@ -366,6 +373,18 @@ def resolve_formation(value: str | Mapping[str, Any], source: str, base: Path | 
             fpath = configs_dir() / "formations" / f"{value}.yaml"
         return load_formation(fpath)
     return build_formation(value, source)
+
+
+def formation_mapping(formation_json: str) -> dict[str, Any]:
+    """The mapping an operator's formation JSON holds; :class:`ConfigError` if it is no JSON object (nesting too
+    deep for the parser included: a hostile payload may be a hundred thousand brackets)."""
+    try:
+        data = json.loads(formation_json)
+    except (ValueError, RecursionError) as exc:
+        raise ConfigError("operator shape", [f"not JSON ({type(exc).__name__})"]) from None
+    if not isinstance(data, dict):
+        raise ConfigError("operator shape", ["not a formation"])
+    return data
 
 
 def build_fleet(data: Any, source: str, base: Path | None = None) -> Fleet:

@@ -211,6 +211,14 @@ def reconstruct_targets(
     sol = least_squares(residuals, p.ravel(), xtol=1e-15, ftol=1e-15, gtol=1e-15)
     q = sol.x.reshape(n, 2)
     q = q - q.mean(axis=0)
+    # The residuals do not see a rotation, so the solver's path leaves the shape turned by whatever its last bits
+    # decide (milliradians, and not the same on two CPUs); turn it back so that the first edge points along +x,
+    # as the placement started it.
+    e = q[j] - q[i]
+    c, s = e / float(np.hypot(e[0], e[1]))
+    q = q @ np.array([[c, -s], [s, c]])
+    # Rounded to 0.1 nm: the solver's last bits, which two machines' linear algebra need not share, go no further.
+    q = np.round(q, 10) + 0.0
     return q, float(np.abs(residuals(q.ravel())).max())
 
 

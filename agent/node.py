@@ -49,7 +49,6 @@ they are added for a new shape's neighbours; with it on, one pattern hears every
 
 from __future__ import annotations
 
-import json
 import math
 import threading
 import time
@@ -80,7 +79,7 @@ from agent.codec import (
 )
 from agent.defaults import MAX_COORD_M, MAX_SPEED_M_S, NS, PAPER_ROBOT
 from agent.errors import CodecError, ConfigError
-from agent.fleetfile import Fleet
+from agent.fleetfile import Fleet, formation_mapping
 from agent.kinematics import control_point_velocity, unicycle_command
 from agent.latest import LatestSlot
 from agent.law import agent_velocity
@@ -411,10 +410,9 @@ class AgentCore:
             if m.version <= self._shape.version:
                 return False
         try:
-            data = json.loads(m.formation)
-            if not isinstance(data, dict) or self._reshape is None:
+            if self._reshape is None:
                 raise ConfigError("operator shape", ["not a formation this agent can take"])
-            view = self._reshape(data)
+            view = self._reshape(formation_mapping(m.formation))
         except (ValueError, ConfigError):
             with self._lock:
                 self._counters.shape_refused += 1

@@ -79,22 +79,17 @@ class ShapeLatch:
 
     def on_shape(self, raw: bytes) -> bool:
         """Keep ``raw`` if it is a newer valid shape; ``True`` if kept."""
-        import json
-
         from agent import codec
         from agent.codec import FormationShape
-        from agent.errors import ConfigError, TriformError
+        from agent.errors import TriformError
 
         try:
             m = codec.decode(raw, FormationShape)
             with self._lock:
                 if m.version <= self.version:
                     return False
-            data = json.loads(m.formation)
-            if not isinstance(data, dict):
-                raise ConfigError("operator shape", ["not a formation"])
-            self.fleet.reshaped(data, "operator shape")
-        except (ValueError, TriformError):  # undecodable, not JSON, or no valid shape of the fleet
+            self.fleet.operator_shape(m.formation)
+        except TriformError:  # undecodable, not JSON, or no valid shape of the fleet
             self.refused += 1
             return False
         with self._lock:

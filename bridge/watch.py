@@ -19,7 +19,6 @@ topic                    schema                     what
 
 from __future__ import annotations
 
-import json
 import math
 import threading
 import time
@@ -31,7 +30,7 @@ import numpy as np
 
 from agent import codec, keys
 from agent.codec import ControlPoint, FormationShape, RelativePosition, quaternion_from_yaw
-from agent.errors import CodecError, ConfigError, FormationError
+from agent.errors import CodecError, TriformError
 from agent.fleetfile import Fleet
 from agent.formation import Formation
 from agent.metrics import fitted_targets, shape_error, shape_tolerance
@@ -203,11 +202,8 @@ class FleetScene:
             with self._lock:
                 if m.version <= self._version:
                     return False
-            data = json.loads(m.formation)
-            if not isinstance(data, dict):
-                raise ConfigError("operator shape", ["not a formation"])
-            formation = self.fleet.reshaped(data, "operator shape").formation
-        except (CodecError, ValueError, ConfigError, FormationError):
+            formation = self.fleet.operator_shape(m.formation).formation
+        except TriformError:  # undecodable, not JSON, or no valid shape of the fleet
             with self._lock:
                 self.shapes_refused += 1
             return False

@@ -68,6 +68,7 @@ def test_an_agent_takes_a_valid_shape_once_and_ignores_repeats_and_older_version
         ('["a", "list"]', "not a mapping"),
         (json.dumps({"agents": 4, "targets": [[0, 0], [1, 0], [1, 1], [0, 1]]}), "four agents for six robots"),
         (json.dumps({"agents": 6, "edges": [{"pair": [0, 1], "k": 0.1}]}), "not rigid"),
+        ("[" * 90_000 + "]" * 90_000, "nested deeper than the JSON parser goes (within the codec's size limit)"),
     ],
 )
 def test_a_shape_that_is_no_formation_of_the_fleet_is_refused_and_counted(formation: str, why: str) -> None:
@@ -142,7 +143,8 @@ def test_the_routers_latch_keeps_the_newest_valid_shape_only() -> None:
     assert not latch.on_shape(shape_msg(f, "rectangle", 1))  # older
     assert not latch.on_shape(codec.encode(FormationShape(T0, 3, "{}")))  # invalid
     assert not latch.on_shape(b"junk")
-    assert latch.version == 2 and latch.refused == 2
+    assert not latch.on_shape(codec.encode(FormationShape(T0, 4, "[" * 90_000 + "]" * 90_000)))  # too deep
+    assert latch.version == 2 and latch.refused == 3
     [(key, raw)] = latch.replies("rh/_ops/shape")
     late = core_of(f, "tb3_4")
     assert key == "rh/_ops/shape" and late.on_shape(raw) and late.version == 2

@@ -120,7 +120,9 @@ def test_a_trial_alone_equals_the_same_trial_in_a_batch() -> None:
         for t in (0, 63, 64, 149):
             alone = run_batch(spec, poses[t : t + 1], seeds[t : t + 1])
             np.testing.assert_array_equal(alone.final_pose[0], full.final_pose[t])
-            np.testing.assert_array_equal(alone.shape_error[0], full.shape_error[t])
+            # the shape error is a metric of the poses, computed over the whole block at once: its last bits may
+            # follow the block's size (numpy's kernels and BLAS), the poses' may not
+            np.testing.assert_allclose(alone.shape_error[0], full.shape_error[t], rtol=1e-12, atol=1e-15)
             assert alone.substeps[0] == full.substeps[t]
 
 

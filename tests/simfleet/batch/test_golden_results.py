@@ -6,8 +6,13 @@ last block padded), with the safety filter off (the law alone, as when the numbe
 outcome (status, when it left, substeps, relabelings) must be the same, and a checksum of the final state (poses,
 smallest pair distance, last speed) equal to within 1e-12 of its magnitude.
 
-The numbers were computed by the code before its kernels' parameters were grouped (commit d487171). A change of the
-law or of the integrator changes them on purpose; then regenerate the file and say why in the commit:
+The numbers were computed by the code before its kernels' parameters were grouped (commit d487171), on a machine
+with AVX-512, and computed again by the code of the commit that pinned numpy's CPU kernels (:mod:`triform`) and
+fixed the rotation of reconstructed formation targets, on a 2-core AMD EPYC (AVX2): every case's outcome was the
+same then, except the rectangle's under the conventional method (its relabelings, and after them substeps and
+status), whose relabeling decides near-ties by the last bits.
+A change of the law or of the integrator changes them on purpose; then regenerate the file and say why in the
+commit:
 
     PYTHONPATH=$PWD .venv/bin/python tests/simfleet/batch/test_golden_results.py --write
 """
@@ -136,7 +141,8 @@ def main() -> None:
     for name, c in cases.items():
         print(f"{name:45s} ok {c['status'].count(0):2d}/{TRIALS}  substeps {sum(c['substeps']):8d}  {c['sha256'][:12]}")
     if args.write:
-        GOLDEN.write_text(json.dumps({"source": "d487171", "cases": cases}, indent=None, separators=(",", ":")) + "\n")
+        data = {"source": "d487171, again with fixed target rotation", "cases": cases}
+        GOLDEN.write_text(json.dumps(data, separators=(",", ":")) + "\n")
         print(f"wrote {GOLDEN}")
 
 

@@ -6,7 +6,11 @@ the same, the filter's counts (active and infeasible agent-steps, escapes) too, 
 distances and every shape-error sample equal bit for bit (their SHA-256).
 
 The numbers were computed by the kernels before their lane loops were moved into the block functions and the
-shape-error samples compiled (commit c909606). A change of the law, the filter or the integrator changes them on
+shape-error samples compiled (commit c909606), on a machine with AVX-512, and computed again by the code of the
+commit that pinned numpy's CPU kernels (:mod:`triform`) and fixed the rotation of reconstructed formation targets,
+on a 2-core AMD EPYC (AVX2). There the kernels of c909606 give the same outcomes, filter counts and final-state
+checksums as the current ones in every case, and shape-error samples that differ in their last bits (numpy's
+shape error then, the compiled one now). A change of the law, the filter or the integrator changes them on
 purpose; then regenerate the file and say why in the commit:
 
     PYTHONPATH=$PWD .venv/bin/python tests/simfleet/batch/test_golden_safety.py --write
@@ -98,7 +102,8 @@ def main() -> None:
         print(f"{name:40s} ok {c['status'].count(0):2d}/{TRIALS}  active {sum(c['safety_active_steps']):6d}  "
               f"escapes {sum(c['deadlock_escapes']):3d}  {c['sha256'][:12]}")  # fmt: skip
     if args.write:
-        GOLDEN.write_text(json.dumps({"source": "c909606", "cases": cases}, separators=(",", ":")) + "\n")
+        data = {"source": "c909606, again with numpy's kernels pinned", "cases": cases}
+        GOLDEN.write_text(json.dumps(data, separators=(",", ":")) + "\n")
         print(f"wrote {GOLDEN}")
 
 

@@ -4,8 +4,10 @@
 hears ``FLEET/ROBOT/rel/in/*``: every robot's relay, an unknown sender's and its own), :func:`payloads` the
 payloads of one round for one key, each with the counter it must land in. The kinds are those of issue 10:
 random bytes, truncated CDR, NaN and inf, 1e308, a finite position 1 km away, wrong names and types, 1 MB
-payloads, a 2038 stamp; each is refused by decoding (``malformed``), by its bounds (``out_of_bounds``), by its
-stamp (``stamp_out_of_window``) or by its key (``unknown_senders``), and nothing else moves.
+payloads, a 2038 stamp, operator shapes that are no formation of the fleet (JSON nested 90 000 deep among them);
+each is refused by decoding (``malformed``), by its bounds (``out_of_bounds``), by its stamp
+(``stamp_out_of_window``), by its key (``unknown_senders``) or by the fleet's validation (``shape_refused``), and
+nothing else moves.
 
 A stamp can only be judged against a clock offset measured on real messages: 2038 goes to streams that have
 one (the own control point, a neighbour, the command, the odometry), not to robots that may never have been in
@@ -15,6 +17,7 @@ most one message per stream per round reaches the clock check.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections import Counter
@@ -31,6 +34,7 @@ from agent.codec import (
     OPS_STOP,
     ControlPoint,
     ControlVelocity,
+    FormationShape,
     LeaderVelocity,
     Odometry2D,
     OperatorCommand,
@@ -49,12 +53,13 @@ UNKNOWN = "intruder"
 LEADER = "_leader"
 """The stream of the virtual leader's velocity in an agent."""
 
-MALFORMED, OUT_OF_BOUNDS, STAMP, UNKNOWN_SENDER, IGNORED = (
+MALFORMED, OUT_OF_BOUNDS, STAMP, UNKNOWN_SENDER, IGNORED, SHAPE_REFUSED = (
     "malformed",
     "out_of_bounds",
     "stamp_out_of_window",
     "unknown_senders",
     "ignored",
+    "shape_refused",
 )
 TRACK_REFUSALS = ("stamp_out_of_window", "out_of_bounds", "out_of_order")
 """A stream's refusal counters that real traffic of an undisturbed run leaves at zero. ``late``,
@@ -79,7 +84,7 @@ class Target:
     clocked: bool
     role: str
     """``pose``, ``neighbour``, ``peer``, ``unknown``, ``own``, ``command``, ``odometry``, or one of the operator's
-    keys every agent (``leader``) or every bridge (``estop``) reads."""
+    keys every agent (``leader``, ``shape``) or every bridge (``estop``) reads."""
     also: tuple[str, ...] = ()
     """The other processes reading the same key (the operator's keys are the fleet's, not one robot's)."""
 
@@ -107,6 +112,8 @@ def targets(fleet: Fleet) -> list[Target]:
     lead, stop = LeaderVelocity.TYPENAME, OperatorCommand.TYPENAME
     out.append(Target(keys.leader(f), agents[0], LEADER, lead, "", keys.OPS, False, "leader", agents[1:]))
     out.append(Target(keys.operator_command(f), bridges[0], None, stop, "", keys.OPS, False, "estop", bridges[1:]))
+    shape = FormationShape.TYPENAME
+    out.append(Target(keys.shape(f), agents[0], None, shape, "", keys.OPS, False, "shape", agents[1:]))
     return out
 
 
@@ -121,6 +128,8 @@ def _message(t: Target, frame: str, stamp_ns: int, /, **values: Any) -> bytes:
     if t.role == "leader":
         d = {"frame": frame, "vx": 0.0, "vy": 0.0}
         return codec.encode(LeaderVelocity(stamp_ns=stamp_ns, seq=FORGED_SEQ, **{**d, **values}))
+    if t.role == "shape":
+        return codec.encode(FormationShape(stamp_ns=stamp_ns, **{"version": FORGED_SEQ, "formation": "{}", **values}))
     if t.role == "estop":
         return codec.encode(OperatorCommand(stamp_ns=stamp_ns, seq=FORGED_SEQ, **{"action": OPS_RESUME, **values}))
     if t.role == "odometry":
@@ -154,6 +163,23 @@ def payloads(t: Target, frame: str, rng: np.random.Generator, big: bool) -> list
             (MALFORMED, codec.encode_cmd_vel("Twist", 0.1, 0.1)),
         ]
         return out + ([(MALFORMED, rng.bytes(MB))] if big else [])
+    if t.role == "shape":
+        # a valid formation of a higher version would reshape the fleet, as `triform fleet shape` does: refusals,
+        # and a valid one of version 0 (the fleet's own), which is a repeat
+        four = {"agents": 4, "delta": 0.2, "targets": [[0, 0], [1, 0], [1, 1], [0, 1]]}
+        out += [
+            (SHAPE_REFUSED, _message(t, frame, now, formation="not json")),
+            (SHAPE_REFUSED, _message(t, frame, now, formation='["a", "list"]')),
+            (SHAPE_REFUSED, _message(t, frame, now, formation=json.dumps({**four, "delta": -1.0}))),
+            (SHAPE_REFUSED, _message(t, frame, now, formation=json.dumps({**four, "targets": [[1e308, 0.0]] * 4}))),
+            (SHAPE_REFUSED, _message(t, frame, now, formation=json.dumps({"agents": 4, "edges": []}))),
+            (SHAPE_REFUSED, _message(t, frame, now, formation="[" * 90_000 + "]" * 90_000)),
+            (IGNORED, _message(t, frame, now, version=0, formation="{}")),
+            (MALFORMED, codec.encode(OperatorCommand(now, OPS_STOP, 1))),
+        ]
+        return out + (
+            [(MALFORMED, rng.bytes(MB)), (MALFORMED, _message(t, frame, now, formation="x" * MB))] if big else []
+        )
     if t.role == "leader":
         # an in-bounds velocity would move the formation, as `triform fleet move` does: only refusals here
         out += [
@@ -242,6 +268,8 @@ class Ledger:
             a, b = f"agent-{r}", f"bridge-{r}"
             assert agent["counters"]["malformed"] == self.counted[(a, None, MALFORMED)], (r, agent["counters"])
             assert agent["counters"]["unknown_senders"] == self.counted[(a, None, UNKNOWN_SENDER)], r
+            assert agent["counters"]["shape_refused"] == self.counted[(a, None, SHAPE_REFUSED)], r
+            assert agent["version"] == 0 and agent["counters"]["reshapes"] == 0, r  # no shape was ever taken
             assert "invalid" not in agent["counters"]["state_cycles"], (r, agent["counters"]["state_cycles"])
             for peer, c in agent["peers"].items():
                 want = {k: self.counted[(a, peer, k)] for k in TRACK_REFUSALS}

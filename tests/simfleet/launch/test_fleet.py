@@ -225,7 +225,11 @@ def refused_so_far(run: FleetRun, process: str) -> int:
     role, robot = process.split("-", 1)
     if role == "agent":
         a = run.monitor.agent_status.get(robot)
-        return -1 if a is None else int(a.malformed + a.unknown_senders + a.stamp_refused + a.out_of_bounds)
+        return (
+            -1
+            if a is None
+            else int(a.malformed + a.unknown_senders + a.stamp_refused + a.out_of_bounds + a.shape_refused)
+        )
     b = run.monitor.bridge_status.get(robot)
     if b is None:
         return -1

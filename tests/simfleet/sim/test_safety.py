@@ -23,12 +23,13 @@ from simfleet.world.scenario import build_scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[3]
 
-# sha256 of run_scenario(...).pose (3 s) computed by the simulator before the filter existed: the filter off
-# must give these trajectories bit for bit.
+# sha256 of run_scenario(...).pose (3 s) computed by the simulator before the filter existed (the parent of commit
+# e5e21ee, on a 2-core AMD EPYC, numpy's AVX-512 kernels off as triform pins them): the filter off must give these
+# trajectories bit for bit.
 PUBLISHED_LAW = {
-    ("fig3-hexagon-scattered", "proposed"): "6d81b214e80c56f481c4cf92001925d4f24f6a671087334b290a39f376897572",
-    ("fig3-hexagon-scattered", "conventional"): "c20704b400ac589b38dc3c3b175b3d9c3ed612ab208d25011f117ed3f26ff7df",
-    ("fig9-two-triangles-folded", "proposed"): "945f9dd9fd14bcd19dab19eeedbfbcd79a89c9c219c41fd1b71390cc58373549",
+    ("fig3-hexagon-scattered", "proposed"): "3152a46497354c786391b91707e5ccecf573fa25e5875499b0c153f6be3109b7",
+    ("fig3-hexagon-scattered", "conventional"): "f1a11a4ac7608aa9ababf629273d46aca839492ae23ef7ba1be5bdd5e26a59bd",
+    ("fig9-two-triangles-folded", "proposed"): "2f682dc8e940a72929e80bc17cae0e4bd93ea41910f3a3bda19e7a720206dc94",
 }
 
 
