@@ -33,7 +33,7 @@ from simfleet.world.starts import start_poses, trial_seeds
 
 def trajectories() -> list[dict[str, Any]]:
     rows = []
-    for paper_sc in paper_scenarios():  # the batch simulator holds formations still: no moving scenarios
+    for paper_sc in paper_scenarios():  # the paper's, which hold still (a moving one: tests/simfleet/sim/test_move.py)
         for method in ("proposed", "conventional"):
             sc = paper_sc.with_method(method)
             row: dict[str, Any] = {"scenario": sc.name, "method": method, "robot": sc.robot.model}

@@ -29,6 +29,7 @@ from agent.formation import Formation
 from agent.kinematics import control_point
 from agent.law import edge_lengths
 from agent.metrics import shape_tolerance
+from agent.reference import Reference
 from agent.safetyspec import SafetySpec
 from agent.types import FloatArray, IntArray
 from simfleet.batch.kernels import field as kn
@@ -89,6 +90,9 @@ class BatchSpec:
     ``simfleet.sim.engine``'s RK4). With the safety filter on, every substep holds the filtered velocities (1 only)."""
     safety: SafetySpec = field(default_factory=SafetySpec)
     """The safety filter's settings (a scenario's ``safety``); on by default."""
+    reference: Reference | None = None
+    """The virtual leader a moving formation follows (a scenario's ``move``): its velocity over each output step is
+    added to every agent's field, as :mod:`simfleet.sim.engine` does; ``None``: the formation holds still."""
 
     def __post_init__(self) -> None:
         if self.order not in (1, 2):
@@ -108,10 +112,6 @@ class BatchSpec:
         cls, sc: Scenario, network: NetworkSpec | None = None, order: int = 1, safety: bool | None = None
     ) -> BatchSpec:
         """The scenario's settings; ``safety`` turns its filter on or off (default: as the scenario says)."""
-        if sc.move is not None:
-            raise ConfigError(
-                sc.source, ["move: the batch simulator holds formations still; run a moving formation with triform sim"]
-            )
         return cls(
             formation=sc.formation,
             method=sc.method,
@@ -123,6 +123,7 @@ class BatchSpec:
             tolerance=sc.shape_tolerance,
             order=order,
             safety=sc.safety if safety is None else sc.safety.model_copy(update={"enabled": safety}),
+            reference=sc.reference,
         )
 
     @property
@@ -278,7 +279,7 @@ def kernel_batch(spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | 
         law=law,
         robot=robot,
         network=network,
-        integrator=layout.Integrator(dt=float(spec.dt), order=spec.order),
+        integrator=layout.Integrator(dt=float(spec.dt), order=spec.order, feed=np.zeros(2)),
         safety=safety,
         round=layout.Round(
             blocks=np.zeros(n_blocks, dtype=np.int64),
@@ -467,6 +468,9 @@ class BatchSim:
         if self._relabeling and self.step_index % self._relabel_every == 0:
             self._relabel()
         handle, batch = self._handle, self.batch
+        ref = self.spec.reference
+        if ref is not None:
+            batch.integrator.feed[:] = ref.step_velocity(self.step_index * self.spec.dt, self.spec.dt)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             m = ks.open_step(handle, self.step_index)
             while m:

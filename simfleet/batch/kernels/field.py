@@ -289,6 +289,12 @@ def field_block(batch, j, sinh):  # type: ignore[no-untyped-def]
         _pair_terms(agents, b, j, dist, sinh, law)
         if law.use_area:
             _area_terms(agents, b, law)
+    fx, fy = batch.integrator.feed[0], batch.integrator.feed[1]
+    if fx != 0.0 or fy != 0.0:  # a moving formation: the leader's velocity on top of the law's
+        for i in range(n):
+            for t in range(lanes):
+                agents[b, UX, i, t] += fx
+                agents[b, UY, i, t] += fy
 
 
 @jit

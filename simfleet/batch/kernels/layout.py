@@ -228,6 +228,9 @@ class Integrator(NamedTuple):
     """Output step (s)."""
     order: int
     """1: explicit Euler substeps; 2: Heun's explicit trapezoid."""
+    feed: FloatArray
+    """(2,) m/s: the virtual leader's velocity held over the current output step and added to every agent's field
+    (a moving formation, ``BatchSpec.reference``; zero while it holds still). Set before each step."""
 
 
 class Safety(NamedTuple):

@@ -66,9 +66,42 @@ def test_a_leader_faster_than_the_robots_or_without_a_way_is_refused_in_one_line
         assert len(err.value.problems) == 1 and err.value.problems[0].startswith("move"), err.value.problems
 
 
-def test_the_batch_simulator_refuses_a_moving_formation_instead_of_holding_it_still() -> None:
-    with pytest.raises(ConfigError, match="move: the batch simulator holds formations still"):
-        BatchSpec.from_scenario(load_scenario("move-square-path"))
+def batch_trajectory(sc: Any, safety: bool | None = None) -> tuple[Any, Any]:
+    """(t, control points (T, N, 2)) of ``sc``'s start run alone in the batch simulator, every step sampled."""
+    from simfleet.batch.run import run_batch
+
+    run = run_batch(BatchSpec.from_scenario(sc, safety=safety), sc.start_pose[None], sample_every=1, record=True)
+    assert run.trajectory is not None
+    return run.t, run.trajectory[:, 0]
+
+
+def test_in_the_batch_simulator_a_holonomic_square_moves_as_a_rigid_body_too() -> None:
+    data = scenario({"velocity": [0.2, 0.1]}, duration=10.0)
+    data["start"] = {"positions": [[0.0, 0.0], [1.3, 0.1], [1.0, 1.2], [-0.2, 0.9]]}
+    sc = build_scenario(data, "t.yaml")
+    ref = BatchSpec.from_scenario(sc).reference
+    assert ref is not None and sc.reference is not None and ref.length_m == sc.reference.length_m
+    _, moving = batch_trajectory(sc, safety=False)
+    _, still = batch_trajectory(build_scenario({k: v for k, v in data.items() if k != "move"}, "t.yaml"), safety=False)
+    np.testing.assert_allclose(moving[-1].mean(axis=0) - moving[0].mean(axis=0), [2.0, 1.0], atol=1e-9)
+    shape = moving - moving.mean(axis=1, keepdims=True)
+    np.testing.assert_allclose(shape, still - still.mean(axis=1, keepdims=True), atol=1e-9)
+
+
+def test_the_batch_simulator_leads_the_square_of_experiment_1_along_its_path_within_the_documented_bound() -> None:
+    from agent.metrics import shape_error
+    from simfleet.sim.summary import move_metrics
+
+    sc = load_scenario("move-square-path")
+    assert sc.reference is not None and sc.safety.enabled
+    t, points = batch_trajectory(sc)
+    tol = BatchSpec.from_scenario(sc).shape_tol
+    m = move_metrics(t, points, sc.reference, shape_error(points, sc.formation.targets), tol)
+    # docs/moving.md states 2 mm of shape error and 1 cm of lag for this scenario, in sim and in the batch
+    assert m["move_max_shape_error_m"] is not None and m["move_max_shape_error_m"] < 0.002, m
+    assert m["move_max_centroid_lag_m"] < 0.01, m
+    ref = run_scenario(sc)
+    assert float(np.abs(points[-1] - ref.points[-1]).max()) < 0.02  # Euler substeps beside RK4's: the same run
 
 
 def test_fleet_up_of_a_moving_scenario_knows_its_leader() -> None:
