@@ -112,6 +112,10 @@ class BatchSpec:
         cls, sc: Scenario, network: NetworkSpec | None = None, order: int = 1, safety: bool | None = None
     ) -> BatchSpec:
         """The scenario's settings; ``safety`` turns its filter on or off (default: as the scenario says)."""
+        if sc.reshape_to is not None:
+            raise ConfigError(
+                sc.source, ["reshape: the batch simulator runs one formation; run a reshape with triform sim, fleet up"]
+            )
         return cls(
             formation=sc.formation,
             method=sc.method,

@@ -104,6 +104,11 @@ def test_the_batch_simulator_leads_the_square_of_experiment_1_along_its_path_wit
     assert float(np.abs(points[-1] - ref.points[-1]).max()) < 0.02  # Euler substeps beside RK4's: the same run
 
 
+def test_the_batch_simulator_refuses_a_reshape_instead_of_running_the_first_formation_only() -> None:
+    with pytest.raises(ConfigError, match="reshape: the batch simulator runs one formation"):
+        BatchSpec.from_scenario(load_scenario("fig7-rectangle-to-hexagon-live"))
+
+
 def test_fleet_up_of_a_moving_scenario_knows_its_leader() -> None:
     from simfleet.launch.cli import resolve_run
 
