@@ -72,11 +72,12 @@ def link_scenario(out: Path) -> dict[str, Any]:
         poses: list[PoseSample] = []
         posed.set_pose_handler(poses.append)
         publish_poses(domain, posed, poses)
-        stats = {name: link.stats.snapshot() for name, link in links.items()}
         refusals = {name: link.stats.cmd_vel_refusal for name, link in links.items()}
         graph = {name: link.graph_name() for name, link in links.items()}
-        for link in links.values():
+        for link in links.values():  # closed first: a pose still in flight would land after the counters were read
             link.close()
+        stats = {name: link.stats.snapshot() for name, link in links.items()}
+        taken = list(poses)
         doctor = {r.robot: r.problems for r in examine(doctor_fleet(domain), None, 3.0, robots=["tb3_0", "tb3_2"])}
     finally:
         for link in links.values():
@@ -85,7 +86,7 @@ def link_scenario(out: Path) -> dict[str, Any]:
     closed = all(link.closed for link in links.values())
     return {"stats": stats, "refusals": refusals, "robots": report["robots"], "errors": report["errors"],
             "graph": graph, "closed": closed, "doctor": doctor,
-            "poses": [(p.x, p.y, p.yaw, p.frame_id) for p in poses]}  # fmt: skip
+            "poses": [(p.x, p.y, p.yaw, p.frame_id) for p in taken]}  # fmt: skip
 
 
 AMCL = PoseSource("amcl", "/tb3_3/amcl_pose", "geometry_msgs/msg/PoseWithCovarianceStamped", "map")
