@@ -489,3 +489,51 @@ def load_fleet(name_or_path: str) -> Fleet:
         raise ConfigError(name_or_path, [f"no such file, nor a fleet in configs/fleets (known: {', '.join(known)})"])
     data = read_yaml(path, ConfigError)
     return build_fleet(data, str(path), path.parent)
+
+
+class ShapeLatch:
+    """The operator's newest valid shape of a fleet: it takes ``FLEET/_ops/shape`` payloads, keeps the highest
+    version whose formation is valid for the fleet (:meth:`Fleet.operator_shape`; the fleet file's own is version 0)
+    and counts the others as ``refused``. ``triform router --fleet`` answers queries on that key with it, for agents
+    that start later; the live view draws its formation. Thread-safe."""
+
+    def __init__(self, fleet: Fleet) -> None:
+        import threading
+
+        self.fleet = fleet
+        self._lock = threading.Lock()
+        self.version = 0
+        self.raw: bytes | None = None
+        self.formation: Formation = fleet.formation
+        self.refused = 0
+
+    def on_shape(self, raw: bytes) -> bool:
+        """Keep ``raw`` if it is a newer valid shape; ``True`` if kept."""
+        from agent import codec
+        from agent.codec import FormationShape
+        from agent.errors import TriformError
+
+        try:
+            m = codec.decode(raw, FormationShape)
+            with self._lock:
+                if m.version <= self.version:
+                    return False
+            formation = self.fleet.operator_shape(m.formation).formation
+        except TriformError:  # undecodable, not JSON, or no valid shape of the fleet
+            with self._lock:
+                self.refused += 1
+            return False
+        with self._lock:
+            if m.version <= self.version:  # a newer one came meanwhile
+                return False
+            self.version, self.raw, self.formation = m.version, raw, formation
+        return True
+
+    def current(self) -> tuple[int, Formation]:
+        """The version kept and its formation."""
+        with self._lock:
+            return self.version, self.formation
+
+    def replies(self, key: str) -> list[tuple[str, bytes]]:
+        with self._lock:
+            return [] if self.raw is None else [(key, self.raw)]

@@ -63,46 +63,6 @@ def reshaper(fleet: Any, robot: str) -> Any:
     return cut
 
 
-class ShapeLatch:
-    """The operator's last valid shape of a fleet, kept by ``triform router --fleet`` for agents that start later:
-    it hears ``FLEET/_ops/shape``, keeps the highest version whose formation is valid for the fleet, and answers
-    queries on that key with it."""
-
-    def __init__(self, fleet: Any) -> None:
-        import threading
-
-        self.fleet = fleet
-        self._lock = threading.Lock()
-        self.version = 0
-        self.raw: bytes | None = None
-        self.refused = 0
-
-    def on_shape(self, raw: bytes) -> bool:
-        """Keep ``raw`` if it is a newer valid shape; ``True`` if kept."""
-        from agent import codec
-        from agent.codec import FormationShape
-        from agent.errors import TriformError
-
-        try:
-            m = codec.decode(raw, FormationShape)
-            with self._lock:
-                if m.version <= self.version:
-                    return False
-            self.fleet.operator_shape(m.formation)
-        except TriformError:  # undecodable, not JSON, or no valid shape of the fleet
-            self.refused += 1
-            return False
-        with self._lock:
-            if m.version <= self.version:
-                return False
-            self.version, self.raw = m.version, raw
-        return True
-
-    def replies(self, key: str) -> list[tuple[str, bytes]]:
-        with self._lock:
-            return [] if self.raw is None else [(key, self.raw)]
-
-
 def run_router(listen: list[str], fleet_name: str | None, config: Path | None) -> None:
     """A Zenoh session in router mode until SIGTERM/SIGINT; with ``fleet_name``, holding the fleet's stop channel
     token (:func:`agent.keys.stop_channel`)."""
@@ -122,7 +82,7 @@ def run_router(listen: list[str], fleet_name: str | None, config: Path | None) -
         settings = ZenohSettings()
         source = "router"
         if fleet_name is not None:
-            from agent.fleetfile import load_fleet
+            from agent.fleetfile import ShapeLatch, load_fleet
 
             fleet = load_fleet(fleet_name)
             settings, source = fleet.spec.zenoh, fleet.source
@@ -136,7 +96,7 @@ def run_router(listen: list[str], fleet_name: str | None, config: Path | None) -
     try:
         if fleet_name is not None:
             from agent import keys
-            from agent.fleetfile import load_fleet
+            from agent.fleetfile import ShapeLatch, load_fleet
 
             fleet = load_fleet(fleet_name)
             # the stop channel's liveliness: every bridge of the fleet hears it while this router lives

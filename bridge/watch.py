@@ -29,10 +29,9 @@ from typing import Any
 import numpy as np
 
 from agent import codec, keys
-from agent.codec import ControlPoint, FormationShape, RelativePosition, quaternion_from_yaw
-from agent.errors import CodecError, TriformError
-from agent.fleetfile import Fleet
-from agent.formation import Formation
+from agent.codec import ControlPoint, RelativePosition, quaternion_from_yaw
+from agent.errors import CodecError
+from agent.fleetfile import Fleet, ShapeLatch
 from agent.metrics import fitted_targets, shape_error, shape_tolerance
 from agent.transport import Received, Transport
 from agent.types import FloatArray
@@ -157,20 +156,18 @@ class FleetScene:
         self._lock = threading.Lock()
         self._pose: dict[str, tuple[int, float, float, float]] = {}
         self._rel: dict[str, tuple[int, float, float]] = {}
-        self._formation, self._version = fleet.formation, 0
-        self.tolerance = self._tolerance(fleet.formation)
-        self.shapes_refused = 0
-        """Operator shapes that did not decode or are no valid shape of this fleet (not drawn)."""
-
-    def _tolerance(self, formation: Formation) -> float:
-        tol = self.fleet.spec.run.shape_tolerance
-        return tol if tol is not None else shape_tolerance(formation.targets)
+        self.shapes = ShapeLatch(fleet)
+        """The operator's newest valid shape, as the router keeps it: the formation drawn."""
 
     @property
     def version(self) -> int:
         """The formation version drawn."""
-        with self._lock:
-            return self._version
+        return self.shapes.current()[0]
+
+    @property
+    def shapes_refused(self) -> int:
+        """Operator shapes that did not decode or are no valid shape of this fleet (not drawn)."""
+        return self.shapes.refused
 
     def attach(self, transport: Transport) -> None:
         """Subscribe ``transport`` to every robot's pose, ``rel/out``, statuses, commands and presence, and the
@@ -197,22 +194,7 @@ class FleetScene:
 
     def on_shape(self, raw: bytes) -> bool:
         """An operator's :class:`~agent.codec.FormationShape`; ``True`` if the scene now draws it."""
-        try:
-            m = codec.decode(raw, FormationShape)
-            with self._lock:
-                if m.version <= self._version:
-                    return False
-            formation = self.fleet.operator_shape(m.formation).formation
-        except TriformError:  # undecodable, not JSON, or no valid shape of the fleet
-            with self._lock:
-                self.shapes_refused += 1
-            return False
-        tolerance = self._tolerance(formation)
-        with self._lock:
-            if m.version <= self._version:  # a newer one came meanwhile
-                return False
-            self._formation, self._version, self.tolerance = formation, m.version, tolerance
-        return True
+        return self.shapes.on_shape(raw)
 
     def _on_pose_sample(self, rx: Received) -> None:
         try:
@@ -240,8 +222,10 @@ class FleetScene:
         now = self._mono()
         rows = {row.robot: row for row in self.status.rows()}
         robots = []
+        version, formation = self.shapes.current()
+        tol = self.fleet.spec.run.shape_tolerance
+        tolerance = tol if tol is not None else shape_tolerance(formation.targets)
         with self._lock:
-            formation, version, tolerance = self._formation, self._version, self.tolerance
             for r in self.names:
                 pose, rel = self._pose.get(r), self._rel.get(r)
                 if pose is not None and now - pose[0] <= self.heard_ns:

@@ -12,10 +12,10 @@ import pytest
 from agent import codec
 from agent.codec import ControlPoint, FormationShape, RelativePosition
 from agent.errors import ConfigError
-from agent.fleetfile import Fleet, build_fleet
+from agent.fleetfile import Fleet, ShapeLatch, build_fleet
 from agent.law import fleet_field, plan
 from agent.node import AgentCore, LocalView
-from agent.runtime_cli import ShapeLatch, reshaper
+from agent.runtime_cli import reshaper
 
 MS = 1_000_000
 NS = 1_000_000_000

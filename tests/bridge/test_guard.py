@@ -3,12 +3,14 @@ at zero while its bridge's liveliness token is gone, then letting go when it ret
 
 from __future__ import annotations
 
+import contextlib
 import threading
+from collections.abc import Iterator
 from typing import Any
 
 from agent import codec, keys
 from agent.fleetfile import build_fleet, load_fleet
-from agent.transport import Received
+from agent.transport import Received, Transport
 from bridge.guard import GuardCore, GuardNode
 from tests.loopback import client, must_happen, router_session
 
@@ -69,71 +71,78 @@ def fleet_on(endpoint: str) -> Any:
     return build_fleet(data, "guard test")
 
 
-def test_a_guard_on_zenoh_sends_zero_only_while_the_bridge_token_is_gone() -> None:
+class GuardRig:
+    """A guard of ``tb3_0`` running on real Zenoh beside a bridge's session holding its token; ``got``: every
+    cmd_vel the robot's side heard."""
+
+    def __init__(self, endpoint: str, fleet: Any, guard: GuardNode) -> None:
+        self.endpoint, self.fleet, self.guard = endpoint, fleet, guard
+        self.got: list[Received] = []
+        self.bridge = self.start_bridge("bridge")
+
+    def start_bridge(self, name: str) -> Transport:
+        """A bridge's session declaring the bridge token (its close is the bridge dying)."""
+        self.bridge = client(self.endpoint, name).__enter__()
+        self.bridge.token(keys.bridge_alive(self.fleet.name, "tb3_0"))
+        return self.bridge
+
+
+@contextlib.contextmanager
+def running_guard() -> Iterator[GuardRig]:
+    """:class:`GuardRig` with the guard's loop on a thread of its own, stopped and closed on the way out."""
     with router_session() as ep, client(ep, "robot") as robot, client(ep, "guard") as tg:
         fleet = fleet_on(ep)
-        got: list[Received] = []
-        robot.subscribe(keys.cmd_vel("tb3_0"), got.append)
-        bridge = client(ep, "bridge").__enter__()
-        bridge.token(keys.bridge_alive(fleet.name, "tb3_0"))
-        guard = GuardNode(fleet, "tb3_0", tg)
+        rig = GuardRig(ep, fleet, GuardNode(fleet, "tb3_0", tg))
+        robot.subscribe(keys.cmd_vel("tb3_0"), rig.got.append)
         stop = threading.Event()
-        loop = threading.Thread(target=guard.run, args=(stop,), daemon=True)
+        loop = threading.Thread(target=rig.guard.run, args=(stop,), daemon=True)
         loop.start()
         try:
-            must_happen(lambda: guard.core.bridge_present)
-            must_happen(lambda: guard.loop.stats.ticks > 20)  # over a second of ticks with the bridge there
-            assert got == [] and guard.link is None
-            bridge.close()  # its token goes, as when the process dies
-            must_happen(lambda: len(got) >= 3)
-            for rx in got:
-                c = codec.decode_cmd_vel(rx.payload, "TwistStamped")
-                assert (c.linear_x, c.angular_z, c.frame_id) == (0.0, 0.0, "tb3_0/base_footprint")
-            bridge = client(ep, "bridge again").__enter__()
-            bridge.token(keys.bridge_alive(fleet.name, "tb3_0"))
-            must_happen(lambda: guard.link is None and guard.core.bridge_present)
-            n = len(got)
-            ticks = guard.loop.stats.ticks
-            must_happen(lambda: guard.loop.stats.ticks > ticks + 10)
-            assert len(got) == n  # nothing more once the bridge is back
-            c = vars(guard.core.counters).copy()
+            yield rig
         finally:
             stop.set()
             loop.join(5.0)
-            bridge.close()
-            guard.close()
-        assert {k: c[k] for k in ("bridge_appeared", "bridge_lost", "holds", "link_opens", "link_errors")} == {
-            "bridge_appeared": 2, "bridge_lost": 1, "holds": 1, "link_opens": 1, "link_errors": 0
-        }  # fmt: skip
-        rep = guard.report()
-        assert rep["published"] == {keys.cmd_vel("tb3_0"): c["zero_sent"]} and rep["link"]["cmd_sent"] == c["zero_sent"]
-        assert c["zero_sent"] == len(got)
+            rig.bridge.close()
+            rig.guard.close()
+        assert not loop.is_alive()
+
+
+def test_a_guard_on_zenoh_sends_zero_only_while_the_bridge_token_is_gone() -> None:
+    with running_guard() as rig:
+        guard, got = rig.guard, rig.got
+        must_happen(lambda: guard.core.bridge_present)
+        must_happen(lambda: guard.loop.stats.ticks > 20)  # over a second of ticks with the bridge there
+        assert got == [] and guard.link is None
+        rig.bridge.close()  # its token goes, as when the process dies
+        must_happen(lambda: len(got) >= 3)
+        for rx in got:
+            c = codec.decode_cmd_vel(rx.payload, "TwistStamped")
+            assert (c.linear_x, c.angular_z, c.frame_id) == (0.0, 0.0, "tb3_0/base_footprint")
+        rig.start_bridge("bridge again")
+        must_happen(lambda: guard.link is None and guard.core.bridge_present)
+        n = len(got)
+        ticks = guard.loop.stats.ticks
+        must_happen(lambda: guard.loop.stats.ticks > ticks + 10)
+        assert len(got) == n  # nothing more once the bridge is back
+        c = vars(guard.core.counters).copy()
+    assert {k: c[k] for k in ("bridge_appeared", "bridge_lost", "holds", "link_opens", "link_errors")} == {
+        "bridge_appeared": 2, "bridge_lost": 1, "holds": 1, "link_opens": 1, "link_errors": 0
+    }  # fmt: skip
+    rep = guard.report()
+    assert rep["published"] == {keys.cmd_vel("tb3_0"): c["zero_sent"]} and rep["link"]["cmd_sent"] == c["zero_sent"]
+    assert c["zero_sent"] == len(got)
 
 
 def test_a_guard_told_of_a_token_that_is_gone_holds_the_robot_at_its_next_recheck() -> None:
-    with router_session() as ep, client(ep, "robot") as robot, client(ep, "guard") as tg:
-        fleet = fleet_on(ep)
-        got: list[Received] = []
-        robot.subscribe(keys.cmd_vel("tb3_0"), got.append)
-        bridge = client(ep, "bridge").__enter__()
-        bridge.token(keys.bridge_alive(fleet.name, "tb3_0"))
-        guard = GuardNode(fleet, "tb3_0", tg)
-        stop = threading.Event()
-        loop = threading.Thread(target=guard.run, args=(stop,), daemon=True)
-        loop.start()
-        try:
-            must_happen(lambda: guard.core.bridge_present)
-            must_happen(lambda: guard.core.counters.rechecks >= 1)
-            assert guard.core.counters.recheck_corrections == 0 and got == []  # the query agrees with the token
-            bridge.close()
-            must_happen(lambda: len(got) >= 1)
-            guard.core.on_bridge(True)  # a late word that the token is there, as a racing history answer gives
-            assert not guard.core.holding()
-            must_happen(lambda: guard.core.counters.recheck_corrections == 1 and guard.core.holding())
-            n = len(got)
-            must_happen(lambda: len(got) >= n + 3)  # zeros again, from the recheck's word
-        finally:
-            stop.set()
-            loop.join(5.0)
-            guard.close()
-        assert not loop.is_alive()
+    with running_guard() as rig:
+        guard, got = rig.guard, rig.got
+        must_happen(lambda: guard.core.bridge_present)
+        must_happen(lambda: guard.core.counters.rechecks >= 1)
+        assert guard.core.counters.recheck_corrections == 0 and got == []  # the query agrees with the token
+        rig.bridge.close()
+        must_happen(lambda: len(got) >= 1)
+        guard.core.on_bridge(True)  # a late word that the token is there, as a racing history answer gives
+        assert not guard.core.holding()
+        must_happen(lambda: guard.core.counters.recheck_corrections == 1 and guard.core.holding())
+        n = len(got)
+        must_happen(lambda: len(got) >= n + 3)  # zeros again, from the recheck's word
