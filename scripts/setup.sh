@@ -6,4 +6,4 @@ cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install --quiet --upgrade pip
-.venv/bin/python -m pip install --quiet -e '.[dev,dds,foxglove,sim]'
+.venv/bin/python -m pip install --quiet -e '.[dev,dds,foxglove,sim,cluster]'

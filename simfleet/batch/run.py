@@ -14,6 +14,7 @@ import threading
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,6 +23,9 @@ from agent.metrics import shape_error
 from agent.types import FloatArray, IntArray
 from simfleet.batch.engine import DEFAULT_BLOCK, BatchSim, BatchSpec, check_starts
 from simfleet.batch.warm import ensure_compiled
+
+if TYPE_CHECKING:
+    from simfleet.batch.cluster import Cluster
 
 DEFAULT_CHUNK = 1024
 """Trials one thread runs start to end; their state (about 1 kB per agent) stays in the core's cache."""
@@ -189,6 +193,7 @@ def _chunk_in_worker(
     spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | None, sample_every: int, record: bool, block: int,
     offset: int,
 ) -> BatchRun:  # fmt: skip
+    ensure_compiled(report=None)  # a cluster's worker: loads the kernels from its cache (compiles them if none)
     return run_chunk(spec, pose, seeds, sample_every=sample_every, record=record, block=block, trial_offset=offset)
 
 
@@ -212,11 +217,13 @@ def run_batch(
     workers: int | None = None,
     processes: bool | None = None,
     progress: Callable[[int], None] | None = None,
+    cluster: Cluster | None = None,
 ) -> BatchRun:
     """Run every trial for ``spec.duration``; shape errors sampled every ``sample_every`` steps (and at the end).
 
     Chunks of ``chunk`` trials are run start to end by ``workers`` workers: processes when there are at least
-    two chunks (``processes=None``), threads if ``processes=False``. Threads share the GIL between the
+    two chunks (``processes=None``), threads if ``processes=False``; with ``cluster``, the chunks are tasks of that
+    Dask cluster (:mod:`simfleet.batch.cluster`; the same results, trial for trial). Threads share the GIL between the
     compiled calls of every step, which on this machine costs most of the second core; processes do not.
     ``progress`` receives trial-steps as they are done (threads: every step; processes: per finished chunk).
     The kernels are compiled (or loaded) first, in this process, saying so on stderr when they are compiled
@@ -249,6 +256,14 @@ def run_batch(
         return run_chunk(spec, pose[sl], sd, sample_every=sample_every, record=record, block=block, tick=tick,
                          stop=stop, trial_offset=bounds[i])  # fmt: skip
 
+    if cluster is not None:
+        calls = [(spec, pose[sl], sd, sample_every, record, block, bounds[i]) for i in range(n_chunks)
+                 for sl, sd in [part(i)]]  # fmt: skip
+        done: dict[int, BatchRun] = {}
+        for i, run in cluster.run(_chunk_in_worker, calls):
+            done[i] = run
+            tick((bounds[i + 1] - bounds[i]) * spec.n_steps)
+        return concat_runs([done[i] for i in range(n_chunks)])
     if w == 1:
         return concat_runs([one(i) for i in range(n_chunks)])
     if use_processes:

@@ -136,6 +136,14 @@ LOpt = Annotated[float, typer.Option("--L", min=1e-4, help="unicycle control-poi
 VMax = Annotated[float | None, typer.Option(help="unicycle |v| limit (m/s); none = no saturation")]
 WMax = Annotated[float | None, typer.Option(help="unicycle |w| limit (rad/s); none = no saturation")]
 Workers = Annotated[int | None, typer.Option(help="threads (default NUMBA_NUM_THREADS, i.e. the CPU count)")]
+ClusterOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--cluster",
+        help="run the trials on this Dask scheduler (tcp://HOST:PORT), or 'local' for a cluster "
+        "of this machine's processes; the same results as without",
+    ),
+]
 Fresh = Annotated[bool, typer.Option(help="discard the folder's earlier results instead of resuming")]
 SafetyOpt = Annotated[
     bool,
@@ -169,6 +177,7 @@ def register(app: typer.Typer) -> None:
         workers: Workers = None,
         fresh: Fresh = False,
         safety: SafetyOpt = True,
+        cluster: ClusterOpt = None,
     ) -> None:
         """Success rate, outcomes, convergence times, reflections, collisions and stuck runs over many trials."""
         from simfleet.batch.engine import NetworkSpec
@@ -177,9 +186,8 @@ def register(app: typer.Typer) -> None:
         from simfleet.world.starts import START_KINDS
 
         starts = _choices(start, "--start", START_KINDS)
-        c = Common(
-            trials, seed, duration, dt, order, _robot(robot, L, v_max, w_max), workers, fresh, _command(), safety
-        )
+        robot_spec = _robot(robot, L, v_max, w_max)
+        c = Common(trials, seed, duration, dt, order, robot_spec, workers, fresh, _command(), safety, cluster)
         dest = out or Path("runs") / "experiments" / f"montecarlo-{Path(formation).stem}"
         with _progress() as p:
             res = run(formation, dest, c, _methods(method), starts, NetworkSpec(latency, loss, noise), max_failures,
@@ -207,6 +215,7 @@ def register(app: typer.Typer) -> None:
         workers: Workers = None,
         fresh: Fresh = False,
         safety: SafetyOpt = True,
+        cluster: ClusterOpt = None,
     ) -> None:
         """The loss x latency grid for each method: results.json, a CSV and heatmaps."""
         from simfleet.experiments.runs import Common
@@ -214,9 +223,8 @@ def register(app: typer.Typer) -> None:
         from simfleet.world.starts import START_KINDS
 
         (start_kind,) = _choices(start, "--start", START_KINDS)[:1]
-        c = Common(
-            trials, seed, duration, dt, order, _robot(robot, L, v_max, w_max), workers, fresh, _command(), safety
-        )
+        robot_spec = _robot(robot, L, v_max, w_max)
+        c = Common(trials, seed, duration, dt, order, robot_spec, workers, fresh, _command(), safety, cluster)
         dest = out or Path("runs") / "experiments" / f"sweep-{Path(formation).stem}"
         with _progress() as p:
             res = run(formation, dest, c, _floats(loss, "--loss"), _floats(latency, "--latency"), _methods(method),
@@ -237,6 +245,7 @@ def register(app: typer.Typer) -> None:
         workers: Workers = None,
         fresh: Fresh = False,
         safety: SafetyOpt = True,
+        cluster: ClusterOpt = None,
     ) -> None:
         """Triangulated formations of many agents from random starts: convergence time and cost per step vs N."""
         from simfleet.experiments.runs import Common
@@ -244,7 +253,7 @@ def register(app: typer.Typer) -> None:
         from simfleet.world.starts import SHAPE_KINDS
 
         ns = [int(x) for x in _floats(sizes, "--sizes")]
-        c = Common(trials, seed, duration, dt, order, RobotSpec(), workers, fresh, _command(), safety)
+        c = Common(trials, seed, duration, dt, order, RobotSpec(), workers, fresh, _command(), safety, cluster)
         with _progress() as p:
             res = run(out, c, ns, _choices(shapes, "--shapes", SHAPE_KINDS), _methods(method), "random",
                       _RichBar(p, "large formations"))  # fmt: skip
@@ -315,6 +324,23 @@ def register(app: typer.Typer) -> None:
         console.print(f"{len(kernels)} batch kernels ready in {time.perf_counter() - t0:.1f} s ({fresh} compiled, "
                       f"{len(kernels) - fresh} from the cache at {_cache_folder()})")  # fmt: skip
 
+    @exp.command("worker")
+    def worker(
+        scheduler: Annotated[str, typer.Argument(help="the Dask scheduler's address (tcp://HOST:PORT)")],
+        nworkers: Annotated[int, typer.Option(min=1, help="worker processes (one per core is the batch's choice)")] = 1,
+    ) -> None:
+        """Serve a Dask scheduler as a batch worker that computes the same bits as `triform experiment` here (numpy's
+        CPU dispatch pinned, kernels compiled ahead); runs until stopped."""
+        import os
+
+        from simfleet.batch.cluster import require_distributed, worker_command
+        from simfleet.batch.warm import ensure_compiled, to_stderr
+
+        require_distributed()
+        ensure_compiled(to_stderr)
+        cmd = worker_command(scheduler, nworkers)
+        os.execv(cmd[0], cmd)  # the environment (numpy's pin) goes with it
+
     @exp.command("report")
     def report(folder: Annotated[Path, typer.Argument(help="an experiment folder")]) -> None:
         """Write FOLDER/report.md: the settings, a table of the results and the figures."""
@@ -340,16 +366,18 @@ def register(app: typer.Typer) -> None:
         seed: Seed = 0,
         dt: Dt = 0.01,
         workers: Workers = None,
+        cluster: ClusterOpt = None,
     ) -> None:
         """Choose FILE's triplets, extra edges and gains for success from random starts; write OUT with a table."""
         from agent.formation import load_formation
+        from simfleet.batch.cluster import open_cluster
         from simfleet.experiments import tune as tuning
         from simfleet.world.starts import START_KINDS
 
         kind = _choices(start, "--start", START_KINDS)[0]
         base = load_formation(file)
-        setup = tuning.Setup(_robot(robot, L, v_max, w_max), time_bound, dt, kind, seed, workers)
-        with _progress() as p:
+        with open_cluster(cluster) as cl, _progress() as p:
+            setup = tuning.Setup(_robot(robot, L, v_max, w_max), time_bound, dt, kind, seed, workers, cluster=cl)
             bar = _RichBar(p, f"tuning {file.stem}")
             res = tuning.tune(base, setup, trials, final_trials, _floats(gains, "--gains"), bar.advance, bar.total)
         tab = Table(title=f"{file.stem}: success within {time_bound:g} s from {kind} starts (fresh starts)")

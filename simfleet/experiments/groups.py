@@ -24,7 +24,7 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
@@ -40,6 +40,9 @@ from simfleet.batch.kernels import step as kernels_step
 from simfleet.batch.run import BatchRun, run_batch
 from simfleet.world.scenario import Outcome
 from simfleet.world.starts import StartKind, start_poses, trial_seeds
+
+if TYPE_CHECKING:
+    from simfleet.batch.cluster import Cluster
 
 _DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 """libyaml's emitter when PyYAML has it (the same YAML, tens of times faster than the pure-Python one)."""
@@ -275,11 +278,13 @@ def run_groups(
     on_chunk: Callable[[Group, list[TrialRecord], np.ndarray], None] | None = None,
     chunk: int = CHUNK_TRIALS,
     workers: int | None = None,
+    cluster: Cluster | None = None,
 ) -> list[TrialRecord]:
     """Run trials ``0..trials-1`` of every group, skipping those already in ``out/trials.jsonl``.
 
     Each chunk's records are appended (and flushed) as soon as it finishes. ``progress`` gets trial-steps,
-    ``on_chunk`` each chunk's records with their start poses. Returns every record of these groups, in order.
+    ``on_chunk`` each chunk's records with their start poses; with ``cluster`` the trials run on that Dask cluster
+    (the same records but for their wall and CPU times). Returns every record of these groups, in order.
     """
     out.mkdir(parents=True, exist_ok=True)
     path = out / "trials.jsonl"
@@ -295,7 +300,7 @@ def run_groups(
             seeds = trial_seeds(seed, idx)
             poses = start_poses(g.start, g.spec.formation, seeds)
             w0, c0 = time.perf_counter(), time.process_time()
-            run = run_batch(g.spec, poses, seeds, workers=workers, progress=progress)
+            run = run_batch(g.spec, poses, seeds, workers=workers, progress=progress, cluster=cluster)
             wall, cpu = time.perf_counter() - w0, time.process_time() - c0
             recs = records_of(g, run, idx.tolist(), seeds.tolist(), wall, cpu)
             _append_lines(path, [r.model_dump_json() for r in recs])

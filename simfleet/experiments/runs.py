@@ -18,6 +18,7 @@ import numpy as np
 from agent.files import write_json
 from agent.formation import Formation, build_formation, load_formation
 from agent.safetyspec import SafetySpec
+from simfleet.batch.cluster import open_cluster
 from simfleet.batch.engine import BatchSpec, NetworkSpec
 from simfleet.experiments.groups import (
     Group,
@@ -57,6 +58,8 @@ class Common:
     """The command line that asked for the run (recorded, not compared on resume)."""
     safety: bool = True
     """Whether the safety filter runs (``agent.safety``, default settings)."""
+    cluster: str | None = None
+    """A Dask scheduler's address, or ``local`` (:mod:`simfleet.batch.cluster`); not recorded: it changes no result."""
 
     def meta(self) -> dict[str, Any]:
         return {
@@ -105,12 +108,12 @@ def _run(
     bar: Bar | None,
     on_chunk: Callable[[Group, list[TrialRecord], np.ndarray], None] | None = None,
 ) -> dict[str, list[TrialRecord]]:
-    check_experiment(out, {"kind": kind, **meta, **c.meta()}, c.fresh)
-    if bar is not None:
-        bar.total(sum(c.trials * g.spec.n_steps for g in groups))
-    recs = run_groups(
-        out, groups, c.trials, c.seed, progress=bar.advance if bar else None, on_chunk=on_chunk, workers=c.workers
-    )
+    with open_cluster(c.cluster) as cluster:  # refused before anything is written
+        check_experiment(out, {"kind": kind, **meta, **c.meta()}, c.fresh)
+        if bar is not None:
+            bar.total(sum(c.trials * g.spec.n_steps for g in groups))
+        recs = run_groups(out, groups, c.trials, c.seed, progress=bar.advance if bar else None, on_chunk=on_chunk,
+                          workers=c.workers, cluster=cluster)  # fmt: skip
     write_csv(out / "trials.csv", recs)
     by_group: dict[str, list[TrialRecord]] = {g.name: [] for g in groups}
     for r in recs:

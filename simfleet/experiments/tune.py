@@ -23,7 +23,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
@@ -36,6 +36,9 @@ from simfleet.batch.run import run_batch
 from simfleet.experiments.groups import Group, records_of, wilson
 from simfleet.world.scenario import RobotSpec
 from simfleet.world.starts import StartKind, start_poses, trial_seeds
+
+if TYPE_CHECKING:
+    from simfleet.batch.cluster import Cluster
 
 NEAR_FACTOR = 1.5
 """``near`` edges: pairs at most this many times the longest triplet side apart in the target shape."""
@@ -177,6 +180,8 @@ class Setup:
     workers: int | None = None
     spec_options: dict[str, Any] | None = None
     """Further ``BatchSpec`` fields (e.g. the safety filter's settings)."""
+    cluster: Cluster | None = None
+    """An open Dask cluster that runs the trials (:mod:`simfleet.batch.cluster`), else this machine."""
 
     def spec(self, f: Formation) -> BatchSpec:
         return BatchSpec(
@@ -197,7 +202,7 @@ def evaluate(
     idx = np.arange(trials, dtype=np.int64)
     seeds = trial_seeds(seed, idx)
     poses = start_poses(setup.start, c.formation, seeds)
-    run = run_batch(spec, poses, seeds, workers=setup.workers, progress=progress)
+    run = run_batch(spec, poses, seeds, workers=setup.workers, progress=progress, cluster=setup.cluster)
     recs = records_of(Group("tune", spec, setup.start), run, idx.tolist(), seeds.tolist(), 0.0, 0.0)
     times = [r.convergence_time_s for r in recs if r.success and r.convergence_time_s is not None]
     return Score(
