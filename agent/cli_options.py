@@ -35,7 +35,9 @@ ReportDirOption = Annotated[
 ]
 
 
-def parse_robot_routers(values: list[str] | None, where: str = "--robot-router") -> dict[str, str]:
+def parse_robot_routers(
+    values: list[str] | None, where: str = "--robot-router", flag: str = "--robot-router"
+) -> dict[str, str]:
     """``NAME=ENDPOINT`` items as a mapping; :class:`ConfigError` for an item without ``=`` or a bad endpoint."""
     from agent.errors import ConfigError
     from agent.zconfig import check_endpoint
@@ -49,7 +51,7 @@ def parse_robot_routers(values: list[str] | None, where: str = "--robot-router")
                 raise ValueError(f"{item!r} is not NAME=ENDPOINT")
             out[name] = check_endpoint(endpoint)
         except ValueError as exc:
-            problems.append(f"--robot-router: {exc}")
+            problems.append(f"{flag}: {exc}")
     if problems:
         raise ConfigError(where, problems)
     return out

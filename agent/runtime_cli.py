@@ -63,9 +63,11 @@ def reshaper(fleet: Any, robot: str) -> Any:
     return cut
 
 
-def run_router(listen: list[str], fleet_name: str | None, config: Path | None) -> None:
+def run_router(
+    listen: list[str], fleet_name: str | None, config: Path | None, connect: list[str] | None = None
+) -> None:
     """A Zenoh session in router mode until SIGTERM/SIGINT; with ``fleet_name``, holding the fleet's stop channel
-    token (:func:`agent.keys.stop_channel`)."""
+    token (:func:`agent.keys.stop_channel`) and its shape latch; ``connect``: other routers to link to."""
     import zenoh
 
     from agent.errors import ConfigError
@@ -78,6 +80,15 @@ def run_router(listen: list[str], fleet_name: str | None, config: Path | None) -
             import json
 
             cfg.insert_json5("listen/endpoints", json.dumps(listen))
+        if connect:
+            import json
+
+            from agent.zconfig import check_endpoint
+
+            try:
+                cfg.insert_json5("connect/endpoints", json.dumps([check_endpoint(e) for e in connect]))
+            except ValueError as exc:
+                raise ConfigError("router", [f"connect: {exc}"]) from None
     else:
         settings = ZenohSettings()
         source = "router"
@@ -86,7 +97,7 @@ def run_router(listen: list[str], fleet_name: str | None, config: Path | None) -
 
             fleet = load_fleet(fleet_name)
             settings, source = fleet.spec.zenoh, fleet.source
-        cfg = router_config(settings, listen or None, source=source)
+        cfg = router_config(settings, listen or None, source=source, connect=connect)
     stop = stop_on_signals()
     try:
         session: Any = zenoh.open(cfg)
@@ -142,6 +153,11 @@ def register(app: typer.Typer) -> None:
             str | None, typer.Option(help="take endpoints, TLS and access control from this fleet")
         ] = None,
         config: Annotated[Path | None, typer.Option(help="a Zenoh configuration file (configs/zenoh/*.json5)")] = None,
+        connect: Annotated[
+            list[str] | None,
+            typer.Option(help="another router of the fleet to link to (repeated: a chain or a mesh of routers)"),
+        ] = None,
     ) -> None:
-        """Run the fleet's Zenoh router (a Zenoh session in router mode): the only server a fleet needs."""
-        run_router(listen or [], fleet, config)
+        """Run the fleet's Zenoh router (a Zenoh session in router mode): the only server a fleet needs; with
+        --connect, one of several linked routers (each machine's processes on its own)."""
+        run_router(listen or [], fleet, config, connect)

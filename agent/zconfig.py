@@ -162,10 +162,14 @@ def node_config(settings: ZenohSettings, connect: list[str] | None = None, sourc
     return build_config(settings.mode, connect=connect or settings.router, tls=settings.tls, source=source)
 
 
-def router_config(settings: ZenohSettings, listen: list[str] | None = None, source: str = "zenoh") -> zenoh.Config:
-    """Configuration of the fleet's router: listens on ``settings.router`` (or ``listen``), enforces access control."""
+def router_config(
+    settings: ZenohSettings, listen: list[str] | None = None, source: str = "zenoh", connect: list[str] | None = None
+) -> zenoh.Config:
+    """Configuration of the fleet's router: listens on ``settings.router`` (or ``listen``), enforces access control;
+    ``connect``: the other routers of a fleet spread over several (each link kept up, re-established when lost)."""
     return build_config(
         "router",
+        connect=connect,
         listen=listen or settings.router,
         tls=settings.tls,
         access_control=settings.access_control,

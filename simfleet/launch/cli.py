@@ -29,12 +29,16 @@ if TYPE_CHECKING:
 
 
 def run_simfleet(
-    fleet_name: str, connect: list[str] | None, report: Path | None, robot_routers: dict[str, str] | None = None
+    fleet_name: str,
+    connect: list[str] | None,
+    report: Path | None,
+    robot_routers: dict[str, str] | None = None,
+    site_routers: dict[str, str] | None = None,
 ) -> None:
     """Every robot of the fleet at the ROS level, and the network emulator when ``network.emulated``.
 
-    ``robot_routers`` (robot name -> endpoint): robots whose Zenoh side is a router of their own there
-    (:class:`simfleet.world.robots.SimFleetRobots`).
+    ``robot_routers`` (robot name -> endpoint): robots whose Zenoh side is a router of their own there, linked to
+    the fleet's router or to their ``site_routers`` entry (:class:`simfleet.world.robots.SimFleetRobots`).
     """
     from agent.fleetfile import load_fleet
     from agent.process import run_node
@@ -43,14 +47,19 @@ def run_simfleet(
     fleet = load_fleet(fleet_name)
     started = time.monotonic()
     cfg = node_config(fleet.spec.zenoh, connect, source=fleet.source)
-    run_node("simfleet", cfg, lambda t: SimFleetNode(fleet, t, started, robot_routers), report)
+    run_node("simfleet", cfg, lambda t: SimFleetNode(fleet, t, started, robot_routers, site_routers), report)
 
 
 class SimFleetNode:
     """The simulated robots (odometry at ``odom_hz``) and the network emulator (status at ``status_hz``)."""
 
     def __init__(
-        self, fleet: Fleet, transport: Transport, started: float, robot_routers: dict[str, str] | None = None
+        self,
+        fleet: Fleet,
+        transport: Transport,
+        started: float,
+        robot_routers: dict[str, str] | None = None,
+        site_routers: dict[str, str] | None = None,
     ) -> None:
         from agent import keys
         from agent.runner import Periodic
@@ -59,7 +68,7 @@ class SimFleetNode:
 
         s = fleet.spec
         self.t, self.started = transport, started
-        self.robots = SimFleetRobots(fleet, transport, robot_routers)
+        self.robots = SimFleetRobots(fleet, transport, robot_routers, site_routers)
         self.net = NetworkEmulator(fleet, transport) if s.network.emulated else None
         transport.token(keys.sim_alive(fleet.name))
         self.status_every = max(1, round(s.rates.odom_hz / s.rates.status_hz))
@@ -439,6 +448,8 @@ def fleet_up(
     ros_python: str | None = None,
     pack: int | None = None,
     interrupted: threading.Event | None = None,
+    routers: int = 1,
+    router_links: Literal["chain", "mesh"] = "chain",
 ) -> dict[str, Any]:
     """The demo: run the fleet as processes until the formation holds or the timeout; write the outputs.
 
@@ -451,6 +462,8 @@ def fleet_up(
     (default: this one); :func:`rclpy_python` checks it has rclpy before anything starts.
     ``pack``: robots per agent, bridge and guard process (``None``: :func:`choose_pack`).
     ``interrupted``: an event a signal handler sets; the run ends (:class:`KeyboardInterrupt`) at its next wait.
+    ``routers``: fleet routers linked as ``router_links`` says, the robots split among them
+    (:attr:`simfleet.launch.fleet.RunOptions.routers`).
     """
     from rich.console import Console
     from rich.live import Live
@@ -492,6 +505,8 @@ def fleet_up(
                 link_python=link_python,
                 pack=pack,
                 interrupted=interrupted,
+                routers=routers,
+                router_links=router_links,
             ),
         ) as run,
         contextlib.ExitStack() as views,  # the view ends before the run's transport does
@@ -687,11 +702,20 @@ def register(app: typer.Typer) -> None:
                 "fleet's router (zenoh-bridge-ros2dds in router mode on a robot)"
             ),
         ] = None,
+        site_router: Annotated[
+            list[str] | None,
+            typer.Option(
+                help="NAME=ENDPOINT: robot NAME's own router links to this router instead of the fleet's (a fleet "
+                "across several routers)"
+            ),
+        ] = None,
     ) -> None:
         """Simulate FLEET's TurtleBot3s (cmd_vel in, odom out, like turtlebot3_node) and its faulty network."""
         from agent.cli_options import parse_robot_routers
 
-        run_simfleet(fleet, connect, report, parse_robot_routers(robot_router, "triform simfleet"))
+        routers = parse_robot_routers(robot_router, "triform simfleet")
+        sites = parse_robot_routers(site_router, "triform simfleet", "--site-router")
+        run_simfleet(fleet, connect, report, routers, sites)
 
     from bridge.fleet_cli import fleet_group
 
@@ -741,6 +765,17 @@ def register(app: typer.Typer) -> None:
                 f"as keep {PACKED_HOSTS} processes per role and fit in memory)",
             ),
         ] = None,
+        routers: Annotated[
+            int,
+            typer.Option(
+                min=1,
+                help="fleet routers linked to each other (one per machine of a fleet spread over "
+                "several), the robots split among them in order",
+            ),
+        ] = 1,
+        router_links: Annotated[
+            str, typer.Option(help="chain (each router to the one before) | mesh (each to every one before)")
+        ] = "chain",
     ) -> None:
         """Start router, simulated fleet, and an agent and a bridge per robot; stop when the formation holds.
 
@@ -753,6 +788,9 @@ def register(app: typer.Typer) -> None:
             if value is not None and not math.isfinite(value):
                 raise typer.BadParameter(f"{value} is not a finite number", param_hint=opt)
 
+        if router_links not in ("chain", "mesh"):
+            raise typer.BadParameter(f"{router_links!r} is not chain or mesh", param_hint="--router-links")
+        links: Literal["chain", "mesh"] = "mesh" if router_links == "mesh" else "chain"
         interrupted = threading.Event()
 
         def on_signal(signum: int, frame: object) -> None:
@@ -780,6 +818,8 @@ def register(app: typer.Typer) -> None:
             ros_python=ros_python,
             pack=pack,
             interrupted=interrupted,
+            routers=routers,
+            router_links=links,
         )
         msgs = s["messages"]
         typer.echo(

@@ -21,7 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 from agent.errors import CodecError
 from agent.transport import Received, Transport
@@ -30,6 +30,7 @@ from simfleet.errors import FleetError
 from simfleet.launch.monitor import Monitor
 from simfleet.launch.processes import REPO_ROOT, ProcessFleet, RestartPolicy, free_port, wait_port
 from simfleet.world.recorder import Recorder
+from simfleet.world.tcplink import TcpLink
 
 if TYPE_CHECKING:
     from agent.fleetfile import Fleet
@@ -62,6 +63,16 @@ class RunOptions:
     """Robots per agent, bridge and guard process: 1 is a process per robot and role (``agent-ROBOT``); more puts
     the next ``pack`` robots' agents in one process ``agents-K`` (bridges ``bridges-K``, guards ``guards-K``),
     each robot still on a Zenoh session of its own, its report still ``agent-ROBOT``."""
+    routers: int = 1
+    """Fleet routers, linked to each other as the routers of several machines are (:attr:`router_links`): the robots
+    are split among them in order, each robot's bridge, guard and agent (and, simulated, its own router) on its
+    site's router. The first is :attr:`router`, where this process's recorder and monitor and the simulated fleet's
+    network emulator are."""
+    router_links: Literal["chain", "mesh"] = "chain"
+    """``chain``: router k links to router k-1; ``mesh``: to every router before it."""
+    cuttable_links: bool = False
+    """Each link between routers through a :class:`simfleet.world.tcplink.TcpLink` (``FleetRun.links``) that a
+    test can cut and restore."""
     interrupted: threading.Event | None = None
     """Set by a signal handler (Ctrl-C, SIGTERM): every wait of the run raises :class:`KeyboardInterrupt` at its next
     turn, so the run ends even when the signal's own exception was raised where it is swallowed (inside a callback
@@ -143,7 +154,14 @@ class FleetRun:
     def __init__(self, fleet: Fleet, out: Path, options: RunOptions | None = None) -> None:
         self.opt = options or RunOptions()
         self.out = out
-        self.router = self.opt.router or f"tcp/127.0.0.1:{free_port()}"
+        if self.opt.routers < 1:
+            raise FleetError(f"routers: {self.opt.routers}; at least 1")
+        self.routers = [self.opt.router or f"tcp/127.0.0.1:{free_port()}"]
+        self.routers += [f"tcp/127.0.0.1:{free_port()}" for _ in range(self.opt.routers - 1)]
+        """The fleet routers' endpoints; robots of site k are on ``routers[k]``."""
+        self.router = self.routers[0]
+        self.links: dict[tuple[int, int], TcpLink] = {}
+        """(k, j): the cable router k connects to router j through (with :attr:`RunOptions.cuttable_links`)."""
         clear_run_folder(out)
         self.fleet_file = out / "fleet.yaml"
         write_fleet_file(fleet, self.fleet_file, self.router)
@@ -158,6 +176,10 @@ class FleetRun:
         if self.opt.pack < 1:
             raise FleetError(f"pack: {self.opt.pack} robots per process; at least 1")
         names = self.fleet.robot_names
+        if self.opt.routers > len(names):
+            raise FleetError(f"routers: {self.opt.routers} for {len(names)} robots; at most one router per robot")
+        self.site = {r: i * self.opt.routers // len(names) for i, r in enumerate(names)}
+        """Each robot's router (index into :attr:`routers`): consecutive robots share one."""
         self.hosts = [names[i : i + self.opt.pack] for i in range(0, len(names), self.opt.pack)]
         """The robots of each agent, bridge and guard process (one each unless packed)."""
         self.restart_events: list[tuple[float, str]] = []
@@ -188,11 +210,19 @@ class FleetRun:
         k = next(i for i, rs in enumerate(self.hosts) if robot in rs)
         return f"{role}s-{k}"
 
+    def router_of(self, robot: str) -> str | None:
+        """Where ``robot``'s bridge, guard and agent connect, when not to the fleet file's router."""
+        if robot in self.robot_routers:
+            return self.robot_routers[robot]
+        return self.routers[self.site[robot]] if self.site[robot] else None
+
     def _args(self, role: str, robots: list[str] | None = None) -> list[str]:
         args = [role, "--fleet", str(self.fleet_file)]
         if robots is None:
             args += ["--report", str(self.reports_dir / f"{role}.json")]
-            return args + [a for r, ep in self.robot_routers.items() for a in ("--robot-router", f"{r}={ep}")]
+            args += [a for r, ep in self.robot_routers.items() for a in ("--robot-router", f"{r}={ep}")]
+            sites = [(r, self.routers[self.site[r]]) for r in self.robot_routers if self.site[r]]
+            return args + [a for r, ep in sites for a in ("--site-router", f"{r}={ep}")]
         if self.opt.pack == 1:
             (robot,) = robots
             args += ["--report", str(self.reports_dir / f"{role}-{robot}.json"), "--robot", robot]
@@ -201,10 +231,9 @@ class FleetRun:
         if role == "bridge":
             args += ["--state-dir", str(self.out / "state")]
         if self.opt.pack == 1:
-            return args + (["--connect", self.robot_routers[robot]] if robot in self.robot_routers else [])
-        return args + [
-            a for r in robots if r in self.robot_routers for a in ("--robot-router", f"{r}={self.robot_routers[r]}")
-        ]
+            ep = self.router_of(robot)
+            return args + (["--connect", ep] if ep is not None else [])
+        return args + [a for r in robots if (ep := self.router_of(r)) for a in ("--robot-router", f"{r}={ep}")]
 
     def expected_reports(self) -> list[str]:
         """The report of every process started with one: ``simfleet``, and ``ROLE-ROBOT`` for each robot hosted."""
@@ -237,21 +266,41 @@ class FleetRun:
             msg = codec.decode(rx.payload, codec.ControlPoint)
             self.monitor.on_message(rx.key, codec.ControlPoint.TYPENAME, msg)
 
+    def router_name(self, k: int) -> str:
+        """The process name of fleet router ``k``: ``router``, then ``router-1``, ``router-2``, ..."""
+        return "router" if k == 0 else f"router-{k}"
+
+    def linked_to(self, k: int) -> list[int]:
+        """The routers router ``k`` connects to (:attr:`RunOptions.router_links`)."""
+        if k == 0:
+            return []
+        return list(range(k)) if self.opt.router_links == "mesh" else [k - 1]
+
     def start_router(self) -> None:
-        """Start the router and wait for its own word that it listens, or its death (a bind failure ends it at once).
+        """Start the routers, each after those it links to, and wait for each one's own word that it listens, or its
+        death (a bind failure ends it at once).
 
         Its log line, not a TCP connect: a connect to an address that is not this machine's may be answered by
         whatever lies on the way, and a router that cannot bind exits within a second.
         """
-        p = self.procs.start("router", "router", ["router", "--listen", self.router, "--fleet", str(self.fleet_file)])
-        end = time.monotonic() + self.opt.start_timeout_s
-        while not router_listening(p.log):
-            self.check_interrupted()
-            if not p.running:
-                self.procs.check_alive()
-            if time.monotonic() >= end:
-                raise FleetError(f"the router did not listen on {self.router} within {self.opt.start_timeout_s:g} s")
-            time.sleep(0.05)
+        for k, ep in enumerate(self.routers):
+            args = ["router", "--listen", ep, "--fleet", str(self.fleet_file)]
+            for j in self.linked_to(k):
+                target = self.routers[j]
+                if self.opt.cuttable_links:
+                    host, port = target.split("/", 1)[1].rsplit(":", 1)
+                    link = self.links[(k, j)] = TcpLink((host, int(port))).__enter__()
+                    target = link.endpoint
+                args += ["--connect", target]
+            p = self.procs.start(self.router_name(k), "router", args)
+            end = time.monotonic() + self.opt.start_timeout_s
+            while not router_listening(p.log):
+                self.check_interrupted()
+                if not p.running:
+                    self.procs.check_alive()
+                if time.monotonic() >= end:
+                    raise FleetError(f"the router did not listen on {ep} within {self.opt.start_timeout_s:g} s")
+                time.sleep(0.05)
 
     def start(self) -> None:
         """Router, then this process's recorder and monitor, then the simulated robots, bridges and agents."""
@@ -386,3 +435,5 @@ class FleetRun:
                 self.recorder.close()
             if self.transport is not None:
                 self.transport.close()
+            for link in self.links.values():
+                link.close()

@@ -137,14 +137,21 @@ class SimFleetRobots:
     """Every robot of a fleet; :meth:`tick` publishes one odometry sample per robot.
 
     A robot named in ``routers`` (name -> endpoint) is on a router session of its own listening there and linked
-    to the fleet's router (see the module docstring); the others are on ``transport``.
+    to the fleet's router (see the module docstring), or to its ``upstream`` router (name -> endpoint: its site's,
+    in a fleet of several routers); the others are on ``transport``.
     """
 
-    def __init__(self, fleet: Fleet, transport: Transport, routers: Mapping[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        fleet: Fleet,
+        transport: Transport,
+        routers: Mapping[str, str] | None = None,
+        upstream: Mapping[str, str] | None = None,
+    ) -> None:
         from agent.zconfig import build_config
 
-        routers = dict(routers or {})
-        unknown = sorted(set(routers) - set(fleet.robot_names))
+        routers, upstream = dict(routers or {}), dict(upstream or {})
+        unknown = sorted((set(routers) | set(upstream)) - set(fleet.robot_names))
         if unknown:
             raise ConfigError(fleet.source, [f"robot routers for robots the fleet does not have: {', '.join(unknown)}"])
         self.robots: list[SimRobot] = []
@@ -159,7 +166,7 @@ class SimFleetRobots:
                 if endpoint is not None:
                     cfg = build_config(
                         "router",
-                        connect=fleet.spec.zenoh.router,
+                        connect=[upstream[r.name]] if r.name in upstream else fleet.spec.zenoh.router,
                         listen=[endpoint],
                         tls=fleet.spec.zenoh.tls,
                         source=f"{fleet.source} (router of {r.name})",
