@@ -166,11 +166,15 @@ def read_yaml(path: Path, error: ErrorFactory) -> Any:
 
 
 def pydantic_problems(err: ValidationError) -> list[str]:
-    """One line per validation problem: ``field.sub[2]: message`` (``<root>`` for the document itself)."""
+    """One line per validation problem: ``field.sub[2]: message`` (``<root>`` for the document itself, unless a
+    check of the whole document raised it: its message names the fields)."""
     out = []
     for e in err.errors():
         loc = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in e["loc"]).lstrip(".")
-        out.append(f"{loc or '<root>'}: {e['msg']}")
+        if not loc and e["type"] == "value_error":  # a whole-document check names its own fields
+            out.append(str(e["msg"]).removeprefix("Value error, "))
+        else:
+            out.append(f"{loc or '<root>'}: {e['msg']}")
     return out
 
 

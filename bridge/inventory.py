@@ -14,6 +14,11 @@ bridge run (``runs: robot`` with triform installed on the robot, or ``runs: base
   certificate, so the bridge can still stop the robot when the base is lost),
   ``zenoh-bridge-ros2dds.json5`` (``ros2dds``) or ``rmw_zenohd.json5`` (``rmw_zenoh``), ``triform.env``,
   ``units.txt`` and ``BRINGUP.md``, the exact bring-up commands for that robot;
+- ``<site>/``, for each further router of a fleet spread over several machines (``sites``: a second room, a
+  second base station): ``router.json5`` (its router, with its own certificate, linked to the routers before it as
+  ``site_links`` says, the same access control), ``fleet.yaml`` (the site station's processes, on its router with
+  the site's certificate), ``triform.env`` and ``units.txt``; a robot with ``site: NAME`` joins that router (its
+  own router links there, its off-robot processes run on that station);
 - ``make-certs.sh``: the one command that makes the fleet CA and every certificate the inventory needs.
 
 Every Zenoh configuration is made by :func:`agent.zconfig.config_dict` (the one place), as JSON (valid JSON5).
@@ -47,6 +52,7 @@ from bridge.security import (
 )
 
 Distro = Literal["humble", "jazzy"]
+RESERVED = (BASE_IDENTITY, MONITOR_IDENTITY, OPERATOR_IDENTITY, ROUTER_IDENTITY)
 ROLES = ("bridge", "guard", "agent")
 """The triform units of each robot, where its agent and bridge run (the guard always beside the bridge)."""
 CMD_VEL_OF: dict[str, Literal["Twist", "TwistStamped"]] = {"humble": "Twist", "jazzy": "TwistStamped"}
@@ -70,6 +76,27 @@ class BaseStation(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     host: Host
     port: int = Field(default=7447, gt=0, lt=65536)
+
+
+class Site(BaseModel):
+    """A further machine with a router of the fleet: its name (its station's certificate; its router's is
+    ``router-NAME``), the host name or address robots and the other routers use to reach it, the router's port."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    name: str
+    host: Host
+    port: int = Field(default=7447, gt=0, lt=65536)
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v: str) -> str:
+        if not NAME_RE.match(v) or v in RESERVED:
+            raise ValueError(f"{v!r} is not a usable site name (like lab2; not base, monitor, operator or router)")
+        return v
+
+    @property
+    def router_identity(self) -> str:
+        return f"{ROUTER_IDENTITY}-{self.name}"
 
 
 class Paths(BaseModel):
@@ -101,6 +128,9 @@ class InventoryRobot(BaseModel):
         "runs: robot the robot's agent and bridge connect there, so the bridge still reaches the robot when the base "
         "is lost",
     )
+    site: str | None = Field(
+        default=None, description="the site (of sites) whose router this robot joins; none: the base station's"
+    )
 
     @property
     def local_link(self) -> bool:
@@ -114,7 +144,7 @@ class InventoryRobot(BaseModel):
     @field_validator("name")
     @classmethod
     def _name(cls, v: str) -> str:
-        if not NAME_RE.match(v) or v in (BASE_IDENTITY, MONITOR_IDENTITY, OPERATOR_IDENTITY, ROUTER_IDENTITY):
+        if not NAME_RE.match(v) or v in RESERVED:
             raise ValueError(f"{v!r} is not a usable robot name (like tb3_0; not base, monitor, operator or router)")
         return v
 
@@ -126,6 +156,10 @@ class Inventory(BaseModel):
     fleet: str = Field(description="the fleet file (formation, start poses, control); robots are matched by name")
     base: BaseStation
     paths: Paths = Paths()
+    sites: list[Site] = Field(default_factory=list, description="further routers, one per machine (see the module)")
+    site_links: Literal["chain", "mesh"] = Field(
+        default="chain", description="chain: each site's router links to the one before (the base first); mesh: to all"
+    )
     robots: list[InventoryRobot]
 
     @model_validator(mode="after")
@@ -133,7 +167,32 @@ class Inventory(BaseModel):
         dup = repeated(r.name for r in self.robots)
         if dup:
             raise ValueError(f"robots: names must be unique, repeated: {', '.join(dup)}")
+        dup = repeated([*(x.name for x in self.sites), *(r.name for r in self.robots)])
+        if dup:
+            raise ValueError(
+                f"sites: names must differ from each other and from the robots', repeated: {', '.join(dup)}"
+            )
+        known = {x.name for x in self.sites}
+        stray = sorted({r.site for r in self.robots if r.site is not None and r.site not in known})
+        if stray:
+            raise ValueError(
+                f"robots: site {', '.join(stray)} is not one of sites ({', '.join(sorted(known)) or 'none'})"
+            )
         return self
+
+    def site(self, name: str | None) -> Site | None:
+        return None if name is None else next(x for x in self.sites if x.name == name)
+
+    def router_endpoint(self, site: str | None) -> str:
+        """The endpoint of the base station's router (``None``) or of a site's."""
+        x = self.site(site)
+        return f"tls/{self.base.host}:{self.base.port}" if x is None else f"tls/{x.host}:{x.port}"
+
+    def links(self, site: Site) -> list[str]:
+        """The routers ``site``'s router connects to: the one before it (``chain``; the base first) or all before."""
+        order: list[str | None] = [None, *(x.name for x in self.sites)]
+        k = order.index(site.name)
+        return [self.router_endpoint(o) for o in (order[:k] if self.site_links == "mesh" else order[k - 1 : k])]
 
 
 def load_inventory(path: Path) -> tuple[Inventory, Fleet]:
@@ -176,12 +235,12 @@ def deployed_fleet(inv: Inventory, fleet: Fleet) -> Fleet:
     return build_fleet(data, f"{fleet.source} (deployed)")
 
 
-def _tls(inv: Inventory, identity: str, listen: bool) -> TlsSettings:
+def _tls(inv: Inventory, identity: str, listen: bool, router: str = ROUTER_IDENTITY) -> TlsSettings:
     certs = Path(inv.paths.certs)
     return TlsSettings(
         root_ca_certificate=certs / "ca.pem",
-        listen_certificate=certs / f"{ROUTER_IDENTITY}.pem" if listen else None,
-        listen_private_key=certs / f"{ROUTER_IDENTITY}.key" if listen else None,
+        listen_certificate=certs / f"{router}.pem" if listen else None,
+        listen_private_key=certs / f"{router}.key" if listen else None,
         connect_certificate=certs / f"{identity}.pem",
         connect_private_key=certs / f"{identity}.key",
         enable_mtls=True,
@@ -189,7 +248,12 @@ def _tls(inv: Inventory, identity: str, listen: bool) -> TlsSettings:
 
 
 def policy(inv: Inventory, fleet: Fleet) -> dict[str, Any]:
-    return fleet_policy(fleet.name, [RobotIdentity(r.name, r.ros_domain_id) for r in inv.robots])
+    robots = [RobotIdentity(r.name, r.ros_domain_id) for r in inv.robots]
+    if not inv.sites:
+        return fleet_policy(fleet.name, robots)
+    stations = (BASE_IDENTITY, *(x.name for x in inv.sites))
+    routers = (ROUTER_IDENTITY, *(x.router_identity for x in inv.sites))
+    return fleet_policy(fleet.name, robots, base=stations, routers=routers)
 
 
 def _fleet_yaml(
@@ -232,7 +296,7 @@ def robot_zenoh_config(
     ``rmw_zenoh``: the robot's rmw_zenoh router, listening on the robot's loopback only (nothing on the LAN can
     reach the robot's ROS graph but through the base router's access control) and connected to the base.
     """
-    base = [f"tls/{inv.base.host}:{inv.base.port}"]
+    base = [inv.router_endpoint(r.site)]
     tls = _tls(inv, r.name, listen=False)
     if r.backend == "ros2dds":
         if r.local_link:
@@ -276,7 +340,7 @@ def render(inv: Inventory, fleet: Fleet, out: Path) -> list[Path]:
     )  # fmt: skip
     write("base/router.json5", _json(router_cfg))
     write("base/triform.env", _env({"TRIFORM": p.triform, "TRIFORM_FLEET": fleet_file}))
-    on_base = [r for r in inv.robots if r.runs == "base"]
+    on_base = [r for r in inv.robots if r.runs == "base" and r.site is None]
     units = ["triform-router.service"]
     units += [f"triform-{role}@{r.name}.service" for r in on_base for role in ROLES]
     write("base/units.txt", "\n".join(units) + "\n")
@@ -287,7 +351,8 @@ def render(inv: Inventory, fleet: Fleet, out: Path) -> list[Path]:
             if r.local_link:  # through the robot's own router, which holds the robot's certificate
                 write(f"{r.name}/fleet.yaml", _fleet_yaml(fleet, None, None, router=r.loopback()[:1]))
             else:
-                write(f"{r.name}/fleet.yaml", _fleet_yaml(fleet, _tls(inv, r.name, listen=False), None))
+                site = None if r.site is None else [inv.router_endpoint(r.site)]
+                write(f"{r.name}/fleet.yaml", _fleet_yaml(fleet, _tls(inv, r.name, listen=False), None, router=site))
             robot_units += [f"triform-{role}@{r.name}.service" for role in ROLES]
             if r.backend == "dds":
                 env["CYCLONEDDS_URI"] = LOOPBACK_XML
@@ -304,16 +369,46 @@ def render(inv: Inventory, fleet: Fleet, out: Path) -> list[Path]:
         write(f"{r.name}/triform.env", _env(env))
         write(f"{r.name}/units.txt", "\n".join(robot_units) + ("\n" if robot_units else ""))
         write(f"{r.name}/BRINGUP.md", bringup(inv, fleet, r))
-    identities = " ".join([BASE_IDENTITY, MONITOR_IDENTITY, OPERATOR_IDENTITY, *(r.name for r in inv.robots)])
+    for x in inv.sites:
+        written += render_site(inv, fleet, x, out, acl)
+    stations = [BASE_IDENTITY, *(x.name for x in inv.sites)]
+    identities = " ".join([*stations, MONITOR_IDENTITY, OPERATOR_IDENTITY, *(r.name for r in inv.robots)])
+    make = '"${MAKE_CERTS:-deploy/make-certs.sh}" -o "$here/certs"'
+    routers = [(ROUTER_IDENTITY, inv.base.host), *((x.router_identity, x.host) for x in inv.sites)]
     write(
         "make-certs.sh",
         "#!/usr/bin/env bash\n# Rendered by `triform deploy render`: the fleet CA and every certificate it needs.\n"
         'set -euo pipefail\nhere=$(cd "$(dirname "$0")" && pwd)\n'
-        f'"${{MAKE_CERTS:-deploy/make-certs.sh}}" -o "$here/certs" -s {shlex.quote("DNS:" + inv.base.host)} '
-        f"{ROUTER_IDENTITY}\n"
-        f'"${{MAKE_CERTS:-deploy/make-certs.sh}}" -o "$here/certs" {identities}\n',
+        + "".join(f"{make} -s {shlex.quote('DNS:' + host)} {name}\n" for name, host in routers)
+        + f"{make} {identities}\n",
     )
     (out / "make-certs.sh").chmod(0o755)
+    return written
+
+
+def render_site(inv: Inventory, fleet: Fleet, site: Site, out: Path, acl: dict[str, Any]) -> list[Path]:
+    """The files of one site's machine (see the module docstring); the files written."""
+    p = inv.paths
+    files = {
+        "router.json5": _json(config_dict(
+            "router", connect=inv.links(site), listen=[f"tls/0.0.0.0:{site.port}"],
+            tls=_tls(inv, site.router_identity, listen=True, router=site.router_identity), access_control=acl,
+        )),
+        "fleet.yaml": _fleet_yaml(
+            fleet, _tls(inv, site.name, listen=False), None, router=[inv.router_endpoint(site.name)]
+        ),
+        "triform.env": _env({"TRIFORM": p.triform, "TRIFORM_FLEET": f"{p.config}/fleet.yaml",
+                             "TRIFORM_ROUTER_CONFIG": f"{p.config}/router.json5"}),
+        "units.txt": "\n".join(["triform-site-router.service", *(
+            f"triform-{role}@{r.name}.service" for r in inv.robots if r.runs == "base" and r.site == site.name
+            for role in ROLES)]) + "\n",
+    }  # fmt: skip
+    written = []
+    for name, text in files.items():
+        path = out / site.name / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+        written.append(path)
     return written
 
 
@@ -321,9 +416,11 @@ def bringup(inv: Inventory, fleet: Fleet, r: InventoryRobot) -> str:
     """The bring-up steps of one robot, as commands (what ``deploy/README.md`` explains in general)."""
     ns = r.name
     jazzy = r.distro == "jazzy"
+    station = "base station" if r.site is None else f"{r.site} station"
     lines = [
         f"# {r.name}: TurtleBot3 {r.model}, ROS 2 {r.distro.capitalize()}, backend `{r.backend}`, "
-        f"agent and bridge on the {'robot' if r.runs == 'robot' else 'base station'}",
+        f"agent and bridge on the {'robot' if r.runs == 'robot' else station}"
+        + ("" if r.site is None else f", on the {r.site} router"),
         "",
         f"cmd_vel is `{CMD_VEL_OF[r.distro]}` on {r.distro.capitalize()}; ROS_DOMAIN_ID is {r.ros_domain_id}.",
         "",
@@ -355,7 +452,7 @@ def bringup(inv: Inventory, fleet: Fleet, r: InventoryRobot) -> str:
             lines += ["export ROS_LOCALHOST_ONLY=1" if not jazzy else "export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST"]
         lines += [f"ros2 launch turtlebot3_bringup robot.launch.py namespace:={ns}"]
     lines += ["```", ""]
-    where = "the robot" if r.runs == "robot" else "the base station"
+    where = "the robot" if r.runs == "robot" else "the base station" if r.site is None else f"the {r.site} station"
     lines += [
         f"On {where} (systemd units listed in units.txt):",
         "",

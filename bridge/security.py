@@ -101,10 +101,14 @@ def fleet_policy(
     base: Sequence[str] = (BASE_IDENTITY,),
     monitors: Sequence[str] = (MONITOR_IDENTITY,),
     operators: Sequence[str] = (OPERATOR_IDENTITY,),
+    routers: Sequence[str] = (),
 ) -> dict[str, Any]:
-    """The ``access_control`` section of the base router for ``fleet`` (see the module docstring)."""
+    """The ``access_control`` section of the base router for ``fleet`` (see the module docstring).
+
+    ``routers``: the identities of the fleet's routers when there are several, linked to each other (each router's
+    policy lets the others carry everything: what comes over a link was judged by the router it entered at)."""
     names = [r.name for r in robots]
-    clash = sorted(set(names) & (set(base) | set(monitors) | set(operators) | {ROUTER_IDENTITY}))
+    clash = sorted(set(names) & (set(base) | set(monitors) | set(operators) | {ROUTER_IDENTITY, *routers}))
     if clash or len(set(names)) != len(names):
         raise ValueError(
             f"identities must be distinct (robots {names}, base {list(base)}, monitors {list(monitors)}, "
@@ -154,4 +158,8 @@ def fleet_policy(
         ]
         subjects.append({"id": "monitor", "cert_common_names": list(monitors)})
         policies.append({"id": "monitor", "rules": ["monitor: subscribe", "monitor: receive"], "subjects": ["monitor"]})
+    if routers:
+        rules.append(_rule("routers: everything", ["ingress", "egress"], EVERY_MESSAGE, everything))
+        subjects.append({"id": "routers", "cert_common_names": list(routers)})
+        policies.append({"id": "routers", "rules": ["routers: everything"], "subjects": ["routers"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}

@@ -10,6 +10,9 @@ paths:                    # the same layout on every machine
   config: /etc/triform
   certs: /etc/triform/certs
   triform: /opt/triform/bin/triform
+# sites:                 # further machines with a router of their own (see deploy/README.md); robots join with site: NAME
+#   - {name: lab2, host: lab2.local, port: 7447}
+# site_links: chain       # or mesh
 robots:
   # Humble robot with zenoh-bridge-ros2dds; its agent and bridge run on the base station.
   - {name: tb3_0, host: tb3-0.local, distro: humble, model: waffle_pi, backend: ros2dds, ros_domain_id: 30, runs: base}

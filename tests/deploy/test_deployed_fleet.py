@@ -154,3 +154,42 @@ def test_a_robot_with_its_own_agent_and_bridge_stops_itself_when_the_base_router
             procs.stop_group("bridge")
             assert all(robots[n].commands.last == (0.0, 0.0) for n in names)
             assert all(robots[n].commands.over_limit == 0 for n in names)
+
+
+def test_a_fleet_across_two_linked_routers_forms_the_square_with_tls_and_access_control(tmp_path: Path) -> None:
+    """An inventory with a second site: tb3_2 and tb3_3 join the site's router, which links to the base's over mTLS
+    with its own certificate; both routers enforce the fleet policy. Every robot's agent and bridge run on the robot
+    with its own certificate (``dds``, ``runs: robot``), so neighbours on the two sites hear each other only across
+    the link between the routers."""
+    port, site_port = free_port(), free_port()
+    inv_data = yaml.safe_load(EXAMPLE.read_text())
+    inv_data["fleet"] = str(EXAMPLE.parent / inv_data["fleet"])
+    inv_data["base"] = {"host": "localhost", "port": port}
+    inv_data["sites"] = [{"name": "lab2", "host": "localhost", "port": site_port}]
+    out = tmp_path / "out"
+    inv_data["paths"] = {"config": str(out), "certs": str(out / "certs")}
+    domain = unused_domain_id()
+    for k, r in enumerate(inv_data["robots"]):
+        r.update(backend="dds", runs="robot", ros_domain_id=domain, **({"site": "lab2"} if k >= 2 else {}))
+    inv_path = tmp_path / "lab.yaml"
+    inv_path.write_text(yaml.safe_dump(inv_data))
+    inv, fleet = load_inventory(inv_path)
+    render(inv, fleet, out)
+    env = {**os.environ, "MAKE_CERTS": str(REPO / "deploy" / "make-certs.sh")}
+    subprocess.run(["bash", str(out / "make-certs.sh")], check=True, capture_output=True, env=env, timeout=120)
+    for name, router in (("tb3_0", port), ("tb3_3", site_port)):
+        assert load_fleet(str(out / name / "fleet.yaml")).spec.zenoh.router == [f"tls/localhost:{router}"]
+    names = fleet.robot_names
+    with DdsFleet(stand_in_specs(fleet)) as robots, ProcessFleet(tmp_path / "logs") as procs:
+        procs.start("router", "router", ["router", "--fleet", str(out / "base" / "fleet.yaml")])
+        assert wait_port("localhost", port, 60.0), "the base router did not listen"
+        site = ["router", "--config", str(out / "lab2" / "router.json5"), "--fleet", str(out / "lab2" / "fleet.yaml")]
+        procs.start("router-lab2", "router", site)
+        assert wait_port("localhost", site_port, 60.0), "the site router did not listen"
+        start_each_robots_processes(procs, out, names)
+        must_happen(lambda: formed_on(robots, fleet, procs), timeout=120.0, what="the square across the two routers")
+        procs.stop_group("agent")
+        procs.stop_group("bridge")
+        logs = {n: robots[n].commands for n in names}
+    for n, log in logs.items():
+        assert log.received > 50 and log.over_limit == 0 and log.last == (0.0, 0.0), n

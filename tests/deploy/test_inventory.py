@@ -190,3 +190,77 @@ def test_a_ros2dds_robot_with_an_amcl_pose_source_has_its_bridge_route_amcl_pose
     assert plain is not None and amcl is not None
     assert plain[1]["plugins"]["ros2dds"]["allow"]["publishers"] == ["/odom"]
     assert amcl[1]["plugins"]["ros2dds"]["allow"]["publishers"] == ["/odom", "/amcl_pose"]
+
+
+def sites_inventory(tmp_path: Path, links: str, **changes: Any) -> Path:
+    data = yaml.safe_load(EXAMPLE.read_text())
+    data["fleet"] = str(EXAMPLE.parent / data["fleet"])
+    data["sites"] = [{"name": "lab2", "host": "lab2.local"}, {"name": "lab3", "host": "10.0.0.3", "port": 7448}]
+    data["site_links"] = links
+    data["robots"][1]["site"] = "lab2"  # rmw_zenoh, runs: robot: its own router links to lab2's
+    data["robots"][2].update(site="lab3")  # dds, runs: base: its agent, bridge and guard on the lab3 station
+    data.update(changes)
+    path = tmp_path / "inv.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("links", "lab3_links"), [("chain", ["lab2.local:7447"]), ("mesh", ["base.local:7447", "lab2.local:7447"])]
+)
+def test_sites_render_linked_routers_with_their_own_certificates(
+    tmp_path: Path, links: str, lab3_links: list[str]
+) -> None:
+    import zenoh
+
+    inv, fleet = load_inventory(sites_inventory(tmp_path, links))
+    out = tmp_path / "out"
+    render(inv, fleet, out)
+    lab2 = json.loads((out / "lab2" / "router.json5").read_text())
+    lab3 = json.loads((out / "lab3" / "router.json5").read_text())
+    assert lab2["connect"]["endpoints"] == ["tls/base.local:7447"]
+    assert lab3["connect"]["endpoints"] == [f"tls/{e}" for e in lab3_links]
+    assert lab3["listen"]["endpoints"] == ["tls/0.0.0.0:7448"]
+    assert lab3["transport"]["link"]["tls"]["listen_certificate"].endswith("/router-lab3.pem")
+    assert lab3["transport"]["link"]["tls"]["connect_certificate"].endswith("/router-lab3.pem")
+    for cfg in (lab2, lab3):
+        zenoh.Config.from_json5(json.dumps(cfg))  # Zenoh accepts it
+        routers = next(s for s in cfg["access_control"]["subjects"] if s["id"] == "routers")
+        assert routers["cert_common_names"] == ["router", "router-lab2", "router-lab3"]
+    base_acl = json.loads((out / "base" / "router.json5").read_text())["access_control"]
+    assert base_acl == lab2["access_control"]  # one policy on every router
+    station = load_fleet(str(out / "lab3" / "fleet.yaml"))
+    assert station.spec.zenoh.router == ["tls/10.0.0.3:7448"] and station.spec.zenoh.tls is not None
+    assert str(station.spec.zenoh.tls.connect_certificate).endswith("/lab3.pem")
+    assert (out / "lab3" / "units.txt").read_text().split() == [
+        "triform-site-router.service", "triform-bridge@tb3_2.service", "triform-guard@tb3_2.service",
+        "triform-agent@tb3_2.service",
+    ]  # fmt: skip
+    assert "tb3_2" not in (out / "base" / "units.txt").read_text()
+    robot_router = json.loads((out / "tb3_1" / "rmw_zenohd.json5").read_text())
+    assert robot_router["connect"]["endpoints"] == ["tls/lab2.local:7447"]
+    certs = (out / "make-certs.sh").read_text()
+    assert "-s DNS:lab2.local router-lab2" in certs and "-s DNS:10.0.0.3 router-lab3" in certs
+    assert " lab2 lab3 " in certs
+    assert "on the lab3 station, on the lab3 router" in (out / "tb3_2" / "BRINGUP.md").read_text()
+
+
+def test_site_errors_name_the_field(tmp_path: Path) -> None:
+    data = yaml.safe_load(sites_inventory(tmp_path, "chain").read_text())
+    data["robots"][0]["site"] = "lab9"
+    (tmp_path / "bad.yaml").write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError) as err:
+        load_inventory(tmp_path / "bad.yaml")
+    assert err.value.problems == ["robots: site lab9 is not one of sites (lab2, lab3)"]
+    data["robots"][0]["site"] = None
+    data["sites"][0]["name"] = "tb3_3"
+    data["robots"][1]["site"] = None
+    (tmp_path / "bad.yaml").write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError) as err:
+        load_inventory(tmp_path / "bad.yaml")
+    assert err.value.problems == ["sites: names must differ from each other and from the robots', repeated: tb3_3"]
+    data["sites"][0]["name"] = "router"
+    (tmp_path / "bad.yaml").write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError) as err:
+        load_inventory(tmp_path / "bad.yaml")
+    assert len(err.value.problems) == 1 and "sites[0].name" in err.value.problems[0]

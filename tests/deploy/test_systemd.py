@@ -27,6 +27,7 @@ def test_units_verify(tmp_path: Path) -> None:
         paths.append(tmp_path / name)
     assert {p.name for p in paths} == {
         "triform-router.service",
+        "triform-site-router.service",
         "triform-bridge@tb3_0.service",
         "triform-agent@tb3_0.service",
         "triform-guard@tb3_0.service",
