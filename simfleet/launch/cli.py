@@ -50,6 +50,10 @@ def run_simfleet(
     run_node("simfleet", cfg, lambda t: SimFleetNode(fleet, t, started, robot_routers, site_routers), report)
 
 
+MAX_ODOM_SLOTS = 8
+"""Instants per odometry period at which the simulated robots publish, in turn."""
+
+
 class SimFleetNode:
     """The simulated robots (odometry at ``odom_hz``) and the network emulator (status at ``status_hz``)."""
 
@@ -71,15 +75,18 @@ class SimFleetNode:
         self.robots = SimFleetRobots(fleet, transport, robot_routers, site_routers)
         self.net = NetworkEmulator(fleet, transport) if s.network.emulated else None
         transport.token(keys.sim_alive(fleet.name))
-        self.status_every = max(1, round(s.rates.odom_hz / s.rates.status_hz))
-        self.loop = Periodic(s.rates.odom_hz)
+        # Each robot's odometry at odom_hz, the robots spread over the period (as independent robots are) instead
+        # of all at one instant: a burst of every robot's chain at once would queue on the cores.
+        self.slots = min(len(fleet.robot_names), MAX_ODOM_SLOTS)
+        self.status_every = self.slots * max(1, round(s.rates.odom_hz / s.rates.status_hz))
+        self.loop = Periodic(s.rates.odom_hz * self.slots)
 
     def run(self, stop: threading.Event) -> None:
         """Tick until ``stop``; then deliver what the emulator still holds and publish its last status."""
         net = self.net
 
         def tick(n: int) -> None:
-            self.robots.tick()
+            self.robots.tick(n % self.slots, self.slots)
             if net is not None and n % self.status_every == 0:
                 net.publish_status()
 

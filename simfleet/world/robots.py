@@ -194,13 +194,16 @@ class SimFleetRobots:
 
         return cb
 
-    def tick(self) -> None:
+    def tick(self, slot: int = 0, slots: int = 1) -> None:
+        """Publish the odometry (and map pose) of the robots ``k`` with ``k % slots == slot``: all by default."""
         now = time.time_ns()
-        for robot, pub in zip(self.robots, self._pubs, strict=True):
-            pub.put(codec.encode_odometry(robot.odometry(now)))
+        for k, (robot, pub) in enumerate(zip(self.robots, self._pubs, strict=True)):
+            if k % slots == slot:
+                pub.put(codec.encode_odometry(robot.odometry(now)))
         for robot, pub, source in self._map:
-            x, y, th = robot.map_pose()
-            pub.put(encode_pose(source.ros_type, x, y, th, now, source.frame))
+            if self.robots.index(robot) % slots == slot:
+                x, y, th = robot.map_pose()
+                pub.put(encode_pose(source.ros_type, x, y, th, now, source.frame))
 
     def counters(self) -> dict[str, dict[str, int]]:
         return {r.name: vars(r.counters).copy() for r in self.robots}
