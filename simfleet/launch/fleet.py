@@ -28,7 +28,7 @@ from agent.transport import Received, Transport
 from agent.types import FloatArray
 from simfleet.errors import FleetError
 from simfleet.launch.monitor import Monitor
-from simfleet.launch.processes import REPO_ROOT, ProcessFleet, RestartPolicy, free_port, wait_port
+from simfleet.launch.processes import REPO_ROOT, ProcessFleet, RestartPolicy, free_ports, wait_port
 from simfleet.world.recorder import Recorder
 from simfleet.world.tcplink import TcpLink
 
@@ -156,8 +156,10 @@ class FleetRun:
         self.out = out
         if self.opt.routers < 1:
             raise FleetError(f"routers: {self.opt.routers}; at least 1")
-        self.routers = [self.opt.router or f"tcp/127.0.0.1:{free_port()}"]
-        self.routers += [f"tcp/127.0.0.1:{free_port()}" for _ in range(self.opt.routers - 1)]
+        own = self.opt.robots == "sim" and self.opt.robot_routers
+        ports = iter(free_ports((self.opt.routers - (self.opt.router is not None)) + own * len(fleet.robot_names)))
+        self.routers = [self.opt.router or f"tcp/127.0.0.1:{next(ports)}"]
+        self.routers += [f"tcp/127.0.0.1:{next(ports)}" for _ in range(self.opt.routers - 1)]
         """The fleet routers' endpoints; robots of site k are on ``routers[k]``."""
         self.router = self.routers[0]
         self.links: dict[tuple[int, int], TcpLink] = {}
@@ -170,8 +172,7 @@ class FleetRun:
         self.fleet = load_fleet(str(self.fleet_file))
         self.reports_dir = out / "reports"
         self.procs = ProcessFleet(out / "logs", restart=self.opt.restart)
-        own = self.opt.robots == "sim" and self.opt.robot_routers
-        self.robot_routers = {r: f"tcp/127.0.0.1:{free_port()}" for r in self.fleet.robot_names} if own else {}
+        self.robot_routers = {r: f"tcp/127.0.0.1:{next(ports)}" for r in self.fleet.robot_names} if own else {}
         """Each simulated robot's own router endpoint (empty: every process on the fleet's router)."""
         if self.opt.pack < 1:
             raise FleetError(f"pack: {self.opt.pack} robots per process; at least 1")

@@ -38,6 +38,18 @@ def free_port(host: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
+def free_ports(n: int, host: str = "127.0.0.1") -> list[int]:
+    """``n`` distinct TCP ports free on ``host`` right now: all bound at once, then released (one :func:`free_port`
+    after another may hand out the same port twice)."""
+    with contextlib.ExitStack() as held:
+        out = []
+        for _ in range(n):
+            s = held.enter_context(socket.socket(socket.AF_INET, socket.SOCK_STREAM))
+            s.bind((host, 0))
+            out.append(int(s.getsockname()[1]))
+        return out
+
+
 def wait_port(host: str, port: int, timeout_s: float) -> bool:
     """``True`` once something accepts TCP connections on ``host:port`` (polls until ``timeout_s``)."""
     end = time.monotonic() + timeout_s

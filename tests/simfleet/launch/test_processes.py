@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from simfleet.launch.processes import ProcessFleet
+from simfleet.launch.processes import ProcessFleet, free_ports
 from tests.loopback import must_happen
 
 
@@ -32,3 +32,12 @@ def test_a_process_that_ignores_sigterm_leaves_its_stacks_in_its_log_and_is_kill
     log = p.log.read_text()
     assert "still running 1 s after SIGTERM" in log
     assert 'File "<string>", line 1' in log
+
+
+def test_free_ports_are_distinct_and_bindable() -> None:
+    import socket
+
+    ports = free_ports(300)
+    assert len(set(ports)) == 300  # one free_port after another once gave two robot routers the same port
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", ports[-1]))
