@@ -20,6 +20,12 @@ def shape_tolerance(targets: FloatArray, fraction: float = SHAPE_TOL_FRACTION) -
     return float(fraction * np.sqrt((c * c).sum(axis=1).mean()))
 
 
+def tolerance_of(targets: FloatArray, given: float | None) -> float:
+    """``given`` (m, a scenario's or fleet file's ``shape_tolerance``), else :func:`shape_tolerance` of ``targets``:
+    the one rule every judge of "formed" uses (simulator, batch, fleet monitor, live view)."""
+    return given if given is not None else shape_tolerance(targets)
+
+
 def shape_error(p: FloatArray, targets: FloatArray) -> FloatArray:
     """RMS distance (m) from ``p`` (..., N, 2) to ``targets`` (N, 2) after the best rotation + translation.
 

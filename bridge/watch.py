@@ -32,7 +32,7 @@ from agent import codec, keys
 from agent.codec import ControlPoint, RelativePosition, quaternion_from_yaw
 from agent.errors import CodecError
 from agent.fleetfile import Fleet, ShapeLatch
-from agent.metrics import fitted_targets, shape_error, shape_tolerance
+from agent.metrics import fitted_targets, shape_error, tolerance_of
 from agent.transport import Received, Transport
 from agent.types import FloatArray
 from bridge.errors import BridgeError
@@ -223,8 +223,7 @@ class FleetScene:
         rows = {row.robot: row for row in self.status.rows()}
         robots = []
         version, formation = self.shapes.current()
-        tol = self.fleet.spec.run.shape_tolerance
-        tolerance = tol if tol is not None else shape_tolerance(formation.targets)
+        tolerance = tolerance_of(formation.targets, self.fleet.spec.run.shape_tolerance)
         with self._lock:
             for r in self.names:
                 pose, rel = self._pose.get(r), self._rel.get(r)

@@ -28,7 +28,7 @@ from agent.errors import ConfigError, DomainError
 from agent.formation import Formation
 from agent.kinematics import control_point
 from agent.law import edge_lengths
-from agent.metrics import shape_tolerance
+from agent.metrics import tolerance_of
 from agent.reference import Reference
 from agent.safetyspec import SafetySpec
 from agent.types import FloatArray, IntArray
@@ -141,7 +141,7 @@ class BatchSpec:
     @property
     def shape_tol(self) -> float:
         """Shape-error tolerance (m): the spec's, else :func:`agent.metrics.shape_tolerance` of the targets."""
-        return self.tolerance if self.tolerance is not None else shape_tolerance(self.formation.targets)
+        return tolerance_of(self.formation.targets, self.tolerance)
 
     @property
     def unicycle(self) -> bool:

@@ -21,7 +21,7 @@ from agent.defaults import MAX_COORD_M
 from agent.fleetfile import Fleet
 from agent.formation import Formation
 from agent.kinematics import control_point
-from agent.metrics import shape_error, shape_tolerance
+from agent.metrics import shape_error, tolerance_of
 from agent.types import FloatArray
 from bridge.tb3 import Placement
 
@@ -47,8 +47,7 @@ class Monitor:
         self.L = fleet.spec.control.L
         self.targets = fleet.formation.targets
         """The target shape the shape error is measured against (the formation the fleet was last given)."""
-        tol = fleet.spec.run.shape_tolerance
-        self.tolerance = tol if tol is not None else shape_tolerance(self.targets)
+        self.tolerance = tolerance_of(self.targets, fleet.spec.run.shape_tolerance)
         self._since = 0
         """The first sample measured against :attr:`targets` (a reshape starts the hold again)."""
         self._lock = threading.Lock()
@@ -69,10 +68,9 @@ class Monitor:
 
     def set_formation(self, formation: Formation) -> None:
         """Measure from now on against ``formation`` (the fleet was reshaped); its hold starts again."""
-        tol = self.fleet.spec.run.shape_tolerance
         with self._lock:
             self.targets = formation.targets
-            self.tolerance = tol if tol is not None else shape_tolerance(self.targets)
+            self.tolerance = tolerance_of(self.targets, self.fleet.spec.run.shape_tolerance)
             self._since = len(self.errors)
 
     def on_message(self, key: str, typename: str, msg: Any) -> None:

@@ -13,7 +13,7 @@ import numpy as np
 from matplotlib.axes import Axes
 
 from agent.formation import Formation
-from agent.metrics import shape_error, shape_tolerance
+from agent.metrics import shape_error, tolerance_of
 from agent.types import FloatArray
 
 _COLORS = plt.get_cmap("tab10")
@@ -71,7 +71,7 @@ def plot_trajectory(
 ) -> None:
     """Paper-style: each agent's path, start (o) and end (square), formation edges at the end; and the
     shape error over time with its tolerance."""
-    tol = tolerance if tolerance is not None else shape_tolerance(formation.targets)
+    tol = tolerance_of(formation.targets, tolerance)
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 5), gridspec_kw={"width_ratios": [1.35, 1]})
     n = formation.n_agents
     many = n > 12

@@ -18,7 +18,7 @@ from agent.metrics import (
     min_pair_distance,
     reflected,
     shape_error,
-    shape_tolerance,
+    tolerance_of,
 )
 from agent.reference import Reference
 from agent.types import FloatArray
@@ -148,7 +148,7 @@ def summarize(
     **extra: Any,
 ) -> Summary:
     """Build the summary of a trajectory of control points ``points`` (T, N, 2) sampled at ``t`` (T,)."""
-    tol = tolerance if tolerance is not None else shape_tolerance(formation.targets)
+    tol = tolerance_of(formation.targets, tolerance)
     err = shape_error(points, formation.targets)
     t_conv = None if left_domain else convergence_time(t, err, tol)
     final = points[-1]
@@ -185,7 +185,7 @@ def version_summary(
     for n, (version, formation, start) in enumerate(phases):
         end = phases[n + 1][2] if n + 1 < len(phases) else float(t[-1]) + 1.0
         k = np.flatnonzero((t >= start) & (t < end))
-        tol = tolerance if tolerance is not None else shape_tolerance(formation.targets)
+        tol = tolerance_of(formation.targets, tolerance)
         row: dict[str, Any] = {"version": version, "formation": formation.name, "from_s": start, "samples": int(k.size)}
         if k.size:
             err = shape_error(points[k], formation.targets)

@@ -1,0 +1,99 @@
+"""A large grid fleet through the whole runtime on this machine: does it come up, and does it form?
+
+The benchmark fleet of ``bench_runtime.py`` (``N`` Waffle Pi on a grid, started 30% spread out), every process of
+``fleet up`` (router, simulated robots, and per ``--pack`` robots an agent, a bridge and a guard process), until
+the formation holds or ``--timeout``. ``--no-emulation`` lets the agents hear each other directly instead of
+through the simulated fleet's network emulator (as deployed fleets do), ``--no-robot-routers`` puts every process
+on the fleet's router instead of giving each simulated robot a router of its own: both take load off the one
+simulated-fleet process. Prints the shape error every 10 s and a JSON report (start-up time, formed or not and
+when, the last shape error, the command latency after start-up, restarts, the largest resident memory per role).
+
+    .venv/bin/python bench/fleet_scale.py --robots 48 --pack 6 --no-emulation --no-robot-routers
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench_runtime import bench_fleet
+
+from agent.fleetfile import build_fleet
+from simfleet.launch.cli import latency_summary
+from simfleet.launch.fleet import FleetRun, RunOptions
+
+
+def rss_mb(pid: int) -> float | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        return None
+    return None
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--robots", type=int, default=48)
+    ap.add_argument("--pack", type=int, default=6)
+    ap.add_argument("--timeout", type=float, default=300.0, help="seconds after start-up to form")
+    ap.add_argument("--no-emulation", action="store_true")
+    ap.add_argument("--no-robot-routers", action="store_true")
+    ap.add_argument("--out", type=Path, help="write the report (JSON) here")
+    a = ap.parse_args()
+    data = bench_fleet(a.robots, "arrival").as_data()
+    data["network"]["emulated"] = not a.no_emulation
+    fleet = build_fleet(data, f"grid of {a.robots}")
+    opts = RunOptions(record=False, start_timeout_s=900.0, pack=a.pack, robot_routers=not a.no_robot_routers)
+    t0 = time.monotonic()
+    rss: dict[str, float] = {}
+    with tempfile.TemporaryDirectory() as tmp, FleetRun(fleet, Path(tmp), opts) as run:
+        up_s = time.monotonic() - t0
+        print(f"{len(run.procs.procs)} processes up after {up_s:.1f} s", flush=True)
+        t1 = time.monotonic()
+        said = [t1]
+
+        def tick() -> None:
+            for p in run.procs.procs.values():
+                role = p.group
+                if p.pid is not None and (m := rss_mb(p.pid)) is not None:
+                    rss[role] = max(rss.get(role, 0.0), m)
+            if time.monotonic() - said[0] >= 10.0:
+                said[0] = time.monotonic()
+                print(f"{said[0] - t1:5.0f} s: shape error {run.monitor.last_error()}", flush=True)
+
+        formed = run.wait_until(run.formed, a.timeout, tick=tick)
+        formed_s = time.monotonic() - t1 if formed else None
+        err = run.monitor.last_error()
+        res = run.finish()
+    report: dict[str, Any] = {
+        "robots": a.robots,
+        "pack": a.pack,
+        "processes": len(run.procs.procs),
+        "emulated_network": not a.no_emulation,
+        "robot_routers": not a.no_robot_routers,
+        "up_s": round(up_s, 1),
+        "formed": formed,
+        "formed_after_up_s": None if formed_s is None else round(formed_s, 1),
+        "last_shape_error_m": err,
+        "tolerance_m": run.monitor.tolerance,
+        "latency_s": latency_summary(res, t0 + up_s),
+        "restarts": {k: v for k, v in res.restarts.items() if v},
+        "max_rss_mb": {k: round(v) for k, v in sorted(rss.items())},
+    }
+    print(json.dumps(report, indent=1))
+    if a.out:
+        a.out.write_text(json.dumps(report, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
