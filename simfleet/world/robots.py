@@ -159,6 +159,7 @@ class SimFleetRobots:
         self._own: list[Transport] = []
         self._map: list[tuple[SimRobot, Publisher, PoseSource]] = []
         """The robots whose pose source is a map source, with the publisher of their map pose."""
+        shared: dict[str, SimRobot] = {}
         try:
             for r in fleet.spec.robots:
                 t = transport
@@ -182,7 +183,14 @@ class SimFleetRobots:
                 source = pose_source(fleet.pose(r.name), r.name)
                 if source is not None:
                     self._map.append((robot, t.publisher(source.topic.strip("/")), source))
-                t.subscribe(keys.cmd_vel(r.name), self._on_cmd(robot))
+                if t is transport:
+                    shared[keys.cmd_vel(r.name)] = robot
+                else:
+                    t.subscribe(keys.cmd_vel(r.name), self._on_cmd(robot))
+            if shared:
+                # One subscription for every robot on the shared session: zenoh-python gives each subscriber a
+                # thread of its own, and a hundred of them waking at 20 Hz each compete for one interpreter.
+                transport.subscribe(keys.cmd_vel("*"), self._on_shared_cmd(shared))
         except BaseException:
             self.close()
             raise
@@ -191,6 +199,15 @@ class SimFleetRobots:
     def _on_cmd(robot: SimRobot) -> Callable[[Received], None]:
         def cb(rx: Received) -> None:
             robot.on_cmd_vel(rx.payload)
+
+        return cb
+
+    @staticmethod
+    def _on_shared_cmd(robots: dict[str, SimRobot]) -> Callable[[Received], None]:
+        def cb(rx: Received) -> None:
+            robot = robots.get(rx.key)
+            if robot is not None:  # another fleet's robot on the same router: not ours
+                robot.on_cmd_vel(rx.payload)
 
         return cb
 
