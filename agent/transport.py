@@ -218,10 +218,14 @@ class Transport:
             self.session.liveliness().declare_subscriber(key_expr, self._guard(key_expr, on_sample), history=True)
         )
 
-    def liveliness_present(self, key: str, timeout_s: float) -> bool:
+    def liveliness_present(self, key: str, timeout_s: float) -> bool | None:
         """Whether a token on ``key`` is present now, by asking the network (what the routers hold at this moment,
-        not what a subscription was told); waits up to ``timeout_s`` for a first answer."""
-        return any(reply.ok is not None for reply in self.session.liveliness().get(key, timeout=timeout_s))
+        not what a subscription was told); ``None`` when no answer came within ``timeout_s`` (a router finishes the
+        query at once when it holds no such token, so silence until the timeout is no answer, not absence)."""
+        t0 = time.monotonic()
+        if any(reply.ok is not None for reply in self.session.liveliness().get(key, timeout=timeout_s)):
+            return True
+        return None if time.monotonic() - t0 >= 0.9 * timeout_s else False
 
     def query(self, key_expr: str, timeout_s: float) -> list[Received]:
         """Every reply (its key and payload) of the queryables matching ``key_expr``, waiting up to ``timeout_s``;

@@ -75,6 +75,8 @@ class GuardCounters:
     rechecks: int = 0
     recheck_corrections: int = 0
     """Rechecks whose answer disagreed with the subscription's word and replaced it."""
+    recheck_unanswered: int = 0
+    """Rechecks that got no answer within ``RECHECK_TIMEOUT_S`` (left out: silence is not absence)."""
 
 
 class GuardCore:
@@ -125,6 +127,11 @@ class GuardCore:
             self.counters.recheck_corrections += 1
             self._set(alive)
             return True
+
+    def on_unanswered(self) -> None:
+        """A recheck that got no answer: counted, and the subscription's word stands."""
+        with self._lock:
+            self.counters.recheck_unanswered += 1
 
     @property
     def bridge_present(self) -> bool:
@@ -214,6 +221,9 @@ class GuardNode:
         """Ask the network whether the bridge's token is there, and correct the subscription's word if it is wrong."""
         started = self.core.recheck_started()
         alive = self.t.liveliness_present(self.bridge_key, RECHECK_TIMEOUT_S)
+        if alive is None:  # no answer (a loaded router): neither word, the subscription's stands
+            self.core.on_unanswered()
+            return
         if self.core.on_recheck(alive, started):
             state = "there" if alive else "gone"
             log.warning("%s: the bridge's token is %s, not as its subscription said", self.robot, state)

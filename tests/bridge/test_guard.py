@@ -62,6 +62,18 @@ def test_a_recheck_corrects_the_subscription_only_when_it_said_nothing_meanwhile
     core.on_bridge(True)  # news from the subscription while the query was out is newer than its answer
     assert not core.on_recheck(False, started) and not core.holding()
     assert core.counters.rechecks == 3 and core.counters.recheck_corrections == 1
+    core.on_unanswered()  # a query that timed out: counted, not taken for absence
+    assert not core.holding() and core.counters.recheck_unanswered == 1
+
+
+def test_a_liveliness_query_tells_a_missing_token_from_no_answer() -> None:
+    """A router finishes a query for a token it does not hold at once (absent: ``False``, well before the timeout),
+    so a query that runs to its timeout is no answer (``None``), not absence: a loaded CI machine once turned such
+    a silence into a false "bridge gone"."""
+    with router_session() as ep, client(ep, "asker") as asker, client(ep, "holder") as holder:
+        assert asker.liveliness_present("fleet/tb3_0/alive/bridge", 2.0) is False
+        holder.token("fleet/tb3_0/alive/bridge")
+        must_happen(lambda: asker.liveliness_present("fleet/tb3_0/alive/bridge", 2.0) is True)
 
 
 def fleet_on(endpoint: str) -> Any:

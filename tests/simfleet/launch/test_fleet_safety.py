@@ -63,21 +63,25 @@ def test_without_the_filter_the_two_would_pass_closer_than_their_clearance() -> 
 
 
 def odometry_points(bag: Path, fleet: Fleet) -> np.ndarray:
-    """Every robot's control point (T, N, 2) at each odometry tick the bag holds for all of them (the simulated
-    fleet stamps one tick's samples alike)."""
+    """Every robot's control point (T, N, 2) at the first robot's odometry stamps, the others' interpolated
+    linearly between their own samples (the simulated robots publish in turn, at different instants of the period,
+    as independent robots do; a 20 Hz sample of a robot at 0.2 m/s is 1 cm from the next)."""
     from rosbags.rosbag2 import Reader
 
     names = fleet.robot_names
     place = [Placement(*r.start) for r in fleet.spec.robots]
-    ticks: dict[int, dict[int, tuple[float, float, float]]] = {}
+    samples: list[list[tuple[int, float, float, float]]] = [[] for _ in names]
     with Reader(bag) as reader:
         conns = [c for c in reader.connections if c.msgtype == codec.ODOMETRY]
         for conn, _t, raw in reader.messages(connections=conns):
             i = names.index(conn.topic.strip("/").split("/")[0])
             o = codec.decode_odometry(raw)
-            ticks.setdefault(o.stamp_ns, {})[i] = place[i].to_fleet(o.x, o.y, o.yaw)
-    full = [np.array([t[i] for i in range(len(names))]) for _, t in sorted(ticks.items()) if len(t) == len(names)]
-    return control_point(np.array(full), fleet.spec.control.L)
+            samples[i].append((o.stamp_ns, *place[i].to_fleet(o.x, o.y, o.yaw)))
+    tracks = [np.array(sorted(s)) for s in samples]
+    cps = [(t[:, 0], control_point(t[:, 1:], fleet.spec.control.L)) for t in tracks]
+    lo, hi = max(t[0] for t, _ in cps), min(t[-1] for t, _ in cps)
+    at = cps[0][0][(cps[0][0] >= lo) & (cps[0][0] <= hi)]
+    return np.stack([np.stack([np.interp(at, t, p[:, k]) for k in range(2)], axis=-1) for t, p in cps], axis=1)
 
 
 def test_with_the_filter_the_recorded_odometry_keeps_every_pair_at_or_above_its_clearance(tmp_path: Path) -> None:
