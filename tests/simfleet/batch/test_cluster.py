@@ -20,7 +20,7 @@ from simfleet.batch.cluster import Cluster, numerics
 from simfleet.batch.engine import BatchSpec
 from simfleet.batch.run import BatchRun, run_batch
 from simfleet.experiments.runs import load_named_formation
-from simfleet.launch.processes import free_port
+from simfleet.launch.processes import free_port, wait_port
 from simfleet.world.starts import start_poses, trial_seeds
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -89,6 +89,7 @@ def scheduler(tmp_path: Path) -> Iterator[tuple[str, list[subprocess.Popen[bytes
     procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
                                    "--port", str(port), "--no-dashboard"], stdout=log, stderr=log))  # fmt: skip
     try:
+        assert wait_port("127.0.0.1", port, 120.0), "the scheduler did not listen"
         yield address, procs
     finally:
         for p in reversed(procs):
@@ -137,9 +138,9 @@ def test_an_unreachable_scheduler_or_one_without_workers_is_one_error_line(
 ) -> None:
     address, _ = scheduler
     with pytest.raises(ConfigError) as err:
-        Cluster(address, timeout_s=2).__enter__()
+        Cluster(address, timeout_s=5).__enter__()
     assert err.value.problems == [
-        f"the Dask scheduler at {address} has no workers (waited 2 s): start some with: triform experiment worker "
+        f"the Dask scheduler at {address} has no workers (waited 5 s): start some with: triform experiment worker "
         f"{address}"
     ]
     r = triform(
