@@ -78,21 +78,23 @@ class BaseStation(BaseModel):
     port: int = Field(default=7447, gt=0, lt=65536)
 
 
-class Site(BaseModel):
+def usable_name(v: str, kind: str, example: str) -> str:
+    """``v`` if it can name a robot or site (an identity of the fleet's certificates), else ``ValueError``."""
+    if not NAME_RE.match(v) or v in RESERVED:
+        raise ValueError(f"{v!r} is not a usable {kind} name (like {example}; not base, monitor, operator or router)")
+    return v
+
+
+class Site(BaseStation):
     """A further machine with a router of the fleet: its name (its station's certificate; its router's is
     ``router-NAME``), the host name or address robots and the other routers use to reach it, the router's port."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     name: str
-    host: Host
-    port: int = Field(default=7447, gt=0, lt=65536)
 
     @field_validator("name")
     @classmethod
     def _name(cls, v: str) -> str:
-        if not NAME_RE.match(v) or v in RESERVED:
-            raise ValueError(f"{v!r} is not a usable site name (like lab2; not base, monitor, operator or router)")
-        return v
+        return usable_name(v, "site", "lab2")
 
     @property
     def router_identity(self) -> str:
@@ -144,9 +146,7 @@ class InventoryRobot(BaseModel):
     @field_validator("name")
     @classmethod
     def _name(cls, v: str) -> str:
-        if not NAME_RE.match(v) or v in RESERVED:
-            raise ValueError(f"{v!r} is not a usable robot name (like tb3_0; not base, monitor, operator or router)")
-        return v
+        return usable_name(v, "robot", "tb3_0")
 
 
 class Inventory(BaseModel):

@@ -157,8 +157,8 @@ class SimFleetRobots:
         self.robots: list[SimRobot] = []
         self._pubs: list[Publisher] = []
         self._own: list[Transport] = []
-        self._map: list[tuple[SimRobot, Publisher, PoseSource]] = []
-        """The robots whose pose source is a map source, with the publisher of their map pose."""
+        self._map: list[tuple[int, SimRobot, Publisher, PoseSource]] = []
+        """The robots (index, robot) whose pose source is a map source, with the publisher of their map pose."""
         shared: dict[str, SimRobot] = {}
         try:
             for r in fleet.spec.robots:
@@ -182,7 +182,7 @@ class SimFleetRobots:
                 self._pubs.append(t.publisher(keys.odom(r.name)))
                 source = pose_source(fleet.pose(r.name), r.name)
                 if source is not None:
-                    self._map.append((robot, t.publisher(source.topic.strip("/")), source))
+                    self._map.append((len(self.robots) - 1, robot, t.publisher(source.topic.strip("/")), source))
                 if t is transport:
                     shared[keys.cmd_vel(r.name)] = robot
                 else:
@@ -217,8 +217,8 @@ class SimFleetRobots:
         for k, (robot, pub) in enumerate(zip(self.robots, self._pubs, strict=True)):
             if k % slots == slot:
                 pub.put(codec.encode_odometry(robot.odometry(now)))
-        for robot, pub, source in self._map:
-            if self.robots.index(robot) % slots == slot:
+        for k, robot, pub, source in self._map:
+            if k % slots == slot:
                 x, y, th = robot.map_pose()
                 pub.put(encode_pose(source.ros_type, x, y, th, now, source.frame))
 

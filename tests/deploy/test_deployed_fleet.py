@@ -48,8 +48,11 @@ pytestmark = [
 ]
 
 
-def render_lab(tmp_path: Path, **robot: Any) -> tuple[Inventory, Fleet, Path, int]:
-    """The example inventory on loopback with every robot's fields set to ``robot``, rendered, certificates made.
+def render_lab(
+    tmp_path: Path, sites: dict[str, int] | None = None, site_of: dict[str, str] | None = None, **robot: Any
+) -> tuple[Inventory, Fleet, Path, int]:
+    """The example inventory on loopback with every robot's fields set to ``robot``, rendered, certificates made;
+    ``sites`` (name -> port) are further routers on localhost, ``site_of`` (robot -> site) the robots that join one.
 
     Returns the inventory, its deployed fleet, the output folder and the base router's port.
     """
@@ -57,10 +60,14 @@ def render_lab(tmp_path: Path, **robot: Any) -> tuple[Inventory, Fleet, Path, in
     inv_data = yaml.safe_load(EXAMPLE.read_text())
     inv_data["fleet"] = str(EXAMPLE.parent / inv_data["fleet"])
     inv_data["base"] = {"host": "localhost", "port": port}
+    if sites:
+        inv_data["sites"] = [{"name": n, "host": "localhost", "port": p} for n, p in sites.items()]
     out = tmp_path / "out"
     inv_data["paths"] = {"config": str(out), "certs": str(out / "certs")}
     for r in inv_data["robots"]:
         r.update(robot, local_port=free_port())
+        if site_of and r["name"] in site_of:
+            r["site"] = site_of[r["name"]]
     inv_path = tmp_path / "lab.yaml"
     inv_path.write_text(yaml.safe_dump(inv_data))
     inv, fleet = load_inventory(inv_path)
@@ -161,22 +168,11 @@ def test_a_fleet_across_two_linked_routers_forms_the_square_with_tls_and_access_
     with its own certificate; both routers enforce the fleet policy. Every robot's agent and bridge run on the robot
     with its own certificate (``dds``, ``runs: robot``), so neighbours on the two sites hear each other only across
     the link between the routers."""
-    port, site_port = free_port(), free_port()
-    inv_data = yaml.safe_load(EXAMPLE.read_text())
-    inv_data["fleet"] = str(EXAMPLE.parent / inv_data["fleet"])
-    inv_data["base"] = {"host": "localhost", "port": port}
-    inv_data["sites"] = [{"name": "lab2", "host": "localhost", "port": site_port}]
-    out = tmp_path / "out"
-    inv_data["paths"] = {"config": str(out), "certs": str(out / "certs")}
-    domain = unused_domain_id()
-    for k, r in enumerate(inv_data["robots"]):
-        r.update(backend="dds", runs="robot", ros_domain_id=domain, **({"site": "lab2"} if k >= 2 else {}))
-    inv_path = tmp_path / "lab.yaml"
-    inv_path.write_text(yaml.safe_dump(inv_data))
-    inv, fleet = load_inventory(inv_path)
-    render(inv, fleet, out)
-    env = {**os.environ, "MAKE_CERTS": str(REPO / "deploy" / "make-certs.sh")}
-    subprocess.run(["bash", str(out / "make-certs.sh")], check=True, capture_output=True, env=env, timeout=120)
+    site_port = free_port()
+    _, fleet, out, port = render_lab(
+        tmp_path, {"lab2": site_port}, {"tb3_2": "lab2", "tb3_3": "lab2"},
+        backend="dds", runs="robot", ros_domain_id=unused_domain_id(),
+    )  # fmt: skip
     for name, router in (("tb3_0", port), ("tb3_3", site_port)):
         assert load_fleet(str(out / name / "fleet.yaml")).spec.zenoh.router == [f"tls/localhost:{router}"]
     names = fleet.robot_names
