@@ -307,6 +307,9 @@ def test_counters_add_up_exactly_under_concurrent_messages_and_steps() -> None:
         end = per_thread * period
         while not fed.is_set():  # all along the messages: starting, then stale, then running
             out.append(core.step(end, wall(end))[0].seq)
+        # and once with everything in: a loaded machine may not schedule a step between the last fresh pose and
+        # the senders' end, and then no step above saw the fleet running
+        out.append(core.step(end, wall(end))[0].seq)
 
     def read() -> None:
         go.wait()
