@@ -10,7 +10,8 @@ router the bridge is connected to), which does not need the dead process. When t
 closes its link, so while the bridge is alive the robot's graph holds no second publisher of ``cmd_vel``.
 
 The token's subscription is the fast path; every ``RECHECK_S`` the guard also asks the network whether the token
-is there, and an answer that disagrees (with no news from the subscription while it was asked) wins. A
+is there, and answers that disagree ``RECHECK_CONFIRM`` times in a row (with no news from the subscription
+meanwhile) win: a single answer can race a token's declaration or deletion through the router. A
 subscription that was told of the token after its deletion (a late history answer racing the deletion, as a
 restarted guard can see) would otherwise leave the robot unguarded until the bridge returned.
 
@@ -56,6 +57,8 @@ NS = 1_000_000_000
 RECHECK_S = 0.5
 """Period (s) of the guard's liveliness query that checks its subscription's word on the bridge's token."""
 RECHECK_TIMEOUT_S = 0.5
+RECHECK_CONFIRM = 2
+"""Consecutive disagreeing rechecks (with the subscription silent) before the recheck's word replaces it."""
 """How long (s) that query waits for an answer."""
 GUARD_NODE = "triform_guard"
 """The guard link's node name on ``rmw_zenoh`` (the bridge's is ``triform_bridge``)."""
@@ -74,7 +77,9 @@ class GuardCounters:
     link_errors: int = 0
     rechecks: int = 0
     recheck_corrections: int = 0
-    """Rechecks whose answer disagreed with the subscription's word and replaced it."""
+    """Times the rechecks' answer replaced the subscription's word (``RECHECK_CONFIRM`` disagreeing in a row)."""
+    recheck_doubts: int = 0
+    """Rechecks that disagreed with the subscription's word but not yet often enough in a row to replace it."""
     recheck_unanswered: int = 0
     """Rechecks that got no answer within ``RECHECK_TIMEOUT_S`` (left out: silence is not absence)."""
 
@@ -95,12 +100,14 @@ class GuardCore:
         self._present = False
         self._seen = False
         self._events = 0
+        self._disagreeing = 0
         self.counters = GuardCounters()
 
     def on_bridge(self, alive: bool) -> None:
         """The subscription: the bridge's token appeared (``alive``) or vanished."""
         with self._lock:
             self._events += 1
+            self._disagreeing = 0
             self._set(alive)
 
     def _set(self, alive: bool) -> None:
@@ -118,12 +125,18 @@ class GuardCore:
 
     def on_recheck(self, alive: bool, started: int) -> bool:
         """The query begun at ``started`` (:meth:`recheck_started`) found the token (``alive``) or not. It replaces
-        the subscription's word only if the subscription said nothing meanwhile (else its news is the newer);
-        ``True`` if it did and they disagreed."""
+        the subscription's word once ``RECHECK_CONFIRM`` answers in a row disagreed with it while the subscription
+        said nothing (else its news is the newer); ``True`` when it did."""
         with self._lock:
             self.counters.rechecks += 1
             if self._events != started or alive == self._present:
+                self._disagreeing = 0
                 return False
+            self._disagreeing += 1
+            if self._disagreeing < RECHECK_CONFIRM:
+                self.counters.recheck_doubts += 1
+                return False
+            self._disagreeing = 0
             self.counters.recheck_corrections += 1
             self._set(alive)
             return True

@@ -11,7 +11,7 @@ from typing import Any
 from agent import codec, keys
 from agent.fleetfile import build_fleet, load_fleet
 from agent.transport import Received, Transport
-from bridge.guard import GuardCore, GuardNode
+from bridge.guard import RECHECK_CONFIRM, GuardCore, GuardNode
 from tests.loopback import client, must_happen, router_session
 
 NS = 1_000_000_000
@@ -50,18 +50,29 @@ def test_the_bridge_vanishing_holds_at_once_and_its_return_lets_go() -> None:
     assert core.counters.bridge_appeared == 2
 
 
-def test_a_recheck_corrects_the_subscription_only_when_it_said_nothing_meanwhile() -> None:
+def test_a_recheck_corrects_the_subscription_only_when_it_disagreed_twice_with_the_subscription_silent() -> None:
     core = GuardCore(0.5, Clock())
     core.on_bridge(True)
     started = core.recheck_started()
     assert not core.on_recheck(True, started) and not core.holding()  # agreeing: nothing changes
     started = core.recheck_started()
-    assert core.on_recheck(False, started) and core.holding()  # the token is gone, whatever the subscription said
+    assert not core.on_recheck(False, started) and not core.holding()  # one answer may race the token: a doubt
+    assert core.counters.recheck_doubts == 1 and core.counters.recheck_corrections == 0
+    started = core.recheck_started()
+    assert not core.on_recheck(True, started)  # an agreeing answer ends the streak
+    for _ in range(RECHECK_CONFIRM - 1):
+        assert not core.on_recheck(False, core.recheck_started()) and not core.holding()
+    assert core.on_recheck(False, core.recheck_started()) and core.holding()  # the token is gone, whatever it said
     assert core.counters.bridge_lost == 1 and core.counters.recheck_corrections == 1
+    core.on_bridge(True)
+    for _ in range(RECHECK_CONFIRM - 1):
+        assert not core.on_recheck(False, core.recheck_started())
     started = core.recheck_started()
     core.on_bridge(True)  # news from the subscription while the query was out is newer than its answer
     assert not core.on_recheck(False, started) and not core.holding()
-    assert core.counters.rechecks == 3 and core.counters.recheck_corrections == 1
+    for _ in range(RECHECK_CONFIRM - 1):  # and the streak starts again after it
+        assert not core.on_recheck(False, core.recheck_started()) and not core.holding()
+    assert core.counters.recheck_corrections == 1
     core.on_unanswered()  # a query that timed out: counted, not taken for absence
     assert not core.holding() and core.counters.recheck_unanswered == 1
 
@@ -145,7 +156,7 @@ def test_a_guard_on_zenoh_sends_zero_only_while_the_bridge_token_is_gone() -> No
     assert c["zero_sent"] == len(got)
 
 
-def test_a_guard_told_of_a_token_that_is_gone_holds_the_robot_at_its_next_recheck() -> None:
+def test_a_guard_told_of_a_token_that_is_gone_holds_the_robot_after_its_confirming_rechecks() -> None:
     with running_guard() as rig:
         guard, got = rig.guard, rig.got
         must_happen(lambda: guard.core.bridge_present)
