@@ -18,6 +18,7 @@ from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from bridge.ddsconfig import unused_domain_id, use_loopback
@@ -29,7 +30,7 @@ from simfleet.launch.cli import with_backend  # noqa: E402
 from simfleet.launch.fleet import FleetRun, RestartPolicy, RunOptions  # noqa: E402
 from simfleet.standins.cli import stand_in_specs  # noqa: E402
 from tests.loopback import must_happen  # noqa: E402
-from tests.standins import moving, stopped_within  # noqa: E402
+from tests.standins import SLACK_S, moving, stopped_within  # noqa: E402
 
 pytestmark = pytest.mark.multiprocess
 BACKENDS = ("dds", "ros2dds", "rmw_zenoh")
@@ -61,18 +62,23 @@ def stand_ins(backend: str, fleet: Fleet, router: str) -> AbstractContextManager
     return RmwZenohFleet(specs, router)
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_an_agent_and_a_bridge_killed_at_once_stop_their_robots_within_the_timeout(
-    tmp_path: Path, backend: str
-) -> None:
+def kill_agent_and_bridge(tmp_path: Path, backend: str, wait_s: float = 0.0) -> tuple[float, float]:
+    """One fleet on ``backend``: ``wait_s`` (s) after both robots are driven, tb3_0's agent and tb3_2's bridge are
+    killed at once; both robots must get zero within the timeout, both processes come back and the square forms.
+    Seconds from the deaths to each robot's first zero command."""
     fleet = backend_fleet(backend)
     timeout = fleet.spec.timeouts.command_s
     opts = RunOptions(robots=backend, record=False, restart=RestartPolicy())
     with FleetRun(fleet, tmp_path, opts) as run, stand_ins(backend, fleet, run.router) as robots:
         agent_of, bridge_of = "tb3_0", "tb3_2"
-        must_happen(
-            lambda: moving(robots[agent_of]) and moving(robots[bridge_of]), timeout=60.0, what="both robots driven"
-        )
+
+        def both_driven() -> bool:
+            return moving(robots[agent_of]) and moving(robots[bridge_of])
+
+        must_happen(both_driven, timeout=60.0, what="both robots driven")
+        if wait_s > 0.0:
+            time.sleep(wait_s)  # the random moment of the deaths, not a wait for an event
+            must_happen(both_driven, timeout=1.0, what="both robots still driven at the moment of the deaths")
         procs = run.procs.procs
         starts = {n: procs[n].starts for n in (f"agent-{agent_of}", f"bridge-{bridge_of}")}
         since = time.monotonic()
@@ -89,5 +95,32 @@ def test_an_agent_and_a_bridge_killed_at_once_stop_their_robots_within_the_timeo
         v_max, w_max = fleet.limits(n)
         assert log.max_abs_linear <= v_max + 1e-12 and log.max_abs_angular <= w_max + 1e-12, n
         assert log.last == (0.0, 0.0), n
-    print(f"{backend}: zero {delays[agent_of]:.3f} s after the agent's death, {delays[bridge_of]:.3f} s after the "
+    return delays[agent_of], delays[bridge_of]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_an_agent_and_a_bridge_killed_at_once_stop_their_robots_within_the_timeout(
+    tmp_path: Path, backend: str
+) -> None:
+    agent, bridge = kill_agent_and_bridge(tmp_path, backend)
+    timeout = backend_fleet(backend).spec.timeouts.command_s
+    print(f"{backend}: zero {agent:.3f} s after the agent's death, {bridge:.3f} s after the "
           f"bridge's (timeout {timeout:g} s)")  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1800)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_twenty_agent_and_bridge_deaths_at_random_moments_stop_their_robots_within_the_timeout(
+    tmp_path: Path, backend: str
+) -> None:
+    """20 fleets per backend, the deaths at a random moment up to 2 s after both robots are driven (the square
+    forms in about 6 s, so the robots are still on their way); prints the largest and mean delay per process."""
+    rng = np.random.default_rng(7)
+    got = [kill_agent_and_bridge(tmp_path / f"run{i}", backend, float(rng.uniform(0.0, 2.0))) for i in range(20)]
+    timeout = backend_fleet(backend).spec.timeouts.command_s
+    agent, bridge = np.array([g[0] for g in got]), np.array([g[1] for g in got])
+    assert len(got) == 20 and agent.max() <= timeout + SLACK_S and bridge.max() <= timeout + SLACK_S
+    print(f"{backend}: 20 deaths each, zero after the agent's death max {agent.max():.3f} s mean {agent.mean():.3f}"
+          f" s, after the bridge's max {bridge.max():.3f} s mean {bridge.mean():.3f} s"
+          f" (timeout {timeout:g} s)")  # fmt: skip
