@@ -85,7 +85,7 @@ class SafetyParams:
     """
 
     margin_m: float = 0.02
-    gamma: float = 15.0
+    gamma: float = 10.0
     share: float = 0.5
     sensing_range_m: float = 2.0
     escape: bool = True
@@ -93,7 +93,7 @@ class SafetyParams:
     escape_s: float = 2.0
     stall_ratio: float = 0.1
     stall_speed_mps: float = 0.02
-    stall_hold_s: float = 0.5
+    stall_hold_s: float = 0.2
     release_ratio: float = 0.9
 
     def problems(self, dt: float, clearance_m: float) -> list[str]:

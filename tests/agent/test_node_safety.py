@@ -223,7 +223,7 @@ def test_a_robot_coming_closer_is_kept_clear_of_by_what_it_covers_in_the_allowed
     """A constant delay is not measurable (it looks like clock offset): ``safety.latency_s`` grows the clearance
     of a robot moving at ``v`` by ``v * latency_s``. Straight ahead of the driven velocity, at a distance where
     only the grown clearance binds: with 0.1 s the filter holds it, with none the law goes through unchanged."""
-    f = fleet(safety={"latency_s": latency_s})
+    f = fleet(safety={"latency_s": latency_s, "gamma": 15.0})  # the distance below is chosen for this gamma
     L, (v_max, w_max) = f.spec.control.L, f.limits(ME)
 
     def driven(ux: float, uy: float) -> np.ndarray:  # the control point's velocity at heading 0, as the bridge clips
