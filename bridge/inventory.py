@@ -319,6 +319,18 @@ def robot_zenoh_config(
     return None
 
 
+def unguarded(inv: Inventory) -> list[str]:
+    """One line per robot that nothing can stop if the router between it and its bridge is lost: a Zenoh backend
+    (``ros2dds``, ``rmw_zenoh``) with ``runs: base``, where every command, the zero included, crosses that router
+    (docs/runtime.md, Process deaths)."""
+    return [
+        f"{r.name}: {r.backend} with runs: base keeps its last command if the {r.site or 'base'} router or the "
+        "network to it is lost; runs: robot (or the dds backend) stops it"
+        for r in inv.robots
+        if r.runs == "base" and r.backend in ("ros2dds", "rmw_zenoh")
+    ]
+
+
 def render(inv: Inventory, fleet: Fleet, out: Path) -> list[Path]:
     """Write every machine's configuration under ``out`` (see the module docstring); the files written."""
     written: list[Path] = []

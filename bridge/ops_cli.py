@@ -119,11 +119,13 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Write each machine's fleet file, Zenoh configurations, environment, units and bring-up steps."""
-        from bridge.inventory import load_inventory
+        from bridge.inventory import load_inventory, unguarded
         from bridge.inventory import render as render_inventory
 
         inv, fleet = load_inventory(inventory)
         written = render_inventory(inv, fleet, out)
+        for line in unguarded(inv):
+            typer.echo(f"warning: {line}", err=True)
         typer.echo(f"wrote {len(written)} files under {out}/ (base/, {', '.join(r.name for r in inv.robots)})")
         typer.echo(f"next: {out}/make-certs.sh, then copy each folder and its certificates (deploy/README.md)")
 

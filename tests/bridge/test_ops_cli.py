@@ -43,7 +43,11 @@ def test_deploy_render_writes_every_machines_files_and_says_what_next(tmp_path: 
     ]
     same = tmp_path / "same"
     assert sorted(p.relative_to(same) for p in render(inv, fleet, same)) == [p.relative_to(out) for p in written]
-    assert r.stderr == ""
+    # the example's tb3_0 is ros2dds on the base: the one placement a lost base router cannot stop
+    assert r.stderr.splitlines() == [
+        "warning: tb3_0: ros2dds with runs: base keeps its last command if the base router or the network to it is "
+        "lost; runs: robot (or the dds backend) stops it"
+    ]
 
 
 def test_deploy_render_of_a_bad_inventory_is_one_error_line_per_problem_and_exit_2(tmp_path: Path) -> None:

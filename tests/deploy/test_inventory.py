@@ -17,7 +17,7 @@ import yaml
 from agent.errors import ConfigError
 from agent.fleetfile import load_fleet
 from agent.zconfig import load_zenoh_file, node_config, router_config
-from bridge.inventory import load_inventory, render
+from bridge.inventory import load_inventory, render, unguarded
 from tests.loopback import free_port, must_happen
 
 REPO = Path(__file__).resolve().parents[2]
@@ -90,6 +90,22 @@ def test_a_robot_running_its_own_agent_and_bridge_reaches_them_through_its_own_r
     dds = load_fleet(str(out / "tb3_2" / "fleet.yaml"))  # its bridge speaks DDS on the robot, Zenoh to the base
     assert dds.spec.zenoh.router == ["tls/base.local:7447"] and dds.spec.zenoh.tls is not None
     assert str(dds.spec.zenoh.tls.connect_certificate).endswith("/tb3_2.pem")
+
+
+def test_only_zenoh_backends_on_the_base_are_named_as_unstoppable_when_their_router_is_lost(tmp_path: Path) -> None:
+    data = yaml.safe_load(EXAMPLE.read_text())
+    data["fleet"] = str(EXAMPLE.parent / data["fleet"])
+    data["robots"][1].update(runs="base")  # tb3_1: rmw_zenoh; tb3_0 (ros2dds) is on the base already
+    data["robots"][2].update(runs="robot")  # tb3_2: dds, stops on a lost router in either placement
+    path = tmp_path / "lab.yaml"
+    path.write_text(yaml.safe_dump(data))
+    inv, _ = load_inventory(path)
+    assert [line.split(":")[0] for line in unguarded(inv)] == ["tb3_0", "tb3_1"]
+    assert "rmw_zenoh with runs: base" in unguarded(inv)[1]
+    for r in data["robots"]:
+        r["runs"] = "robot"
+    path.write_text(yaml.safe_dump(data))
+    assert unguarded(load_inventory(path)[0]) == []
 
 
 def test_inventory_errors_name_the_file_and_field(tmp_path: Path) -> None:

@@ -545,7 +545,7 @@ run:
 safety:
   enabled: true
   margin_m: 0.02
-  gamma: 15.0
+  gamma: 10.0
   share: 0.5
   sensing_range_m: 2.0
   escape: true
@@ -553,7 +553,7 @@ safety:
   escape_s: 2.0
   stall_ratio: 0.1
   stall_speed_mps: 0.02
-  stall_hold_s: 0.5
+  stall_hold_s: 0.2
   release_ratio: 0.9
   latency_s: 0.05
 pose:
