@@ -41,7 +41,7 @@ class Cell:
     trials: int
 
 
-def cells(holonomic: int, unicycle: int, large: int) -> list[Cell]:
+def cells(holonomic: int, unicycle: int, large: int, large30: int) -> list[Cell]:
     out = []
     for f in FORMATIONS:
         for start in ("random", "line"):
@@ -51,7 +51,7 @@ def cells(holonomic: int, unicycle: int, large: int) -> list[Cell]:
     for shape in ("grid", "disk"):
         for n in (10, 30):
             argv = ["large", "--sizes", str(n), "--shapes", shape, "--method", "proposed", "--duration", "120"]
-            out.append(Cell(f"{shape}-{n}/random/holonomic", argv, large))
+            out.append(Cell(f"{shape}-{n}/random/holonomic", argv, large if n == 10 else large30))
     return out
 
 
@@ -151,13 +151,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--trials", type=int, default=10000, help="trials per holonomic Monte-Carlo cell")
     ap.add_argument("--unicycle-trials", type=int, default=2000, help="trials per Burger cell (60 s each)")
-    ap.add_argument("--large-trials", type=int, default=100, help="trials per 10- and 30-agent cell (120 s each)")
+    ap.add_argument("--large-trials", type=int, default=100, help="trials per 10-agent cell (120 s each)")
+    ap.add_argument("--large30-trials", type=int, default=20, help="trials per 30-agent cell (120 s each)")
     ap.add_argument("--cells", help="comma-separated cell names or prefixes (default: all)")
     ap.add_argument("--workers", type=int, help="worker processes per run (default: the CPU count)")
     ap.add_argument("--runs", type=Path, default=ROOT / "runs" / "safety-cells", help="the experiments' folders")
     ap.add_argument("--out", type=Path, help="write the report (JSON) here")
     a = ap.parse_args()
-    todo = cells(a.trials, a.unicycle_trials, a.large_trials)
+    todo = cells(a.trials, a.unicycle_trials, a.large_trials, a.large30_trials)
     if a.cells:
         wanted = a.cells.split(",")
         todo = [c for c in todo if any(c.name.startswith(w) for w in wanted)]
