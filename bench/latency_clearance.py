@@ -74,13 +74,16 @@ def main() -> None:
     ap.add_argument("--scenario", default="fig3-hexagon-scattered")
     ap.add_argument("--cells", nargs="+", default=DEFAULT_CELLS, help="latency,loss,safety.latency_s per cell")
     ap.add_argument("--timeout", type=float, default=90.0, help="each run's timeout (s)")
+    ap.add_argument("--repeats", type=int, default=1, help="runs per cell (the robots' start is the same each time)")
     ap.add_argument("--out", type=Path, default=Path("runs/latency-clearance"))
     a = ap.parse_args()
     rows = []
-    for k, cell in enumerate(a.cells, 1):
+    todo = [(k, rep, cell) for k, cell in enumerate(a.cells, 1) for rep in range(a.repeats)]
+    for i, (k, rep, cell) in enumerate(todo, 1):
         latency, loss, allowance = (float(x) for x in cell.split(","))
-        print(f"[{k}/{len(a.cells)}] latency {latency} s, loss {loss}, safety.latency_s {allowance} s", flush=True)
-        rows.append(run_cell(a.scenario, latency, loss, allowance, a.out / f"cell-{k}", a.timeout))
+        print(f"[{i}/{len(todo)}] latency {latency} s, loss {loss}, safety.latency_s {allowance} s", flush=True)
+        where = a.out / (f"cell-{k}" if a.repeats == 1 else f"cell-{k}-run-{rep + 1}")
+        rows.append({"cell": k, "run": rep + 1, **run_cell(a.scenario, latency, loss, allowance, where, a.timeout)})
         r = rows[-1]
         print(
             f"    margin {r['min_clearance_margin_m'] * 100:+.1f} cm (clearance {r['clearance_m']:.3f} m), "
