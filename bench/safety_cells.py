@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import os
 import statistics
 import subprocess
@@ -27,6 +26,10 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from simfleet.experiments.groups import wilson
 
 ROOT = Path(__file__).resolve().parents[1]
 FORMATIONS = ("hexagon", "rectangle", "square", "two-triangles")
@@ -75,15 +78,6 @@ def records(folder: Path) -> dict[tuple[str, int], dict[str, Any]]:
     return out
 
 
-def wilson(k: int, n: int, z: float = 1.96) -> list[float]:
-    if n == 0:
-        return [0.0, 1.0]
-    p, d = k / n, 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return [max(0.0, c - h), min(1.0, c + h)]
-
-
 def side(rs: list[dict[str, Any]]) -> dict[str, Any]:
     n = len(rs)
     formed = sum(bool(r["success"]) for r in rs)
@@ -92,7 +86,7 @@ def side(rs: list[dict[str, Any]]) -> dict[str, Any]:
         "trials": n,
         "formed": formed,
         "success": formed / n,
-        "success_ci": wilson(formed, n),
+        "success_ci": [(ci := wilson(formed, n))["lo"], ci["hi"]],
         "below_clearance": sum(bool(r["below_clearance"]) for r in rs),
         "footprint_overlaps": sum(bool(r["footprint_overlaps"]) for r in rs),
         "stuck": stuck,

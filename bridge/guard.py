@@ -57,9 +57,9 @@ NS = 1_000_000_000
 RECHECK_S = 0.5
 """Period (s) of the guard's liveliness query that checks its subscription's word on the bridge's token."""
 RECHECK_TIMEOUT_S = 0.5
+"""How long (s) that query waits for an answer."""
 RECHECK_CONFIRM = 2
 """Consecutive disagreeing rechecks (with the subscription silent) before the recheck's word replaces it."""
-"""How long (s) that query waits for an answer."""
 GUARD_NODE = "triform_guard"
 """The guard link's node name on ``rmw_zenoh`` (the bridge's is ``triform_bridge``)."""
 

@@ -135,9 +135,14 @@ class InventoryRobot(BaseModel):
     )
 
     @property
+    def on_zenoh(self) -> bool:
+        """The robot's ROS side is reached through a Zenoh router (``ros2dds`` or ``rmw_zenoh``), not plain DDS."""
+        return self.backend in ("ros2dds", "rmw_zenoh")
+
+    @property
     def local_link(self) -> bool:
         """The agent and bridge run on the robot next to its own Zenoh router (``ros2dds`` or ``rmw_zenoh``)."""
-        return self.runs == "robot" and self.backend in ("ros2dds", "rmw_zenoh")
+        return self.runs == "robot" and self.on_zenoh
 
     def loopback(self) -> list[str]:
         """The endpoints of the robot's own router: its loopback only, so nothing on the LAN reaches it."""
@@ -327,7 +332,7 @@ def unguarded(inv: Inventory) -> list[str]:
         f"{r.name}: {r.backend} with runs: base keeps its last command if the {r.site or 'base'} router or the "
         "network to it is lost; runs: robot (or the dds backend) stops it"
         for r in inv.robots
-        if r.runs == "base" and r.backend in ("ros2dds", "rmw_zenoh")
+        if r.runs == "base" and r.on_zenoh
     ]
 
 

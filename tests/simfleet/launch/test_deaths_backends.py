@@ -62,10 +62,10 @@ def stand_ins(backend: str, fleet: Fleet, router: str) -> AbstractContextManager
     return RmwZenohFleet(specs, router)
 
 
-def kill_agent_and_bridge(tmp_path: Path, backend: str, wait_s: float = 0.0) -> tuple[float, float]:
+def kill_agent_and_bridge(tmp_path: Path, backend: str, wait_s: float = 0.0) -> tuple[float, float, float]:
     """One fleet on ``backend``: ``wait_s`` (s) after both robots are driven, tb3_0's agent and tb3_2's bridge are
     killed at once; both robots must get zero within the timeout, both processes come back and the square forms.
-    Seconds from the deaths to each robot's first zero command."""
+    Seconds from the deaths to each robot's first zero command, and the timeout (s)."""
     fleet = backend_fleet(backend)
     timeout = fleet.spec.timeouts.command_s
     opts = RunOptions(robots=backend, record=False, restart=RestartPolicy())
@@ -95,15 +95,14 @@ def kill_agent_and_bridge(tmp_path: Path, backend: str, wait_s: float = 0.0) -> 
         v_max, w_max = fleet.limits(n)
         assert log.max_abs_linear <= v_max + 1e-12 and log.max_abs_angular <= w_max + 1e-12, n
         assert log.last == (0.0, 0.0), n
-    return delays[agent_of], delays[bridge_of]
+    return delays[agent_of], delays[bridge_of], timeout
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_an_agent_and_a_bridge_killed_at_once_stop_their_robots_within_the_timeout(
     tmp_path: Path, backend: str
 ) -> None:
-    agent, bridge = kill_agent_and_bridge(tmp_path, backend)
-    timeout = backend_fleet(backend).spec.timeouts.command_s
+    agent, bridge, timeout = kill_agent_and_bridge(tmp_path, backend)
     print(f"{backend}: zero {agent:.3f} s after the agent's death, {bridge:.3f} s after the "
           f"bridge's (timeout {timeout:g} s)")  # fmt: skip
 
@@ -118,7 +117,7 @@ def test_twenty_agent_and_bridge_deaths_at_random_moments_stop_their_robots_with
     forms in about 6 s, so the robots are still on their way); prints the largest and mean delay per process."""
     rng = np.random.default_rng(7)
     got = [kill_agent_and_bridge(tmp_path / f"run{i}", backend, float(rng.uniform(0.0, 2.0))) for i in range(20)]
-    timeout = backend_fleet(backend).spec.timeouts.command_s
+    timeout = got[0][2]
     agent, bridge = np.array([g[0] for g in got]), np.array([g[1] for g in got])
     assert len(got) == 20 and agent.max() <= timeout + SLACK_S and bridge.max() <= timeout + SLACK_S
     print(f"{backend}: 20 deaths each, zero after the agent's death max {agent.max():.3f} s mean {agent.mean():.3f}"
