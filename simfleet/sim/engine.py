@@ -18,7 +18,6 @@ the integration is exactly the RK4 above, bit for bit as before the filter exist
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -40,7 +39,7 @@ from agent.law import (
     pair_stiffness,
     plan,
 )
-from agent.safety import FleetFilter, FleetStep, Solver, held_command, solve_qp
+from agent.safety import FleetFilter, FleetStep, held_command
 from agent.types import FloatArray, IntArray
 from simfleet.sim.summary import Summary, clearance_metrics, summarize, version_summary
 from simfleet.world.scenario import Scenario
@@ -152,26 +151,18 @@ class _Dynamics:
         return h
 
 
-@functools.cache
-def compiled_qp() -> Solver:
-    """numba's compilation of :func:`agent.safety.solve_qp` itself (the same numbers, about 100 times faster)."""
-    import numba
-
-    out: Solver = numba.njit(cache=True, nogil=True)(solve_qp)
-    return out
-
-
 def fleet_filter(sc: Scenario) -> FleetFilter:
     """The filter of every agent of ``sc``: the scenario's clearance for every pair, the unicycles' limits."""
+    from simfleet.sim.filter import CompiledFleetFilter  # numba, only when the filter is on
+
     n = sc.formation.n_agents
     r = sc.robot
     unicycle = r.model == "unicycle"
-    return FleetFilter(
+    return CompiledFleetFilter(
         sc.safety.params(),
         np.full((n, n), sc.clearance),
         v_max=r.v_max if unicycle else None,
         lateral_max=r.L * r.w_max if unicycle and r.w_max is not None else None,
-        solver=compiled_qp(),
     )
 
 

@@ -55,7 +55,6 @@ def test_runs_are_deterministic() -> None:
     np.testing.assert_array_equal(run_scenario(sc).points, run_scenario(sc).points)
 
 
-@pytest.mark.timeout(900)  # the 30-robot case ran 240-300 s in fresh-clone CI with the filter's gamma at 10 1/s
 @pytest.mark.parametrize("n", [3, 12, 30])
 def test_formations_from_target_points_are_reached_from_random_starts(n: int) -> None:
     rng_targets = random_positions(
