@@ -8,7 +8,7 @@ triangulation, ``k`` from each distance and ``Z*`` from the signed areas. Either
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -172,6 +172,65 @@ def _circle_point(pa: FloatArray, pb: FloatArray, ra: float, rb: float, sign: fl
     return out
 
 
+GAUSS_NEWTON_ITERATIONS = 200
+"""Most Gauss-Newton steps :func:`reconstruct_targets` takes (a consistent triangulation needs two or three)."""
+
+
+def _least_squares_polish(
+    p: FloatArray,
+    edges: IntArray,
+    dist: FloatArray,
+    triplets: IntArray,
+    area: FloatArray,
+    residuals: Callable[[FloatArray], FloatArray],
+) -> FloatArray:
+    """Coordinates (n, 2) near ``p`` minimising the squared distance and area residuals: damped Gauss-Newton.
+
+    Each step solves the linearised problem in the least-squares sense (``numpy.linalg.lstsq``: the minimum-norm
+    step, so the residuals' blindness to translation and rotation moves nothing) and halves it until the squared
+    residual does not grow; it stops when a step no longer lowers it.
+    """
+    n = len(p)
+    x = p.ravel().copy()
+    m_e, m_t = len(edges), len(triplets)
+    rows_e, rows_t = np.arange(m_e), m_e + np.arange(m_t)
+    cost = float(np.sum(residuals(x) ** 2))
+    for _ in range(GAUSS_NEWTON_ITERATIONS):
+        q = x.reshape(n, 2)
+        jac = np.zeros((m_e + m_t, 2 * n))
+        rel = q[edges[:, 0]] - q[edges[:, 1]]
+        unit = rel / np.maximum(np.hypot(rel[:, 0], rel[:, 1]), 1e-300)[:, None]
+        for c in range(2):
+            jac[rows_e, 2 * edges[:, 0] + c] += unit[:, c]
+            jac[rows_e, 2 * edges[:, 1] + c] -= unit[:, c]
+        u = q[triplets[:, 0]] - q[triplets[:, 1]]
+        v = q[triplets[:, 0]] - q[triplets[:, 2]]
+        # Z = (u_x v_y - u_y v_x) / 2 with u = q_i - q_j, v = q_i - q_k
+        d_u = 0.5 * np.column_stack((v[:, 1], -v[:, 0]))
+        d_v = 0.5 * np.column_stack((-u[:, 1], u[:, 0]))
+        for c in range(2):
+            jac[rows_t, 2 * triplets[:, 0] + c] += d_u[:, c] + d_v[:, c]
+            jac[rows_t, 2 * triplets[:, 1] + c] -= d_u[:, c]
+            jac[rows_t, 2 * triplets[:, 2] + c] -= d_v[:, c]
+        step = np.linalg.lstsq(jac, -residuals(x), rcond=None)[0]
+        for _halving in range(40):
+            trial = x + step
+            trial_cost = float(np.sum(residuals(trial) ** 2))
+            if trial_cost <= cost:
+                break
+            step = 0.5 * step
+        else:
+            break
+        if trial_cost >= cost and float(np.abs(step).max()) < 1e-15:
+            break
+        improved = trial_cost < cost
+        x, cost = trial, trial_cost
+        if not improved:
+            break
+    out: FloatArray = x.reshape(n, 2)
+    return out
+
+
 def reconstruct_targets(
     n: int, edges: IntArray, dist: FloatArray, triplets: IntArray, area: FloatArray, seed: int = 0
 ) -> tuple[FloatArray, float]:
@@ -179,8 +238,6 @@ def reconstruct_targets(
 
     Returns the centred coordinates and the largest residual (m or m^2) left.
     """
-    from scipy.optimize import least_squares
-
     dmap = {}
     for (a, b), d in zip(edges.tolist(), dist.tolist(), strict=True):
         dmap[(a, b)] = dmap[(b, a)] = d
@@ -208,8 +265,7 @@ def reconstruct_targets(
         z = signed_area(q[triplets[:, 0]] - q[triplets[:, 1]], q[triplets[:, 0]] - q[triplets[:, 2]])
         return np.concatenate((np.hypot(rel[:, 0], rel[:, 1]) - dist, z - area))
 
-    sol = least_squares(residuals, p.ravel(), xtol=1e-15, ftol=1e-15, gtol=1e-15)
-    q = sol.x.reshape(n, 2)
+    q = _least_squares_polish(p, edges, dist, triplets, area, residuals)
     q = q - q.mean(axis=0)
     # The residuals do not see a rotation, so the solver's path leaves the shape turned by whatever its last bits
     # decide (milliradians, and not the same on two CPUs); turn it back so that the first edge points along +x,

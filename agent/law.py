@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agent.roots import brentq
 from agent.types import FloatArray, IntArray
 
 
@@ -258,20 +259,16 @@ def _pair_min_residual(dist: float, k: float, delta: float) -> float:
 
 def distance_from_k(k: float, delta: float) -> float:
     """Desired distance (m) encoded by ``k``: where ``|l| = csch^2((|l|-delta)/k) / k``."""
-    from scipy.optimize import brentq
-
     if not k > 0.0:
         raise ValueError(f"k must be positive, got {k}")
     lo, hi = delta * (1.0 + 1e-12) + 1e-15, delta + max(k, 1e-3)
     while _pair_min_residual(hi, k, delta) < 0.0:
         hi = delta + 2.0 * (hi - delta)
-    return float(brentq(_pair_min_residual, lo, hi, args=(k, delta), xtol=1e-14, rtol=1e-13))
+    return brentq(lambda x: _pair_min_residual(x, k, delta), lo, hi, xtol=1e-14, rtol=1e-13)
 
 
 def k_from_distance(dist: float, delta: float) -> float:
     """The ``k`` whose pair term is minimal at ``dist`` (m); ``dist`` must exceed ``delta``."""
-    from scipy.optimize import brentq
-
     if not dist > delta:
         raise ValueError(f"distance {dist} must exceed delta {delta}")
 
@@ -283,4 +280,4 @@ def k_from_distance(dist: float, delta: float) -> float:
         hi += 2.0
     while f(lo) < 0.0:
         lo -= 2.0
-    return float(np.exp(brentq(f, lo, hi, xtol=1e-15, rtol=1e-14)))
+    return float(np.exp(brentq(f, float(lo), float(hi), xtol=1e-15, rtol=1e-14)))

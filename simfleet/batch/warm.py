@@ -78,7 +78,15 @@ def ensure_compiled(report: Callable[[str], None] | None = to_stderr) -> list[Ke
         say(f"compiling the batch kernels ({len(todo)} of {len(ENTRY_POINTS)} not in numba's cache at "
             f"{layout._cache_folder()}); about a minute, once per machine and change of agent/law.py, kinematics.py or "
             "safety.py")  # fmt: skip
-    f = build_formation({"name": "warmup", "agents": 3, "targets": [[0.0, 0.0], [1.0, 0.0], [0.5, 0.8]]}, "<warmup>")
+    f = build_formation(  # its one triplet given: no Delaunay triangulation, so no scipy.spatial to import
+        {
+            "name": "warmup",
+            "agents": 3,
+            "targets": [[0.0, 0.0], [1.0, 0.0], [0.5, 0.8]],
+            "triplets": [{"nodes": [0, 1, 2]}],
+        },
+        "<warmup>",
+    )
     spec = BatchSpec(formation=f, duration=0.01, safety=SafetySpec(enabled=True))
     pose = np.array([[[0.0, 0.0, 0.0], [1.2, 0.0, 0.0], [0.5, 1.0, 0.0]]] * 2)
     batch = kernel_batch(spec, pose, None, 2)

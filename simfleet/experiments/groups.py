@@ -156,21 +156,40 @@ def classify_batch(
 def records_of(
     group: Group, run: BatchRun, trials: Iterable[int], seeds: Iterable[int], wall_s: float, cpu_s: float
 ) -> list[TrialRecord]:
-    """A record per trial of a finished batch (metrics from ``agent.metrics``, outcome from ``classify``)."""
+    """A record per trial of a finished batch (metrics from ``agent.metrics``, outcome from ``classify``).
+
+    Each column becomes Python values once (``tolist``), not element by element."""
     spec = run.spec
     f = spec.formation
     tol = spec.shape_tol
     final = run.final_points
-    d_err = distance_errors(final, f).max(axis=-1)
-    a_err = area_errors(final, f).max(axis=-1)
     n = len(final)
-    lefts = run.status != kernels_step.OK
+    d_err = distance_errors(final, f).max(axis=-1).tolist()
+    a_err = area_errors(final, f).max(axis=-1).tolist() if f.triplets.size else [0.0] * n
+    left_mask = run.status != kernels_step.OK
+    lefts = left_mask.tolist()
     t_convs = [None if lefts[i] else convergence_time(run.t, run.shape_error[i], tol) for i in range(n)]
     convs = np.array([t is not None for t in t_convs])
-    outcomes = classify_batch(final, f, tol, convs, lefts)
+    outcomes = classify_batch(final, f, tol, convs, left_mask)
+    shape_final = run.shape_error[:, -1].tolist()
+    min_pair = run.min_pair_distance.tolist()
+    collided = (run.min_pair_distance < f.delta).tolist()
+    status = [kernels_step.STATUS_NAMES.get(s, str(s)) for s in run.status.astype(np.int64).tolist()]
+    left_at = run.left_at_s.tolist()
+    substeps = run.substeps.astype(np.int64).tolist()
+    relabelings = run.relabelings.astype(np.int64).tolist()
+    speed = run.final_speed.tolist()
+    margin = run.min_clearance_margin.tolist()
+    overlaps = run.footprint_overlaps.astype(np.int64).tolist()
+    active = run.safety_active_steps.astype(np.int64).tolist()
+    infeasible = run.safety_infeasible_steps.astype(np.int64).tolist()
+    escapes = run.deadlock_escapes.astype(np.int64).tolist()
+    positions = final.tolist()
+    duration = float(run.t[-1])
+    net = spec.network
     out = []
     for i, (t, s) in enumerate(zip(trials, seeds, strict=True)):
-        left = bool(lefts[i])
+        left = lefts[i]
         t_conv = t_convs[i]
         converged = t_conv is not None
         outcome = outcomes[i]
@@ -183,35 +202,35 @@ def records_of(
                 method=spec.method,
                 robot_model=spec.robot.model,
                 start=group.start,
-                loss=spec.network.loss,
-                latency_s=spec.network.latency_s,
-                noise_m=spec.network.noise_m,
+                loss=net.loss,
+                latency_s=net.latency_s,
+                noise_m=net.noise_m,
                 outcome=outcome,
                 success=outcome == "formed",
                 converged=converged,
                 convergence_time_s=t_conv,
-                final_shape_error=float(run.shape_error[i, -1]),
-                max_distance_error=float(d_err[i]),
-                max_area_error=float(a_err[i]) if f.triplets.size else 0.0,
-                min_pair_distance=float(run.min_pair_distance[i]),
-                collided=bool(run.min_pair_distance[i] < f.delta),
+                final_shape_error=shape_final[i],
+                max_distance_error=d_err[i],
+                max_area_error=a_err[i],
+                min_pair_distance=min_pair[i],
+                collided=collided[i],
                 reflected=outcome == "reflected",
-                stuck=bool(not converged and not left and run.final_speed[i] < STUCK_SPEED_M_S),
+                stuck=not converged and not left and speed[i] < STUCK_SPEED_M_S,
                 left_domain=left,
-                status=kernels_step.STATUS_NAMES.get(int(run.status[i]), str(int(run.status[i]))),
-                left_at_s=None if not left else float(run.left_at_s[i]),
-                substeps=int(run.substeps[i]),
-                relabelings=int(run.relabelings[i]),
-                final_speed=float(run.final_speed[i]),
+                status=status[i],
+                left_at_s=None if not left else left_at[i],
+                substeps=substeps[i],
+                relabelings=relabelings[i],
+                final_speed=speed[i],
                 safety=spec.safety.enabled,
-                min_clearance_margin_m=float(run.min_clearance_margin[i]),
-                below_clearance=bool(run.min_clearance_margin[i] < 0.0),
-                footprint_overlaps=int(run.footprint_overlaps[i]),
-                safety_active_steps=int(run.safety_active_steps[i]),
-                safety_infeasible_steps=int(run.safety_infeasible_steps[i]),
-                deadlock_escapes=int(run.deadlock_escapes[i]),
-                duration_s=float(run.t[-1]),
-                final_positions=[[float(x), float(y)] for x, y in final[i]],
+                min_clearance_margin_m=margin[i],
+                below_clearance=margin[i] < 0.0,
+                footprint_overlaps=overlaps[i],
+                safety_active_steps=active[i],
+                safety_infeasible_steps=infeasible[i],
+                deadlock_escapes=escapes[i],
+                duration_s=duration,
+                final_positions=positions[i],
                 wall_s=wall_s / n,
                 cpu_s=cpu_s / n,
             )
@@ -367,8 +386,8 @@ def write_csv(path: Path, recs: list[TrialRecord]) -> None:
         w = csv.writer(fh)
         w.writerow(CSV_FIELDS)
         for r in recs:
-            d = r.model_dump()
-            w.writerow(["" if d[k] is None else d[k] for k in CSV_FIELDS])
+            row = [getattr(r, k) for k in CSV_FIELDS]
+            w.writerow(["" if v is None else v for v in row])
 
 
 def failure_scenario(group: Group, rec: TrialRecord, pose: np.ndarray) -> dict[str, Any]:

@@ -31,10 +31,55 @@ SHAPE_KINDS: tuple[ShapeKind, ...] = ("grid", "disk", "letter")
 
 
 def trial_seeds(seed: int, trials: NDArray[np.int64]) -> NDArray[np.uint64]:
-    """A 64-bit seed per trial index, from ``(seed, trial)`` alone (numpy's SeedSequence)."""
+    """A 64-bit seed per trial index, from ``(seed, trial)`` alone: ``SeedSequence([seed, trial])``'s first
+    64-bit word of state, computed for every trial at once (:func:`_seed_sequence_words`) while both fit in 32 bits.
+    """
+    t = np.asarray(trials, dtype=np.int64)
+    if 0 <= seed < 2**32 and (t.size == 0 or (t.min() >= 0 and t.max() < 2**32)):
+        return _seed_sequence_words(seed, t.astype(np.uint32))
     return np.array(
-        [np.random.SeedSequence([seed, int(t)]).generate_state(1, np.uint64)[0] for t in trials], dtype=np.uint64
+        [np.random.SeedSequence([seed, int(k)]).generate_state(1, np.uint64)[0] for k in t], dtype=np.uint64
     )
+
+
+_INIT_A, _MULT_A, _INIT_B, _MULT_B = 0x43B0D7E5, 0x931E8875, 0x8B51F9DD, 0x58F38DED
+_MIX_L, _MIX_R, _POOL = 0xCA01F9DD, 0x4973F715, 4
+
+
+def _seed_sequence_words(seed: int, trials: NDArray[np.uint32]) -> NDArray[np.uint64]:
+    """``np.random.SeedSequence([seed, t]).generate_state(1, np.uint64)[0]`` for each ``t`` (numpy's hash
+    of the entropy words into its pool of four 32-bit words, then two words drawn from the pool), in uint32
+    arithmetic over all trials (a test checks it against SeedSequence)."""
+    u32 = np.uint32
+    hash_const = [u32(_INIT_A)]
+
+    def hashmix(value: NDArray[np.uint32]) -> NDArray[np.uint32]:
+        value = value ^ hash_const[0]
+        hash_const[0] = u32(hash_const[0] * u32(_MULT_A))
+        value = value * hash_const[0]
+        return value ^ (value >> u32(16))
+
+    def mix(x: NDArray[np.uint32], y: NDArray[np.uint32]) -> NDArray[np.uint32]:
+        r = (u32(_MIX_L) * x - u32(_MIX_R) * y).astype(np.uint32)
+        return r ^ (r >> u32(16))
+
+    with np.errstate(over="ignore"):
+        entropy = [np.full(len(trials), seed, dtype=np.uint32), trials.astype(np.uint32)]
+        zero = np.zeros(len(trials), dtype=np.uint32)
+        pool = [hashmix(entropy[i] if i < len(entropy) else zero) for i in range(_POOL)]
+        for src in range(_POOL):
+            for dst in range(_POOL):
+                if src != dst:
+                    pool[dst] = mix(pool[dst], hashmix(pool[src]))
+        words = []
+        h = u32(_INIT_B)
+        for i in range(2):
+            v = pool[i] ^ h
+            h = u32(h * u32(_MULT_B))
+            v = v * h
+            words.append(v ^ (v >> u32(16)))
+    out: NDArray[np.uint64] = words[0].astype(np.uint64) | (words[1].astype(np.uint64) << np.uint64(32))
+    return out
 
 
 def box_half_width(formation: Formation) -> float:
@@ -45,13 +90,19 @@ def box_half_width(formation: Formation) -> float:
 
 def start_pose(kind: StartKind, formation: Formation, seed: np.uint64) -> FloatArray:
     """One trial's start poses (N, 3) of kind ``kind``, drawn from ``seed`` only."""
-    n = formation.n_agents
-    s = box_half_width(formation)
-    rng = np.random.default_rng(int(seed))
+    out = np.empty((formation.n_agents, 3))
+    _fill_start(kind, formation.n_agents, box_half_width(formation), 1.5 * formation.delta, int(seed), out)
+    return out
+
+
+def _fill_start(kind: StartKind, n: int, s: float, sep: float, seed: int, out: FloatArray) -> None:
+    """Write the start poses (N, 3) of ``seed`` into ``out``: ``s`` (m) the box half-width, ``sep`` (m) the
+    random start's separation."""
+    rng = np.random.default_rng(seed)
     if kind == "random":
-        pts = _separated_points(n, s, 1.5 * formation.delta, rng)
-        heads = rng.uniform(-np.pi, np.pi, n)
-        return np.column_stack((pts, heads))
+        out[:, :2] = _separated_points(n, s, sep, rng)
+        out[:, 2] = rng.uniform(-np.pi, np.pi, n)
+        return
     if kind not in ("line", "shuffled-line"):
         raise ValueError(f"unknown start kind {kind!r}; known: {', '.join(START_KINDS)}")
     spacing = rng.uniform(*LINE_SPACING_M)
@@ -62,7 +113,8 @@ def start_pose(kind: StartKind, formation: Formation, seed: np.uint64) -> FloatA
     pts = centre + along[:, None] * direction
     if kind == "shuffled-line":
         pts = pts[rng.permutation(n)]
-    return np.column_stack((pts, np.full(n, angle)))
+    out[:, :2] = pts
+    out[:, 2] = angle
 
 
 def _separated_points(n: int, half: float, sep: float, rng: np.random.Generator) -> FloatArray:
@@ -83,9 +135,11 @@ def _separated_points(n: int, half: float, sep: float, rng: np.random.Generator)
 
 def start_poses(kind: StartKind, formation: Formation, seeds: NDArray[np.uint64]) -> FloatArray:
     """Start poses (T, N, 3) for every seed."""
-    if not len(seeds):
-        return np.zeros((0, formation.n_agents, 3))
-    return np.stack([start_pose(kind, formation, s) for s in seeds])
+    out = np.empty((len(seeds), formation.n_agents, 3))
+    half, sep = box_half_width(formation), 1.5 * formation.delta
+    for k, s in enumerate(seeds.tolist()):
+        _fill_start(kind, formation.n_agents, half, sep, s, out[k])
+    return out
 
 
 def shape_targets(kind: ShapeKind, n: int, spacing: float = 0.5) -> FloatArray:

@@ -141,3 +141,39 @@ def test_unreadable_and_invalid_yaml_files_name_the_file(tmp_path: Path) -> None
     with pytest.raises(FormationError, match="not valid YAML") as info:
         load_formation(bad)
     assert str(bad) in str(info.value)
+
+
+@pytest.mark.parametrize("name", ["hexagon", "rectangle", "square", "two-triangles"])
+def test_reconstructed_targets_are_scipy_s_least_squares_to_the_last_rounding_unit(name: str) -> None:
+    """The Gauss-Newton polish lands where ``scipy.optimize.least_squares`` does (to 1e-12..5e-12 m before the
+    0.1 nm rounding, so at most one rounding unit after it) and leaves no larger residual."""
+    from scipy.optimize import least_squares
+
+    import agent.formation as formation
+
+    seen: list[tuple[np.ndarray, np.ndarray, float, float]] = []
+    polish = formation._least_squares_polish
+
+    def both(p, edges, dist, triplets, area, residuals):  # type: ignore[no-untyped-def]
+        mine = polish(p, edges, dist, triplets, area, residuals)
+        ref = least_squares(residuals, p.ravel(), xtol=1e-15, ftol=1e-15, gtol=1e-15).x.reshape(-1, 2)
+        i, j = int(triplets[0][0]), int(triplets[0][1])
+        turned = []
+        for q in (mine, ref):
+            q = q - q.mean(axis=0)
+            c, s = (q[j] - q[i]) / float(np.hypot(*(q[j] - q[i])))
+            turned.append(q @ np.array([[c, -s], [s, c]]))
+        cost = [float(np.sum(residuals(q.ravel()) ** 2)) for q in (mine, ref)]
+        seen.append((turned[0], turned[1], cost[0], cost[1]))
+        return mine
+
+    monkey = pytest.MonkeyPatch()
+    monkey.setattr(formation, "_least_squares_polish", both)
+    try:
+        load_formation(Path(f"configs/formations/{name}.yaml"))
+    finally:
+        monkey.undo()
+    assert seen, "the formation file gives no targets, so they are reconstructed"
+    for mine, ref, cost_mine, cost_ref in seen:
+        np.testing.assert_allclose(mine, ref, rtol=0, atol=1e-11)
+        assert cost_mine <= cost_ref * (1 + 1e-9)

@@ -1,0 +1,41 @@
+"""Trial seeds and start poses: what numpy's SeedSequence and Generator give, trial by trial."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agent.formation import load_formation
+from simfleet.world.starts import box_half_width, start_pose, start_poses, trial_seeds
+
+
+def _seed_sequence(seed: int, trials: np.ndarray) -> np.ndarray:
+    return np.array(
+        [np.random.SeedSequence([seed, int(t)]).generate_state(1, np.uint64)[0] for t in trials], dtype=np.uint64
+    )
+
+
+@pytest.mark.parametrize("seed", [0, 1, 7, 12345, 2**32 - 1, 2**32, 2**40 + 3])
+def test_trial_seeds_are_seed_sequence_s_first_word(seed: int) -> None:
+    trials = np.concatenate((np.arange(2000), [2**31, 2**32 - 1, 2**32, 2**35])).astype(np.int64)
+    np.testing.assert_array_equal(trial_seeds(seed, trials), _seed_sequence(seed, trials))
+    assert trial_seeds(seed, np.zeros(0, dtype=np.int64)).shape == (0,)
+
+
+@pytest.mark.parametrize("kind", ["random", "line", "shuffled-line"])
+def test_start_poses_are_each_trial_s_own_start_pose(kind: str) -> None:
+    f = load_formation(Path("configs/formations/hexagon.yaml"))
+    seeds = trial_seeds(3, np.arange(50))
+    poses = start_poses(kind, f, seeds)  # type: ignore[arg-type]
+    assert poses.shape == (50, f.n_agents, 3)
+    for k, s in enumerate(seeds):
+        np.testing.assert_array_equal(poses[k], start_pose(kind, f, s))  # type: ignore[arg-type]
+    if kind == "random":
+        half = box_half_width(f)
+        assert (np.abs(poses[..., :2]) <= half).all()
+        d = np.hypot(*(poses[:, :, None, :2] - poses[:, None, :, :2]).transpose(3, 0, 1, 2))
+        d[:, np.arange(f.n_agents), np.arange(f.n_agents)] = np.inf
+        assert d.min() > 1.5 * f.delta
+    assert start_poses(kind, f, seeds[:0]).shape == (0, f.n_agents, 3)  # type: ignore[arg-type]
