@@ -117,19 +117,21 @@ def _fill_start(kind: StartKind, n: int, s: float, sep: float, seed: int, out: F
     out[:, 2] = angle
 
 
-def _separated_points(n: int, half: float, sep: float, rng: np.random.Generator) -> FloatArray:
+def _separated_points(n: int, half: float, sep: float, rng: np.random.Generator) -> list[tuple[float, float]]:
     """``n`` points uniform in ``[-half, half]^2``, each redrawn until farther than ``sep`` from those before."""
-    xs: list[float] = []
-    ys: list[float] = []
+    pts: list[tuple[float, float]] = []
     sep2 = sep * sep
     for _ in range(1000):
         # Python floats: the same arithmetic as numpy's on pairs, without its per-call cost
         for x, y in rng.uniform(-half, half, (4 * n, 2)).tolist():
-            if all((px - x) * (px - x) + (py - y) * (py - y) > sep2 for px, py in zip(xs, ys, strict=True)):
-                xs.append(x)
-                ys.append(y)
-                if len(xs) == n:
-                    return np.column_stack((xs, ys))
+            for px, py in pts:
+                dx, dy = px - x, py - y
+                if dx * dx + dy * dy <= sep2:
+                    break
+            else:
+                pts.append((x, y))
+                if len(pts) == n:
+                    return pts
     raise ValueError(f"cannot place {n} agents {sep:g} m apart in a box of half-width {half:g} m")
 
 
