@@ -6,6 +6,7 @@ stderr and no traceback; every other module raises them and never exits.
 
 from __future__ import annotations
 
+import gc
 import sys
 from collections.abc import Callable
 
@@ -65,6 +66,9 @@ def main() -> None:
     from simfleet.cli import missing_sim_extra
 
     _register()
+    # What the imports made lives as long as the process: out of the collector's sight, a command that makes many
+    # objects (10,000 trial records) does not traverse them again at each full collection.
+    gc.freeze()
     cli = typer.main.get_command(app)
     if missing_sim_extra() and isinstance(cli, TyperGroup):
         refuse_simfleet_commands(cli)

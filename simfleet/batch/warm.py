@@ -10,6 +10,7 @@ per kernel with its time. ``triform experiment warmup`` does the same ahead of a
 
 from __future__ import annotations
 
+import gc
 import sys
 import time
 from collections.abc import Callable
@@ -117,4 +118,5 @@ def ensure_compiled(report: Callable[[str], None] | None = to_stderr) -> list[Ke
     if say is not None:
         say(f"batch kernels compiled in {time.perf_counter() - total:.1f} s")
     _done = True
+    gc.freeze()  # the loaded kernels live as long as the process: no full collection need traverse them again
     return out
