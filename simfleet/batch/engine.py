@@ -18,6 +18,7 @@ Starts inside the law's domain boundary are refused; trials that leave it are fl
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -42,6 +43,11 @@ DEFAULT_BLOCK = 64
 """Trials per block: the innermost (vectorised) loop length of the kernels."""
 
 
+Prediction = Literal["none", "receipt", "stamp"]
+PREDICTIONS: tuple[Prediction, ...] = ("none", "receipt", "stamp")
+"""How a receiver predicts a held position to the present (:class:`NetworkSpec`'s ``predict``)."""
+
+
 @dataclass(frozen=True)
 class NetworkSpec:
     """What an agent's measurements of its neighbours go through (every directed link alike).
@@ -50,12 +56,22 @@ class NetworkSpec:
     lost (the last received value is held); ``noise_m`` is the standard deviation (m) of Gaussian noise per
     coordinate. ``measured`` forces the sampled-measurement model even when all three are zero, so that a
     sweep's fault-free point runs under the same model as its other points.
+
+    ``predict`` is the receivers' latency compensation (:func:`agent.predict.predicted_point`): each message
+    also carries the velocity its sender drove over the output step before it, and a receiver moves the held
+    position on by that velocity times the message's age, at most ``predict_cap_s`` (the runtime's neighbour
+    timeout). ``"stamp"``: the age since the message was sent (clocks the receiver can trust, to within what
+    ``triform doctor`` measures); ``"receipt"``: the age since it arrived, which is what an agent measures when
+    it trusts no clock (a constant latency then looks like clock offset and is not compensated; a position
+    held through lost messages is); ``"none"``: the held position as it came.
     """
 
     latency_s: float = 0.0
     loss: float = 0.0
     noise_m: float = 0.0
     measured: bool = False
+    predict: Prediction = "none"
+    predict_cap_s: float = 0.5
 
     def __post_init__(self) -> None:
         problems = []
@@ -65,6 +81,10 @@ class NetworkSpec:
             problems.append(f"loss: {self.loss} must be in [0, 1)")
         if not (np.isfinite(self.noise_m) and self.noise_m >= 0.0):
             problems.append(f"noise: {self.noise_m} m must be finite and not negative")
+        if self.predict not in PREDICTIONS:
+            problems.append(f"predict: {self.predict!r} is not one of {', '.join(PREDICTIONS)}")
+        if not (np.isfinite(self.predict_cap_s) and self.predict_cap_s >= 0.0):
+            problems.append(f"predict_cap_s: {self.predict_cap_s} s must be finite and not negative")
         if problems:
             raise ConfigError("network", problems)
 
@@ -207,13 +227,18 @@ def kernel_batch(spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | 
     if seeds is not None:
         seed_lanes[:n_trials] = np.asarray(seeds, dtype=np.uint64)
     heard_agents = n if measured else 1
+    predicting = measured and spec.network.predict != "none"
+    msg_agents = n if predicting else 1
+    # with prediction, the slot before the oldest one sent: each message's velocity is its sender's last step
+    history_depth = (spec.delay_steps + (2 if predicting else 1)) if measured else 1
     pair_a, pair_b = (np.array(x, dtype=np.int64) for x in np.triu_indices(n, 1))
     enabled = spec.safety.enabled
     state = layout.State(
         agents=agents,
         trials=trials,
         heard=np.zeros((n_blocks, heard_agents, heard_agents, 2, lanes)),
-        history=np.zeros((n_blocks, spec.delay_steps + 1 if measured else 1, heard_agents, 2, lanes)),
+        history=np.zeros((n_blocks, history_depth, heard_agents, 4 if predicting else 2, lanes)),
+        heard_msg=np.zeros((n_blocks, msg_agents, msg_agents, 5, lanes)),
         seeds=seed_lanes.reshape(n_blocks, lanes),
         guard=np.zeros((n_blocks, layout.N_GUARD, n if enabled else 1, lanes)),
         body_min2=np.full((n_blocks, pair_a.size, lanes), np.inf),
@@ -254,6 +279,9 @@ def kernel_batch(spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | 
         delay_steps=spec.delay_steps,
         loss=float(spec.network.loss),
         noise_m=float(spec.network.noise_m),
+        predict=PREDICTIONS.index(spec.network.predict) if predicting else 0,
+        predict_cap_s=float(spec.network.predict_cap_s),
+        dt=float(spec.dt),
     )
     view_k = np.repeat(law.edge_k, 2) if measured else law.edge_k
     sp = spec.safety.params()
@@ -459,6 +487,9 @@ class BatchSim:
             heard = np.take_along_axis(state.heard, idx[:, :, None, None, :], axis=1)
             state.heard[...] = np.take_along_axis(heard, idx[:, None, :, None, :], axis=2)
             state.history[...] = np.take_along_axis(state.history, idx[:, None, :, None, :], axis=2)
+            if self.batch.network.predict:
+                msg = np.take_along_axis(state.heard_msg, idx[:, :, None, None, :], axis=1)
+                state.heard_msg[...] = np.take_along_axis(msg, idx[:, None, :, None, :], axis=2)
         self.agent_in = agent_in_new
         self.relabelings += changed
         lane_changed = np.zeros(self.n_blocks * self.lanes, dtype=bool)

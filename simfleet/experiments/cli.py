@@ -170,6 +170,10 @@ def register(app: typer.Typer) -> None:
         loss: Annotated[float, typer.Option(help="packet loss probability per message")] = 0.0,
         latency: Annotated[float, typer.Option(help="link latency (s)")] = 0.0,
         noise: Annotated[float, typer.Option(help="measurement noise standard deviation (m)")] = 0.0,
+        predict: Annotated[
+            str, typer.Option(help="latency compensation: none | receipt (age since arrival) | stamp (since sending)")
+        ] = "none",
+        predict_cap: Annotated[float, typer.Option(help="longest age (s) a held position is predicted by")] = 0.5,
         L: LOpt = PAPER_ROBOT.L,
         v_max: VMax = None,
         w_max: WMax = None,
@@ -180,17 +184,19 @@ def register(app: typer.Typer) -> None:
         cluster: ClusterOpt = None,
     ) -> None:
         """Success rate, outcomes, convergence times, reflections, collisions and stuck runs over many trials."""
-        from simfleet.batch.engine import NetworkSpec
+        from simfleet.batch.engine import PREDICTIONS, NetworkSpec
         from simfleet.experiments.runs import Common
         from simfleet.experiments.runs import montecarlo as run
         from simfleet.world.starts import START_KINDS
 
         starts = _choices(start, "--start", START_KINDS)
+        (prediction,) = _choices(predict, "--predict", PREDICTIONS)[:1]
         robot_spec = _robot(robot, L, v_max, w_max)
         c = Common(trials, seed, duration, dt, order, robot_spec, workers, fresh, _command(), safety, cluster)
         dest = out or Path("runs") / "experiments" / f"montecarlo-{Path(formation).stem}"
         with _progress() as p:
-            res = run(formation, dest, c, _methods(method), starts, NetworkSpec(latency, loss, noise), max_failures,
+            net = NetworkSpec(latency, loss, noise, predict=prediction, predict_cap_s=predict_cap)
+            res = run(formation, dest, c, _methods(method), starts, net, max_failures,
                       _RichBar(p, f"montecarlo {Path(formation).stem}"))  # fmt: skip
         _finish(res, dest, f"montecarlo: {Path(formation).stem}, {robot}")
 
@@ -203,6 +209,10 @@ def register(app: typer.Typer) -> None:
         method: Annotated[str, typer.Option(help="proposed | conventional | both")] = "both",
         start: Annotated[str, typer.Option(help="random | line | shuffled-line")] = "random",
         noise: Annotated[float, typer.Option(help="measurement noise standard deviation (m)")] = 0.0,
+        predict: Annotated[
+            str, typer.Option(help="latency compensation: none | receipt (age since arrival) | stamp (since sending)")
+        ] = "none",
+        predict_cap: Annotated[float, typer.Option(help="longest age (s) a held position is predicted by")] = 0.5,
         robot: RobotOpt = "holonomic",
         out: Annotated[Path | None, typer.Option(help="folder (default runs/experiments/sweep-FORMATION)")] = None,
         seed: Seed = 0,
@@ -218,17 +228,20 @@ def register(app: typer.Typer) -> None:
         cluster: ClusterOpt = None,
     ) -> None:
         """The loss x latency grid for each method: results.json, a CSV and heatmaps."""
+        from simfleet.batch.engine import PREDICTIONS
         from simfleet.experiments.runs import Common
         from simfleet.experiments.runs import sweep as run
         from simfleet.world.starts import START_KINDS
 
         (start_kind,) = _choices(start, "--start", START_KINDS)[:1]
+        (prediction,) = _choices(predict, "--predict", PREDICTIONS)[:1]
         robot_spec = _robot(robot, L, v_max, w_max)
         c = Common(trials, seed, duration, dt, order, robot_spec, workers, fresh, _command(), safety, cluster)
         dest = out or Path("runs") / "experiments" / f"sweep-{Path(formation).stem}"
         with _progress() as p:
             res = run(formation, dest, c, _floats(loss, "--loss"), _floats(latency, "--latency"), _methods(method),
-                      start_kind, noise, _RichBar(p, f"sweep {Path(formation).stem}"))  # fmt: skip
+                      start_kind, noise, _RichBar(p, f"sweep {Path(formation).stem}"), prediction,
+                      predict_cap)  # fmt: skip
         _finish(res, dest, f"sweep: {Path(formation).stem}, {robot}")
 
     @exp.command("large")

@@ -19,7 +19,7 @@ from agent.files import write_json
 from agent.formation import Formation, build_formation, load_formation
 from agent.safetyspec import SafetySpec
 from simfleet.batch.cluster import open_cluster
-from simfleet.batch.engine import BatchSpec, NetworkSpec
+from simfleet.batch.engine import BatchSpec, NetworkSpec, Prediction
 from simfleet.experiments.groups import (
     Group,
     TrialRecord,
@@ -132,6 +132,15 @@ def _write_results(out: Path, kind: str, cells: list[dict[str, Any]], figures: l
     return res
 
 
+def network_meta(net: NetworkSpec) -> dict[str, Any]:
+    """An experiment's network settings as its ``experiment.json`` keeps them (without prediction, as before it
+    existed, so that earlier folders still resume)."""
+    out = asdict(net)
+    if net.predict == "none":
+        del out["predict"], out["predict_cap_s"]
+    return out
+
+
 def montecarlo(
     formation: str,
     out: Path,
@@ -157,7 +166,7 @@ def montecarlo(
         "formation_spec": f.to_spec(),
         "methods": list(methods),
         "starts": list(starts),
-        "network": asdict(net),
+        "network": network_meta(net),
     }
     by_group = _run(out, "montecarlo", meta, groups, c, bar, keep_failures)
     cells: list[dict[str, Any]] = [
@@ -189,16 +198,27 @@ def sweep(
     start: StartKind = "random",
     noise_m: float = 0.0,
     bar: Bar | None = None,
+    predict: Prediction = "none",
+    predict_cap_s: float = 0.5,
 ) -> dict[str, Any]:
-    """The loss x latency grid for each method, every point under the measured-network model, same starts."""
+    """The loss x latency grid for each method, every point under the measured-network model, same starts;
+    ``predict`` the receivers' latency compensation (:class:`simfleet.batch.engine.NetworkSpec`)."""
     f = load_named_formation(formation)
     groups = []
+    tag = "" if predict == "none" else f"/predict={predict}" + ("" if predict_cap_s == 0.5 else f"<={predict_cap_s:g}")
     for m in methods:
         for lat in latencies:
             for loss in losses:
-                net = NetworkSpec(latency_s=lat, loss=loss, noise_m=noise_m, measured=True)
-                groups.append(Group(f"{m}/loss={loss:g}/latency={lat:g}", _spec(f, m, c, net), start))
-    meta = {
+                net = NetworkSpec(
+                    latency_s=lat,
+                    loss=loss,
+                    noise_m=noise_m,
+                    measured=True,
+                    predict=predict,
+                    predict_cap_s=predict_cap_s,
+                )
+                groups.append(Group(f"{m}/loss={loss:g}/latency={lat:g}{tag}", _spec(f, m, c, net), start))
+    meta: dict[str, Any] = {
         "formation": f.name,
         "formation_spec": f.to_spec(),
         "methods": list(methods),
@@ -207,6 +227,8 @@ def sweep(
         "latencies_s": list(latencies),
         "noise_m": noise_m,
     }
+    if predict != "none":
+        meta["predict"], meta["predict_cap_s"] = predict, predict_cap_s
     by_group = _run(out, "sweep", meta, groups, c, bar)
     cells = [
         {

@@ -155,8 +155,13 @@ class State(NamedTuple):
     """``[block, receiver, sender, xy, lane]``: the position (m) each agent last received from each other one (only
     with the network model; else ``[block, 1, 1, 2, lane]`` unused)."""
     history: FloatArray
-    """``[block, step % depth, agent, xy, lane]``: the control points (m) sent at the last ``depth`` output steps,
-    ``depth`` = the network's delay + 1 (only with the network model)."""
+    """``[block, step % depth, agent, xy (, vx vy), lane]``: the control points (m) sent at the last ``depth``
+    output steps, ``depth`` = the network's delay + 1 (only with the network model); with prediction also the
+    velocity (m/s) each message carries, and ``depth`` one more."""
+    heard_msg: FloatArray
+    """``[block, receiver, sender, (x, y, vx, vy, age origin step), lane]``: the message each agent holds from each
+    other one, with the output step its age counts from (``-1`` before any); only with prediction, else
+    ``[block, 1, 1, 5, lane]`` unused."""
     seeds: NDArray[np.uint64]
     """``[block, lane]``: each trial's seed (the network's random numbers)."""
     guard: FloatArray
@@ -219,6 +224,12 @@ class Network(NamedTuple):
     """Probability (0..1) that one message is lost."""
     noise_m: float
     """Standard deviation (m) of the noise on each received coordinate."""
+    predict: int
+    """0: no prediction; 1: by the age since receipt; 2: by the age since sending (``PREDICTIONS``' order)."""
+    predict_cap_s: float
+    """Longest age (s) a held position is predicted by."""
+    dt: float
+    """Output step (s), the unit of the messages' ages."""
 
 
 class Integrator(NamedTuple):

@@ -41,20 +41,32 @@ def uniform01(seed: np.uint64, step: int, link: int, stream: int) -> float:
 def receive(state, network, b, step):  # type: ignore[no-untyped-def]
     """Deliver block ``b``'s messages of output step ``step`` to its running trials.
 
-    Every agent sends its control point; each link hears its sender ``delay_steps`` steps ago unless that message
-    is lost, and then holds the last value it received.
+    Every agent sends its control point (with prediction, also the velocity it drove over the step before); each
+    link hears its sender ``delay_steps`` steps ago unless that message is lost, and then holds the last value it
+    received. With prediction, what each agent sees of each other one is then that held position moved on by its
+    velocity times its age (since sending or since receipt), at most ``predict_cap_s``.
     """
     agents, trials, heard, history = state.agents, state.trials, state.heard, state.history
+    msg = state.heard_msg
     n, lanes = agents.shape[2], agents.shape[3]
     depth = history.shape[1]
     slot = step % depth
     sent = step - network.delay_steps
+    predict = network.predict
     for t in range(lanes):
         if trials[b, STATUS, t] != OK:
             continue
         for i in range(n):
             history[b, slot, i, 0, t] = agents[b, PX, i, t]
             history[b, slot, i, 1, t] = agents[b, PY, i, t]
+            if predict != 0:
+                if step > 0:
+                    prev = (step - 1) % depth
+                    history[b, slot, i, 2, t] = (agents[b, PX, i, t] - history[b, prev, i, 0, t]) / network.dt
+                    history[b, slot, i, 3, t] = (agents[b, PY, i, t] - history[b, prev, i, 1, t]) / network.dt
+                else:
+                    history[b, slot, i, 2, t] = 0.0
+                    history[b, slot, i, 3, t] = 0.0
         if sent < 0:
             continue
         seed = state.seeds[b, t]
@@ -73,3 +85,19 @@ def receive(state, network, b, step):  # type: ignore[no-untyped-def]
                 qy += rad * math.sin(ang)
             heard[b, r, s, 0, t] = qx
             heard[b, r, s, 1, t] = qy
+            if predict != 0:
+                msg[b, r, s, 0, t] = qx
+                msg[b, r, s, 1, t] = qy
+                msg[b, r, s, 2, t] = history[b, sent % depth, s, 2, t]
+                msg[b, r, s, 3, t] = history[b, sent % depth, s, 3, t]
+                msg[b, r, s, 4, t] = float(sent if predict == 2 else step)
+        if predict != 0:
+            for m in range(network.receivers.shape[0]):
+                r = network.receivers[m]
+                s = network.senders[m]
+                origin = msg[b, r, s, 4, t]
+                if origin < 0.0:
+                    continue
+                age = min((step - origin) * network.dt, network.predict_cap_s)
+                heard[b, r, s, 0, t] = msg[b, r, s, 0, t] + msg[b, r, s, 2, t] * age
+                heard[b, r, s, 1, t] = msg[b, r, s, 1, t] + msg[b, r, s, 3, t] * age

@@ -517,6 +517,8 @@ def prepare(handle):  # type: ignore[no-untyped-def]
                     for t in range(lanes):
                         heard[b, r, s, 0, t] = agents[b, PX, s, t]
                         heard[b, r, s, 1, t] = agents[b, PY, s, t]
+        if batch.network.predict != 0:
+            batch.state.heard_msg[b, :, :, 4, :] = -1.0
     end_step(batch)
 
 

@@ -236,6 +236,30 @@ def test_network_settings_are_checked() -> None:
         NetworkSpec(latency_s=-0.1)
     with pytest.raises(ConfigError, match="order"):
         BatchSpec(formation=_formation("square"), order=3)
+    with pytest.raises(ConfigError, match="predict: 'kalman' is not one of none, receipt, stamp"):
+        NetworkSpec(predict="kalman")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="predict_cap_s"):
+        NetworkSpec(predict="stamp", predict_cap_s=-1.0)
+
+
+@pytest.mark.parametrize("method", ["proposed", "conventional"])
+def test_prediction_changes_nothing_where_every_message_is_fresh_and_something_where_it_is_not(method: str) -> None:
+    """No latency, no loss: every age is 0, so predicting (either way) is the plain measured model bit for bit
+    (the conventional method's relabelings permute the held messages too); with latency, ``stamp`` moves on."""
+    f = _formation("square")
+    pose = _random_poses(f, 12, seed=3)
+    seeds = np.arange(12, dtype=np.uint64)
+
+    def run(**net: object) -> object:
+        spec = BatchSpec(formation=f, method=method, duration=4.0, network=NetworkSpec(measured=True, **net))  # type: ignore[arg-type]
+        return run_batch(spec, pose, seeds, workers=1)
+
+    plain = run()
+    for predict in ("receipt", "stamp"):
+        got = run(predict=predict)
+        np.testing.assert_array_equal(got.final_points, plain.final_points)  # type: ignore[attr-defined]
+    late, late_stamp = run(latency_s=0.05), run(latency_s=0.05, predict="stamp")
+    assert not np.array_equal(late.final_points, late_stamp.final_points)  # type: ignore[attr-defined]
 
 
 def test_a_trial_needing_endless_substeps_is_flagged_instead_of_crawling() -> None:

@@ -341,6 +341,46 @@ def test_a_lost_message_leaves_the_last_value_and_loss_follows_the_counter() -> 
     assert abs(lost / (lost + kept) - loss) < 0.03
 
 
+@pytest.mark.parametrize("predict", ["none", "receipt", "stamp"])
+@pytest.mark.parametrize("loss", [0.0, 0.5])
+def test_prediction_moves_a_held_position_on_by_its_velocity_and_age(predict: str, loss: float) -> None:
+    """Agents moving at constant velocities, 5 steps of latency: ``stamp`` sees where each sender is now (its age
+    counted from sending), ``receipt`` where it was ``delay`` steps ago, through losses too (its age counted from
+    arrival), ``none`` the held message as it came; a message older than the cap is predicted by the cap only."""
+    lanes, delay, dt = 3, 5, 0.01
+    net_spec = NetworkSpec(latency_s=delay * dt, loss=loss, predict=predict, predict_cap_s=0.08)  # type: ignore[arg-type]
+    f, batch = _net_batch(lanes, net_spec, [5, 6, 7])
+    net, heard, n = batch.network, batch.state.heard, f.n_agents
+    assert batch.state.history.shape[1] == delay + (1 if predict == "none" else 2)
+    batch.state.heard_msg[0, :, :, 4] = -1.0  # as prepare() leaves it: nothing held yet
+    rng = np.random.default_rng(2)
+    p0 = rng.uniform(-1.0, 1.0, (n, 2, lanes))
+    vel = rng.uniform(-0.5, 0.5, (n, 2, lanes))
+    held_since = np.full((n, n, lanes), -1)  # the step each link's held message was sent
+    for k in range(40):
+        _send(batch, p0 + vel * (k * dt), k)
+        sent = k - delay
+        for r, s in zip(net.receivers, net.senders, strict=True):
+            for t in range(lanes):
+                if sent >= 0 and not (loss and knet.uniform01(batch.state.seeds[0, t], sent, r * n + s, 0) < loss):
+                    held_since[r, s, t] = sent
+                k0 = held_since[r, s, t]
+                if k0 < 0:
+                    continue
+                got = heard[0, r, s, :, t]
+                if predict == "none":
+                    want = p0[s, :, t] + vel[s, :, t] * (k0 * dt)
+                elif k0 == 0:  # the first message carries no velocity: nothing drove before it
+                    want = p0[s, :, t]
+                elif predict == "stamp":
+                    want = p0[s, :, t] + vel[s, :, t] * (k0 * dt + min((k - k0) * dt, 0.08))
+                else:
+                    want = p0[s, :, t] + vel[s, :, t] * (k0 * dt + min((k - k0 - delay) * dt, 0.08))
+                np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    if loss:
+        assert (held_since >= 0).sum() > 0
+
+
 def test_noise_is_gaussian_with_the_given_deviation_per_coordinate() -> None:
     lanes, noise = 8, 0.01
     _, batch = _net_batch(lanes, NetworkSpec(noise_m=noise), list(range(100, 100 + lanes)))

@@ -184,6 +184,25 @@ def test_cli_runs_and_reports_bad_options(tmp_path: Path) -> None:
     )  # fmt: skip
     assert bad.returncode == 2
     assert "--start: spiral not among random, line, shuffled-line" in bad.stderr
+    bad = subprocess.run(
+        [*triform, "experiment", "sweep", "square", "--predict", "kalman", "--out", str(tmp_path / "bad")],
+        capture_output=True, text=True, timeout=600, cwd=REPO,
+    )  # fmt: skip
+    assert bad.returncode == 2
+    assert bad.stderr.strip() == "error: --predict: kalman not among none, receipt, stamp", bad.stderr
+
+
+def test_a_sweep_with_prediction_names_it_in_its_groups_and_its_experiment(tmp_path: Path) -> None:
+    c = Common(trials=4, duration=2.0)
+    res = sweep("square", tmp_path, c, losses=[0.3], latencies=[0.05], methods=["proposed"], predict="stamp",
+                predict_cap_s=0.1)  # fmt: skip
+    (cell,) = res["groups"]
+    assert cell["name"] == "proposed/loss=0.3/latency=0.05/predict=stamp<=0.1"
+    meta = json.loads((tmp_path / "experiment.json").read_text())
+    assert (meta["predict"], meta["predict_cap_s"]) == ("stamp", 0.1)
+    plain = sweep("square", tmp_path / "plain", c, losses=[0.3], latencies=[0.05], methods=["proposed"])
+    assert "predict" not in json.loads((tmp_path / "plain" / "experiment.json").read_text())
+    assert plain["groups"][0]["name"] == "proposed/loss=0.3/latency=0.05"
 
 
 @pytest.mark.multiprocess
