@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -34,6 +33,7 @@ from rich.progress import Progress
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agent.defaults import configs_dir
+from simfleet.experiments.groups import wilson
 from simfleet.sim.engine import run_scenario, summarize_run
 from simfleet.world.scenario import RandomStart, Scenario, build_scenario, load_scenario, random_positions
 from simfleet.world.starts import start_pose, trial_seeds
@@ -132,14 +132,10 @@ def trial_job(args: tuple[Case, int, int, dict[str, Any]]) -> dict[str, Any]:
     return {"case": case.name, "trial": trial, **{v: one_run(variant(sc, v)) for v in VARIANTS}}
 
 
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    if n == 0:
-        return (0.0, 1.0)
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return (max(0.0, c - h), min(1.0, c + h))
+def interval(k: int, n: int) -> tuple[float, float]:
+    """The 95% Wilson interval of ``k / n`` (the experiments' own, :func:`simfleet.experiments.groups.wilson`)."""
+    w = wilson(k, n)
+    return (0.0, 1.0) if n == 0 else (w["lo"], w["hi"])
 
 
 def digest(rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -155,9 +151,9 @@ def digest(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "formed": k,
             "close": close,
             "success": k / n,
-            "success_ci": wilson(k, n),
+            "success_ci": interval(k, n),
             "close_approach": close / n,
-            "close_approach_ci": wilson(close, n),
+            "close_approach_ci": interval(close, n),
             "min_margin_m": min(r["margin"] for r in runs),
             "t_conv_median_s": float(np.median(times)) if times else None,
             "t_conv_p90_s": float(np.percentile(times, 90)) if times else None,
