@@ -118,5 +118,8 @@ def ensure_compiled(report: Callable[[str], None] | None = to_stderr) -> list[Ke
     if say is not None:
         say(f"batch kernels compiled in {time.perf_counter() - total:.1f} s")
     _done = True
-    gc.freeze()  # the loaded kernels live as long as the process: no full collection need traverse them again
+    # the loaded kernels live as long as the process: no full collection need traverse them again (collected
+    # first, so that only what is alive is set aside, in a program that calls this as a library too)
+    gc.collect()
+    gc.freeze()
     return out
