@@ -29,6 +29,8 @@ if TYPE_CHECKING:
 
 DEFAULT_CHUNK = 1024
 """Trials one thread runs start to end; their state (about 1 kB per agent) stays in the core's cache."""
+MIN_SPLIT_TRIALS = 256
+"""Fewest trials a chunk is cut down to so that every worker gets some (below, one process runs them all)."""
 DEFAULT_SAMPLE_EVERY = 10
 """Output steps between shape-error samples (0.1 s at the default step): the convergence-time resolution."""
 
@@ -221,7 +223,8 @@ def run_batch(
 ) -> BatchRun:
     """Run every trial for ``spec.duration``; shape errors sampled every ``sample_every`` steps (and at the end).
 
-    Chunks of ``chunk`` trials are run start to end by ``workers`` workers: processes when there are at least
+    Chunks of ``chunk`` trials (fewer when that leaves a worker idle, down to ``MIN_SPLIT_TRIALS``) are run start
+    to end by ``workers`` workers: processes when there are at least
     two chunks (``processes=None``), threads if ``processes=False``; with ``cluster``, the chunks are tasks of that
     Dask cluster (:mod:`simfleet.batch.cluster`; the same results, trial for trial). Threads share the GIL between the
     compiled calls of every step, which on this machine costs most of the second core; processes do not.
@@ -235,9 +238,14 @@ def run_batch(
     if pose.ndim == 3 and pose.shape[1:] == (spec.formation.n_agents, 3):
         check_starts(spec.points_of(pose), spec.formation)
     n = len(pose)
+    want = workers or default_workers()
+    if cluster is None and want > 1 and n >= 2 * MIN_SPLIT_TRIALS:
+        # fewer trials than a chunk per worker: share them out, so that a sweep's or a search's 1000-trial
+        # groups use every core too (each trial's result does not depend on the trials beside it)
+        chunk = min(chunk, max(MIN_SPLIT_TRIALS, -(-n // want)))
     bounds = [*range(0, n, max(1, chunk)), n]
     n_chunks = len(bounds) - 1
-    w = max(1, min(workers or default_workers(), n_chunks))
+    w = max(1, min(want, n_chunks))
     use_processes = w > 1 and (processes if processes is not None else n_chunks >= 2)
     stop = threading.Event()
     lock = threading.Lock()

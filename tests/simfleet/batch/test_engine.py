@@ -19,7 +19,7 @@ from agent.safetyspec import SafetySpec
 from simfleet.batch.engine import BatchSim, BatchSpec, NetworkSpec
 from simfleet.batch.kernels import net as kernels_net
 from simfleet.batch.kernels import step as kernels_step
-from simfleet.batch.run import run_batch, shutdown_pool
+from simfleet.batch.run import MIN_SPLIT_TRIALS, run_batch, shutdown_pool
 from simfleet.sim.engine import run_scenario
 from simfleet.world.scenario import RandomStart, RobotSpec, load_scenario, random_positions
 
@@ -124,6 +124,17 @@ def test_a_trial_alone_equals_the_same_trial_in_a_batch() -> None:
             # follow the block's size (numpy's kernels and BLAS), the poses' may not
             np.testing.assert_allclose(alone.shape_error[0], full.shape_error[t], rtol=1e-12, atol=1e-15)
             assert alone.substeps[0] == full.substeps[t]
+
+
+def test_fewer_trials_than_a_chunk_per_worker_are_shared_out_with_the_same_results() -> None:
+    f = _formation("hexagon")
+    poses = _random_poses(f, 2 * MIN_SPLIT_TRIALS + 8, seed=9)
+    seeds = np.arange(len(poses), dtype=np.uint64)
+    spec = BatchSpec(formation=f, duration=1.0, network=NetworkSpec(latency_s=0.03, loss=0.2))
+    alone = run_batch(spec, poses, seeds, workers=1)
+    shared = run_batch(spec, poses, seeds, workers=2)
+    np.testing.assert_array_equal(shared.final_pose, alone.final_pose)
+    np.testing.assert_array_equal(shared.substeps, alone.substeps)
 
 
 def test_starts_inside_the_domain_boundary_are_refused() -> None:
