@@ -220,9 +220,7 @@ def _least_squares_polish(
                 break
             step = 0.5 * step
         else:
-            break
-        if trial_cost >= cost and float(np.abs(step).max()) < 1e-15:
-            break
+            break  # every step raises the residual: at its minimum to rounding
         improved = trial_cost < cost
         x, cost = trial, trial_cost
         if not improved:
