@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 
 DEFAULT_CHUNK = 1024
 """Trials one thread runs start to end; their state (about 1 kB per agent) stays in the core's cache."""
-MIN_SPLIT_TRIALS = 256
+MIN_SPLIT_TRIALS = 128
 """Fewest trials a chunk is cut down to so that every worker gets some (below, one process runs them all)."""
 DEFAULT_SAMPLE_EVERY = 10
 """Output steps between shape-error samples (0.1 s at the default step): the convergence-time resolution."""
