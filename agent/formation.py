@@ -194,7 +194,8 @@ def _least_squares_polish(
     x = p.ravel().copy()
     m_e, m_t = len(edges), len(triplets)
     rows_e, rows_t = np.arange(m_e), m_e + np.arange(m_t)
-    cost = float(np.sum(residuals(x) ** 2))
+    res = residuals(x)
+    cost = float(np.sum(res**2))
     for _ in range(GAUSS_NEWTON_ITERATIONS):
         q = x.reshape(n, 2)
         jac = np.zeros((m_e + m_t, 2 * n))
@@ -212,17 +213,18 @@ def _least_squares_polish(
             jac[rows_t, 2 * triplets[:, 0] + c] += d_u[:, c] + d_v[:, c]
             jac[rows_t, 2 * triplets[:, 1] + c] -= d_u[:, c]
             jac[rows_t, 2 * triplets[:, 2] + c] -= d_v[:, c]
-        step = np.linalg.lstsq(jac, -residuals(x), rcond=None)[0]
+        step = np.linalg.lstsq(jac, -res, rcond=None)[0]
         for _halving in range(40):
             trial = x + step
-            trial_cost = float(np.sum(residuals(trial) ** 2))
+            trial_res = residuals(trial)
+            trial_cost = float(np.sum(trial_res**2))
             if trial_cost <= cost:
                 break
             step = 0.5 * step
         else:
             break  # every step raises the residual: at its minimum to rounding
         improved = trial_cost < cost
-        x, cost = trial, trial_cost
+        x, res, cost = trial, trial_res, trial_cost
         if not improved:
             break
     out: FloatArray = x.reshape(n, 2)

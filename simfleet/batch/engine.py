@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from agent import law as agent_law
 from agent.baseline import relabel_batch
+from agent.defaults import STALE_AFTER_S
 from agent.errors import ConfigError, DomainError
 from agent.formation import Formation
 from agent.kinematics import control_point
@@ -46,6 +47,8 @@ DEFAULT_BLOCK = 64
 Prediction = Literal["none", "receipt", "stamp"]
 PREDICTIONS: tuple[Prediction, ...] = ("none", "receipt", "stamp")
 """How a receiver predicts a held position to the present (:class:`NetworkSpec`'s ``predict``)."""
+PREDICT_CAP_S = STALE_AFTER_S
+"""Longest age (s) a held position is predicted by unless said: the runtime's neighbour timeout."""
 
 
 @dataclass(frozen=True)
@@ -71,7 +74,7 @@ class NetworkSpec:
     noise_m: float = 0.0
     measured: bool = False
     predict: Prediction = "none"
-    predict_cap_s: float = 0.5
+    predict_cap_s: float = PREDICT_CAP_S
 
     def __post_init__(self) -> None:
         problems = []

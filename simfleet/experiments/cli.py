@@ -13,7 +13,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from agent.cli import formation_group
-from agent.defaults import PAPER_ROBOT
+from agent.defaults import PAPER_ROBOT, STALE_AFTER_S
 from agent.errors import ConfigError
 from simfleet.world.scenario import Method, RobotSpec
 
@@ -173,7 +173,9 @@ def register(app: typer.Typer) -> None:
         predict: Annotated[
             str, typer.Option(help="latency compensation: none | receipt (age since arrival) | stamp (since sending)")
         ] = "none",
-        predict_cap: Annotated[float, typer.Option(help="longest age (s) a held position is predicted by")] = 0.5,
+        predict_cap: Annotated[
+            float, typer.Option(help="longest age (s) a held position is predicted by")
+        ] = STALE_AFTER_S,
         L: LOpt = PAPER_ROBOT.L,
         v_max: VMax = None,
         w_max: WMax = None,
@@ -212,7 +214,9 @@ def register(app: typer.Typer) -> None:
         predict: Annotated[
             str, typer.Option(help="latency compensation: none | receipt (age since arrival) | stamp (since sending)")
         ] = "none",
-        predict_cap: Annotated[float, typer.Option(help="longest age (s) a held position is predicted by")] = 0.5,
+        predict_cap: Annotated[
+            float, typer.Option(help="longest age (s) a held position is predicted by")
+        ] = STALE_AFTER_S,
         robot: RobotOpt = "holonomic",
         out: Annotated[Path | None, typer.Option(help="folder (default runs/experiments/sweep-FORMATION)")] = None,
         seed: Seed = 0,

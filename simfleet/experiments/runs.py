@@ -19,7 +19,7 @@ from agent.files import write_json
 from agent.formation import Formation, build_formation, load_formation
 from agent.safetyspec import SafetySpec
 from simfleet.batch.cluster import open_cluster
-from simfleet.batch.engine import BatchSpec, NetworkSpec, Prediction
+from simfleet.batch.engine import PREDICT_CAP_S, BatchSpec, NetworkSpec, Prediction
 from simfleet.experiments.groups import (
     Group,
     TrialRecord,
@@ -199,13 +199,17 @@ def sweep(
     noise_m: float = 0.0,
     bar: Bar | None = None,
     predict: Prediction = "none",
-    predict_cap_s: float = 0.5,
+    predict_cap_s: float = PREDICT_CAP_S,
 ) -> dict[str, Any]:
     """The loss x latency grid for each method, every point under the measured-network model, same starts;
     ``predict`` the receivers' latency compensation (:class:`simfleet.batch.engine.NetworkSpec`)."""
     f = load_named_formation(formation)
     groups = []
-    tag = "" if predict == "none" else f"/predict={predict}" + ("" if predict_cap_s == 0.5 else f"<={predict_cap_s:g}")
+    tag = (
+        ""
+        if predict == "none"
+        else f"/predict={predict}" + ("" if predict_cap_s == PREDICT_CAP_S else f"<={predict_cap_s:g}")
+    )
     for m in methods:
         for lat in latencies:
             for loss in losses:

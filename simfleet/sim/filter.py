@@ -1,10 +1,11 @@
 """The single-process simulator's safety filter, compiled: :meth:`agent.safety.FleetFilter.step` over every agent.
 
 :class:`agent.safety.FleetFilter` gathers each agent's rows with numpy and calls the filter agent by agent from
-Python, which is what the runtime's agents do one at a time; for 30 robots that loop is most of a run. Here numba
-compiles ``agent.safety``'s own hot functions (as the batch kernels do) into one loop over the agents of one
-fleet, and :class:`CompiledFleetFilter` is a :class:`~agent.safety.FleetFilter` whose :meth:`step` runs it. The
-results equal the numpy path's (tested on random states, to rounding).
+Python, which is what the runtime's agents do one at a time; for 30 robots that loop is most of a run. Here
+``agent.safety``'s own hot functions, as the batch kernels compile them (:mod:`simfleet.batch.kernels.safety`),
+run in one compiled loop over the agents of one fleet, and :class:`CompiledFleetFilter` is a
+:class:`~agent.safety.FleetFilter` whose :meth:`step` runs it. The results equal the numpy path's (tested on
+random states, to rounding).
 """
 
 from __future__ import annotations
@@ -12,27 +13,25 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 
 from agent import safety as agent_safety
 from agent.safety import FleetFilter, FleetStep
 from agent.types import FloatArray
-
-_inline = nb.njit(cache=True, inline="always", error_model="numpy")
-_barrier_row = _inline(agent_safety.barrier_row)
-_box_rows = _inline(agent_safety.box_rows)
-_disc_rows = _inline(agent_safety.disc_rows)
-_solve_qp = nb.njit(cache=True, nogil=True, error_model="numpy")(agent_safety.solve_qp)
-_escape_nominal = _inline(agent_safety.escape_nominal)
-_escape_update = _inline(agent_safety.escape_update)
+from simfleet.batch.kernels.layout import jit
+from simfleet.batch.kernels.safety import barrier_row as _barrier_row
+from simfleet.batch.kernels.safety import box_rows as _box_rows
+from simfleet.batch.kernels.safety import disc_rows as _disc_rows
+from simfleet.batch.kernels.safety import escape_nominal as _escape_nominal
+from simfleet.batch.kernels.safety import escape_update as _escape_update
+from simfleet.batch.kernels.safety import solve_qp as _solve_qp
 
 _TOL = agent_safety.FEASIBILITY_TOL
 _SIDES = agent_safety.DISC_SIDES
 _NO_LIMIT, _BOX, _DISC = 0, 1, 2
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@jit
 def _fleet_step(  # type: ignore[no-untyped-def]
     p, u_nom, cos_th, sin_th, limits, v_max, lateral_max, clearance, gamma, share, range2, escape, escape_angle,
     stall_ratio, stall_speed, stall_hold_s, escape_s, release_ratio, stall, left, h,

@@ -2,7 +2,8 @@
 
 Agent ``r`` hears agent ``s`` over a directed link with a delay of ``delay_steps`` output steps and a Bernoulli loss
 per message (the last received value is held), plus Gaussian noise (m) per coordinate; its own position is
-exact, and messages are sampled once per output step. The random numbers come from a counter-based hash of
+exact, and messages are sampled once per output step. With prediction, a held position is moved on by
+``agent.predict.predicted_point`` itself, compiled. The random numbers come from a counter-based hash of
 (trial seed, send step, link, stream), so they do not depend on which other trials share the batch.
 """
 
@@ -12,7 +13,10 @@ import math
 
 import numpy as np
 
-from simfleet.batch.kernels.layout import OK, PX, PY, STATUS, jit
+from agent import predict as agent_predict
+from simfleet.batch.kernels.layout import OK, PX, PY, STATUS, inline, jit
+
+predicted_point = inline(agent_predict.predicted_point)
 
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
@@ -98,6 +102,7 @@ def receive(state, network, b, step):  # type: ignore[no-untyped-def]
                 origin = msg[b, r, s, 4, t]
                 if origin < 0.0:
                     continue
-                age = min((step - origin) * network.dt, network.predict_cap_s)
-                heard[b, r, s, 0, t] = msg[b, r, s, 0, t] + msg[b, r, s, 2, t] * age
-                heard[b, r, s, 1, t] = msg[b, r, s, 1, t] + msg[b, r, s, 3, t] * age
+                heard[b, r, s, 0, t], heard[b, r, s, 1, t] = predicted_point(
+                    msg[b, r, s, 0, t], msg[b, r, s, 1, t], msg[b, r, s, 2, t], msg[b, r, s, 3, t],
+                    (step - origin) * network.dt, network.predict_cap_s,
+                )  # fmt: skip
