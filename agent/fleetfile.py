@@ -26,6 +26,7 @@ from agent.defaults import (
     AGENT_HZ,
     BRIDGE_HZ,
     L_RANGE_M,
+    MAX_COORD_M,
     MAX_DURATION_S,
     MAX_RATE_HZ,
     MAX_SPEED_M_S,
@@ -50,6 +51,8 @@ from agent.files import pydantic_problems, read_yaml
 from agent.formation import Formation, build_formation, load_formation
 from agent.kinematics import control_point
 from agent.law import edge_lengths
+from agent.peers import point_speed_m_s
+from agent.region import MAX_CELLS_PER_RADIUS, RegionSpec, hearing_range_m
 from agent.safetyspec import SafetySpec, body_clearance
 from agent.sources import DriftSpec, PoseSpec, RmwZenohSpec
 from agent.types import FloatArray
@@ -158,12 +161,24 @@ class LinkOverride(LinkFault):
     to: str
 
 
+CELLS_ABOVE = 12
+"""``network.proximity: auto`` listens by region (:mod:`agent.region`) in fleets of more robots than this: below it
+every robot is near every other in most arenas, and the cells would only add a second put per message."""
+
+
 class NetworkSpec(BaseModel):
     """The agents' network. ``emulated``: relayed by the simulated fleet's emulator (with these faults);
-    otherwise agents listen to each other directly (real robots). ``seed`` makes the faults reproducible."""
+    otherwise agents listen to each other directly (real robots). ``seed`` makes the faults reproducible.
+
+    ``proximity``: how an agent listening directly hears the robots near it with the safety filter on: ``all``, on
+    every robot's ``rel/out``; ``cells``, by region (:mod:`agent.region`), on the grid cells near it, ``cell_m`` (m)
+    square (default half the sensing range); ``auto``, by region in fleets of more than :data:`CELLS_ABOVE` robots.
+    The emulator relays by range itself, so an emulated network ignores both."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     emulated: bool = True
+    proximity: Literal["auto", "all", "cells"] = "auto"
+    cell_m: float | None = Field(default=None, gt=0.0, le=MAX_COORD_M, description="m; default sensing range / 2")
     seed: int = 0
     default: LinkFault = LinkFault()
     links: list[LinkOverride] = Field(default_factory=list)
@@ -327,6 +342,25 @@ class Fleet:
         fa, fb = (ROBOT_MODELS[self.robot(n).model].footprint_m for n in (a, b))
         return body_clearance(fa, L, fb, L, self.spec.safety.margin_m, self.formation.delta)
 
+    def hearing_range_m(self) -> float:
+        """How near (m) another robot's last message must place it for an agent to hear it
+        (:func:`agent.region.hearing_range_m` of the fleet's fastest control point)."""
+        s = self.spec
+        fastest = max(point_speed_m_s(r.model, s.control.L) for r in s.robots)
+        return hearing_range_m(s.safety.sensing_range_m, fastest, s.timeouts.neighbour_s)
+
+    def region(self) -> RegionSpec | None:
+        """The cells an agent listens on by region (:mod:`agent.region`, hysteresis half a cell), or ``None``
+        where it does not: the emulated network, the filter off, ``network.proximity`` all (or auto in a small
+        fleet)."""
+        s, net = self.spec, self.spec.network
+        if net.emulated or not s.safety.enabled or net.proximity == "all":
+            return None
+        if net.proximity == "auto" and len(s.robots) <= CELLS_ABOVE:
+            return None
+        cell = net.cell_m or s.safety.sensing_range_m / 2.0
+        return RegionSpec(cell_m=cell, radius_m=self.hearing_range_m(), hysteresis_m=cell / 2.0)
+
     def with_safety(self, enabled: bool) -> Fleet:
         """The same fleet with the safety filter on or off."""
         spec = self.spec.model_copy(update={"safety": self.spec.safety.model_copy(update={"enabled": enabled})})
@@ -468,6 +502,12 @@ def safety_problems(fleet: Fleet) -> list[str]:
                 f"{clearance[k]:.4g} m ({models[i]} and {models[j]} footprints and "
                 f"L = {s.control.L:g} m each, safety.margin_m {s.safety.margin_m:g} m)"
             )
+    cell = s.network.cell_m
+    if cell is not None and cell * MAX_CELLS_PER_RADIUS < (hearing := fleet.hearing_range_m()):
+        problems.append(
+            f"network.cell_m: {cell:g} m cells would have an agent listen on over {MAX_CELLS_PER_RADIUS} cells across "
+            f"its hearing range ({hearing:.3g} m); at least {hearing / MAX_CELLS_PER_RADIUS:.3g} m"
+        )
     p = fleet.start_points
     inside = np.flatnonzero(np.hypot(*(p[iu] - p[ju]).T) < clearance)
     if inside.size:

@@ -14,6 +14,8 @@ key                                       type                    who publishes 
 ``FLEET/ROBOT/u``                         ControlVelocity         agent -> its own bridge (a local key)
 ``FLEET/ROBOT/rel/out``                   RelativePosition        agent -> the network (its neighbours)
 ``FLEET/ROBOT/rel/in/SENDER``             RelativePosition        network emulator -> agent ROBOT (simulation)
+``FLEET/ROBOT/rel/near/CX/CY``            RelativePosition        agent -> the agents listening on its grid cell
+                                                                  (proximity by region, :mod:`agent.region`)
 ``FLEET/ROBOT/status``                    AgentStatus             agent -> anyone watching
 ``FLEET/ROBOT/bridge/status``             BridgeStatus            bridge -> anyone watching
 ``FLEET/_sim/network``                    NetworkStatus           network emulator -> anyone watching
@@ -38,7 +40,9 @@ for each configured neighbour and the emulator relays ``rel/out`` there (with lo
 robots an agent listens straight on each neighbour's ``FLEET/SENDER/rel/out``. With the safety filter off an agent
 subscribes only to keys naming its configured neighbours. With it on (the default) it hears every robot of its fleet
 that comes near: it listens on ``FLEET/ROBOT/rel/in/*`` (the emulator relays each robot within range, neighbour or
-not) or on ``FLEET/*/rel/out``, and names each sender by the key (:func:`sender_of_relative`).
+not) or on ``FLEET/*/rel/out``, and names each sender by the key (:func:`sender_of_relative`). By region
+(``network.proximity: cells``, real robots' layout only) it listens on its neighbours' ``rel/out`` and on the grid
+cells near it instead (``FLEET/*/rel/near/CX/CY``, :func:`near_cell`), where every agent also puts its own.
 """
 
 from __future__ import annotations
@@ -91,19 +95,41 @@ def neighbour_source(fleet: str, robot: str, sender: str, emulated: bool) -> str
     return rel_in(fleet, robot, sender) if emulated else rel_out(fleet, sender)
 
 
-def relative_sources(fleet: str, robot: str, neighbours: tuple[str, ...], emulated: bool, near: bool) -> list[str]:
-    """Every key ``robot``'s agent listens on for relative positions: its neighbours' (:func:`neighbour_source`),
-    or with ``near`` (the safety filter on) one pattern that takes in every robot of the fleet as well."""
-    if not near:
+def relative_sources(
+    fleet: str, robot: str, neighbours: tuple[str, ...], emulated: bool, near: bool, cells: bool = False
+) -> list[str]:
+    """Every key ``robot``'s agent listens on for relative positions at all times: its neighbours'
+    (:func:`neighbour_source`), or with ``near`` (the safety filter on) one pattern that takes in every robot of the
+    fleet as well, unless by region (``cells``, not emulated), where the cells near it come and go
+    (:func:`near_cell`) and only the neighbours' keys stay."""
+    if not near or (cells and not emulated):
         return [neighbour_source(fleet, robot, n, emulated) for n in neighbours]
     return [f"{fleet}/{robot}/rel/in/*" if emulated else all_rel_out(fleet)]
 
 
+def rel_near(fleet: str, robot: str, cell: tuple[int, int]) -> str:
+    """``robot``'s relative position under the grid cell its control point is in (:func:`agent.region.cell_of`)."""
+    return f"{fleet}/{robot}/rel/near/{cell[0]}/{cell[1]}"
+
+
+def near_cell(fleet: str, cell: tuple[int, int]) -> str:
+    """Every robot's relative position put under ``cell``."""
+    return f"{fleet}/*/rel/near/{cell[0]}/{cell[1]}"
+
+
+def all_rel_near(fleet: str) -> str:
+    """Every robot's relative position under every cell (what an agent listening by region may subscribe to)."""
+    return f"{fleet}/*/rel/near/**"
+
+
 def sender_of_relative(key: str) -> str | None:
-    """``SENDER`` of a ``FLEET/ROBOT/rel/in/SENDER`` key, ``ROBOT`` of a ``FLEET/ROBOT/rel/out`` key, else ``None``."""
+    """``SENDER`` of a ``FLEET/ROBOT/rel/in/SENDER`` key, ``ROBOT`` of a ``FLEET/ROBOT/rel/out`` or
+    ``FLEET/ROBOT/rel/near/CX/CY`` key, else ``None``."""
     parts = key.split("/")
     if len(parts) == 5 and parts[2:4] == ["rel", "in"]:
         return parts[4]
+    if len(parts) == 6 and parts[2:4] == ["rel", "near"]:
+        return parts[1]
     return sender_of_rel_out(key)
 
 
@@ -200,6 +226,8 @@ def typename_for(key: str, cmd_vel_typename: str | None = None) -> str | None:
     if len(parts) == 4 and parts[2:] == ["bridge", "status"]:
         return BridgeStatus.TYPENAME
     if len(parts) == 5 and parts[2:4] == ["rel", "in"]:
+        return RelativePosition.TYPENAME
+    if len(parts) == 6 and parts[2:4] == ["rel", "near"]:
         return RelativePosition.TYPENAME
     return None
 

@@ -94,9 +94,10 @@ from agent.peers import (
 )
 from agent.predict import predicted_point
 from agent.process import cpu_seconds
+from agent.region import Cell, Region, RegionSpec, cell_of
 from agent.runner import Periodic
 from agent.safety import AgentFilterStep, SafetyParams, filter_agent
-from agent.transport import Received, Transport
+from agent.transport import Publisher, Received, Transport
 from agent.types import FloatArray, IntArray
 
 HEADING_BOUND_RAD = math.pi + 1e-9
@@ -114,6 +115,9 @@ LATCH_QUERY_S = 2.0
 """How long (s) a starting agent waits for ``triform router --fleet`` to tell it the current shape."""
 TIMES_KEPT = 5000
 """Commands whose :class:`CommandTimes` an agent keeps for its report (the last ones; memory stays bounded)."""
+NEAR_PUBLISHERS = 4
+"""Cells' publishers an agent listening by region keeps declared (the ones it put on last): a robot on a cell's
+edge goes back and forth between a few, and one crossing the arena does not pile them up."""
 
 AgentMode = Literal["arrival", "timer"]
 
@@ -164,6 +168,8 @@ class LocalView:
     latency_s: float = 0.0
     """Delay (s) of the others' messages allowed for beyond their measured age (``safety.latency_s``): each near
     robot's clearance grows by its speed times this."""
+    region: RegionSpec | None = None
+    """How it hears the robots near it by region (:mod:`agent.region`); ``None``: on one pattern (or not at all)."""
 
     @classmethod
     def from_fleet(cls, fleet: Fleet, robot: str) -> LocalView:
@@ -223,6 +229,7 @@ class LocalView:
             safety=s.safety.params() if s.safety.enabled else None,
             clearance_m=tuple(fleet.clearance(robot, n) for n in peers),
             latency_s=s.safety.latency_s,
+            region=fleet.region(),
         )
 
     @property
@@ -794,6 +801,11 @@ class AgentNode:
         self._sources: set[str] = set()
         self._sources_lock = threading.Lock()
         self._follow_sources(v)
+        self._region = None if v.region is None or v.emulated else Region(v.region)
+        self._near_subs: dict[Cell, object] = {}
+        self._near_pubs: dict[Cell, Publisher] = {}
+        """The cells' publishers this agent put on last, the most recent last (at most :data:`NEAR_PUBLISHERS`)."""
+        self.region_moves = 0
         transport.subscribe(keys.shape(v.fleet), self._on_shape)
         for rx in transport.query(keys.shape(v.fleet), latch_timeout_s):  # the current shape, if one was set
             self._on_shape(rx)
@@ -815,7 +827,9 @@ class AgentNode:
     def _follow_sources(self, view: LocalView) -> None:
         """Listen for the relative positions ``view`` needs (kept from earlier shapes too: a subscription more is
         harmless, one missing would leave a neighbour stale)."""
-        wanted = keys.relative_sources(view.fleet, view.robot, view.neighbours, view.emulated, view.safety is not None)
+        wanted = keys.relative_sources(
+            view.fleet, view.robot, view.neighbours, view.emulated, view.safety is not None, view.region is not None
+        )
         with self._sources_lock:
             new = [k for k in wanted if k not in self._sources]
             self._sources.update(new)
@@ -833,6 +847,32 @@ class AgentNode:
         sender = keys.sender_of_relative(rx.key) or ""
         self.core.on_neighbour(sender, rx.payload, rx.received_ns, self.wall_ns())
 
+    def _on_near(self, rx: Received) -> None:
+        sender = keys.sender_of_relative(rx.key) or ""
+        if sender in self.core.view.neighbours:
+            return  # heard on its own key already (the same message)
+        self.core.on_neighbour(sender, rx.payload, rx.received_ns, self.wall_ns())
+
+    def _put_near(self, x: float, y: float, raw: bytes) -> None:
+        """Put the relative position under its cell too, and follow the cells near this robot (by region)."""
+        assert self._region is not None
+        v, spec = self.view, self._region.spec
+        cell = cell_of(x, y, spec.cell_m)
+        pub = self._near_pubs.pop(cell, None) or self.t.publisher(keys.rel_near(v.fleet, v.robot, cell))
+        self._near_pubs[cell] = pub
+        if len(self._near_pubs) > NEAR_PUBLISHERS:
+            self.t.release(self._near_pubs.pop(next(iter(self._near_pubs))))
+        pub.put(raw)
+        changed = self._region.follow(x, y)
+        if changed is None:
+            return
+        added, dropped = changed
+        self.region_moves += 1
+        for c in sorted(added):
+            self._near_subs[c] = self.t.subscribe(keys.near_cell(v.fleet, c), self._on_near)
+        for c in dropped:
+            self.t.unsubscribe(self._near_subs.pop(c))
+
     def published_total(self) -> int:
         return sum(self.t.published().values())
 
@@ -846,7 +886,10 @@ class AgentNode:
         self._pub_u.put(raw)
         sent = time.monotonic_ns()
         if rel is not None:
-            self._pub_rel.put(codec.encode(rel))
+            raw_rel = codec.encode(rel)
+            self._pub_rel.put(raw_rel)
+            if self._region is not None:
+                self._put_near(rel.x, rel.y, raw_rel)
         if times is not None and cmd.pose_seq:
             with self._times_lock:
                 self._times.append(CommandTimes(cmd.pose_seq, *times, encoded, sent))
@@ -917,6 +960,7 @@ class AgentNode:
             "times_ns": {f: [getattr(x, f) for x in times] for f in CommandTimes.__dataclass_fields__},
             "peers": self.core.peers(),
             "loop": self.loop.stats.as_dict(),
+            "region": None if self._region is None else {"cells": len(self._region.cells), "moves": self.region_moves},
             "cpu_s": cpu_seconds(),
             "wall_s": time.monotonic() - self.started,
         }

@@ -102,6 +102,7 @@ class Transport:
         self._declared: list[Any] = []
         self._lock = threading.Lock()
         self._received: dict[str, int] = {}
+        self._released: dict[str, int] = {}
         self.callback_errors = 0
 
     def __enter__(self) -> Transport:
@@ -171,10 +172,14 @@ class Transport:
             return pub
 
     def published(self) -> dict[str, int]:
-        """Messages put so far, per key."""
+        """Messages put so far, per key (released publishers' too)."""
         with self._lock:
             pubs = list(self._publishers.values())
-        return {p.key: p.count for p in pubs if p.count}
+            out = dict(self._released)
+        for p in pubs:
+            if p.count:
+                out[p.key] = out.get(p.key, 0) + p.count
+        return out
 
     def received(self) -> dict[str, int]:
         """Samples delivered to callbacks so far, per key expression subscribed."""
@@ -192,8 +197,9 @@ class Transport:
 
         return run
 
-    def subscribe(self, key_expr: str, callback: Callback) -> None:
-        """Call ``callback`` with every sample matching ``key_expr`` (from Zenoh's threads; keep it short)."""
+    def subscribe(self, key_expr: str, callback: Callback) -> object:
+        """Call ``callback`` with every sample matching ``key_expr`` (from Zenoh's threads; keep it short); returns
+        the subscription, for :meth:`unsubscribe`."""
 
         def on_sample(sample: Any) -> None:
             rx = Received(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic_ns())
@@ -201,7 +207,27 @@ class Transport:
                 self._received[key_expr] = self._received.get(key_expr, 0) + 1
             callback(rx)
 
-        self._declared.append(self.session.declare_subscriber(key_expr, self._guard(key_expr, on_sample)))
+        sub = self.session.declare_subscriber(key_expr, self._guard(key_expr, on_sample))
+        with self._lock:
+            self._declared.append(sub)
+        return sub
+
+    def unsubscribe(self, subscription: object) -> None:
+        """Undeclare a subscription :meth:`subscribe` returned (its callback is not called again)."""
+        with self._lock:
+            if subscription not in self._declared:
+                return
+            self._declared.remove(subscription)
+        subscription.undeclare()  # type: ignore[attr-defined]
+
+    def release(self, publisher: Publisher) -> None:
+        """Undeclare a publisher :meth:`publisher` returned (its count stays in :meth:`published`)."""
+        with self._lock:
+            if self._publishers.get(publisher.key) is not publisher:
+                return
+            self._released[publisher.key] = self._released.get(publisher.key, 0) + publisher.count
+            del self._publishers[publisher.key]
+        publisher._pub.undeclare()
 
     def token(self, key: str) -> None:
         """Declare a liveliness token on ``key``: present while this session lives (gone on exit or crash)."""

@@ -10,7 +10,8 @@ mutual TLS a client without one cannot even connect. Three kinds of identity:
   (rmw_zenoh), and rmw_zenoh graph tokens of entities in its own namespace. It may *receive* only what its
   agent and bridge need (least privilege): its own keys, every robot's relative position ``<fleet>/*/rel/out``
   (its neighbours', and any robot's that comes near it; so every neighbour set a live reshape can give it,
-  whatever formation of the same robots, is already allowed), the operator's channel ``<fleet>/_ops/**``, every
+  whatever formation of the same robots, is already allowed) and under every grid cell ``<fleet>/*/rel/near/**``
+  (proximity by region, :mod:`agent.region`), the operator's channel ``<fleet>/_ops/**``, every
   process's presence token ``<fleet>/*/alive/*``, and its own ROS keys; not another robot's pose, command,
   status or ROS side.
 - an **operator** (``operator``): ``triform fleet stop|resume|shape|move`` and dashboards; publishes only on the
@@ -120,7 +121,8 @@ def fleet_policy(
     domains = sorted({r.domain_id for r in robots})
     for r in robots:
         own = [f"{fleet}/{r.name}/**", *r.ros_keys()]
-        needs = [f"{fleet}/{r.name}/**", keys.all_rel_out(fleet), keys.ops(fleet), keys.all_alive(fleet), *r.ros_keys()]
+        needs = [f"{fleet}/{r.name}/**", keys.all_rel_out(fleet), keys.all_rel_near(fleet), keys.ops(fleet),
+                 keys.all_alive(fleet), *r.ros_keys()]  # fmt: skip
         ids = [f"{r.name}: publish own keys", f"{r.name}: own graph tokens", f"{r.name}: subscribe",
                f"{r.name}: receive", f"{r.name}: routes"]  # fmt: skip
         rules += [

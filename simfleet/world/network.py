@@ -37,21 +37,17 @@ from agent import codec, keys
 from agent.codec import NetworkStatus, RelativePosition
 from agent.errors import CodecError
 from agent.fleetfile import Fleet, LinkFault
-from agent.peers import point_speed_m_s
 from agent.transport import Publisher, Received, Transport
 
 REORDER_HOLD_S = 0.1
 DUPLICATE_SPREAD_S = 0.02
-RELAY_SLACK_M = 0.05
-"""Added (m) to the relay range beyond the motion within a staleness timeout (a message's own spacing)."""
 
 
 def relay_range_m(fleet: Fleet) -> float:
-    """How near (m) a robot must be for the emulator to relay it another robot's messages: ``sensing_range_m``
-    plus twice the fastest control point's travel within the neighbour timeout, plus :data:`RELAY_SLACK_M`."""
-    s = fleet.spec
-    fastest = max(point_speed_m_s(r.model, s.control.L) for r in s.robots)
-    return s.safety.sensing_range_m + 2.0 * fastest * s.timeouts.neighbour_s + RELAY_SLACK_M
+    """How near (m) a robot must be for the emulator to relay it another robot's messages: the hearing range
+    (:func:`agent.region.hearing_range_m`) of the fleet's fastest control point, as agents listening by region
+    hear (:meth:`agent.fleetfile.Fleet.hearing_range_m`)."""
+    return fleet.hearing_range_m()
 
 
 @dataclass

@@ -132,12 +132,13 @@ def test_a_robot_may_publish_its_own_keys_only(certs: Path, router: str) -> None
         base.declare_subscriber("**", seen_by_base)
         tb3_0.declare_subscriber("tb3_0/cmd_vel", seen_by_tb3_0)
         tb3_0.declare_subscriber(f"{FLEET}/*/rel/out", seen_by_tb3_0)
+        tb3_0.declare_subscriber(f"{FLEET}/*/rel/near/2/-1", seen_by_tb3_0)  # a grid cell (proximity by region)
         fence([tb3_1], {"base": base, "tb3_0": tb3_0})  # the subscriptions are at the router before tb3_1 puts
         evil = ["tb3_0/cmd_vel", f"{FLEET}/tb3_0/u", "0/tb3_0/cmd_vel/geometry_msgs::msg::dds_::Twist_/RIHS01_x",
-                "tb3_0/odom", f"{FLEET}/tb3_0/pose"]  # fmt: skip
+                "tb3_0/odom", f"{FLEET}/tb3_0/pose", f"{FLEET}/tb3_0/rel/near/2/-1"]  # fmt: skip
         for key in evil:
             tb3_1.put(key, b"evil")
-        own_1 = ["tb3_1/odom", f"{FLEET}/tb3_1/rel/out"]
+        own_1 = ["tb3_1/odom", f"{FLEET}/tb3_1/rel/out", f"{FLEET}/tb3_1/rel/near/2/-1"]
         for key in own_1:
             tb3_1.put(key, b"ok")
         own_0 = ["tb3_0/odom", f"{FLEET}/tb3_0/rel/out", "0/tb3_0/odom/nav_msgs::msg::dds_::Odometry_/RIHS01_y"]
@@ -148,7 +149,9 @@ def test_a_robot_may_publish_its_own_keys_only(certs: Path, router: str) -> None
         expected_at_base = sorted([*own_0, *own_1, "tb3_0/cmd_vel"])
         must_happen(lambda: set(expected_at_base) <= set(seen_by_base.snapshot()), what="the allowed puts at the base")
         assert seen_by_base.snapshot() == expected_at_base
-        expected_at_tb3_0 = sorted(["tb3_0/cmd_vel", f"{FLEET}/tb3_1/rel/out", f"{FLEET}/tb3_0/rel/out"])
+        expected_at_tb3_0 = sorted(
+            ["tb3_0/cmd_vel", f"{FLEET}/tb3_1/rel/out", f"{FLEET}/tb3_1/rel/near/2/-1", f"{FLEET}/tb3_0/rel/out"]
+        )
         must_happen(
             lambda: set(expected_at_tb3_0) <= set(seen_by_tb3_0.snapshot()),
             what="tb3_0: the base's command and the neighbours' relative positions",
