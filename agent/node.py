@@ -796,8 +796,8 @@ class AgentNode:
         self._times_lock = threading.Lock()
         self.on_arrival = self.on_tick = 0
         """Commands computed on a control point's arrival, and by the fallback tick (or the timer)."""
-        transport.subscribe(keys.pose(v.fleet, v.robot), self._on_pose)
-        transport.subscribe(keys.leader(v.fleet), self._on_leader)
+        transport.subscribe(keys.pose(v.fleet, v.robot), self._on_pose, direct=True)
+        transport.subscribe(keys.leader(v.fleet), self._on_leader, direct=True)
         self._sources: set[str] = set()
         self._sources_lock = threading.Lock()
         self._follow_sources(v)
@@ -834,7 +834,7 @@ class AgentNode:
             new = [k for k in wanted if k not in self._sources]
             self._sources.update(new)
         for key in new:
-            self.t.subscribe(key, self._on_relative)
+            self.t.subscribe(key, self._on_relative, direct=True)
 
     def _on_shape(self, rx: Received) -> None:
         if self.core.on_shape(rx.payload):
@@ -869,7 +869,7 @@ class AgentNode:
         added, dropped = changed
         self.region_moves += 1
         for c in sorted(added):
-            self._near_subs[c] = self.t.subscribe(keys.near_cell(v.fleet, c), self._on_near)
+            self._near_subs[c] = self.t.subscribe(keys.near_cell(v.fleet, c), self._on_near, direct=True)
         for c in dropped:
             self.t.unsubscribe(self._near_subs.pop(c))
 

@@ -197,9 +197,16 @@ class Transport:
 
         return run
 
-    def subscribe(self, key_expr: str, callback: Callback) -> object:
-        """Call ``callback`` with every sample matching ``key_expr`` (from Zenoh's threads; keep it short); returns
-        the subscription, for :meth:`unsubscribe`."""
+    def subscribe(self, key_expr: str, callback: Callback, *, direct: bool = False) -> object:
+        """Call ``callback`` with every sample matching ``key_expr`` (keep it short); returns the subscription, for
+        :meth:`unsubscribe`.
+
+        zenoh-python runs each subscription's callback on a Python thread of its own, fed from the network thread;
+        ``direct`` runs it on the network thread itself instead: no thread per subscription (an agent listening
+        on dozens of grid cells would otherwise hold dozens), no handoff per sample. Only for callbacks that
+        never call Zenoh (a put from the network thread could wait on the queue that thread drains).
+        """
+        import zenoh
 
         def on_sample(sample: Any) -> None:
             rx = Received(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic_ns())
@@ -207,7 +214,8 @@ class Transport:
                 self._received[key_expr] = self._received.get(key_expr, 0) + 1
             callback(rx)
 
-        sub = self.session.declare_subscriber(key_expr, self._guard(key_expr, on_sample))
+        run = self._guard(key_expr, on_sample)
+        sub = self.session.declare_subscriber(key_expr, zenoh.handlers.Callback(run, indirect=False) if direct else run)
         with self._lock:
             self._declared.append(sub)
         return sub

@@ -21,6 +21,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -48,10 +50,25 @@ def main() -> None:
     ap.add_argument("--timeout", type=float, default=300.0, help="seconds after start-up to form")
     ap.add_argument("--no-emulation", action="store_true")
     ap.add_argument("--no-robot-routers", action="store_true")
+    ap.add_argument(
+        "--proximity",
+        choices=["auto", "all", "cells"],
+        default="auto",
+        help="how agents listening directly hear the robots near them (network.proximity)",
+    )
+    ap.add_argument("--sensing-range", type=float, help="safety.sensing_range_m (m; default the fleet file's)")
+    ap.add_argument("--rate", type=float, help="odometry, agent and bridge rates (Hz; default the fleet file's 20)")
     ap.add_argument("--out", type=Path, help="write the report (JSON) here")
     a = ap.parse_args()
     data = bench_fleet(a.robots, "arrival").as_data()
     data["network"]["emulated"] = not a.no_emulation
+    data["network"]["proximity"] = a.proximity
+    if a.rate is not None:
+        data["rates"].update(odom_hz=a.rate, agent_hz=a.rate, bridge_hz=a.rate)
+        gamma = data["safety"]["gamma"]  # the barrier's rate within the longer period: gamma * dt below 1
+        data["safety"]["gamma"] = min(gamma, 0.8 * a.rate)
+    if a.sensing_range is not None:
+        data["safety"]["sensing_range_m"] = a.sensing_range
     fleet = build_fleet(data, f"grid of {a.robots}")
     opts = RunOptions(record=False, start_timeout_s=900.0, pack=a.pack, robot_routers=not a.no_robot_routers)
     t0 = time.monotonic()
@@ -75,12 +92,27 @@ def main() -> None:
         formed_s = time.monotonic() - t1 if formed else None
         err = run.monitor.last_error()
         res = run.finish()
+    rates = [  # relative positions delivered to each agent per second of its life (neighbours' and near ones)
+        sum(n for k, n in r["received"].items() if "/rel/" in k) / r["wall_s"]
+        for r in res.reports.values()
+        if r.get("role") == "agent" and r.get("wall_s")
+    ]
+    states: dict[str, int] = {}  # every agent's cycles by the state it said (why robots do not move)
+    for r in res.reports.values():
+        if r.get("role") == "agent":
+            for k, n in r["counters"]["state_cycles"].items():
+                states[k] = states.get(k, 0) + n
     report: dict[str, Any] = {
         "robots": a.robots,
         "pack": a.pack,
         "processes": len(run.procs.procs),
         "emulated_network": not a.no_emulation,
         "robot_routers": not a.no_robot_routers,
+        "proximity": a.proximity,
+        "region": None if fleet.region() is None else vars(fleet.region()),
+        "sensing_range_m": fleet.spec.safety.sensing_range_m,
+        "gamma": fleet.spec.safety.gamma,
+        "rates_hz": {k: getattr(fleet.spec.rates, k) for k in ("odom_hz", "agent_hz", "bridge_hz")},
         "up_s": round(up_s, 1),
         "formed": formed,
         "formed_after_up_s": None if formed_s is None else round(formed_s, 1),
@@ -89,6 +121,11 @@ def main() -> None:
         "latency_s": latency_summary(res, t0 + up_s),
         "restarts": {k: v for k, v in res.restarts.items() if v},
         "max_rss_mb": {k: round(v) for k, v in sorted(rss.items())},
+        "agent_state_cycles": dict(sorted(states.items())),
+        "relative_positions_per_agent_s": {
+            "median": round(float(np.median(rates)), 1) if rates else None,
+            "max": round(max(rates), 1) if rates else None,
+        },
     }
     print(json.dumps(report, indent=1))
     if a.out:

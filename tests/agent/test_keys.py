@@ -19,6 +19,10 @@ def test_fleet_keys() -> None:
     assert keys.neighbour_source("sq", "tb3_1", "tb3_0", emulated=False) == "sq/tb3_0/rel/out"
     assert keys.sender_of_rel_out("sq/tb3_4/rel/out") == "tb3_4"
     assert keys.sender_of_rel_out("sq/tb3_4/rel/in/tb3_0") is None
+    assert keys.rel_near("sq", "tb3_4", (-2, 3)) == "sq/tb3_4/rel/near/-2/3"
+    assert keys.near_cell("sq", (-2, 3)) == "sq/*/rel/near/-2/3"
+    assert keys.sender_of_relative("sq/tb3_4/rel/near/-2/3") == "tb3_4"
+    assert keys.sender_of_relative("sq/tb3_4/rel/near/-2") is None
 
 
 def test_typename_for_every_key() -> None:
@@ -29,6 +33,7 @@ def test_typename_for_every_key() -> None:
     assert keys.typename_for(keys.command(f, r)) == codec.ControlVelocity.TYPENAME
     assert keys.typename_for(keys.rel_out(f, r)) == codec.RelativePosition.TYPENAME
     assert keys.typename_for(keys.rel_in(f, r, "tb3_1")) == codec.RelativePosition.TYPENAME
+    assert keys.typename_for(keys.rel_near(f, r, (0, -1))) == codec.RelativePosition.TYPENAME
     assert keys.typename_for(keys.agent_status(f, r)) == codec.AgentStatus.TYPENAME
     assert keys.typename_for(keys.bridge_status(f, r)) == codec.BridgeStatus.TYPENAME
     assert keys.typename_for(keys.network_status(f)) == codec.NetworkStatus.TYPENAME

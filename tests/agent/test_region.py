@@ -116,7 +116,9 @@ def test_an_agent_listening_by_region_hears_the_cells_near_it_and_moves_them_wit
         runner.start()
         try:
             must_happen(lambda: (put_pose(0.5), near_cell.matching())[1], what="the agent on the cells near it")
-            assert not far_cell.matching() and own[-1] == "grid/tb3_0/rel/near/0/0"
+            assert not far_cell.matching()
+            must_happen(lambda: (put_pose(0.5), bool(own))[1], what="its own point under its cell")
+            assert own[-1] == "grid/tb3_0/rel/near/0/0"
             for k in range(1, 4):
                 near_cell.put(codec.encode(RelativePosition(far, "fleet", time.time_ns(), k, 2.5, 0.5)))
                 nbr_cell.put(codec.encode(RelativePosition(nbr, "fleet", time.time_ns(), k, 1.5, 0.5)))
