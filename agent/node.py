@@ -636,7 +636,7 @@ class AgentCore:
         clearance grows by the distance it covers in that time."""
         v = shape.view
         assert v.safety is not None
-        rel = (p_i[None, :] - np.array(p_near)).reshape(-1, 2)
+        rel = p_i[None, :] - np.array(p_near, dtype=np.float64).reshape(-1, 2)  # (0, 2) with nobody near
         clearance = np.array(
             [shape.clearance[n] + TIMING_SLACK_M + v.latency_s * s for n, s in zip(near, speeds, strict=True)]
         )

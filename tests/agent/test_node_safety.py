@@ -79,6 +79,14 @@ def test_a_robot_never_heard_is_not_in_range_and_one_heard_near_is() -> None:
     assert core.status(T0, 0).near == core.near
 
 
+def test_with_nobody_within_sensing_range_the_filter_passes_the_law_through() -> None:
+    core = AgentCore(LocalView.from_fleet(fleet(safety={"sensing_range_m": 0.5}), ME))
+    feed(core, 0, 1)  # the neighbours 1 m and 1.4 m away: none near
+    cmd, _ = core.step(MS, wall(MS))
+    assert cmd.state == codec.STATE_RUNNING and core.near == ()
+    assert (cmd.ux, cmd.uy) == (law_alone(MS).ux, law_alone(MS).uy)
+
+
 def test_a_robot_near_that_goes_silent_stops_this_one_until_it_is_heard_again() -> None:
     core = AgentCore(LocalView.from_fleet(fleet(), ME))
     for i in range(10):  # 20 Hz, tb3_3 1.5 m away
