@@ -66,6 +66,11 @@ class Hosted:
     """Endpoints (``None``: the fleet file's router)."""
     report: Path | None
 
+    @property
+    def endpoints(self) -> str:
+        """Where its session connects, as one string (nodes of a process with the same may share a session)."""
+        return "the fleet file's router" if self.connect is None else " ".join(self.connect)
+
 
 def hosted_robots(
     role: str,

@@ -23,7 +23,7 @@ import signal
 import sys
 import threading
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -109,6 +109,9 @@ class NodeSpec:
     config: zenoh.Config
     start: Callable[[Transport], Node]
     report: Path | None = None
+    share: str | None = None
+    """Nodes of one process with the same ``share`` (their endpoints) run on one session (:meth:`Transport.share`);
+    ``None``: a session of its own."""
 
 
 def run_node(name: str, config: zenoh.Config, start: Callable[[Transport], Node], report: Path | None) -> None:
@@ -122,22 +125,57 @@ def run_node(name: str, config: zenoh.Config, start: Callable[[Transport], Node]
 
 
 def run_nodes(specs: Sequence[NodeSpec]) -> None:
-    """Host every node of ``specs`` in this process until SIGTERM/SIGINT, each on a session of its own.
+    """Host every node of ``specs`` in this process until SIGTERM/SIGINT, each on a session of its own or, nodes
+    with the same :attr:`NodeSpec.share`, on one session (each its own share of it, :meth:`Transport.share`).
 
-    Each node lives in a thread of its own (named after it) with its own session, keys, liveliness tokens and
-    state; they share the process and its stop event only. A node whose thread raises stops every other node
+    Each node lives in a thread of its own (named after it) with its own keys, liveliness tokens and state; they
+    share the process, its stop event and perhaps a session only. A node whose thread raises stops every other node
     (each sends what a stopping node sends and writes its report) and the first exception is raised here once
     all have ended, so the process exits non-zero and its supervisor restarts the whole of it: no node runs on
     beside a dead sibling unnoticed. Should the others then not end within :data:`EXIT_GRACE_S`, every thread's
     stack is printed and the process exits (code 1), as when a signal asked it to stop.
     """
+    from agent.transport import Transport, TransportStopped
+
     stop = stop_on_signals()
     failures: list[tuple[str, BaseException]] = []
     lock = threading.Lock()
+    groups: dict[str, list[NodeSpec]] = {}
+    for spec in specs:
+        if spec.share is not None:
+            groups.setdefault(spec.share, []).append(spec)
+    sessions: dict[str, Transport] = {}
+    with contextlib.ExitStack() as stack:
+        try:
+            for key, group in groups.items():
+                if len(group) > 1:
+                    t = Transport(group[0].config, f"{len(group)} nodes on {key}", stop=stop)
+                    sessions[key] = stack.enter_context(t)
+        except TransportStopped:
+            return
+        _run_threads(specs, stop, failures, lock, sessions)
+    if failures:
+        for name, exc in failures[1:]:
+            print(f"{name} failed as well:", file=sys.stderr)
+            traceback.print_exception(exc, file=sys.stderr)
+        if len(specs) > 1:
+            print(f"{failures[0][0]} failed; every node of this process stopped", file=sys.stderr, flush=True)
+        raise failures[0][1]
+
+
+def _run_threads(
+    specs: Sequence[NodeSpec],
+    stop: threading.Event,
+    failures: list[tuple[str, BaseException]],
+    lock: threading.Lock,
+    sessions: Mapping[str, Transport],
+) -> None:
+    """Each node of ``specs`` in a thread of its own (on its group's session of ``sessions``, if any) until all
+    have ended; the first to fail stops the others."""
 
     def life(spec: NodeSpec) -> None:
         try:
-            run_one(spec, stop)
+            run_one(spec, stop, sessions.get(spec.share) if spec.share is not None else None)
         except BaseException as exc:
             with lock:
                 failures.append((spec.name, exc))
@@ -150,22 +188,16 @@ def run_nodes(specs: Sequence[NodeSpec]) -> None:
         th.start()
     for th in threads:
         th.join()
-    if failures:
-        for name, exc in failures[1:]:
-            print(f"{name} failed as well:", file=sys.stderr)
-            traceback.print_exception(exc, file=sys.stderr)
-        if len(specs) > 1:
-            print(f"{failures[0][0]} failed; every node of this process stopped", file=sys.stderr, flush=True)
-        raise failures[0][1]
 
 
-def run_one(spec: NodeSpec, stop: threading.Event) -> None:
-    """One node's life on its own session: built, run until ``stop``, its report written, then closed."""
+def run_one(spec: NodeSpec, stop: threading.Event, session: Transport | None = None) -> None:
+    """One node's life on its own session (or on its share of ``session``): built, run until ``stop``, its report
+    written, then closed."""
     from agent.transport import Transport, TransportStopped
 
     with (
         contextlib.suppress(TransportStopped),
-        Transport(spec.config, spec.name, stop=stop) as t,
+        Transport(spec.config, spec.name, stop=stop) if session is None else session.share(spec.name) as t,
         contextlib.closing(spec.start(t)) as node,
     ):
         node.run(stop)

@@ -27,8 +27,8 @@ def run_agent(fleet_name: str, robot: str, connect: list[str] | None, report: Pa
 
 
 def run_agents(fleet_name: str, hosted: list[Hosted], safety: bool = True) -> None:
-    """:func:`run_agent` for each robot of ``hosted`` in this one process, each on a session of its own
-    (:func:`agent.process.run_nodes`)."""
+    """:func:`run_agent` for each robot of ``hosted`` in this one process, those connecting to the same endpoints on
+    one session (:func:`agent.process.run_nodes`): an agent uses nothing of its session but keys of its own."""
     from agent.fleetfile import Fleet, load_fleet
     from agent.node import AgentNode, LocalView
     from agent.process import NodeSpec, run_nodes
@@ -46,7 +46,7 @@ def run_agents(fleet_name: str, hosted: list[Hosted], safety: bool = True) -> No
             return AgentNode(view, t, reshape=reshaper(fleet, h.robot))
 
         cfg = node_config(fleet.spec.zenoh, h.connect, source=fleet.source)
-        return NodeSpec(f"agent {h.robot}", cfg, start, h.report)
+        return NodeSpec(f"agent {h.robot}", cfg, start, h.report, share=h.endpoints)
 
     specs = [spec(h, fleet) for h in hosted]
     run_nodes(specs)

@@ -103,15 +103,28 @@ class Transport:
         self._lock = threading.Lock()
         self._received: dict[str, int] = {}
         self._released: dict[str, int] = {}
+        self._shared = False
         self.callback_errors = 0
+
+    def share(self, name: str) -> Transport:
+        """A transport of its own (publishers, subscriptions, tokens, counts) on this one's open session: several
+        nodes of one process talk through one session, so the router sends a sample they all want once. Leaving
+        it undeclares what it declared; the session stays open until this transport closes."""
+        child = Transport(self._config, name, stop=self._stop)
+        child._session, child._shared = self.session, True
+        return child
 
     def __enter__(self) -> Transport:
         """Open the session, retrying while no router answers (each attempt waits up to 1 s).
 
         Gives up with :class:`TransportError` after ``connect_timeout_s`` (``None``: never), or with
         :class:`TransportStopped` as soon as ``stop`` is set, so a process stays stoppable while it connects.
+        A transport from :meth:`share` is open already.
         """
         import zenoh
+
+        if self._shared:
+            return self
 
         end = None if self._connect_timeout_s is None else time.monotonic() + self._connect_timeout_s
         while True:
@@ -145,7 +158,8 @@ class Transport:
         for pub in self._publishers.values():
             with contextlib.suppress(Exception):
                 pub._pub.undeclare()
-        session.close()
+        if not self._shared:
+            session.close()
 
     @property
     def session(self) -> zenoh.Session:

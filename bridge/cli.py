@@ -192,8 +192,9 @@ def run_bridge(
 
 
 def run_bridges(fleet_name: str, hosted: list[Hosted], state_dir: Path | None = None) -> None:
-    """:func:`run_bridge` for each robot of ``hosted`` in this one process, each on a session of its own
-    (:func:`agent.process.run_nodes`)."""
+    """:func:`run_bridge` for each robot of ``hosted`` in this one process (:func:`agent.process.run_nodes`): the
+    robots behind zenoh-bridge-ros2dds (plain keys) that connect to the same endpoints on one session, the others
+    on a session each (an rmw_zenoh or DDS link's graph entities name their session)."""
     from agent.fleetfile import load_fleet
     from agent.process import NodeSpec, run_nodes
     from agent.zconfig import node_config
@@ -207,7 +208,8 @@ def run_bridges(fleet_name: str, hosted: list[Hosted], state_dir: Path | None = 
             return BridgeNode(fleet, h.robot, t, state_dir=state_dir)
 
         cfg = node_config(fleet.spec.zenoh, h.connect, source=fleet.source)
-        return NodeSpec(f"bridge {h.robot}", cfg, start, h.report)
+        share = h.endpoints if fleet.robot(h.robot).backend == "ros2dds" else None  # plain keys only: see below
+        return NodeSpec(f"bridge {h.robot}", cfg, start, h.report, share=share)
 
     run_nodes([spec(h) for h in hosted])
 

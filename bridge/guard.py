@@ -302,8 +302,9 @@ def run_guard(fleet_name: str, robot: str, connect: list[str] | None, report: Pa
 
 
 def run_guards(fleet_name: str, hosted: list[Hosted]) -> None:
-    """:func:`run_guard` for each robot of ``hosted`` in this one process, each on a session of its own
-    (:func:`agent.process.run_nodes`)."""
+    """:func:`run_guard` for each robot of ``hosted`` in this one process (:func:`agent.process.run_nodes`): the
+    robots behind zenoh-bridge-ros2dds (plain keys) that connect to the same endpoints on one session, the others
+    on a session each (an rmw_zenoh or DDS link's graph entities name their session)."""
     from agent.fleetfile import load_fleet
     from agent.process import NodeSpec, run_nodes
     from agent.zconfig import node_config
@@ -317,7 +318,8 @@ def run_guards(fleet_name: str, hosted: list[Hosted]) -> None:
             return GuardNode(fleet, h.robot, t)
 
         cfg = node_config(fleet.spec.zenoh, h.connect, source=fleet.source)
-        return NodeSpec(f"guard {h.robot}", cfg, start, h.report)
+        share = h.endpoints if fleet.robot(h.robot).backend == "ros2dds" else None  # plain keys only: see below
+        return NodeSpec(f"guard {h.robot}", cfg, start, h.report, share=share)
 
     run_nodes([spec(h) for h in hosted])
 
