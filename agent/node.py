@@ -796,8 +796,8 @@ class AgentNode:
         self._times_lock = threading.Lock()
         self.on_arrival = self.on_tick = 0
         """Commands computed on a control point's arrival, and by the fallback tick (or the timer)."""
-        transport.subscribe(keys.pose(v.fleet, v.robot), self._on_pose, direct=True)
-        transport.subscribe(keys.leader(v.fleet), self._on_leader, direct=True)
+        transport.subscribe(keys.pose(v.fleet, v.robot), self._on_pose)
+        transport.subscribe(keys.leader(v.fleet), self._on_leader)
         self._sources: set[str] = set()
         self._sources_lock = threading.Lock()
         self._follow_sources(v)
@@ -834,7 +834,7 @@ class AgentNode:
             new = [k for k in wanted if k not in self._sources]
             self._sources.update(new)
         for key in new:
-            self.t.subscribe(key, self._on_relative, direct=True)
+            self.t.subscribe(key, self._on_relative)
 
     def _on_shape(self, rx: Received) -> None:
         if self.core.on_shape(rx.payload):

@@ -319,11 +319,11 @@ class FleetRun:
             self.recorder = Recorder(self.out / "bag", self.fleet, self.transport, scene=True)
             self.recorder.add_listener(self.monitor.on_message)
         else:
-            for r in self.fleet.robot_names:  # direct: a thread per robot's key would load a large fleet's machine
-                self.transport.subscribe(keys.odom(r), self._observe_odometry, direct=True)
-                self.transport.subscribe(keys.pose(self.fleet.name, r), self._observe_pose, direct=True)
+            for r in self.fleet.robot_names:
+                self.transport.subscribe(keys.odom(r), self._observe_odometry)
+                self.transport.subscribe(keys.pose(self.fleet.name, r), self._observe_pose)
             for key in self.monitor.map_keys:
-                self.transport.subscribe(key, self._observe_map_pose, direct=True)
+                self.transport.subscribe(key, self._observe_map_pose)
         self.transport.watch_liveliness(keys.all_alive(self.fleet.name), self.monitor.on_alive)
         if self.opt.robots == "sim":
             self.procs.start("simfleet", "sim", self._args("simfleet"))
