@@ -219,9 +219,9 @@ class Transport:
         ``direct`` runs it on the network thread itself instead: no thread per subscription (an agent listening
         on dozens of grid cells would otherwise hold dozens). Only for callbacks that never call Zenoh (a put
         from the network thread could wait on the queue that thread drains), and not where latency counts: on
-        this 2-core machine 24 robots' agents with their own point and neighbours direct gave a command
-        latency of 21.6 / 201 ms (p50 / p99) against 15.5 / 102 ms with a thread each (``bench_runtime.py --sizes
-        24 --modes arrival``), the network thread waiting for the interpreter.
+        this 2-core machine, 24 robots with the agents' own point, neighbours and leader and the fleet monitor
+        direct gave a command latency of 21.6 / 201 ms (p50 / p99) against 15.5 / 102 ms with a thread each, one
+        run each (``bench_runtime.py --sizes 24 --modes arrival``): the network thread waits for the interpreter.
         """
         import zenoh
 
