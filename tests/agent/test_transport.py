@@ -47,3 +47,28 @@ def test_a_failing_callback_is_counted_not_fatal() -> None:
         pub.put(b"good")
         must_happen(lambda: ok == [b"good"], what="the sample after the failing one")
         assert b.callback_errors == 1
+
+
+def test_shares_of_one_session_count_their_own_and_leave_it_open_for_the_others() -> None:
+    got: dict[str, list[str]] = {"a": [], "b": []}
+    with router_session() as ep, client(ep, "process") as shared, client(ep, "other") as other:
+        a, b = shared.share("a"), shared.share("b")
+        sub_a = a.subscribe("t/x", lambda rx: got["a"].append(rx.key))
+        b.subscribe("t/*", lambda rx: got["b"].append(rx.key), direct=True)
+        a.token("t/alive/a")
+        b.token("t/alive/b")
+        alive: dict[str, bool] = {}
+        other.watch_liveliness("t/alive/*", lambda key, up: alive.__setitem__(key, up))
+        pub = other.publisher("t/x")
+        must_happen(lambda: pub.matching() and len(alive) == 2, what="both shares' subscriptions and tokens")
+        a.publisher("t/y").put(b"from a")  # a share's put reaches the other share of the same session
+        pub.put(b"1")
+        must_happen(lambda: got["a"] == ["t/x"] and sorted(got["b"]) == ["t/x", "t/y"], what="each its samples")
+        assert a.published() == {"t/y": 1} and b.published() == {}
+        assert a.received() == {"t/x": 1} and b.received() == {"t/*": 2}
+        a.unsubscribe(sub_a)
+        a.close()  # undeclares a's token and subscription only
+        must_happen(lambda: alive == {"t/alive/a": False, "t/alive/b": True}, what="a's token gone, b's kept")
+        pub.put(b"2")
+        must_happen(lambda: got["b"].count("t/x") == 2, what="b still hearing")
+        assert got["a"] == ["t/x"]
