@@ -13,7 +13,9 @@ Why nothing near is missed: a robot whose last message places it within the hear
 within hearing range plus hysteresis of the anchor, so the cell of that message is one listened on. The hearing
 range is the one the network emulator relays within (:func:`hearing_range_m`): the sensing range plus how far two
 robots can move within a staleness timeout, so the last message heard from a robot leaving it places that robot
-outside the sensing range (an agent stops for a robot that goes silent inside it).
+outside the sensing range (an agent stops for a robot that goes silent inside it). An agent chooses its first cells
+with its first own point, so, as with one pattern for the whole fleet, the robots near it are known to it from their
+first messages after that (a period later); until then it knows its neighbours only.
 """
 
 from __future__ import annotations
