@@ -186,6 +186,7 @@ zenoh:
       key_exprs:
       - square/tb3_0/**
       - square/*/rel/out
+      - square/*/rel/near/**
       - square/_ops/**
       - square/*/alive/*
       - tb3_0/**
@@ -203,6 +204,7 @@ zenoh:
       key_exprs:
       - square/tb3_0/**
       - square/*/rel/out
+      - square/*/rel/near/**
       - square/_ops/**
       - square/*/alive/*
       - tb3_0/**
@@ -246,6 +248,7 @@ zenoh:
       key_exprs:
       - square/tb3_1/**
       - square/*/rel/out
+      - square/*/rel/near/**
       - square/_ops/**
       - square/*/alive/*
       - tb3_1/**
@@ -259,6 +262,7 @@ zenoh:
       key_exprs:
       - square/tb3_1/**
       - square/*/rel/out
+      - square/*/rel/near/**
       - square/_ops/**
       - square/*/alive/*
       - tb3_1/**
@@ -300,6 +304,7 @@ zenoh:
       key_exprs:
       - square/tb3_2/**
       - square/*/rel/out
+      - square/*/rel/near/**
       - square/_ops/**
       - square/*/alive/*
       - tb3_2/**
@@ -313,6 +318,7 @@ zenoh:
       key_exprs:
       - square/tb3_2/**
       - square/*/rel/out
+      - square/*/rel/near/**
       - square/_ops/**
       - square/*/alive/*
       - tb3_2/**
@@ -354,6 +360,7 @@ zenoh:
       key_exprs:
       - square/tb3_3/**
       - square/*/rel/out
+      - square/*/rel/near/**
       - square/_ops/**
       - square/*/alive/*
       - tb3_3/**
@@ -367,6 +374,7 @@ zenoh:
       key_exprs:
       - square/tb3_3/**
       - square/*/rel/out
+      - square/*/rel/near/**
       - square/_ops/**
       - square/*/alive/*
       - tb3_3/**
@@ -530,6 +538,8 @@ zenoh:
       - monitor
 network:
   emulated: false
+  proximity: auto
+  cell_m: null
   seed: 1
   default:
     loss: 0.0

@@ -151,6 +151,8 @@ zenoh:
   access_control: null
 network:
   emulated: false
+  proximity: auto
+  cell_m: null
   seed: 1
   default:
     loss: 0.0

@@ -144,6 +144,8 @@ zenoh:
   mode: client
 network:
   emulated: false
+  proximity: auto
+  cell_m: null
   seed: 1
   default:
     loss: 0.0
