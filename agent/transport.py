@@ -211,9 +211,16 @@ class Transport:
 
         return run
 
-    def subscribe(self, key_expr: str, callback: Callback, *, direct: bool = False) -> object:
+    def subscribe(self, key_expr: str, callback: Callback, *, direct: bool = False, newest: bool = False) -> object:
         """Call ``callback`` with every sample matching ``key_expr`` (keep it short); returns the subscription, for
         :meth:`unsubscribe`.
+
+        ``newest``: only the newest sample waits for the callback (a ring of one at the Zenoh layer, drained by a
+        thread of this subscription's own): a callback that falls behind gets the latest sample next, not a backlog
+        of older ones. Otherwise every sample waits its turn however late it gets (1,000 samples put in 21 ms to a
+        callback taking 5 ms: the last one called 5.2 s later; with ``newest``, 11 called, the last 57 ms after
+        the first put). For a key whose samples supersede each other (one sender's latest state), never for a
+        pattern over several senders.
 
         zenoh-python runs each subscription's callback on a Python thread of its own, fed from the network thread;
         ``direct`` runs it on the network thread itself instead: no thread per subscription (an agent listening
@@ -232,7 +239,20 @@ class Transport:
             callback(rx)
 
         run = self._guard(key_expr, on_sample)
-        sub = self.session.declare_subscriber(key_expr, zenoh.handlers.Callback(run, indirect=False) if direct else run)
+        sub: object
+        if newest:
+            ring = self.session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(1))
+
+            def drain() -> None:
+                for sample in ring:  # ends once the subscription is undeclared
+                    run(sample)
+
+            threading.Thread(target=drain, name=f"{self.name}: {key_expr}", daemon=True).start()
+            sub = ring
+        else:
+            sub = self.session.declare_subscriber(
+                key_expr, zenoh.handlers.Callback(run, indirect=False) if direct else run
+            )
         with self._lock:
             self._declared.append(sub)
         return sub

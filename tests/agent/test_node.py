@@ -235,7 +235,7 @@ class RecordingTransport:
         self.publishers.append(key)
         return None
 
-    def subscribe(self, key: str, cb: Any, direct: bool = False) -> None:
+    def subscribe(self, key: str, cb: Any, direct: bool = False, newest: bool = False) -> None:
         self.subscribed.append(key)
 
     def token(self, key: str) -> None:
@@ -416,7 +416,7 @@ class LoopbackTransport:
     def publisher(self, key: str) -> Any:
         return self.Pub(self.put.setdefault(key, []))
 
-    def subscribe(self, key: str, cb: Any, direct: bool = False) -> None:
+    def subscribe(self, key: str, cb: Any, direct: bool = False, newest: bool = False) -> None:
         self.callbacks[key] = cb
 
     def token(self, key: str) -> None:

@@ -72,3 +72,33 @@ def test_shares_of_one_session_count_their_own_and_leave_it_open_for_the_others(
         pub.put(b"2")
         must_happen(lambda: got["b"].count("t/x") == 2, what="b still hearing")
         assert got["a"] == ["t/x"]
+
+
+def test_a_newest_only_subscription_hands_a_slow_callback_the_latest_sample_not_a_backlog() -> None:
+    import threading
+
+    got: list[bytes] = []
+    release = threading.Event()
+
+    def slow(rx: Received) -> None:
+        got.append(rx.payload)
+        release.wait(10)  # holds the first sample's turn until every other one has been put
+
+    with router_session() as ep, client(ep, "slow") as a, client(ep, "fast") as b:
+        sub = a.subscribe("t/state", slow, newest=True)
+        pub = b.publisher("t/state")
+        must_happen(pub.matching, what="the subscription at the router")
+        pub.put(b"0")
+        must_happen(lambda: got == [b"0"], what="the first sample in the callback")
+        for k in range(1, 201):
+            pub.put(str(k).encode())
+        fence = b.publisher("t/fence")
+        seen: list[str] = []
+        a.subscribe("t/fence", lambda rx: seen.append(rx.key))
+        must_happen(fence.matching, what="the fence's subscription")
+        fence.put(b"after")  # the same route: once it is in, every state put before it is too
+        must_happen(lambda: seen == ["t/fence"], what="the fence")
+        release.set()
+        must_happen(lambda: got[-1] == b"200", what="the newest sample")
+        assert got == [b"0", b"200"]  # the 199 between them superseded while the callback was busy
+        a.unsubscribe(sub)
