@@ -217,10 +217,8 @@ class Transport:
 
         ``newest``: only the newest sample waits for the callback (a ring of one at the Zenoh layer, drained by a
         thread of this subscription's own): a callback that falls behind gets the latest sample next, not a backlog
-        of older ones. Otherwise every sample waits its turn however late it gets (1,000 samples put in 21 ms to a
-        callback taking 5 ms: the last one called 5.2 s later; with ``newest``, 11 called, the last 57 ms after
-        the first put). For a key whose samples supersede each other (one sender's latest state), never for a
-        pattern over several senders.
+        of older ones (otherwise every sample waits its turn, however late that makes it). For a key whose samples
+        supersede each other (one sender's latest state), never for a pattern over several senders.
 
         zenoh-python runs each subscription's callback on a Python thread of its own, fed from the network thread;
         ``direct`` runs it on the network thread itself instead: no thread per subscription (an agent listening
