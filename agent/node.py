@@ -796,7 +796,7 @@ class AgentNode:
         self._times_lock = threading.Lock()
         self.on_arrival = self.on_tick = 0
         """Commands computed on a control point's arrival, and by the fallback tick (or the timer)."""
-        transport.subscribe(keys.pose(v.fleet, v.robot), self._on_pose, newest=True)
+        transport.subscribe(keys.pose(v.fleet, v.robot), self._on_pose)
         transport.subscribe(keys.leader(v.fleet), self._on_leader)
         self._sources: set[str] = set()
         self._sources_lock = threading.Lock()

@@ -88,7 +88,7 @@ class BridgeNode:
         transport.subscribe(keys.operator_command(fleet.name), self._on_operator)
         transport.watch_liveliness(keys.stop_channel(fleet.name), lambda key, heard: self.core.on_stop_channel(heard))
         transport.subscribe(
-            keys.command(fleet.name, robot), lambda rx: self.core.on_command(rx.payload, rx.received_ns), newest=True
+            keys.command(fleet.name, robot), lambda rx: self.core.on_command(rx.payload, rx.received_ns)
         )
         self.link.set_odometry_handler(self.core.on_odometry)
         if self.link_pose is not None:
