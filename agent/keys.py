@@ -100,9 +100,9 @@ def relative_sources(
 ) -> list[str]:
     """Every key ``robot``'s agent listens on for relative positions at all times: its neighbours'
     (:func:`neighbour_source`), or with ``near`` (the safety filter on) one pattern that takes in every robot of the
-    fleet as well, unless by region (``cells``, not emulated), where the cells near it come and go
-    (:func:`near_cell`) and only the neighbours' keys stay."""
-    if not near or (cells and not emulated):
+    fleet as well, unless by region (``cells``; never through the emulator, :meth:`agent.fleetfile.Fleet.region`),
+    where the cells near it come and go (:func:`near_cell`) and only the neighbours' keys stay."""
+    if not near or cells:
         return [neighbour_source(fleet, robot, n, emulated) for n in neighbours]
     return [f"{fleet}/{robot}/rel/in/*" if emulated else all_rel_out(fleet)]
 

@@ -801,7 +801,7 @@ class AgentNode:
         self._sources: set[str] = set()
         self._sources_lock = threading.Lock()
         self._follow_sources(v)
-        self._region = None if v.region is None or v.emulated else Region(v.region)
+        self._region = None if v.region is None else Region(v.region)
         self._near_subs: dict[Cell, object] = {}
         self._near_pubs: dict[Cell, Publisher] = {}
         """The cells' publishers this agent put on last, the most recent last (at most :data:`NEAR_PUBLISHERS`)."""

@@ -193,11 +193,12 @@ def run_bridge(
 
 def run_bridges(fleet_name: str, hosted: list[Hosted], state_dir: Path | None = None) -> None:
     """:func:`run_bridge` for each robot of ``hosted`` in this one process (:func:`agent.process.run_nodes`): the
-    robots behind zenoh-bridge-ros2dds (plain keys) that connect to the same endpoints on one session, the others
-    on a session each (an rmw_zenoh or DDS link's graph entities name their session)."""
+    robots that connect to the same endpoints on one session where their link allows it
+    (:func:`bridge.link.shares_session`), the others on a session each."""
     from agent.fleetfile import load_fleet
     from agent.process import NodeSpec, run_nodes
     from agent.zconfig import node_config
+    from bridge.link import shares_session
 
     fleet = load_fleet(fleet_name)
 
@@ -208,7 +209,7 @@ def run_bridges(fleet_name: str, hosted: list[Hosted], state_dir: Path | None = 
             return BridgeNode(fleet, h.robot, t, state_dir=state_dir)
 
         cfg = node_config(fleet.spec.zenoh, h.connect, source=fleet.source)
-        share = h.endpoints if fleet.robot(h.robot).backend == "ros2dds" else None  # plain keys only: see below
+        share = h.endpoints if shares_session(fleet.robot(h.robot).backend) else None
         return NodeSpec(f"bridge {h.robot}", cfg, start, h.report, share=share)
 
     run_nodes([spec(h) for h in hosted])

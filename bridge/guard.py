@@ -49,7 +49,7 @@ from agent.fleetfile import Fleet
 from agent.runner import Periodic
 from agent.transport import Transport
 from bridge.errors import LinkError
-from bridge.link import BACKEND_MODULES, LinkSettings, RobotLink, VelocityCommand
+from bridge.link import BACKEND_MODULES, LinkSettings, RobotLink, VelocityCommand, shares_session
 
 log = logging.getLogger(__name__)
 
@@ -303,8 +303,8 @@ def run_guard(fleet_name: str, robot: str, connect: list[str] | None, report: Pa
 
 def run_guards(fleet_name: str, hosted: list[Hosted]) -> None:
     """:func:`run_guard` for each robot of ``hosted`` in this one process (:func:`agent.process.run_nodes`): the
-    robots behind zenoh-bridge-ros2dds (plain keys) that connect to the same endpoints on one session, the others
-    on a session each (an rmw_zenoh or DDS link's graph entities name their session)."""
+    robots that connect to the same endpoints on one session where their link allows it
+    (:func:`bridge.link.shares_session`), the others on a session each."""
     from agent.fleetfile import load_fleet
     from agent.process import NodeSpec, run_nodes
     from agent.zconfig import node_config
@@ -318,7 +318,7 @@ def run_guards(fleet_name: str, hosted: list[Hosted]) -> None:
             return GuardNode(fleet, h.robot, t)
 
         cfg = node_config(fleet.spec.zenoh, h.connect, source=fleet.source)
-        share = h.endpoints if fleet.robot(h.robot).backend == "ros2dds" else None  # plain keys only: see below
+        share = h.endpoints if shares_session(fleet.robot(h.robot).backend) else None
         return NodeSpec(f"guard {h.robot}", cfg, start, h.report, share=share)
 
     run_nodes([spec(h) for h in hosted])

@@ -288,6 +288,12 @@ def robot_namespace(robot: str, options: dict[str, Any]) -> str:
         return robot
 
 
+def shares_session(backend: str) -> bool:
+    """Whether a robot's bridge or guard may share its process's Zenoh session with other robots': only behind
+    zenoh-bridge-ros2dds (plain keys); an rmw_zenoh or DDS link's graph entities name their session."""
+    return backend == "ros2dds"
+
+
 def zenoh_published(backend: str, robot: str, cmd_sent: int) -> dict[str, int]:
     """What a link put on Zenoh keys of the fleet's own router, per key: ``ros2dds``'s ``cmd_vel`` (the other
     backends put cmd_vel on DDS or on rmw_zenoh's keys, which no recording of the fleet counts)."""

@@ -2,11 +2,12 @@
 
 It subscribes to every ``FLEET/ROBOT/rel/out`` and, for each neighbour ``R`` of the sender ``S`` in the
 formation graph, forwards the bytes untouched to ``FLEET/R/rel/in/S`` (see :mod:`agent.keys`). With the safety
-filter on it also forwards them to every other robot ``R`` within :func:`relay_range_m` of ``S``, judged on the
-last position each robot's own message gave (a robot not heard yet is nowhere, and gets nothing but its
-neighbours'). That range is the filter's ``sensing_range_m`` plus how far two robots can move within a staleness
-timeout, so the last message a receiver gets from a robot leaving its range places that robot outside the
-sensing range (a receiver stops for a robot that goes silent inside it). Each directed link ``S -> R``, neighbour
+filter on it also forwards them to every other robot ``R`` within the hearing range
+(:meth:`agent.fleetfile.Fleet.hearing_range_m`) of ``S``, judged on the last position each robot's own message
+gave (a robot not heard yet is nowhere, and gets nothing but its neighbours'). That range is the filter's
+``sensing_range_m`` plus how far two robots can move within a staleness timeout, so the last message a receiver
+gets from a robot leaving its range places that robot outside the sensing range (a receiver stops for a robot that
+goes silent inside it). Each directed link ``S -> R``, neighbour
 or not, has its own faults (the fleet file's ``network.default``, or a ``network.links`` entry):
 
 - ``loss``: the probability a message is dropped;
@@ -41,13 +42,6 @@ from agent.transport import Publisher, Received, Transport
 
 REORDER_HOLD_S = 0.1
 DUPLICATE_SPREAD_S = 0.02
-
-
-def relay_range_m(fleet: Fleet) -> float:
-    """How near (m) a robot must be for the emulator to relay it another robot's messages: the hearing range
-    (:func:`agent.region.hearing_range_m`) of the fleet's fastest control point, as agents listening by region
-    hear (:meth:`agent.fleetfile.Fleet.hearing_range_m`)."""
-    return fleet.hearing_range_m()
 
 
 @dataclass
@@ -112,7 +106,8 @@ class NetworkEmulator:
         overrides = {(o.from_, o.to): o for o in net.links}
         names = fleet.robot_names
         near = fleet.spec.safety.enabled
-        self.relay_range_m = relay_range_m(fleet) if near else 0.0
+        self.relay_range_m = fleet.hearing_range_m() if near else 0.0
+        """How near (m) a robot must be to be relayed another's messages: the range agents listening by region hear."""
         self._where: dict[str, tuple[float, float]] = {}
         """Each robot's control point (m) as its last decodable message of its own gave it."""
         for i, s in enumerate(names):
