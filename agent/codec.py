@@ -13,13 +13,16 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, fields
-from functools import cache
+from functools import cache, reduce
 from importlib import resources
-from typing import Any, Literal, TypeVar
+from operator import attrgetter, itemgetter
+from typing import Any, Literal, TypeVar, get_args
 
 import numpy as np
 
+from agent.cdr import Layout, leaves
 from agent.errors import CodecError
 
 FLEET_PACKAGE = "triform_msgs"
@@ -34,6 +37,8 @@ NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,63}$")
 """A robot or frame name: a ROS 2 namespace segment, also safe as one Zenoh key chunk."""
 
 FRAME_RE = re.compile(r"^[A-Za-z0-9_/.\-]{0,128}$")
+NS = 1_000_000_000
+_ZERO_COVARIANCE = (0.0,) * 36
 
 
 LEGACY_PACKAGE = "triform_msgs_v0"
@@ -80,6 +85,31 @@ def rihs01(typename: str) -> str:
 
 def _serialize(msg: Any, typename: str) -> bytes:
     return bytes(typestore().serialize_cdr(msg, typename))
+
+
+@cache
+def layout(typename: str) -> Layout | None:
+    """The one-struct CDR layout of ``typename`` (:mod:`agent.cdr`), ``None`` if it holds sequences."""
+    found = leaves(typestore(), typename)
+    return None if found is None else Layout(typename, found)
+
+
+@cache
+def _picker(typename: str, paths: tuple[str, ...]) -> Callable[[list[Any]], tuple[Any, ...]]:
+    lay = layout(typename)
+    assert lay is not None and len(paths) > 1
+    return itemgetter(*(lay.index(p) for p in paths))
+
+
+def _pick(raw: bytes | memoryview, typename: str, paths: tuple[str, ...]) -> tuple[Any, ...]:
+    """The values of ``raw``'s leaves at the dotted ``paths`` (``header.stamp.sec``): from its layout when ``raw`` is
+    canonical, else from rosbags' decoding, which raises :class:`CodecError` for what is not a ``typename``."""
+    lay = layout(typename)
+    got = None if lay is None else lay.decode(raw)
+    if got is not None:
+        return _picker(typename, paths)(got)
+    msg = deserialize(raw, typename)
+    return tuple(reduce(getattr, p.split("."), msg) for p in paths)
 
 
 def deserialize(raw: bytes | memoryview, typename: str) -> Any:
@@ -136,26 +166,37 @@ class CmdVel:
 
 def encode_cmd_vel(kind: CmdVelType, linear_x: float, angular_z: float, stamp_ns: int = 0, frame_id: str = "") -> bytes:
     """CDR of a ``geometry_msgs/msg/Twist`` (``kind="Twist"``) or ``TwistStamped`` moving at (v, w)."""
-    ts = typestore()
-    vec = ts.types["geometry_msgs/msg/Vector3"]
-    twist = ts.types[TWIST](linear=vec(x=float(linear_x), y=0.0, z=0.0), angular=vec(x=0.0, y=0.0, z=float(angular_z)))
+    twist = (float(linear_x), 0.0, 0.0, 0.0, 0.0, float(angular_z))
     if kind == "Twist":
-        return _serialize(twist, TWIST)
+        return _layout(TWIST).encode(twist)
     if kind == "TwistStamped":
-        return _serialize(ts.types[TWIST_STAMPED](header=_header(stamp_ns, frame_id), twist=twist), TWIST_STAMPED)
+        sec, nsec = divmod(int(stamp_ns), NS)
+        return _layout(TWIST_STAMPED).encode((sec, nsec, frame_id, *twist))
     raise ValueError(f"cmd_vel type must be Twist or TwistStamped, got {kind!r}")
+
+
+def _layout(typename: str) -> Layout:
+    lay = layout(typename)
+    assert lay is not None, f"{typename} is flat"
+    return lay
 
 
 def decode_cmd_vel(raw: bytes | memoryview, kind: CmdVelType) -> CmdVel:
     """Decode a cmd_vel of ``kind``; every one of the six components must be finite."""
     typename = CMD_VEL_TYPENAMES[kind]
-    msg = deserialize(raw, typename)
-    twist = msg if kind == "Twist" else msg.twist
-    lin, ang = twist.linear, twist.angular
-    _finite(typename, linear_x=lin.x, linear_y=lin.y, linear_z=lin.z, angular_x=ang.x, angular_y=ang.y, angular_z=ang.z)
-    if kind == "Twist":
-        return CmdVel(float(lin.x), float(ang.z))
-    return CmdVel(float(lin.x), float(ang.z), _stamp_ns(msg.header), str(msg.header.frame_id))
+    stamped = kind == "TwistStamped"
+    got = _pick(raw, typename, _TWIST_STAMPED_LEAVES if stamped else _TWIST_LEAVES)
+    comp = dict(zip(_TWIST_COMPONENTS, got[-6:], strict=True))
+    _finite(typename, **comp)
+    if not stamped:
+        return CmdVel(float(comp["linear_x"]), float(comp["angular_z"]))
+    return CmdVel(float(comp["linear_x"]), float(comp["angular_z"]), int(got[0]) * NS + int(got[1]), str(got[2]))
+
+
+_TWIST_COMPONENTS = tuple(f"{a}_{c}" for a in ("linear", "angular") for c in "xyz")
+_TWIST_LEAVES = tuple(f"{a}.{c}" for a in ("linear", "angular") for c in "xyz")
+_HEADER_LEAVES = ("header.stamp.sec", "header.stamp.nanosec", "header.frame_id")
+_TWIST_STAMPED_LEAVES = (*_HEADER_LEAVES, *(f"twist.{p}" for p in _TWIST_LEAVES))
 
 
 @dataclass(frozen=True)
@@ -185,44 +226,56 @@ def quaternion_from_yaw(yaw: float) -> tuple[float, float, float, float]:
 
 def encode_odometry(o: Odometry2D) -> bytes:
     """CDR of a nav_msgs/Odometry as turtlebot3_node publishes it (planar; covariances zero)."""
-    ts = typestore()
-    t = ts.types
-    qx, qy, qz, qw = quaternion_from_yaw(o.yaw)
-    pose = t["geometry_msgs/msg/PoseWithCovariance"](
-        pose=t["geometry_msgs/msg/Pose"](
-            position=t["geometry_msgs/msg/Point"](x=float(o.x), y=float(o.y), z=0.0),
-            orientation=t["geometry_msgs/msg/Quaternion"](x=qx, y=qy, z=qz, w=qw),
-        ),
-        covariance=np.zeros(36, dtype=np.float64),
+    sec, nsec = divmod(int(o.stamp_ns), NS)
+    return _layout(ODOMETRY).encode(
+        (
+            sec,
+            nsec,
+            o.frame_id,
+            o.child_frame_id,
+            float(o.x),
+            float(o.y),
+            0.0,
+            *quaternion_from_yaw(o.yaw),
+            _ZERO_COVARIANCE,
+            float(o.linear_x),
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            float(o.angular_z),
+            _ZERO_COVARIANCE,
+        )
     )
-    vec = t["geometry_msgs/msg/Vector3"]
-    twist = t["geometry_msgs/msg/TwistWithCovariance"](
-        twist=t[TWIST](linear=vec(x=float(o.linear_x), y=0.0, z=0.0), angular=vec(x=0.0, y=0.0, z=float(o.angular_z))),
-        covariance=np.zeros(36, dtype=np.float64),
-    )
-    msg = t[ODOMETRY](header=_header(o.stamp_ns, o.frame_id), child_frame_id=o.child_frame_id, pose=pose, twist=twist)
-    return _serialize(msg, ODOMETRY)
 
 
 def decode_odometry(raw: bytes | memoryview) -> Odometry2D:
     """Decode a nav_msgs/Odometry; position, orientation and twist must be finite, the quaternion non-zero."""
-    msg = deserialize(raw, ODOMETRY)
-    p, q = msg.pose.pose.position, msg.pose.pose.orientation
-    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
-    _finite(ODOMETRY, x=p.x, y=p.y, z=p.z, qx=q.x, qy=q.y, qz=q.z, qw=q.w, linear_x=lin.x, angular_z=ang.z)
-    norm = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
+    sec, nsec, frame, child, x, y, z, qx, qy, qz, qw, lin, ang = _pick(raw, ODOMETRY, _ODOMETRY_LEAVES)
+    _finite(ODOMETRY, x=x, y=y, z=z, qx=qx, qy=qy, qz=qz, qw=qw, linear_x=lin, angular_z=ang)
+    norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
     if not 0.5 < norm < 2.0:
         raise CodecError(f"{ODOMETRY}: orientation quaternion has norm {norm:.3g}, not a rotation")
     return Odometry2D(
-        x=float(p.x),
-        y=float(p.y),
-        yaw=yaw_from_quaternion(q.x / norm, q.y / norm, q.z / norm, q.w / norm),
-        linear_x=float(lin.x),
-        angular_z=float(ang.z),
-        stamp_ns=_stamp_ns(msg.header),
-        frame_id=str(msg.header.frame_id),
-        child_frame_id=str(msg.child_frame_id),
+        x=float(x),
+        y=float(y),
+        yaw=yaw_from_quaternion(qx / norm, qy / norm, qz / norm, qw / norm),
+        linear_x=float(lin),
+        angular_z=float(ang),
+        stamp_ns=int(sec) * NS + int(nsec),
+        frame_id=str(frame),
+        child_frame_id=str(child),
     )
+
+
+_ODOMETRY_LEAVES = (
+    *_HEADER_LEAVES,
+    "child_frame_id",
+    *(f"pose.pose.position.{c}" for c in "xyz"),
+    *(f"pose.pose.orientation.{c}" for c in "xyzw"),
+    "twist.twist.linear.x",
+    "twist.twist.angular.z",
+)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -460,8 +513,67 @@ UINT32_MAX = 2**32 - 1
 _UINT32_MAX = UINT32_MAX
 
 
+@dataclass(frozen=True)
+class _FleetPlan:
+    """A flat fleet type's layout, the getter of its fields after the header (in wire order), and what decoding
+    checks of them: finite floats, robot names."""
+
+    layout: Layout
+    get: Callable[[Any], tuple[Any, ...]]
+    names: tuple[str, ...]
+    floats: tuple[str, ...]
+    robot_names: tuple[str, ...]
+
+
+def _one(get: Callable[[Any], Any]) -> Callable[[Any], tuple[Any, ...]]:
+    def one(m: Any) -> tuple[Any, ...]:
+        return (get(m),)
+
+    return one
+
+
+def _fleet_plan(cls: type[Any]) -> _FleetPlan | None:
+    return _fleet_plans()[cls]
+
+
+@cache
+def _fleet_plans() -> dict[type[Any], _FleetPlan | None]:
+    """Per fleet type, its plan; ``None`` for a type with sequences."""
+    plans: dict[type[Any], _FleetPlan | None] = {}
+    for cls in get_args(FleetMessage):
+        lay = layout(cls.TYPENAME)
+        if lay is None:
+            plans[cls] = None
+            continue
+        assert lay.paths[:3] == ("header.stamp.sec", "header.stamp.nanosec", "header.frame_id")
+        names = lay.paths[3:]
+        assert all("." not in p for p in names), f"{cls.TYPENAME} nests a message beyond its header"
+        get = attrgetter(*names)
+        codes = dict(zip(lay.paths, (code for _, code, _ in lay.leaves), strict=True))
+        plans[cls] = _FleetPlan(
+            lay,
+            get if len(names) > 1 else _one(get),
+            names,
+            tuple(n for n in names if codes[n] in ("f", "d")),
+            tuple(n for n in names if n in _NAME_FIELDS),
+        )
+    return plans
+
+
 def encode(msg: FleetMessage) -> bytes:
     """CDR of a fleet message (its ``TYPENAME``); the header carries ``stamp_ns`` and the frame, if any."""
+    cls = type(msg)
+    plan = _fleet_plan(cls)
+    if plan is None:
+        return _encode_slow(msg)
+    frame_field = _FRAME_FIELD.get(cls)
+    frame = str(getattr(msg, frame_field)) if frame_field else ""
+    sec, nsec = divmod(int(msg.stamp_ns), NS)
+    return plan.layout.encode((sec, nsec, frame, *plan.get(msg)))
+
+
+def _encode_slow(msg: FleetMessage) -> bytes:
+    """:func:`encode` through rosbags: a type with sequences (and the reference the layouts are tested against)."""
     cls = type(msg)
     typename = cls.TYPENAME
     frame_field = _FRAME_FIELD.get(cls)
@@ -494,37 +606,77 @@ def _legacy_relative_position(raw: bytes | memoryview) -> Any:
     raise CodecError(f"{RelativePosition.TYPENAME}: cannot decode {len(raw)} bytes (nor as an earlier format)")
 
 
+def _field_names(cls: type[Any]) -> tuple[str, ...]:
+    return _all_field_names()[cls]
+
+
+@cache
+def _all_field_names() -> dict[type[Any], tuple[str, ...]]:
+    return {cls: tuple(f.name for f in fields(cls)) for cls in get_args(FleetMessage)}
+
+
+def _fleet_msg(raw: bytes | memoryview, typename: str) -> Any:
+    """rosbags' decoding of a fleet message; a RelativePosition may also be of an earlier format."""
+    try:
+        return deserialize(raw, typename)
+    except CodecError:
+        if typename != RelativePosition.TYPENAME:
+            raise
+        return _legacy_relative_position(raw)
+
+
 def decode(raw: bytes | memoryview, cls: type[M]) -> M:
     """Decode and validate a fleet message of class ``cls``; :class:`CodecError` when it is not one."""
+    plan = _fleet_plan(cls)
+    got = None if plan is None else plan.layout.decode(raw)
+    if plan is None or got is None:
+        return _decode_slow(raw, cls)
     typename = cls.TYPENAME
-    try:
-        msg = deserialize(raw, typename)
-    except CodecError:
-        if cls is not RelativePosition:
-            raise
-        msg = _legacy_relative_position(raw)
+    values: dict[str, Any] = dict(zip(plan.names, got[3:], strict=True))
+    values["stamp_ns"] = got[0] * NS + got[1]
+    if frame_field := _FRAME_FIELD.get(cls):
+        _frame(typename, got[2])
+        values[frame_field] = got[2]
+    for name in plan.floats:
+        if not math.isfinite(values[name]):
+            raise CodecError(f"{typename}: {name} is not finite ({values[name]})")
+    for name in plan.robot_names:
+        _name(typename, name, values[name])
+    return _checked(cls, values)
+
+
+def _decode_slow(raw: bytes | memoryview, cls: type[M]) -> M:
+    """:func:`decode` through rosbags: a type with sequences, or a payload that is not canonical CDR."""
+    typename = cls.TYPENAME
+    msg = _fleet_msg(raw, typename)
     frame_field = _FRAME_FIELD.get(cls)
     values: dict[str, Any] = {"stamp_ns": _stamp_ns(msg.header)}
     if frame_field:
         frame = str(msg.header.frame_id)
         _frame(typename, frame)
         values[frame_field] = frame
-    for f in fields(cls):
-        if f.name in values:
+    for name in _field_names(cls):
+        if name in values:
             continue
-        v = getattr(msg, f.name)
+        v = getattr(msg, name)
         if isinstance(v, float):
-            _finite(typename, **{f.name: v})
-        elif f.name in _FLOAT_ARRAYS:
+            _finite(typename, **{name: v})
+        elif name in _FLOAT_ARRAYS:
             v = tuple(float(x) for x in v)
-            _finite(typename, **{f"{f.name}[{j}]": x for j, x in enumerate(v)})
-        elif f.name in _NAME_FIELDS:
-            _name(typename, f.name, v)
+            _finite(typename, **{f"{name}[{j}]": x for j, x in enumerate(v)})
+        elif name in _NAME_FIELDS:
+            _name(typename, name, v)
         elif isinstance(v, list):
             for s in v:
-                _name(typename, f.name, s)
+                _name(typename, name, s)
             v = tuple(v)
-        values[f.name] = v
+        values[name] = v
+    return _checked(cls, values)
+
+
+def _checked(cls: type[M], values: dict[str, Any]) -> M:
+    """The message of ``values`` once the checks beyond single fields pass (states and actions in range, sizes)."""
+    typename = cls.TYPENAME
     if cls is ControlVelocity and not 0 <= values["state"] < len(AGENT_STATES):
         raise CodecError(f"{typename}: state {values['state']} is not one of 0..{len(AGENT_STATES) - 1}")
     if cls is AgentStatus and not 0 <= values["state"] < len(AGENT_STATES):
