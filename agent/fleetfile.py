@@ -487,7 +487,9 @@ def safety_problems(fleet: Fleet) -> list[str]:
     clearance = by_kind[kind[iu], kind[ju]]
     s = fleet.spec
     largest = float(clearance.max(initial=0.0))
-    problems = [f"safety.{p}" for p in s.safety.params().problems(1.0 / s.rates.agent_hz, largest)]
+    problems = [
+        f"safety.{p}" for p in s.safety.params(fleet.formation.n_agents).problems(1.0 / s.rates.agent_hz, largest)
+    ]
     t = fleet.formation.targets
     edges = {(int(x), int(y)) for x, y in np.sort(fleet.formation.edges, axis=1).tolist()}
     target_d = np.hypot(*(t[iu] - t[ju]).T)

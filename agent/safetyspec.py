@@ -6,12 +6,36 @@ plus ``enabled``); :func:`body_clearance` is the one rule for the clearance (m) 
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 
 from agent.defaults import LATENCY_ALLOWANCE_S, MAX_COORD_M, MAX_DURATION_S, MAX_SPEED_M_S, STALE_RANGE_S
 from agent.safety import SafetyParams, pair_clearance
 
 _SAFETY = SafetyParams()
+ESCAPE_SMALL_AGENTS = 12
+"""Formations of at most this many agents escape at :data:`ESCAPE_ANGLE_SMALL_DEG` with ``escape_angle_deg: auto``,
+larger ones at ``SafetyParams.escape_angle_deg`` (90 deg)."""
+ESCAPE_ANGLE_SMALL_DEG = 110.0
+"""The escape turn (deg) of small formations: past the perpendicular, an agent backs off a little as it goes around
+the one that blocks it, and head-on pairs part sooner (docs/safety.md: the rectangle from random starts 84.8% ->
+97.8% holonomic, 89.0% -> 95.8% as Burgers); in a crowd of 30 the same backing off stretches edges until the
+law's field runs away (30-agent disks from random starts: 5 of 40 formed at 90 deg, none at 110)."""
+
+
+def escape_angle_for(n_agents: int) -> float:
+    """The escape turn (deg, clockwise) ``escape_angle_deg: auto`` gives a formation of ``n_agents``."""
+    return ESCAPE_ANGLE_SMALL_DEG if n_agents <= ESCAPE_SMALL_AGENTS else _SAFETY.escape_angle_deg
+
+
+def _escape_angle(v: object) -> object:
+    """``auto`` or an angle strictly between 0 and 180 deg: one message for anything else."""
+    if v == "auto":
+        return v
+    if isinstance(v, int | float) and not isinstance(v, bool) and 0.0 < v < 180.0:
+        return float(v)
+    raise ValueError(f"{v!r} is neither auto nor an angle between 0 and 180 deg")
 
 
 class SafetySpec(BaseModel):
@@ -26,7 +50,11 @@ class SafetySpec(BaseModel):
         default=_SAFETY.sensing_range_m, gt=0.0, le=MAX_COORD_M, description="how far an agent sees (m)"
     )
     escape: bool = Field(default=_SAFETY.escape, description="escape deadlocks by the right-hand rule")
-    escape_angle_deg: float = Field(default=_SAFETY.escape_angle_deg, gt=0.0, lt=180.0, description="clockwise")
+    escape_angle_deg: Annotated[float | Literal["auto"], BeforeValidator(_escape_angle)] = Field(
+        default="auto",
+        description=f"clockwise (deg); auto: {ESCAPE_ANGLE_SMALL_DEG:g} for formations of at most "
+        f"{ESCAPE_SMALL_AGENTS} agents, {_SAFETY.escape_angle_deg:g} above",
+    )
     escape_s: float = Field(default=_SAFETY.escape_s, gt=0.0, le=MAX_DURATION_S, description="longest escape (s)")
     stall_ratio: float = Field(default=_SAFETY.stall_ratio, gt=0.0, lt=1.0)
     stall_speed_mps: float = Field(default=_SAFETY.stall_speed_mps, ge=0.0, le=MAX_SPEED_M_S, description="m/s")
@@ -45,8 +73,12 @@ class SafetySpec(BaseModel):
         "its speed times this (runtime agents)",
     )
 
-    def params(self) -> SafetyParams:
-        return SafetyParams(**self.model_dump(exclude={"enabled", "latency_s"}))
+    def params(self, n_agents: int) -> SafetyParams:
+        """The filter's parameters for a formation of ``n_agents`` (which ``escape_angle_deg: auto`` depends on)."""
+        d = self.model_dump(exclude={"enabled", "latency_s"})
+        if d["escape_angle_deg"] == "auto":
+            d["escape_angle_deg"] = escape_angle_for(n_agents)
+        return SafetyParams(**d)
 
 
 def body_clearance(

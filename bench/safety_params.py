@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import re
 import sys
 import tempfile
 from pathlib import Path
@@ -29,6 +30,8 @@ from agent.safetyspec import SafetySpec
 from simfleet.experiments import runs
 from simfleet.world.scenario import RobotSpec
 
+LARGE = re.compile(r"(grid|disk|letter)-(\d+)")
+"""A large formation by shape and size (``disk-30``): `triform experiment large`'s, from random starts."""
 ROBOTS = {"holonomic": RobotSpec(), "burger": RobotSpec(model="unicycle", L=0.05, v_max=0.22, w_max=2.84)}
 
 
@@ -43,7 +46,7 @@ def variant_common(trials: int, robot: RobotSpec, duration: float, seed: int, se
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("formation", help="a formation file, or a name in configs/formations")
+    ap.add_argument("formation", help="a formation file, a name in configs/formations, or SHAPE-N (disk-30)")
     ap.add_argument("--variants", required=True, help='JSON: {"name": {SafetySpec field: value}, ...}')
     ap.add_argument("--trials", type=int, default=2000)
     ap.add_argument("--robot", choices=sorted(ROBOTS), default="holonomic")
@@ -56,7 +59,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for name, settings in variants.items():
             c = variant_common(a.trials, ROBOTS[a.robot], a.duration, a.seed, settings)
-            res = runs.montecarlo(a.formation, Path(tmp) / f"v{len(report['variants'])}", c, ("proposed",), ("random",))
+            folder = Path(tmp) / f"v{len(report['variants'])}"
+            if (m := LARGE.fullmatch(a.formation)) is not None:  # a large formation, as `triform experiment large`
+                res = runs.large(folder, c, (int(m[2]),), (m[1],), ("proposed",))  # type: ignore[arg-type]
+            else:
+                res = runs.montecarlo(a.formation, folder, c, ("proposed",), ("random",))
             g = res["groups"][0]["summary"]
             t = g["convergence_time_s"]
             row = {

@@ -121,7 +121,9 @@ class BatchSpec:
         if self.order not in (1, 2):
             raise ConfigError("batch", [f"order: {self.order} is not 1 (Euler) or 2 (Heun)"])
         if self.safety.enabled:
-            problems = [f"safety.{p}" for p in self.safety.params().problems(self.dt, self.clearance)]
+            problems = [
+                f"safety.{p}" for p in self.safety.params(self.formation.n_agents).problems(self.dt, self.clearance)
+            ]
             if self.order != 1:
                 problems.append(
                     f"order: {self.order} needs the safety filter off (with it on, each substep holds the filtered "
@@ -287,7 +289,7 @@ def kernel_batch(spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | 
         dt=float(spec.dt),
     )
     view_k = np.repeat(law.edge_k, 2) if measured else law.edge_k
-    sp = spec.safety.params()
+    sp = spec.safety.params(spec.formation.n_agents)
     r = spec.robot
     safety = layout.Safety(
         enabled=enabled,

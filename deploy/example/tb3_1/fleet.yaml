@@ -165,7 +165,7 @@ safety:
   share: 0.5
   sensing_range_m: 2.0
   escape: true
-  escape_angle_deg: 90.0
+  escape_angle_deg: auto
   escape_s: 2.0
   stall_ratio: 0.1
   stall_speed_mps: 0.02

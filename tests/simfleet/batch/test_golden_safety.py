@@ -35,6 +35,9 @@ from simfleet.batch.run import BatchRun, run_batch
 from tests.simfleet.batch.test_golden_results import BLOCK, DURATION_S, NETWORK, TRIALS, UNICYCLE, summary
 
 GOLDEN = Path(__file__).with_name("golden_safety.json")
+GOLDEN_ESCAPE_ANGLE_DEG = 90.0
+"""The escape angle the numbers were computed with (the default then): the file checks the kernels' arithmetic,
+not the choice of defaults."""
 CASES = [
     f"{formation}-{robot}-{network}-{method}"
     for formation, robot, network, method in itertools.product(
@@ -55,7 +58,7 @@ def run_case(name: str) -> BatchRun:
         robot=UNICYCLE if robot == "unicycle" else RobotSpec(),
         duration=DURATION_S,
         network=NETWORK if network == "network" else NetworkSpec(),
-        safety=SafetySpec(enabled=True),
+        safety=SafetySpec(enabled=True, escape_angle_deg=GOLDEN_ESCAPE_ANGLE_DEG),
     )
     seeds = trial_seeds(100 + CASES.index(name), np.arange(TRIALS))
     return run_batch(spec, start_poses("random", f, seeds), seeds, block=BLOCK, workers=1)
