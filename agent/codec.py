@@ -1,7 +1,9 @@
 """Every message on the wire, fleet and ROS, is encoded and decoded here, as CDR through one rosbags typestore.
 
 The typestore is ROS 2 Jazzy's with the fleet's own types (``agent/msg/*.msg``, package ``triform_msgs``)
-registered, so fleet messages are recorded in rosbag2 and viewed in Foxglove like any ROS 2 message.
+registered, so fleet messages are recorded in rosbag2 and viewed in Foxglove like any ROS 2 message. Flat
+messages (every one a control loop carries) go through their one-struct layouts (:mod:`agent.cdr`, read from
+that typestore), and through rosbags whenever a payload is not in their canonical form.
 
 Decoding validates as well as parses: a payload that is not CDR of the expected type, holds a non-finite
 number, a name that is not a robot name, or an out-of-range state raises :class:`agent.errors.CodecError`
