@@ -19,9 +19,9 @@ ESCAPE_SMALL_AGENTS = 12
 larger ones at ``SafetyParams.escape_angle_deg`` (90 deg)."""
 ESCAPE_ANGLE_SMALL_DEG = 110.0
 """The escape turn (deg) of small formations: past the perpendicular, an agent backs off a little as it goes around
-the one that blocks it, and head-on pairs part sooner (docs/safety.md: the rectangle from random starts 84.8% ->
-97.8% holonomic, 89.0% -> 95.8% as Burgers); in a crowd of 30 the same backing off stretches edges until the
-law's field runs away (30-agent disks from random starts: 5 of 40 formed at 90 deg, none at 110)."""
+the one that blocks it, and head-on pairs part sooner (docs/safety.md, the same starts: the rectangle from random
+starts 85.4% -> 98.1% holonomic, 89.9% -> 96.0% as Burgers); in a crowd of 30 the same backing off stretches
+edges until the law's field runs away (30-agent disks from random starts: 5 of 40 formed at 90 deg, none at 110)."""
 
 
 def escape_angle_for(n_agents: int) -> float:
