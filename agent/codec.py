@@ -641,7 +641,7 @@ def decode(raw: bytes | memoryview, cls: type[M]) -> M:
         values[frame_field] = got[2]
     for name in plan.floats:
         if not math.isfinite(values[name]):
-            raise CodecError(f"{typename}: {name} is not finite ({values[name]})")
+            _finite(typename, **{name: values[name]})
     for name in plan.robot_names:
         _name(typename, name, values[name])
     return _checked(cls, values)
