@@ -18,6 +18,7 @@ the field is precisely ``-grad Phi`` (checked by finite differences in the tests
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,10 +26,48 @@ import numpy as np
 from agent.roots import brentq
 from agent.types import FloatArray, IntArray
 
+SINH_CAP_X = 709.0
+"""Largest ``|x|`` :func:`pair_sinh` evaluates; beyond it returns ``sinh(709) ~ 4.1e307`` with the sign of ``x``.
+The law only uses ``1 / sinh^2``, which is 0 from ``|x| ~ 355`` on either way."""
+_LN2_HI = 6.93147180369123816490e-01
+"""ln 2 in two parts (fdlibm's): the first has 32 significant bits, so ``n * _LN2_HI`` is exact for the ``n`` here."""
+_LN2_LO = 1.90821492927058770002e-10
+_INV_LN2 = 1.44269504088896338700e00
+_POW2 = np.ldexp(1.0, np.arange(1024))
+"""``2**n`` for ``n = 0 .. 1023``."""
+_EXPM1_TAYLOR = tuple(1.0 / math.factorial(m) for m in range(13, 1, -1))
+"""``1/13!, 1/12!, ..., 1/2!``: the Taylor coefficients of ``expm1`` on ``|r| <= ln2 / 2`` (the next term is below
+half an ulp)."""
 
-def pair_sinh(dist: FloatArray, k: FloatArray, delta: float) -> FloatArray:
-    """``sinh((|l| - delta) / k)``, the one transcendental of the pair term; elementwise."""
-    return np.sinh((dist - delta) / k)
+
+def pair_sinh(dist: FloatArray | float, k: FloatArray | float, delta: float) -> FloatArray:
+    """``sinh(x)``, ``x = (|l| - delta) / k``: the one transcendental of the pair term, in plain arithmetic within a
+    few ulp; elementwise, on scalars and arrays alike.
+
+    The C library's ``sinh`` (numpy's, and numba's compilation of it) is a call per element that no compiler
+    vectorises, and on some CPUs numpy swaps in another library for it. This one is the same few dozen additions
+    and multiplications everywhere, so it gives the same bits in numpy and in the compiled kernels on every machine,
+    and they run it four to a SIMD register. With ``a = |x| = n ln2 + r``: ``t = expm1(a) = 2^n expm1(r) + (2^n - 1)``
+    (``expm1(r)`` by Taylor, ``2^n`` from a table), then ``sinh(a) = (t + t / (t + 1)) / 2``, a sum of two positive
+    terms (no cancellation for small ``a``). NaN stays NaN; ``|x|`` above :data:`SINH_CAP_X` counts as that.
+    """
+    x = (dist - delta) / k
+    a = np.minimum(np.abs(x), SINH_CAP_X)
+    n = np.fmax(np.floor(a * _INV_LN2 + 0.5), 0.0)
+    r = (a - n * _LN2_HI) - n * _LN2_LO
+    q: FloatArray | float = _EXPM1_TAYLOR[0]
+    for c in _EXPM1_TAYLOR[1:]:
+        q = c + r * q
+    em = r + r * (r * q)
+    p = _POW2[np.int64(n)]
+    t = p * em + (p - 1.0)
+    out: FloatArray = np.copysign(0.5 * (t + t / (t + 1.0)), x)
+    return out
+
+
+def sinh(x: FloatArray | float) -> FloatArray:
+    """``sinh(x)`` as the law computes it (:func:`pair_sinh`, whose ``(x - 0) / 1`` is ``x`` exactly)."""
+    return pair_sinh(x, 1.0, 0.0)
 
 
 def pair_coefficient_from_sinh(s: FloatArray, dist: FloatArray, k: FloatArray, alpha: FloatArray) -> FloatArray:
@@ -254,7 +293,7 @@ def _pair_min_residual(dist: float, k: float, delta: float) -> float:
     x = (dist - delta) / k
     if x > SINH_OVERFLOW_X:
         return float("inf")
-    return float(k * dist * np.sinh(x) ** 2 - 1.0)
+    return float(k * dist * sinh(x) ** 2 - 1.0)
 
 
 def distance_from_k(k: float, delta: float) -> float:

@@ -1,10 +1,11 @@
 """Benchmark of the batch simulator: where the time goes, and what each option costs.
 
-0. The law's one transcendental, ``agent.law.pair_sinh``, per element: numpy (SIMD) against compiled scalar calls.
-1. Profile: one chunk of trials of the paper's hexagon on one thread, each phase of an output step timed with
-   the thread's CPU clock: ``open_step`` (start of the step and the first round's distances), the law's
-   ``pair_sinh`` (numpy), ``close_round`` (field, rates, integrator, and the next round's distances or the
-   end-of-step pair distances), the shape-error samples (``agent.metrics``), and the rest (Python).
+0. The law's one transcendental, ``agent.law.sinh``, per element, against the C library's ``sinh``: each in numpy
+   over an array and compiled in a loop (numba).
+1. Profile: one chunk of trials of the paper's hexagon on one thread, each phase timed with the thread's CPU clock:
+   the output steps' kernels (``kernels.step.advance``: distances, ``pair_sinh``, field, rates, integrator, the
+   end-of-step pair distances), the shape-error samples (``agent.metrics``), the state as arrays for them, and the
+   rest (Python).
 2. Variants of the 10,000-trial hexagon run: threads, integrator order, method, the network model, unicycles.
 3. Cost per agent-step against the number of agents (grid formations, one thread).
 
@@ -70,9 +71,7 @@ def profile(spec: BatchSpec, pose: np.ndarray) -> dict[str, Any]:
 
         setattr(mod, name, timed)
 
-    wrap(kernels_step, "open_step", "open_step (begin, distances)")
-    wrap(law, "pair_sinh", "pair_sinh (numpy)")
-    wrap(kernels_step, "close_round", "close_round (field, integrator, end)")
+    wrap(kernels_step, "advance", "advance (distances, sinh, field, integrator)")
     wrap(batchrun_mod, "shape_error", "shape-error samples (agent.metrics)")
     wrap(batch_mod.BatchSim, "_per_trial", "state to (trials, N, 2) for samples")
     try:
@@ -91,26 +90,34 @@ def profile(spec: BatchSpec, pose: np.ndarray) -> dict[str, Any]:
     return {"trials": len(pose), "cpu_s": total, "ns_per_agent_step": 1e9 * total / agent_steps, "phases": rows}
 
 
-@nb.njit(cache=True)
-def _compiled_pair_sinh(d: np.ndarray, k: np.ndarray, delta: float, out: np.ndarray) -> None:
-    for i in range(d.size):
-        out[i] = _pair_sinh_scalar(d[i], k[i], delta)
+_law_sinh = nb.njit(cache=True, error_model="numpy")(law.pair_sinh)
 
 
-_pair_sinh_scalar = nb.njit(cache=True)(law.pair_sinh)
+@nb.njit(cache=True, error_model="numpy")
+def _compiled_law_sinh(x: np.ndarray, out: np.ndarray) -> None:
+    for i in range(x.size):
+        out[i] = _law_sinh(x[i], 1.0, 0.0)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _compiled_libm_sinh(x: np.ndarray, out: np.ndarray) -> None:
+    for i in range(x.size):
+        out[i] = np.sinh(x[i])
 
 
 def primitives() -> dict[str, float]:
-    """ns per element of ``agent.law.pair_sinh``, best of 7: numpy over an array, and compiled scalar calls (libm)."""
-    d = np.random.default_rng(0).uniform(0.3, 2.0, 90_000)
-    out = np.empty_like(d)
-    k = np.full_like(d, 0.1123)
-    _compiled_pair_sinh(d, k, 0.2, out)
-    law.pair_sinh(d, k, 0.2)
+    """ns per element of ``sinh`` over the arguments a hexagon's pairs see, best of 7: ``agent.law.sinh`` and the C
+    library's, each in numpy and compiled."""
+    x = (np.random.default_rng(0).uniform(0.3, 2.0, 90_000) - 0.2) / 0.1123
+    out = np.empty_like(x)
+    _compiled_law_sinh(x, out)
+    _compiled_libm_sinh(x, out)
     res = {}
     for name, fn in (
-        ("numpy pair_sinh (SIMD)", lambda: law.pair_sinh(d, k, 0.2)),
-        ("compiled scalar pair_sinh (libm sinh)", lambda: _compiled_pair_sinh(d, k, 0.2, out)),
+        ("numpy agent.law.sinh", lambda: law.sinh(x)),
+        ("numpy np.sinh (C library)", lambda: np.sinh(x)),
+        ("compiled agent.law.sinh (SIMD)", lambda: _compiled_law_sinh(x, out)),
+        ("compiled np.sinh (C library, a call each)", lambda: _compiled_libm_sinh(x, out)),
     ):
         best = np.inf
         for _ in range(7):
@@ -118,8 +125,8 @@ def primitives() -> dict[str, float]:
             for _ in range(10):
                 fn()
             best = min(best, time.thread_time() - t0)
-        res[name] = 1e9 * best / (10 * d.size)
-        print(f"{name:>40s}: {res[name]:5.1f} ns per element (best of 7)", flush=True)
+        res[name] = 1e9 * best / (10 * x.size)
+        print(f"{name:>44s}: {res[name]:5.1f} ns per element (best of 7)", flush=True)
     return res
 
 
@@ -246,7 +253,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     result = {
         "loop_agent_steps_per_s": loop_rate,
-        "pair_sinh_ns_per_element": prims,
+        "sinh_ns_per_element": prims,
         "profile": prof,
         "variants": rows,
         "scaling": scaling,

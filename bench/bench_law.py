@@ -27,7 +27,8 @@ import json
 import os
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agent.defaults import configs_dir
 from agent.formation import Formation, load_formation
+from agent import law
 from agent.law import agent_velocity, fleet_field, plan
 from agent.safetyspec import SafetySpec
 from agent.types import FloatArray
@@ -112,17 +114,36 @@ class AgentLoop:
         return u
 
     def run(self, p: FloatArray, steps: int) -> FloatArray:
+        """Euler steps, with numpy's ``np.sinh`` (:func:`c_library_sinh`)."""
         p = p.copy()
-        for _ in range(steps):
-            p = p + DT * self.velocities(p)
+        with c_library_sinh():
+            for _ in range(steps):
+                p = p + DT * self.velocities(p)
         return p
 
 
+@contextmanager
+def c_library_sinh() -> Iterator[None]:
+    """Inside: ``agent.law.pair_sinh`` as numpy's ``np.sinh`` (the C library's), not the law's plain arithmetic.
+
+    The law's own ``sinh`` is a few dozen array operations, made to vectorise when compiled: in numpy it is several
+    times slower than ``np.sinh``. The numpy baselines take the faster one, what a straightforward numpy program
+    would call, so the compiled paths are not measured against a handicapped baseline.
+    """
+    own = law.pair_sinh
+    law.pair_sinh = lambda dist, k, delta: np.sinh((dist - delta) / k)  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        law.pair_sinh = own
+
+
 def numpy_run(f: Formation, p: FloatArray, steps: int) -> FloatArray:
-    """Fixed Euler steps, no bounds: some random starts blow up (overflow is silenced); the timing is the point."""
+    """Fixed Euler steps, no bounds: some random starts blow up (overflow is silenced); the timing is the point.
+    With numpy's ``np.sinh`` (:func:`c_library_sinh`)."""
     fp = plan(f.law_graph())
     p = p.copy()
-    with np.errstate(all="ignore"):
+    with np.errstate(all="ignore"), c_library_sinh():
         for _ in range(steps):
             p = p + DT * fleet_field(p, fp)
     return p

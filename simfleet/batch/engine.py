@@ -1,8 +1,8 @@
 """Batch simulation: many independent fleets at once (trials x agents), under the law of ``agent.law``.
 
 :class:`BatchSim` holds every trial's state in the blocked layout of :mod:`simfleet.batch.kernels.layout` and
-advances all of them one output step ``dt`` at a time: rounds of compiled gathering and summing, with the law's
-:func:`agent.law.pair_sinh` evaluated by numpy over the whole round in between. Holonomic or unicycle robots
+advances all of them one output step ``dt`` at a time, in one compiled call per step (rounds of gathering and
+summing the law's own elementwise functions). Holonomic or unicycle robots
 (commands saturated at the robot's ``v_max``/``w_max``), the proposed method or the conventional one (a
 reconstruction, see ``agent.baseline``: edge tension + virtual relabeling), an optional network model
 (per-link latency, Bernoulli loss with the last value held, sensor noise), and the safety filter of
@@ -23,7 +23,6 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from agent import law as agent_law
 from agent.baseline import relabel_batch
 from agent.defaults import STALE_AFTER_S
 from agent.errors import ConfigError, DomainError
@@ -322,16 +321,11 @@ def kernel_batch(spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | 
             blocks=np.zeros(n_blocks, dtype=np.int64),
             active=np.zeros(n_blocks, dtype=np.bool_),
             dist=np.zeros((n_blocks, view_k.size, lanes)),
+            sinh=np.zeros((n_blocks, view_k.size, lanes)),
             view_k=np.tile(view_k[None, :, None], (n_blocks, 1, lanes)),
             rows=np.zeros((3, ksafe.row_capacity(n))),
         ),
     )
-
-
-def round_sinh(batch: layout.Batch, m: int) -> FloatArray:
-    """:func:`agent.law.pair_sinh` of the first ``m`` rows of the round's distances (numpy, on all at once)."""
-    r = batch.round
-    return agent_law.pair_sinh(r.dist[:m], r.view_k[:m], batch.law.delta)
 
 
 class BatchSim:
@@ -456,8 +450,7 @@ class BatchSim:
     def field(self) -> FloatArray:
         """Every agent's ``pdot`` (T, N, 2) in m/s at the current state, agent order (as each agent measures)."""
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            m = kn.open_field(self._handle)
-            kn.close_field(self._handle, m, round_sinh(self.batch, m))
+            kn.close_field(self._handle, kn.open_field(self._handle))
         return self._per_trial([layout.UX, layout.UY])
 
     # ---- stepping ------------------------------------------------------------------------------------------
@@ -512,7 +505,5 @@ class BatchSim:
         if ref is not None:
             batch.integrator.feed[:] = ref.step_velocity(self.step_index * self.spec.dt, self.spec.dt)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            m = ks.open_step(handle, self.step_index)
-            while m:
-                m = ks.close_round(handle, m, round_sinh(batch, m))
+            ks.advance(handle, self.step_index)
         self.step_index += 1

@@ -26,8 +26,7 @@ from simfleet.batch.kernels import step as ks
 ENTRY_POINTS: tuple[tuple[str, Any], ...] = (
     ("handle", layout._new_handle),
     ("prepare", ks.prepare),
-    ("open_step", ks.open_step),
-    ("close_round", ks.close_round),
+    ("advance", ks.advance),
     ("open_field", kn.open_field),
     ("close_field", kn.close_field),
 )
@@ -71,7 +70,7 @@ def ensure_compiled(report: Callable[[str], None] | None = to_stderr) -> list[Ke
         return []
     from agent.formation import build_formation
     from agent.safetyspec import SafetySpec
-    from simfleet.batch.engine import BatchSpec, kernel_batch, round_sinh
+    from simfleet.batch.engine import BatchSpec, kernel_batch
 
     todo = set(missing())
     say = report if todo and report is not None else None
@@ -102,15 +101,12 @@ def ensure_compiled(report: Callable[[str], None] | None = to_stderr) -> list[Ke
                 handle = layout.handle(batch)
             elif name == "prepare":
                 ks.prepare(handle)
-            elif name == "open_step":
-                m = ks.open_step(handle, 0)
-            elif name == "close_round":
-                while m:
-                    m = ks.close_round(handle, m, round_sinh(batch, m))
+            elif name == "advance":
+                ks.advance(handle, 0)
             elif name == "open_field":
                 m = kn.open_field(handle)
             else:
-                kn.close_field(handle, m, round_sinh(batch, m))
+                kn.close_field(handle, m)
         dt = time.perf_counter() - t0
         out.append(KernelStatus(name, name in todo, dt))
         if say is not None and name in todo:

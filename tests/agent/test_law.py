@@ -9,17 +9,59 @@ import pytest
 
 from agent.formation import load_formation
 from agent.law import (
+    SINH_CAP_X,
     agent_velocity,
     distance_from_k,
     fleet_field,
     k_from_distance,
+    pair_sinh,
     pair_term,
     plan,
     potential,
+    sinh,
 )
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "formations"
 PAPER = ["hexagon", "rectangle", "square", "two-triangles"]
+
+
+def _ulps(got: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``got``'s error in units of the last place of the true ``sinh(x)`` (the C library's ``sinhl`` in 80 bits)."""
+    ref = np.sinh(x.astype(np.longdouble))
+    return np.asarray(np.abs(got.astype(np.longdouble) - ref) / np.spacing(np.abs(ref.astype(np.float64))))
+
+
+@pytest.mark.skipif(np.finfo(np.longdouble).nmant < 63, reason="needs 80-bit long double as the reference")
+def test_the_laws_sinh_is_within_three_ulp_everywhere_it_is_finite() -> None:
+    rng = np.random.default_rng(0)
+    x = np.concatenate([
+        rng.uniform(-1.0, 1.0, 200_000),
+        rng.uniform(-0.35, 0.35, 100_000),
+        rng.uniform(-40.0, 40.0, 200_000),
+        np.copysign(10.0 ** rng.uniform(-300.0, np.log10(SINH_CAP_X), 200_000), rng.uniform(-1, 1, 200_000)),
+        np.arange(-1023, 1024) * np.log(2.0) / 2.0,  # the reduction's boundaries
+    ])  # fmt: skip
+    err = _ulps(sinh(x), x)
+    assert err.max() <= 3.0
+    assert err.mean() < 0.5  # the C library's own mean error on these is about 0.25 ulp
+
+
+def test_the_laws_sinh_is_odd_keeps_signed_zeros_and_nan_and_saturates_past_its_cap() -> None:
+    x = np.random.default_rng(1).uniform(0.0, 50.0, 10_000)
+    assert np.array_equal(sinh(-x), -sinh(x))
+    assert np.signbit(sinh(-0.0)) and sinh(0.0) == 0.0 and not np.signbit(sinh(0.0))
+    assert np.isnan(sinh(np.nan))
+    cap = sinh(SINH_CAP_X)
+    assert np.isfinite(cap) and cap > 1e307
+    assert sinh(np.inf) == cap and sinh(-np.inf) == -cap and sinh(1e6) == cap
+    assert sinh(1e-320) == 1e-320  # subnormal: exact
+
+
+def test_the_laws_sinh_gives_the_same_bits_on_scalars_and_arrays() -> None:
+    x = np.random.default_rng(2).uniform(-30.0, 30.0, 500)
+    assert all(sinh(float(v)) == s for v, s in zip(x, sinh(x), strict=True))
+    d = np.random.default_rng(3).uniform(0.2, 3.0, (7, 9))
+    assert np.array_equal(pair_sinh(d, 0.1123, 0.2), sinh((d - 0.2) / 0.1123))
 
 
 @pytest.mark.parametrize(

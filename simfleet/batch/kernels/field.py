@@ -1,15 +1,14 @@
 """Compiled kernels of the batch simulator (numba): the law gathered over many fleets at once.
 
 The law is not restated here. numba compiles ``agent.law``'s own elementwise functions (``pair_distance``,
-``pair_coefficient_from_sinh``, ``pair_stiffness``, ``signed_area_xy``, ``area_coefficient``,
-``area_stiffness``) and ``agent.kinematics``' (``control_point_xy``, ``body_velocity``); the one
-transcendental, :func:`agent.law.pair_sinh`, is called by the driver as the numpy function it is, on a
-whole round's distances at once (numpy evaluates it with SIMD; a compiled scalar ``sinh`` costs about ten
-times more). These kernels only gather relative vectors and sum the terms per agent, as
+``pair_sinh``, ``pair_coefficient_from_sinh``, ``pair_stiffness``, ``signed_area_xy``, ``area_coefficient``,
+``area_stiffness``) and ``agent.kinematics``' (``control_point_xy``, ``body_velocity``). The law's one
+transcendental, :func:`agent.law.sinh`, is plain arithmetic, so it vectorises here like the rest and gives the same
+bits as numpy. These kernels only gather relative vectors and sum the terms per agent, as
 :func:`agent.law.fleet_field` does.
 
-A *round* evaluates the field at every active trial's current state: :func:`distances`, then ``pair_sinh``
-(numpy), then :func:`field_block`; :mod:`simfleet.batch.kernels.step` then moves each trial's integrator on.
+A *round* evaluates the field at every active trial's current state: :func:`distances` (with each view's
+``pair_sinh``), then :func:`field_block`; :mod:`simfleet.batch.kernels.step` then moves each trial's integrator on.
 The data layout and the groups of arguments are in :mod:`simfleet.batch.kernels.layout`.
 """
 
@@ -46,6 +45,7 @@ from simfleet.batch.kernels.layout import (
 )
 
 pair_distance = inline(agent_law.pair_distance)
+pair_sinh = inline(agent_law.pair_sinh)
 pair_coefficient_from_sinh = inline(agent_law.pair_coefficient_from_sinh)
 pair_stiffness = inline(agent_law.pair_stiffness)
 signed_area_xy = inline(agent_law.signed_area_xy)
@@ -86,13 +86,13 @@ def control_points(agents, b, robot):  # type: ignore[no-untyped-def]
 def distances(batch, m):  # type: ignore[no-untyped-def]
     """Phase 1 of a round on blocks ``round.blocks[:m]``: control points, each view's distance, the gaps to delta.
 
-    Sets ``round.dist`` and each trial's ``GAP`` (and ``TRUE_GAP`` with exact positions; measured ones get it
-    in :func:`field_block`).
+    Sets ``round.dist``, its ``round.sinh`` and each trial's ``GAP`` (and ``TRUE_GAP`` with exact positions;
+    measured ones get it in :func:`field_block`).
     """
     agents, trials, heard = batch.state.agents, batch.state.trials, batch.state.heard
     edge_a, edge_b, delta = batch.law.edge_a, batch.law.edge_b, batch.law.delta
     measured = batch.network.measured
-    dist = batch.round.dist
+    dist, sinh, view_k = batch.round.dist, batch.round.sinh, batch.round.view_k
     lanes = agents.shape[3]
     for j in range(m):
         b = batch.round.blocks[j]
@@ -119,6 +119,8 @@ def distances(batch, m):  # type: ignore[no-untyped-def]
         for v in range(dist.shape[1]):
             for t in range(lanes):
                 trials[b, GAP, t] = min(trials[b, GAP, t], dist[j, v, t] - delta)
+            for t in range(lanes):
+                sinh[j, v, t] = pair_sinh(dist[j, v, t], view_k[j, v, t], delta)
         if not measured:
             for t in range(lanes):
                 trials[b, TRUE_GAP, t] = trials[b, GAP, t]
@@ -269,12 +271,10 @@ def rates(state, b, robot):  # type: ignore[no-untyped-def]
 
 
 @jit
-def field_block(batch, j, sinh):  # type: ignore[no-untyped-def]
-    """Every agent's ``pdot`` (``UX``, ``UY``) and Jacobian bound in block ``round.blocks[j]``, from round row ``j``.
-
-    ``sinh[j]`` is :func:`agent.law.pair_sinh` of ``round.dist[j]``.
-    """
-    state, law, dist = batch.state, batch.law, batch.round.dist
+def field_block(batch, j):  # type: ignore[no-untyped-def]
+    """Every agent's ``pdot`` (``UX``, ``UY``) and Jacobian bound in block ``round.blocks[j]``, from round row ``j``
+    (``round.dist`` and ``round.sinh``)."""
+    state, law, dist, sinh = batch.state, batch.law, batch.round.dist, batch.round.sinh
     agents = state.agents
     b = batch.round.blocks[j]
     n, lanes = agents.shape[2], agents.shape[3]
@@ -313,8 +313,8 @@ def open_field(handle):  # type: ignore[no-untyped-def]
 
 
 @jit
-def close_field(handle, m, sinh):  # type: ignore[no-untyped-def]
-    """Phase 2 after :func:`open_field` and ``sinh`` = ``pair_sinh(round.dist[:m])``: :func:`field_block` of each."""
+def close_field(handle, m):  # type: ignore[no-untyped-def]
+    """Phase 2 after :func:`open_field`: :func:`field_block` of each of its ``m`` blocks."""
     batch = handle.batch
     for j in range(m):
-        field_block(batch, j, sinh)
+        field_block(batch, j)

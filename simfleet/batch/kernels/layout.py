@@ -291,8 +291,10 @@ class Round(NamedTuple):
     """``[row, view, lane]``: each view's distance (m) in the ``row``-th block of the round. A view is one agent's
     measurement of one neighbour: one per edge when positions are exact (both ends see the same distance), two
     per edge (``2e``: ``edge_a`` sees ``edge_b``, ``2e + 1`` the other way) when measured."""
+    sinh: FloatArray
+    """:func:`agent.law.pair_sinh` of each view's distance, in the layout of ``dist``."""
     view_k: FloatArray
-    """Each view's ``k`` (m), in the layout of ``dist``: with it ``agent.law.pair_sinh`` runs on whole rows."""
+    """Each view's ``k`` (m), in the layout of ``dist``."""
     rows: FloatArray
     """``[3, row]``: one agent's half-planes ``rows[0] u_x + rows[1] u_y >= rows[2]`` for the filter's QP (scratch)."""
 

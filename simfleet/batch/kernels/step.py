@@ -15,7 +15,7 @@ a fifth of the gap to ``delta`` at the held speeds and 0.1 rad of turn (:func:`h
 outside the domain is retried at half the size as above, and the deadlock clocks move on when it is accepted.
 ``order`` does not apply (a held velocity has no second slope).
 
-Trials move through rounds together (:func:`open_step`, then ``pair_sinh`` and :func:`close_round` until no
+Trials move through rounds together (:func:`advance`: :func:`open_step`, then :func:`close_round` until no
 block is active), but each lane's arithmetic depends on its own data only, so trial ``t`` of a batch is the
 same trial run alone. The status codes a frozen trial gets are in :mod:`simfleet.batch.kernels.layout` (and
 here under the same names).
@@ -83,6 +83,7 @@ __all__ = [
     "PADDING",
     "STATUS_NAMES",
     "SUBSTEP_LIMIT",
+    "advance",
     "close_round",
     "open_step",
     "prepare",
@@ -330,13 +331,13 @@ def _decide_held(batch, b, t):  # type: ignore[no-untyped-def]
 
 
 @jit
-def _held_field_and_step(batch, m, sinh):  # type: ignore[no-untyped-def]
+def _held_field_and_step(batch, m):  # type: ignore[no-untyped-def]
     """:func:`field_and_step` with the safety filter: the field, then each lane's held-step move."""
     agents, trials = batch.state.agents, batch.state.trials
     lanes = agents.shape[3]
     for j in range(m):
         b = batch.round.blocks[j]
-        field_block(batch, j, sinh)
+        field_block(batch, j)
         rates(batch.state, b, batch.robot)
         moves = False
         starts = False
@@ -388,21 +389,21 @@ def _begin_held_step(batch, step):  # type: ignore[no-untyped-def]
 
 
 @jit
-def field_and_step(batch, m, sinh):  # type: ignore[no-untyped-def]
+def field_and_step(batch, m):  # type: ignore[no-untyped-def]
     """Phase 2 of a round on ``round.blocks[:m]``: the field from the distances and their ``sinh``, the rates, one
     integrator move.
 
     ``round.active[block]`` is set to whether any trial of the block still needs rounds in this output step.
     """
     if batch.safety.enabled:
-        _held_field_and_step(batch, m, sinh)
+        _held_field_and_step(batch, m)
         return
     agents, trials = batch.state.agents, batch.state.trials
     unicycle, order = batch.robot.unicycle, batch.integrator.order
     lanes = agents.shape[3]
     for j in range(m):
         b = batch.round.blocks[j]
-        field_block(batch, j, sinh)
+        field_block(batch, j)
         rates(batch.state, b, batch.robot)
         moves = False
         for t in range(lanes):
@@ -544,14 +545,13 @@ def open_step(handle, step):  # type: ignore[no-untyped-def]
 
 
 @jit
-def close_round(handle, m, sinh):  # type: ignore[no-untyped-def]
+def close_round(handle, m):  # type: ignore[no-untyped-def]
     """:func:`field_and_step` on ``round.blocks[:m]``, then the next round's :func:`distances` (or :func:`end_step`).
 
-    ``sinh`` is :func:`agent.law.pair_sinh` of ``round.dist[:m]``. Returns how many blocks still need a round;
-    ``round.blocks`` is compacted in place.
+    Returns how many blocks still need a round; ``round.blocks`` is compacted in place.
     """
     batch = handle.batch
-    field_and_step(batch, m, sinh)
+    field_and_step(batch, m)
     blocks, active = batch.round.blocks, batch.round.active
     k = 0
     for j in range(m):
@@ -564,3 +564,12 @@ def close_round(handle, m, sinh):  # type: ignore[no-untyped-def]
     else:
         end_step(batch)
     return k
+
+
+@jit
+def advance(handle, step):  # type: ignore[no-untyped-def]
+    """Output step ``step`` of every running trial: :func:`open_step`, then :func:`close_round` until no block needs
+    another round. ``handle``: the batch's :class:`simfleet.batch.kernels.layout.BatchHandle`."""
+    m = open_step(handle, step)
+    while m:
+        m = close_round(handle, m)

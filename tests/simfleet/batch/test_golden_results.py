@@ -10,7 +10,9 @@ The numbers were computed by the code before its kernels' parameters were groupe
 with AVX-512, and computed again by the code of the commit that pinned numpy's CPU kernels (:mod:`triform`) and
 fixed the rotation of reconstructed formation targets, on a 2-core AMD EPYC (AVX2): every case's outcome was the
 same then, except the rectangle's under the conventional method (its relabelings, and after them substeps and
-status), whose relabeling decides near-ties by the last bits.
+status), whose relabeling decides near-ties by the last bits. Computed again when ``agent.law.pair_sinh`` became
+plain arithmetic instead of the C library's ``sinh`` (within 3 ulp of it): every status, left-at and substep count
+the same, except the rectangle's conventional cases (relabelings, and in one case substeps, again its near-ties).
 A change of the law or of the integrator changes them on purpose; then regenerate the file and say why in the
 commit:
 

@@ -10,7 +10,10 @@ shape-error samples compiled (commit c909606), on a machine with AVX-512, and co
 commit that pinned numpy's CPU kernels (:mod:`triform`) and fixed the rotation of reconstructed formation targets,
 on a 2-core AMD EPYC (AVX2). There the kernels of c909606 give the same outcomes, filter counts and final-state
 checksums as the current ones in every case, and shape-error samples that differ in their last bits (numpy's
-shape error then, the compiled one now). A change of the law, the filter or the integrator changes them on
+shape error then, the compiled one now). Computed again when ``agent.law.pair_sinh`` became plain arithmetic
+instead of the C library's ``sinh``: the same statuses, left-at steps and filter counts, except the rectangle's
+conventional cases (relabelings; in one case substeps and active agent-steps: its relabeling's near-ties). A change
+of the law, the filter or the integrator changes them on
 purpose; then regenerate the file and say why in the commit:
 
     PYTHONPATH=$PWD .venv/bin/python tests/simfleet/batch/test_golden_safety.py --write

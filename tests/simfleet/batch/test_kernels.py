@@ -23,7 +23,7 @@ from agent.law import (
     plan,
 )
 from agent.safetyspec import SafetySpec
-from simfleet.batch.engine import BatchSpec, NetworkSpec, kernel_batch, round_sinh
+from simfleet.batch.engine import BatchSpec, NetworkSpec, kernel_batch
 from simfleet.batch.kernels import field as kn
 from simfleet.batch.kernels import layout
 from simfleet.batch.kernels import net as knet
@@ -71,15 +71,13 @@ def _evaluate(batch: layout.Batch) -> None:
     """One round of every block at its current state (as ``BatchSim.field``)."""
     h = layout.handle(batch)
     m = kn.open_field(h)
-    kn.close_field(h, m, round_sinh(batch, m))
+    kn.close_field(h, m)
 
 
 def _output_step(batch: layout.Batch, step: int) -> None:
     """One output step of every running trial (as ``BatchSim.step``)."""
     h = layout.handle(batch)
-    m = ks.open_step(h, step)
-    while m:
-        m = ks.close_round(h, m, round_sinh(batch, m))
+    ks.advance(h, step)
 
 
 def _stiffness(f: Formation, pts: np.ndarray, use_area: bool) -> np.ndarray:
@@ -123,6 +121,9 @@ def test_field_equals_the_laws_fleet_field_on_random_states(name: str, method: s
     batch = _batch(f, pose, method=method)
     ks.prepare(layout.handle(batch))
     _evaluate(batch)
+    r = batch.round
+    # the compiled law's sinh gives numpy's bits
+    assert np.array_equal(r.sinh, pair_sinh(r.dist, r.view_k, f.law_graph().delta))
     got = np.stack((_agents(batch, layout.UX, 50), _agents(batch, layout.UY, 50)), axis=-1)
     want = fleet_field(pts, plan(f.law_graph(), use_area=method == "proposed"))
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * float(np.abs(want).max()))

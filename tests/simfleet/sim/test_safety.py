@@ -24,12 +24,13 @@ from simfleet.world.scenario import build_scenario, load_scenario
 ROOT = Path(__file__).resolve().parents[3]
 
 # sha256 of run_scenario(...).pose (3 s) computed by the simulator before the filter existed (the parent of commit
-# e5e21ee, on a 2-core AMD EPYC, numpy's AVX-512 kernels off as triform pins them): the filter off must give these
-# trajectories bit for bit.
+# e5e21ee, on a 2-core AMD EPYC, numpy's AVX-512 kernels off as triform pins them), with its agent/law.py's
+# pair_sinh replaced by today's (agent.law.pair_sinh in plain arithmetic instead of the C library's sinh; the
+# trajectories moved by at most 9e-15 m): the filter off must give these trajectories bit for bit.
 PUBLISHED_LAW = {
-    ("fig3-hexagon-scattered", "proposed"): "3152a46497354c786391b91707e5ccecf573fa25e5875499b0c153f6be3109b7",
-    ("fig3-hexagon-scattered", "conventional"): "f1a11a4ac7608aa9ababf629273d46aca839492ae23ef7ba1be5bdd5e26a59bd",
-    ("fig9-two-triangles-folded", "proposed"): "2f682dc8e940a72929e80bc17cae0e4bd93ea41910f3a3bda19e7a720206dc94",
+    ("fig3-hexagon-scattered", "proposed"): "691d74bf1f75f3a587102265af37a2c41b7be2c24918ed3575b106188d6f3448",
+    ("fig3-hexagon-scattered", "conventional"): "3048741f0444a1af06983674566877fdd597cc9ead7f5a4115e9f74d876ca518",
+    ("fig9-two-triangles-folded", "proposed"): "9e45e28c94b4089ef132959fae3d99bdad834710051b29a1948929626b5b14cb",
 }
 
 
