@@ -37,9 +37,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from agent import law
 from agent.defaults import configs_dir
 from agent.formation import Formation, load_formation
-from agent import law
 from agent.law import agent_velocity, fleet_field, plan
 from agent.safetyspec import SafetySpec
 from agent.types import FloatArray

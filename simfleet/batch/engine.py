@@ -324,6 +324,7 @@ def kernel_batch(spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | 
             sinh=np.zeros((n_blocks, view_k.size, lanes)),
             view_k=np.tile(view_k[None, :, None], (n_blocks, 1, lanes)),
             rows=np.zeros((3, ksafe.row_capacity(n))),
+            lane=np.zeros(lanes),
         ),
     )
 

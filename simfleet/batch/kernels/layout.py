@@ -297,6 +297,8 @@ class Round(NamedTuple):
     """Each view's ``k`` (m), in the layout of ``dist``."""
     rows: FloatArray
     """``[3, row]``: one agent's half-planes ``rows[0] u_x + rows[1] u_y >= rows[2]`` for the filter's QP (scratch)."""
+    lane: FloatArray
+    """``[lane]``: one value per lane of a block (scratch of the safety filter's block functions)."""
 
 
 class Batch(NamedTuple):

@@ -28,6 +28,7 @@ import math
 from simfleet.batch.kernels.field import control_point_xy, control_points, distances, field_block, rates
 from simfleet.batch.kernels.layout import (
     ACTION,
+    BLOCKED,
     COS,
     DONE,
     DX,
@@ -73,7 +74,14 @@ from simfleet.batch.kernels.layout import (
     jit,
 )
 from simfleet.batch.kernels.net import receive
-from simfleet.batch.kernels.safety import commit_lane, count_step, filter_lane, held_command, nominal_and_blocked
+from simfleet.batch.kernels.safety import (
+    commit_block,
+    count_step,
+    filter_agent,
+    held_command,
+    hold_nominal,
+    nominal_and_blocked,
+)
 
 __all__ = [
     "LEFT_DOMAIN",
@@ -97,6 +105,8 @@ MAX_TURN_RAD = 0.1
 REMAINING_EPS_S = 1e-15
 MAX_SUBSTEPS_PER_STEP = 1000
 MAX_BOUND_CUTS = 64
+SPEED2_ROUNDING = 1e-12
+"""Relative margin within which two squared speeds may order otherwise than their ``hypot`` (a few ulp; generous)."""
 """Held substeps: most cuts of ``h`` to the turn bound (it converges in a few, the bound growing as ``h`` shrinks)."""
 # integrator modes: the evaluated state is unchecked, an end-of-substep candidate, accepted, or Heun's predictor
 EVAL_NEEDED, CANDIDATE, READY, PREDICTOR = 0, 1, 2, 3
@@ -204,21 +214,42 @@ def _apply(agents, trials, b, unicycle):  # type: ignore[no-untyped-def]
                 agents[b, X + f, i, t] = moved if (start or act == RETRY) else keep
 
 
+@jit
+def held_speed2(guard, b, best2):  # type: ignore[no-untyped-def]
+    """``best2[t]``: the largest squared held speed (m^2/s^2) over lane ``t``'s agents (all lanes, vectorised)."""
+    n, lanes = guard.shape[2], guard.shape[3]
+    for t in range(lanes):
+        best2[t] = 0.0
+    for i in range(n):
+        for t in range(lanes):
+            ux = guard[b, HELD_UX, i, t]
+            uy = guard[b, HELD_UY, i, t]
+            s2 = ux * ux + uy * uy
+            best2[t] = s2 if s2 > best2[t] else best2[t]
+
+
 @inline
-def held_substep(batch, b, t):  # type: ignore[no-untyped-def]
+def held_substep(batch, b, t, best2):  # type: ignore[no-untyped-def]
     """The substep (s) over which lane ``t``'s agents hold their filtered velocities (``simfleet.sim.engine``'s
     ``_held_step`` bounds): the time left and the stiffness (``h * lambda <= STIFF_LIMIT``), then a fifth of the
     gap to ``delta`` at the held speeds and, for unicycles, ``MAX_TURN_RAD`` of turn at the held commands, each
-    overshoot cut to 0.9 of the bound."""
+    overshoot cut to 0.9 of the bound.
+
+    The held speed is the largest ``hypot`` of the agents' velocities; :func:`held_speed2` found the largest
+    square, so only the agents within rounding of it need their ``hypot`` (the others' are smaller for certain)."""
     agents, trials, guard = batch.state.agents, batch.state.trials, batch.state.guard
     robot = batch.robot
     n = agents.shape[2]
     remaining = trials[b, REMAINING, t]
     stiffness = trials[b, STIFFNESS_MAX, t]
     h = min(remaining, STIFF_LIMIT / stiffness if stiffness > 0.0 else remaining)
+    near = best2 * (1.0 - SPEED2_ROUNDING)
     speed = 0.0
     for i in range(n):
-        speed = max(speed, math.hypot(guard[b, HELD_UX, i, t], guard[b, HELD_UY, i, t]))
+        ux = guard[b, HELD_UX, i, t]
+        uy = guard[b, HELD_UY, i, t]
+        if ux * ux + uy * uy >= near:
+            speed = max(speed, math.hypot(ux, uy))
     h_gap = GAP_FRACTION * trials[b, GAP, t] / (2.0 * speed + 1e-12)
     if not robot.unicycle:
         return 0.9 * h_gap if h > h_gap else h
@@ -240,12 +271,20 @@ def held_substep(batch, b, t):  # type: ignore[no-untyped-def]
 @jit
 def _start_held(batch, b):  # type: ignore[no-untyped-def]
     """Filter the agents of every lane of block ``b`` whose ``ACTION`` is ``START`` and pick their substeps."""
-    agents, trials = batch.state.agents, batch.state.trials
-    nominal_and_blocked(agents, batch.state.guard, b, batch.robot, batch.safety)
-    for t in range(agents.shape[3]):
+    agents, trials, guard = batch.state.agents, batch.state.trials, batch.state.guard
+    lane = batch.round.lane
+    n, lanes = agents.shape[2], agents.shape[3]
+    nominal_and_blocked(agents, guard, b, batch.robot, batch.safety, lane)
+    hold_nominal(guard, trials, b, START)
+    for t in range(lanes):
         if trials[b, ACTION, t] == START:
-            filter_lane(batch, b, t)
-            trials[b, SUBSTEP, t] = held_substep(batch, b, t)
+            for i in range(n):
+                if guard[b, BLOCKED, i, t] != 0.0:
+                    filter_agent(batch, b, i, t)
+    held_speed2(guard, b, lane)
+    for t in range(lanes):
+        if trials[b, ACTION, t] == START:
+            trials[b, SUBSTEP, t] = held_substep(batch, b, t, lane[t])
 
 
 @jit
@@ -289,12 +328,45 @@ def _apply_held(batch, b):  # type: ignore[no-untyped-def]
                 agents[b, TH, i, t] = agents[b, TH_START, i, t]
 
 
-@inline
-def _decide_held(batch, b, t):  # type: ignore[no-untyped-def]
-    """One move of a held-step trial after its evaluation (sets ``ACTION``; ``START`` lanes get their substep
-    in :func:`_start_held`)."""
+@jit
+def _accept_held(batch, b, accepted):  # type: ignore[no-untyped-def]
+    """The common move of held-step trials after their evaluation, over all lanes of block ``b`` at once and
+    branch-free: a running lane whose candidate is valid (finite, outside ``delta`` as measured and in truth) accepts
+    it (``accepted[t] = 1``): its deadlock clocks move on (:func:`commit_block`), its time left shrinks by the
+    substep, and if that ends the output step it is done. :func:`_decide_held` makes every other move."""
     trials = batch.state.trials
-    trials[b, ACTION, t] = KEEP
+    lanes = trials.shape[2]
+    for t in range(lanes):
+        ok = (
+            (trials[b, STATUS, t] == OK) & (trials[b, DONE, t] == 0.0) & (trials[b, MODE, t] == CANDIDATE)
+            & (trials[b, FINITE, t] != 0.0) & (trials[b, GAP, t] > 0.0) & (trials[b, TRUE_GAP, t] > 0.0)
+        )  # fmt: skip
+        accepted[t] = 1.0 if ok else 0.0
+    commit_block(batch, b, accepted)
+    for t in range(lanes):
+        acc = accepted[t] != 0.0
+        rem = trials[b, REMAINING, t] - trials[b, SUBSTEP, t]
+        ends = acc & (rem <= REMAINING_EPS_S)
+        trials[b, REMAINING, t] = rem if acc else trials[b, REMAINING, t]
+        trials[b, SUBSTEPS, t] += 1.0 if acc else 0.0
+        trials[b, STEP_SUBSTEPS, t] += 1.0 if acc else 0.0
+        trials[b, DONE, t] = 1.0 if ends else trials[b, DONE, t]
+        trials[b, MODE, t] = READY if ends else trials[b, MODE, t]
+        trials[b, ACTION, t] = KEEP
+
+
+@inline
+def _decide_held(batch, b, t, accepted):  # type: ignore[no-untyped-def]
+    """One move of a running held-step trial after :func:`_accept_held` (sets ``ACTION``; ``START`` lanes get
+    their substep in :func:`_start_held`): the next substep of an accepted one that has time left (or the substep
+    limit), the checks of a fresh evaluation, a retry at half the size, a freeze."""
+    trials = batch.state.trials
+    if accepted:
+        if trials[b, STEP_SUBSTEPS, t] >= MAX_SUBSTEPS_PER_STEP:
+            _freeze(trials, b, t, SUBSTEP_LIMIT, False)
+        else:
+            trials[b, ACTION, t] = START
+        return
     finite = trials[b, FINITE, t] != 0.0
     if trials[b, MODE, t] == EVAL_NEEDED:
         if not trials[b, TRUE_GAP, t] > 0.0:
@@ -307,21 +379,7 @@ def _decide_held(batch, b, t):  # type: ignore[no-untyped-def]
             trials[b, MODE, t] = CANDIDATE
             trials[b, ACTION, t] = START
         return
-    h = trials[b, SUBSTEP, t]
-    if finite and trials[b, GAP, t] > 0.0 and trials[b, TRUE_GAP, t] > 0.0:
-        commit_lane(batch, b, t, h)
-        trials[b, REMAINING, t] -= h
-        trials[b, SUBSTEPS, t] += 1.0
-        trials[b, STEP_SUBSTEPS, t] += 1.0
-        if trials[b, REMAINING, t] <= REMAINING_EPS_S:
-            trials[b, DONE, t] = 1.0
-            trials[b, MODE, t] = READY
-        elif trials[b, STEP_SUBSTEPS, t] >= MAX_SUBSTEPS_PER_STEP:
-            _freeze(trials, b, t, SUBSTEP_LIMIT, False)
-        else:
-            trials[b, ACTION, t] = START
-        return
-    h *= 0.5
+    h = 0.5 * trials[b, SUBSTEP, t]
     if h < MIN_SUBSTEP_S:
         code = LEFT_DOMAIN if not trials[b, TRUE_GAP, t] > 0.0 else (NON_FINITE if not finite else MEASURED_INSIDE)
         _freeze(trials, b, t, code, True)
@@ -334,17 +392,19 @@ def _decide_held(batch, b, t):  # type: ignore[no-untyped-def]
 def _held_field_and_step(batch, m):  # type: ignore[no-untyped-def]
     """:func:`field_and_step` with the safety filter: the field, then each lane's held-step move."""
     agents, trials = batch.state.agents, batch.state.trials
+    accepted = batch.round.lane
     lanes = agents.shape[3]
     for j in range(m):
         b = batch.round.blocks[j]
         field_block(batch, j)
         rates(batch.state, b, batch.robot)
+        _accept_held(batch, b, accepted)
         moves = False
         starts = False
         more = False
         for t in range(lanes):
             if trials[b, STATUS, t] == OK and trials[b, DONE, t] == 0.0:
-                _decide_held(batch, b, t)
+                _decide_held(batch, b, t, accepted[t] != 0.0)
                 moves = moves or trials[b, ACTION, t] != KEEP
                 starts = starts or trials[b, ACTION, t] == START
                 more = more or trials[b, DONE, t] == 0.0

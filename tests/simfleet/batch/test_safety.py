@@ -64,11 +64,19 @@ def test_compiled_filter_gives_the_fleet_filters_velocities_and_clocks_on_random
     guard[:, layout.STALL_S] = np.where(clock < 0.25, 0.498, 0.0)
     guard[:, layout.ESCAPE_LEFT_S] = np.where(clock > 0.75, 0.5, 0.0)
     stall0, left0 = _lanes(guard[:, layout.STALL_S]).copy(), _lanes(guard[:, layout.ESCAPE_LEFT_S]).copy()
+    trials_ = batch.state.trials
+    trials_[:, layout.ACTION] = ks.START
+    trials_[:, layout.SUBSTEP] = h
+    lane = batch.round.lane
     for b in range(agents.shape[0]):
-        ksafe.nominal_and_blocked(agents, guard, b, batch.robot, batch.safety)
+        ksafe.nominal_and_blocked(agents, guard, b, batch.robot, batch.safety, lane)
+        ksafe.hold_nominal(guard, trials_, b, ks.START)
         for t in range(lanes):
-            ksafe.filter_lane(batch, b, t)
-            ksafe.commit_lane(batch, b, t, h)
+            for i in range(n):
+                if guard[b, layout.BLOCKED, i, t] != 0.0:
+                    ksafe.filter_agent(batch, b, i, t)
+        lane[:] = 1.0
+        ksafe.commit_block(batch, b, lane)
 
     pts = np.stack((_lanes(agents[:, layout.PX]), _lanes(agents[:, layout.PY])), axis=-1)
     field = np.stack((_lanes(agents[:, layout.UX]), _lanes(agents[:, layout.UY])), axis=-1)
