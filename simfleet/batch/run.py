@@ -220,6 +220,7 @@ def run_batch(
     processes: bool | None = None,
     progress: Callable[[int], None] | None = None,
     cluster: Cluster | None = None,
+    meanwhile: Callable[[], None] | None = None,
 ) -> BatchRun:
     """Run every trial for ``spec.duration``; shape errors sampled every ``sample_every`` steps (and at the end).
 
@@ -231,7 +232,8 @@ def run_batch(
     ``progress`` receives trial-steps as they are done (threads: every step; processes: per finished chunk).
     The kernels are compiled (or loaded) first, in this process, saying so on stderr when they are compiled
     (:func:`simfleet.batch.warm.ensure_compiled`).
-    On Ctrl-C or an error in one chunk the others stop, then the exception propagates.
+    On Ctrl-C or an error in one chunk the others stop, then the exception propagates. ``meanwhile`` is called in
+    this process once: while worker processes run the chunks (this process would only wait), else after the run.
     """
     ensure_compiled()
     pose = np.asarray(start_pose, dtype=np.float64)
@@ -271,9 +273,9 @@ def run_batch(
         for i, run in cluster.run(_chunk_in_worker, calls):
             done[i] = run
             tick((bounds[i + 1] - bounds[i]) * spec.n_steps)
-        return concat_runs([done[i] for i in range(n_chunks)])
+        return _then(concat_runs([done[i] for i in range(n_chunks)]), meanwhile)
     if w == 1:
-        return concat_runs([one(i) for i in range(n_chunks)])
+        return _then(concat_runs([one(i) for i in range(n_chunks)]), meanwhile)
     if use_processes:
         pool = _process_pool(w)
         futures = []
@@ -283,6 +285,8 @@ def run_batch(
             fut.add_done_callback(_ticker(tick, (bounds[i + 1] - bounds[i]) * spec.n_steps))
             futures.append(fut)
         try:
+            if meanwhile is not None:
+                meanwhile()
             return concat_runs([f.result() for f in futures])
         except BaseException:
             for f in futures:
@@ -298,4 +302,10 @@ def run_batch(
             for f in tfutures:
                 f.cancel()
             raise
-    return concat_runs(parts)
+    return _then(concat_runs(parts), meanwhile)
+
+
+def _then(run: BatchRun, meanwhile: Callable[[], None] | None) -> BatchRun:
+    if meanwhile is not None:
+        meanwhile()
+    return run

@@ -298,34 +298,82 @@ def run_groups(
     chunk: int = CHUNK_TRIALS,
     workers: int | None = None,
     cluster: Cluster | None = None,
+    meanwhile: Callable[[], None] | None = None,
 ) -> list[TrialRecord]:
     """Run trials ``0..trials-1`` of every group, skipping those already in ``out/trials.jsonl``.
 
-    Each chunk's records are appended (and flushed) as soon as it finishes. ``progress`` gets trial-steps,
-    ``on_chunk`` each chunk's records with their start poses; with ``cluster`` the trials run on that Dask cluster
-    (the same records but for their wall and CPU times). Returns every record of these groups, in order.
+    Each chunk's records are appended (and flushed) as soon as it finishes (while the next chunk runs, and before
+    an interruption propagates). ``progress`` gets trial-steps, ``on_chunk`` each chunk's records with their start
+    poses; with ``cluster`` the trials run on that Dask cluster (the same records but for their wall and CPU
+    times); ``meanwhile`` is called once, while the first chunk runs (:func:`simfleet.batch.run.run_batch`).
+    Returns every record of these groups, in order.
     """
     out.mkdir(parents=True, exist_ok=True)
     path = out / "trials.jsonl"
     names = {g.name for g in groups}
     keep = {(r.group, r.trial): r for r in load_records(path) if r.group in names and r.trial < trials}
     done = set(keep)
+    work: list[tuple[Group, np.ndarray]] = []
     for g in groups:
         todo = np.array([t for t in range(trials) if (g.name, t) not in done], dtype=np.int64)
         if progress is not None:
             progress((trials - len(todo)) * g.spec.n_steps)
-        for lo in range(0, len(todo), chunk):
-            idx = todo[lo : lo + chunk]
-            seeds = trial_seeds(seed, idx)
-            poses = start_poses(g.start, g.spec.formation, seeds)
-            w0, c0 = time.perf_counter(), time.process_time()
-            run = run_batch(g.spec, poses, seeds, workers=workers, progress=progress, cluster=cluster)
-            wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        work += [(g, todo[lo : lo + chunk]) for lo in range(0, len(todo), chunk)]
+
+    def starts(k: int) -> tuple[np.ndarray, np.ndarray] | None:
+        if k >= len(work):
+            return None
+        g, idx = work[k]
+        seeds = trial_seeds(seed, idx)
+        return seeds, start_poses(g.start, g.spec.formation, seeds)
+
+    finished: list[tuple[int, BatchRun, np.ndarray, np.ndarray, float, float]] = []
+
+    def finish() -> None:
+        """The records of the chunk run last, appended (in chunk order)."""
+        while finished:
+            k, run, seeds, poses, wall, cpu = finished.pop(0)
+            g, idx = work[k]
             recs = records_of(g, run, idx.tolist(), seeds.tolist(), wall, cpu)
             _append_lines(path, [r.model_dump_json() for r in recs])
             keep.update(((r.group, r.trial), r) for r in recs)
             if on_chunk is not None:
                 on_chunk(g, recs, poses)
+
+    # While a chunk's batch runs in the worker processes, this process would only wait: it makes the last
+    # chunk's records and the next chunk's starts meanwhile (and ``meanwhile``'s work, once).
+    once = [meanwhile] if meanwhile is not None else []
+    side_cpu, last_done = [0.0], [0.0]
+    upcoming = starts(0)
+    try:
+        for k in range(len(work)):
+            assert upcoming is not None
+            seeds, poses = upcoming
+
+            side_cpu[0] = last_done[0] = 0.0
+
+            def side(k: int = k) -> None:
+                nonlocal upcoming
+                c = time.thread_time()
+                finish()
+                upcoming = starts(k + 1)
+                while once:
+                    once.pop()()
+                side_cpu[0] = time.thread_time() - c
+
+            def ticked(steps: int) -> None:
+                last_done[0] = time.perf_counter()
+                if progress is not None:
+                    progress(steps)
+
+            w0, c0 = time.perf_counter(), time.process_time()
+            run = run_batch(work[k][0].spec, poses, seeds, workers=workers, progress=ticked, cluster=cluster,
+                            meanwhile=side)  # fmt: skip
+            # the batch's own time: until its last trials were done, without the side work of this process
+            wall = (last_done[0] or time.perf_counter()) - w0
+            finished.append((k, run, seeds, poses, wall, time.process_time() - c0 - side_cpu[0]))
+    finally:
+        finish()
     order = {g.name: n for n, g in enumerate(groups)}
     return sorted(keep.values(), key=lambda r: (order[r.group], r.trial))
 
@@ -378,6 +426,11 @@ CSV_FIELDS = [
 ]
 
 
+def _csv_rows(recs: Iterable[TrialRecord]) -> Iterable[list[Any]]:
+    for r in recs:
+        yield ["" if v is None else v for v in (getattr(r, k) for k in CSV_FIELDS)]
+
+
 def write_csv(path: Path, recs: list[TrialRecord]) -> None:
     """One row per trial (positions left out; they are in ``trials.jsonl``)."""
     import csv
@@ -385,9 +438,38 @@ def write_csv(path: Path, recs: list[TrialRecord]) -> None:
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(CSV_FIELDS)
-        for r in recs:
-            row = [getattr(r, k) for k in CSV_FIELDS]
-            w.writerow(["" if v is None else v for v in row])
+        w.writerows(_csv_rows(recs))
+
+
+class CsvStream:
+    """``trials.csv`` (:func:`write_csv`'s rows) written chunk by chunk as :func:`run_groups` finishes them, into a
+    ``.part`` file that :meth:`close` keeps when it holds exactly the run's records in their order (a fresh run),
+    else replaces by :func:`write_csv` of them (a resumed one)."""
+
+    def __init__(self, path: Path) -> None:
+        import csv
+
+        self.path = path
+        self.part = path.with_name(path.name + ".part")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = self.part.open("w", newline="")
+        self._w = csv.writer(self._fh)
+        self._w.writerow(CSV_FIELDS)
+        self._keys: list[tuple[str, int]] = []
+
+    def add(self, recs: list[TrialRecord]) -> None:
+        self._w.writerows(_csv_rows(recs))
+        self._keys += [(r.group, r.trial) for r in recs]
+
+    def close(self, recs: list[TrialRecord] | None) -> None:
+        """Finish with the run's records (``None``: the run failed; the part file is dropped)."""
+        self._fh.close()
+        if recs is not None and self._keys == [(r.group, r.trial) for r in recs]:
+            self.part.replace(self.path)
+            return
+        self.part.unlink()
+        if recs is not None:
+            write_csv(self.path, recs)
 
 
 def failure_scenario(group: Group, rec: TrialRecord, pose: np.ndarray) -> dict[str, Any]:

@@ -21,13 +21,13 @@ from agent.safetyspec import SafetySpec
 from simfleet.batch.cluster import open_cluster
 from simfleet.batch.engine import PREDICT_CAP_S, BatchSpec, NetworkSpec, Prediction
 from simfleet.experiments.groups import (
+    CsvStream,
     Group,
     TrialRecord,
     check_experiment,
     run_groups,
     save_failures,
     summarize_group,
-    write_csv,
 )
 from simfleet.world.scenario import Method, RobotSpec, resolve_config
 from simfleet.world.starts import ShapeKind, StartKind, shape_targets
@@ -112,13 +112,30 @@ def _run(
         check_experiment(out, {"kind": kind, **meta, **c.meta()}, c.fresh)
         if bar is not None:
             bar.total(sum(c.trials * g.spec.n_steps for g in groups))
-        recs = run_groups(out, groups, c.trials, c.seed, progress=bar.advance if bar else None, on_chunk=on_chunk,
-                          workers=c.workers, cluster=cluster)  # fmt: skip
-    write_csv(out / "trials.csv", recs)
+        csv = CsvStream(out / "trials.csv")
+
+        def chunk_done(g: Group, chunk: list[TrialRecord], poses: np.ndarray) -> None:
+            csv.add(chunk)
+            if on_chunk is not None:
+                on_chunk(g, chunk, poses)
+
+        recs: list[TrialRecord] | None = None
+        try:
+            # the figures' matplotlib (about a second of imports) loads while the first chunk runs
+            recs = run_groups(
+                out, groups, c.trials, c.seed, progress=bar.advance if bar else None, on_chunk=chunk_done,
+                workers=c.workers, cluster=cluster, meanwhile=_import_plots,
+            )  # fmt: skip
+        finally:
+            csv.close(recs)
     by_group: dict[str, list[TrialRecord]] = {g.name: [] for g in groups}
     for r in recs:
         by_group[r.group].append(r)
     return by_group
+
+
+def _import_plots() -> None:
+    from simfleet.experiments import plots  # noqa: F401
 
 
 def _write_results(out: Path, kind: str, cells: list[dict[str, Any]], figures: list[Path]) -> dict[str, Any]:

@@ -15,7 +15,7 @@ from agent.errors import ConfigError
 from agent.law import min_edge_gap
 from simfleet.batch.engine import BatchSpec
 from simfleet.batch.run import shutdown_pool
-from simfleet.experiments.groups import Group, load_records, run_groups, wilson
+from simfleet.experiments.groups import CsvStream, Group, load_records, run_groups, wilson, write_csv
 from simfleet.experiments.replay import replay
 from simfleet.experiments.report import report_markdown, write_report
 from simfleet.experiments.runs import Common, large, large_formation, load_named_formation, montecarlo, sweep
@@ -121,6 +121,44 @@ def test_an_interrupted_run_keeps_finished_chunks_and_resumes(tmp_path: Path) ->
     fresh = run_groups(tmp_path / "again", [g], 30, seed=1, chunk=30, workers=2)
     for a, b in zip(recs, fresh, strict=True):
         assert a.final_positions == b.final_positions and a.outcome == b.outcome
+
+
+def test_trials_csv_streamed_chunk_by_chunk_is_the_one_written_at_the_end_also_after_a_resume(tmp_path: Path) -> None:
+    f = load_named_formation("square")
+    g = Group("proposed/random", BatchSpec(formation=f, duration=1.0), "random")
+
+    def streamed(folder: Path, **kw: object) -> tuple[bytes, bytes]:
+        csv = CsvStream(folder / "trials.csv")
+        recs = run_groups(folder, [g], 30, seed=1, chunk=10, workers=1, on_chunk=lambda _g, r, _p: csv.add(r), **kw)
+        csv.close(recs)
+        write_csv(folder / "want.csv", recs)
+        assert not (folder / "trials.csv.part").exists()
+        return (folder / "trials.csv").read_bytes(), (folder / "want.csv").read_bytes()
+
+    got, want = streamed(tmp_path / "fresh")
+    assert got == want and got.count(b"\n") == 31
+    (tmp_path / "resumed").mkdir()
+    with pytest.raises(KeyboardInterrupt):
+
+        def stop(_: int) -> None:
+            raise KeyboardInterrupt
+
+        run_groups(tmp_path / "resumed", [g], 30, seed=1, chunk=10, workers=1, progress=stop)
+    got, want = streamed(tmp_path / "resumed")  # the chunks before the stop are not streamed again: rewritten
+    assert got == want and got.count(b"\n") == 31
+
+
+def test_meanwhile_runs_once_while_the_worker_processes_run_and_changes_no_record(tmp_path: Path) -> None:
+    f = load_named_formation("square")
+    g = Group("proposed/random", BatchSpec(formation=f, duration=0.5), "random")
+    calls: list[float] = []
+    with_side = run_groups(tmp_path / "a", [g], 600, seed=3, chunk=300, workers=2, meanwhile=lambda: calls.append(1))
+    alone = run_groups(tmp_path / "b", [g], 600, seed=3, chunk=600, workers=1)
+    assert calls == [1]
+    assert [(r.trial, r.outcome, r.final_positions) for r in with_side] == [
+        (r.trial, r.outcome, r.final_positions) for r in alone
+    ]
+    assert all(r.wall_s > 0 for r in with_side)
 
 
 def test_a_folder_holds_one_experiment(tmp_path: Path) -> None:
