@@ -9,16 +9,19 @@
 2. Variants of the 10,000-trial hexagon run: threads, integrator order, method, the network model, unicycles.
 3. Cost per agent-step against the number of agents (grid formations, one thread).
 
-Sections 1-3 time the law alone (the safety filter off). ``--safety`` times only what the filter costs: the same
-random starts of the hexagon and of a 30-robot grid, filter off and on alternately (``--rounds`` times), one chunk
-on one thread, CPU agent-steps/s (the thread's clock) and their ratio on/off.
+Sections 1-3 time the law alone (the safety filter off). ``--safety`` times only what the filter costs: the profile
+of section 1 with the filter off and on (``--profile-trials`` hexagon trials, 10 s), then the same random starts of
+the hexagon and of a ``--grid-agents`` grid (30; its trials that reach the substep limit make it take minutes; 0
+skips it), filter off and on alternately (``--rounds`` times), one chunk on one thread, CPU agent-steps/s (the
+thread's clock) and their ratio on/off.
 
 Speeds are agent-steps/s of wall time, with ratios against the plain per-agent loop of ``bench_law.py`` timed
 in the same run; the profile is CPU time, so other load on the machine counts less. With worker processes the
 CPU time of the parent alone is not the work done, so the variants report wall time only.
 
     .venv/bin/python bench/bench_batch.py --trials 10000 --out runs/bench-batch.json
-    .venv/bin/python bench/bench_batch.py --safety --trials 1024 --duration 30 --out runs/bench-batch-safety.json
+    .venv/bin/python bench/bench_batch.py --safety --trials 1024 --duration 30 --grid-agents 0 \
+        --out docs/performance/bench-batch-safety.json
 """
 
 from __future__ import annotations
@@ -130,10 +133,13 @@ def primitives() -> dict[str, float]:
     return res
 
 
-def safety_cost(trials: int, duration: float, rounds: int) -> list[dict[str, Any]]:
-    """CPU agent-steps/s of one chunk on this thread, the filter off and on alternately; best of ``rounds`` each."""
+def safety_cost(trials: int, duration: float, rounds: int, grid_agents: int) -> list[dict[str, Any]]:
+    """CPU agent-steps/s of one chunk on this thread, the filter off and on alternately; best of ``rounds`` each.
+    The hexagon, then a grid of ``grid_agents`` (none if 0)."""
     rows = []
-    for f in (load_formation(configs_dir() / "formations" / "hexagon.yaml"), large_formation("grid", 30)):
+    formations = [load_formation(configs_dir() / "formations" / "hexagon.yaml")]
+    formations += [large_formation("grid", grid_agents)] if grid_agents else []
+    for f in formations:
         seeds = trial_seeds(0, np.arange(trials))
         pose = start_poses("random", f, seeds)
         specs = {on: BatchSpec(formation=f, duration=duration, dt=DT).with_safety(on) for on in (False, True)}
@@ -180,12 +186,24 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--out", type=Path)
     ap.add_argument("--safety", action="store_true", help="only the safety filter's cost (on against off)")
     ap.add_argument("--rounds", type=int, default=2, help="--safety: alternate runs per setting (best kept)")
+    ap.add_argument("--grid-agents", type=int, default=30, help="--safety: the grid's size after the hexagon (0: none)")
     args = ap.parse_args(argv)
 
     load_before = os.getloadavg()[0]
     if args.safety:
-        rows = safety_cost(args.trials, args.duration, args.rounds)
-        return write_result({"safety_cost": rows}, load_before, args.out)
+        f = load_formation(configs_dir() / "formations" / "hexagon.yaml")
+        pose = starts(f, args.profile_trials)
+        profiles = {}
+        for on in (False, True):
+            spec = BatchSpec(formation=f, duration=10.0, dt=DT, safety=SafetySpec(enabled=on))
+            run_chunk(dataclasses.replace(spec, duration=0.1), pose[:8])
+            profiles[f"filter {'on' if on else 'off'}"] = prof = profile(spec, pose)
+            print(f"profile, filter {'on' if on else 'off'}, {prof['trials']} trials, 10 s, one thread: "
+                  f"{prof['ns_per_agent_step']:.1f} CPU ns per agent-step", flush=True)  # fmt: skip
+            for r in prof["phases"]:
+                print(f"  {r['phase']:>44s}: {r['ns_per_agent_step']:6.1f} ns ({100 * r['share']:4.1f}%)")
+        rows = safety_cost(args.trials, args.duration, args.rounds, args.grid_agents)
+        return write_result({"profiles": profiles, "safety_cost": rows}, load_before, args.out)
     f = load_formation(configs_dir() / "formations" / "hexagon.yaml")
     pose = starts(f, args.trials)
     spec = BatchSpec(formation=f, duration=args.duration, dt=DT, safety=SafetySpec(enabled=False))
