@@ -97,7 +97,7 @@ N_SCALARS = 20
 NOMINAL_UX, NOMINAL_UY = 0, 1
 """The nominal velocity (m/s) of the control point at the substep's start: the law's, a unicycle's saturated."""
 NOMINAL_SPEED = 2
-"""Its magnitude (m/s)."""
+"""Its magnitude (m/s), written only where a barrier row binds it (the deadlock clocks read it only there)."""
 HELD_UX, HELD_UY = 3, 4
 """The filtered velocity (m/s) the control point holds over the substep."""
 BLOCKED = 5

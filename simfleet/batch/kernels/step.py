@@ -105,9 +105,9 @@ MAX_TURN_RAD = 0.1
 REMAINING_EPS_S = 1e-15
 MAX_SUBSTEPS_PER_STEP = 1000
 MAX_BOUND_CUTS = 64
+"""Held substeps: most cuts of ``h`` to the turn bound (it converges in a few, the bound growing as ``h`` shrinks)."""
 SPEED2_ROUNDING = 1e-12
 """Relative margin within which two squared speeds may order otherwise than their ``hypot`` (a few ulp; generous)."""
-"""Held substeps: most cuts of ``h`` to the turn bound (it converges in a few, the bound growing as ``h`` shrinks)."""
 # integrator modes: the evaluated state is unchecked, an end-of-substep candidate, accepted, or Heun's predictor
 EVAL_NEEDED, CANDIDATE, READY, PREDICTOR = 0, 1, 2, 3
 # what a lane's pose does after a decision: nothing, start a substep from here, retry the (predictor) step at
