@@ -6,6 +6,9 @@ Poses are ``(x, y, theta)`` in m, m, rad; ``L`` (m) is the control point's offse
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import cast
+
 import numpy as np
 
 from agent.types import FloatArray
@@ -64,6 +67,32 @@ def control_point_velocity_xy(
 def control_point_velocity(v: FloatArray, w: FloatArray, theta: FloatArray, L: float) -> FloatArray:
     """Velocity (..., 2) of the control point for commands ``v``, ``w`` (eq. 3)."""
     return np.stack(control_point_velocity_xy(v, w, np.cos(theta), np.sin(theta), L), axis=-1)
+
+
+_FloatPair = Callable[[float, float, float, float, float], tuple[float, float]]
+_body_velocity_f = cast(_FloatPair, body_velocity)
+_control_point_velocity_f = cast(_FloatPair, control_point_velocity_xy)
+
+
+def saturated_command(
+    ux: float, uy: float, cos_th: float, sin_th: float, L: float, v_max: float, w_max: float
+) -> tuple[float, float]:
+    """A unicycle's ``v`` (m/s), ``w`` (rad/s) for control-point velocity ``(ux, uy)`` (eq. 4), clipped to
+    ``|v| <= v_max``, ``|w| <= w_max`` (``inf``: no limit): :func:`unicycle_command` of one robot, on scalars.
+
+    Plain Python: the bridge and the agent run it on Python floats (numpy costs a microsecond a call), and the
+    batch kernels compile it."""
+    v, w = _body_velocity_f(ux, uy, cos_th, sin_th, L)
+    return min(max(v, -v_max), v_max), min(max(w, -w_max), w_max)
+
+
+def driven_velocity_xy(
+    ux: float, uy: float, cos_th: float, sin_th: float, L: float, v_max: float, w_max: float
+) -> tuple[float, float]:
+    """The control point's velocity (m/s) a unicycle drives for the command ``(ux, uy)``: :func:`saturated_command`,
+    then eq. 3; on scalars."""
+    v, w = saturated_command(ux, uy, cos_th, sin_th, L, v_max, w_max)
+    return _control_point_velocity_f(v, w, cos_th, sin_th, L)
 
 
 def integrate_unicycle(pose: FloatArray, v: FloatArray, w: FloatArray, dt: float) -> FloatArray:

@@ -19,7 +19,9 @@ the field is precisely ``-grad Phi`` (checked by finite differences in the tests
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -40,9 +42,48 @@ _EXPM1_TAYLOR = tuple(1.0 / math.factorial(m) for m in range(13, 1, -1))
 half an ulp)."""
 
 
+def _capped_abs(x: FloatArray | float, cap: float) -> FloatArray | float:
+    """``min(|x|, cap)``, NaN staying NaN. Python floats in plain Python (numpy's call on a scalar costs a
+    microsecond), arrays in numpy; compiled kernels get the numpy form (``simfleet.batch.kernels.layout``)."""
+    if type(x) is float:
+        return min(abs(x), cap)
+    return np.minimum(np.abs(x), cap)
+
+
+def _ln2_multiple(a: FloatArray | float) -> FloatArray | float:
+    """``n = max(floor(a / ln2 + 1/2), 0)`` as a float (NaN gives 0): the nearest multiple of ln 2 to ``a >= 0``."""
+    v = a * _INV_LN2 + 0.5
+    if type(v) is float:
+        return float(math.floor(v)) if v >= 0.0 else 0.0
+    return np.fmax(np.floor(v), 0.0)
+
+
+def _pow2(n: FloatArray | float) -> FloatArray | float:
+    """``2**n`` (exact) for whole ``n`` in ``0 .. 1023``."""
+    if type(n) is float:
+        return math.ldexp(1.0, int(n))
+    out: FloatArray = _POW2[np.int64(n)]
+    return out
+
+
+def _sqrt(v: FloatArray | float) -> FloatArray | float:
+    """``sqrt(v)``, correctly rounded either way; elementwise."""
+    if type(v) is float:
+        return math.sqrt(v) if v >= 0.0 else math.nan
+    return np.sqrt(v)
+
+
+def _copysign(y: FloatArray | float, x: FloatArray | float) -> FloatArray | float:
+    """``|y|`` with the sign of ``x``; elementwise."""
+    if type(y) is float and type(x) is float:
+        return math.copysign(y, x)
+    return np.copysign(y, x)
+
+
 def pair_sinh(dist: FloatArray | float, k: FloatArray | float, delta: float) -> FloatArray:
     """``sinh(x)``, ``x = (|l| - delta) / k``: the one transcendental of the pair term, in plain arithmetic within a
-    few ulp; elementwise, on scalars and arrays alike.
+    few ulp; elementwise, on scalars and arrays alike (on Python floats in plain Python, a few microseconds: what an
+    agent with a handful of neighbours runs, see :func:`agent_velocity_floats`).
 
     The C library's ``sinh`` (numpy's, and numba's compilation of it) is a call per element that no compiler
     vectorises, and on some CPUs numpy swaps in another library for it. This one is the same few dozen additions
@@ -52,16 +93,16 @@ def pair_sinh(dist: FloatArray | float, k: FloatArray | float, delta: float) -> 
     terms (no cancellation for small ``a``). NaN stays NaN; ``|x|`` above :data:`SINH_CAP_X` counts as that.
     """
     x = (dist - delta) / k
-    a = np.minimum(np.abs(x), SINH_CAP_X)
-    n = np.fmax(np.floor(a * _INV_LN2 + 0.5), 0.0)
+    a = _capped_abs(x, SINH_CAP_X)
+    n = _ln2_multiple(a)
     r = (a - n * _LN2_HI) - n * _LN2_LO
     q: FloatArray | float = _EXPM1_TAYLOR[0]
     for c in _EXPM1_TAYLOR[1:]:
         q = c + r * q
     em = r + r * (r * q)
-    p = _POW2[np.int64(n)]
+    p = _pow2(n)
     t = p * em + (p - 1.0)
-    out: FloatArray = np.copysign(0.5 * (t + t / (t + 1.0)), x)
+    out: FloatArray = _copysign(0.5 * (t + t / (t + 1.0)), x)  # type: ignore[assignment]
     return out
 
 
@@ -105,7 +146,7 @@ def pair_distance(x: FloatArray, y: FloatArray) -> FloatArray:
     ``sqrt(x^2 + y^2)`` rather than ``hypot``: equal to within an ulp at any distance a fleet sees,
     and it compiles to a vector instruction in the batch kernels.
     """
-    return np.sqrt(x * x + y * y)
+    return _sqrt(x * x + y * y)  # type: ignore[return-value]
 
 
 def pair_term(l_ij: FloatArray, k: FloatArray, delta: float, alpha: FloatArray) -> FloatArray:
@@ -161,6 +202,46 @@ def agent_velocity(
     if l_ij.shape[-2]:
         u = u + area_term(l_ij, l_ik, gain, z_star).sum(axis=-2)
     return u
+
+
+_pair_distance_f = cast(Callable[[float, float], float], pair_distance)
+_pair_coefficient_f = cast(Callable[[float, float, float, float], float], pair_coefficient)
+_signed_area_f = cast(Callable[[float, float, float, float], float], signed_area_xy)
+_area_coefficient_f = cast(Callable[[float, float, float], float], area_coefficient)
+
+
+def agent_velocity_floats(
+    l_nbr: Sequence[tuple[float, float]],
+    k: Sequence[float],
+    alpha: Sequence[float],
+    delta: float,
+    tri_j: Sequence[int],
+    tri_k: Sequence[int],
+    gain: Sequence[float],
+    z_star: Sequence[float],
+) -> tuple[float, float]:
+    """:func:`agent_velocity` on Python floats, bit for bit: what an agent with a handful of neighbours runs.
+
+    numpy costs about a microsecond a call whatever the array's size, and the law is some eighty calls, so for a
+    few neighbours plain Python over the same elementwise functions (:func:`pair_sinh` and the rest) is several
+    times faster. ``l_nbr``: ``p_i - p_j`` per neighbour; triplet ``m`` is seen through neighbours ``tri_j[m]`` and
+    ``tri_k[m]`` (indices into ``l_nbr``). The sums run in :func:`agent_velocity`'s order (row by row, the pair
+    terms' total plus the triplet terms'), so the result is the same to the last bit (tested).
+    """
+    ux = uy = 0.0
+    for m, (lx, ly) in enumerate(l_nbr):
+        w = _pair_coefficient_f(_pair_distance_f(lx, ly), k[m], delta, alpha[m])
+        ux += -w * lx
+        uy += -w * ly
+    if tri_j:
+        ax = ay = 0.0
+        for m, (j, kk) in enumerate(zip(tri_j, tri_k, strict=True)):
+            (ijx, ijy), (ikx, iky) = l_nbr[j], l_nbr[kk]
+            c = _area_coefficient_f(_signed_area_f(ijx, ijy, ikx, iky), gain[m], z_star[m])
+            ax += -c * (iky - ijy)
+            ay += -c * -(ikx - ijx)
+        ux, uy = ux + ax, uy + ay
+    return ux, uy
 
 
 @dataclass(frozen=True)

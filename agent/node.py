@@ -53,7 +53,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
@@ -80,9 +80,9 @@ from agent.codec import (
 from agent.defaults import MAX_COORD_M, MAX_SPEED_M_S, NS, PAPER_ROBOT
 from agent.errors import CodecError, ConfigError
 from agent.fleetfile import Fleet, formation_mapping
-from agent.kinematics import control_point_velocity, unicycle_command
+from agent.kinematics import driven_velocity_xy
 from agent.latest import LatestSlot
-from agent.law import agent_velocity
+from agent.law import agent_velocity_floats
 from agent.peers import (
     MAX_COMMAND_M_S,
     PeerTrack,
@@ -98,7 +98,6 @@ from agent.region import Cell, Region, RegionSpec, cell_of
 from agent.runner import Periodic
 from agent.safety import AgentFilterStep, SafetyParams, filter_agent
 from agent.transport import Publisher, Received, Transport
-from agent.types import FloatArray, IntArray
 
 HEADING_BOUND_RAD = math.pi + 1e-9
 """Largest |heading| (rad) of a plausible control point (the bridge sends it in (-pi, pi])."""
@@ -314,16 +313,13 @@ class _Seen:
 
 @dataclass(frozen=True)
 class _Shape:
-    """The formation an agent computes in: its version and view, and the view's law as arrays."""
+    """The formation an agent computes in: its version and view, its triplets as indices into its neighbours, and
+    each other robot's clearance (m)."""
 
     version: int
     view: LocalView
-    k: FloatArray
-    alpha: FloatArray
-    tj: IntArray
-    tk: IntArray
-    gain: FloatArray
-    area: FloatArray
+    tj: tuple[int, ...]
+    tk: tuple[int, ...]
     clearance: dict[str, float]
 
     @classmethod
@@ -332,12 +328,8 @@ class _Shape:
         return cls(
             version=version,
             view=view,
-            k=np.array(view.k),
-            alpha=np.array(view.alpha),
-            tj=np.array([index[n] for n in view.tri_j], dtype=np.int64),
-            tk=np.array([index[n] for n in view.tri_k], dtype=np.int64),
-            gain=np.array(view.tri_gain),
-            area=np.array(view.tri_area),
+            tj=tuple(index[n] for n in view.tri_j),
+            tk=tuple(index[n] for n in view.tri_k),
             clearance=dict(zip(view.peers, view.clearance_m, strict=False)),
         )
 
@@ -559,26 +551,27 @@ class AgentCore:
             state, stale = STATE_STALE, stale + other
         else:
             assert here is not None
-            p_i = np.array(here)
-            pts = {n: np.array(predicted_point(d.x, d.y, d.vx, d.vy, d.age_s, timeout)) for n, d in seen.items() if d}
-            u = self.law(p_i, np.array([pts[n] for n in v.neighbours]).reshape(-1, 2), shape) + np.array(lead)
+            pts = {n: predicted_point(d.x, d.y, d.vx, d.vy, d.age_s, timeout) for n, d in seen.items() if d}
+            u = self.law(here, [pts[n] for n in v.neighbours], shape)
+            u = (u[0] + lead[0], u[1] + lead[1])
             evaluated = True
-            if not (np.isfinite(u).all() and float(np.abs(u).max()) <= MAX_COMMAND_M_S):
+            if not (math.isfinite(u[0]) and math.isfinite(u[1]) and max(abs(u[0]), abs(u[1])) <= MAX_COMMAND_M_S):
                 state = STATE_INVALID
             elif v.safety is None:
-                state, ux, uy = STATE_RUNNING, float(u[0]), float(u[1])
+                state, (ux, uy) = STATE_RUNNING, u
             else:
                 r2 = v.safety.sensing_range_m**2
-                near = tuple(n for n, q in pts.items() if float(np.sum((p_i - q) ** 2)) <= r2)
+                hx, hy = here
+                near = tuple(n for n, (qx, qy) in pts.items() if (hx - qx) ** 2 + (hy - qy) ** 2 <= r2)
                 silent = tuple(n for n in near if (d := seen[n]) is not None and d.age_s > timeout)
                 if silent:
                     state, stale = STATE_NEAR_STALE, silent
                 else:
                     speeds = [math.hypot(d.vx, d.vy) if (d := seen[n]) is not None else 0.0 for n in near]
-                    outcome = self._filter(u, p_i, [pts[n] for n in near], near, speeds, heading, clocks, h, shape)
+                    outcome = self._filter(u, here, [pts[n] for n in near], near, speeds, heading, clocks, h, shape)
                     state = STATE_INFEASIBLE if outcome.status.infeasible else STATE_RUNNING
                     if state == STATE_RUNNING:
-                        ux, uy = (float(x) for x in (outcome.u if outcome.blocked else u))
+                        ux, uy = (float(x) for x in outcome.u) if outcome.blocked else u
         vel = self._applied_velocity(ux, uy, heading)
         with self._lock:
             self.state, self.stale, self.near = state, stale, near
@@ -620,9 +613,9 @@ class AgentCore:
 
     def _filter(
         self,
-        u: FloatArray,
-        p_i: FloatArray,
-        p_near: list[FloatArray],
+        u: tuple[float, float],
+        p_i: tuple[float, float],
+        p_near: list[tuple[float, float]],
         near: tuple[str, ...],
         speeds: list[float],
         heading: float | None,
@@ -636,34 +629,42 @@ class AgentCore:
         clearance grows by the distance it covers in that time."""
         v = shape.view
         assert v.safety is not None
-        rel = p_i[None, :] - np.array(p_near, dtype=np.float64).reshape(-1, 2)  # (0, 2) with nobody near
+        rel = np.array([(p_i[0] - qx, p_i[1] - qy) for qx, qy in p_near], dtype=np.float64).reshape(-1, 2)
         clearance = np.array(
             [shape.clearance[n] + TIMING_SLACK_M + v.latency_s * s for n, s in zip(near, speeds, strict=True)]
         )
         lateral = None if v.w_max is None else v.L * v.w_max
-        u_nom = u
-        if heading is not None:  # the velocity the robot will drive: the law's, clipped by the bridge (eq. 4)
-            cmd_v, cmd_w = unicycle_command(u, np.array(heading), v.L, v.v_max, v.w_max)
-            u_nom = control_point_velocity(cmd_v, cmd_w, np.array(heading), v.L)
+        u_nom = self._driven(*u, heading)  # the velocity the robot will drive: the law's, clipped by the bridge
         return filter_agent(
-            u_nom, rel, clearance, v.safety, *clocks, h, heading=heading, v_max=v.v_max, lateral_max=lateral
-        )
+            np.array(u_nom), rel, clearance, v.safety, *clocks, h, heading=heading, v_max=v.v_max,
+            lateral_max=lateral,
+        )  # fmt: skip
+
+    def _driven(self, ux: float, uy: float, heading: float | None) -> tuple[float, float]:
+        """The control point's velocity (m/s) the command ``(ux, uy)`` drives: the bridge's clipping (eq. 4) and
+        the unicycle's motion (eq. 3) on Python floats."""
+        if heading is None:
+            return ux, uy
+        v = self.view
+        v_max, w_max = math.inf if v.v_max is None else v.v_max, math.inf if v.w_max is None else v.w_max
+        return driven_velocity_xy(ux, uy, math.cos(heading), math.sin(heading), v.L, v_max, w_max)
 
     def _applied_velocity(self, ux: float, uy: float, heading: float | None) -> tuple[float, float]:
         """The control point's velocity (m/s) the command ``(ux, uy)`` drives, the bridge's clipping included."""
         if heading is None or ux == uy == 0.0:
             return ux, uy
-        v = self.view
-        cmd_v, cmd_w = unicycle_command(np.array([ux, uy]), np.array(heading), v.L, v.v_max, v.w_max)
-        q = control_point_velocity(cmd_v, cmd_w, np.array(heading), v.L)
-        return float(q[0]), float(q[1])
+        return self._driven(ux, uy, heading)
 
-    def law(self, p_i: FloatArray, p_j: FloatArray, shape: _Shape | None = None) -> FloatArray:
-        """``u_i`` from the own control point ``p_i`` and the neighbours' ``p_j`` (rows in neighbour order) in
-        ``shape`` (default: the current one)."""
+    def law(
+        self, p_i: tuple[float, float], p_j: Sequence[tuple[float, float]], shape: _Shape | None = None
+    ) -> tuple[float, float]:
+        """``u_i`` (m/s) from the own control point ``p_i`` and the neighbours' ``p_j`` (in neighbour order) in
+        ``shape`` (default: the current one): :func:`agent.law.agent_velocity_floats`, its bits."""
         s = self._shape if shape is None else shape
-        l_nbr = p_i[None, :] - p_j
-        return agent_velocity(l_nbr, s.k, s.alpha, s.view.delta, l_nbr[s.tj], l_nbr[s.tk], s.gain, s.area)
+        w = s.view
+        x, y = p_i
+        l_nbr = [(x - qx, y - qy) for qx, qy in p_j]
+        return agent_velocity_floats(l_nbr, w.k, w.alpha, w.delta, s.tj, s.tk, w.tri_gain, w.tri_area)
 
     def _version_of(self, name: str, track: PeerTrack) -> int | None:
         """The version ``name``'s last accepted message carried (``None``: none yet). Called under the lock."""

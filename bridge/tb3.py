@@ -5,7 +5,7 @@
   ``(x, y) = (x0, y0) + R(th0) (x_odom, y_odom)``, ``heading = th0 + yaw_odom``; the control point is ``L``
   ahead of the axle (:func:`agent.kinematics.control_point`).
 - ``u`` (the control point's desired velocity, fleet frame) becomes ``(v, w)`` by the unicycle transform
-  with the *latest* heading, clipped at the robot's limits (:func:`agent.kinematics.unicycle_command`),
+  with the *latest* heading, clipped at the robot's limits (:func:`agent.kinematics.saturated_command`),
   and goes out at once as Twist or TwistStamped through the robot link.
 - A TurtleBot3 keeps its last command forever, so the bridge sends zero velocity itself, every tick, while
   the agent's command is older than ``command_s`` or odometry is older than ``odom_s``.
@@ -61,7 +61,7 @@ from agent.codec import (
 )
 from agent.defaults import MAX_COORD_M, MAX_SPEED_M_S, MAX_TURN_RAD_S, NS
 from agent.errors import CodecError
-from agent.kinematics import unicycle_command
+from agent.kinematics import saturated_command
 from agent.peers import MAX_COMMAND_M_S, PeerTrack, TrackCounters, TrackPolicy, Verdict
 from bridge.link import OdometrySample, RobotLink, VelocityCommand
 from bridge.pose import PoseSample
@@ -363,8 +363,8 @@ class Tb3Bridge:
                 return
             heading = self._heading
             pose = next((q for q in self._pending if q[0] == m.pose_seq), None) if m.pose_seq else None
-        v, w = unicycle_command(np.array([m.ux, m.uy]), np.array(heading), self.s.L, self.s.v_max, self.s.w_max)
-        self._send(float(v), float(w), zero=False)
+        v, w = saturated_command(m.ux, m.uy, math.cos(heading), math.sin(heading), self.s.L, self.s.v_max, self.s.w_max)
+        self._send(v, w, zero=False)
         if pose is not None:
             sample = LatencySample(*pose, rx_ns, self._mono())
             with self._lock:

@@ -9,7 +9,9 @@ from agent.kinematics import (
     axle_from_control_point,
     control_point,
     control_point_velocity,
+    driven_velocity_xy,
     integrate_unicycle,
+    saturated_command,
     unicycle_command,
 )
 
@@ -27,6 +29,21 @@ def test_saturation_bounds_v_and_w() -> None:
     v, w = unicycle_command(u, np.array([0.3, 2.0]), 0.05, v_max=0.2, w_max=0.9)
     assert (np.abs(v) <= 0.2).all() and (np.abs(w) <= 0.9).all()
     np.testing.assert_allclose(np.abs(v), 0.2)
+
+
+@pytest.mark.parametrize(("v_max", "w_max"), [(0.22, 2.84), (np.inf, np.inf), (0.26, np.inf)])
+def test_one_robots_command_on_floats_is_the_array_form_bit_for_bit(v_max: float, w_max: float) -> None:
+    rng = np.random.default_rng(1)
+    th = rng.uniform(-np.pi, np.pi, 500)
+    u = rng.normal(0.0, 0.5, (500, 2))
+    v, w = unicycle_command(u, th, 0.05, None if v_max == np.inf else v_max, None if w_max == np.inf else w_max)
+    q = control_point_velocity(v, w, th, 0.05)
+    c, s = np.cos(th).tolist(), np.sin(th).tolist()
+    cmd = [saturated_command(x, y, c[i], s[i], 0.05, v_max, w_max) for i, (x, y) in enumerate(u.tolist())]
+    moved = [driven_velocity_xy(x, y, c[i], s[i], 0.05, v_max, w_max) for i, (x, y) in enumerate(u.tolist())]
+    assert np.array(cmd).tobytes() == np.stack((v, w), axis=-1).tobytes()
+    assert np.array(moved).tobytes() == q.tobytes()
+    assert all(type(a) is float for a in cmd[0] + moved[0])
 
 
 def test_zero_offset_is_refused() -> None:

@@ -11,6 +11,7 @@ from agent.formation import load_formation
 from agent.law import (
     SINH_CAP_X,
     agent_velocity,
+    agent_velocity_floats,
     distance_from_k,
     fleet_field,
     k_from_distance,
@@ -58,10 +59,35 @@ def test_the_laws_sinh_is_odd_keeps_signed_zeros_and_nan_and_saturates_past_its_
 
 
 def test_the_laws_sinh_gives_the_same_bits_on_scalars_and_arrays() -> None:
-    x = np.random.default_rng(2).uniform(-30.0, 30.0, 500)
-    assert all(sinh(float(v)) == s for v, s in zip(x, sinh(x), strict=True))
+    rng = np.random.default_rng(2)
+    x = np.concatenate([
+        rng.uniform(-30.0, 30.0, 3000),
+        np.copysign(10.0 ** rng.uniform(-320.0, 3.0, 3000), rng.uniform(-1, 1, 3000)),
+        np.arange(-1100, 1100) * np.log(2.0) / 2.0,
+        [0.0, -0.0, np.nan, np.inf, -np.inf, SINH_CAP_X, -SINH_CAP_X, np.nextafter(SINH_CAP_X, np.inf), 5e-324],
+    ])  # fmt: skip
+    floats = np.array([sinh(float(v)) for v in x])  # Python floats: the plain-Python path
+    assert all(type(sinh(float(v))) is float for v in x[:10])
+    assert floats.tobytes() == sinh(x).tobytes()
     d = np.random.default_rng(3).uniform(0.2, 3.0, (7, 9))
     assert np.array_equal(pair_sinh(d, 0.1123, 0.2), sinh((d - 0.2) / 0.1123))
+
+
+def test_one_agents_law_on_python_floats_is_the_array_law_to_the_last_bit() -> None:
+    rng = np.random.default_rng(4)
+    for _ in range(2000):
+        n, m = int(rng.integers(1, 13)), int(rng.integers(0, 9))
+        lv = rng.normal(0.0, 1.0, (n, 2)) * rng.choice([1e-3, 1.0, 30.0])
+        k, alpha = rng.uniform(0.05, 1.0, n), rng.uniform(0.1, 2.0, n)
+        tj, tk = rng.integers(0, n, m), rng.integers(0, n, m)
+        gain, area = rng.uniform(0.0, 5.0, m), rng.normal(0.0, 1.0, m)
+        with np.errstate(over="ignore"):  # far pairs: sinh^2 overflows to inf either way (a zero term)
+            want = agent_velocity(lv, k, alpha, 0.1, lv[tj], lv[tk], gain, area)
+        got = agent_velocity_floats(
+            [(x, y) for x, y in lv.tolist()], k.tolist(), alpha.tolist(), 0.1, tj.tolist(), tk.tolist(),
+            gain.tolist(), area.tolist(),
+        )  # fmt: skip
+        assert np.array(got).tobytes() == want.tobytes(), (n, m)
 
 
 @pytest.mark.parametrize(

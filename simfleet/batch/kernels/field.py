@@ -53,13 +53,7 @@ area_coefficient = inline(agent_law.area_coefficient)
 area_stiffness = inline(agent_law.area_stiffness)
 control_point_xy = inline(kinematics.control_point_xy)
 body_velocity = inline(kinematics.body_velocity)
-
-
-@inline
-def saturated_command(ux, uy, cos_th, sin_th, L, v_max, w_max):  # type: ignore[no-untyped-def]
-    """A unicycle's ``v`` (m/s), ``w`` (rad/s) for control-point velocity ``(ux, uy)``, clipped to its limits."""
-    v, w = body_velocity(ux, uy, cos_th, sin_th, L)
-    return min(max(v, -v_max), v_max), min(max(w, -w_max), w_max)
+saturated_command = inline(kinematics.saturated_command)
 
 
 @jit

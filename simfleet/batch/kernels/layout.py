@@ -13,6 +13,8 @@ Python, the :class:`BatchHandle` of a batch (see :func:`handle`).
 from __future__ import annotations
 
 import hashlib
+import inspect
+from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
 
@@ -20,6 +22,7 @@ import numba as nb
 import numpy as np
 from numba.core import types
 from numba.experimental import structref
+from numba.extending import overload
 from numpy.typing import NDArray
 
 from agent import kinematics, law, safety
@@ -29,6 +32,50 @@ jit = nb.njit(cache=True, nogil=True, error_model="numpy")
 """The kernels' compilation: cached, without the GIL, numpy's division semantics (Python's checks stop the
 vectoriser)."""
 inline = nb.njit(cache=True, inline="always", error_model="numpy")
+
+
+def _compiled_as(helper: Callable[..., object]) -> Callable[[Callable[..., object]], object]:
+    """Compile calls to the law's scalar-or-array ``helper`` as the numpy form ``impl`` (its Python body picks a
+    plain-Python path for Python floats by their type, which numba cannot)."""
+
+    def register(impl: Callable[..., object]) -> object:
+        def typer(*args: object) -> Callable[..., object]:
+            return impl
+
+        typer.__signature__ = inspect.signature(impl)  # type: ignore[attr-defined]  # numba matches the two
+        return overload(helper, inline="always")(typer)
+
+    return register
+
+
+for _leaf in (kinematics.body_velocity, kinematics.control_point_velocity_xy, kinematics.saturated_command):
+    _compiled_as(_leaf)(_leaf)  # elementwise functions that others call: compiled from their own source
+
+
+@_compiled_as(law._capped_abs)
+def _capped_abs(x, cap):  # type: ignore[no-untyped-def]
+    return np.minimum(np.abs(x), cap)
+
+
+@_compiled_as(law._ln2_multiple)
+def _ln2_multiple(a):  # type: ignore[no-untyped-def]
+    return np.fmax(np.floor(a * law._INV_LN2 + 0.5), 0.0)
+
+
+@_compiled_as(law._pow2)
+def _pow2(n):  # type: ignore[no-untyped-def]
+    return law._POW2[np.int64(n)]
+
+
+@_compiled_as(law._copysign)
+def _copysign(y, x):  # type: ignore[no-untyped-def]
+    return np.copysign(y, x)
+
+
+@_compiled_as(law._sqrt)
+def _sqrt(v):  # type: ignore[no-untyped-def]
+    return np.sqrt(v)
+
 
 # ---- per-agent fields of State.agents[block, field, agent, lane] ----------------------------------------------------
 X, Y, TH = 0, 1, 2

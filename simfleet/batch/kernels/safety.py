@@ -21,7 +21,6 @@ import math
 
 from agent import kinematics
 from agent import safety as agent_safety
-from simfleet.batch.kernels.field import saturated_command
 from simfleet.batch.kernels.layout import (
     ACTION,
     ACTIVE_IN_STEP,
@@ -57,7 +56,7 @@ solve_qp = jit(agent_safety.solve_qp)
 escape_nominal = inline(agent_safety.escape_nominal)
 escape_update = inline(agent_safety.escape_update)
 held_command = inline(agent_safety.held_command)
-control_point_velocity_xy = inline(kinematics.control_point_velocity_xy)
+driven_velocity_xy = inline(kinematics.driven_velocity_xy)
 
 FEASIBILITY_TOL = agent_safety.FEASIBILITY_TOL
 DISC_SIDES = agent_safety.DISC_SIDES
@@ -86,8 +85,7 @@ def nominal_and_blocked(agents, guard, b, robot, safety, acc):  # type: ignore[n
             if saturated:
                 c = agents[b, COS, i, t]
                 s = agents[b, SIN, i, t]
-                v, w = saturated_command(ux, uy, c, s, robot.L, robot.v_max, robot.w_max)
-                ux, uy = control_point_velocity_xy(v, w, c, s, robot.L)
+                ux, uy = driven_velocity_xy(ux, uy, c, s, robot.L, robot.v_max, robot.w_max)
             guard[b, NOMINAL_UX, i, t] = ux
             guard[b, NOMINAL_UY, i, t] = uy
     for i in range(n):
