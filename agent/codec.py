@@ -523,8 +523,9 @@ class _FleetPlan:
     layout: Layout
     get: Callable[[Any], tuple[Any, ...]]
     names: tuple[str, ...]
-    floats: tuple[str, ...]
-    robot_names: tuple[str, ...]
+    checks: tuple[tuple[str, bool], ...]
+    """The fields decoding checks, as ``(name, is a robot name)`` (else a float that must be finite), in the order
+    of the message's fields, as :func:`_decode_slow` checks them (the first problem is the one reported)."""
 
 
 def _one(get: Callable[[Any], Any]) -> Callable[[Any], tuple[Any, ...]]:
@@ -556,8 +557,11 @@ def _fleet_plans() -> dict[type[Any], _FleetPlan | None]:
             lay,
             get if len(names) > 1 else _one(get),
             names,
-            tuple(n for n in names if codes[n] in ("f", "d")),
-            tuple(n for n in names if n in _NAME_FIELDS),
+            tuple(
+                (n, n in _NAME_FIELDS)
+                for n in _field_names(cls)
+                if n in _NAME_FIELDS or (n in codes and codes[n] in ("f", "d"))
+            ),
         )
     return plans
 
@@ -639,11 +643,11 @@ def decode(raw: bytes | memoryview, cls: type[M]) -> M:
     if frame_field := _FRAME_FIELD.get(cls):
         _frame(typename, got[2])
         values[frame_field] = got[2]
-    for name in plan.floats:
-        if not math.isfinite(values[name]):
+    for name, is_name in plan.checks:
+        if is_name:
+            _name(typename, name, values[name])
+        elif not math.isfinite(values[name]):
             _finite(typename, **{name: values[name]})
-    for name in plan.robot_names:
-        _name(typename, name, values[name])
     return _checked(cls, values)
 
 

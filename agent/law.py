@@ -25,6 +25,7 @@ from typing import cast
 
 import numpy as np
 
+from agent import elementwise as ew
 from agent.roots import brentq
 from agent.types import FloatArray, IntArray
 
@@ -42,42 +43,12 @@ _EXPM1_TAYLOR = tuple(1.0 / math.factorial(m) for m in range(13, 1, -1))
 half an ulp)."""
 
 
-def _capped_abs(x: FloatArray | float, cap: float) -> FloatArray | float:
-    """``min(|x|, cap)``, NaN staying NaN. Python floats in plain Python (numpy's call on a scalar costs a
-    microsecond), arrays in numpy; compiled kernels get the numpy form (``simfleet.batch.kernels.layout``)."""
-    if type(x) is float:
-        return min(abs(x), cap)
-    return np.minimum(np.abs(x), cap)
-
-
-def _ln2_multiple(a: FloatArray | float) -> FloatArray | float:
-    """``n = max(floor(a / ln2 + 1/2), 0)`` as a float (NaN gives 0): the nearest multiple of ln 2 to ``a >= 0``."""
-    v = a * _INV_LN2 + 0.5
-    if type(v) is float:
-        return float(math.floor(v)) if v >= 0.0 else 0.0
-    return np.fmax(np.floor(v), 0.0)
-
-
 def _pow2(n: FloatArray | float) -> FloatArray | float:
-    """``2**n`` (exact) for whole ``n`` in ``0 .. 1023``."""
+    """``2**n`` (exact) for whole ``n`` in ``0 .. 1023`` (a table; compiled kernels get its numpy form)."""
     if type(n) is float:
         return math.ldexp(1.0, int(n))
     out: FloatArray = _POW2[np.int64(n)]
     return out
-
-
-def _sqrt(v: FloatArray | float) -> FloatArray | float:
-    """``sqrt(v)``, correctly rounded either way; elementwise."""
-    if type(v) is float:
-        return math.sqrt(v) if v >= 0.0 else math.nan
-    return np.sqrt(v)
-
-
-def _copysign(y: FloatArray | float, x: FloatArray | float) -> FloatArray | float:
-    """``|y|`` with the sign of ``x``; elementwise."""
-    if type(y) is float and type(x) is float:
-        return math.copysign(y, x)
-    return np.copysign(y, x)
 
 
 def pair_sinh(dist: FloatArray | float, k: FloatArray | float, delta: float) -> FloatArray:
@@ -93,8 +64,8 @@ def pair_sinh(dist: FloatArray | float, k: FloatArray | float, delta: float) -> 
     terms (no cancellation for small ``a``). NaN stays NaN; ``|x|`` above :data:`SINH_CAP_X` counts as that.
     """
     x = (dist - delta) / k
-    a = _capped_abs(x, SINH_CAP_X)
-    n = _ln2_multiple(a)
+    a = ew.minimum(ew.fabs(x), SINH_CAP_X)
+    n = ew.fmax(ew.floor(a * _INV_LN2 + 0.5), 0.0)
     r = (a - n * _LN2_HI) - n * _LN2_LO
     q: FloatArray | float = _EXPM1_TAYLOR[0]
     for c in _EXPM1_TAYLOR[1:]:
@@ -102,7 +73,7 @@ def pair_sinh(dist: FloatArray | float, k: FloatArray | float, delta: float) -> 
     em = r + r * (r * q)
     p = _pow2(n)
     t = p * em + (p - 1.0)
-    out: FloatArray = _copysign(0.5 * (t + t / (t + 1.0)), x)  # type: ignore[assignment]
+    out: FloatArray = ew.copysign(0.5 * (t + t / (t + 1.0)), x)  # type: ignore[assignment]
     return out
 
 
@@ -146,7 +117,7 @@ def pair_distance(x: FloatArray, y: FloatArray) -> FloatArray:
     ``sqrt(x^2 + y^2)`` rather than ``hypot``: equal to within an ulp at any distance a fleet sees,
     and it compiles to a vector instruction in the batch kernels.
     """
-    return _sqrt(x * x + y * y)  # type: ignore[return-value]
+    return ew.sqrt(x * x + y * y)  # type: ignore[return-value]
 
 
 def pair_term(l_ij: FloatArray, k: FloatArray, delta: float, alpha: FloatArray) -> FloatArray:

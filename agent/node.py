@@ -57,8 +57,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
-import numpy as np
-
 from agent import codec, keys
 from agent.clock import WallClock, wall_clock
 from agent.codec import (
@@ -629,14 +627,12 @@ class AgentCore:
         clearance grows by the distance it covers in that time."""
         v = shape.view
         assert v.safety is not None
-        rel = np.array([(p_i[0] - qx, p_i[1] - qy) for qx, qy in p_near], dtype=np.float64).reshape(-1, 2)
-        clearance = np.array(
-            [shape.clearance[n] + TIMING_SLACK_M + v.latency_s * s for n, s in zip(near, speeds, strict=True)]
-        )
+        rel = [(p_i[0] - qx, p_i[1] - qy) for qx, qy in p_near]
+        clearance = [shape.clearance[n] + TIMING_SLACK_M + v.latency_s * s for n, s in zip(near, speeds, strict=True)]
         lateral = None if v.w_max is None else v.L * v.w_max
         u_nom = self._driven(*u, heading)  # the velocity the robot will drive: the law's, clipped by the bridge
         return filter_agent(
-            np.array(u_nom), rel, clearance, v.safety, *clocks, h, heading=heading, v_max=v.v_max,
+            u_nom, rel, clearance, v.safety, *clocks, h, heading=heading, v_max=v.v_max,
             lateral_max=lateral,
         )  # fmt: skip
 

@@ -52,12 +52,13 @@ Units: positions in m, velocities in m/s, ``gamma`` in 1/s, times in s.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 
+from agent import elementwise as ew
 from agent.types import BoolArray, FloatArray, IntArray
 
 MIN_DISTANCE_M = 1e-9
@@ -130,10 +131,13 @@ def barrier_row(
     ``b = -share gamma (|l|^2 - D^2) / (2 |l|)`` (m/s) with ``D = clearance + CLEARANCE_SLACK_M``: negative outside
     the clearance (i may close in at that speed), positive inside it (i must move away).
     """
-    d = np.sqrt(lx * lx + ly * ly)
-    inv = 1.0 / np.maximum(d, MIN_DISTANCE_M)
+    d = ew.sqrt(lx * lx + ly * ly)
+    inv = 1.0 / ew.maximum(d, MIN_DISTANCE_M)
     c = clearance + CLEARANCE_SLACK_M
     return lx * inv, ly * inv, -share * gamma * (d * d - c * c) * 0.5 * inv
+
+
+_barrier_row_f = cast(Callable[[float, float, float, float, float], tuple[float, float, float]], barrier_row)
 
 
 def box_rows(
@@ -476,9 +480,9 @@ class AgentFilterStep(NamedTuple):
 
 
 def filter_agent(
-    u_nom: FloatArray,
-    rel: FloatArray,
-    clearance: FloatArray,
+    u_nom: FloatArray | tuple[float, float],
+    rel: Sequence[tuple[float, float]],
+    clearance: Sequence[float],
     params: SafetyParams,
     stall_s: float,
     escape_left_s: float,
@@ -490,14 +494,21 @@ def filter_agent(
 ) -> AgentFilterStep:
     """What :meth:`FleetFilter.step` does for one agent, for an agent that runs alone (the runtime's).
 
-    ``rel`` (M, 2) m and ``clearance`` (M,) m of the robots within sensing range; ``stall_s``, ``escape_left_s``
-    the deadlock clocks before a step of ``h`` seconds. The nominal velocity is kept exactly unless a barrier row
-    binds it (``blocked``).
+    ``rel`` (m, ``p_i - p_j``) and ``clearance`` (m) of the robots within sensing range; ``stall_s``,
+    ``escape_left_s`` the deadlock clocks before a step of ``h`` seconds. The nominal velocity is kept exactly
+    unless a barrier row binds it (``blocked``). The rows are :func:`barrier_row` on Python floats, one robot at a
+    time (a handful: numpy's cost per call would be most of the work).
     """
-    ax, ay, b = barrier_row(rel[:, 0], rel[:, 1], clearance, params.gamma, params.share)
-    blocked = bool((ax * u_nom[0] + ay * u_nom[1] < b - FEASIBILITY_TOL).any())
+    g, share = params.gamma, params.share
+    rows = [
+        _barrier_row_f(float(lx), float(ly), float(c), g, share) for (lx, ly), c in zip(rel, clearance, strict=True)
+    ]
+    ux, uy = float(u_nom[0]), float(u_nom[1])
+    blocked = any(ax * ux + ay * uy < b - FEASIBILITY_TOL for ax, ay, b in rows)
+    none = np.empty(0)  # the rows are read only where one binds
+    ax, ay, b = (np.array(c, dtype=np.float64) for c in zip(*rows, strict=True)) if blocked else (none, none, none)
     return filter_agent_rows(
-        u_nom, ax, ay, b, blocked, params, stall_s, escape_left_s, h, heading=heading, v_max=v_max,
+        np.array((ux, uy)), ax, ay, b, blocked, params, stall_s, escape_left_s, h, heading=heading, v_max=v_max,
         lateral_max=lateral_max,
     )  # fmt: skip
 

@@ -76,8 +76,8 @@ def ensure_compiled(report: Callable[[str], None] | None = to_stderr) -> list[Ke
     say = report if todo and report is not None else None
     if say is not None:
         say(f"compiling the batch kernels ({len(todo)} of {len(ENTRY_POINTS)} not in numba's cache at "
-            f"{layout._cache_folder()}); about a minute, once per machine and change of agent/law.py, kinematics.py or "
-            "safety.py")  # fmt: skip
+            f"{layout._cache_folder()}); about a minute, once per machine and change of agent/law.py, kinematics.py, "
+            "safety.py or elementwise.py")  # fmt: skip
     f = build_formation(  # its one triplet given: no Delaunay triangulation, so no scipy.spatial to import
         {
             "name": "warmup",

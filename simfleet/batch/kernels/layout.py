@@ -25,6 +25,7 @@ from numba.experimental import structref
 from numba.extending import overload
 from numpy.typing import NDArray
 
+from agent import elementwise as ew
 from agent import kinematics, law, safety
 from agent.types import BoolArray, FloatArray, IntArray
 
@@ -52,30 +53,18 @@ for _leaf in (kinematics.body_velocity, kinematics.control_point_velocity_xy, ki
     _compiled_as(_leaf)(_leaf)  # elementwise functions that others call: compiled from their own source
 
 
-@_compiled_as(law._capped_abs)
-def _capped_abs(x, cap):  # type: ignore[no-untyped-def]
-    return np.minimum(np.abs(x), cap)
-
-
-@_compiled_as(law._ln2_multiple)
-def _ln2_multiple(a):  # type: ignore[no-untyped-def]
-    return np.fmax(np.floor(a * law._INV_LN2 + 0.5), 0.0)
-
-
 @_compiled_as(law._pow2)
 def _pow2(n):  # type: ignore[no-untyped-def]
     return law._POW2[np.int64(n)]
 
 
-@_compiled_as(law._copysign)
-def _copysign(y, x):  # type: ignore[no-untyped-def]
-    return np.copysign(y, x)
-
-
-@_compiled_as(law._sqrt)
-def _sqrt(v):  # type: ignore[no-untyped-def]
-    return np.sqrt(v)
-
+_compiled_as(ew.sqrt)(lambda v: np.sqrt(v))
+_compiled_as(ew.fabs)(lambda x: np.abs(x))
+_compiled_as(ew.minimum)(lambda a, b: np.minimum(a, b))
+_compiled_as(ew.maximum)(lambda a, b: np.maximum(a, b))
+_compiled_as(ew.fmax)(lambda a, b: np.fmax(a, b))
+_compiled_as(ew.floor)(lambda x: np.floor(x))
+_compiled_as(ew.copysign)(lambda y, x: np.copysign(y, x))
 
 # ---- per-agent fields of State.agents[block, field, agent, lane] ----------------------------------------------------
 X, Y, TH = 0, 1, 2
@@ -415,8 +404,9 @@ def purge_stale_cache(folder: Path, stamp: str) -> bool:
 
 
 def law_stamp() -> str:
-    """Hash of the sources the kernels inline."""
-    return hashlib.sha256(b"".join(Path(str(m.__file__)).read_bytes() for m in (law, kinematics, safety))).hexdigest()
+    """Hash of the sources the kernels inline (and of this file, whose overloads they compile)."""
+    files = [Path(str(m.__file__)) for m in (law, kinematics, safety, ew)] + [Path(__file__)]
+    return hashlib.sha256(b"".join(f.read_bytes() for f in files)).hexdigest()
 
 
 def _cache_folder() -> Path | None:
