@@ -3,7 +3,8 @@
 1. Accuracy in ulp against the 80-bit ``sinhl`` (numpy's ``longdouble``), on the same mix of arguments as
    ``tests/agent/test_law.py``: max and mean for the law's and for ``np.sinh``, and how often the two differ.
 2. ns per element over an array (90,000 arguments a hexagon's pairs see), in numpy and compiled (numba), and
-   us per call on the three neighbours an agent of the runtime evaluates each step.
+   us per call on the three neighbours an agent of the runtime evaluates each step (in numpy, and on Python
+   floats as the agent now runs it).
 
     .venv/bin/python bench/bench_sinh.py --out docs/performance/bench-sinh.json
 """
@@ -26,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench_law import write_result
 
+import simfleet.batch.kernels.layout  # noqa: F401  (the compiled form of the law's scalar-or-array helpers)
 from agent import law
 
 
@@ -97,6 +99,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if not np.array_equal(out, law.sinh(big)):
         raise SystemExit("the compiled law's sinh differs from numpy's evaluation of it")
     d3, k3 = np.array([0.45, 0.5, 0.8]), np.array([0.1123, 0.1123, 0.2])
+    df, kf = d3.tolist(), k3.tolist()
     speed = {
         "numpy law, ns per element": 1e9 * best_of(lambda: law.sinh(big), 10) / big.size,
         "numpy np.sinh, ns per element": 1e9 * best_of(lambda: np.sinh(big), 10) / big.size,
@@ -104,9 +107,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "compiled C library, ns per element": 1e9 * best_of(lambda: _compiled_libm(big, out), 10) / big.size,
         "numpy law, 3 neighbours, us per call": 1e6 * best_of(lambda: law.pair_sinh(d3, k3, 0.2), 2000),
         "numpy np.sinh, 3 neighbours, us per call": 1e6 * best_of(lambda: np.sinh((d3 - 0.2) / k3), 2000),
+        "law on Python floats, 3 neighbours, us per call": 1e6
+        * best_of(lambda: [law.pair_sinh(d, k, 0.2) for d, k in zip(df, kf, strict=True)], 2000),
     }
     for name, v in speed.items():
-        print(f"{name:>42s}: {v:7.2f}")
+        print(f"{name:>48s}: {v:7.2f}")
     return write_result({"accuracy": accuracy, "speed": speed}, load_before, args.out)
 
 

@@ -362,7 +362,7 @@ class Tb3Bridge:
                 self.counters.commands_held += 1
                 return
             heading = self._heading
-            pose = next((q for q in self._pending if q[0] == m.pose_seq), None) if m.pose_seq else None
+            pose = next((q for q in reversed(self._pending) if q[0] == m.pose_seq), None) if m.pose_seq else None
         v, w = saturated_command(m.ux, m.uy, math.cos(heading), math.sin(heading), self.s.L, self.s.v_max, self.s.w_max)
         self._send(v, w, zero=False)
         if pose is not None:
