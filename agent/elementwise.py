@@ -57,9 +57,9 @@ def fmax(a: Real, b: Real) -> Real:
 
 
 def floor(x: Real) -> Real:
-    """The largest whole number ``<= x``, as a float (NaN and infinities as they are)."""
+    """The largest whole number ``<= x``, as a float (NaN, infinities and -0 as they are)."""
     if type(x) is float:
-        return float(math.floor(x)) if math.isfinite(x) else x
+        return math.copysign(float(math.floor(x)), x) if math.isfinite(x) else x
     return np.floor(x)
 
 
