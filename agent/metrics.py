@@ -33,8 +33,19 @@ def shape_error(p: FloatArray, targets: FloatArray) -> FloatArray:
     """
     pc = p - p.mean(axis=-2, keepdims=True)
     rx, ry = _fit(pc, targets)
-    err = (rx - pc[..., 0]) ** 2 + (ry - pc[..., 1]) ** 2
-    return np.asarray(np.sqrt(err.mean(axis=-1)))
+    return np.asarray(np.sqrt(squared_miss(rx, ry, pc[..., 0], pc[..., 1]).mean(axis=-1)))
+
+
+def rotated_xy(c: FloatArray, s: FloatArray, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``(x, y)`` turned by the angle whose cosine and sine are ``c``, ``s``; elementwise (the batch kernels'
+    shape errors compile it)."""
+    return c * x - s * y, s * x + c * y
+
+
+def squared_miss(rx: FloatArray, ry: FloatArray, px: FloatArray, py: FloatArray) -> FloatArray:
+    """``|r - p|^2`` (m^2) from the components; elementwise."""
+    dx, dy = rx - px, ry - py
+    return dx * dx + dy * dy
 
 
 def _fit(pc: FloatArray, targets: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -43,8 +54,7 @@ def _fit(pc: FloatArray, targets: FloatArray) -> tuple[FloatArray, FloatArray]:
     dot = (q * pc).sum(axis=(-1, -2))
     cross = (q[:, 0] * pc[..., 1] - q[:, 1] * pc[..., 0]).sum(axis=-1)
     th = np.arctan2(cross, dot)
-    c, s = np.cos(th)[..., None], np.sin(th)[..., None]
-    return c * q[:, 0] - s * q[:, 1], s * q[:, 0] + c * q[:, 1]
+    return rotated_xy(np.cos(th)[..., None], np.sin(th)[..., None], q[:, 0], q[:, 1])
 
 
 def fitted_targets(p: FloatArray, targets: FloatArray) -> FloatArray:

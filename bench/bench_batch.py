@@ -4,7 +4,7 @@
    over an array and compiled in a loop (numba).
 1. Profile: one chunk of trials of the paper's hexagon on one thread, each phase timed with the thread's CPU clock:
    the output steps' kernels (``kernels.step.advance``: distances, ``pair_sinh``, field, rates, integrator, the
-   end-of-step pair distances), the shape-error samples (``agent.metrics``), the state as arrays for them, and the
+   end-of-step pair distances), the shape-error samples (compiled, ``kernels.metrics``), the state as arrays, and the
    rest (Python).
 2. Variants of the 10,000-trial hexagon run: threads, integrator order, method, the network model, unicycles.
 3. Cost per agent-step against the number of agents (grid formations, one thread).
@@ -43,7 +43,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench_law import DT, AgentLoop, starts, write_result
 
 import simfleet.batch.engine as batch_mod
-import simfleet.batch.run as batchrun_mod
 from agent import law
 from agent.defaults import configs_dir
 from agent.formation import load_formation
@@ -75,8 +74,8 @@ def profile(spec: BatchSpec, pose: np.ndarray) -> dict[str, Any]:
         setattr(mod, name, timed)
 
     wrap(kernels_step, "advance", "advance (distances, sinh, field, integrator)")
-    wrap(batchrun_mod, "shape_error", "shape-error samples (agent.metrics)")
-    wrap(batch_mod.BatchSim, "_per_trial", "state to (trials, N, 2) for samples")
+    wrap(batch_mod.BatchSim, "shape_error", "shape-error samples (compiled)")
+    wrap(batch_mod.BatchSim, "_per_trial", "state to (trials, N, 2)")
     try:
         t0 = time.thread_time()
         run_chunk(spec, pose)

@@ -35,6 +35,7 @@ from agent.safetyspec import SafetySpec
 from agent.types import FloatArray, IntArray
 from simfleet.batch.kernels import field as kn
 from simfleet.batch.kernels import layout
+from simfleet.batch.kernels import metrics as km
 from simfleet.batch.kernels import safety as ksafe
 from simfleet.batch.kernels import step as ks
 from simfleet.world.scenario import BaselineSpec, Method, RobotSpec, Scenario, robot_clearance
@@ -386,6 +387,14 @@ class BatchSim:
     def points(self) -> FloatArray:
         """Control points (T, N, 2), agent order (m)."""
         return self._per_trial([layout.PX, layout.PY])
+
+    def shape_error(self) -> FloatArray:
+        """Each trial's :func:`agent.metrics.shape_error` (m) of its control points now, compiled over the blocked
+        state (:func:`simfleet.batch.kernels.metrics.shape_errors`: within a few ulp of numpy's)."""
+        q = self.spec.formation.targets - self.spec.formation.targets.mean(axis=0)
+        out = np.empty(self.n_trials)
+        km.shape_errors(self.batch.state.agents, self.n_trials, q[:, 0].copy(), q[:, 1].copy(), self.agent_in, out)
+        return out
 
     @property
     def pose(self) -> FloatArray:

@@ -19,7 +19,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from agent.metrics import shape_error
 from agent.types import FloatArray, IntArray
 from simfleet.batch.engine import DEFAULT_BLOCK, BatchSim, BatchSpec, check_starts
 from simfleet.batch.warm import ensure_compiled
@@ -86,22 +85,19 @@ def run_chunk(
 ) -> BatchRun:
     """One :class:`BatchSim` from start to ``spec.duration`` on the calling thread."""
     sim = BatchSim(spec, start_pose, seeds, block=block, trial_offset=trial_offset)
-    targets = spec.formation.targets
     n_steps = spec.n_steps
     times = [0.0]
-    pts = sim.points
-    errs = [shape_error(pts, targets)]
-    traj = [pts] if record else []
+    errs = [sim.shape_error()]
+    traj = [sim.points] if record else []
     for k in range(n_steps):
         if stop is not None and stop.is_set():
             raise StoppedError
         sim.step()
         if (k + 1) % sample_every == 0 or k + 1 == n_steps:
-            pts = sim.points
             times.append((k + 1) * spec.dt)
-            errs.append(shape_error(pts, targets))
+            errs.append(sim.shape_error())
             if record:
-                traj.append(pts)
+                traj.append(sim.points)
         if tick is not None:
             tick(sim.n_trials)
     left = sim.left_at_step

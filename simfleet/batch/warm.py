@@ -21,6 +21,7 @@ import numpy as np
 
 from simfleet.batch.kernels import field as kn
 from simfleet.batch.kernels import layout
+from simfleet.batch.kernels import metrics as km
 from simfleet.batch.kernels import step as ks
 
 ENTRY_POINTS: tuple[tuple[str, Any], ...] = (
@@ -29,6 +30,7 @@ ENTRY_POINTS: tuple[tuple[str, Any], ...] = (
     ("advance", ks.advance),
     ("open_field", kn.open_field),
     ("close_field", kn.close_field),
+    ("shape_errors", km.shape_errors),
 )
 """The kernels called from Python, in the order a batch first calls them (each compiles the functions it calls)."""
 
@@ -105,8 +107,12 @@ def ensure_compiled(report: Callable[[str], None] | None = to_stderr) -> list[Ke
                 ks.advance(handle, 0)
             elif name == "open_field":
                 m = kn.open_field(handle)
-            else:
+            elif name == "close_field":
                 kn.close_field(handle, m)
+            else:
+                q = np.ascontiguousarray(f.targets - f.targets.mean(axis=0))
+                ids = np.tile(np.arange(3, dtype=np.int64), (2, 1))
+                km.shape_errors(batch.state.agents, 2, q[:, 0].copy(), q[:, 1].copy(), ids, np.empty(2))
         dt = time.perf_counter() - t0
         out.append(KernelStatus(name, name in todo, dt))
         if say is not None and name in todo:

@@ -6,15 +6,17 @@ last block padded), with the safety filter off (the law alone, as when the numbe
 outcome (status, when it left, substeps, relabelings) must be the same, and a checksum of the final state (poses,
 smallest pair distance, last speed) equal to within 1e-12 of its magnitude.
 
-The numbers were computed by the code before its kernels' parameters were grouped (commit d487171), on a machine
-with AVX-512, and computed again by the code of the commit that pinned numpy's CPU kernels (:mod:`triform`) and
-fixed the rotation of reconstructed formation targets, on a 2-core AMD EPYC (AVX2): every case's outcome was the
-same then, except the rectangle's under the conventional method (its relabelings, and after them substeps and
-status), whose relabeling decides near-ties by the last bits. Computed again when ``agent.law.pair_sinh`` became
-plain arithmetic instead of the C library's ``sinh`` (within 3 ulp of it): every status, left-at and substep count
-the same, except the rectangle's conventional cases (relabelings, and in one case substeps, again its near-ties).
-A change of the law or of the integrator changes them on purpose; then regenerate the file and say why in the
-commit:
+The numbers were computed by the code before its kernels' parameters were grouped (commit d487171), on a machine with
+AVX-512, and computed again by the code of the commit that pinned numpy's CPU kernels (:mod:`triform`) and fixed the
+rotation of reconstructed formation targets, on a 2-core AMD EPYC (AVX2): every case's outcome was the same then,
+except the rectangle's under the conventional method (its relabelings, and after them substeps and status), whose
+relabeling decides near-ties by the last bits. Computed again when ``agent.law.pair_sinh`` became plain arithmetic
+instead of the C library's ``sinh`` (within 3 ulp of it): every status, left-at and substep count the same, except the
+rectangle's conventional cases (relabelings, and in one case substeps, again its near-ties). Computed again when the
+batch's shape-error samples were compiled (:mod:`simfleet.batch.kernels.metrics`, within a few ulp of numpy's): only
+the SHA-256 moved, and with the numpy sampler put back the code gives the file's earlier hashes in every case (the
+state itself bit for bit). A change of the law or of the integrator changes them on purpose; then regenerate the file
+and say why in the commit:
 
     PYTHONPATH=$PWD .venv/bin/python tests/simfleet/batch/test_golden_results.py --write
 """

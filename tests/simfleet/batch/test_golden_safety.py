@@ -1,20 +1,22 @@
 """The batch simulator with the safety filter on, trial by trial, against numbers stored in ``golden_safety.json``.
 
-The same cases as ``test_golden_results.py`` (formation, robot, network model, method) at order 1, the only order
-the filter runs at, with the filter on. Per trial the outcome (status, when it left, substeps, relabelings) must be
-the same, the filter's counts (active and infeasible agent-steps, escapes) too, and the final state, pair
-distances and every shape-error sample equal bit for bit (their SHA-256).
+The same cases as ``test_golden_results.py`` (formation, robot, network model, method) at order 1, the only order the
+filter runs at, with the filter on. Per trial the outcome (status, when it left, substeps, relabelings) must be the
+same, the filter's counts (active and infeasible agent-steps, escapes) too, and the final state, pair distances and
+every shape-error sample equal bit for bit (their SHA-256).
 
 The numbers were computed by the kernels before their lane loops were moved into the block functions and the
-shape-error samples compiled (commit c909606), on a machine with AVX-512, and computed again by the code of the
-commit that pinned numpy's CPU kernels (:mod:`triform`) and fixed the rotation of reconstructed formation targets,
-on a 2-core AMD EPYC (AVX2). There the kernels of c909606 give the same outcomes, filter counts and final-state
-checksums as the current ones in every case, and shape-error samples that differ in their last bits (numpy's
-shape error then, the compiled one now). Computed again when ``agent.law.pair_sinh`` became plain arithmetic
-instead of the C library's ``sinh``: the same statuses, left-at steps and filter counts, except the rectangle's
-conventional cases (relabelings; in one case substeps and active agent-steps: its relabeling's near-ties). A change
-of the law, the filter or the integrator changes them on
-purpose; then regenerate the file and say why in the commit:
+shape-error samples compiled (commit c909606), on a machine with AVX-512, and computed again by the code of the commit
+that pinned numpy's CPU kernels (:mod:`triform`) and fixed the rotation of reconstructed formation targets, on a
+2-core AMD EPYC (AVX2). There the kernels of c909606 give the same outcomes, filter counts and final-state checksums
+as the current ones in every case, and shape-error samples that differ in their last bits (numpy's shape error then,
+the compiled one now). Computed again when ``agent.law.pair_sinh`` became plain arithmetic instead of the C library's
+``sinh``: the same statuses, left-at steps and filter counts, except the rectangle's conventional cases (relabelings;
+in one case substeps and active agent-steps: its relabeling's near-ties). Computed again when the batch's shape-error
+samples were compiled (:mod:`simfleet.batch.kernels.metrics`, within a few ulp of numpy's): only the SHA-256 moved,
+and with the numpy sampler put back the code gives the file's earlier hashes in every case (the state itself bit for
+bit). A change of the law, the filter or the integrator changes them on purpose; then regenerate the file and say why
+in the commit:
 
     PYTHONPATH=$PWD .venv/bin/python tests/simfleet/batch/test_golden_safety.py --write
 """
