@@ -3,8 +3,9 @@
 numpy costs about a microsecond a call whatever its input, and one robot's law and filter are a few dozen calls
 on a handful of numbers, so on Python floats these take plain Python (``math`` and comparisons, the same IEEE
 results) and on anything else numpy's function. The batch kernels compile the elementwise functions that use them
-with numpy's form (:mod:`simfleet.batch.kernels.layout` registers it with numba, which cannot branch on a type),
-so their code is what it would be with numpy's calls written out.
+with numpy's form (:mod:`simfleet.batch.kernels.layout` registers it with numba, which cannot branch on a type:
+import that module before compiling a function that calls these), so their code is what it would be with numpy's
+calls written out.
 """
 
 from __future__ import annotations

@@ -234,6 +234,8 @@ _JIT: dict[Callable[..., Any], Any] = {}
 def _same(f: Callable[..., Any], *args: Any) -> None:
     """``f`` and numba's compilation of that very function agree on ``args`` (outputs and written buffers)."""
     numba = pytest.importorskip("numba")
+    import simfleet.batch.kernels.layout  # noqa: F401  (numba's form of agent.elementwise, as the kernels compile it)
+
     jit = _JIT.setdefault(f, numba.njit(f))
     a = [x.copy() if isinstance(x, np.ndarray) else x for x in args]
     b = [x.copy() if isinstance(x, np.ndarray) else x for x in args]
