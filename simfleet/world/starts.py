@@ -136,12 +136,48 @@ def _separated_points(n: int, half: float, sep: float, rng: np.random.Generator)
 
 
 def start_poses(kind: StartKind, formation: Formation, seeds: NDArray[np.uint64]) -> FloatArray:
-    """Start poses (T, N, 3) for every seed."""
+    """Start poses (T, N, 3) for every seed: trial ``k``'s is :func:`start_pose` of ``seeds[k]``, exactly."""
     out = np.empty((len(seeds), formation.n_agents, 3))
     half, sep = box_half_width(formation), 1.5 * formation.delta
+    if kind == "random":
+        _random_starts(formation.n_agents, half, sep, seeds, out)
+        return out
     for k, s in enumerate(seeds.tolist()):
         _fill_start(kind, formation.n_agents, half, sep, s, out[k])
     return out
+
+
+def _random_starts(n: int, half: float, sep: float, seeds: NDArray[np.uint64], out: FloatArray) -> None:
+    """:func:`_fill_start`'s random starts of many trials at once: each trial's generator draws what it draws alone
+    (its blocks of candidates, then the headings), and the candidates are judged for every trial together, in
+    the order one trial judges them (numpy over the trials instead of Python per trial)."""
+    rngs = [np.random.default_rng(s) for s in seeds.tolist()]
+    pts = np.full((len(rngs), n, 2), np.nan)  # NaN rows: not placed yet (never "near")
+    count = np.zeros(len(rngs), dtype=np.int64)
+    todo = np.arange(len(rngs))
+    sep2 = sep * sep
+    for _ in range(1000):
+        if not todo.size:
+            break
+        draws = np.stack([rngs[k].uniform(-half, half, (4 * n, 2)) for k in todo.tolist()]).reshape(-1, 4 * n, 2)
+        placed = pts[todo]
+        got = count[todo]
+        rows = np.arange(todo.size)
+        for c in range(4 * n):
+            cand = draws[:, c, :]
+            d = placed - cand[:, None, :]
+            with np.errstate(invalid="ignore"):
+                near = (d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] <= sep2).any(axis=1)
+            take = (got < n) & ~near
+            placed[rows[take], got[take]] = cand[take]
+            got += take
+        pts[todo], count[todo] = placed, got
+        todo = todo[got < n]
+    if todo.size:
+        raise ValueError(f"cannot place {n} agents {sep:g} m apart in a box of half-width {half:g} m")
+    out[:, :, :2] = pts
+    for k, rng in enumerate(rngs):
+        out[k, :, 2] = rng.uniform(-np.pi, np.pi, n)
 
 
 def shape_targets(kind: ShapeKind, n: int, spacing: float = 0.5) -> FloatArray:

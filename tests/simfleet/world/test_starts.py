@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from agent.formation import load_formation
-from simfleet.world.starts import box_half_width, start_pose, start_poses, trial_seeds
+from simfleet.world.starts import box_half_width, shape_targets, start_pose, start_poses, trial_seeds
 
 
 def _seed_sequence(seed: int, trials: np.ndarray) -> np.ndarray:
@@ -39,3 +39,16 @@ def test_start_poses_are_each_trial_s_own_start_pose(kind: str) -> None:
         d[:, np.arange(f.n_agents), np.arange(f.n_agents)] = np.inf
         assert d.min() > 1.5 * f.delta
     assert start_poses(kind, f, seeds[:0]).shape == (0, f.n_agents, 3)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(("n", "delta"), [(3, 0.12), (20, 0.4), (40, 0.15)])
+def test_random_starts_of_many_trials_are_each_trials_own_also_when_crowded(n: int, delta: float) -> None:
+    from agent.formation import build_formation
+
+    # 20 agents 0.6 m apart in their box: a quarter of these trials draw a second block of candidates
+    targets = shape_targets("disk", n, 0.5).tolist()
+    f = build_formation({"name": f"crowd{n}", "agents": n, "targets": targets, "delta": delta}, "test")
+    seeds = trial_seeds(5, np.arange(40))
+    poses = start_poses("random", f, seeds)
+    for k, s in enumerate(seeds):
+        assert poses[k].tobytes() == start_pose("random", f, s).tobytes()
