@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
-from matplotlib.ticker import NullLocator
+from matplotlib.ticker import FuncFormatter, NullLocator
 
 from simfleet.experiments.groups import TrialRecord
 
@@ -88,6 +88,7 @@ def plot_convergence(records: dict[str, list[TrialRecord]], duration: float, tit
     ax2.set_ylabel("trials (log scale)")
     ax2.set_yscale("log")
     ax2.yaxis.set_minor_locator(NullLocator())  # decades only: the minor ticks' layout was half the figure's time
+    ax2.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))  # 1, 10, 100: plain text, not mathtext
     ax2.grid(alpha=0.3)
     fig.suptitle(title, fontsize=9)
     return _save(fig, path)
