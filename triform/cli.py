@@ -30,15 +30,42 @@ class MissingExtraError(TriformError):
     """A command was run on an install without the optional packages it needs."""
 
 
-def _register() -> None:
-    from agent import cli as agent_cli
-    from agent import runtime_cli
-    from bridge import cli as bridge_cli
-    from bridge import ops_cli
-    from simfleet import cli as simfleet_cli
+REGISTRARS = ("agent.cli", "agent.runtime_cli", "bridge.cli", "bridge.ops_cli", "simfleet.cli")
+"""The modules whose ``register(app)`` adds the commands, in the order they are added (simfleet's add to the groups
+of the ones before it)."""
+OWNERS: dict[str, tuple[str, ...]] = {
+    "agent": ("agent.runtime_cli",),
+    "router": ("agent.runtime_cli",),
+    "bridge": ("bridge.cli",),
+    "guard": ("bridge.cli",),
+    "doctor": ("bridge.ops_cli",),
+    "deploy": ("bridge.ops_cli",),
+    "watch": ("bridge.ops_cli",),
+    "fleet": ("agent.cli", "bridge.ops_cli", "simfleet.cli"),
+    "formation": ("agent.cli", "simfleet.cli"),
+    "experiment": ("agent.cli", "simfleet.cli"),
+    "sim": ("agent.cli", "simfleet.cli"),
+    "reproduce": ("agent.cli", "simfleet.cli"),
+    "simfleet": ("agent.cli", "simfleet.cli"),
+    "dds-robots": ("agent.cli", "simfleet.cli"),
+}
+"""Per top-level command, the registrars that build it whole (tested against registering them all): a robot's
+``triform agent`` then imports its own commands' modules only, not the simulator's or the bridge's (about half a
+second of imports on a laptop, more on a robot's computer)."""
 
-    for module in (agent_cli, runtime_cli, bridge_cli, ops_cli, simfleet_cli):
-        module.register(app)
+
+def _register(app: typer.Typer = app, only: tuple[str, ...] | None = None) -> None:
+    """Add the commands of the registrars ``only`` names (every one by default) to ``app``."""
+    import importlib
+
+    for name in REGISTRARS:
+        if only is None or name in only:
+            importlib.import_module(name).register(app)
+
+
+def command_of(argv: list[str]) -> str | None:
+    """The top-level command ``argv`` (without the program) asks for, if any."""
+    return next((a for a in argv if not a.startswith("-")), None)
 
 
 def _refusal(where: str) -> Callable[..., None]:
@@ -65,7 +92,7 @@ def main() -> None:
     """Run the CLI; a :class:`TriformError` prints its lines to stderr and exits with code 2."""
     from simfleet.cli import missing_sim_extra
 
-    _register()
+    _register(only=OWNERS.get(command_of(sys.argv[1:]) or ""))
     # What the imports made lives as long as the process: out of the collector's sight, a command that makes many
     # objects (10,000 trial records) does not traverse them again at each full collection.
     gc.freeze()

@@ -78,3 +78,45 @@ def test_a_start_inside_delta_is_refused(tmp_path: Path) -> None:
     sc.write_text("name: s\nformation: square\nstart: {positions: [[0, 0], [0.1, 0], [1, 1], [0, 1]]}\n")
     r = triform("sim", str(sc))
     assert r.returncode == 2 and "outside the law's domain" in r.stderr and "Traceback" not in r.stderr
+
+
+def _tree(cmd: object) -> object:
+    """A click command as (name, callback, subcommands) all the way down: what a user can run and what it runs."""
+    cb = getattr(cmd, "callback", None)
+    where = None if cb is None else f"{cb.__module__}.{cb.__qualname__}"
+    subs = getattr(cmd, "commands", {})
+    return (where, {name: _tree(sub) for name, sub in sorted(subs.items())})
+
+
+def test_each_command_is_built_whole_from_its_own_registrars_alone() -> None:
+    import typer
+
+    from triform.cli import OWNERS, _register, command_of
+
+    full = typer.Typer()
+    _register(full)
+    everything = typer.main.get_command(full).commands  # type: ignore[attr-defined]
+    assert set(OWNERS) == set(everything), "a top-level command without its registrars in triform.cli.OWNERS"
+    for name, owners in OWNERS.items():
+        alone = typer.Typer()
+        _register(alone, only=owners)
+        built = typer.main.get_command(alone)
+        got = built.commands[name] if hasattr(built, "commands") else built  # one command: typer returns it bare
+        assert _tree(got) == _tree(everything[name]), name
+    assert command_of(["fleet", "up", "--loss", "0.2"]) == "fleet" and command_of(["--help"]) is None
+
+
+def test_a_robots_agent_command_imports_neither_the_simulator_nor_the_bridge() -> None:
+    script = (
+        "import sys\n"
+        "sys.argv = ['triform', 'agent', '--help']\n"
+        "from triform.cli import main\n"
+        "try:\n"
+        "    main()\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "print(sorted(m for m in sys.modules if m.startswith(('simfleet.', 'bridge.')) and m != 'simfleet.cli'))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "[]"

@@ -41,7 +41,7 @@ import triform.cli
 from triform.cli import main
 
 triform.cli._register()
-triform.cli._register = lambda: None  # main() registers the commands on each call; once is what a process does
+triform.cli._register = lambda *a, **k: None  # main() registers the commands on each call; once is what a process does
 
 def on_alarm(signum, frame):
     raise TimeoutError("still running after the alarm")
