@@ -10,7 +10,8 @@ says only its command (``FLEET/ROBOT/u``), its own relative position and velocit
 and its status.
 
 As soon as its own control point arrives (``rates.agent_mode: arrival``, the default) the agent evaluates
-:func:`agent.law.agent_velocity` on ``l_ij = p_i - p_j`` formed from the freshest messages as they stand, each
+:func:`agent.law.agent_velocity` (on Python floats: :func:`agent.law.agent_velocity_floats`, the same bits) on
+``l_ij = p_i - p_j`` formed from the freshest messages as they stand, each
 point predicted to the present (:func:`agent.predict.predicted_point`, by
 its message's age as this agent measures it and the velocity the message carries; its own by its last
 applied velocity), unless an input is missing or stale (older than its timeout): then it outputs zero until
