@@ -79,7 +79,7 @@ def ensure_compiled(report: Callable[[str], None] | None = to_stderr) -> list[Ke
     if say is not None:
         say(f"compiling the batch kernels ({len(todo)} of {len(ENTRY_POINTS)} not in numba's cache at "
             f"{layout._cache_folder()}); about a minute, once per machine and change of agent/law.py, kinematics.py, "
-            "safety.py or elementwise.py")  # fmt: skip
+            "safety.py, elementwise.py or metrics.py")  # fmt: skip
     f = build_formation(  # its one triplet given: no Delaunay triangulation, so no scipy.spatial to import
         {
             "name": "warmup",

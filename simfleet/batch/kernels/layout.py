@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from agent import elementwise as ew
 from agent import kinematics, law, safety
+from agent import metrics as agent_metrics
 from agent.types import BoolArray, FloatArray, IntArray
 
 jit = nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -405,7 +406,7 @@ def purge_stale_cache(folder: Path, stamp: str) -> bool:
 
 def law_stamp() -> str:
     """Hash of the sources the kernels inline (and of this file, whose overloads they compile)."""
-    files = [Path(str(m.__file__)) for m in (law, kinematics, safety, ew)] + [Path(__file__)]
+    files = [Path(str(m.__file__)) for m in (law, kinematics, safety, ew, agent_metrics)] + [Path(__file__)]
     return hashlib.sha256(b"".join(f.read_bytes() for f in files)).hexdigest()
 
 
