@@ -98,11 +98,16 @@ def test_the_emulator_relays_robots_that_are_not_neighbours_while_they_are_in_ra
         send(pub3, "tb3_3", 2, 4.0)
         send(pub1, "tb3_1", 2, 1.0)  # now 3 m away: not relayed, and not offered
         send(pub1, "tb3_1", 3, 2.0)  # 2 m again
-        must_happen(lambda: emu.per_link()["tb3_1->tb3_3"]["passed"] == 2, what="the second message in range")
+
+        def relayed_to_3() -> list[int]:
+            return [codec.decode(r.payload, RelativePosition).seq for r in got if r.key == "sq/tb3_3/rel/in/tb3_1"]
+
+        # passed by the emulator, then heard: the relayed message is still on its way when the count moves
+        must_happen(lambda: emu.per_link()["tb3_1->tb3_3"]["passed"] == 2 and len(relayed_to_3()) == 2,
+                    what="the second message in range, relayed and heard")  # fmt: skip
         links = emu.per_link()
         assert links["tb3_1->tb3_3"] == {**links["tb3_1->tb3_3"], "offered": 2, "dropped": 0}
-        to_3 = [codec.decode(r.payload, RelativePosition).seq for r in got if r.key == "sq/tb3_3/rel/in/tb3_1"]
-        assert to_3 == [1, 3]
+        assert relayed_to_3() == [1, 3]
         send(pub3, "tb3_3", 3, 3.0)  # in range of tb3_1 again, on a link that loses everything
         must_happen(lambda: emu.per_link()["tb3_3->tb3_1"]["dropped"] == 1, what="tb3_3's message lost")
         assert emu.per_link()["tb3_3->tb3_1"]["passed"] == 0
