@@ -96,13 +96,13 @@ _law_sinh = nb.njit(cache=True, error_model="numpy")(law.pair_sinh)
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _compiled_law_sinh(x: np.ndarray, out: np.ndarray) -> None:
+def compiled_law_sinh(x: np.ndarray, out: np.ndarray) -> None:
     for i in range(x.size):
         out[i] = _law_sinh(x[i], 1.0, 0.0)
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _compiled_libm_sinh(x: np.ndarray, out: np.ndarray) -> None:
+def compiled_libm_sinh(x: np.ndarray, out: np.ndarray) -> None:
     for i in range(x.size):
         out[i] = np.sinh(x[i])
 
@@ -112,14 +112,14 @@ def primitives() -> dict[str, float]:
     library's, each in numpy and compiled."""
     x = (np.random.default_rng(0).uniform(0.3, 2.0, 90_000) - 0.2) / 0.1123
     out = np.empty_like(x)
-    _compiled_law_sinh(x, out)
-    _compiled_libm_sinh(x, out)
+    compiled_law_sinh(x, out)
+    compiled_libm_sinh(x, out)
     res = {}
     for name, fn in (
         ("numpy agent.law.sinh", lambda: law.sinh(x)),
         ("numpy np.sinh (C library)", lambda: np.sinh(x)),
-        ("compiled agent.law.sinh (SIMD)", lambda: _compiled_law_sinh(x, out)),
-        ("compiled np.sinh (C library, a call each)", lambda: _compiled_libm_sinh(x, out)),
+        ("compiled agent.law.sinh (SIMD)", lambda: compiled_law_sinh(x, out)),
+        ("compiled np.sinh (C library, a call each)", lambda: compiled_libm_sinh(x, out)),
     ):
         best = np.inf
         for _ in range(7):

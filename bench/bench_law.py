@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -153,6 +154,17 @@ def batch_run(spec: BatchSpec, pose: FloatArray, steps: int) -> None:
     sim = BatchSim(spec, pose)
     for _ in range(steps):
         sim.step()
+
+
+def best_of(fn: Callable[[], object], reps: int, rounds: int = 7) -> float:
+    """Best mean wall time (s) of ``reps`` calls of ``fn``, over ``rounds``."""
+    best = math.inf
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            fn()
+        best = min(best, time.perf_counter() - t0)
+    return best / reps
 
 
 def write_result(result: dict[str, Any], load_before: float, out: Path | None) -> dict[str, Any]:

@@ -24,7 +24,6 @@ import shutil
 import subprocess
 import sys
 import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -34,7 +33,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench_law import write_result
+from bench_law import best_of, write_result
 
 from agent import codec, kinematics, law
 from agent.codec import ControlPoint, ControlVelocity, RelativePosition
@@ -42,22 +41,17 @@ from agent.fleetfile import build_fleet
 from agent.kinematics import control_point_velocity, unicycle_command
 from agent.node import AgentCore, LocalView
 from agent.safety import barrier_row
-from bridge.link import LinkStats, OdometryHandler, OdometrySample, VelocityCommand
+from bridge.link import OdometrySample
 from bridge.tb3 import BridgeSettings, Placement, Tb3Bridge
+from tests.bridge.test_tb3 import FakeLink
 
 MS = 1_000_000
 T0 = 1_700_000_000 * 1_000_000_000
 
 
-def best_of(fn: Callable[[], object], reps: int, rounds: int = 7) -> float:
-    """Best mean wall time (us) of ``reps`` calls, over ``rounds``."""
-    best = math.inf
-    for _ in range(rounds):
-        t0 = time.perf_counter()
-        for _ in range(reps):
-            fn()
-        best = min(best, time.perf_counter() - t0)
-    return 1e6 * best / reps
+def us_of(fn: Callable[[], object], reps: int, rounds: int = 7) -> float:
+    """:func:`bench_law.best_of` in microseconds."""
+    return 1e6 * best_of(fn, reps, rounds)
 
 
 def law_inputs(n: int, m: int) -> dict[str, Any]:
@@ -83,8 +77,8 @@ def pieces() -> dict[str, dict[str, float]]:
         if np.array(got).tobytes() != want.tobytes():
             raise SystemExit("the law on floats differs from the law on arrays")
         out[f"law, {n} neighbours and {m} triplets"] = {
-            "numpy": best_of(lambda a=a: law.agent_velocity(*a["arrays"]), 2000),
-            "floats": best_of(lambda a=a: law.agent_velocity_floats(*a["floats"]), 2000),
+            "numpy": us_of(lambda a=a: law.agent_velocity(*a["arrays"]), 2000),
+            "floats": us_of(lambda a=a: law.agent_velocity_floats(*a["floats"]), 2000),
         }
     u, th = np.array([0.12, -0.05]), np.array(0.7)
     c, s = math.cos(0.7), math.sin(0.7)
@@ -94,8 +88,8 @@ def pieces() -> dict[str, dict[str, float]]:
         return control_point_velocity(v, w, th, 0.05)
 
     out["command and the velocity it drives"] = {
-        "numpy": best_of(numpy_command, 5000),
-        "floats": best_of(lambda: kinematics.driven_velocity_xy(0.12, -0.05, c, s, 0.05, 0.22, 2.84), 5000),
+        "numpy": us_of(numpy_command, 5000),
+        "floats": us_of(lambda: kinematics.driven_velocity_xy(0.12, -0.05, c, s, 0.05, 0.22, 2.84), 5000),
     }
     rel = np.random.default_rng(1).normal(0.0, 0.6, (4, 2))
     clr = np.full(4, 0.36)
@@ -110,8 +104,8 @@ def pieces() -> dict[str, dict[str, float]]:
         return any(ax * 0.1 + ay * 0.05 < b - 1e-9 for ax, ay, b in rows)
 
     out["safety filter rows, 4 robots in range"] = {
-        "numpy": best_of(numpy_rows, 5000),
-        "floats": best_of(float_rows, 5000),
+        "numpy": us_of(numpy_rows, 5000),
+        "floats": us_of(float_rows, 5000),
     }
     return out
 
@@ -156,41 +150,16 @@ def agent_step() -> dict[str, float]:
             raise SystemExit(f"the agent is not running: {codec.AGENT_STATES[cmd.state]}")
         return cmd
 
-    step_us = best_of(step, 3000, rounds=5)
-    feed_us = best_of(feed, 3000, rounds=3)
+    step_us = us_of(step, 3000, rounds=5)
+    feed_us = us_of(feed, 3000, rounds=3)
     return {"inputs and step": step_us, "inputs alone": feed_us, "step alone": step_us - feed_us}
-
-
-class _Link:
-    """Takes the bridge's commands (the bridge's logic is what is timed; real links carry them in the runtime)."""
-
-    def __init__(self) -> None:
-        self.sent = 0
-        self._stats = LinkStats()
-
-    @property
-    def robot(self) -> str:
-        return "tb3_0"
-
-    @property
-    def stats(self) -> LinkStats:
-        return self._stats
-
-    def send_velocity(self, cmd: VelocityCommand) -> None:
-        self.sent += 1
-
-    def set_odometry_handler(self, handler: OdometryHandler | None) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
 
 
 def bridge_paths() -> dict[str, float]:
     """The bridge's odometry -> control point and command -> cmd_vel (us per call)."""
     clock = [0, T0]
     s = BridgeSettings("sq", "tb3_0", "fleet", Placement(1.0, 2.0, 0.5), L=0.05, v_max=0.22, w_max=2.84)
-    link = _Link()
+    link = FakeLink()
     b = Tb3Bridge(s, link, lambda raw: None, lambda: clock[1], lambda: clock[0])  # type: ignore[arg-type]
     k = [0]
 
@@ -205,9 +174,9 @@ def bridge_paths() -> dict[str, float]:
         raw = codec.encode(ControlVelocity("tb3_0", "fleet", clock[1], k[0], k[0], codec.STATE_RUNNING, 0.05, 0.02))
         b.on_command(raw, clock[0])
 
-    odom_us = best_of(odom, 3000, rounds=5)
-    both_us = best_of(cmd, 3000, rounds=5)
-    if link.sent == 0:
+    odom_us = us_of(odom, 3000, rounds=5)
+    both_us = us_of(cmd, 3000, rounds=5)
+    if not link.sent:
         raise SystemExit("the bridge sent no command")
     return {"odometry to control point": odom_us, "command to cmd_vel": both_us - odom_us}
 

@@ -14,18 +14,16 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numba as nb
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench_law import write_result
+from bench_batch import compiled_law_sinh, compiled_libm_sinh
+from bench_law import best_of, write_result
 
 import simfleet.batch.kernels.layout  # noqa: F401  (the compiled form of the law's scalar-or-array helpers)
 from agent import law
@@ -44,32 +42,6 @@ def arguments() -> np.ndarray:
 def ulps(got: np.ndarray, x: np.ndarray) -> np.ndarray:
     ref = np.sinh(x.astype(np.longdouble))
     return np.asarray(np.abs(got.astype(np.longdouble) - ref) / np.spacing(np.abs(ref.astype(np.float64))))
-
-
-_law_sinh = nb.njit(cache=True, error_model="numpy")(law.pair_sinh)
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _compiled_law(x: np.ndarray, out: np.ndarray) -> None:
-    for i in range(x.size):
-        out[i] = _law_sinh(x[i], 1.0, 0.0)
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _compiled_libm(x: np.ndarray, out: np.ndarray) -> None:
-    for i in range(x.size):
-        out[i] = np.sinh(x[i])
-
-
-def best_of(fn: Callable[[], object], reps: int, rounds: int = 7) -> float:
-    """Best wall time (s) of ``reps`` calls, over ``rounds``."""
-    best = np.inf
-    for _ in range(rounds):
-        t0 = time.perf_counter()
-        for _ in range(reps):
-            fn()
-        best = min(best, time.perf_counter() - t0)
-    return float(best / reps)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -94,8 +66,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
           f"the two differ on {100 * a['share_differing_from_c_library']:.1f}% of them")  # fmt: skip
     big = (np.random.default_rng(1).uniform(0.3, 2.0, 90_000) - 0.2) / 0.1123
     out = np.empty_like(big)
-    _compiled_libm(big, out)
-    _compiled_law(big, out)
+    compiled_libm_sinh(big, out)
+    compiled_law_sinh(big, out)
     if not np.array_equal(out, law.sinh(big)):
         raise SystemExit("the compiled law's sinh differs from numpy's evaluation of it")
     d3, k3 = np.array([0.45, 0.5, 0.8]), np.array([0.1123, 0.1123, 0.2])
@@ -103,8 +75,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     speed = {
         "numpy law, ns per element": 1e9 * best_of(lambda: law.sinh(big), 10) / big.size,
         "numpy np.sinh, ns per element": 1e9 * best_of(lambda: np.sinh(big), 10) / big.size,
-        "compiled law, ns per element": 1e9 * best_of(lambda: _compiled_law(big, out), 10) / big.size,
-        "compiled C library, ns per element": 1e9 * best_of(lambda: _compiled_libm(big, out), 10) / big.size,
+        "compiled law, ns per element": 1e9 * best_of(lambda: compiled_law_sinh(big, out), 10) / big.size,
+        "compiled C library, ns per element": 1e9 * best_of(lambda: compiled_libm_sinh(big, out), 10) / big.size,
         "numpy law, 3 neighbours, us per call": 1e6 * best_of(lambda: law.pair_sinh(d3, k3, 0.2), 2000),
         "numpy np.sinh, 3 neighbours, us per call": 1e6 * best_of(lambda: np.sinh((d3 - 0.2) / k3), 2000),
         "law on Python floats, 3 neighbours, us per call": 1e6
