@@ -361,6 +361,9 @@ class BatchSim:
         self._handle = layout.handle(self.batch)
         self.agent_in = np.tile(np.arange(n, dtype=np.int64), (n_trials, 1))
         """``agent_in[t, slot]``: the agent playing a formation slot (the state is kept in slot order)."""
+        q = f.targets - f.targets.mean(axis=0)
+        self._centred_targets = (np.ascontiguousarray(q[:, 0]), np.ascontiguousarray(q[:, 1]))
+        """The targets about their centroid, x and y (m): what :meth:`shape_error` fits every sample to."""
         self.relabelings = np.zeros(n_trials, dtype=np.int64)
         self.step_index = 0
         self._relabeling = self.conventional and spec.baseline.relabel
@@ -391,9 +394,8 @@ class BatchSim:
     def shape_error(self) -> FloatArray:
         """Each trial's :func:`agent.metrics.shape_error` (m) of its control points now, compiled over the blocked
         state (:func:`simfleet.batch.kernels.metrics.shape_errors`: within a few ulp of numpy's)."""
-        q = self.spec.formation.targets - self.spec.formation.targets.mean(axis=0)
         out = np.empty(self.n_trials)
-        km.shape_errors(self.batch.state.agents, self.n_trials, q[:, 0].copy(), q[:, 1].copy(), self.agent_in, out)
+        km.shape_errors(self.batch.state.agents, self.n_trials, *self._centred_targets, self.agent_in, out)
         return out
 
     @property
