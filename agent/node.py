@@ -949,6 +949,7 @@ class AgentNode:
         return {
             "role": "agent",
             "robot": self.view.robot,
+            "session": self.t.zid,
             "mode": self.view.mode,
             "version": self.core.version,
             "published": self.t.published(),

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -18,6 +19,11 @@ from agent.cli_options import (
     hosted_robots,
 )
 
+if TYPE_CHECKING:
+    from agent.fleetfile import Fleet
+    from agent.process import NodeSpec
+    from agent.transport import Transport
+
 
 def run_agent(fleet_name: str, robot: str, connect: list[str] | None, report: Path | None, safety: bool = True) -> None:
     """Load the fleet file, cut this robot's :class:`LocalView` from it, and run until SIGTERM/SIGINT.
@@ -29,27 +35,34 @@ def run_agent(fleet_name: str, robot: str, connect: list[str] | None, report: Pa
 def run_agents(fleet_name: str, hosted: list[Hosted], safety: bool = True) -> None:
     """:func:`run_agent` for each robot of ``hosted`` in this one process, those connecting to the same endpoints on
     one session (:func:`agent.process.run_nodes`): an agent uses nothing of its session but keys of its own."""
-    from agent.fleetfile import Fleet, load_fleet
+    from agent.fleetfile import load_fleet
+    from agent.process import run_nodes
+
+    run_nodes(agent_specs(load_fleet(fleet_name), hosted, safety))
+
+
+def agent_specs(
+    fleet: Fleet, hosted: list[Hosted], safety: bool = True, share: Callable[[Hosted], str] | None = None
+) -> list[NodeSpec]:
+    """The agents of ``hosted`` as nodes of one process: on one session per endpoints (:attr:`Hosted.endpoints`), or
+    per ``share(hosted)`` (``triform robot`` puts a robot's agent on its bridge's session)."""
     from agent.node import AgentNode, LocalView
-    from agent.process import NodeSpec, run_nodes
-    from agent.transport import Transport
+    from agent.process import NodeSpec
     from agent.zconfig import node_config
 
-    fleet = load_fleet(fleet_name)
     if not safety:
         fleet = fleet.with_safety(False)
 
-    def spec(h: Hosted, fleet: Fleet) -> NodeSpec:
+    def spec(h: Hosted) -> NodeSpec:
         view = LocalView.from_fleet(fleet, h.robot)
 
         def start(t: Transport) -> AgentNode:
             return AgentNode(view, t, reshape=reshaper(fleet, h.robot))
 
         cfg = node_config(fleet.spec.zenoh, h.connect, source=fleet.source)
-        return NodeSpec(f"agent {h.robot}", cfg, start, h.report, share=h.endpoints)
+        return NodeSpec(f"agent {h.robot}", cfg, start, h.report, share=h.endpoints if share is None else share(h))
 
-    specs = [spec(h, fleet) for h in hosted]
-    run_nodes(specs)
+    return [spec(h) for h in hosted]
 
 
 def reshaper(fleet: Any, robot: str) -> Any:

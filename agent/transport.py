@@ -162,6 +162,11 @@ class Transport:
             session.close()
 
     @property
+    def zid(self) -> str:
+        """The Zenoh id of the open session (shares of one session have the same)."""
+        return str(self.session.zid())
+
+    @property
     def session(self) -> zenoh.Session:
         """The open Zenoh session (for robot links that need Zenoh features beyond this interface)."""
         if self._session is None:

@@ -16,10 +16,14 @@ once every process is up, then measures over a window:
 - CPU per process from ``/proc/<pid>/stat`` (user + system time over the window, as % of one core), by role;
 - the 1-minute load average before and after, since the machine may be shared.
 
-Ratios are the arrival mode's against the timer mode's at the same fleet size.
+Ratios are the arrival mode's against the timer mode's at the same fleet size, and with ``--placements apart
+together`` each robot's agent and bridge in one process (``triform robot``: its control point and command pass
+inside one Zenoh session, not through a router) against a process each, at the same size and mode.
 
     .venv/bin/python bench/bench_runtime.py --sizes 4 12 24 --modes timer arrival --settle 8 --window 20 \\
         --out runs/bench-runtime
+    .venv/bin/python bench/bench_runtime.py --sizes 4 12 24 --modes timer arrival --placements apart together \\
+        --settle 8 --window 20 --out runs/bench-placements
 
 48 and 100 robots need many robots per process (146 and 302 processes do not fit this 2-core machine):
 ``--pack N`` runs N robots' agents in one process (and their bridges, and their guards), each robot on a Zenoh
@@ -50,7 +54,9 @@ SPACING_M = 0.9
 """Grid spacing (m): wider than two Waffle Pi clearances need (0.63 m with the safety filter on)."""
 MODES = ("timer", "arrival")
 STAGES = ("bridge_in", "transport", "wait", "decode", "law", "encode", "bridge_out", "total")
-ROLES = ("agent", "bridge", "simfleet", "router")
+ROLES = ("agent", "bridge", "robot", "simfleet", "router")
+"""Process roles CPU is reported for (``robot``: an agent and a bridge in one process, ``--placements together``)."""
+PLACEMENTS = ("apart", "together")
 START_TIMEOUT_S = 300.0
 """How long (s) a fleet may take to come up: 74 processes starting on a shared 2-core machine can take minutes."""
 
@@ -132,17 +138,24 @@ def stage_samples(reports: dict[str, dict[str, Any]], robots: list[str], t0: flo
     return np.array(rows, dtype=float).reshape(-1, len(STAGES)) / 1e6
 
 
-HOST_ROLES = {"agents": "agent", "bridges": "bridge", "guards": "guard"}
+HOST_ROLES = {"agents": "agent", "bridges": "bridge", "guards": "guard", "robots": "robot"}
 """The role of a packed process (``agents-K``) by its name's first part."""
 
 
 def measure(
-    n: int, mode: str, out: Path, settle_s: float, window_s: float, pack: int = 1, start_s: float = START_TIMEOUT_S
+    n: int,
+    mode: str,
+    out: Path,
+    settle_s: float,
+    window_s: float,
+    pack: int = 1,
+    start_s: float = START_TIMEOUT_S,
+    together: bool = False,
 ) -> dict[str, Any]:
     fleet = bench_fleet(n, mode)
     load0 = os.getloadavg()[0]
-    opt = RunOptions(record=False, start_timeout_s=start_s, pack=pack)
-    with FleetRun(fleet, out / f"n{n}-{mode}-p{pack}", opt) as run:
+    opt = RunOptions(record=False, start_timeout_s=start_s, pack=pack, together=together)
+    with FleetRun(fleet, out / f"n{n}-{mode}-p{pack}{'-together' if together else ''}", opt) as run:
         run.wait_until(lambda: False, settle_s)
         pids = {name: p.pid for name, p in run.procs.procs.items() if p.pid is not None}
         t0, c0 = time.monotonic(), {name: cpu_ticks(pid) for name, pid in pids.items()}
@@ -172,6 +185,7 @@ def measure(
     return {
         "robots": n,
         "mode": mode,
+        "placement": "together" if together else "apart",
         "processes": len(pids),
         "pack": pack,
         "window_s": span,
@@ -182,7 +196,9 @@ def measure(
         "commands": {k: sum(a[k] for a in agents) for k in ("on_arrival", "on_tick", "superseded")},
         "cpu_pct": {role: {"mean": float(np.mean(v)), "max": float(np.max(v)), "n": len(v)} for role, v in cpu.items()},
         "cpu_total_pct": float(sum(sum(v) for v in cpu.values())),
-        "cpu_per_robot_pct": {role: float(sum(cpu[role]) / n) for role in ("agent", "bridge", "guard") if role in cpu},
+        "cpu_per_robot_pct": {
+            role: float(sum(cpu[role]) / n) for role in ("agent", "bridge", "robot", "guard") if role in cpu
+        },
         "final_shape_error_m": err,
         "load_avg_1min": [load0, os.getloadavg()[0]],
     }
@@ -196,18 +212,26 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
-    for mode, style in (("timer", "--"), ("arrival", "-")):
-        rs = [r for r in rows if r["mode"] == mode]
+    colours = {("timer", "apart"): "tab:gray", ("arrival", "apart"): "tab:blue", ("timer", "together"): "tab:brown",
+               ("arrival", "together"): "tab:green"}  # fmt: skip
+    for (mode, place), colour in colours.items():
+        rs = [r for r in rows if r["mode"] == mode and r.get("placement", "apart") == place]
         if not rs:
             continue
         n = [r["robots"] for r in rs]
-        a1.plot(n, [r["latency_p50_ms"] for r in rs], "o" + style, label=f"{mode} p50")
-        a1.plot(n, [r["latency_p99_ms"] for r in rs], "s" + style, label=f"{mode} p99")
-        for role in ROLES:
-            each = " (each)" if role in ("agent", "bridge") else ""
-            a2.plot(n, [r["cpu_pct"][role]["mean"] for r in rs], "o" + style, label=f"{role}{each}, {mode}")
+        label = mode if place == "apart" else f"{mode}, together"
+        a1.plot(n, [r["latency_p50_ms"] for r in rs], "o-", color=colour, label=f"{label} p50")
+        a1.plot(n, [r["latency_p99_ms"] for r in rs], "s--", color=colour, label=f"{label} p99")
+    arrival = [r for r in rows if r["mode"] == "arrival"] or rows
+    for role, colour in zip(ROLES, ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple"), strict=True):
+        for place, style in (("apart", "o-"), ("together", "s--")):
+            rs = [r for r in arrival if r.get("placement", "apart") == place and role in r["cpu_pct"]]
+            if rs:
+                each = " (each)" if role in ("agent", "bridge", "robot") else ""
+                a2.plot([r["robots"] for r in rs], [r["cpu_pct"][role]["mean"] for r in rs], style, color=colour,
+                        label=f"{role}{each}, {place}")  # fmt: skip
     a1.set(xlabel="robots", ylabel="ms", yscale="log", title="odometry in -> cmd_vel out, at the bridges")
-    a2.set(xlabel="robots", ylabel="% of one core", title="CPU per process")
+    a2.set(xlabel="robots", ylabel="% of one core", title=f"CPU per process ({arrival[0]['mode']})")
     for a in (a1, a2):
         a.grid(alpha=0.3)
         a.legend(fontsize=7)
@@ -218,65 +242,54 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
 
 
 def ratios(rows: list[dict[str, Any]]) -> None:
-    """Each arrival row's ``vs_timer``: its numbers over the timer row's of the same size (when both ran)."""
-    timer = {r["robots"]: r for r in rows if r["mode"] == "timer"}
+    """Each arrival row's ``vs_timer``: its numbers over the timer row's of the same size and placement; each
+    ``together`` row's ``vs_apart``: over the ``apart`` row's of the same size and mode (when both ran)."""
+
+    def place(r: dict[str, Any]) -> str:
+        return str(r.get("placement", "apart"))
+
+    timer = {(r["robots"], place(r)): r for r in rows if r["mode"] == "timer"}
+    apart = {(r["robots"], r["mode"]): r for r in rows if place(r) == "apart"}
     for r in rows:
-        b = timer.get(r["robots"])
-        if r["mode"] != "arrival" or b is None:
-            continue
-        r["vs_timer"] = {
-            "latency_p50": r["latency_p50_ms"] / b["latency_p50_ms"],
-            "latency_p99": r["latency_p99_ms"] / b["latency_p99_ms"],
-            **{f"cpu_{role}": r["cpu_pct"][role]["mean"] / b["cpu_pct"][role]["mean"] for role in ROLES},
-            "cpu_total": r["cpu_total_pct"] / b["cpu_total_pct"],
-        }
+        b = timer.get((r["robots"], place(r)))
+        if r["mode"] == "arrival" and b is not None:
+            r["vs_timer"] = {
+                "latency_p50": r["latency_p50_ms"] / b["latency_p50_ms"],
+                "latency_p99": r["latency_p99_ms"] / b["latency_p99_ms"],
+                **{
+                    f"cpu_{role}": r["cpu_pct"][role]["mean"] / b["cpu_pct"][role]["mean"]
+                    for role in ROLES
+                    if role in r["cpu_pct"] and role in b["cpu_pct"]
+                },
+                "cpu_total": r["cpu_total_pct"] / b["cpu_total_pct"],
+            }
+        a = apart.get((r["robots"], r["mode"]))
+        if place(r) == "together" and a is not None:
+            r["vs_apart"] = {
+                "latency_p50": r["latency_p50_ms"] / a["latency_p50_ms"],
+                "latency_p99": r["latency_p99_ms"] / a["latency_p99_ms"],
+                "transport_p50": r["stages_ms"]["transport"]["p50"] / a["stages_ms"]["transport"]["p50"],
+                "cpu_total": r["cpu_total_pct"] / a["cpu_total_pct"],
+            }
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[4, 12, 24])
-    ap.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES), help="agent modes, each size in each")
-    ap.add_argument("--settle", type=float, default=8.0, help="seconds between every process up and measurement")
-    ap.add_argument("--window", type=float, default=20.0, help="seconds measured")
-    ap.add_argument(
-        "--pack", type=int, nargs="+", default=[1], help="robots per agent, bridge and guard process, one per size"
-    )
-    ap.add_argument("--start-timeout", type=float, default=START_TIMEOUT_S, help="seconds a fleet may take to come up")
-    ap.add_argument("--out", type=Path, default=Path("runs/bench-runtime"))
-    ap.add_argument("--replot", type=Path, help="only redraw the figure of a results.json")
-    args = ap.parse_args()
-    if args.replot is not None:
-        plot(json.loads(args.replot.read_text())["rows"], args.replot.with_suffix(".png"))
-        return
-
+def print_tables(rows: list[dict[str, Any]]) -> None:
+    """The stages and CPU tables of ``rows``."""
     from rich.console import Console
-    from rich.progress import Progress
     from rich.table import Table
 
-    rows: list[dict[str, Any]] = []
-    args.out.mkdir(parents=True, exist_ok=True)
-    packs = args.pack if len(args.pack) == len(args.sizes) else [args.pack[0]] * len(args.sizes)
-    meta = {"cpus": os.cpu_count(), "settle_s": args.settle, "window_s": args.window, "command": sys.argv}
-    with Progress() as bar:
-        task = bar.add_task("fleets", total=len(args.sizes) * len(args.modes))
-        for n, pack in zip(args.sizes, packs, strict=True):
-            for mode in args.modes:
-                procs = 3 * -(-n // pack) + 2
-                bar.update(task, description=f"fleet of {n} ({procs} processes, {pack} per process), {mode}")
-                rows.append(measure(n, mode, args.out, args.settle, args.window, pack, args.start_timeout))
-                ratios(rows)
-                (args.out / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
-                bar.advance(task)
     stages = Table(title="where the time goes: p50 / p99 (ms) per stage, odometry in -> cmd_vel out")
-    for col in ("robots", "mode", "samples", *STAGES):
+    for col in ("robots", "mode", "placement", "samples", *STAGES, "x p50 vs apart"):
         stages.add_column(col, justify="right")
     for r in rows:
         s = r["stages_ms"]
         stages.add_row(
             str(r["robots"]),
             r["mode"],
+            r.get("placement", "apart"),
             str(r["latency_samples"]),
             *(f"{s[k]['p50']:.2f} / {s[k]['p99']:.2f}" for k in STAGES),
+            f"{r['vs_apart']['latency_p50']:.3f}" if "vs_apart" in r else "-",
         )
     cpu = Table(title=f"CPU (% of one core) on {os.cpu_count()} CPUs; x: arrival over timer at the same size")
     for col in (
@@ -286,6 +299,7 @@ def main() -> None:
         "pack",
         "agent",
         "bridge",
+        "robot",
         "sim",
         "router",
         "total",
@@ -298,17 +312,14 @@ def main() -> None:
         cpu.add_column(col, justify="right")
     for r in rows:
         c, v = r["cpu_pct"], r.get("vs_timer")
-        x = (
-            ["-"] * 4
-            if v is None
-            else [f"{v[k]:.3f}" for k in ("latency_p50", "latency_p99", "cpu_agent", "cpu_total")]
-        )
+        mine = "cpu_robot" if r.get("placement") == "together" else "cpu_agent"
+        x = ["-"] * 4 if v is None else [f"{v[k]:.3f}" for k in ("latency_p50", "latency_p99", mine, "cpu_total")]
         cpu.add_row(
             str(r["robots"]),
             r["mode"],
             str(r["processes"]),
             str(r.get("pack", 1)),
-            *(f"{c[role]['mean']:.2f}" for role in ROLES),
+            *(f"{c[role]['mean']:.2f}" if role in c else "-" for role in ROLES),
             f"{r['cpu_total_pct']:.0f}",
             *x,
             "{:.1f}-{:.1f}".format(*r["load_avg_1min"]),
@@ -316,6 +327,56 @@ def main() -> None:
     console = Console(width=220)
     console.print(stages)
     console.print(cpu)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[4, 12, 24])
+    ap.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES), help="agent modes, each size in each")
+    ap.add_argument("--settle", type=float, default=8.0, help="seconds between every process up and measurement")
+    ap.add_argument("--window", type=float, default=20.0, help="seconds measured")
+    ap.add_argument(
+        "--pack", type=int, nargs="+", default=[1], help="robots per agent, bridge and guard process, one per size"
+    )
+    ap.add_argument(
+        "--placements",
+        nargs="+",
+        choices=PLACEMENTS,
+        default=["apart"],
+        help="apart: an agent and a bridge process per robot; together: both in one process (triform robot)",
+    )
+    ap.add_argument("--start-timeout", type=float, default=START_TIMEOUT_S, help="seconds a fleet may take to come up")
+    ap.add_argument("--out", type=Path, default=Path("runs/bench-runtime"))
+    ap.add_argument("--replot", type=Path, help="only redraw the figure of a results.json")
+    args = ap.parse_args()
+    if args.replot is not None:
+        rows = json.loads(args.replot.read_text())["rows"]
+        print_tables(rows)
+        plot(rows, args.replot.with_suffix(".png"))
+        return
+
+    from rich.progress import Progress
+
+    rows: list[dict[str, Any]] = []
+    args.out.mkdir(parents=True, exist_ok=True)
+    packs = args.pack if len(args.pack) == len(args.sizes) else [args.pack[0]] * len(args.sizes)
+    meta = {"cpus": os.cpu_count(), "settle_s": args.settle, "window_s": args.window, "command": sys.argv}
+    with Progress() as bar:
+        task = bar.add_task("fleets", total=len(args.sizes) * len(args.modes) * len(args.placements))
+        for n, pack in zip(args.sizes, packs, strict=True):
+            for placement in args.placements:
+                together = placement == "together"
+                for mode in args.modes:
+                    procs = (2 if together else 3) * -(-n // pack) + 2
+                    bar.update(task, description=f"fleet of {n} ({procs} processes, {pack} per process), {mode}, "
+                               f"{placement}")  # fmt: skip
+                    rows.append(
+                        measure(n, mode, args.out, args.settle, args.window, pack, args.start_timeout, together)
+                    )
+                    ratios(rows)
+                    (args.out / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
+                    bar.advance(task)
+    print_tables(rows)
     plot(rows, args.out / "results.png")
     print(f"wrote {args.out / 'results.json'} and results.png")
 

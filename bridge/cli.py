@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -16,12 +17,16 @@ from agent.cli_options import (
     ReportDirOption,
     ReportOption,
     RobotRouterOption,
+    SafetyOption,
     hosted_robots,
 )
 from agent.clock import WallClock, wall_clock
 from agent.fleetfile import Fleet
 from agent.runner import Periodic
 from agent.transport import Received, Transport
+
+if TYPE_CHECKING:
+    from agent.process import NodeSpec
 
 
 class BridgeNode:
@@ -150,6 +155,7 @@ class BridgeNode:
         return {
             "role": "bridge",
             "robot": self.robot,
+            "session": self.t.zid,
             "published": published,
             "received": self.t.received(),
             "link": link,
@@ -196,11 +202,19 @@ def run_bridges(fleet_name: str, hosted: list[Hosted], state_dir: Path | None = 
     robots that connect to the same endpoints on one session where their link allows it
     (:func:`bridge.link.shares_session`), the others on a session each."""
     from agent.fleetfile import load_fleet
-    from agent.process import NodeSpec, run_nodes
+    from agent.process import run_nodes
+
+    run_nodes(bridge_specs(load_fleet(fleet_name), hosted, state_dir))
+
+
+def bridge_specs(
+    fleet: Fleet, hosted: list[Hosted], state_dir: Path | None = None, share: Callable[[Hosted], str] | None = None
+) -> list[NodeSpec]:
+    """The bridges of ``hosted`` as nodes of one process, sessions shared as :func:`run_bridges` says (or per
+    ``share(hosted)``)."""
+    from agent.process import NodeSpec
     from agent.zconfig import node_config
     from bridge.link import shares_session
-
-    fleet = load_fleet(fleet_name)
 
     def spec(h: Hosted) -> NodeSpec:
         fleet.robot(h.robot)
@@ -209,10 +223,51 @@ def run_bridges(fleet_name: str, hosted: list[Hosted], state_dir: Path | None = 
             return BridgeNode(fleet, h.robot, t, state_dir=state_dir)
 
         cfg = node_config(fleet.spec.zenoh, h.connect, source=fleet.source)
-        share = h.endpoints if shares_session(fleet.robot(h.robot).backend) else None
-        return NodeSpec(f"bridge {h.robot}", cfg, start, h.report, share=share)
+        if share is not None:
+            key: str | None = share(h)
+        else:
+            key = h.endpoints if shares_session(fleet.robot(h.robot).backend) else None
+        return NodeSpec(f"bridge {h.robot}", cfg, start, h.report, share=key)
 
-    run_nodes([spec(h) for h in hosted])
+    return [spec(h) for h in hosted]
+
+
+def robot_session(fleet: Fleet, h: Hosted) -> str:
+    """The session a robot's agent and bridge share in ``triform robot``: one per endpoints where the bridge's link
+    allows several robots on a session (:func:`bridge.link.shares_session`), else one for this robot alone."""
+    from bridge.link import shares_session
+
+    return h.endpoints if shares_session(fleet.robot(h.robot).backend) else f"{h.endpoints} ({h.robot})"
+
+
+def run_robots(
+    fleet_name: str,
+    robots: list[str],
+    connect: list[str] | None,
+    robot_router: list[str] | None,
+    report_dir: Path | None,
+    state_dir: Path | None = None,
+    safety: bool = True,
+) -> None:
+    """Each robot's agent and bridge in this one process, on one Zenoh session: its control point and its command
+    go from one to the other inside the session, not through a router and back (``docs/runtime.md``). Reports:
+    ``report_dir/agent-ROBOT.json`` and ``report_dir/bridge-ROBOT.json``."""
+    from agent.fleetfile import load_fleet
+    from agent.process import run_nodes
+    from agent.runtime_cli import agent_specs
+
+    agents = hosted_robots("robot", robots, connect, robot_router, None, report_dir)
+    fleet = load_fleet(fleet_name)
+
+    def in_dir(role: str, h: Hosted) -> Hosted:
+        return Hosted(h.robot, h.connect, None if report_dir is None else report_dir / f"{role}-{h.robot}.json")
+
+    def share(h: Hosted) -> str:
+        return robot_session(fleet, h)
+
+    specs = bridge_specs(fleet, [in_dir("bridge", h) for h in agents], state_dir, share)
+    specs += agent_specs(fleet, [in_dir("agent", h) for h in agents], safety, share)
+    run_nodes(specs)
 
 
 def register(app: typer.Typer) -> None:
@@ -243,3 +298,26 @@ def register(app: typer.Typer) -> None:
         zero while the operator's stop holds. With --robot repeated, one process hosts the bridges of several
         robots, each on a Zenoh session of its own."""
         run_bridges(fleet, hosted_robots("bridge", robot, connect, robot_router, report, report_dir), state_dir)
+
+    @app.command("robot")
+    def robot_cmd(
+        fleet: FleetOption,
+        robot: Annotated[
+            list[str],
+            typer.Option(help="the robot whose agent and bridge this process runs (e.g. tb3_0); repeated for several"),
+        ],
+        connect: ConnectOption = None,
+        robot_router: RobotRouterOption = None,
+        report_dir: ReportDirOption = None,
+        state_dir: Annotated[
+            Path | None,
+            typer.Option(envvar="STATE_DIRECTORY", help="keep the operator's stop here (see triform bridge)"),
+        ] = None,
+        safety: SafetyOption = True,
+    ) -> None:
+        """Run ROBOT's agent and bridge in one process, on one Zenoh session: the control point and the command
+        pass between the two inside the process instead of through the router, which takes about half a
+        millisecond off every command (docs/runtime.md). The agent and the bridge are the same as `triform agent`
+        and `triform bridge` run; a guard (`triform guard`) beside this process holds the robot at zero if it
+        dies."""
+        run_robots(fleet, robot, connect, robot_router, report_dir, state_dir, safety)

@@ -38,6 +38,7 @@ OWNERS: dict[str, tuple[str, ...]] = {
     "router": ("agent.runtime_cli",),
     "bridge": ("bridge.cli",),
     "guard": ("bridge.cli",),
+    "robot": ("bridge.cli",),
     "doctor": ("bridge.ops_cli",),
     "deploy": ("bridge.ops_cli",),
     "watch": ("bridge.ops_cli",),

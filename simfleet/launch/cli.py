@@ -457,6 +457,7 @@ def fleet_up(
     interrupted: threading.Event | None = None,
     routers: int = 1,
     router_links: Literal["chain", "mesh"] = "chain",
+    together: bool = False,
 ) -> dict[str, Any]:
     """The demo: run the fleet as processes until the formation holds or the timeout; write the outputs.
 
@@ -471,6 +472,7 @@ def fleet_up(
     ``interrupted``: an event a signal handler sets; the run ends (:class:`KeyboardInterrupt`) at its next wait.
     ``routers``: fleet routers linked as ``router_links`` says, the robots split among them
     (:attr:`simfleet.launch.fleet.RunOptions.routers`).
+    ``together``: each robot's agent and bridge in one process (``triform robot``, :attr:`RunOptions.together`).
     """
     from rich.console import Console
     from rich.live import Live
@@ -514,6 +516,7 @@ def fleet_up(
                 interrupted=interrupted,
                 routers=routers,
                 router_links=router_links,
+                together=together,
             ),
         ) as run,
         contextlib.ExitStack() as views,  # the view ends before the run's transport does
@@ -783,6 +786,15 @@ def register(app: typer.Typer) -> None:
         router_links: Annotated[
             str, typer.Option(help="chain (each router to the one before) | mesh (each to every one before)")
         ] = "chain",
+        together: Annotated[
+            bool,
+            typer.Option(
+                "--together/--apart",
+                help="each robot's agent and bridge in one process (triform robot) on one Zenoh session: its control "
+                "point and command do not cross the router (about half a millisecond less per command); --apart: a "
+                "process each",
+            ),
+        ] = False,
     ) -> None:
         """Start router, simulated fleet, and an agent and a bridge per robot; stop when the formation holds.
 
@@ -827,6 +839,7 @@ def register(app: typer.Typer) -> None:
             interrupted=interrupted,
             routers=routers,
             router_links=links,
+            together=together,
         )
         msgs = s["messages"]
         typer.echo(

@@ -63,6 +63,10 @@ class RunOptions:
     """Robots per agent, bridge and guard process: 1 is a process per robot and role (``agent-ROBOT``); more puts
     the next ``pack`` robots' agents in one process ``agents-K`` (bridges ``bridges-K``, guards ``guards-K``),
     each robot still on a Zenoh session of its own, its report still ``agent-ROBOT``."""
+    together: bool = False
+    """Each robot's agent and bridge in one process (``triform robot``, ``robot-ROBOT`` or packed ``robots-K``) on one
+    Zenoh session, so that its control point and command do not cross a router; their reports stay ``agent-ROBOT``
+    and ``bridge-ROBOT``. Its guard still runs apart."""
     routers: int = 1
     """Fleet routers, linked to each other as the routers of several machines are (:attr:`router_links`): the robots
     are split among them in order, each robot's bridge, guard and agent (and, simulated, its own router) on its
@@ -205,7 +209,10 @@ class FleetRun:
         self.close()
 
     def host(self, role: str, robot: str) -> str:
-        """The name of the process running ``robot``'s ``role`` (``agent``, ``bridge``, ``guard``)."""
+        """The name of the process running ``robot``'s ``role`` (``agent``, ``bridge``, ``guard``, or ``robot``: the
+        agent and bridge together, which ``agent`` and ``bridge`` name too with :attr:`RunOptions.together`)."""
+        if self.opt.together and role in ("agent", "bridge"):
+            role = "robot"
         if self.opt.pack == 1:
             return f"{role}-{robot}"
         k = next(i for i, rs in enumerate(self.hosts) if robot in rs)
@@ -224,15 +231,15 @@ class FleetRun:
             args += [a for r, ep in self.robot_routers.items() for a in ("--robot-router", f"{r}={ep}")]
             sites = [(r, self.routers[self.site[r]]) for r in self.robot_routers if self.site[r]]
             return args + [a for r, ep in sites for a in ("--site-router", f"{r}={ep}")]
-        if self.opt.pack == 1:
+        if self.opt.pack == 1 and role != "robot":
             (robot,) = robots
             args += ["--report", str(self.reports_dir / f"{role}-{robot}.json"), "--robot", robot]
         else:
             args += ["--report-dir", str(self.reports_dir)] + [a for r in robots for a in ("--robot", r)]
-        if role == "bridge":
+        if role in ("bridge", "robot"):
             args += ["--state-dir", str(self.out / "state")]
         if self.opt.pack == 1:
-            ep = self.router_of(robot)
+            ep = self.router_of(robots[0])
             return args + (["--connect", ep] if ep is not None else [])
         return args + [a for r in robots if (ep := self.router_of(r)) for a in ("--robot-router", f"{r}={ep}")]
 
@@ -243,7 +250,9 @@ class FleetRun:
             if "--report" in p.args:
                 out.append(name)
             elif "--report-dir" in p.args:
-                out += [f"{p.group}-{a}" for flag, a in zip(p.args, p.args[1:], strict=False) if flag == "--robot"]
+                roles = ("agent", "bridge") if p.group == "robot" else (p.group,)
+                hosted = [a for flag, a in zip(p.args, p.args[1:], strict=False) if flag == "--robot"]
+                out += [f"{role}-{a}" for a in hosted for role in roles]
         return out
 
     def _observe_odometry(self, rx: Received) -> None:
@@ -335,7 +344,8 @@ class FleetRun:
                 if not wait_port(host, int(port), self.opt.start_timeout_s):
                     raise FleetError(f"the router of {r} did not listen on {ep} within {self.opt.start_timeout_s:g} s")
         roles = ["bridge", *(["guard"] if self.opt.guards else []), "agent"]
-        for role in roles:
+        started = ["robot", *roles[1:-1]] if self.opt.together else roles
+        for role in started:
             for robots in self.hosts:
                 rclpy = role != "agent" and any(self.fleet.robot(r).backend == "rclpy" for r in robots)
                 python = self.opt.link_python if rclpy else None
@@ -399,7 +409,7 @@ class FleetRun:
         router; gather the reports."""
         if self._result is not None:
             return self._result
-        for group in ("agent", "guard", "bridge", "sim"):
+        for group in ("agent", "guard", "robot", "bridge", "sim"):
             self.procs.stop_group(group)
         time.sleep(self.opt.settle_s)
         if self.recorder is not None:
