@@ -2,7 +2,9 @@
 
 An inventory names the base station and each robot: its host, ROS 2 distro (Humble: ``Twist``; Jazzy:
 ``TwistStamped``), model, how the bridge reaches it (``backend``), its ROS domain and where its agent and
-bridge run (``runs: robot`` with triform installed on the robot, or ``runs: base`` on the base station).
+bridge run (``runs: robot`` with triform installed on the robot, or ``runs: base`` on the base station), and
+whether they run as one process (``together``: ``triform-robot@NAME`` instead of ``triform-bridge@`` and
+``triform-agent@``; the robot's certificate already covers the keys of both).
 :func:`render` writes, under an output folder:
 
 - ``base/``: ``fleet.yaml`` (TLS with the router's and the base's certificates, the access-control policy of
@@ -55,6 +57,8 @@ Distro = Literal["humble", "jazzy"]
 RESERVED = (BASE_IDENTITY, MONITOR_IDENTITY, OPERATOR_IDENTITY, ROUTER_IDENTITY)
 ROLES = ("bridge", "guard", "agent")
 """The triform units of each robot, where its agent and bridge run (the guard always beside the bridge)."""
+TOGETHER_ROLES = ("robot", "guard")
+"""The same for a robot with ``together``: its agent and bridge in one unit (``triform robot``), then its guard."""
 CMD_VEL_OF: dict[str, Literal["Twist", "TwistStamped"]] = {"humble": "Twist", "jazzy": "TwistStamped"}
 
 
@@ -133,6 +137,16 @@ class InventoryRobot(BaseModel):
     site: str | None = Field(
         default=None, description="the site (of sites) whose router this robot joins; none: the base station's"
     )
+    together: bool = Field(
+        default=False,
+        description="its agent and bridge as one process on one Zenoh session (triform robot, triform-robot@): the "
+        "control point and command do not cross the router",
+    )
+
+    @property
+    def roles(self) -> tuple[str, ...]:
+        """Its triform units' roles (``triform-ROLE@NAME``), in the order they start."""
+        return TOGETHER_ROLES if self.together else ROLES
 
     @property
     def on_zenoh(self) -> bool:
@@ -359,7 +373,7 @@ def render(inv: Inventory, fleet: Fleet, out: Path) -> list[Path]:
     write("base/triform.env", _env({"TRIFORM": p.triform, "TRIFORM_FLEET": fleet_file}))
     on_base = [r for r in inv.robots if r.runs == "base" and r.site is None]
     units = ["triform-router.service"]
-    units += [f"triform-{role}@{r.name}.service" for r in on_base for role in ROLES]
+    units += [f"triform-{role}@{r.name}.service" for r in on_base for role in r.roles]
     write("base/units.txt", "\n".join(units) + "\n")
     for r in inv.robots:
         env = {"TRIFORM": p.triform, "TRIFORM_FLEET": fleet_file, "ROS_DOMAIN_ID": str(r.ros_domain_id)}
@@ -370,7 +384,7 @@ def render(inv: Inventory, fleet: Fleet, out: Path) -> list[Path]:
             else:
                 site = None if r.site is None else [inv.router_endpoint(r.site)]
                 write(f"{r.name}/fleet.yaml", _fleet_yaml(fleet, _tls(inv, r.name, listen=False), None, router=site))
-            robot_units += [f"triform-{role}@{r.name}.service" for role in ROLES]
+            robot_units += [f"triform-{role}@{r.name}.service" for role in r.roles]
             if r.backend == "dds":
                 env["CYCLONEDDS_URI"] = LOOPBACK_XML
         pose = fleet.pose(r.name)
@@ -418,7 +432,7 @@ def render_site(inv: Inventory, fleet: Fleet, site: Site, out: Path, acl: dict[s
                              "TRIFORM_ROUTER_CONFIG": f"{p.config}/router.json5"}),
         "units.txt": "\n".join(["triform-site-router.service", *(
             f"triform-{role}@{r.name}.service" for r in inv.robots if r.runs == "base" and r.site == site.name
-            for role in ROLES)]) + "\n",
+            for role in r.roles)]) + "\n",
     }  # fmt: skip
     written = []
     for name, text in files.items():
@@ -474,7 +488,7 @@ def bringup(inv: Inventory, fleet: Fleet, r: InventoryRobot) -> str:
         f"On {where} (systemd units listed in units.txt):",
         "",
         "```bash",
-        f"systemctl enable --now {' '.join(f'triform-{role}@{r.name}' for role in ROLES)}",
+        f"systemctl enable --now {' '.join(f'triform-{role}@{r.name}' for role in r.roles)}",
         "```",
         "",
         "Check each link from the base station:",

@@ -21,5 +21,6 @@ robots:
   - {name: tb3_1, host: tb3-1.local, distro: jazzy, model: waffle_pi, backend: rmw_zenoh, ros_domain_id: 31, runs: robot}
   # Stock Jazzy robot, no Zenoh at all: plain DDS from the base station on the robot's LAN.
   - {name: tb3_2, host: tb3-2.local, distro: jazzy, model: waffle_pi, backend: dds, ros_domain_id: 32, runs: base}
-  # Stock Humble robot over plain DDS.
+  # Stock Humble robot over plain DDS. Any robot may add `together: true`: its agent and bridge as one process
+  # (triform-robot@), about half a millisecond less per command.
   - {name: tb3_3, host: tb3-3.local, distro: humble, model: waffle_pi, backend: dds, ros_domain_id: 33, runs: base}

@@ -71,6 +71,32 @@ def test_the_example_inventory_renders_every_machine(tmp_path: Path) -> None:
     assert "namespace:=tb3_2" in bringup and "TURTLEBOT3_MODEL=waffle_pi" in bringup and "ROS_DOMAIN_ID=32" in bringup
 
 
+def test_a_robot_with_together_runs_its_agent_and_bridge_as_one_unit_beside_its_guard(tmp_path: Path) -> None:
+    data = yaml.safe_load(EXAMPLE.read_text())
+    data["fleet"] = str(EXAMPLE.parent / data["fleet"])
+    data["robots"][0].update(together=True)  # tb3_0: on the base station
+    data["robots"][1].update(together=True)  # tb3_1: on the robot
+    path = tmp_path / "lab.yaml"
+    path.write_text(yaml.safe_dump(data))
+    inv, fleet = load_inventory(path)
+    out = tmp_path / "out"
+    render(inv, fleet, out)
+    assert (out / "tb3_1" / "units.txt").read_text().split() == [
+        "triform-robot@tb3_1.service",
+        "triform-guard@tb3_1.service",
+    ]
+    base = (out / "base" / "units.txt").read_text().split()
+    assert "triform-robot@tb3_0.service" in base and "triform-guard@tb3_0.service" in base
+    assert not any(u.startswith(("triform-agent@tb3_0", "triform-bridge@tb3_0")) for u in base)
+    assert "triform-agent@tb3_2.service" in base  # the others as before
+    assert (
+        "systemctl enable --now triform-robot@tb3_1 triform-guard@tb3_1" in (out / "tb3_1" / "BRINGUP.md").read_text()
+    )
+    units = {p.name.replace("@.service", "@") for p in (REPO / "deploy" / "systemd").glob("*.service")}
+    rendered = {u.split("@")[0] + "@" for f in out.glob("*/units.txt") for u in f.read_text().split() if "@" in u}
+    assert rendered <= units  # every unit rendered is one deploy/systemd has
+
+
 def test_a_robot_running_its_own_agent_and_bridge_reaches_them_through_its_own_router(tmp_path: Path) -> None:
     data = yaml.safe_load(EXAMPLE.read_text())
     data["fleet"] = str(EXAMPLE.parent / data["fleet"])

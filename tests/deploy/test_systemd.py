@@ -30,6 +30,7 @@ def test_units_verify(tmp_path: Path) -> None:
         "triform-site-router.service",
         "triform-bridge@tb3_0.service",
         "triform-agent@tb3_0.service",
+        "triform-robot@tb3_0.service",
         "triform-guard@tb3_0.service",
         "triform-ros2dds.service",
     }
