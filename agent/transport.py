@@ -104,6 +104,7 @@ class Transport:
         self._received: dict[str, int] = {}
         self._released: dict[str, int] = {}
         self._shared = False
+        self._zid: str | None = None
         self.callback_errors = 0
 
     def share(self, name: str) -> Transport:
@@ -151,6 +152,9 @@ class Transport:
         session, self._session = self._session, None
         if session is None:
             return
+        if self._zid is None:  # for the report, read after closing
+            with contextlib.suppress(Exception):
+                self._zid = str(session.zid())
         for entity in reversed(self._declared):
             with contextlib.suppress(Exception):  # the session may already be half gone at exit
                 entity.undeclare()
@@ -163,8 +167,11 @@ class Transport:
 
     @property
     def zid(self) -> str:
-        """The Zenoh id of the open session (shares of one session have the same)."""
-        return str(self.session.zid())
+        """The Zenoh id of the session (shares of one session have the same); kept once the session has closed,
+        since a node's report is read after. Empty if it never opened."""
+        if self._zid is None and self._session is not None:
+            self._zid = str(self._session.zid())
+        return self._zid or ""
 
     @property
     def session(self) -> zenoh.Session:

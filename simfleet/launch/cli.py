@@ -598,11 +598,16 @@ def fleet_up(
         res.t,
         res.points,
         res.pose,
-        title=f"{fleet.name}: {n} agent + bridge process pairs over Zenoh, {s.outcome}"
-        if pack == 1
-        else f"{fleet.name}: {n} agents + bridges over Zenoh, {pack} per process, {s.outcome}",
+        title=f"{fleet.name}: {n} {placement_words(pack, together)} over Zenoh, {s.outcome}",
     )
     return s.model_dump()
+
+
+def placement_words(pack: int, together: bool) -> str:
+    """How a run's robots were placed in processes, for its figure's title (after the number of robots)."""
+    if together:
+        return "agent-and-bridge processes" if pack == 1 else f"agents and bridges, {pack} robots per process"
+    return "agent + bridge process pairs" if pack == 1 else f"agents + bridges, {pack} per process"
 
 
 def reshape_formation(

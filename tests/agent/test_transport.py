@@ -72,6 +72,8 @@ def test_shares_of_one_session_count_their_own_and_leave_it_open_for_the_others(
         pub.put(b"2")
         must_happen(lambda: got["b"].count("t/x") == 2, what="b still hearing")
         assert got["a"] == ["t/x"]
+        assert a.zid == b.zid == shared.zid != other.zid != ""  # one session, by its Zenoh id
+    assert shared.zid == a.zid  # kept after closing, for the reports written then
 
 
 def test_a_newest_only_subscription_hands_a_slow_callback_the_latest_sample_not_a_backlog() -> None:
