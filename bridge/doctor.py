@@ -196,7 +196,7 @@ def _fleet_findings(report: RobotReport, alive: set[str], status: dict[str, Any]
     if not report.bridge_alive:
         report.problems.append(
             f"no triform bridge for {r} is connected to the router: start `triform bridge --fleet FLEET --robot {r}` "
-            f"(systemd: triform-bridge@{r})"
+            f"(systemd: triform-bridge@{r}, or triform-robot@{r} for its agent and bridge together)"
         )
     elif report.bridge_state == "odom_stale":
         report.problems.append(f"the bridge of {r} runs but gets no odometry: it keeps the robot stopped")
