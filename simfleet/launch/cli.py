@@ -585,6 +585,7 @@ def fleet_up(
         latency_s=latency_summary(res, started),
         processes={k: {"cpu_s": v.get("cpu_s"), "wall_s": v.get("wall_s")} for k, v in res.reports.items()},
         restarts=res.restarts,
+        placement={"robots_per_process": pack, "agent_and_bridge": "together" if together else "apart"},
         sim_twin=twin_summary,
         reference=None if led is None else led[0],
         leader=None if led is None else led[1],

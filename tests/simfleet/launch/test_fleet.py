@@ -88,6 +88,7 @@ def test_fleet_up_square_from_a_line_writes_summary_plot_and_a_complete_bag(tmp_
     assert r.returncode == 0, r.stdout + r.stderr
     s = json.loads((out / "summary.json").read_text())
     assert s["converged"] and s["outcome"] == "formed" and s["stopped_because"] == "formation held"
+    assert s["placement"] == {"robots_per_process": 1, "agent_and_bridge": "apart"}
     assert s["final_shape_error"] < s["shape_tolerance_m"]
     assert s["sim_twin"]["shape_error_vs_fleet"] < s["shape_tolerance_m"]
     assert s["sim_twin"]["final_shape_error"] < s["shape_tolerance_m"]
