@@ -30,6 +30,7 @@ import numpy as np
 
 from agent import codec, keys
 from agent.codec import ControlPoint, RelativePosition, quaternion_from_yaw
+from agent.defaults import MAX_COORD_M
 from agent.errors import CodecError
 from agent.fleetfile import Fleet, ShapeLatch
 from agent.metrics import fitted_targets, shape_error, tolerance_of
@@ -158,6 +159,9 @@ class FleetScene:
         self._rel: dict[str, tuple[int, float, float]] = {}
         self.shapes = ShapeLatch(fleet)
         """The operator's newest valid shape, as the router keeps it: the formation drawn."""
+        self.implausible = 0
+        """Positions left out: not finite, or beyond the plausible coordinates (``agent.defaults.MAX_COORD_M``). The
+        codec decodes any float; the agents judge their inputs, and so must the view that draws them."""
 
     @property
     def version(self) -> int:
@@ -208,13 +212,23 @@ class FleetScene:
         except CodecError:
             return
 
+    def _plausible(self, *values: float) -> bool:
+        x, y, *rest = values
+        if abs(x) <= MAX_COORD_M and abs(y) <= MAX_COORD_M and all(math.isfinite(v) for v in rest):
+            return True  # (abs() of a NaN compares False: a NaN coordinate is left out too)
+        with self._lock:
+            self.implausible += 1
+        return False
+
     def on_pose(self, msg: ControlPoint, rx_ns: int) -> None:
-        if msg.robot in self.status.robots and msg.frame == self.fleet.spec.frame:
+        ours = msg.robot in self.status.robots and msg.frame == self.fleet.spec.frame
+        if ours and self._plausible(msg.x, msg.y, msg.heading):
             with self._lock:
                 self._pose[msg.robot] = (rx_ns, msg.x, msg.y, msg.heading)
 
     def on_rel_out(self, msg: RelativePosition, rx_ns: int) -> None:
-        if msg.sender in self.status.robots and msg.reference == self.fleet.spec.frame:
+        ours = msg.sender in self.status.robots and msg.reference == self.fleet.spec.frame
+        if ours and self._plausible(msg.x, msg.y):
             with self._lock:
                 self._rel[msg.sender] = (rx_ns, msg.x, msg.y)
 

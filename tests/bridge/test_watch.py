@@ -128,6 +128,21 @@ def test_a_message_in_another_frame_or_of_another_robot_is_left_out() -> None:
     assert all(v.point is None for v in scene.frame().robots)
 
 
+def test_a_hostile_but_well_formed_position_is_counted_and_left_out_so_the_shape_error_stays_finite() -> None:
+    fleet, clock = load_fleet("exp1-square-line"), Clock()
+    scene = fed_scene(fleet, clock)
+    before = scene.frame()
+    frame = fleet.spec.frame
+    for bad in (1e200, -1e200, math.inf, math.nan, 1000.5):
+        scene.on_pose(ControlPoint("tb3_0", frame, 0, 2, bad, 0.0, 0.0), clock.ns)
+        scene.on_rel_out(RelativePosition("tb3_2", frame, 0, 2, 0.0, bad), clock.ns)
+    scene.on_pose(ControlPoint("tb3_3", frame, 0, 2, 1.0, 1.0, math.nan), clock.ns)
+    assert scene.implausible == 11
+    after = scene.frame()
+    assert [v.point for v in after.robots] == [v.point for v in before.robots]
+    assert after.shape_error_m == before.shape_error_m and math.isfinite(after.shape_error_m or math.nan)
+
+
 def test_the_websocket_server_advertises_every_channel_and_serves_decodable_scene_messages() -> None:
     from tests.bridge.foxglove_client import FoxgloveClient
 
