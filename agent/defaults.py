@@ -123,6 +123,14 @@ def repeated(names: Iterable[str]) -> list[str]:
 # Plausible ranges: a value outside one is a typo or an attack, refused with the field's name before any use.
 MAX_COORD_M: Final = 1000.0
 """Largest |coordinate| (m) of a start, target or received position: far beyond any lab or field."""
+
+
+def plausible_position(x: float, y: float, *angles: float) -> bool:
+    """Whether ``(x, y)`` (m) lies within :data:`MAX_COORD_M` and every one of ``angles`` (rad) is finite; a NaN
+    anywhere is not plausible (it compares false)."""
+    return abs(x) <= MAX_COORD_M and abs(y) <= MAX_COORD_M and all(math.isfinite(a) for a in angles)
+
+
 L_RANGE_M: Final = (1e-3, 1.0)
 """Control point offset ``L`` (m): ahead of the axle, within a robot's length (``L -> 0`` is singular)."""
 MAX_SPEED_M_S: Final = 5.0

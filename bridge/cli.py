@@ -28,6 +28,14 @@ from agent.transport import Received, Transport
 if TYPE_CHECKING:
     from agent.process import NodeSpec
 
+StateDirOption = Annotated[
+    Path | None,
+    typer.Option(
+        envvar="STATE_DIRECTORY",
+        help="keep the operator's stop here, so a restarted bridge is still stopped (systemd's StateDirectory)",
+    ),
+]
+
 
 class BridgeNode:
     """The bridge process: a Zenoh session, the robot link of the robot's backend, a :class:`Tb3Bridge`, a timer."""
@@ -286,13 +294,7 @@ def register(app: typer.Typer) -> None:
         robot_router: RobotRouterOption = None,
         report: ReportOption = None,
         report_dir: ReportDirOption = None,
-        state_dir: Annotated[
-            Path | None,
-            typer.Option(
-                envvar="STATE_DIRECTORY",
-                help="keep the operator's stop here, so a restarted bridge is still stopped (systemd's StateDirectory)",
-            ),
-        ] = None,
+        state_dir: StateDirOption = None,
     ) -> None:
         """Drive ROBOT: its odometry to its agent's control point, its agent's command to cmd_vel, with a watchdog;
         zero while the operator's stop holds. With --robot repeated, one process hosts the bridges of several
@@ -309,10 +311,7 @@ def register(app: typer.Typer) -> None:
         connect: ConnectOption = None,
         robot_router: RobotRouterOption = None,
         report_dir: ReportDirOption = None,
-        state_dir: Annotated[
-            Path | None,
-            typer.Option(envvar="STATE_DIRECTORY", help="keep the operator's stop here (see triform bridge)"),
-        ] = None,
+        state_dir: StateDirOption = None,
         safety: SafetyOption = True,
     ) -> None:
         """Run ROBOT's agent and bridge in one process, on one Zenoh session: the control point and the command

@@ -30,7 +30,7 @@ import numpy as np
 
 from agent import codec, keys
 from agent.codec import ControlPoint, RelativePosition, quaternion_from_yaw
-from agent.defaults import MAX_COORD_M
+from agent.defaults import plausible_position
 from agent.errors import CodecError
 from agent.fleetfile import Fleet, ShapeLatch
 from agent.metrics import fitted_targets, shape_error, tolerance_of
@@ -213,9 +213,8 @@ class FleetScene:
             return
 
     def _plausible(self, *values: float) -> bool:
-        x, y, *rest = values
-        if abs(x) <= MAX_COORD_M and abs(y) <= MAX_COORD_M and all(math.isfinite(v) for v in rest):
-            return True  # (abs() of a NaN compares False: a NaN coordinate is left out too)
+        if plausible_position(*values):
+            return True
         with self._lock:
             self.implausible += 1
         return False

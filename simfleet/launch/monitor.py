@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from agent.codec import yaw_from_quaternion
-from agent.defaults import MAX_COORD_M
+from agent.defaults import plausible_position
 from agent.fleetfile import Fleet
 from agent.formation import Formation
 from agent.kinematics import control_point
@@ -107,9 +107,8 @@ class Monitor:
                 self.network_status = msg
 
     def _take(self, i: int, pose: tuple[float, float, float]) -> None:
-        x, y, th = pose
-        if all(math.isfinite(v) for v in pose) and abs(x) <= MAX_COORD_M and abs(y) <= MAX_COORD_M:
-            self._pose[i] = (x, y, th)
+        if plausible_position(*pose):
+            self._pose[i] = pose
         else:
             self.implausible += 1
 
