@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import re
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from functools import cache, reduce
@@ -59,9 +60,25 @@ MAX_FORMATION_CHARS = 200_000
 """Longest formation (characters of JSON) a :class:`FormationShape` may carry: a formation of the most agents."""
 
 
-@cache
+_TYPESTORE: list[Any] = []
+_TYPESTORE_LOCK = threading.RLock()
+_LAYOUTS: dict[str, Layout | None] = {}
+
+
 def typestore() -> Any:
-    """The one typestore: ROS 2 Jazzy plus every ``agent/msg/*.msg`` as ``triform_msgs/msg/<Name>``."""
+    """The one typestore: ROS 2 Jazzy plus every ``agent/msg/*.msg`` as ``triform_msgs/msg/<Name>``.
+
+    Built once, under a lock: a process whose first samples arrive on many subscriptions' threads at once (a fleet
+    monitor, a packed process) would otherwise build it on each of them (``functools.cache`` does not wait for a
+    call under way), about 0.2 s of CPU each at start-up."""
+    if not _TYPESTORE:
+        with _TYPESTORE_LOCK:
+            if not _TYPESTORE:
+                _TYPESTORE.append(_build_typestore())
+    return _TYPESTORE[0]
+
+
+def _build_typestore() -> Any:
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     ts = get_typestore(Stores.ROS2_JAZZY)
@@ -89,11 +106,18 @@ def _serialize(msg: Any, typename: str) -> bytes:
     return bytes(typestore().serialize_cdr(msg, typename))
 
 
-@cache
 def layout(typename: str) -> Layout | None:
-    """The one-struct CDR layout of ``typename`` (:mod:`agent.cdr`), ``None`` if it holds sequences."""
-    found = leaves(typestore(), typename)
-    return None if found is None else Layout(typename, found)
+    """The one-struct CDR layout of ``typename`` (:mod:`agent.cdr`), ``None`` if it holds sequences; made once,
+    under the typestore's lock (as :func:`typestore`)."""
+    try:
+        return _LAYOUTS[typename]
+    except KeyError:
+        pass
+    with _TYPESTORE_LOCK:
+        if typename not in _LAYOUTS:
+            found = leaves(typestore(), typename)
+            _LAYOUTS[typename] = None if found is None else Layout(typename, found)
+    return _LAYOUTS[typename]
 
 
 @cache

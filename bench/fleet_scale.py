@@ -5,8 +5,10 @@ The benchmark fleet of ``bench_runtime.py`` (``N`` Waffle Pi on a grid, started 
 the formation holds or ``--timeout``. ``--no-emulation`` lets the agents hear each other directly instead of
 through the simulated fleet's network emulator (as deployed fleets do), ``--no-robot-routers`` puts every process
 on the fleet's router instead of giving each simulated robot a router of its own: both take load off the one
-simulated-fleet process. Prints the shape error every 10 s and a JSON report (start-up time, formed or not and
-when, the last shape error, the command latency after start-up, restarts, the largest resident memory per role).
+simulated-fleet process; ``--together`` runs each robot's agent and bridge as one process (a pack of them with
+``--pack``). Prints the shape error every 10 s and a JSON report (start-up time, formed or not and when, the last
+shape error, the command latency after start-up, restarts, the largest resident memory and the CPU per role). With
+``--hold S`` the fleet runs on for ``S`` seconds once formed, and the report says how the shape error stayed.
 
     .venv/bin/python bench/fleet_scale.py --robots 48 --pack 6 --no-emulation --no-robot-routers
 """
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -32,6 +35,8 @@ from agent.fleetfile import build_fleet
 from simfleet.launch.cli import latency_summary
 from simfleet.launch.fleet import FleetRun, RunOptions
 
+TICKS_S = os.sysconf("SC_CLK_TCK")
+
 
 def rss_mb(pid: int) -> float | None:
     try:
@@ -43,6 +48,26 @@ def rss_mb(pid: int) -> float | None:
     return None
 
 
+def cpu_s(pid: int) -> float | None:
+    """User + system CPU time (s) of process ``pid`` so far."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / TICKS_S
+
+
+def cpu_by_role(cpu: dict[str, tuple[str, float]], wall_s: float) -> dict[str, dict[str, float]]:
+    """Per role: its processes' CPU (% of one core over the run from the start) in all and per process."""
+    roles: dict[str, list[float]] = {}
+    for role, c in cpu.values():
+        roles.setdefault(role, []).append(c)
+    return {
+        r: {"total": round(100 * sum(cs) / wall_s, 1), "per_process": round(100 * sum(cs) / len(cs) / wall_s, 1)}
+        for r, cs in sorted(roles.items())
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--robots", type=int, default=48)
@@ -50,6 +75,7 @@ def main() -> None:
     ap.add_argument("--timeout", type=float, default=300.0, help="seconds after start-up to form")
     ap.add_argument("--no-emulation", action="store_true")
     ap.add_argument("--no-robot-routers", action="store_true")
+    ap.add_argument("--together", action="store_true", help="each robot's agent and bridge in one process")
     ap.add_argument(
         "--proximity",
         choices=["auto", "all", "cells"],
@@ -58,6 +84,7 @@ def main() -> None:
     )
     ap.add_argument("--sensing-range", type=float, help="safety.sensing_range_m (m; default the fleet file's)")
     ap.add_argument("--rate", type=float, help="odometry, agent and bridge rates (Hz; default the fleet file's 20)")
+    ap.add_argument("--hold", type=float, default=0.0, help="seconds to run on once formed")
     ap.add_argument("--out", type=Path, help="write the report (JSON) here")
     a = ap.parse_args()
     data = bench_fleet(a.robots, "arrival").as_data()
@@ -70,9 +97,11 @@ def main() -> None:
     if a.sensing_range is not None:
         data["safety"]["sensing_range_m"] = a.sensing_range
     fleet = build_fleet(data, f"grid of {a.robots}")
-    opts = RunOptions(record=False, start_timeout_s=900.0, pack=a.pack, robot_routers=not a.no_robot_routers)
+    opts = RunOptions(record=False, start_timeout_s=900.0, pack=a.pack, robot_routers=not a.no_robot_routers,
+                      together=a.together)  # fmt: skip
     t0 = time.monotonic()
     rss: dict[str, float] = {}
+    cpu: dict[str, tuple[str, float]] = {}  # process -> (role, CPU s so far)
     with tempfile.TemporaryDirectory() as tmp, FleetRun(fleet, Path(tmp), opts) as run:
         up_s = time.monotonic() - t0
         print(f"{len(run.procs.procs)} processes up after {up_s:.1f} s", flush=True)
@@ -80,16 +109,31 @@ def main() -> None:
         said = [t1]
 
         def tick() -> None:
-            for p in run.procs.procs.values():
+            for name, p in run.procs.procs.items():
                 role = p.group
                 if p.pid is not None and (m := rss_mb(p.pid)) is not None:
                     rss[role] = max(rss.get(role, 0.0), m)
+                if p.pid is not None and (c := cpu_s(p.pid)) is not None:
+                    cpu[name] = (role, c)
             if time.monotonic() - said[0] >= 10.0:
                 said[0] = time.monotonic()
                 print(f"{said[0] - t1:5.0f} s: shape error {run.monitor.last_error()}", flush=True)
 
         formed = run.wait_until(run.formed, a.timeout, tick=tick)
         formed_s = time.monotonic() - t1 if formed else None
+        held: dict[str, Any] | None = None
+        if formed and a.hold > 0.0:
+            k = len(run.monitor.errors)
+            run.wait_until(lambda: False, a.hold, tick=tick)
+            errs = np.array(run.monitor.errors[k:])
+            held = {
+                "s": a.hold,
+                "samples": len(errs),
+                "max_shape_error_m": float(errs.max()) if len(errs) else None,
+                "below_tolerance": float(np.mean(errs < run.monitor.tolerance)) if len(errs) else None,
+            }
+        tick()
+        wall_s = time.monotonic() - t0
         err = run.monitor.last_error()
         res = run.finish()
     rates = [  # relative positions delivered to each agent per second of its life (neighbours' and near ones)
@@ -105,6 +149,7 @@ def main() -> None:
     report: dict[str, Any] = {
         "robots": a.robots,
         "pack": a.pack,
+        "together": a.together,
         "processes": len(run.procs.procs),
         "emulated_network": not a.no_emulation,
         "robot_routers": not a.no_robot_routers,
@@ -120,7 +165,9 @@ def main() -> None:
         "tolerance_m": run.monitor.tolerance,
         "latency_s": latency_summary(res, t0 + up_s),
         "restarts": {k: v for k, v in res.restarts.items() if v},
+        "held": held,
         "max_rss_mb": {k: round(v) for k, v in sorted(rss.items())},
+        "cpu_percent_of_a_core": cpu_by_role(cpu, wall_s),
         "agent_state_cycles": dict(sorted(states.items())),
         "relative_positions_per_agent_s": {
             "median": round(float(np.median(rates)), 1) if rates else None,

@@ -259,7 +259,7 @@ class FleetRun:
         from agent import codec
 
         with contextlib.suppress(CodecError):
-            self.monitor.on_message(rx.key, codec.ODOMETRY, codec.deserialize(rx.payload, codec.ODOMETRY))
+            self.monitor.on_odometry(rx.key, codec.decode_odometry(rx.payload))
 
     def _observe_map_pose(self, rx: Received) -> None:
         from agent import codec
@@ -270,11 +270,12 @@ class FleetRun:
                 self.monitor.on_message(rx.key, source.ros_type, codec.deserialize(rx.payload, source.ros_type))
 
     def _observe_pose(self, rx: Received) -> None:
-        from agent import codec
+        from agent import codec, keys
 
         with contextlib.suppress(CodecError):
             msg = codec.decode(rx.payload, codec.ControlPoint)
-            self.monitor.on_message(rx.key, codec.ControlPoint.TYPENAME, msg)
+            if rx.key == keys.pose(self.fleet.name, msg.robot):  # a robot speaks for itself only
+                self.monitor.on_message(rx.key, codec.ControlPoint.TYPENAME, msg)
 
     def router_name(self, k: int) -> str:
         """The process name of fleet router ``k``: ``router``, then ``router-1``, ``router-2``, ..."""
@@ -328,9 +329,11 @@ class FleetRun:
             self.recorder = Recorder(self.out / "bag", self.fleet, self.transport, scene=True)
             self.recorder.add_listener(self.monitor.on_message)
         else:
-            for r in self.fleet.robot_names:
-                self.transport.subscribe(keys.odom(r), self._observe_odometry)
-                self.transport.subscribe(keys.pose(self.fleet.name, r), self._observe_pose)
+            # one subscription for every robot (zenoh-python gives each its own thread), only to the monitor's source
+            if self.monitor.pose_source == "odom":
+                self.transport.subscribe(keys.odom("*"), self._observe_odometry)
+            else:
+                self.transport.subscribe(keys.pose(self.fleet.name, "*"), self._observe_pose)
             for key in self.monitor.map_keys:
                 self.transport.subscribe(key, self._observe_map_pose)
         self.transport.watch_liveliness(keys.all_alive(self.fleet.name), self.monitor.on_alive)

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from agent.codec import yaw_from_quaternion
+from agent.codec import Odometry2D, yaw_from_quaternion
 from agent.defaults import plausible_position
 from agent.fleetfile import Fleet
 from agent.formation import Formation
@@ -44,6 +44,7 @@ class Monitor:
             topic = fleet.pose(name).resolved_topic(name)
             if topic is not None:
                 self.map_keys[topic.strip("/")] = i
+        self._mapped = set(self.map_keys.values())
         self.L = fleet.spec.control.L
         self.targets = fleet.formation.targets
         """The target shape the shape error is measured against (the formation the fleet was last given)."""
@@ -82,16 +83,12 @@ class Monitor:
                     self._take(j, (msg.x - self.L * math.cos(msg.heading), msg.y - self.L * math.sin(msg.heading),
                                    msg.heading))  # fmt: skip
             elif typename == "nav_msgs/msg/Odometry" and self.pose_source == "odom":
-                i = self._index.get(key.split("/", 1)[0])
-                if i is None:
-                    return
                 p, q = msg.pose.pose.position, msg.pose.pose.orientation
                 if not all(math.isfinite(v) for v in (p.x, p.y, q.x, q.y, q.z, q.w)):
                     self.implausible += 1
                     return
-                if i not in self.map_keys.values():
-                    self._take(i, self._place[i].to_fleet(p.x, p.y, yaw_from_quaternion(q.x, q.y, q.z, q.w)))
-                self.twist[self.names[i]] = (msg.twist.twist.linear.x, msg.twist.twist.angular.z)
+                yaw = yaw_from_quaternion(q.x, q.y, q.z, q.w)
+                self._odometry(key, p.x, p.y, yaw, msg.twist.twist.linear.x, msg.twist.twist.angular.z)
             elif key in self.map_keys and self.pose_source == "odom":
                 pose = msg.pose.pose if typename.endswith("WithCovarianceStamped") else msg.pose
                 p, q = pose.position, pose.orientation
@@ -105,6 +102,22 @@ class Monitor:
                 self.bridge_status[msg.robot] = msg
             elif typename.endswith("/NetworkStatus"):
                 self.network_status = msg
+
+    def on_odometry(self, key: str, odom: Odometry2D) -> None:
+        """A robot's odometry decoded by :func:`agent.codec.decode_odometry` (finite, a rotation) on key ``key``."""
+        with self._lock:
+            self.messages += 1
+            if self.pose_source == "odom":
+                self._odometry(key, odom.x, odom.y, odom.yaw, odom.linear_x, odom.angular_z)
+
+    def _odometry(self, key: str, x: float, y: float, yaw: float, linear_x: float, angular_z: float) -> None:
+        """Odometry on ``ROBOT/odom``: the robot's pose (unless a map pose places it) and twist. Under the lock."""
+        i = self._index.get(key.split("/", 1)[0])
+        if i is None:
+            return
+        if i not in self._mapped:
+            self._take(i, self._place[i].to_fleet(x, y, yaw))
+        self.twist[self.names[i]] = (linear_x, angular_z)
 
     def _take(self, i: int, pose: tuple[float, float, float]) -> None:
         if plausible_position(*pose):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import struct
+import threading
 
 import numpy as np
 import pytest
@@ -252,3 +253,29 @@ def test_random_bytes_never_decode() -> None:
             codec.decode(raw, ControlPoint)
         with pytest.raises(CodecError):
             codec.decode(raw, ControlVelocity)
+
+
+def test_the_typestore_is_built_once_when_many_threads_ask_at_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A process whose first samples arrive on many subscriptions' threads builds it once; every thread gets it."""
+    built: list[int] = []
+    real = codec._build_typestore
+
+    def counted() -> object:
+        built.append(1)
+        return real()
+
+    monkeypatch.setattr(codec, "_TYPESTORE", [])
+    monkeypatch.setattr(codec, "_build_typestore", counted)
+    start = threading.Barrier(16)
+    got: list[object] = []
+
+    def ask() -> None:
+        start.wait()
+        got.append(codec.typestore())
+
+    threads = [threading.Thread(target=ask) for _ in range(16)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(built) == 1 and len(got) == 16 and all(g is got[0] for g in got)

@@ -58,6 +58,24 @@ def test_odometry_is_placed_in_the_fleet_frame_from_each_start_pose(fleet: Fleet
     np.testing.assert_allclose(pose[1], [1.0, 0.0, math.pi], atol=1e-12)
 
 
+def test_decoded_odometry_places_robots_as_the_rosbags_message_does(fleet: Fleet) -> None:
+    """``on_odometry`` (what ``FleetRun`` feeds from one ``*/odom`` subscription, decoded on the fast path) and
+    ``on_message`` (the recorder's rosbags objects) put every robot at the same pose with the same twist."""
+    by_msg, by_odom = Monitor(fleet), Monitor(fleet)
+    for k, name in enumerate([*fleet.robot_names, "tb3_9"]):
+        raw = codec.encode_odometry(Odometry2D(0.1 * k, -0.2, 0.3 * k, 0.05 * k, -0.4, 1))
+        by_msg.on_message(keys.odom(name), codec.ODOMETRY, codec.deserialize(raw, codec.ODOMETRY))
+        by_odom.on_odometry(keys.odom(name), codec.decode_odometry(raw))
+    a, b = by_msg.current_pose(), by_odom.current_pose()
+    assert a is not None and b is not None
+    np.testing.assert_allclose(b, a, atol=1e-12)
+    assert by_odom.twist == by_msg.twist and "tb3_9" not in by_odom.twist
+    assert by_odom.messages == by_msg.messages == 5
+    bridge = Monitor(fleet, "bridge")  # placed by the bridges' control points: odometry only counted
+    bridge.on_odometry(keys.odom("tb3_0"), codec.decode_odometry(codec.encode_odometry(Odometry2D(1, 2, 0, 0, 0, 1))))
+    assert bridge.messages == 1 and bridge.twist == {}
+
+
 def test_bridge_control_points_place_robots_and_the_shape_error_is_sampled(fleet: Fleet) -> None:
     m = Monitor(fleet, "bridge")
     assert m.tolerance == shape_tolerance(fleet.formation.targets)  # the fleet file sets none
