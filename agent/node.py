@@ -867,7 +867,7 @@ class AgentNode:
         added, dropped = changed
         self.region_moves += 1
         for c in sorted(added):
-            self._near_subs[c] = self.t.subscribe(keys.near_cell(v.fleet, c), self._on_near, direct=True)
+            self._near_subs[c] = self.t.subscribe(keys.near_cell(v.fleet, c), self._on_near)
         for c in dropped:
             self.t.unsubscribe(self._near_subs.pop(c))
 

@@ -233,12 +233,14 @@ class Transport:
         supersede each other (one sender's latest state), never for a pattern over several senders.
 
         zenoh-python runs each subscription's callback on a Python thread of its own, fed from the network thread;
-        ``direct`` runs it on the network thread itself instead: no thread per subscription (an agent listening
-        on dozens of grid cells would otherwise hold dozens). Only for callbacks that never call Zenoh (a put
-        from the network thread could wait on the queue that thread drains), and not where latency counts: on
-        this 2-core machine, 24 robots with the agents' own point, neighbours and leader and the fleet monitor
-        direct gave a command latency of 21.6 / 201 ms (p50 / p99) against 15.5 / 102 ms with a thread each, one
-        run each (``bench_runtime.py --sizes 24 --modes arrival``): the network thread waits for the interpreter.
+        ``direct`` runs it on the network thread itself instead: no thread per subscription. Only for callbacks
+        that never call Zenoh (a put from the network thread could wait on the queue that thread drains), and not
+        in a busy process: the network thread then waits for the interpreter before every sample, and every
+        subscription of the session waits with it. On this 2-core machine, 24 robots with the agents' own point,
+        neighbours and leader and the fleet monitor direct gave a command latency of 21.6 / 201 ms (p50 / p99)
+        against 15.5 / 102 ms with a thread each (``bench_runtime.py --sizes 24 --modes arrival``); and the agents'
+        grid cells direct (``network.proximity: cells``, six robots to a process) delayed relative positions by
+        seconds, until a formed 24-robot grid left its formation (docs/runtime.md). The runtime does not use it.
         """
         import zenoh
 

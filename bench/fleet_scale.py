@@ -84,8 +84,10 @@ def main() -> None:
     )
     ap.add_argument("--sensing-range", type=float, help="safety.sensing_range_m (m; default the fleet file's)")
     ap.add_argument("--rate", type=float, help="odometry, agent and bridge rates (Hz; default the fleet file's 20)")
+    ap.add_argument("--record", action="store_true", help="record the bag as fleet up does")
     ap.add_argument("--hold", type=float, default=0.0, help="seconds to run on once formed")
     ap.add_argument("--out", type=Path, help="write the report (JSON) here")
+    ap.add_argument("--trajectory", type=Path, help="write the monitor's samples (npz: t, pose, shape error) here")
     a = ap.parse_args()
     data = bench_fleet(a.robots, "arrival").as_data()
     data["network"]["emulated"] = not a.no_emulation
@@ -97,7 +99,7 @@ def main() -> None:
     if a.sensing_range is not None:
         data["safety"]["sensing_range_m"] = a.sensing_range
     fleet = build_fleet(data, f"grid of {a.robots}")
-    opts = RunOptions(record=False, start_timeout_s=900.0, pack=a.pack, robot_routers=not a.no_robot_routers,
+    opts = RunOptions(record=a.record, start_timeout_s=900.0, pack=a.pack, robot_routers=not a.no_robot_routers,
                       together=a.together)  # fmt: skip
     t0 = time.monotonic()
     rss: dict[str, float] = {}
@@ -134,6 +136,9 @@ def main() -> None:
             }
         tick()
         wall_s = time.monotonic() - t0
+        if a.trajectory is not None:
+            t, pose, _ = run.monitor.trajectory()
+            np.savez(a.trajectory, t=t, pose=pose, shape_error=np.array(run.monitor.errors))
         err = run.monitor.last_error()
         res = run.finish()
     rates = [  # relative positions delivered to each agent per second of its life (neighbours' and near ones)
@@ -142,14 +147,19 @@ def main() -> None:
         if r.get("role") == "agent" and r.get("wall_s")
     ]
     states: dict[str, int] = {}  # every agent's cycles by the state it said (why robots do not move)
+    counts: dict[str, int] = {}  # and every count of what they did and dropped, summed over the agents
     for r in res.reports.values():
         if r.get("role") == "agent":
             for k, n in r["counters"]["state_cycles"].items():
                 states[k] = states.get(k, 0) + n
+            for k, n in r["counters"].items():
+                if isinstance(n, int) and n:
+                    counts[k] = counts.get(k, 0) + n
     report: dict[str, Any] = {
         "robots": a.robots,
         "pack": a.pack,
         "together": a.together,
+        "record": a.record,
         "processes": len(run.procs.procs),
         "emulated_network": not a.no_emulation,
         "robot_routers": not a.no_robot_routers,
@@ -169,6 +179,7 @@ def main() -> None:
         "max_rss_mb": {k: round(v) for k, v in sorted(rss.items())},
         "cpu_percent_of_a_core": cpu_by_role(cpu, wall_s),
         "agent_state_cycles": dict(sorted(states.items())),
+        "agent_counters": dict(sorted(counts.items())),
         "relative_positions_per_agent_s": {
             "median": round(float(np.median(rates)), 1) if rates else None,
             "max": round(max(rates), 1) if rates else None,
