@@ -262,6 +262,7 @@ class AgentCounters:
     rate_limited: int = 0
     restarts: int = 0
     clock_jumps: int = 0
+    backlog_holds: int = 0
     unknown_senders: int = 0
     filter_active: int = 0
     filter_infeasible: int = 0
@@ -284,6 +285,7 @@ class AgentCounters:
         self.rate_limited += t.rate_limited
         self.restarts += t.restarts
         self.clock_jumps += t.clock_jumps
+        self.backlog_holds += t.backlog_holds
 
 
 @dataclass(frozen=True)
@@ -476,7 +478,10 @@ class AgentCore:
         speed = track.policy.v_max_m_s
         in_range = speed is None or math.hypot(m.vx, m.vy) <= speed + VELOCITY_SLACK_M_S
         with self._lock:
-            verdict = track.offer(m.seq, m.stamp_ns, wall_ns, mono_ns, m.x, m.y, in_range=in_range)
+            verdict = track.offer(
+                m.seq, m.stamp_ns, wall_ns, mono_ns, m.x, m.y, in_range=in_range,
+                others_late=lambda: any(t is not track and t.clock_refusing(mono_ns) for t in self._peer.values()),
+            )  # fmt: skip
             if verdict is Verdict.ACCEPTED:
                 self._vel[sender] = (track.last, m.vx, m.vy)
                 self._ver[sender] = (track.last, m.version)

@@ -18,7 +18,9 @@ point, its agent's command) goes through one :class:`PeerTrack`, which decides p
    window, one more than ``stamp_window_s`` behind it as late (delayed on its way, or stamped in the past);
    both are counted. When ``reanchor_after`` such refusals in a row agree with one another and arrived over
    at least ``reanchor_span_s``, the sender's clock has jumped (an NTP step after boot) and the estimate starts
-   again from them; a backlog delivered at once (a receiver that stalled) never moves it. Until the estimate
+   again from them; a backlog delivered at once (a receiver that stalled) never moves it, and neither do late
+   stamps that last while the receiver says other senders' are late too (``others_late``: a receiver that has
+   fallen behind sees every sender late at once, a clock that steps back moves one). Until the estimate
    rests on ``offset_window`` messages, a message up to ``warmup_ahead_s`` ahead of it is taken as a faster
    delivery than the first ones had (a receiver that started under load), not as a bad stamp.
 5. **Motion.** A position farther from the last accepted one than the sender's model can move in the time
@@ -34,6 +36,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import TYPE_CHECKING, Final
@@ -119,6 +122,8 @@ class TrackCounters:
     restarts: int = 0
     clock_jumps: int = 0
     motion_reanchors: int = 0
+    backlog_holds: int = 0
+    """Re-anchorings held off because other senders were late too (the receiver behind, not a clock step)."""
 
     def count(self, verdict: Verdict) -> None:
         name = verdict.value
@@ -200,7 +205,7 @@ class PeerTrack:
             return None
         return False
 
-    def _clock(self, delay_ns: int, mono_ns: int) -> Verdict:
+    def _clock(self, delay_ns: int, mono_ns: int, others_late: Callable[[], bool] | None) -> Verdict:
         """ACCEPTED, or why not: the stamp is too far ahead (STAMP_OUT_OF_WINDOW) or behind (LATE)."""
         p, offset = self.policy, self.offset_ns
         window = int(p.stamp_window_s * NS)
@@ -215,8 +220,14 @@ class PeerTrack:
         if refusals and abs(delay_ns - refusals[-1][0]) > window:
             refusals.clear()
         refusals.append((delay_ns, mono_ns))
+        late = delay_ns > offset
         if len(refusals) < p.reanchor_after or mono_ns - refusals[0][1] < int(p.reanchor_span_s * NS):
-            return Verdict.LATE if delay_ns > offset else Verdict.STAMP_OUT_OF_WINDOW
+            return Verdict.LATE if late else Verdict.STAMP_OUT_OF_WINDOW
+        if late and others_late is not None and others_late():
+            # several senders late at once: the receiver is behind, and their messages are as old as they look
+            del refusals[: -p.reanchor_after]
+            self.counters.backlog_holds += 1
+            return Verdict.LATE
         self._delays.clear()
         refusals.clear()
         self.counters.clock_jumps += 1
@@ -242,6 +253,12 @@ class PeerTrack:
         self.counters.motion_reanchors += 1
         return True
 
+    def clock_refusing(self, mono_ns: int) -> bool:
+        """Whether this sender's stamps are being refused as off its clock (its last refusal within the stamp
+        window of ``mono_ns``, with none accepted since)."""
+        r = self._clock_refusals
+        return bool(r) and mono_ns - r[-1][1] <= int(self.policy.stamp_window_s * NS)
+
     @property
     def offset_s(self) -> float | None:
         """:attr:`offset_ns` in seconds."""
@@ -258,17 +275,29 @@ class PeerTrack:
         y: float = 0.0,
         *,
         in_range: bool = True,
+        others_late: Callable[[], bool] | None = None,
     ) -> Verdict:
         """Judge one message (its ``seq``, ``stamp_ns``, values x, y) received at ``wall_ns``, ``mono_ns``.
 
         ``in_range=False``: the caller found another field of it implausible (refused as out of bounds).
+        ``others_late``: asked before this track takes lasting *late* stamps as its sender's clock stepping back;
+        ``True`` (other senders' messages are late too: the receiver itself is behind) holds the re-anchoring off,
+        and the messages stay refused as late, as old as they are.
         """
-        verdict = self._judge(seq, stamp_ns, wall_ns, mono_ns, x, y, in_range)
+        verdict = self._judge(seq, stamp_ns, wall_ns, mono_ns, x, y, in_range, others_late)
         self.counters.count(verdict)
         return verdict
 
     def _judge(
-        self, seq: int, stamp_ns: int, wall_ns: int, mono_ns: int, x: float, y: float, in_range: bool
+        self,
+        seq: int,
+        stamp_ns: int,
+        wall_ns: int,
+        mono_ns: int,
+        x: float,
+        y: float,
+        in_range: bool,
+        others_late: Callable[[], bool] | None,
     ) -> Verdict:
         bound = self.policy.bound
         if not (in_range and abs(x) <= bound and abs(y) <= bound):
@@ -279,7 +308,7 @@ class PeerTrack:
         if order is False:
             return Verdict.OUT_OF_ORDER
         delay_ns = wall_ns - stamp_ns
-        clock = self._clock(delay_ns, mono_ns)
+        clock = self._clock(delay_ns, mono_ns, others_late)
         if clock is not Verdict.ACCEPTED:
             return clock
         if not self._motion_ok(x, y, mono_ns):

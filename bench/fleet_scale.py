@@ -82,6 +82,7 @@ def main() -> None:
         default="auto",
         help="how agents listening directly hear the robots near them (network.proximity)",
     )
+    ap.add_argument("--cell", type=float, help="network.cell_m: the cells' side (m; default sensing range / 2)")
     ap.add_argument("--sensing-range", type=float, help="safety.sensing_range_m (m; default the fleet file's)")
     ap.add_argument("--rate", type=float, help="odometry, agent and bridge rates (Hz; default the fleet file's 20)")
     ap.add_argument("--record", action="store_true", help="record the bag as fleet up does")
@@ -96,6 +97,8 @@ def main() -> None:
         data["rates"].update(odom_hz=a.rate, agent_hz=a.rate, bridge_hz=a.rate)
         gamma = data["safety"]["gamma"]  # the barrier's rate within the longer period: gamma * dt below 1
         data["safety"]["gamma"] = min(gamma, 0.8 * a.rate)
+    if a.cell is not None:
+        data["network"]["cell_m"] = a.cell
     if a.sensing_range is not None:
         data["safety"]["sensing_range_m"] = a.sensing_range
     fleet = build_fleet(data, f"grid of {a.robots}")
@@ -138,7 +141,7 @@ def main() -> None:
         wall_s = time.monotonic() - t0
         if a.trajectory is not None:
             t, pose, _ = run.monitor.trajectory()
-            np.savez(a.trajectory, t=t, pose=pose, shape_error=np.array(run.monitor.errors))
+            np.savez_compressed(a.trajectory, t=t, pose=pose, shape_error=np.array(run.monitor.errors))
         err = run.monitor.last_error()
         res = run.finish()
     rates = [  # relative positions delivered to each agent per second of its life (neighbours' and near ones)

@@ -470,3 +470,28 @@ def test_the_node_answers_every_control_point_and_its_fallback_tick_says_the_sta
     assert len(cmds) == node.on_arrival + node.on_tick + 1 and cmds[-1].state == codec.STATE_STOPPED
     assert [x.pose_seq for x in node.command_times()][:5] == [1, 2, 3, 4, 5]
     assert len(t.put[keys.rel_out("sq", "tb3_1")]) == 5  # one relative position per control point
+
+
+@pytest.mark.parametrize("late", [("tb3_0", "tb3_2"), ("tb3_0",)])
+def test_every_neighbour_seconds_late_stops_the_robot_and_one_alone_is_a_clock_step(late: tuple[str, ...]) -> None:
+    """An agent that has fallen behind gets every neighbour's messages seconds late, and they are that old: it
+    refuses them as late and says stale (zero), never taking the lasting delay for clocks stepping back. One
+    neighbour alone seconds late, the others on time, is that neighbour's clock stepping back: taken."""
+    f = fleet()
+    core = AgentCore(LocalView.from_fleet(f, "tb3_1"))
+    p, names = f.formation.targets, f.robot_names
+    assert set(core.view.neighbours) == {"tb3_0", "tb3_2"}
+    for i in range(80):  # 4 s at 20 Hz: 2 s on time, then the late ones stamped 3 s before they arrive
+        mono = i * 50 * MS
+        core.on_pose(pose_msg("tb3_1", T0 + mono - 2 * MS, i + 1, *p[1]), mono, wall(mono))
+        for n in core.view.neighbours:
+            delay = 3 * NS if n in late and i >= 40 else 2 * MS
+            core.on_neighbour(n, rel_msg(n, T0 + mono - delay, i + 1, *p[names.index(n)]), mono, wall(mono))
+        cmd, _ = core.step(mono + 10 * MS, wall(mono + 10 * MS))
+    c = core.counters
+    if len(late) == 2:
+        assert cmd.state == codec.STATE_STALE and (cmd.ux, cmd.uy) == (0.0, 0.0)
+        assert c.clock_jumps == 0 and c.late == 2 * 40 and c.backlog_holds > 0
+    else:
+        assert cmd.state == codec.STATE_RUNNING
+        assert c.clock_jumps == 1 and c.backlog_holds == 0

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import pytest
 
 from agent.defaults import NS
@@ -19,7 +21,7 @@ class Stream:
         self.track, self.skew_ns, self.delay_ns = track, skew_ns, delay_ns
         self.seq, self.t_ns, self.x = 0, 1_700_000_000 * NS, 0.0
 
-    def send(self, **override: float) -> Verdict:
+    def send(self, others_late: Callable[[], bool] | None = None, **override: float) -> Verdict:
         self.seq += 1
         self.t_ns += PERIOD_NS
         self.x += 0.005
@@ -27,7 +29,7 @@ class Stream:
         seq = int(override.get("seq", self.seq))
         x = float(override.get("x", self.x))
         rx = self.t_ns + self.delay_ns
-        return self.track.offer(seq, stamp, rx, rx - 1_000 * NS, x, 0.0)
+        return self.track.offer(seq, stamp, rx, rx - 1_000 * NS, x, 0.0, others_late=others_late)
 
     @property
     def mono_now(self) -> int:
@@ -105,6 +107,41 @@ def test_a_clock_step_is_taken_after_enough_agreeing_messages() -> None:
     assert verdicts[policy.reanchor_after - 1 :] == [Verdict.ACCEPTED] * 6
     assert s.track.counters.clock_jumps == 1
     assert s.track.age_s(s.mono_now) == 0.0
+
+
+@pytest.mark.parametrize("others_late", [False, True])
+def test_lasting_late_stamps_are_a_clock_step_only_while_the_other_senders_are_on_time(others_late: bool) -> None:
+    """A receiver that has fallen 3 s behind sees every sender 3 s late, and their messages are that old: held as
+    late (never re-anchored into fresh ones) while the others are late too; one sender alone 3 s late is its clock
+    stepping back, taken after ``reanchor_after`` agreeing messages as before."""
+    policy = TrackPolicy(reanchor_after=10)
+    s = Stream(PeerTrack(policy))
+    for _ in range(20):
+        s.send()
+    s.delay_ns += 3 * NS
+    verdicts = [s.send(others_late=lambda: others_late) for _ in range(100)]
+    if others_late:
+        assert verdicts == [Verdict.LATE] * 100
+        assert s.track.counters.clock_jumps == 0 and s.track.counters.backlog_holds == 100 - policy.reanchor_after + 1
+        assert s.track.age_s(s.mono_now) > 4.9  # the last accepted one, 100 periods ago plus its delay
+        assert len(s.track._clock_refusals) <= policy.reanchor_after  # a lasting backlog keeps no growing list
+        assert s.track.clock_refusing(s.mono_now)
+    else:
+        assert verdicts[: policy.reanchor_after - 1] == [Verdict.LATE] * (policy.reanchor_after - 1)
+        assert set(verdicts[policy.reanchor_after - 1 :]) == {Verdict.ACCEPTED}
+        assert s.track.counters.clock_jumps == 1 and not s.track.clock_refusing(s.mono_now)
+
+
+def test_a_clock_stepping_ahead_is_taken_even_while_others_are_late() -> None:
+    """Stamps from the future are no receiver's backlog: the re-anchoring does not ask the others."""
+    policy = TrackPolicy(reanchor_after=10)
+    s = Stream(PeerTrack(policy))
+    for _ in range(20):
+        s.send()
+    s.skew_ns = MINUTES_10
+    verdicts = [s.send(others_late=lambda: True) for _ in range(policy.reanchor_after + 5)]
+    assert verdicts[policy.reanchor_after - 1 :] == [Verdict.ACCEPTED] * 6
+    assert s.track.counters.clock_jumps == 1 and s.track.counters.backlog_holds == 0
 
 
 def test_scattered_bad_stamps_never_move_the_clock() -> None:
