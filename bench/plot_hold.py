@@ -6,7 +6,9 @@ robot model):
 
     .venv/bin/python bench/plot_hold.py --out docs/runtime/fleet-hold-24.png --tolerance 0.0882 --model waffle_pi \\
         "cells, on the network thread=docs/runtime/fleet-hold-24-cells-direct.npz" \\
-        "cells, a thread per cell=docs/runtime/fleet-hold-24-cells.npz" "every robot=docs/runtime/fleet-hold-24-all.npz"
+        "cells, a thread per cell=docs/runtime/fleet-hold-24-cells.npz" \\
+        "cells, and the clock rule (now)=docs/runtime/fleet-hold-24-cells-now.npz" \\
+        "every robot=docs/runtime/fleet-hold-24-all.npz"
 """
 
 from __future__ import annotations
