@@ -14,8 +14,10 @@ point, its agent's command) goes through one :class:`PeerTrack`, which decides p
    A message from the future cannot hold back the real ones that follow it.
 4. **Clock.** The offset between the sender's clock and ours is measured, not assumed: the smallest
    ``receipt wall time - stamp`` over the last ``offset_window`` accepted messages (the offset plus the
-   fastest delivery). A stamp more than ``stamp_window_s`` ahead of that estimate is refused as out of the
-   window, one more than ``stamp_window_s`` behind it as late (delayed on its way, or stamped in the past);
+   fastest delivery), our receipt time being our wall clock as it read at the sender's first message carried on
+   by our monotonic clock (so a step of our own wall clock changes no sender's delay). A stamp more than
+   ``stamp_window_s`` ahead of that estimate is refused as out of the window, one more than ``stamp_window_s``
+   behind it as late (delayed on its way, or stamped in the past);
    both are counted. When ``reanchor_after`` such refusals in a row agree with one another and arrived over
    at least ``reanchor_span_s``, the sender's clock has jumped (an NTP step after boot) and the estimate starts
    again from them; a backlog delivered at once (a receiver that stalled) never moves it, and neither do late
@@ -168,6 +170,7 @@ class PeerTrack:
     _token_mono_ns: int = 0
     _delays: deque[int] = field(default_factory=deque)
     _clock_refusals: list[tuple[int, int]] = field(default_factory=list)
+    _wall_base_ns: int | None = None
     _motion_refusals: list[tuple[float, float, int]] = field(default_factory=list)
 
     @property
@@ -307,7 +310,11 @@ class PeerTrack:
         order = self._order(seq, stamp_ns)
         if order is False:
             return Verdict.OUT_OF_ORDER
-        delay_ns = wall_ns - stamp_ns
+        if self._wall_base_ns is None:
+            self._wall_base_ns = wall_ns - mono_ns
+        # the receipt on this receiver's wall clock as it read at the first message, carried on by the monotonic
+        # clock: a step of our own wall clock (NTP) moves every sender's delay at once, and is none of theirs
+        delay_ns = mono_ns + self._wall_base_ns - stamp_ns
         clock = self._clock(delay_ns, mono_ns, others_late)
         if clock is not Verdict.ACCEPTED:
             return clock

@@ -495,3 +495,24 @@ def test_every_neighbour_seconds_late_stops_the_robot_and_one_alone_is_a_clock_s
     else:
         assert cmd.state == codec.STATE_RUNNING
         assert c.clock_jumps == 1 and c.backlog_holds == 0
+
+
+@pytest.mark.parametrize("step_ns", [5 * NS, -5 * NS, MINUTES_10])
+def test_a_step_of_the_agents_own_wall_clock_changes_no_neighbours_freshness(step_ns: int) -> None:
+    """NTP steps this robot's clock while it runs: every sender's delay would move at once by the step (and
+    lasting late stamps from every sender are held as a backlog); receipts carried on by the monotonic clock see
+    nothing, so every message stays accepted and the robot keeps running."""
+    f = fleet()
+    core = AgentCore(LocalView.from_fleet(f, "tb3_1"))
+    p, names = f.formation.targets, f.robot_names
+    for i in range(80):
+        mono = i * 50 * MS
+        rx_wall = wall(mono) + (step_ns if i >= 40 else 0)
+        stamp = T0 + mono - 2 * MS  # the senders' clocks do not step
+        assert core.on_pose(pose_msg("tb3_1", stamp, i + 1, *p[1]), mono, rx_wall)
+        for n in core.view.neighbours:
+            assert core.on_neighbour(n, rel_msg(n, stamp, i + 1, *p[names.index(n)]), mono, rx_wall)
+        cmd, _ = core.step(mono + 10 * MS, rx_wall + 10 * MS)
+        assert cmd.state == codec.STATE_RUNNING
+    c = core.counters
+    assert c.late == c.stamp_refused == c.clock_jumps == c.backlog_holds == 0
