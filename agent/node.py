@@ -480,7 +480,7 @@ class AgentCore:
         with self._lock:
             verdict = track.offer(
                 m.seq, m.stamp_ns, wall_ns, mono_ns, m.x, m.y, in_range=in_range,
-                others_late=lambda: any(t is not track and t.clock_refusing(mono_ns) for t in self._peer.values()),
+                others_late=lambda: any(t is not track and t.refusing_late(mono_ns) for t in self._peer.values()),
             )  # fmt: skip
             if verdict is Verdict.ACCEPTED:
                 self._vel[sender] = (track.last, m.vx, m.vy)

@@ -256,11 +256,17 @@ class PeerTrack:
         self.counters.motion_reanchors += 1
         return True
 
-    def clock_refusing(self, mono_ns: int) -> bool:
-        """Whether this sender's stamps are being refused as off its clock (its last refusal within the stamp
-        window of ``mono_ns``, with none accepted since)."""
-        r = self._clock_refusals
-        return bool(r) and mono_ns - r[-1][1] <= int(self.policy.stamp_window_s * NS)
+    def refusing_late(self, mono_ns: int) -> bool:
+        """Whether this sender's messages are being refused as late (the last clock refusal was late, within the
+        stamp window of ``mono_ns``, with none accepted since): what a receiver that fell behind sees of every sender.
+        Stamps refused as ahead do not count (a hostile or broken sender's, they say nothing of the receiver)."""
+        r, offset = self._clock_refusals, self.offset_ns
+        return (
+            bool(r)
+            and offset is not None
+            and r[-1][0] > offset
+            and mono_ns - r[-1][1] <= int(self.policy.stamp_window_s * NS)
+        )
 
     @property
     def offset_s(self) -> float | None:

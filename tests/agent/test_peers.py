@@ -125,11 +125,11 @@ def test_lasting_late_stamps_are_a_clock_step_only_while_the_other_senders_are_o
         assert s.track.counters.clock_jumps == 0 and s.track.counters.backlog_holds == 100 - policy.reanchor_after + 1
         assert s.track.age_s(s.mono_now) > 4.9  # the last accepted one, 100 periods ago plus its delay
         assert len(s.track._clock_refusals) <= policy.reanchor_after  # a lasting backlog keeps no growing list
-        assert s.track.clock_refusing(s.mono_now)
+        assert s.track.refusing_late(s.mono_now)
     else:
         assert verdicts[: policy.reanchor_after - 1] == [Verdict.LATE] * (policy.reanchor_after - 1)
         assert set(verdicts[policy.reanchor_after - 1 :]) == {Verdict.ACCEPTED}
-        assert s.track.counters.clock_jumps == 1 and not s.track.clock_refusing(s.mono_now)
+        assert s.track.counters.clock_jumps == 1 and not s.track.refusing_late(s.mono_now)
 
 
 def test_a_clock_stepping_ahead_is_taken_even_while_others_are_late() -> None:
@@ -260,3 +260,14 @@ def test_a_forged_first_stamp_cannot_lock_the_real_ones_out() -> None:
     assert verdicts[: policy.reanchor_after - 1] == [Verdict.LATE] * (policy.reanchor_after - 1)
     assert verdicts[policy.reanchor_after - 1 :] == [Verdict.ACCEPTED] * 21
     assert s.track.counters.clock_jumps == 1 and s.track.offset_s == pytest.approx(0.002)
+
+
+def test_stamps_refused_as_ahead_do_not_say_the_receiver_is_behind() -> None:
+    """A sender stamping the future is its own problem: it must not hold off another sender's clock step."""
+    s = Stream(PeerTrack(TrackPolicy(reanchor_after=10)))
+    for _ in range(20):
+        s.send()
+    assert s.send(stamp_ns=YEAR_2038_NS) is Verdict.STAMP_OUT_OF_WINDOW
+    assert not s.track.refusing_late(s.mono_now)
+    s.delay_ns += 3 * NS
+    assert s.send() is Verdict.LATE and s.track.refusing_late(s.mono_now)
