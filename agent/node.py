@@ -113,6 +113,10 @@ LATCH_QUERY_S = 2.0
 """How long (s) a starting agent waits for ``triform router --fleet`` to tell it the current shape."""
 TIMES_KEPT = 5000
 """Commands whose :class:`CommandTimes` an agent keeps for its report (the last ones; memory stays bounded)."""
+INLINE_GAP_PERIODS = 0.25
+"""A control point is stepped on in the thread that delivered it when that thread was idle at least this many
+odometry periods before it (``1 / LocalView.peer_rate_hz``); a thread taking points back to back is draining a
+backlog, and those points go to the computing thread's newest-only slot instead."""
 NEAR_PUBLISHERS = 4
 """Cells' publishers an agent listening by region keeps declared (the ones it put on last): a robot on a cell's
 edge goes back and forth between a few, and one crossing the arena does not pile them up."""
@@ -765,14 +769,18 @@ _Times = tuple[int, int, int, int, int]
 class AgentNode:
     """The agent process around an :class:`AgentCore`: subscriptions, commands, status, liveliness.
 
-    In ``arrival`` mode the session's callback takes the own control point in (decoded and judged there, so
-    every message is counted, however fast they come) and, if it was accepted, leaves its times in a
-    :class:`LatestSlot` (newest only: a step for a point already superseded would only add age); the thread
-    that runs :meth:`run` takes it at once, steps, and puts the command, then the relative position; between
-    arrivals it waits on the slot, and the fallback tick (:attr:`LocalView.tick_hz`) publishes
-    the status and steps when no control point came since the last tick. One thread puts every command, so they
-    leave in the order of their sequence numbers. In ``timer`` mode the callback takes the control point in
-    and a step runs every ``1 / rate_hz`` s.
+    In ``arrival`` mode the thread that delivers the own control point takes it in (decoded and judged there, so
+    every message is counted, however fast they come) and, if it was accepted, steps and puts the command, then
+    the relative position, at once in that thread: the session's callback, or with the bridge beside it on one
+    session the bridge's own odometry thread (a handoff, :meth:`Transport.subscribe`), so that from odometry to
+    cmd_vel no thread waits for another. A thread that took its previous point less than
+    :data:`INLINE_GAP_PERIODS` periods before is draining a backlog: it leaves the point's times in a
+    :class:`LatestSlot` (newest only: a step for a point already superseded would only add age), which the
+    thread that runs :meth:`run` takes and steps on. That thread also waits the fallback tick
+    (:attr:`LocalView.tick_hz`), publishes the status and steps when no control point came since the last tick.
+    One lock holds each step with its puts, so commands leave in the order of their sequence numbers and none
+    after the last zero. In ``timer`` mode the callback takes the control point in and a step runs every
+    ``1 / rate_hz`` s.
     """
 
     def __init__(
@@ -797,9 +805,14 @@ class AgentNode:
         """Timer mode: (received_ns, decode start, decoded) of the last control point taken in."""
         self._times: deque[CommandTimes] = deque(maxlen=TIMES_KEPT)
         self._times_lock = threading.Lock()
-        self.on_arrival = self.on_tick = 0
-        """Commands computed on a control point's arrival, and by the fallback tick (or the timer)."""
-        transport.subscribe(keys.pose(v.fleet, v.robot), self._on_pose)
+        self.on_arrival = self.on_tick = self.inline = 0
+        """Commands computed on a control point's arrival (``inline`` of them in the thread that delivered it), and
+        by the fallback tick (or the timer)."""
+        self._step_lock = threading.Lock()
+        self._pose_done_ns = 0
+        """When (monotonic ns) the last control point's delivery ended."""
+        self._inline_gap_ns = round(INLINE_GAP_PERIODS * NS / v.peer_rate_hz)
+        transport.subscribe(keys.pose(v.fleet, v.robot), self._on_pose, handoff=True)  # from a bridge beside it
         transport.subscribe(keys.leader(v.fleet), self._on_leader)
         self._sources: set[str] = set()
         self._sources_lock = threading.Lock()
@@ -818,14 +831,24 @@ class AgentNode:
 
     def _on_pose(self, rx: Received) -> None:
         start = time.monotonic_ns()
-        wall = self.wall_ns()
-        if not self.core.on_pose(rx.payload, rx.received_ns, wall):
-            return
-        decoded = time.monotonic_ns()
-        if self.view.mode == "arrival":
-            self._slot.put((rx.received_ns, start, decoded, wall))
-        else:
-            self._last_pose = (rx.received_ns, start, decoded)
+        try:
+            wall = self.wall_ns()
+            if not self.core.on_pose(rx.payload, rx.received_ns, wall):
+                return
+            decoded = time.monotonic_ns()
+            if self.view.mode != "arrival":
+                self._last_pose = (rx.received_ns, start, decoded)
+            elif start - self._pose_done_ns >= self._inline_gap_ns and self._step_lock.acquire(blocking=False):
+                try:
+                    if not self._slot.closed:
+                        self._arrive_locked((rx.received_ns, start, decoded, wall))
+                        self.inline += 1
+                finally:
+                    self._step_lock.release()
+            else:
+                self._slot.put((rx.received_ns, start, decoded, wall))
+        finally:
+            self._pose_done_ns = time.monotonic_ns()
 
     def _follow_sources(self, view: LocalView) -> None:
         """Listen for the relative positions ``view`` needs (kept from earlier shapes too: a subscription more is
@@ -898,6 +921,11 @@ class AgentNode:
                 self._times.append(CommandTimes(cmd.pose_seq, *times, encoded, sent))
 
     def _arrive(self, item: tuple[int, int, int, int]) -> None:
+        with self._step_lock:
+            if not self._slot.closed:
+                self._arrive_locked(item)
+
+    def _arrive_locked(self, item: tuple[int, int, int, int]) -> None:
         received, start, decoded, wall_rx = item
         now = time.monotonic_ns()
         cmd, rel = self.core.step(now, wall_rx + (now - received))
@@ -924,21 +952,23 @@ class AgentNode:
         last = [0]
 
         def tick(n: int) -> None:
-            if timer or self.on_arrival == last[0]:
-                step = time.monotonic_ns()
-                cmd, rel = self.core.step(step, self.wall_ns())
-                self.on_tick += 1
-                pose, times = self._last_pose, None
-                if timer and pose is not None:
-                    times = (*pose, step, time.monotonic_ns())
-                self._put(cmd, rel, times)
-            last[0] = self.on_arrival
+            with self._step_lock:
+                if timer or self.on_arrival == last[0]:
+                    step = time.monotonic_ns()
+                    cmd, rel = self.core.step(step, self.wall_ns())
+                    self.on_tick += 1
+                    pose, times = self._last_pose, None
+                    if timer and pose is not None:
+                        times = (*pose, step, time.monotonic_ns())
+                    self._put(cmd, rel, times)
+                last[0] = self.on_arrival
             if n % status_every == 0:
                 self._pub_status.put(codec.encode(self.core.status(self.wall_ns(), self.published_total() + 1)))
 
         self.loop.run(tick, stop, duration_s, wait=None if timer else self._wait_arriving(stop))
-        self._slot.close()
-        self._pub_u.put(codec.encode(self.core.stop_command(self.wall_ns())))
+        with self._step_lock:
+            self._slot.close()
+            self._pub_u.put(codec.encode(self.core.stop_command(self.wall_ns())))
 
     def close(self) -> None:
         """Nothing to release: what the agent declared goes with its session."""
@@ -960,7 +990,12 @@ class AgentNode:
             "published": self.t.published(),
             "received": self.t.received(),
             "counters": {**vars(c), "callback_errors": self.t.callback_errors},
-            "commands": {"on_arrival": self.on_arrival, "on_tick": self.on_tick, "superseded": self._slot.superseded},
+            "commands": {
+                "on_arrival": self.on_arrival,
+                "inline": self.inline,
+                "on_tick": self.on_tick,
+                "superseded": self._slot.superseded,
+            },
             "times_ns": {f: [getattr(x, f) for x in times] for f in CommandTimes.__dataclass_fields__},
             "peers": self.core.peers(),
             "loop": self.loop.stats.as_dict(),

@@ -8,6 +8,11 @@ Every publisher counts what it put, per key, so that a recording can be checked 
 own counts. Publications are reliable, *blocking* under congestion (a full queue waits instead of
 silently dropping: nothing a process counts as published is lost on the way) and express (sent at
 once, not batched: the messages are small and latency matters more than throughput).
+
+Nodes of one process may share a session (:meth:`Transport.share`). A subscription declared with ``handoff`` (one
+exact key) then takes what a node on the same session puts on that key straight from the putting thread: no
+Zenoh delivery and no thread between them (the hops between a robot's agent and its bridge in ``triform robot``).
+What other sessions put still comes through Zenoh, and the sample is still put on Zenoh for everyone else.
 """
 
 from __future__ import annotations
@@ -50,12 +55,37 @@ Callback = Callable[[Received], None]
 LivelinessCallback = Callable[[str, bool], None]
 
 
+class Handoff:
+    """A session's subscriptions that take its own nodes' samples in the putting thread, by exact key."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._by_key: dict[str, tuple[Callable[[bytes], None], ...]] = {}
+
+    def add(self, key: str, deliver: Callable[[bytes], None]) -> None:
+        with self._lock:
+            self._by_key[key] = (*self._by_key.get(key, ()), deliver)
+
+    def remove(self, key: str, deliver: Callable[[bytes], None]) -> None:
+        with self._lock:
+            left = tuple(d for d in self._by_key.get(key, ()) if d is not deliver)
+            if left:
+                self._by_key[key] = left
+            else:
+                self._by_key.pop(key, None)
+
+    def of(self, key: str) -> tuple[Callable[[bytes], None], ...]:
+        """The subscriptions of ``key`` (a tuple replaced, never changed, so read without the lock)."""
+        return self._by_key.get(key, ())
+
+
 class Publisher:
     """A declared publisher on one key that counts its puts (thread-safe)."""
 
-    def __init__(self, pub: Any, key: str) -> None:
+    def __init__(self, pub: Any, key: str, handoff: Handoff | None = None) -> None:
         self._pub = pub
         self.key = key
+        self._handoff = handoff or Handoff()
         self._lock = threading.Lock()
         self._count = 0
 
@@ -69,7 +99,10 @@ class Publisher:
         return bool(self._pub.matching_status.matching)
 
     def put(self, payload: bytes, attachment: bytes | None = None) -> None:
-        """Publish ``payload`` (CDR bytes) and count it."""
+        """Publish ``payload`` (CDR bytes) and count it; the session's own ``handoff`` subscriptions of this key
+        take it first, in this thread."""
+        for deliver in self._handoff.of(self.key):
+            deliver(payload)
         if attachment is None:
             self._pub.put(payload)
         else:
@@ -105,6 +138,9 @@ class Transport:
         self._released: dict[str, int] = {}
         self._shared = False
         self._zid: str | None = None
+        self._handoff = Handoff()
+        self._handed: dict[int, tuple[str, Callable[[bytes], None]]] = {}
+        """This transport's handoff subscriptions: id of the Zenoh subscription -> (key, what the handoff calls)."""
         self.callback_errors = 0
 
     def share(self, name: str) -> Transport:
@@ -112,7 +148,7 @@ class Transport:
         nodes of one process talk through one session, so the router sends a sample they all want once. Leaving
         it undeclares what it declared; the session stays open until this transport closes."""
         child = Transport(self._config, name, stop=self._stop)
-        child._session, child._shared = self.session, True
+        child._session, child._shared, child._handoff = self.session, True, self._handoff
         return child
 
     def __enter__(self) -> Transport:
@@ -155,6 +191,9 @@ class Transport:
         if self._zid is None:  # for the report, read after closing
             with contextlib.suppress(Exception):
                 self._zid = str(session.zid())
+        for key, deliver in self._handed.values():
+            self._handoff.remove(key, deliver)
+        self._handed.clear()
         for entity in reversed(self._declared):
             with contextlib.suppress(Exception):  # the session may already be half gone at exit
                 entity.undeclare()
@@ -194,7 +233,7 @@ class Transport:
                     reliability=zenoh.Reliability.RELIABLE,
                     express=True,
                 )
-                pub = self._publishers[key] = Publisher(raw, key)
+                pub = self._publishers[key] = Publisher(raw, key, self._handoff)
             return pub
 
     def published(self) -> dict[str, int]:
@@ -223,9 +262,16 @@ class Transport:
 
         return run
 
-    def subscribe(self, key_expr: str, callback: Callback, *, direct: bool = False, newest: bool = False) -> object:
+    def subscribe(
+        self, key_expr: str, callback: Callback, *, direct: bool = False, newest: bool = False, handoff: bool = False
+    ) -> object:
         """Call ``callback`` with every sample matching ``key_expr`` (keep it short); returns the subscription, for
         :meth:`unsubscribe`.
+
+        ``handoff``: ``key_expr`` is one exact key, and what a node on this same session puts on it is handed to
+        ``callback`` in the putting thread, before the put goes to Zenoh (the subscription takes only other
+        sessions' samples from Zenoh, so none comes twice). Then the putting thread waits for ``callback``: for a
+        callback as short as a message's judging, between nodes of one robot (its agent and its bridge).
 
         ``newest``: only the newest sample waits for the callback (a ring of one at the Zenoh layer, drained by a
         thread of this subscription's own): a callback that falls behind gets the latest sample next, not a backlog
@@ -252,7 +298,22 @@ class Transport:
 
         run = self._guard(key_expr, on_sample)
         sub: object
-        if newest:
+        if handoff:
+            if newest or direct or any(c in key_expr for c in "*$"):
+                raise ValueError(f"a handoff subscription is of one exact key, as it comes: {key_expr!r}")
+
+            def handed(payload: bytes) -> None:
+                rx = Received(key_expr, payload, time.monotonic_ns())
+                with self._lock:
+                    self._received[key_expr] = self._received.get(key_expr, 0) + 1
+                callback(rx)
+
+            deliver = self._guard(key_expr, handed)
+            sub = self.session.declare_subscriber(key_expr, run, allowed_origin=zenoh.Locality.REMOTE)
+            with self._lock:
+                self._handed[id(sub)] = (key_expr, deliver)
+            self._handoff.add(key_expr, deliver)
+        elif newest:
             ring = self.session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(1))
 
             def drain() -> None:
@@ -275,6 +336,9 @@ class Transport:
             if subscription not in self._declared:
                 return
             self._declared.remove(subscription)
+            handed = self._handed.pop(id(subscription), None)
+        if handed is not None:
+            self._handoff.remove(*handed)
         subscription.undeclare()  # type: ignore[attr-defined]
 
     def release(self, publisher: Publisher) -> None:

@@ -10,8 +10,17 @@ for zenoh-python's callback threads (``Thread-N (pyo3-closure)``) the callback s
 subscription it serves), with the share of its samples in the project's Python code at all (the rest is inside
 zenoh-python's native code, which also waits there for the interpreter's lock).
 
+With ``--floor`` the same window also measures the baseline under the agent's CPU: a bare zenoh-python session (a
+process of its own, on the fleet's router) that subscribes to exactly the key expressions the robot's agent
+listens on, so it receives the same samples, takes each one's payload and key into Python as the runtime does and
+nothing else, and puts two payloads of a command's and a relative position's size for each control point (on keys
+no process follows). Once with Zenoh's default thread pools and once with one worker per pool (``ZENOH_RUNTIME``).
+The agent's CPU over that floor's is the share the project's own work can still save.
+
     PYTHONPATH=. .venv/bin/python bench/thread_cpu.py fig3-hexagon-scattered --robot tb3_0 --together \\
         --out docs/runtime/thread-cpu-together.json
+    PYTHONPATH=. .venv/bin/python bench/thread_cpu.py fig3-hexagon-scattered --robot tb3_0 --floor \\
+        --out docs/runtime/thread-cpu-floor.json
 """
 
 from __future__ import annotations
@@ -29,11 +38,59 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from agent import keys
+from agent.node import LocalView
 from simfleet.launch.cli import resolve_run
 from simfleet.launch.fleet import FleetRun, RunOptions
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
+FLOORS = ("default pools", "one worker per pool")
 PROJECT = ("agent/", "bridge/", "simfleet/")
+
+
+FLOOR = r"""
+import json, sys, time, zenoh
+cfg, pose, sources = json.loads(sys.argv[1]), sys.argv[2], json.loads(sys.argv[3])
+s = zenoh.open(zenoh.Config.from_json5(json.dumps(cfg)))
+kw = dict(encoding=zenoh.Encoding.APPLICATION_CDR, congestion_control=zenoh.CongestionControl.BLOCK,
+          reliability=zenoh.Reliability.RELIABLE, express=True)
+out_u, out_rel = s.declare_publisher("floor/u", **kw), s.declare_publisher("floor/rel", **kw)
+def taken(x):
+    return x.payload.to_bytes(), str(x.key_expr), time.monotonic_ns()
+def on_pose(x):
+    taken(x)
+    out_u.put(bytes(80))
+    out_rel.put(bytes(120))
+subs = [s.declare_subscriber(pose, on_pose)] + [s.declare_subscriber(k, taken) for k in sources]
+print("ready", flush=True)
+sys.stdin.read()
+"""
+ONE_WORKER = "(" + ", ".join(f"{pool}: (worker_threads: 1)" for pool in ("app", "acc", "tx", "rx", "net")) + ")"
+
+
+def start_floor(run: FleetRun, robot: str, one_worker: bool) -> subprocess.Popen[str]:
+    """A bare session receiving what ``robot``'s agent receives (see the module docstring); ready when returned."""
+    from agent.zconfig import config_dict
+
+    view = LocalView.from_fleet(run.fleet, robot)
+    sources = keys.relative_sources(
+        view.fleet, robot, view.neighbours, view.emulated, view.safety is not None, view.region is not None
+    )
+    sources += [keys.leader(view.fleet), keys.shape(view.fleet)]
+    cfg = config_dict("client", connect=[run.router])
+    env = dict(os.environ, ZENOH_RUNTIME=ONE_WORKER) if one_worker else None
+    args = [sys.executable, "-c", FLOOR, json.dumps(cfg), keys.pose(view.fleet, robot), json.dumps(sources)]
+    p = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+    assert p.stdout is not None
+    if p.stdout.readline().strip() != "ready":
+        raise SystemExit(f"the floor session did not start (exit {p.wait()})")
+    return p
+
+
+def process_cpu(pid: int) -> float:
+    """CPU seconds (user + system) of every thread of ``pid`` so far."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
 def threads_of(pid: int) -> dict[int, tuple[str, int, int]]:
@@ -101,14 +158,20 @@ def labels(path: Path) -> dict[int, dict[str, Any]]:
     }
 
 
-def measure(run: FleetRun, process: str, window_s: float, tmp: Path) -> list[dict[str, Any]]:
+def measure(
+    run: FleetRun, process: str, window_s: float, tmp: Path, beside: dict[str, int] | None = None
+) -> list[dict[str, Any]]:
+    """Per thread of ``process`` over ``window_s``; each process of ``beside`` (name: pid) adds one row of its
+    whole CPU over the same window, with ``"beside": True``."""
     p = run.procs.procs[process]
     assert p.pid is not None
     spy = py_spy()
     rec = None if spy is None else record(spy, p.pid, window_s, tmp / f"{process}.txt")
+    others = {name: process_cpu(pid) for name, pid in (beside or {}).items()}
     t0, a = time.monotonic(), threads_of(p.pid)
     run.wait_until(lambda: False, window_s)
     t1, b = time.monotonic(), threads_of(p.pid)
+    others = {name: process_cpu(pid) - others[name] for name, pid in (beside or {}).items()}
     if rec is not None:
         rec.wait(timeout=window_s + 30)
     named = labels(tmp / f"{process}.txt")
@@ -128,7 +191,9 @@ def measure(run: FleetRun, process: str, window_s: float, tmp: Path) -> list[dic
             "cpu_pct": 100.0 * (ticks - a[tid][1]) / CLK_TCK / span,
             "wakeups_per_s": (switches - a[tid][2]) / span,
         })  # fmt: skip
-    return sorted(rows, key=lambda r: -r["cpu_pct"])
+    rows.sort(key=lambda r: -r["cpu_pct"])
+    rows += [{"thread": name, "beside": True, "cpu_pct": 100.0 * cpu / (t1 - t0)} for name, cpu in others.items()]
+    return rows
 
 
 def main() -> None:
@@ -138,6 +203,7 @@ def main() -> None:
     ap.add_argument("--together", action="store_true", help="the robot's agent and bridge in one process")
     ap.add_argument("--settle", type=float, default=8.0, help="seconds between every process up and measurement")
     ap.add_argument("--window", type=float, default=15.0, help="seconds measured")
+    ap.add_argument("--floor", action="store_true", help="also the bare sessions that receive what the agent does")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
     fleet, _ = resolve_run(args.scenario)
@@ -146,16 +212,30 @@ def main() -> None:
     tmp = Path(f"runs/thread-cpu-{os.getpid()}")
     tmp.mkdir(parents=True, exist_ok=True)
     result: dict[str, Any] = {"command": sys.argv, "robot": args.robot, "together": args.together, "processes": {}}
+    floors: dict[str, subprocess.Popen[str]] = {}
     with FleetRun(fleet, tmp / "run", RunOptions(record=False, together=args.together)) as run:
-        run.wait_until(lambda: False, args.settle)
-        for name in processes:  # one at a time: py-spy pauses nothing (--nonblocking) but takes a core's share
-            result["processes"][name] = measure(run, name, args.window, tmp)
+        try:
+            if args.floor:
+                floors = {f"floor, {k}": start_floor(run, args.robot, k == "one worker per pool") for k in FLOORS}
+            run.wait_until(lambda: False, args.settle)
+            for name in processes:  # one at a time: py-spy pauses nothing (--nonblocking) but takes a core's share
+                agent = name.startswith("agent-")  # the floor is an agent's, not a robot process's
+                beside = {k: f.pid for k, f in floors.items()} if agent else None
+                result["processes"][name] = measure(run, name, args.window, tmp, beside)
+        finally:
+            for f in floors.values():
+                f.kill()
+                f.wait()
         run.finish()
     result["load_avg_1min"] = [load0, os.getloadavg()[0]]
     for name, rows in result["processes"].items():
-        total = sum(r["cpu_pct"] for r in rows)
+        total = sum(r["cpu_pct"] for r in rows if not r.get("beside"))
+        result.setdefault("totals", {})[name] = total
         print(f"{name}: {total:.2f}% of a core")
         for r in rows:
+            if r.get("beside"):
+                print(f"  beside it, {r['thread']}: {r['cpu_pct']:.2f}% of a core (x{total / r['cpu_pct']:.2f})")
+                continue
             if r["cpu_pct"] >= 0.05:
                 serves = f"  serves {r['serves']}" if r["serves"] else ""
                 share = (

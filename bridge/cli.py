@@ -100,9 +100,7 @@ class BridgeNode:
         self._status_lock = threading.Lock()
         transport.subscribe(keys.operator_command(fleet.name), self._on_operator)
         transport.watch_liveliness(keys.stop_channel(fleet.name), lambda key, heard: self.core.on_stop_channel(heard))
-        transport.subscribe(
-            keys.command(fleet.name, robot), lambda rx: self.core.on_command(rx.payload, rx.received_ns)
-        )
+        transport.subscribe(keys.command(fleet.name, robot), self._on_command, handoff=True)  # from an agent beside it
         self.link.set_odometry_handler(self.core.on_odometry)
         if self.link_pose is not None:
             set_pose_handler = getattr(self.link, "set_pose_handler", None)

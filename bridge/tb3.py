@@ -271,10 +271,12 @@ class Tb3Bridge:
         return BRIDGE_CMD_VEL_REFUSED if self.link.stats.cmd_vel_refusal is not None else state
 
     def on_odometry(self, o: OdometrySample) -> None:
-        """New odometry: remember the heading, send the control point to the agent."""
+        """New odometry: remember the heading, send the control point to the agent (outside ``_io``: an agent
+        beside this bridge may compute its command in this thread and hand it to :meth:`on_command`)."""
         with self._io:
-            if not self._closed:
-                self._on_odometry(o)
+            raw = None if self._closed else self._on_odometry(o)
+        if raw is not None:
+            self._send_pose(raw)
 
     def on_pose(self, p: PoseSample) -> None:
         """A map-frame pose (the fleet frame): re-anchor the odometry frame on it, at the latest odometry sample's
@@ -293,7 +295,8 @@ class Tb3Bridge:
         timeout = self.s.pose_timeout_s
         return timeout is None or (self._pose_rx is not None and (now - self._pose_rx) / NS <= timeout)
 
-    def _on_odometry(self, o: OdometrySample) -> None:
+    def _on_odometry(self, o: OdometrySample) -> bytes | None:
+        """The control point to send for ``o`` (``None``: none)."""
         with self._lock:
             self._odom_now = (o.x, o.y, o.yaw)
             if self._placement is None and self._map_pose is not None:
@@ -303,7 +306,7 @@ class Tb3Bridge:
         if placement is None:  # a pose source configured and no pose yet: the robot is nowhere
             with self._lock:
                 self.counters.odom_received += 1
-            return
+            return None
         x, y, heading = placement.to_fleet(o.x, o.y, o.yaw)
         px, py = x + self.s.L * math.cos(heading), y + self.s.L * math.sin(heading)
         in_range = abs(o.linear_x) <= MAX_SPEED_M_S and abs(o.angular_z) <= MAX_TURN_RAD_S
@@ -315,7 +318,7 @@ class Tb3Bridge:
             if track.offer(self._odom_seq, o.stamp_ns, wall_rx, o.received_ns, px, py, in_range=in_range) is not (
                 Verdict.ACCEPTED
             ):
-                return
+                return None
             self._heading = heading
             self._pose_seq = codec.wrap_seq(self._pose_seq + 1)
             seq = self._pose_seq
@@ -323,7 +326,7 @@ class Tb3Bridge:
         raw = codec.encode(ControlPoint(self.s.robot, self.s.frame, self._wall(), seq, px, py, heading))
         with self._lock:
             self._pending.append((seq, o.received_ns, self._mono()))
-        self._send_pose(raw)
+        return raw
 
     @staticmethod
     def _fresh(track: PeerTrack, timeout_s: float, now: int) -> bool:

@@ -235,7 +235,7 @@ class RecordingTransport:
         self.publishers.append(key)
         return None
 
-    def subscribe(self, key: str, cb: Any, direct: bool = False, newest: bool = False) -> None:
+    def subscribe(self, key: str, cb: Any, direct: bool = False, newest: bool = False, handoff: bool = False) -> None:
         self.subscribed.append(key)
 
     def token(self, key: str) -> None:
@@ -416,7 +416,7 @@ class LoopbackTransport:
     def publisher(self, key: str) -> Any:
         return self.Pub(self.put.setdefault(key, []))
 
-    def subscribe(self, key: str, cb: Any, direct: bool = False, newest: bool = False) -> None:
+    def subscribe(self, key: str, cb: Any, direct: bool = False, newest: bool = False, handoff: bool = False) -> None:
         self.callbacks[key] = cb
 
     def token(self, key: str) -> None:
@@ -470,6 +470,54 @@ def test_the_node_answers_every_control_point_and_its_fallback_tick_says_the_sta
     assert len(cmds) == node.on_arrival + node.on_tick + 1 and cmds[-1].state == codec.STATE_STOPPED
     assert [x.pose_seq for x in node.command_times()][:5] == [1, 2, 3, 4, 5]
     assert len(t.put[keys.rel_out("sq", "tb3_1")]) == 5  # one relative position per control point
+
+
+def test_a_control_point_after_an_idle_spell_is_stepped_in_its_own_thread_and_a_backlog_goes_to_the_slot() -> None:
+    """The thread that delivers a control point steps on it at once (from odometry to command, no thread waits for
+    another); one that delivers points back to back is draining a backlog, and those wait in the newest-only slot
+    for the computing thread, which takes the newest only. No command leaves after the last zero."""
+    import threading
+    import time
+
+    from agent.transport import Received
+
+    f = fleet().with_safety(False)
+    view = LocalView.from_fleet(f, "tb3_1")
+    t = LoopbackTransport()
+    node = AgentNode(view, t)  # type: ignore[arg-type]
+    u = t.put[keys.command("sq", "tb3_1")]
+    p = f.formation.targets
+    key = keys.pose("sq", "tb3_1")
+
+    def deliver(seq: int) -> None:
+        now = time.monotonic_ns()
+        for n in view.neighbours:
+            nkey = keys.neighbour_source("sq", "tb3_1", n, view.emulated)
+            t.callbacks[nkey](Received(nkey, rel_msg(n, time.time_ns(), seq, *p[f.robot_names.index(n)]), now))
+        t.callbacks[key](Received(key, pose_msg("tb3_1", time.time_ns(), seq, *p[1]), time.monotonic_ns()))
+
+    deliver(1)  # the first: its thread was idle
+    assert [codec.decode(x, codec.ControlVelocity).pose_seq for x in u] == [1]  # put before the delivery returned
+    assert node.inline == 1
+    for seq in (2, 3, 4):  # back to back, well within a quarter period of each other
+        deliver(seq)
+    assert len(u) == 1 and node.inline == 1  # none stepped in the delivering thread
+    assert node._slot.superseded == 2  # 2 and 3 replaced unread: only 4 waits
+    stop = threading.Event()
+    runner = threading.Thread(target=node.run, args=(stop,))
+    runner.start()
+    try:
+        must_happen(lambda: any(codec.decode(x, codec.ControlVelocity).pose_seq == 4 for x in u), 20.0)
+    finally:
+        stop.set()
+        runner.join(timeout=20.0)
+    assert not runner.is_alive()
+    cmds = [codec.decode(x, codec.ControlVelocity) for x in u]
+    assert [c.pose_seq for c in cmds if c.pose_seq][:2] == [1, 4]
+    assert cmds[-1].state == codec.STATE_STOPPED
+    deliver(5)  # after the last zero: taken in, never answered
+    assert len(u) == len(cmds)
+    assert node.on_arrival == 2
 
 
 @pytest.mark.parametrize("late", [("tb3_0", "tb3_2"), ("tb3_0",)])

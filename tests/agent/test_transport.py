@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import threading
+
+import pytest
+
 from agent.transport import Received
 from tests.loopback import client, must_happen, router_session
 
@@ -104,3 +108,31 @@ def test_a_newest_only_subscription_hands_a_slow_callback_the_latest_sample_not_
         must_happen(lambda: got[-1] == b"200", what="the newest sample")
         assert got == [b"0", b"200"]  # the 199 between them superseded while the callback was busy
         a.unsubscribe(sub)
+
+
+def test_a_handoff_subscription_takes_its_sessions_own_samples_in_the_putting_thread_once_and_others_by_zenoh() -> None:
+    got: list[tuple[bytes, int]] = []
+    with router_session() as ep, client(ep, "process") as shared, client(ep, "other") as other:
+        agent, bridge = shared.share("agent"), shared.share("bridge")
+        sub = agent.subscribe("f/r/pose", lambda rx: got.append((rx.payload, threading.get_ident())), handoff=True)
+        marks: list[bytes] = []
+        agent.subscribe("f/mark", lambda rx: marks.append(rx.payload))
+        remote, mark = other.publisher("f/r/pose"), other.publisher("f/mark")
+        must_happen(lambda: remote.matching() and mark.matching(), what="the subscriptions' routes")
+        pose = bridge.publisher("f/r/pose")
+        pose.put(b"local")
+        assert got == [(b"local", threading.get_ident())]  # handed over before put returned, in this thread
+        remote.put(b"remote")
+        mark.put(b"after both")  # sent after the remote sample on the same route: heard after it
+        must_happen(lambda: marks == [b"after both"] and len(got) == 2, what="the remote sample and the mark")
+        assert got[1][0] == b"remote" and got[1][1] != threading.get_ident()  # from Zenoh, on its thread
+        pose.put(b"local 2")
+        mark.put(b"again")
+        must_happen(lambda: len(marks) == 2, what="the second mark")
+        assert [g[0] for g in got] == [b"local", b"remote", b"local 2"]  # no local sample came twice
+        assert agent.received()["f/r/pose"] == 3 and bridge.published() == {"f/r/pose": 2}
+        agent.unsubscribe(sub)
+        pose.put(b"after")  # handed to nobody now
+        assert len(got) == 3
+        with pytest.raises(ValueError, match="one exact key"):
+            agent.subscribe("f/*/pose", got.append, handoff=True)
