@@ -809,6 +809,8 @@ class AgentNode:
         """Commands computed on a control point's arrival (``inline`` of them in the thread that delivered it), and
         by the fallback tick (or the timer)."""
         self._step_lock = threading.Lock()
+        self._running = False
+        """Set when :meth:`run` starts: no step before (the node may still be asking for the current shape)."""
         self._pose_done_ns = 0
         """When (monotonic ns) the last control point's delivery ended."""
         self._inline_gap_ns = round(INLINE_GAP_PERIODS * NS / v.peer_rate_hz)
@@ -838,7 +840,11 @@ class AgentNode:
             decoded = time.monotonic_ns()
             if self.view.mode != "arrival":
                 self._last_pose = (rx.received_ns, start, decoded)
-            elif start - self._pose_done_ns >= self._inline_gap_ns and self._step_lock.acquire(blocking=False):
+            elif (
+                self._running
+                and start - self._pose_done_ns >= self._inline_gap_ns
+                and self._step_lock.acquire(blocking=False)
+            ):
                 try:
                     if not self._slot.closed:
                         self._arrive_locked((rx.received_ns, start, decoded, wall))
@@ -950,6 +956,7 @@ class AgentNode:
         timer = v.mode == "timer"
         status_every = max(1, round((v.rate_hz if timer else v.tick_hz) / v.status_hz))
         last = [0]
+        self._running = True
 
         def tick(n: int) -> None:
             with self._step_lock:

@@ -473,9 +473,10 @@ def test_the_node_answers_every_control_point_and_its_fallback_tick_says_the_sta
 
 
 def test_a_control_point_after_an_idle_spell_is_stepped_in_its_own_thread_and_a_backlog_goes_to_the_slot() -> None:
-    """The thread that delivers a control point steps on it at once (from odometry to command, no thread waits for
-    another); one that delivers points back to back is draining a backlog, and those wait in the newest-only slot
-    for the computing thread, which takes the newest only. No command leaves after the last zero."""
+    """Once the node runs, the thread that delivers a control point steps on it at once (from odometry to command,
+    no thread waits for another); one that delivers points back to back is draining a backlog, and those wait in
+    the newest-only slot for the computing thread. Before the node runs (it may still be asking for the current
+    shape) a point only waits in the slot; after the last zero none is answered."""
     import threading
     import time
 
@@ -489,35 +490,43 @@ def test_a_control_point_after_an_idle_spell_is_stepped_in_its_own_thread_and_a_
     p = f.formation.targets
     key = keys.pose("sq", "tb3_1")
 
-    def deliver(seq: int) -> None:
+    def answered() -> list[int]:  # the control points commands were computed on arrival of
+        return [x.pose_seq for x in node.command_times()]
+
+    def neighbours(seq: int) -> None:
         now = time.monotonic_ns()
         for n in view.neighbours:
             nkey = keys.neighbour_source("sq", "tb3_1", n, view.emulated)
             t.callbacks[nkey](Received(nkey, rel_msg(n, time.time_ns(), seq, *p[f.robot_names.index(n)]), now))
+
+    def pose(seq: int) -> None:
         t.callbacks[key](Received(key, pose_msg("tb3_1", time.time_ns(), seq, *p[1]), time.monotonic_ns()))
 
-    deliver(1)  # the first: its thread was idle
-    assert [codec.decode(x, codec.ControlVelocity).pose_seq for x in u] == [1]  # put before the delivery returned
-    assert node.inline == 1
-    for seq in (2, 3, 4):  # back to back, well within a quarter period of each other
-        deliver(seq)
-    assert len(u) == 1 and node.inline == 1  # none stepped in the delivering thread
-    assert node._slot.superseded == 2  # 2 and 3 replaced unread: only 4 waits
+    neighbours(1)
+    pose(1)
+    assert answered() == [] and node.inline == 0  # not running yet: it waits
     stop = threading.Event()
     runner = threading.Thread(target=node.run, args=(stop,))
     runner.start()
     try:
-        must_happen(lambda: any(codec.decode(x, codec.ControlVelocity).pose_seq == 4 for x in u), 20.0)
+        must_happen(lambda: answered() == [1], 20.0, what="the waiting point computed once the node runs")
+        must_happen(lambda: time.monotonic_ns() - node._pose_done_ns >= node._inline_gap_ns, 20.0, what="idle")
+        neighbours(2)
+        pose(2)
+        assert answered() == [1, 2] and node.inline == 1  # put before the delivery returned, in this thread
+        for seq in (3, 4, 5):  # back to back, microseconds apart
+            pose(seq)
+        assert node.inline == 1  # none of them stepped in the delivering thread
+        must_happen(lambda: answered()[-1:] == [5], 20.0, what="the newest point answered by the computing thread")
     finally:
         stop.set()
         runner.join(timeout=20.0)
     assert not runner.is_alive()
+    assert answered() == sorted(answered()) and node.on_arrival + node._slot.superseded == 5
     cmds = [codec.decode(x, codec.ControlVelocity) for x in u]
-    assert [c.pose_seq for c in cmds if c.pose_seq][:2] == [1, 4]
-    assert cmds[-1].state == codec.STATE_STOPPED
-    deliver(5)  # after the last zero: taken in, never answered
+    assert [c.seq for c in cmds] == list(range(1, len(cmds) + 1)) and cmds[-1].state == codec.STATE_STOPPED
+    pose(6)  # after the last zero: taken in, never answered
     assert len(u) == len(cmds)
-    assert node.on_arrival == 2
 
 
 @pytest.mark.parametrize("late", [("tb3_0", "tb3_2"), ("tb3_0",)])
