@@ -193,7 +193,7 @@ def measure(
         "latency_p99_ms": q["total"]["p99"],
         "latency_samples": int(st.shape[0]),
         "stages_ms": q,
-        "commands": {k: sum(a[k] for a in agents) for k in ("on_arrival", "on_tick", "superseded")},
+        "commands": {k: sum(a.get(k, 0) for a in agents) for k in ("on_arrival", "inline", "on_tick", "superseded")},
         "cpu_pct": {role: {"mean": float(np.mean(v)), "max": float(np.max(v)), "n": len(v)} for role, v in cpu.items()},
         "cpu_total_pct": float(sum(sum(v) for v in cpu.values())),
         "cpu_per_robot_pct": {
