@@ -123,6 +123,51 @@ def test_watchdog_sends_zero_when_the_agent_goes_quiet() -> None:
     assert b.counters.zero_sent == len(zeros)
 
 
+def test_an_agent_step_hung_in_the_odometry_thread_leaves_the_watchdog_free_to_stop_the_robot() -> None:
+    """Beside its agent in one process the bridge hands the control point over in its odometry thread, and the agent
+    may step and hand its command back in it. Should that step hang, the odometry thread hangs, but the watchdog (the
+    bridge's tick, a thread of its own) must not wait for it: the control point goes out outside the bridge's I/O
+    lock, so the tick still takes it and says zero once the command goes stale."""
+    import threading
+
+    link, clock = FakeLink(), Clock()
+    handed, release = threading.Event(), threading.Event()
+    s = BridgeSettings(
+        "sq", "tb3_0", "fleet", Placement(1.0, 2.0, 0.0), L=0.05, v_max=0.2, w_max=0.9, bound_m=20.0,
+        point_speed_m_s=0.27,
+    )  # fmt: skip
+
+    def hung_agent(raw: bytes) -> None:
+        handed.set()
+        assert release.wait(60.0), "the test never released the agent"
+
+    b = Tb3Bridge(s, link, hung_agent, lambda: clock.wall, lambda: clock.mono)
+    b.on_command(command(clock, 0.1, 0.1), clock.mono)  # an earlier command, odometry not yet in: not forwarded
+    odometry = threading.Thread(target=b.on_odometry, args=(odom(clock),))
+    odometry.start()
+    try:
+        assert handed.wait(20.0)  # the odometry thread is inside the agent's handoff now, and stays there
+        states: list[int] = []
+
+        def others() -> None:  # a command (from a remote agent, say), then the bridge's tick thread
+            b.on_command(command(clock, 0.1, 0.1, seq=2), clock.mono)
+            states.append(b.tick())
+            clock.advance(600)  # no command for longer than the 0.5 s timeout
+            states.append(b.tick())
+
+        tick = threading.Thread(target=others)
+        tick.start()
+        tick.join(timeout=20.0)  # with the control point sent under the I/O lock, the tick would wait for the agent
+        assert not tick.is_alive(), "the watchdog waited for the hung odometry thread"
+        assert states[0] == codec.BRIDGE_DRIVING and states[1] != codec.BRIDGE_DRIVING
+        assert any(c.linear_x > 0.0 for c in link.sent)  # it drove while the command was fresh
+        assert (link.sent[-1].linear_x, link.sent[-1].angular_z) == (0.0, 0.0)  # and then said zero
+    finally:
+        release.set()
+        odometry.join(timeout=20.0)
+    assert not odometry.is_alive()
+
+
 def test_watchdog_sends_zero_when_odometry_goes_stale_and_commands_are_not_forwarded() -> None:
     b, link, _, clock = make()
     b.on_odometry(odom(clock))
