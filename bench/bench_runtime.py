@@ -9,7 +9,8 @@ once every process is up, then measures over a window:
   that way, joined per command by its control point's sequence number (the processes of one machine read the
   same monotonic clock): ``bridge_in`` (odometry judged, turned into the control point and encoded), ``transport``
   (the two puts, the hops bridge -> router -> agent and back, and the callback dispatch at each end), ``wait``
-  (the handoff to the agent's computing thread on arrival; the wait for the next tick in timer mode),
+  (on arrival from the control point judged to the step, in the same thread or through the computing thread's
+  slot; the wait for the next tick in timer mode),
   ``decode`` (the agent decoding and judging its control point), ``law`` (the step: inputs, law, safety filter,
   state), ``encode`` (the command) and ``bridge_out`` (command decoded, judged, turned into (v, w), sent as
   cmd_vel); they add up to ``total``;
@@ -30,6 +31,14 @@ inside one Zenoh session, not through a router) against a process each, at the s
 session of its own (``RunOptions.pack``); CPU is then per process and per robot.
 
     .venv/bin/python bench/bench_runtime.py --sizes 48 100 --pack 6 13 --modes arrival --out runs/bench-packed
+
+``--against REV`` then runs the same command with an earlier commit's code (that commit's own copy of this file, in
+a temporary git worktree of it) and writes ``against.json`` beside ``results.json``: both runs' rows and, per size,
+mode and placement, the ratios of this tree's latency to REV's (one after the other: the machine's own drift
+between them is in the ratio too, so a run at a quiet hour says more).
+
+    .venv/bin/python bench/bench_runtime.py --sizes 4 24 --modes arrival --placements apart together \\
+        --against 542e06c --out runs/bench-against
 """
 
 from __future__ import annotations
@@ -37,7 +46,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -329,6 +340,60 @@ def print_tables(rows: list[dict[str, Any]]) -> None:
     console.print(cpu)
 
 
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def without(argv: list[str], *options: str) -> list[str]:
+    """``argv`` without each of ``options`` and the value after it."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a in options:
+            skip = True
+        elif not any(a.startswith(f"{o}=") for o in options):
+            out.append(a)
+    return out
+
+
+def against(rev: str, argv: list[str], out: Path, rows: list[dict[str, Any]]) -> None:
+    """Run this command (``argv``, without ``--against`` and ``--out``) with ``rev``'s code; write and print the
+    ratios of ``rows`` to its rows."""
+    with tempfile.TemporaryDirectory(prefix="bench-runtime-") as tmp:
+        tree = Path(tmp) / "tree"
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "-q", "--detach", str(tree), rev], check=True)
+        try:
+            cmd = [sys.executable, str(tree / "bench" / "bench_runtime.py"), *without(argv, "--against", "--out")]
+            cmd += ["--out", str(out / f"against-{rev}")]
+            subprocess.run(cmd, cwd=tree, env=dict(os.environ, PYTHONPATH=str(tree)), check=True)
+        finally:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], check=False)
+    before = json.loads((out / f"against-{rev}" / "results.json").read_text())["rows"]
+    key = ("robots", "mode", "placement")
+    old = {tuple(r.get(k, "apart") for k in key): r for r in before}
+    pairs = []
+    for r in rows:
+        b = old.get(tuple(r.get(k, "apart") for k in key))
+        if b is None:
+            continue
+        pairs.append({
+            **{k: r.get(k, "apart") for k in key},
+            "before_p50_ms": b["latency_p50_ms"], "before_p99_ms": b["latency_p99_ms"],
+            "now_p50_ms": r["latency_p50_ms"], "now_p99_ms": r["latency_p99_ms"],
+            "x_p50": r["latency_p50_ms"] / b["latency_p50_ms"], "x_p99": r["latency_p99_ms"] / b["latency_p99_ms"],
+        })  # fmt: skip
+    (out / "against.json").write_text(
+        json.dumps({"rev": rev, "pairs": pairs, "before": before, "now": rows}, indent=2) + "\n"
+    )
+    for p in pairs:
+        print(
+            f"{p['robots']:4d} {p['mode']:>8} {p['placement']:>9}: {rev} {p['before_p50_ms']:.2f} / "
+            f"{p['before_p99_ms']:.2f} ms, now {p['now_p50_ms']:.2f} / {p['now_p99_ms']:.2f} ms "
+            f"(x{p['x_p50']:.3f} p50, x{p['x_p99']:.3f} p99)"
+        )
+    print(f"wrote {out / 'against.json'}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[4, 12, 24])
@@ -348,6 +413,7 @@ def main() -> None:
     ap.add_argument("--start-timeout", type=float, default=START_TIMEOUT_S, help="seconds a fleet may take to come up")
     ap.add_argument("--out", type=Path, default=Path("runs/bench-runtime"))
     ap.add_argument("--replot", type=Path, help="only redraw the figure of a results.json")
+    ap.add_argument("--against", metavar="REV", help="then the same command with this commit's code, and the ratios")
     args = ap.parse_args()
     if args.replot is not None:
         rows = json.loads(args.replot.read_text())["rows"]
@@ -379,6 +445,8 @@ def main() -> None:
     print_tables(rows)
     plot(rows, args.out / "results.png")
     print(f"wrote {args.out / 'results.json'} and results.png")
+    if args.against:
+        against(args.against, sys.argv[1:], args.out, rows)
 
 
 if __name__ == "__main__":
