@@ -290,11 +290,14 @@ class Transport:
         """
         import zenoh
 
-        def on_sample(sample: Any) -> None:
-            rx = Received(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic_ns())
+        def take(key: str, payload: bytes) -> None:
+            rx = Received(key, payload, time.monotonic_ns())
             with self._lock:
                 self._received[key_expr] = self._received.get(key_expr, 0) + 1
             callback(rx)
+
+        def on_sample(sample: Any) -> None:
+            take(str(sample.key_expr), sample.payload.to_bytes())
 
         run = self._guard(key_expr, on_sample)
         sub: object
@@ -302,13 +305,7 @@ class Transport:
             if newest or direct or any(c in key_expr for c in "*$"):
                 raise ValueError(f"a handoff subscription is of one exact key, as it comes: {key_expr!r}")
 
-            def handed(payload: bytes) -> None:
-                rx = Received(key_expr, payload, time.monotonic_ns())
-                with self._lock:
-                    self._received[key_expr] = self._received.get(key_expr, 0) + 1
-                callback(rx)
-
-            deliver = self._guard(key_expr, handed)
+            deliver = self._guard(key_expr, lambda payload: take(key_expr, payload))
             sub = self.session.declare_subscriber(key_expr, run, allowed_origin=zenoh.Locality.REMOTE)
             with self._lock:
                 self._handed[id(sub)] = (key_expr, deliver)

@@ -96,16 +96,26 @@ def test_sequence_numbers_wrap() -> None:
     assert s.track.counters.restarts == 0
 
 
-def test_a_clock_step_is_taken_after_enough_agreeing_messages() -> None:
-    policy = TrackPolicy(reanchor_after=10)
+def settled(policy: TrackPolicy) -> Stream:
+    """A stream whose track has measured its sender's clock over 20 messages."""
     s = Stream(PeerTrack(policy))
     for _ in range(20):
         s.send()
+    return s
+
+
+@pytest.mark.parametrize("others_late", [None, True])
+def test_a_clock_step_is_taken_after_enough_agreeing_messages(others_late: bool | None) -> None:
+    """A sender's clock stepping ahead is taken after ``reanchor_after`` agreeing messages, even while other senders
+    are late (``others_late``): stamps from the future are no receiver's backlog, so the track does not ask."""
+    policy = TrackPolicy(reanchor_after=10)
+    s = settled(policy)
     s.skew_ns = MINUTES_10
-    verdicts = [s.send() for _ in range(policy.reanchor_after + 5)]
+    ask = None if others_late is None else (lambda: True)
+    verdicts = [s.send(others_late=ask) for _ in range(policy.reanchor_after + 5)]
     assert verdicts[: policy.reanchor_after - 1] == [Verdict.STAMP_OUT_OF_WINDOW] * (policy.reanchor_after - 1)
     assert verdicts[policy.reanchor_after - 1 :] == [Verdict.ACCEPTED] * 6
-    assert s.track.counters.clock_jumps == 1
+    assert s.track.counters.clock_jumps == 1 and s.track.counters.backlog_holds == 0
     assert s.track.age_s(s.mono_now) == 0.0
 
 
@@ -115,9 +125,7 @@ def test_lasting_late_stamps_are_a_clock_step_only_while_the_other_senders_are_o
     late (never re-anchored into fresh ones) while the others are late too; one sender alone 3 s late is its clock
     stepping back, taken after ``reanchor_after`` agreeing messages as before."""
     policy = TrackPolicy(reanchor_after=10)
-    s = Stream(PeerTrack(policy))
-    for _ in range(20):
-        s.send()
+    s = settled(policy)
     s.delay_ns += 3 * NS
     verdicts = [s.send(others_late=lambda: others_late) for _ in range(100)]
     if others_late:
@@ -130,18 +138,6 @@ def test_lasting_late_stamps_are_a_clock_step_only_while_the_other_senders_are_o
         assert verdicts[: policy.reanchor_after - 1] == [Verdict.LATE] * (policy.reanchor_after - 1)
         assert set(verdicts[policy.reanchor_after - 1 :]) == {Verdict.ACCEPTED}
         assert s.track.counters.clock_jumps == 1 and not s.track.refusing_late(s.mono_now)
-
-
-def test_a_clock_stepping_ahead_is_taken_even_while_others_are_late() -> None:
-    """Stamps from the future are no receiver's backlog: the re-anchoring does not ask the others."""
-    policy = TrackPolicy(reanchor_after=10)
-    s = Stream(PeerTrack(policy))
-    for _ in range(20):
-        s.send()
-    s.skew_ns = MINUTES_10
-    verdicts = [s.send(others_late=lambda: True) for _ in range(policy.reanchor_after + 5)]
-    assert verdicts[policy.reanchor_after - 1 :] == [Verdict.ACCEPTED] * 6
-    assert s.track.counters.clock_jumps == 1 and s.track.counters.backlog_holds == 0
 
 
 def test_scattered_bad_stamps_never_move_the_clock() -> None:
