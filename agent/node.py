@@ -173,6 +173,13 @@ class LocalView:
     region: RegionSpec | None = None
     """How it hears the robots near it by region (:mod:`agent.region`); ``None``: on one pattern (or not at all)."""
 
+    @property
+    def relative_keys(self) -> list[str]:
+        """The keys this agent listens on for relative positions at all times (:func:`agent.keys.relative_sources`)."""
+        return keys.relative_sources(
+            self.fleet, self.robot, self.neighbours, self.emulated, self.safety is not None, self.region is not None
+        )
+
     @classmethod
     def from_fleet(cls, fleet: Fleet, robot: str) -> LocalView:
         """The view of ``robot``: its edges and triplets, rotated so that it comes first."""
@@ -859,9 +866,7 @@ class AgentNode:
     def _follow_sources(self, view: LocalView) -> None:
         """Listen for the relative positions ``view`` needs (kept from earlier shapes too: a subscription more is
         harmless, one missing would leave a neighbour stale)."""
-        wanted = keys.relative_sources(
-            view.fleet, view.robot, view.neighbours, view.emulated, view.safety is not None, view.region is not None
-        )
+        wanted = view.relative_keys
         with self._sources_lock:
             new = [k for k in wanted if k not in self._sources]
             self._sources.update(new)

@@ -36,7 +36,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from fleet_scale import cpu_s
 
 from agent import keys
 from agent.node import LocalView
@@ -73,12 +76,9 @@ def start_floor(run: FleetRun, robot: str, one_worker: bool) -> subprocess.Popen
     from agent.zconfig import config_dict
 
     view = LocalView.from_fleet(run.fleet, robot)
-    sources = keys.relative_sources(
-        view.fleet, robot, view.neighbours, view.emulated, view.safety is not None, view.region is not None
-    )
-    sources += [keys.leader(view.fleet), keys.shape(view.fleet)]
     cfg = config_dict("client", connect=[run.router])
     env = dict(os.environ, ZENOH_RUNTIME=ONE_WORKER) if one_worker else None
+    sources = [*view.relative_keys, keys.leader(view.fleet), keys.shape(view.fleet)]
     args = [sys.executable, "-c", FLOOR, json.dumps(cfg), keys.pose(view.fleet, robot), json.dumps(sources)]
     p = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
     assert p.stdout is not None
@@ -88,9 +88,11 @@ def start_floor(run: FleetRun, robot: str, one_worker: bool) -> subprocess.Popen
 
 
 def process_cpu(pid: int) -> float:
-    """CPU seconds (user + system) of every thread of ``pid`` so far."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+    """CPU seconds (user + system) of ``pid`` so far, which must still run."""
+    cpu = cpu_s(pid)
+    if cpu is None:
+        raise SystemExit(f"process {pid} ended while measured")
+    return cpu
 
 
 def threads_of(pid: int) -> dict[int, tuple[str, int, int]]:
