@@ -13,6 +13,8 @@ Nodes of one process may share a session (:meth:`Transport.share`). A subscripti
 exact key) then takes what a node on the same session puts on that key straight from the putting thread: no
 Zenoh delivery and no thread between them (the hops between a robot's agent and its bridge in ``triform robot``).
 What other sessions put still comes through Zenoh, and the sample is still put on Zenoh for everyone else.
+Plain subscriptions of one key expression by several nodes of a session are one Zenoh subscription (:class:`Fanout`):
+a sample comes into Python once, on one thread, and is handed to each node's callback in turn.
 """
 
 from __future__ import annotations
@@ -79,6 +81,84 @@ class Handoff:
         return self._by_key.get(key, ())
 
 
+class _Shared:
+    """One Zenoh subscription of a key expression and the callbacks of the session's subscribers of it (a tuple
+    replaced, never changed, so the sample's thread reads it without a lock)."""
+
+    __slots__ = ("key_expr", "members", "sub")
+
+    def __init__(self, key_expr: str) -> None:
+        self.key_expr = key_expr
+        self.sub: Any = None
+        self.members: tuple[_Member, ...] = ()
+
+    def on_sample(self, sample: Any) -> None:
+        rx = Received(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic_ns())
+        for member in self.members:
+            if member.live:  # one removed while this sample was on its way gets nothing more
+                member.take(rx)
+
+
+class _Member:
+    """One subscriber's place in a :class:`Fanout` entry (what :meth:`Transport.subscribe` returns for it)."""
+
+    __slots__ = ("fanout", "live", "shared", "take")
+
+    def __init__(self, fanout: Fanout, shared: _Shared, take: Callable[[Received], None]) -> None:
+        self.fanout, self.shared, self.take = fanout, shared, take
+        self.live = True
+
+    def undeclare(self) -> None:
+        self.fanout.remove(self)
+
+
+class Fanout:
+    """A session's plain subscriptions, one Zenoh subscription per key expression however many nodes of the session
+    subscribe it.
+
+    With a Zenoh subscription per node, each sample would come into Python once per node, each time on that
+    subscription's own thread and through zenoh-python's native callback, which costs several times the node's own
+    handling of a small message in a busy process (docs/runtime.md). Nodes packed in one process listen on many of
+    the same keys (grid cells near them all, a neighbour they share); here a sample is decoded from Zenoh once and
+    handed to every subscriber's callback in turn on one thread. A callback that raises is counted by its own
+    transport and the others still get the sample.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._by_expr: dict[str, _Shared] = {}
+
+    def add(self, session: Any, key_expr: str, take: Callable[[Received], None]) -> _Member:
+        """Give ``take`` every sample of ``key_expr`` on ``session``, declaring its Zenoh subscription if it is the
+        first."""
+        with self._lock:
+            shared = self._by_expr.get(key_expr)
+            if shared is None:
+                shared = _Shared(key_expr)
+                shared.sub = session.declare_subscriber(key_expr, shared.on_sample)
+                self._by_expr[key_expr] = shared
+            member = _Member(self, shared, take)
+            shared.members = (*shared.members, member)
+            return member
+
+    def remove(self, member: _Member) -> None:
+        """Stop giving ``member`` samples; the last one of a key expression undeclares its Zenoh subscription."""
+        shared = member.shared
+        member.live = False
+        with self._lock:
+            shared.members = tuple(m for m in shared.members if m is not member)
+            if shared.members or self._by_expr.get(shared.key_expr) is not shared:
+                return
+            del self._by_expr[shared.key_expr]
+        # Outside the lock: undeclaring may wait for a sample's callbacks, and one of them may be subscribing.
+        shared.sub.undeclare()
+
+    def subscriptions(self) -> dict[str, int]:
+        """How many subscribers each key expression's one Zenoh subscription serves."""
+        with self._lock:
+            return {k: len(s.members) for k, s in self._by_expr.items()}
+
+
 class Publisher:
     """A declared publisher on one key that counts its puts (thread-safe)."""
 
@@ -139,6 +219,7 @@ class Transport:
         self._shared = False
         self._zid: str | None = None
         self._handoff = Handoff()
+        self._fanout = Fanout()
         self._handed: dict[int, tuple[str, Callable[[bytes], None]]] = {}
         """This transport's handoff subscriptions: id of the Zenoh subscription -> (key, what the handoff calls)."""
         self.callback_errors = 0
@@ -148,7 +229,8 @@ class Transport:
         nodes of one process talk through one session, so the router sends a sample they all want once. Leaving
         it undeclares what it declared; the session stays open until this transport closes."""
         child = Transport(self._config, name, stop=self._stop)
-        child._session, child._shared, child._handoff = self.session, True, self._handoff
+        child._session, child._shared = self.session, True
+        child._handoff, child._fanout = self._handoff, self._fanout
         return child
 
     def __enter__(self) -> Transport:
@@ -251,6 +333,11 @@ class Transport:
         with self._lock:
             return dict(self._received)
 
+    def fanout(self) -> dict[str, int]:
+        """The session's plain subscriptions (every share's): key expression -> how many subscribers its one Zenoh
+        subscription serves (:class:`Fanout`)."""
+        return self._fanout.subscriptions()
+
     def _guard(self, what: str, fn: Callable[..., None]) -> Callable[..., None]:
         def run(*args: Any) -> None:
             try:
@@ -278,8 +365,10 @@ class Transport:
         of older ones (otherwise every sample waits its turn, however late that makes it). For a key whose samples
         supersede each other (one sender's latest state), never for a pattern over several senders.
 
-        zenoh-python runs each subscription's callback on a Python thread of its own, fed from the network thread;
-        ``direct`` runs it on the network thread itself instead: no thread per subscription. Only for callbacks
+        zenoh-python runs each Zenoh subscription's callback on a Python thread of its own, fed from the network
+        thread; the nodes of a session that subscribe the same ``key_expr`` share one (:class:`Fanout`), their
+        callbacks called in turn on its thread. ``direct`` runs a callback on the network thread itself instead: no
+        thread per subscription. Only for callbacks
         that never call Zenoh (a put from the network thread could wait on the queue that thread drains), and not
         in a busy process: the network thread then waits for the interpreter before every sample, and every
         subscription of the session waits with it. On this 2-core machine, 24 robots with the agents' own point,
@@ -290,14 +379,13 @@ class Transport:
         """
         import zenoh
 
-        def take(key: str, payload: bytes) -> None:
-            rx = Received(key, payload, time.monotonic_ns())
+        def take(rx: Received) -> None:
             with self._lock:
                 self._received[key_expr] = self._received.get(key_expr, 0) + 1
             callback(rx)
 
         def on_sample(sample: Any) -> None:
-            take(str(sample.key_expr), sample.payload.to_bytes())
+            take(Received(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic_ns()))
 
         run = self._guard(key_expr, on_sample)
         sub: object
@@ -305,7 +393,7 @@ class Transport:
             if newest or direct or any(c in key_expr for c in "*$"):
                 raise ValueError(f"a handoff subscription is of one exact key, as it comes: {key_expr!r}")
 
-            deliver = self._guard(key_expr, lambda payload: take(key_expr, payload))
+            deliver = self._guard(key_expr, lambda payload: take(Received(key_expr, payload, time.monotonic_ns())))
             sub = self.session.declare_subscriber(key_expr, run, allowed_origin=zenoh.Locality.REMOTE)
             with self._lock:
                 self._handed[id(sub)] = (key_expr, deliver)
@@ -319,10 +407,10 @@ class Transport:
 
             threading.Thread(target=drain, name=f"{self.name}: {key_expr}", daemon=True).start()
             sub = ring
+        elif direct:
+            sub = self.session.declare_subscriber(key_expr, zenoh.handlers.Callback(run, indirect=False))
         else:
-            sub = self.session.declare_subscriber(
-                key_expr, zenoh.handlers.Callback(run, indirect=False) if direct else run
-            )
+            sub = self._fanout.add(self.session, key_expr, self._guard(key_expr, take))
         with self._lock:
             self._declared.append(sub)
         return sub

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 
 import pytest
 
@@ -136,3 +137,50 @@ def test_a_handoff_subscription_takes_its_sessions_own_samples_in_the_putting_th
         assert len(got) == 3
         with pytest.raises(ValueError, match="one exact key"):
             agent.subscribe("f/*/pose", got.append, handoff=True)
+
+
+def test_shares_subscribing_one_key_expression_get_its_samples_from_one_zenoh_subscription() -> None:
+    got: dict[str, list[tuple[bytes, int]]] = {"a": [], "b": [], "c": []}
+
+    def into(name: str, fail_first: bool = False) -> Callable[[Received], None]:
+        def cb(rx: Received) -> None:
+            if fail_first and not got[name]:
+                got[name].append((b"failed", 0))
+                raise ValueError("boom")
+            got[name].append((rx.payload, threading.get_ident()))
+
+        return cb
+
+    with router_session() as ep, client(ep, "process") as shared, client(ep, "other") as other:
+        a, b, c = shared.share("a"), shared.share("b"), shared.share("c")
+        sub_a = a.subscribe("t/cell", into("a", fail_first=True))
+        b.subscribe("t/cell", into("b"))
+        c.subscribe("t/*", into("c"))
+        assert shared.fanout() == {"t/cell": 2, "t/*": 1}
+        pub = other.publisher("t/cell")
+        must_happen(pub.matching, what="the route to the process")
+        pub.put(b"1")
+        must_happen(lambda: len(got["b"]) == 1 and len(got["c"]) == 1, what="the sample at b and c")
+        assert got["a"] == [(b"failed", 0)] and a.callback_errors == 1 and b.callback_errors == 0
+        pub.put(b"2")
+        must_happen(lambda: len(got["a"]) == 2 and len(got["b"]) == 2, what="the second sample at a and b")
+        assert got["a"][1][1] == got["b"][1][1]  # one delivery into Python, on one thread, handed to both in turn
+        assert a.received() == {"t/cell": 2} and b.received() == {"t/cell": 2} and c.received() == {"t/*": 2}
+        a.unsubscribe(sub_a)
+        assert shared.fanout() == {"t/cell": 1, "t/*": 1}
+        pub.put(b"3")
+        must_happen(lambda: len(got["b"]) == 3 and len(got["c"]) == 3, what="the third sample at b and c")
+        assert len(got["a"]) == 2
+        b.close()  # the last subscriber of t/cell: its Zenoh subscription goes
+        assert shared.fanout() == {"t/*": 1}
+        only = other.publisher("t/only/x")
+        sub_only = a.subscribe("t/only/*", into("a"))
+        must_happen(only.matching, what="the route of a key expression subscribed once")
+        a.unsubscribe(sub_only)
+        must_happen(lambda: not only.matching(), what="the route gone with its last subscriber")
+        d = shared.share("d")
+        d.subscribe("t/cell", lambda rx: got["b"].append((rx.payload, -1)))
+        must_happen(pub.matching, what="t/cell subscribed again")
+        pub.put(b"4")
+        must_happen(lambda: got["b"][-1] == (b"4", -1), what="the sample at the new subscriber")
+        assert len(got["a"]) == 2
