@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from agent import elementwise as ew
 from agent import kinematics, law, safety
 from agent import metrics as agent_metrics
+from agent import predict as agent_predict
 from agent.types import BoolArray, FloatArray, IntArray
 
 jit = nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -385,7 +386,9 @@ def purge_stale_cache(folder: Path, stamp: str) -> bool:
     """Drop numba's cached kernels in ``folder`` unless they were compiled with the source whose hash is ``stamp``.
 
     numba checks only a cached function's own source file, while the kernels inline ``agent.law``'s,
-    ``agent.kinematics``' and ``agent.safety``'s functions. Returns whether anything was dropped.
+    ``agent.kinematics``' and ``agent.safety``'s functions and compile each other's into themselves (a change to
+    ``kernels/safety.py`` alone would leave ``kernels/step.py``'s cached kernels running the old filter). Returns
+    whether anything was dropped.
     """
     marker = folder / "kernels.law-stamp"
     try:
@@ -404,10 +407,15 @@ def purge_stale_cache(folder: Path, stamp: str) -> bool:
     return bool(stale)
 
 
+def stamp_sources() -> list[Path]:
+    """The sources the kernels compile: those they inline, this file's overloads and every kernel module."""
+    kernels = sorted(Path(__file__).parent.glob("*.py"))
+    return [Path(str(m.__file__)) for m in (law, kinematics, safety, ew, agent_metrics, agent_predict)] + kernels
+
+
 def law_stamp() -> str:
-    """Hash of the sources the kernels inline (and of this file, whose overloads they compile)."""
-    files = [Path(str(m.__file__)) for m in (law, kinematics, safety, ew, agent_metrics)] + [Path(__file__)]
-    return hashlib.sha256(b"".join(f.read_bytes() for f in files)).hexdigest()
+    """Hash of :func:`stamp_sources`."""
+    return hashlib.sha256(b"".join(f.read_bytes() for f in stamp_sources())).hexdigest()
 
 
 def _cache_folder() -> Path | None:

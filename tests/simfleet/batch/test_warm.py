@@ -44,3 +44,33 @@ def test_a_run_that_must_compile_a_kernel_says_so_with_its_time(tmp_path: Path) 
     assert "close_field in" in done.stderr
     assert "batch kernels compiled in" in done.stderr
     assert (tmp_path / "mc" / "results.json").is_file()
+
+
+def test_the_cache_stamp_covers_every_source_the_kernels_compile() -> None:
+    """numba's cache checks a kernel's own file only: a change to any kernel module, or to an ``agent`` module whose
+    functions they compile, must change the stamp that drops the cached kernels."""
+    import importlib
+    import inspect
+    import pkgutil
+    import types
+
+    import simfleet.batch.kernels as kernels
+    from simfleet.batch.kernels.layout import stamp_sources
+
+    covered = {p.resolve() for p in stamp_sources()}
+    used: set[Path] = set()
+    for info in pkgutil.iter_modules(kernels.__path__):
+        mod = importlib.import_module(f"{kernels.__name__}.{info.name}")
+        used.add(Path(str(mod.__file__)).resolve())
+        for value in vars(mod).values():
+            value = getattr(value, "py_func", value)  # a numba dispatcher's Python function
+            if isinstance(value, types.ModuleType):
+                name = value.__name__
+            elif inspect.isfunction(value):
+                name = value.__module__
+            else:
+                continue
+            if name.split(".")[0] in ("agent", "simfleet"):
+                used.add(Path(str(importlib.import_module(name).__file__)).resolve())
+    assert Path(str(kernels.__file__)).resolve() in covered
+    assert used <= covered, sorted(str(p) for p in used - covered)
