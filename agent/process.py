@@ -4,7 +4,8 @@
 opened as a context manager (still stoppable while it waits for a router), the node built on it and run
 until the stop event, its report written (:func:`write_report`) while the session is still open, then the
 node closed and the session with it. :func:`run_nodes` hosts several nodes in one process (the agents, bridges
-or guards of several robots), each with that life on a session of its own.
+or guards of several robots), each with that life on a session of its own or on its share of one session
+(:meth:`agent.transport.Transport.share`).
 
 Nothing waits between a node's last put and the session's close. A put returns once the message is in the
 session's transmission queue (publications are reliable and block rather than drop when the queue is full,

@@ -153,7 +153,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Run ROBOT's controller: the law at a fixed rate on its own control point and its neighbours' messages,
         then the safety filter against every robot near. With --robot repeated, one process hosts the controllers
-        of several robots, each on a Zenoh session of its own with its own state."""
+        of several robots, each with its own state, on one Zenoh session per router they connect to."""
         run_agents(fleet, hosted_robots("agent", robot, connect, robot_router, report, report_dir), safety)
 
     @app.command("router")

@@ -296,7 +296,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Drive ROBOT: its odometry to its agent's control point, its agent's command to cmd_vel, with a watchdog;
         zero while the operator's stop holds. With --robot repeated, one process hosts the bridges of several
-        robots, each on a Zenoh session of its own."""
+        robots, on one Zenoh session per router where their link allows it."""
         run_bridges(fleet, hosted_robots("bridge", robot, connect, robot_router, report, report_dir), state_dir)
 
     @app.command("robot")

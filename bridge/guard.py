@@ -338,5 +338,6 @@ def register(app: typer.Typer) -> None:
         report_dir: ReportDirOption = None,
     ) -> None:
         """Hold ROBOT at zero velocity while its bridge is gone (watches the bridge's liveliness token). With
-        --robot repeated, one process guards several robots, each on a Zenoh session of its own."""
+        --robot repeated, one process guards several robots, on one Zenoh session per router where their link
+        allows it."""
         run_guards(fleet, hosted_robots("guard", robot, connect, robot_router, report, report_dir))

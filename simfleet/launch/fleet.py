@@ -62,7 +62,8 @@ class RunOptions:
     pack: int = 1
     """Robots per agent, bridge and guard process: 1 is a process per robot and role (``agent-ROBOT``); more puts
     the next ``pack`` robots' agents in one process ``agents-K`` (bridges ``bridges-K``, guards ``guards-K``),
-    each robot still on a Zenoh session of its own, its report still ``agent-ROBOT``."""
+    each robot with its own keys and state on the process's session (its own share of it), its report still
+    ``agent-ROBOT``."""
     together: bool = False
     """Each robot's agent and bridge in one process (``triform robot``, ``robot-ROBOT`` or packed ``robots-K``) on one
     Zenoh session, so that its control point and command do not cross a router; their reports stay ``agent-ROBOT``
