@@ -9,8 +9,9 @@ from agent.lazy import lazy_exports
 
 if TYPE_CHECKING:
     from simfleet.batch.cluster import Cluster
-    from simfleet.batch.engine import BatchSim, BatchSpec, NetworkSpec
+    from simfleet.batch.engine import BatchSim
     from simfleet.batch.run import BatchRun, run_batch
+    from simfleet.batch.spec import BatchSpec, NetworkSpec
 
 __all__ = ["BatchRun", "BatchSim", "BatchSpec", "Cluster", "NetworkSpec", "run_batch"]
 
@@ -19,8 +20,8 @@ __getattr__ = lazy_exports(
     {
         "Cluster": "simfleet.batch.cluster",
         "BatchSim": "simfleet.batch.engine",
-        "BatchSpec": "simfleet.batch.engine",
-        "NetworkSpec": "simfleet.batch.engine",
+        "BatchSpec": "simfleet.batch.spec",
+        "NetworkSpec": "simfleet.batch.spec",
         "BatchRun": "simfleet.batch.run",
         "run_batch": "simfleet.batch.run",
     },

@@ -20,8 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agent.types import FloatArray, IntArray
-from simfleet.batch.engine import DEFAULT_BLOCK, BatchSim, BatchSpec, check_starts
-from simfleet.batch.warm import ensure_compiled
+from simfleet.batch.spec import DEFAULT_BLOCK, BatchSpec, check_starts
 
 if TYPE_CHECKING:
     from simfleet.batch.cluster import Cluster
@@ -83,7 +82,9 @@ def run_chunk(
     stop: threading.Event | None = None,
     trial_offset: int = 0,
 ) -> BatchRun:
-    """One :class:`BatchSim` from start to ``spec.duration`` on the calling thread."""
+    """One :class:`simfleet.batch.engine.BatchSim` from start to ``spec.duration`` on the calling thread."""
+    from simfleet.batch.engine import BatchSim
+
     sim = BatchSim(spec, start_pose, seeds, block=block, trial_offset=trial_offset)
     n_steps = spec.n_steps
     times = [0.0]
@@ -151,19 +152,27 @@ def concat_runs(parts: list[BatchRun]) -> BatchRun:
 
 
 def default_workers() -> int:
-    """Threads for :func:`run_batch`: ``NUMBA_NUM_THREADS`` (numba's default is the CPU count)."""
-    import numba
-
-    return max(1, int(getattr(numba.config, "NUMBA_NUM_THREADS", os.cpu_count() or 1)))
+    """Workers for :func:`run_batch`: ``NUMBA_NUM_THREADS`` if set, else the CPUs this process may run on (numba's
+    own default, read without importing numba)."""
+    env = os.environ.get("NUMBA_NUM_THREADS", "").strip()
+    if env.isdigit():
+        return max(1, int(env))
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
 
 
 _POOL: ProcessPoolExecutor | None = None
 _POOL_WORKERS = 0
+_POOL_WARM: list[Future[bool]] = []
+"""The pool's warm-up tasks (:func:`prestart`): ``True`` once a worker has loaded every kernel from the cache."""
 
 
 def _process_pool(workers: int) -> ProcessPoolExecutor:
-    """A pool of worker processes, kept for the next batch. Forked, so they start at once with the kernels
-    already loaded and nothing of the main module is rerun; they only run :func:`run_chunk`."""
+    """A pool of worker processes, kept for the next batch. Forked, so nothing of the main module is rerun; they only
+    run :func:`run_chunk` (forked after the kernels were loaded here, they have them; forked by :func:`prestart`,
+    they load them themselves)."""
     global _POOL, _POOL_WORKERS
     if _POOL is None or workers != _POOL_WORKERS:
         shutdown_pool()
@@ -172,12 +181,70 @@ def _process_pool(workers: int) -> ProcessPoolExecutor:
     return _POOL
 
 
+def _chunks(n: int, want: int, chunk: int, share: bool) -> tuple[list[int], int]:
+    """The bounds of :func:`run_batch`'s chunks of ``n`` trials and how many workers run them."""
+    if share and want > 1 and n >= 2 * MIN_SPLIT_TRIALS:
+        # fewer trials than a chunk per worker: share them out, so that a sweep's or a search's 1000-trial
+        # groups use every core too (each trial's result does not depend on the trials beside it)
+        chunk = min(chunk, max(MIN_SPLIT_TRIALS, -(-n // want)))
+    bounds = [*range(0, n, max(1, chunk)), n]
+    return bounds, max(1, min(want, len(bounds) - 1))
+
+
+def will_fork(trials: int, workers: int | None = None, chunk: int = DEFAULT_CHUNK) -> bool:
+    """Whether :func:`run_batch` of ``trials`` trials (no cluster, ``processes=None``) runs them in worker
+    processes."""
+    bounds, w = _chunks(trials, workers or default_workers(), chunk, share=True)
+    return w > 1 and len(bounds) - 1 >= 2
+
+
+def _warm_worker() -> bool:
+    """In a worker: load every kernel if numba's cache holds them all (``False``, compiling nothing, if not: the
+    first batch then compiles them once, in the parent, saying so)."""
+    from simfleet.batch.warm import ensure_compiled, missing
+
+    if missing():
+        return False
+    ensure_compiled(report=None)
+    return True
+
+
+def prestart(trials: int, workers: int | None = None) -> bool:
+    """Fork the worker processes of a batch of ``trials`` now, each loading the kernels from numba's cache, so that
+    they do it while this process goes on with its own start (its imports, the formation, the starts); returns
+    whether it did (only where :func:`run_batch` would fork them, see :func:`will_fork`).
+
+    Call it before this process starts threads of its own (a fork copies only the calling thread). A process that
+    only hands its trials to such workers never imports numba.
+    """
+    w = workers or default_workers()
+    if _POOL is not None or not will_fork(trials, w):
+        return False
+    pool = _process_pool(w)
+    _POOL_WARM[:] = [pool.submit(_warm_worker) for _ in range(w)]
+    return True
+
+
+def _kernels_here(use_processes: bool, pool_workers: int) -> None:
+    """Load (or compile, saying so) the kernels in this process, unless the batch runs in worker processes that
+    :func:`prestart` readied: then only wait for them."""
+    if use_processes and _POOL is not None and pool_workers == _POOL_WORKERS and _POOL_WARM:
+        if all(f.result() for f in _POOL_WARM):
+            return
+        # the cache was cold: compile here once; the workers, forked before, load from the cache at their first chunk
+        _POOL_WARM.clear()
+    from simfleet.batch.warm import ensure_compiled
+
+    ensure_compiled()
+
+
 def shutdown_pool(terminate: bool = False) -> None:
     """End the worker processes (also done at exit); ``terminate`` stops them mid-chunk (after Ctrl-C)."""
     global _POOL
     if _POOL is None:
         return
     pool, _POOL = _POOL, None
+    _POOL_WARM.clear()
     if terminate:
         for proc in list(getattr(pool, "_processes", {}).values()):
             proc.terminate()
@@ -191,7 +258,10 @@ def _chunk_in_worker(
     spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | None, sample_every: int, record: bool, block: int,
     offset: int,
 ) -> BatchRun:  # fmt: skip
-    ensure_compiled(report=None)  # a cluster's worker: loads the kernels from its cache (compiles them if none)
+    from simfleet.batch.warm import ensure_compiled
+
+    # a cluster's worker, or one that prestart forked: the kernels from its cache (compiled if none)
+    ensure_compiled(report=None)
     return run_chunk(spec, pose, seeds, sample_every=sample_every, record=record, block=block, trial_offset=offset)
 
 
@@ -227,24 +297,19 @@ def run_batch(
     compiled calls of every step, which on this machine costs most of the second core; processes do not.
     ``progress`` receives trial-steps as they are done (threads: every step; processes: per finished chunk).
     The kernels are compiled (or loaded) first, in this process, saying so on stderr when they are compiled
-    (:func:`simfleet.batch.warm.ensure_compiled`).
+    (:func:`simfleet.batch.warm.ensure_compiled`), unless worker processes that :func:`prestart` forked have loaded
+    them already.
     On Ctrl-C or an error in one chunk the others stop, then the exception propagates. ``meanwhile`` is called in
     this process once: while worker processes run the chunks (this process would only wait), else after the run.
     """
-    ensure_compiled()
     pose = np.asarray(start_pose, dtype=np.float64)
     if pose.ndim == 3 and pose.shape[1:] == (spec.formation.n_agents, 3):
         check_starts(spec.points_of(pose), spec.formation)
     n = len(pose)
-    want = workers or default_workers()
-    if cluster is None and want > 1 and n >= 2 * MIN_SPLIT_TRIALS:
-        # fewer trials than a chunk per worker: share them out, so that a sweep's or a search's 1000-trial
-        # groups use every core too (each trial's result does not depend on the trials beside it)
-        chunk = min(chunk, max(MIN_SPLIT_TRIALS, -(-n // want)))
-    bounds = [*range(0, n, max(1, chunk)), n]
+    bounds, w = _chunks(n, workers or default_workers(), chunk, share=cluster is None)
     n_chunks = len(bounds) - 1
-    w = max(1, min(want, n_chunks))
-    use_processes = w > 1 and (processes if processes is not None else n_chunks >= 2)
+    use_processes = cluster is None and w > 1 and (processes if processes is not None else n_chunks >= 2)
+    _kernels_here(use_processes, w)
     stop = threading.Event()
     lock = threading.Lock()
 

@@ -5,7 +5,9 @@ batch, whatever its settings (method, robot, network model, safety filter), hand
 same types, so each entry point called from Python has one compiled version: :data:`ENTRY_POINTS`. Compiling them
 takes about a minute of CPU; the first :func:`simfleet.batch.run.run_batch` of a process calls :func:`ensure_compiled`
 before it forks its workers, so they are compiled once (not once per worker) and the run says so on stderr, a line
-per kernel with its time. ``triform experiment warmup`` does the same ahead of any run.
+per kernel with its time. ``triform experiment warmup`` does the same ahead of any run. Workers forked ahead of the
+batch (:func:`simfleet.batch.run.prestart`) load the kernels themselves when the cache holds them all, and leave a
+cold cache to that one compilation.
 """
 
 from __future__ import annotations
@@ -78,8 +80,9 @@ def ensure_compiled(report: Callable[[str], None] | None = to_stderr) -> list[Ke
     say = report if todo and report is not None else None
     if say is not None:
         say(f"compiling the batch kernels ({len(todo)} of {len(ENTRY_POINTS)} not in numba's cache at "
-            f"{layout._cache_folder()}); about a minute, once per machine and change of agent/law.py, kinematics.py, "
-            "safety.py, elementwise.py or metrics.py")  # fmt: skip
+            f"{layout._cache_folder()}); about a minute, once per machine and change of the sources they compile "
+            "(simfleet/batch/kernels, agent/law.py, kinematics.py, safety.py, elementwise.py, metrics.py, "
+            "predict.py)")  # fmt: skip
     f = build_formation(  # its one triplet given: no Delaunay triangulation, so no scipy.spatial to import
         {
             "name": "warmup",

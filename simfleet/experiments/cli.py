@@ -34,6 +34,15 @@ class _RichBar:
         self.progress.advance(self.task, k)
 
 
+def _prestart(trials: int, workers: int | None, cluster: str | None) -> None:
+    """Fork a local batch's worker processes first thing, so that they load the kernels while this process imports
+    and prepares the rest (:func:`simfleet.batch.run.prestart`; nothing when the batch would not fork them)."""
+    if cluster is None:
+        from simfleet.batch.run import prestart
+
+        prestart(trials, workers)
+
+
 def _progress() -> Progress:
     return Progress(
         TextColumn("{task.description}"),
@@ -186,7 +195,8 @@ def register(app: typer.Typer) -> None:
         cluster: ClusterOpt = None,
     ) -> None:
         """Success rate, outcomes, convergence times, reflections, collisions and stuck runs over many trials."""
-        from simfleet.batch.engine import PREDICTIONS, NetworkSpec
+        _prestart(trials, workers, cluster)
+        from simfleet.batch.spec import PREDICTIONS, NetworkSpec
         from simfleet.experiments.runs import Common
         from simfleet.experiments.runs import montecarlo as run
         from simfleet.world.starts import START_KINDS
@@ -232,7 +242,7 @@ def register(app: typer.Typer) -> None:
         cluster: ClusterOpt = None,
     ) -> None:
         """The loss x latency grid for each method: results.json, a CSV and heatmaps."""
-        from simfleet.batch.engine import PREDICTIONS
+        from simfleet.batch.spec import PREDICTIONS
         from simfleet.experiments.runs import Common
         from simfleet.experiments.runs import sweep as run
         from simfleet.world.starts import START_KINDS
@@ -265,6 +275,7 @@ def register(app: typer.Typer) -> None:
         cluster: ClusterOpt = None,
     ) -> None:
         """Triangulated formations of many agents from random starts: convergence time and cost per step vs N."""
+        _prestart(trials, workers, cluster)
         from simfleet.experiments.runs import Common
         from simfleet.experiments.runs import large as run
         from simfleet.world.starts import SHAPE_KINDS

@@ -26,8 +26,8 @@ from agent.defaults import AGENT_HZ, PAPER_ROBOT
 from agent.errors import ConfigError
 from agent.files import write_json
 from agent.metrics import convergence_time
-from simfleet.batch.engine import BatchSpec, NetworkSpec
 from simfleet.batch.run import run_batch
+from simfleet.batch.spec import BatchSpec, NetworkSpec
 from simfleet.sim.summary import classify
 from simfleet.world.scenario import RobotSpec, load_scenario
 

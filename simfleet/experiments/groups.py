@@ -35,9 +35,9 @@ from agent.errors import ConfigError
 from agent.files import dumps_strict, write_json
 from agent.formation import Formation
 from agent.metrics import area_errors, convergence_time, distance_errors, reflected, shape_error
-from simfleet.batch.engine import BatchSpec
-from simfleet.batch.kernels import step as kernels_step
+from simfleet.batch import status as batch_status
 from simfleet.batch.run import BatchRun, run_batch
+from simfleet.batch.spec import BatchSpec
 from simfleet.world.scenario import Outcome
 from simfleet.world.starts import StartKind, start_poses, trial_seeds
 
@@ -166,7 +166,7 @@ def records_of(
     n = len(final)
     d_err = distance_errors(final, f).max(axis=-1).tolist()
     a_err = area_errors(final, f).max(axis=-1).tolist() if f.triplets.size else [0.0] * n
-    left_mask = run.status != kernels_step.OK
+    left_mask = run.status != batch_status.OK
     lefts = left_mask.tolist()
     t_convs = [None if lefts[i] else convergence_time(run.t, run.shape_error[i], tol) for i in range(n)]
     convs = np.array([t is not None for t in t_convs])
@@ -174,7 +174,7 @@ def records_of(
     shape_final = run.shape_error[:, -1].tolist()
     min_pair = run.min_pair_distance.tolist()
     collided = (run.min_pair_distance < f.delta).tolist()
-    status = [kernels_step.STATUS_NAMES.get(s, str(s)) for s in run.status.astype(np.int64).tolist()]
+    status = [batch_status.STATUS_NAMES.get(s, str(s)) for s in run.status.astype(np.int64).tolist()]
     left_at = run.left_at_s.tolist()
     substeps = run.substeps.astype(np.int64).tolist()
     relabelings = run.relabelings.astype(np.int64).tolist()

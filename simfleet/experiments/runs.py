@@ -19,7 +19,7 @@ from agent.files import write_json
 from agent.formation import Formation, build_formation, load_formation
 from agent.safetyspec import SafetySpec
 from simfleet.batch.cluster import open_cluster
-from simfleet.batch.engine import PREDICT_CAP_S, BatchSpec, NetworkSpec, Prediction
+from simfleet.batch.spec import PREDICT_CAP_S, BatchSpec, NetworkSpec, Prediction
 from simfleet.experiments.groups import (
     CsvStream,
     Group,

@@ -31,8 +31,8 @@ import yaml
 from agent.errors import ConfigError, FormationError
 from agent.formation import Formation, build_formation, delaunay_triplets
 from agent.law import signed_area
-from simfleet.batch.engine import BatchSpec
 from simfleet.batch.run import run_batch
+from simfleet.batch.spec import BatchSpec
 from simfleet.experiments.groups import Group, records_of, wilson
 from simfleet.world.scenario import RobotSpec
 from simfleet.world.starts import StartKind, start_poses, trial_seeds

@@ -30,6 +30,13 @@ from agent import kinematics, law, safety
 from agent import metrics as agent_metrics
 from agent import predict as agent_predict
 from agent.types import BoolArray, FloatArray, IntArray
+from simfleet.batch.status import LEFT_DOMAIN as LEFT_DOMAIN  # the status codes of State.trials[:, STATUS]
+from simfleet.batch.status import MEASURED_INSIDE as MEASURED_INSIDE
+from simfleet.batch.status import NON_FINITE as NON_FINITE
+from simfleet.batch.status import OK as OK
+from simfleet.batch.status import PADDING as PADDING
+from simfleet.batch.status import STATUS_NAMES as STATUS_NAMES
+from simfleet.batch.status import SUBSTEP_LIMIT as SUBSTEP_LIMIT
 
 jit = nb.njit(cache=True, nogil=True, error_model="numpy")
 """The kernels' compilation: cached, without the GIL, numpy's division semantics (Python's checks stop the
@@ -158,28 +165,6 @@ PLAIN_SPEED = 15
 """Speed (m/s) the filter lets through of the unturned nominal velocity (0 when no barrier row binds it): what
 the deadlock clocks judge, as in ``agent.safety.FleetFilter.step``."""
 N_GUARD = 16
-
-# ---- status codes (State.trials[:, STATUS]) -------------------------------------------------------------------------
-OK = 0
-LEFT_DOMAIN = 1
-"""A connected pair reached ``delta`` (the substep would have to shrink below ``kernels.step.MIN_SUBSTEP_S``)."""
-MEASURED_INSIDE = 2
-"""An agent measured a neighbour at or inside ``delta`` (stale or noisy data): the law is undefined there."""
-NON_FINITE = 3
-PADDING = 4
-"""A lane that holds no trial (the last block is padded)."""
-SUBSTEP_LIMIT = 5
-"""More than ``kernels.step.MAX_SUBSTEPS_PER_STEP`` substeps in one output step. Seen when a connected pair is held
-against ``delta`` (saturated unicycles that the law pushes apart faster than they can move: the bounded substeps
-would approach the barrier forever), and when a start is so spread out that the field's speeds (the area term
-grows like ``K |l|^3``) need microsecond steps."""
-STATUS_NAMES = {
-    OK: "ok",
-    LEFT_DOMAIN: "left_domain",
-    MEASURED_INSIDE: "measured_inside",
-    NON_FINITE: "non_finite",
-    SUBSTEP_LIMIT: "substep_limit",
-}
 
 
 class State(NamedTuple):
@@ -410,7 +395,11 @@ def purge_stale_cache(folder: Path, stamp: str) -> bool:
 def stamp_sources() -> list[Path]:
     """The sources the kernels compile: those they inline, this file's overloads and every kernel module."""
     kernels = sorted(Path(__file__).parent.glob("*.py"))
-    return [Path(str(m.__file__)) for m in (law, kinematics, safety, ew, agent_metrics, agent_predict)] + kernels
+    status = Path(__file__).parents[1] / "status.py"  # its codes are compiled in as constants
+    return [Path(str(m.__file__)) for m in (law, kinematics, safety, ew, agent_metrics, agent_predict)] + [
+        status,
+        *kernels,
+    ]
 
 
 def law_stamp() -> str:
