@@ -3,7 +3,9 @@
 Runs the command in this process (``triform.cli.main``) with its stages wrapped to note when each starts and ends:
 ``run_groups``, every ``run_batch`` (and the kernels' loading in it), the two figures and the results; prints
 seconds since the process's start. The batch is what the ``run_batch`` calls span; the rest is the fixed cost
-``bench_experiment.py`` divides by it.
+``bench_experiment.py`` divides by it. The wrapped modules are imported before the command starts (matplotlib with
+them), so the command's imports overlap its workers differently from a plain run: ``bench_experiment.py`` measures
+the plain command.
 
     .venv/bin/python bench/experiment_timeline.py --trials 10000
 """
@@ -55,8 +57,7 @@ def main() -> None:
     # every module that imported a wrapped name gets the wrapped one
     groups_run = wrap("simfleet.experiments.groups", "run_groups", "run_groups")
     importlib.import_module("simfleet.experiments.runs").run_groups = groups_run
-    warm = wrap("simfleet.batch.warm", "ensure_compiled", "kernels loaded or compiled")
-    importlib.import_module("simfleet.batch.run").ensure_compiled = warm
+    wrap("simfleet.batch.run", "_kernels_here", "kernels loaded here (or the workers that loaded them waited for)")
     batch = wrap("simfleet.batch.run", "run_batch", "run_batch")
     importlib.import_module("simfleet.experiments.groups").run_batch = batch
     wrap("simfleet.experiments.plots", "plot_outcomes", "outcomes figure")
