@@ -43,6 +43,11 @@ class Received:
     received_ns: int
 
 
+def _received(sample: Any) -> Received:
+    """A Zenoh sample as delivered now."""
+    return Received(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic_ns())
+
+
 class TransportError(TriformError):
     """The Zenoh session could not be opened (no router reachable in time)."""
 
@@ -93,7 +98,7 @@ class _Shared:
         self.members: tuple[_Member, ...] = ()
 
     def on_sample(self, sample: Any) -> None:
-        rx = Received(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic_ns())
+        rx = _received(sample)
         for member in self.members:
             if member.live:  # one removed while this sample was on its way gets nothing more
                 member.take(rx)
@@ -365,17 +370,16 @@ class Transport:
         of older ones (otherwise every sample waits its turn, however late that makes it). For a key whose samples
         supersede each other (one sender's latest state), never for a pattern over several senders.
 
-        zenoh-python runs each Zenoh subscription's callback on a Python thread of its own, fed from the network
-        thread; the nodes of a session that subscribe the same ``key_expr`` share one (:class:`Fanout`), their
-        callbacks called in turn on its thread. ``direct`` runs a callback on the network thread itself instead: no
-        thread per subscription. Only for callbacks
-        that never call Zenoh (a put from the network thread could wait on the queue that thread drains), and not
-        in a busy process: the network thread then waits for the interpreter before every sample, and every
-        subscription of the session waits with it. On this 2-core machine, 24 robots with the agents' own point,
-        neighbours and leader and the fleet monitor direct gave a command latency of 21.6 / 201 ms (p50 / p99)
-        against 15.5 / 102 ms with a thread each (``bench_runtime.py --sizes 24 --modes arrival``); and the agents'
-        grid cells direct (``network.proximity: cells``, six robots to a process) delayed relative positions by
-        seconds, until a formed 24-robot grid left its formation (docs/runtime.md). The runtime does not use it.
+        zenoh-python runs each Zenoh subscription's callback on a Python thread of its own, fed from the network thread;
+        the nodes of a session that subscribe the same ``key_expr`` share one (:class:`Fanout`), their callbacks called
+        in turn on its thread. ``direct`` runs a callback on the network thread itself instead: no thread per
+        subscription. Only for callbacks that never call Zenoh (a put from the network thread could wait on the queue
+        that thread drains), and not in a busy process: the network thread then waits for the interpreter before every
+        sample, and every subscription of the session waits with it. On this 2-core machine, 24 robots with the agents'
+        own point, neighbours and leader and the fleet monitor direct gave a command latency of 21.6 / 201 ms (p50 /
+        p99) against 15.5 / 102 ms with a thread each (``bench_runtime.py --sizes 24 --modes arrival``); and the agents'
+        grid cells direct (``network.proximity: cells``, six robots to a process) delayed relative positions by seconds,
+        until a formed 24-robot grid left its formation (docs/runtime.md). The runtime does not use it.
         """
         import zenoh
 
@@ -385,7 +389,7 @@ class Transport:
             callback(rx)
 
         def on_sample(sample: Any) -> None:
-            take(Received(str(sample.key_expr), sample.payload.to_bytes(), time.monotonic_ns()))
+            take(_received(sample))
 
         run = self._guard(key_expr, on_sample)
         sub: object
@@ -466,7 +470,7 @@ class Transport:
         for reply in self.session.get(key_expr, timeout=timeout_s):
             ok = reply.ok
             if ok is not None:
-                out.append(Received(str(ok.key_expr), ok.payload.to_bytes(), time.monotonic_ns()))
+                out.append(_received(ok))
         return out
 
     def queryable(self, key_expr: str, answer: Callable[[], list[tuple[str, bytes]]]) -> None:
