@@ -488,7 +488,8 @@ def safety_problems(fleet: Fleet) -> list[str]:
     s = fleet.spec
     largest = float(clearance.max(initial=0.0))
     problems = [
-        f"safety.{p}" for p in s.safety.params(fleet.formation.n_agents).problems(1.0 / s.rates.agent_hz, largest)
+        f"safety.{p}"
+        for p in s.safety.params(fleet.formation.n_agents, unicycle=True).problems(1.0 / s.rates.agent_hz, largest)
     ]
     t = fleet.formation.targets
     edges = {(int(x), int(y)) for x, y in np.sort(fleet.formation.edges, axis=1).tolist()}

@@ -235,7 +235,7 @@ class LocalView:
             L=L,
             v_max=v_max,
             w_max=w_max,
-            safety=s.safety.params(fleet.formation.n_agents) if s.safety.enabled else None,
+            safety=s.safety.params(fleet.formation.n_agents, unicycle=True) if s.safety.enabled else None,
             clearance_m=tuple(fleet.clearance(robot, n) for n in peers),
             latency_s=s.safety.latency_s,
             region=fleet.region(),

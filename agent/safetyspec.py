@@ -24,9 +24,22 @@ starts 85.4% -> 98.1% holonomic, 89.9% -> 96.0% as Burgers); in a crowd of 30 th
 edges until the law's field runs away (30-agent disks from random starts: 5 of 40 formed at 90 deg, none at 110)."""
 
 
+ESCAPE_S_UNICYCLE = 4.0
+"""The longest escape (s) of a unicycle with ``escape_s: auto`` (holonomic robots: ``SafetyParams.escape_s``, 2 s).
+A unicycle first turns to the turned velocity and moves its control point sideways at ``L w_max`` at most (a Burger
+0.142 m/s), so an escape of 2 s often ended before it had gone round the robot that blocked it (docs/safety.md:
+the rectangle as Burgers from random starts 96.35% -> 98.40%, at 100 ms of latency 83.5% -> 89.3%; holonomic robots
+gain without faults but lose at 100 ms, rectangle 91.6% -> 89.0%)."""
+
+
 def escape_angle_for(n_agents: int) -> float:
     """The escape turn (deg, clockwise) ``escape_angle_deg: auto`` gives a formation of ``n_agents``."""
     return ESCAPE_ANGLE_SMALL_DEG if n_agents <= ESCAPE_SMALL_AGENTS else _SAFETY.escape_angle_deg
+
+
+def escape_s_for(unicycle: bool) -> float:
+    """The longest escape (s) ``escape_s: auto`` gives a unicycle or a holonomic robot."""
+    return ESCAPE_S_UNICYCLE if unicycle else _SAFETY.escape_s
 
 
 def _escape_angle(v: object) -> object:
@@ -36,6 +49,15 @@ def _escape_angle(v: object) -> object:
     if isinstance(v, int | float) and not isinstance(v, bool) and 0.0 < v < 180.0:
         return float(v)
     raise ValueError(f"{v!r} is neither auto nor an angle between 0 and 180 deg")
+
+
+def _escape_s(v: object) -> object:
+    """``auto`` or a duration (s) above 0 and at most ``MAX_DURATION_S``: one message for anything else."""
+    if v == "auto":
+        return v
+    if isinstance(v, int | float) and not isinstance(v, bool) and 0.0 < v <= MAX_DURATION_S:
+        return float(v)
+    raise ValueError(f"{v!r} is neither auto nor a duration above 0 and at most {MAX_DURATION_S:g} s")
 
 
 class SafetySpec(BaseModel):
@@ -55,7 +77,11 @@ class SafetySpec(BaseModel):
         description=f"clockwise (deg); auto: {ESCAPE_ANGLE_SMALL_DEG:g} for formations of at most "
         f"{ESCAPE_SMALL_AGENTS} agents, {_SAFETY.escape_angle_deg:g} above",
     )
-    escape_s: float = Field(default=_SAFETY.escape_s, gt=0.0, le=MAX_DURATION_S, description="longest escape (s)")
+    escape_s: Annotated[float | Literal["auto"], BeforeValidator(_escape_s)] = Field(
+        default="auto",
+        description=f"longest escape (s); auto: {ESCAPE_S_UNICYCLE:g} for unicycles, {_SAFETY.escape_s:g} for "
+        "holonomic robots",
+    )
     stall_ratio: float = Field(default=_SAFETY.stall_ratio, gt=0.0, lt=1.0)
     stall_speed_mps: float = Field(default=_SAFETY.stall_speed_mps, ge=0.0, le=MAX_SPEED_M_S, description="m/s")
     stall_hold_s: float = Field(
@@ -73,11 +99,14 @@ class SafetySpec(BaseModel):
         "its speed times this (runtime agents)",
     )
 
-    def params(self, n_agents: int) -> SafetyParams:
-        """The filter's parameters for a formation of ``n_agents`` (which ``escape_angle_deg: auto`` depends on)."""
+    def params(self, n_agents: int, unicycle: bool) -> SafetyParams:
+        """The filter's parameters for a formation of ``n_agents`` robots, unicycles or holonomic (which
+        ``escape_angle_deg: auto`` and ``escape_s: auto`` depend on)."""
         d = self.model_dump(exclude={"enabled", "latency_s"})
         if d["escape_angle_deg"] == "auto":
             d["escape_angle_deg"] = escape_angle_for(n_agents)
+        if d["escape_s"] == "auto":
+            d["escape_s"] = escape_s_for(unicycle)
         return SafetyParams(**d)
 
 

@@ -10,6 +10,7 @@ from it:
     PYTHONPATH=$PWD .venv/bin/python bench/safety_params.py hexagon --trials 2000 \\
         --variants '{"law alone": {"enabled": false}, "before": {"gamma": 15, "stall_hold_s": 0.5}, "now": {}}'
     ... rectangle --robot burger --duration 60 --trials 500 --variants ...
+    ... rectangle --latency 0.1 --trials 1000 --variants ...
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import triform  # noqa: F401  (numpy's CPU dispatch pinned before numpy loads)
 from agent.safetyspec import SafetySpec
+from simfleet.batch.spec import NetworkSpec
 from simfleet.experiments import runs
 from simfleet.world.scenario import RobotSpec
 
@@ -52,9 +54,15 @@ def main() -> None:
     ap.add_argument("--robot", choices=sorted(ROBOTS), default="holonomic")
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--latency", type=float, help="network latency (s) of every link (default: no network model)")
+    ap.add_argument("--loss", type=float, help="probability that a message is lost (default: no network model)")
     ap.add_argument("--out", type=Path, help="write the report (JSON) here")
     a = ap.parse_args()
     variants: dict[str, dict[str, Any]] = json.loads(a.variants)
+    faults = a.latency is not None or a.loss is not None
+    net = NetworkSpec(latency_s=a.latency or 0.0, loss=a.loss or 0.0, measured=True) if faults else None
+    if net is not None and LARGE.fullmatch(a.formation):
+        raise SystemExit("error: --latency and --loss: large formations run without the network model here")
     report: dict[str, Any] = {"command": " ".join(sys.argv), "variants": {}}
     with tempfile.TemporaryDirectory() as tmp:
         for name, settings in variants.items():
@@ -63,7 +71,7 @@ def main() -> None:
             if (m := LARGE.fullmatch(a.formation)) is not None:  # a large formation, as `triform experiment large`
                 res = runs.large(folder, c, (int(m[2]),), (m[1],), ("proposed",))  # type: ignore[arg-type]
             else:
-                res = runs.montecarlo(a.formation, folder, c, ("proposed",), ("random",))
+                res = runs.montecarlo(a.formation, folder, c, ("proposed",), ("random",), network=net)
             g = res["groups"][0]["summary"]
             t = g["convergence_time_s"]
             row = {

@@ -134,7 +134,7 @@ def kernel_batch(spec: BatchSpec, pose: FloatArray, seeds: NDArray[np.uint64] | 
         dt=float(spec.dt),
     )
     view_k = np.repeat(law.edge_k, 2) if measured else law.edge_k
-    sp = spec.safety.params(spec.formation.n_agents)
+    sp = spec.safety.params(spec.formation.n_agents, spec.unicycle)
     r = spec.robot
     safety = layout.Safety(
         enabled=enabled,

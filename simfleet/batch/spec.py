@@ -106,7 +106,8 @@ class BatchSpec:
             raise ConfigError("batch", [f"order: {self.order} is not 1 (Euler) or 2 (Heun)"])
         if self.safety.enabled:
             problems = [
-                f"safety.{p}" for p in self.safety.params(self.formation.n_agents).problems(self.dt, self.clearance)
+                f"safety.{p}"
+                for p in self.safety.params(self.formation.n_agents, self.unicycle).problems(self.dt, self.clearance)
             ]
             if self.order != 1:
                 problems.append(

@@ -159,7 +159,7 @@ def fleet_filter(sc: Scenario) -> FleetFilter:
     r = sc.robot
     unicycle = r.model == "unicycle"
     return CompiledFleetFilter(
-        sc.safety.params(n),
+        sc.safety.params(n, unicycle),
         np.full((n, n), sc.clearance),
         v_max=r.v_max if unicycle else None,
         lateral_max=r.L * r.w_max if unicycle and r.w_max is not None else None,

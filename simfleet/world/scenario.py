@@ -259,7 +259,9 @@ def clearance_problems(formation: Formation, robot: RobotSpec, safety: SafetySpe
     One line each; the formation's line names the edge (or the unconnected pair) and the robots.
     """
     clearance = robot_clearance(robot, formation.delta, safety.margin_m)
-    problems = [f"safety.{p}" for p in safety.params(formation.n_agents).problems(dt, clearance)]
+    problems = [
+        f"safety.{p}" for p in safety.params(formation.n_agents, robot.model == "unicycle").problems(dt, clearance)
+    ]
     t = formation.targets
     d = np.hypot(t[:, None, 0] - t[None, :, 0], t[:, None, 1] - t[None, :, 1])
     np.fill_diagonal(d, np.inf)

@@ -1,4 +1,5 @@
-"""The safety filter's settings as files write them: the escape turn that ``auto`` picks by formation size."""
+"""The safety filter's settings as files write them: the escape turn that ``auto`` picks by formation size, the
+longest escape it picks by robot."""
 
 from __future__ import annotations
 
@@ -10,27 +11,42 @@ import yaml
 from agent.errors import ConfigError
 from agent.fleetfile import load_fleet
 from agent.safety import SafetyParams
-from agent.safetyspec import ESCAPE_ANGLE_SMALL_DEG, ESCAPE_SMALL_AGENTS, SafetySpec, escape_angle_for
+from agent.safetyspec import (
+    ESCAPE_ANGLE_SMALL_DEG,
+    ESCAPE_S_UNICYCLE,
+    ESCAPE_SMALL_AGENTS,
+    SafetySpec,
+    escape_angle_for,
+    escape_s_for,
+)
 from tests.agent.test_fleetfile import square
 
 
 def test_auto_turns_small_formations_past_the_perpendicular_and_crowds_at_it() -> None:
     spec = SafetySpec()
     assert spec.escape_angle_deg == "auto"
-    assert spec.params(6).escape_angle_deg == ESCAPE_ANGLE_SMALL_DEG == escape_angle_for(ESCAPE_SMALL_AGENTS)
-    assert spec.params(ESCAPE_SMALL_AGENTS + 1).escape_angle_deg == SafetyParams().escape_angle_deg == 90.0
-    assert SafetySpec(escape_angle_deg=100.0).params(6).escape_angle_deg == 100.0
-    assert SafetySpec(escape_angle_deg=100.0).params(30).escape_angle_deg == 100.0
+    assert spec.params(6, False).escape_angle_deg == ESCAPE_ANGLE_SMALL_DEG == escape_angle_for(ESCAPE_SMALL_AGENTS)
+    assert spec.params(ESCAPE_SMALL_AGENTS + 1, False).escape_angle_deg == SafetyParams().escape_angle_deg == 90.0
+    assert SafetySpec(escape_angle_deg=100.0).params(6, True).escape_angle_deg == 100.0
+    assert SafetySpec(escape_angle_deg=100.0).params(30, True).escape_angle_deg == 100.0
+
+
+def test_auto_lets_a_unicycle_escape_longer_than_a_holonomic_robot() -> None:
+    spec = SafetySpec()
+    assert spec.escape_s == "auto"
+    assert spec.params(6, True).escape_s == ESCAPE_S_UNICYCLE == escape_s_for(True) == 4.0
+    assert spec.params(6, False).escape_s == SafetyParams().escape_s == escape_s_for(False) == 2.0
+    assert SafetySpec(escape_s=3).params(6, True).escape_s == SafetySpec(escape_s=3).params(6, False).escape_s == 3.0
 
 
 def test_a_fleet_takes_its_formations_escape_turn_and_a_given_one_as_given(tmp_path: Path) -> None:
     path = tmp_path / "f.yaml"
     path.write_text(yaml.safe_dump(square()))
     f = load_fleet(str(path))
-    assert f.spec.safety.params(f.formation.n_agents).escape_angle_deg == ESCAPE_ANGLE_SMALL_DEG
+    assert f.spec.safety.params(f.formation.n_agents, True).escape_angle_deg == ESCAPE_ANGLE_SMALL_DEG
     path.write_text(yaml.safe_dump(square(safety={"escape_angle_deg": 75})))
     f = load_fleet(str(path))
-    assert f.spec.safety.params(f.formation.n_agents).escape_angle_deg == 75.0
+    assert f.spec.safety.params(f.formation.n_agents, True).escape_angle_deg == 75.0
 
 
 @pytest.mark.parametrize("bad", ["sideways", 180, 0, -10])
@@ -40,3 +56,14 @@ def test_an_escape_turn_neither_auto_nor_an_angle_is_one_error_naming_the_field(
     with pytest.raises(ConfigError) as err:
         load_fleet(str(path))
     assert str(err.value).count("\n") == 0 and f"{path}: safety.escape_angle_deg: " in str(err.value)
+
+
+@pytest.mark.parametrize("bad", ["long", 0, -1, True, 1e9])
+def test_a_longest_escape_neither_auto_nor_a_duration_is_one_error_naming_the_field(
+    tmp_path: Path, bad: object
+) -> None:
+    path = tmp_path / "f.yaml"
+    path.write_text(yaml.safe_dump(square(safety={"escape_s": bad})))
+    with pytest.raises(ConfigError) as err:
+        load_fleet(str(path))
+    assert str(err.value).count("\n") == 0 and f"{path}: safety.escape_s: " in str(err.value)

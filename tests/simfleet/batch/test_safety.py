@@ -81,7 +81,7 @@ def test_compiled_filter_gives_the_fleet_filters_velocities_and_clocks_on_random
     pts = np.stack((_lanes(agents[:, layout.PX]), _lanes(agents[:, layout.PY])), axis=-1)
     field = np.stack((_lanes(agents[:, layout.UX]), _lanes(agents[:, layout.UY])), axis=-1)
     held = np.stack((_lanes(guard[:, layout.HELD_UX]), _lanes(guard[:, layout.HELD_UY])), axis=-1)
-    params = spec.safety.params(spec.formation.n_agents)
+    params = spec.safety.params(spec.formation.n_agents, spec.unicycle)
     escapes = batch.state.trials[:, layout.ESCAPES].reshape(-1)
     seen = {"blocked": 0, "infeasible": 0, "escaping": 0, "started": 0}
     for k in range(trials):
