@@ -27,7 +27,7 @@ edges until the law's field runs away (30-agent disks from random starts: 5 of 4
 ESCAPE_S_UNICYCLE = 4.0
 """The longest escape (s) of a unicycle with ``escape_s: auto`` (holonomic robots: ``SafetyParams.escape_s``, 2 s).
 A unicycle first turns to the turned velocity and moves its control point sideways at ``L w_max`` at most (a Burger
-0.142 m/s), so an escape of 2 s often ended before it had gone round the robot that blocked it (docs/safety.md:
+0.142 m/s), so an escape of 2 s can end before the robot is round the one that blocked it (docs/safety.md:
 the rectangle as Burgers from random starts 96.35% -> 98.40%, at 100 ms of latency 83.5% -> 89.3%; holonomic robots
 gain without faults but lose at 100 ms, rectangle 91.6% -> 89.0%)."""
 

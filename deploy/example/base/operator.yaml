@@ -173,7 +173,7 @@ safety:
   sensing_range_m: 2.0
   escape: true
   escape_angle_deg: auto
-  escape_s: 2.0
+  escape_s: auto
   stall_ratio: 0.1
   stall_speed_mps: 0.02
   stall_hold_s: 0.2
