@@ -6,6 +6,7 @@ plus ``enabled``); :func:`body_clearance` is the one rule for the clearance (m) 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
@@ -42,22 +43,21 @@ def escape_s_for(unicycle: bool) -> float:
     return ESCAPE_S_UNICYCLE if unicycle else _SAFETY.escape_s
 
 
-def _escape_angle(v: object) -> object:
-    """``auto`` or an angle strictly between 0 and 180 deg: one message for anything else."""
-    if v == "auto":
-        return v
-    if isinstance(v, int | float) and not isinstance(v, bool) and 0.0 < v < 180.0:
-        return float(v)
-    raise ValueError(f"{v!r} is neither auto nor an angle between 0 and 180 deg")
+def _auto_or(ok: Callable[[float], bool], what: str) -> Callable[[object], object]:
+    """A field validator: ``auto``, or a number for which ``ok`` holds (as a float); one message for anything else."""
+
+    def check(v: object) -> object:
+        if v == "auto":
+            return v
+        if isinstance(v, int | float) and not isinstance(v, bool) and ok(float(v)):
+            return float(v)
+        raise ValueError(f"{v!r} is neither auto nor {what}")
+
+    return check
 
 
-def _escape_s(v: object) -> object:
-    """``auto`` or a duration (s) above 0 and at most ``MAX_DURATION_S``: one message for anything else."""
-    if v == "auto":
-        return v
-    if isinstance(v, int | float) and not isinstance(v, bool) and 0.0 < v <= MAX_DURATION_S:
-        return float(v)
-    raise ValueError(f"{v!r} is neither auto nor a duration above 0 and at most {MAX_DURATION_S:g} s")
+_escape_angle = _auto_or(lambda v: 0.0 < v < 180.0, "an angle between 0 and 180 deg")
+_escape_s = _auto_or(lambda v: 0.0 < v <= MAX_DURATION_S, f"a duration above 0 and at most {MAX_DURATION_S:g} s")
 
 
 class SafetySpec(BaseModel):
