@@ -33,9 +33,26 @@ the rectangle as Burgers from random starts 96.35% -> 98.40%, at 100 ms of laten
 gain without faults but lose at 100 ms, rectangle 91.6% -> 89.0%)."""
 
 
+GAMMA_SMALL_AGENTS = 10
+"""Holonomic formations of at most this many agents close at :data:`GAMMA_SMALL_HOLONOMIC` with ``gamma: auto``."""
+GAMMA_SMALL_HOLONOMIC = 5.0
+"""The barrier rate (1/s) of small holonomic formations with ``gamma: auto`` (unicycles and larger formations:
+``SafetyParams.gamma``, 10 1/s). A gentler barrier leaves a pair more room for the age of what it sees
+(docs/safety.md, the same starts at 0 and 100 ms of latency: the rectangle 97.1% / 91.6% -> 98.6% / 96.8%, the
+hexagon 88.3% / 84.6% -> 87.3% / 85.2%; 10-agent grids from random starts 42% -> 63%) but slows the approach: the
+10-agent grid's median time to form doubles, a 12-agent grid's nearly triples (8.8 -> 23.5 s), a 30-agent random
+shape does not form in 120 s. Burgers keep 10: they would lose 0.9 points without faults (the rectangle 98.4% ->
+97.5%)."""
+
+
 def escape_angle_for(n_agents: int) -> float:
     """The escape turn (deg, clockwise) ``escape_angle_deg: auto`` gives a formation of ``n_agents``."""
     return ESCAPE_ANGLE_SMALL_DEG if n_agents <= ESCAPE_SMALL_AGENTS else _SAFETY.escape_angle_deg
+
+
+def gamma_for(n_agents: int, unicycle: bool) -> float:
+    """The barrier rate (1/s) ``gamma: auto`` gives a formation of ``n_agents`` unicycles or holonomic robots."""
+    return GAMMA_SMALL_HOLONOMIC if n_agents <= GAMMA_SMALL_AGENTS and not unicycle else _SAFETY.gamma
 
 
 def escape_s_for(unicycle: bool) -> float:
@@ -56,6 +73,7 @@ def _auto_or(ok: Callable[[float], bool], what: str) -> Callable[[object], objec
     return check
 
 
+_gamma = _auto_or(lambda v: 0.0 < v <= 1e4, "a rate above 0 and at most 10000 1/s")
 _escape_angle = _auto_or(lambda v: 0.0 < v < 180.0, "an angle between 0 and 180 deg")
 _escape_s = _auto_or(lambda v: 0.0 < v <= MAX_DURATION_S, f"a duration above 0 and at most {MAX_DURATION_S:g} s")
 
@@ -66,7 +84,11 @@ class SafetySpec(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     enabled: bool = True
     margin_m: float = Field(default=_SAFETY.margin_m, ge=0.0, le=10.0, description="added to two bodies' radii (m)")
-    gamma: float = Field(default=_SAFETY.gamma, gt=0.0, le=1e4, description="barrier rate (1/s); gamma * dt < 1")
+    gamma: Annotated[float | Literal["auto"], BeforeValidator(_gamma)] = Field(
+        default="auto",
+        description=f"barrier rate (1/s), gamma * dt < 1; auto: {GAMMA_SMALL_HOLONOMIC:g} for holonomic formations of "
+        f"at most {GAMMA_SMALL_AGENTS} agents, {_SAFETY.gamma:g} for unicycles and larger ones",
+    )
     share: float = Field(default=_SAFETY.share, gt=0.0, le=1.0, description="each agent's part of a pair's constraint")
     sensing_range_m: float = Field(
         default=_SAFETY.sensing_range_m, gt=0.0, le=MAX_COORD_M, description="how far an agent sees (m)"
@@ -101,8 +123,10 @@ class SafetySpec(BaseModel):
 
     def params(self, n_agents: int, unicycle: bool) -> SafetyParams:
         """The filter's parameters for a formation of ``n_agents`` robots, unicycles or holonomic (which
-        ``escape_angle_deg: auto`` and ``escape_s: auto`` depend on)."""
+        ``gamma``, ``escape_angle_deg`` and ``escape_s`` depend on when ``auto``)."""
         d = self.model_dump(exclude={"enabled", "latency_s"})
+        if d["gamma"] == "auto":
+            d["gamma"] = gamma_for(n_agents, unicycle)
         if d["escape_angle_deg"] == "auto":
             d["escape_angle_deg"] = escape_angle_for(n_agents)
         if d["escape_s"] == "auto":

@@ -32,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench_runtime import bench_fleet
 
 from agent.fleetfile import build_fleet
+from agent.safetyspec import SafetySpec
 from simfleet.launch.cli import latency_summary
 from simfleet.launch.fleet import FleetRun, RunOptions
 
@@ -95,7 +96,7 @@ def main() -> None:
     data["network"]["proximity"] = a.proximity
     if a.rate is not None:
         data["rates"].update(odom_hz=a.rate, agent_hz=a.rate, bridge_hz=a.rate)
-        gamma = data["safety"]["gamma"]  # the barrier's rate within the longer period: gamma * dt below 1
+        gamma = SafetySpec(**data["safety"]).params(a.robots, True).gamma  # within the longer period: gamma * dt < 1
         data["safety"]["gamma"] = min(gamma, 0.8 * a.rate)
     if a.cell is not None:
         data["network"]["cell_m"] = a.cell
@@ -169,7 +170,7 @@ def main() -> None:
         "proximity": a.proximity,
         "region": None if fleet.region() is None else vars(fleet.region()),
         "sensing_range_m": fleet.spec.safety.sensing_range_m,
-        "gamma": fleet.spec.safety.gamma,
+        "gamma": fleet.spec.safety.params(fleet.formation.n_agents, True).gamma,
         "rates_hz": {k: getattr(fleet.spec.rates, k) for k in ("odom_hz", "agent_hz", "bridge_hz")},
         "up_s": round(up_s, 1),
         "formed": formed,

@@ -121,7 +121,7 @@ def test_the_filter_bends_the_velocity_away_from_a_robot_in_its_way() -> None:
     u = np.array([cmd.ux, cmd.uy])
     l_ij = np.array(P1) - ahead
     d, D = float(np.linalg.norm(l_ij)), f.clearance(ME, FAR)
-    sp = f.spec.safety
+    sp = f.spec.safety.params(f.formation.n_agents, True)
     assert float(l_ij @ u) / d >= -sp.share * sp.gamma * (d * d - D * D) / (2 * d) - 1e-9  # its share of the barrier
     assert float(l_ij @ u_law) / d < -sp.share * sp.gamma * (d * d - D * D) / (2 * d)  # which the law's broke
     v_max, w_max = f.limits(ME)
@@ -246,7 +246,7 @@ def test_a_robot_coming_closer_is_kept_clear_of_by_what_it_covers_in_the_allowed
     cmd, _ = core.step(MS, wall(MS))
     assert cmd.state == codec.STATE_RUNNING
     q, l_ij = driven(cmd.ux, cmd.uy), np.array(P1) - there
-    d, sp = float(np.linalg.norm(l_ij)), f.spec.safety
+    d, sp = float(np.linalg.norm(l_ij)), f.spec.safety.params(f.formation.n_agents, True)
 
     def holds(clearance: float) -> bool:
         return float(l_ij @ q) / d >= -sp.share * sp.gamma * (d * d - clearance * clearance) / (2 * d) - 1e-9

@@ -1,5 +1,5 @@
 """The safety filter's settings as files write them: the escape turn that ``auto`` picks by formation size, the
-longest escape it picks by robot."""
+longest escape it picks by robot, the barrier rate it picks by both."""
 
 from __future__ import annotations
 
@@ -15,9 +15,12 @@ from agent.safetyspec import (
     ESCAPE_ANGLE_SMALL_DEG,
     ESCAPE_S_UNICYCLE,
     ESCAPE_SMALL_AGENTS,
+    GAMMA_SMALL_AGENTS,
+    GAMMA_SMALL_HOLONOMIC,
     SafetySpec,
     escape_angle_for,
     escape_s_for,
+    gamma_for,
 )
 from tests.agent.test_fleetfile import square
 
@@ -37,6 +40,15 @@ def test_auto_lets_a_unicycle_escape_longer_than_a_holonomic_robot() -> None:
     assert spec.params(6, True).escape_s == ESCAPE_S_UNICYCLE == escape_s_for(True) == 4.0
     assert spec.params(6, False).escape_s == SafetyParams().escape_s == escape_s_for(False) == 2.0
     assert SafetySpec(escape_s=3).params(6, True).escape_s == SafetySpec(escape_s=3).params(6, False).escape_s == 3.0
+
+
+def test_auto_closes_gently_for_small_holonomic_formations_only() -> None:
+    spec = SafetySpec()
+    assert spec.gamma == "auto"
+    assert spec.params(GAMMA_SMALL_AGENTS, False).gamma == GAMMA_SMALL_HOLONOMIC == 5.0
+    assert spec.params(GAMMA_SMALL_AGENTS + 1, False).gamma == SafetyParams().gamma == 10.0
+    assert spec.params(6, True).gamma == gamma_for(6, True) == 10.0
+    assert SafetySpec(gamma=7).params(6, False).gamma == SafetySpec(gamma=7).params(30, True).gamma == 7.0
 
 
 def test_a_fleet_takes_its_formations_escape_turn_and_a_given_one_as_given(tmp_path: Path) -> None:
@@ -67,3 +79,12 @@ def test_a_longest_escape_neither_auto_nor_a_duration_is_one_error_naming_the_fi
     with pytest.raises(ConfigError) as err:
         load_fleet(str(path))
     assert str(err.value).count("\n") == 0 and f"{path}: safety.escape_s: " in str(err.value)
+
+
+@pytest.mark.parametrize("bad", ["stiff", 0, -5, False, 1e5])
+def test_a_barrier_rate_neither_auto_nor_a_rate_is_one_error_naming_the_field(tmp_path: Path, bad: object) -> None:
+    path = tmp_path / "f.yaml"
+    path.write_text(yaml.safe_dump(square(safety={"gamma": bad})))
+    with pytest.raises(ConfigError) as err:
+        load_fleet(str(path))
+    assert str(err.value).count("\n") == 0 and f"{path}: safety.gamma: " in str(err.value)

@@ -168,7 +168,7 @@ run:
 safety:
   enabled: true
   margin_m: 0.02
-  gamma: 10.0
+  gamma: auto
   share: 0.5
   sensing_range_m: 2.0
   escape: true

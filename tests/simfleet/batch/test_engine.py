@@ -167,9 +167,10 @@ def test_trials_that_leave_the_domain_are_flagged_and_frozen_not_nan() -> None:
     safe = run_batch(spec.with_safety(True), line[:1], np.array([1], dtype=np.uint64))
     assert safe.status[0] == kernels_step.OK and safe.min_clearance_margin[0] >= 0.0
     noisy = BatchSpec(formation=f, duration=2.0, network=NetworkSpec(noise_m=0.3))
-    start = np.concatenate((f.targets, np.zeros((4, 1))), axis=1)[None]
-    run = run_batch(noisy, start, np.array([5], dtype=np.uint64))
-    assert run.status[0] == kernels_step.MEASURED_INSIDE
+    start = np.repeat(np.concatenate((f.targets, np.zeros((4, 1))), axis=1)[None], 4, axis=0)
+    run = run_batch(noisy, start, np.arange(5, 9, dtype=np.uint64))  # 0.3 m of noise: some see a pair inside delta
+    assert set(run.status) <= {kernels_step.OK, kernels_step.MEASURED_INSIDE}
+    assert kernels_step.MEASURED_INSIDE in run.status
     assert np.isfinite(run.final_points).all()
 
 

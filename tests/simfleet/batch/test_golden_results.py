@@ -23,6 +23,7 @@ and say why in the commit:
 
 from __future__ import annotations
 
+import triform  # noqa: F401  # isort: skip  (as a script too: numpy's CPU kernels pinned before numpy loads)
 import argparse
 import hashlib
 import itertools

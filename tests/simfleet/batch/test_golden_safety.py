@@ -15,14 +15,16 @@ the compiled one now). Computed again when ``agent.law.pair_sinh`` became plain 
 in one case substeps and active agent-steps: its relabeling's near-ties). Computed again when the batch's shape-error
 samples were compiled (:mod:`simfleet.batch.kernels.metrics`, within a few ulp of numpy's): only the SHA-256 moved,
 and with the numpy sampler put back the code gives the file's earlier hashes in every case (the state itself bit for
-bit). A change of the law, the filter or the integrator changes them on purpose; then regenerate the file and say why
-in the commit:
+bit). Computed again when ``gamma: auto`` gave small holonomic formations 5 1/s: the holonomic cases moved, the
+unicycles' stayed bit for bit. A change of the law, the filter or the integrator changes them on purpose; then
+regenerate the file and say why in the commit:
 
     PYTHONPATH=$PWD .venv/bin/python tests/simfleet/batch/test_golden_safety.py --write
 """
 
 from __future__ import annotations
 
+import triform  # noqa: F401  # isort: skip  (as a script too: numpy's CPU kernels pinned before numpy loads)
 import argparse
 import itertools
 import json

@@ -50,7 +50,7 @@ def test_compiled_filter_gives_the_fleet_filters_velocities_and_clocks_on_random
     """Crowded random states (some pairs inside their clearance), random nominal velocities and deadlock clocks."""
     f = _formation("hexagon")
     rng = np.random.default_rng(len(robot))
-    trials, n, lanes, h = 48, f.n_agents, 16, 0.004
+    trials, n, lanes, h = 64, f.n_agents, 16, 0.004
     pose = np.concatenate((rng.uniform(-0.5, 0.5, (trials, n, 2)), rng.uniform(-np.pi, np.pi, (trials, n, 1))), axis=2)
     spec = BatchSpec(formation=f, robot=UNICYCLE if robot == "unicycle" else RobotSpec())
     batch = kernel_batch(spec, pose, None, lanes)

@@ -30,10 +30,11 @@ def scenario(move: dict[str, Any], robot: dict[str, Any] | None = None, duration
 
 def test_a_holonomic_square_moves_as_a_rigid_body_and_its_centroid_follows_the_leader() -> None:
     data = scenario({"velocity": [0.2, 0.1]}, duration=10.0)
-    data["start"] = {"positions": [[0.0, 0.0], [1.3, 0.1], [1.0, 1.2], [-0.2, 0.9]]}
+    data["start"] = {"positions": [[0.0, 0.0], [1.2, 0.1], [1.0, 1.1], [-0.1, 0.9]]}
     res = run_scenario(build_scenario(data, "t.yaml"))
     still = run_scenario(build_scenario({k: v for k, v in data.items() if k != "move"}, "t.yaml"))
     s = summarize_run(res)
+    assert s.safety_active_steps == 0  # a start the filter lets be: where it bends one robot, the shape's drift bends
     moved = res.points[-1].mean(axis=0) - res.points[0].mean(axis=0)
     np.testing.assert_allclose(moved, [2.0, 1.0], atol=1e-9)
     shape = res.points - res.points.mean(axis=1, keepdims=True)
