@@ -38,11 +38,10 @@ GAMMA_SMALL_AGENTS = 10
 GAMMA_SMALL_HOLONOMIC = 5.0
 """The barrier rate (1/s) of small holonomic formations with ``gamma: auto`` (unicycles and larger formations:
 ``SafetyParams.gamma``, 10 1/s). A gentler barrier leaves a pair more room for the age of what it sees
-(docs/safety.md, the same starts at 0 and 100 ms of latency: the rectangle 97.1% / 91.6% -> 98.6% / 96.8%, the
-hexagon 88.3% / 84.6% -> 87.3% / 85.2%; 10-agent grids from random starts 42% -> 63%) but slows the approach: the
-10-agent grid's median time to form doubles, a 12-agent grid's nearly triples (8.8 -> 23.5 s), a 30-agent random
-shape does not form in 120 s. Burgers keep 10: they would lose 0.9 points without faults (the rectangle 98.4% ->
-97.5%)."""
+(docs/safety.md, 10,000 random starts without faults and at 100 ms of latency: the rectangle 98.4% / 96.7%, at 10
+1/s 98.3% / 92.0%; the hexagon 88.1% / 86.2%; 10-agent grids 42% -> 63% of 200) but slows the approach: the
+10-agent grid's median time to form doubles, a 12-agent grid's nearly triples (8.8 -> 23.5 s). Burgers keep 10:
+they would lose 0.9 points without faults (the rectangle 98.4% -> 97.5%)."""
 
 
 def escape_angle_for(n_agents: int) -> float:
