@@ -34,7 +34,7 @@ DEFAULT_CELLS = ["0.1,0.2,0", "0.1,0.2,0.05", "0.1,0.2,0.1", "0,0,0", "0,0,0.1"]
 
 
 def run_cell(
-    scenario: str, latency: float, loss: float, allowance: float, out: Path, timeout_s: float
+    scenario: str, latency: float, loss: float, allowance: float, out: Path, timeout_s: float, up: list[str]
 ) -> dict[str, Any]:
     """One ``fleet up`` of ``scenario`` with ``safety.latency_s = allowance``; the row of its summary."""
     fleet = fleet_from_scenario(scenario)
@@ -47,9 +47,9 @@ def run_cell(
     load0 = os.getloadavg()[0]
     t0 = time.monotonic()
     cmd = [sys.executable, "-m", "triform", "fleet", "up", str(path), "--out", str(out / "run"), "--no-progress"]
-    cmd += ["--latency", str(latency), "--loss", str(loss), "--timeout", str(timeout_s)]
+    cmd += ["--latency", str(latency), "--loss", str(loss), "--timeout", str(timeout_s), *up]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s + 300)
-    if r.returncode != 0:
+    if r.returncode not in (0, 1) or not (out / "run" / "summary.json").exists():  # 1: it ran, did not form
         raise SystemExit(f"error: fleet up failed (latency {latency}, loss {loss}, allowance {allowance}): {r.stderr}")
     s = json.loads((out / "run" / "summary.json").read_text())
     return {
@@ -76,6 +76,7 @@ def main() -> None:
     ap.add_argument("--timeout", type=float, default=90.0, help="each run's timeout (s)")
     ap.add_argument("--repeats", type=int, default=1, help="runs per cell (the robots' start is the same each time)")
     ap.add_argument("--out", type=Path, default=Path("runs/latency-clearance"))
+    ap.add_argument("--up", default="", help="more `fleet up` options, one string (--up '--pack 5 --together')")
     a = ap.parse_args()
     rows = []
     todo = [(k, rep, cell) for k, cell in enumerate(a.cells, 1) for rep in range(a.repeats)]
@@ -83,7 +84,13 @@ def main() -> None:
         latency, loss, allowance = (float(x) for x in cell.split(","))
         print(f"[{i}/{len(todo)}] latency {latency} s, loss {loss}, safety.latency_s {allowance} s", flush=True)
         where = a.out / (f"cell-{k}" if a.repeats == 1 else f"cell-{k}-run-{rep + 1}")
-        rows.append({"cell": k, "run": rep + 1, **run_cell(a.scenario, latency, loss, allowance, where, a.timeout)})
+        rows.append(
+            {
+                "cell": k,
+                "run": rep + 1,
+                **run_cell(a.scenario, latency, loss, allowance, where, a.timeout, a.up.split()),
+            }
+        )
         r = rows[-1]
         print(
             f"    margin {r['min_clearance_margin_m'] * 100:+.1f} cm (clearance {r['clearance_m']:.3f} m), "
