@@ -133,6 +133,7 @@ class TimeoutsSpec(BaseModel):
 
     ``neighbour_s``: a neighbour's relative position (agent outputs zero); ``pose_s``: the agent's own
     control point; ``command_s``: the agent's command at the bridge; ``odom_s``: odometry at the bridge.
+    ``clock_offset_s`` bounds the robots' clocks, so that a lasting delay is age and not offset.
     """
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
@@ -140,6 +141,15 @@ class TimeoutsSpec(BaseModel):
     pose_s: float = Field(default=STALE_AFTER_S, ge=STALE_RANGE_S[0], le=STALE_RANGE_S[1])
     command_s: float = Field(default=STALE_AFTER_S, ge=STALE_RANGE_S[0], le=STALE_RANGE_S[1])
     odom_s: float = Field(default=STALE_AFTER_S, ge=STALE_RANGE_S[0], le=STALE_RANGE_S[1])
+    clock_offset_s: float | None = Field(
+        default=None,
+        ge=0.0,
+        le=STALE_RANGE_S[1],
+        description="largest offset (s) between two robots' clocks, as `triform doctor` measures it: a message "
+        "longer on its way than this is that much older (a lasting backlog goes stale); null: no bound, any "
+        "offset may be a clock's (`fleet up` runs every process on one clock and takes 0, unless it rehearses "
+        "clocks set apart)",
+    )
 
 
 class LinkFault(BaseModel):

@@ -146,6 +146,9 @@ class LocalView:
     """``arrival``: a command per own control point; ``timer``: a command every ``1 / rate_hz`` s."""
     neighbour_timeout_s: float = 0.5
     pose_timeout_s: float = 0.5
+    clock_offset_s: float | None = None
+    """Largest offset (s) between two robots' clocks (``timeouts.clock_offset_s``): another robot's message longer
+    on its way than this counts as that much older against ``neighbour_timeout_s``; ``None``: no bound."""
     emulated: bool = True
     bound_m: float = MAX_COORD_M
     """Largest plausible |x|, |y| (m) of any control point (:func:`agent.peers.fleet_bound_m`)."""
@@ -226,6 +229,7 @@ class LocalView:
             mode=s.rates.agent_mode,
             neighbour_timeout_s=s.timeouts.neighbour_s,
             pose_timeout_s=s.timeouts.pose_s,
+            clock_offset_s=s.timeouts.clock_offset_s,
             emulated=s.network.emulated,
             bound_m=fleet_bound_m(fleet),
             point_speed_m_s=point_speed_m_s(fleet.robot(robot).model, L),
@@ -250,11 +254,13 @@ class LocalView:
     def policy(self, sender: str) -> TrackPolicy:
         """How this agent judges ``sender``'s messages (its own robot's control point, or another robot's)."""
         if sender == self.robot:
-            speed = self.point_speed_m_s
+            speed, clock = self.point_speed_m_s, None
         else:
             speeds = dict(zip(self.peers, self.peer_speed_m_s, strict=False))
-            speed = speeds.get(sender)
-        return TrackPolicy(max_rate_hz=PEER_RATE_FACTOR * self.peer_rate_hz, bound=self.bound_m, v_max_m_s=speed)
+            speed, clock = speeds.get(sender), self.clock_offset_s
+        return TrackPolicy(
+            max_rate_hz=PEER_RATE_FACTOR * self.peer_rate_hz, bound=self.bound_m, v_max_m_s=speed, clock_bound_s=clock
+        )
 
 
 @dataclass
@@ -321,6 +327,8 @@ class _Seen:
     vx: float
     vy: float
     age_s: float
+    stale_age_s: float
+    """The age held against the timeout (:meth:`agent.peers.PeerTrack.stale_age_s`)."""
 
 
 @dataclass(frozen=True)
@@ -527,7 +535,7 @@ class AgentCore:
             return None
         vel = self._vel.get(name)
         vx, vy = (vel[1], vel[2]) if vel is not None and vel[0] is last else (0.0, 0.0)
-        return _Seen(name, last.x, last.y, vx, vy, track.age_s(mono_ns))
+        return _Seen(name, last.x, last.y, vx, vy, track.age_s(mono_ns), track.stale_age_s(mono_ns))
 
     def step(self, mono_ns: int, wall_ns: int) -> tuple[ControlVelocity, RelativePosition | None]:
         """One command for the bridge, and the relative position for the others.
@@ -544,7 +552,7 @@ class AgentCore:
             pose = self._pose.last
             pose_age = self._pose.age_s(mono_ns)
             pose_fresh = pose is not None and pose_age <= v.pose_timeout_s
-            stale = tuple(n for n, t in self._nbr.items() if t.age_s(mono_ns) > timeout)
+            stale = tuple(n for n, t in self._nbr.items() if t.stale_age_s(mono_ns) > timeout)
             seen = {n: self._seen(n, t, mono_ns) for n, t in self._peer.items()}
             other = tuple(n for n, t in self._nbr.items() if n not in stale and self._version_of(n, t) != shape.version)
             heading, applied = self._heading, self._applied
@@ -578,7 +586,7 @@ class AgentCore:
                 r2 = v.safety.sensing_range_m**2
                 hx, hy = here
                 near = tuple(n for n, (qx, qy) in pts.items() if (hx - qx) ** 2 + (hy - qy) ** 2 <= r2)
-                silent = tuple(n for n in near if (d := seen[n]) is not None and d.age_s > timeout)
+                silent = tuple(n for n in near if (d := seen[n]) is not None and d.stale_age_s > timeout)
                 if silent:
                     state, stale = STATE_NEAR_STALE, silent
                 else:

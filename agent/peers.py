@@ -31,7 +31,9 @@ point, its agent's command) goes through one :class:`PeerTrack`, which decides p
 
 Ages (:meth:`PeerTrack.age_s`) are measured on the receiver's monotonic clock from the receipt, plus the
 message's delay beyond the fastest recent one; so a sender minutes ahead or behind is as fresh as a synchronised
-one, and a 2038 stamp is one refusal among the counters. Everything here is pure logic with times passed in.
+one, and a 2038 stamp is one refusal among the counters. A delay that lasts looks like clock offset; where the
+fleet bounds its clocks' offset (``clock_bound_s``), :meth:`PeerTrack.stale_age_s` counts the delay beyond the bound
+as age, so a lasting backlog still goes stale. Everything here is pure logic with times passed in.
 """
 
 from __future__ import annotations
@@ -110,6 +112,10 @@ class TrackPolicy:
     """Fastest the sender's point can move (m/s); ``None`` disables the motion check."""
     slack_m: float = 0.05
     """Motion allowance (m) on top of ``v_max * dt`` (measurement noise, receipt jitter)."""
+    clock_bound_s: float | None = None
+    """Largest offset (s) the sender's clock can have from ours (the fleet's ``timeouts.clock_offset_s``); a
+    message whose receipt is later than its stamp by more than this was that much on its way, which
+    :meth:`PeerTrack.stale_age_s` counts. ``None``: no bound, any offset may be a clock's."""
 
 
 @dataclass
@@ -157,6 +163,8 @@ class _Accepted:
     extra_delay_ns: int
     x: float
     y: float
+    beyond_bound_ns: int = 0
+    """How much longer than the largest clock offset the message was on its way (0 without a bound)."""
 
 
 @dataclass
@@ -183,6 +191,15 @@ class PeerTrack:
         if self.last is None:
             return math.inf
         return (mono_now_ns - self.last.mono_ns + self.last.extra_delay_ns) / NS
+
+    def stale_age_s(self, mono_now_ns: int) -> float:
+        """The age (s) to hold against a timeout: :meth:`age_s`, or more when the last message took longer on its way
+        than any clock offset within ``clock_bound_s`` explains. A backlog that lasts (a starved link, a queue that
+        keeps growing) moves the measured offset with it, so only the bound can tell it from a clock."""
+        last = self.last
+        if last is None:
+            return math.inf
+        return (mono_now_ns - last.mono_ns + max(last.extra_delay_ns, last.beyond_bound_ns)) / NS
 
     def _rate_ok(self, mono_ns: int) -> bool:
         p = self.policy
@@ -331,6 +348,8 @@ class PeerTrack:
             self._delays.popleft()
         offset = self.offset_ns
         extra = 0 if offset is None else max(0, delay_ns - offset)
-        self.last = _Accepted(seq, stamp_ns, mono_ns, extra, x, y)
+        clock_bound = self.policy.clock_bound_s
+        beyond = 0 if clock_bound is None else max(0, delay_ns - int(clock_bound * NS))
+        self.last = _Accepted(seq, stamp_ns, mono_ns, extra, x, y, beyond)
         self.counters.restarts += order is None
         return Verdict.ACCEPTED

@@ -135,8 +135,19 @@ def write_fleet_file(fleet: Fleet, path: Path, router: str) -> None:
     data = fleet.as_data()
     data["zenoh"]["router"] = [router]
     data["ops"]["stop_channel"] = True  # the run's router (`triform router --fleet`) holds the stop channel
+    if data["timeouts"].get("clock_offset_s") is None and not rehearsed_clock_offsets():
+        data["timeouts"]["clock_offset_s"] = 0.0  # every process of the run reads this machine's one clock
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(yaml.safe_dump(data, sort_keys=False))
+
+
+def rehearsed_clock_offsets() -> bool:
+    """Whether this run's robots rehearse clocks set apart (``$TRIFORM_CLOCK_OFFSET_S``): then no clock bound holds."""
+    import os
+
+    from agent.clock import CLOCK_OFFSET_ENV, parse_offsets
+
+    return any(v != 0.0 for v in parse_offsets(os.environ.get(CLOCK_OFFSET_ENV, "")).values())
 
 
 def router_listening(log: Path) -> bool:

@@ -122,6 +122,25 @@ def test_senders_whose_clocks_are_far_off_are_as_fresh_as_synchronised_ones(skew
     assert all(o == pytest.approx((2 * MS - skew_ns) / NS) for o in offsets.values())
 
 
+@pytest.mark.parametrize("bound", [None, 0.01])
+def test_neighbours_a_second_behind_are_stale_only_where_the_fleet_bounds_its_clocks(bound: float | None) -> None:
+    """Every neighbour's messages on their way for 1 s from the first (a backlog that lasts), this robot's own
+    2 ms: with no bound the second looks like the neighbours' clock offset, with one it is age, and the robot stops."""
+    data = fleet().as_data()
+    data["timeouts"]["clock_offset_s"] = bound
+    f = build_fleet(data, "test")
+    core = AgentCore(LocalView.from_fleet(f, "tb3_1"))
+    p, names = f.formation.targets, f.robot_names
+    for i in range(40):
+        mono = i * 50 * MS
+        core.on_pose(pose_msg("tb3_1", T0 + mono - 2 * MS, i + 1, *p[1]), mono, wall(mono))
+        for n in core.view.neighbours:
+            core.on_neighbour(n, rel_msg(n, T0 + mono - NS, i + 1, *p[names.index(n)]), mono, wall(mono))
+        cmd, _ = core.step(mono + 10 * MS, wall(mono + 10 * MS))
+        assert cmd.state == (codec.STATE_RUNNING if bound is None else codec.STATE_STALE)
+    assert core.counters.received == 3 * 40 and core.counters.stamp_refused == 0
+
+
 def test_a_2038_stamp_on_any_input_is_counted_and_changes_nothing() -> None:
     f = fleet()
     core = AgentCore(LocalView.from_fleet(f, "tb3_1"))

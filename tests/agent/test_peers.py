@@ -267,3 +267,27 @@ def test_stamps_refused_as_ahead_do_not_say_the_receiver_is_behind() -> None:
     assert not s.track.refusing_late(s.mono_now)
     s.delay_ns += 3 * NS
     assert s.send() is Verdict.LATE and s.track.refusing_late(s.mono_now)
+
+
+def test_a_backlog_that_grows_is_taken_for_clock_offset_unless_the_clocks_are_bounded() -> None:
+    """A link whose delay grows by 10 ms a message, from 2 ms to 2 s, as a starved network process delivers."""
+    free, bounded = PeerTrack(TrackPolicy(v_max_m_s=0.3)), PeerTrack(TrackPolicy(v_max_m_s=0.3, clock_bound_s=0.01))
+    a, b = Stream(free), Stream(bounded)
+    for _ in range(300):  # the last 100 at 2 s: the offset window (64) holds nothing else
+        for s in (a, b):
+            assert s.send() is Verdict.ACCEPTED
+            s.delay_ns = min(s.delay_ns + 10_000_000, 2 * NS)
+    assert free.offset_s == bounded.offset_s == pytest.approx(2.0, abs=0.02)  # the backlog, measured as offset
+    assert free.age_s(a.mono_now) == free.stale_age_s(a.mono_now) == 0.0  # unbounded: two seconds late look fresh
+    assert bounded.age_s(b.mono_now) == 0.0  # prediction keeps the receipt's age
+    assert bounded.stale_age_s(b.mono_now) == pytest.approx(2.0 - 0.01, abs=1e-6)  # the timeout sees the delay
+
+
+@pytest.mark.parametrize("skew_ns", [MINUTES_10, -MINUTES_10])
+def test_a_clock_bound_does_not_age_a_sender_ahead_and_ages_one_behind_by_its_skew(skew_ns: int) -> None:
+    s = Stream(PeerTrack(TrackPolicy(v_max_m_s=0.3, clock_bound_s=0.01)), skew_ns=skew_ns)
+    assert all(s.send() is Verdict.ACCEPTED for _ in range(100))
+    # a clock ahead makes every delay look shorter; one behind by more than the bound looks like a lasting delay:
+    # the fleet's bound is then wrong, and its robots stop rather than trust the messages
+    want = 0.0 if skew_ns > 0 else (-skew_ns + 2_000_000) / NS - 0.01
+    assert s.track.stale_age_s(s.mono_now) == pytest.approx(want, abs=1e-6)
