@@ -163,8 +163,6 @@ class _Accepted:
     extra_delay_ns: int
     x: float
     y: float
-    beyond_bound_ns: int = 0
-    """How much longer than the largest clock offset the message was on its way (0 without a bound)."""
 
 
 @dataclass
@@ -196,10 +194,13 @@ class PeerTrack:
         """The age (s) to hold against a timeout: :meth:`age_s`, or more when the last message took longer on its way
         than any clock offset within ``clock_bound_s`` explains. A backlog that lasts (a starved link, a queue that
         keeps growing) moves the measured offset with it, so only the bound can tell it from a clock."""
-        last = self.last
+        last, bound = self.last, self.policy.clock_bound_s
         if last is None:
             return math.inf
-        return (mono_now_ns - last.mono_ns + max(last.extra_delay_ns, last.beyond_bound_ns)) / NS
+        extra = last.extra_delay_ns
+        if bound is not None and self._wall_base_ns is not None:  # the delay as _judge measured it, beyond the bound
+            extra = max(extra, last.mono_ns + self._wall_base_ns - last.stamp_ns - int(bound * NS))
+        return (mono_now_ns - last.mono_ns + extra) / NS
 
     def _rate_ok(self, mono_ns: int) -> bool:
         p = self.policy
@@ -348,8 +349,6 @@ class PeerTrack:
             self._delays.popleft()
         offset = self.offset_ns
         extra = 0 if offset is None else max(0, delay_ns - offset)
-        clock_bound = self.policy.clock_bound_s
-        beyond = 0 if clock_bound is None else max(0, delay_ns - int(clock_bound * NS))
-        self.last = _Accepted(seq, stamp_ns, mono_ns, extra, x, y, beyond)
+        self.last = _Accepted(seq, stamp_ns, mono_ns, extra, x, y)
         self.counters.restarts += order is None
         return Verdict.ACCEPTED

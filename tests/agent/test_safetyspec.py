@@ -61,30 +61,20 @@ def test_a_fleet_takes_its_formations_escape_turn_and_a_given_one_as_given(tmp_p
     assert f.spec.safety.params(f.formation.n_agents, True).escape_angle_deg == 75.0
 
 
-@pytest.mark.parametrize("bad", ["sideways", 180, 0, -10])
-def test_an_escape_turn_neither_auto_nor_an_angle_is_one_error_naming_the_field(tmp_path: Path, bad: object) -> None:
-    path = tmp_path / "f.yaml"
-    path.write_text(yaml.safe_dump(square(safety={"escape_angle_deg": bad})))
-    with pytest.raises(ConfigError) as err:
-        load_fleet(str(path))
-    assert str(err.value).count("\n") == 0 and f"{path}: safety.escape_angle_deg: " in str(err.value)
+BAD_AUTO_OR_NUMBER = [
+    *(("escape_angle_deg", bad) for bad in ("sideways", 180, 0, -10)),
+    *(("escape_s", bad) for bad in ("long", 0, -1, True, 1e9)),
+    *(("gamma", bad) for bad in ("stiff", 0, -5, False, 1e5)),
+]
+"""``auto``-or-number fields (escape turn, longest escape, barrier rate) and values each must refuse."""
 
 
-@pytest.mark.parametrize("bad", ["long", 0, -1, True, 1e9])
-def test_a_longest_escape_neither_auto_nor_a_duration_is_one_error_naming_the_field(
-    tmp_path: Path, bad: object
+@pytest.mark.parametrize(("field", "bad"), BAD_AUTO_OR_NUMBER)
+def test_a_setting_neither_auto_nor_a_number_in_range_is_one_error_naming_the_field(
+    tmp_path: Path, field: str, bad: object
 ) -> None:
     path = tmp_path / "f.yaml"
-    path.write_text(yaml.safe_dump(square(safety={"escape_s": bad})))
+    path.write_text(yaml.safe_dump(square(safety={field: bad})))
     with pytest.raises(ConfigError) as err:
         load_fleet(str(path))
-    assert str(err.value).count("\n") == 0 and f"{path}: safety.escape_s: " in str(err.value)
-
-
-@pytest.mark.parametrize("bad", ["stiff", 0, -5, False, 1e5])
-def test_a_barrier_rate_neither_auto_nor_a_rate_is_one_error_naming_the_field(tmp_path: Path, bad: object) -> None:
-    path = tmp_path / "f.yaml"
-    path.write_text(yaml.safe_dump(square(safety={"gamma": bad})))
-    with pytest.raises(ConfigError) as err:
-        load_fleet(str(path))
-    assert str(err.value).count("\n") == 0 and f"{path}: safety.gamma: " in str(err.value)
+    assert str(err.value).count("\n") == 0 and f"{path}: safety.{field}: " in str(err.value)
