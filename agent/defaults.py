@@ -79,6 +79,9 @@ MAX_RATE_HZ: Final = 1000.0
 
 STALE_AFTER_S: Final = 0.5
 """Default age (s) beyond which any input (neighbour, own pose, command, odometry) is stale: the robot stops."""
+LOOP_AFTER_S: Final = 0.1
+"""Default oldest (s) the odometry behind an agent's command may be when the command reaches the bridge: a Burger
+at 0.22 m/s drives 2.2 cm in it, within the safety filter's default margin (3 cm)."""
 LATENCY_ALLOWANCE_S: Final = 0.05
 """Default one-way delay (s) of another robot's message that the safety filter allows for beyond the age it
 measures: a constant delay is indistinguishable from clock offset, so no receiver can measure it (a Wi-Fi hop and

@@ -26,6 +26,7 @@ from agent.defaults import (
     AGENT_HZ,
     BRIDGE_HZ,
     L_RANGE_M,
+    LOOP_AFTER_S,
     MAX_COORD_M,
     MAX_DURATION_S,
     MAX_RATE_HZ,
@@ -133,6 +134,7 @@ class TimeoutsSpec(BaseModel):
 
     ``neighbour_s``: a neighbour's relative position (agent outputs zero); ``pose_s``: the agent's own
     control point; ``command_s``: the agent's command at the bridge; ``odom_s``: odometry at the bridge.
+    ``loop_s``: the odometry a command was computed from, when the command reaches the bridge (the bridge's clock).
     ``clock_offset_s`` bounds the robots' clocks, so that a lasting delay is age and not offset.
     """
 
@@ -141,6 +143,14 @@ class TimeoutsSpec(BaseModel):
     pose_s: float = Field(default=STALE_AFTER_S, ge=STALE_RANGE_S[0], le=STALE_RANGE_S[1])
     command_s: float = Field(default=STALE_AFTER_S, ge=STALE_RANGE_S[0], le=STALE_RANGE_S[1])
     odom_s: float = Field(default=STALE_AFTER_S, ge=STALE_RANGE_S[0], le=STALE_RANGE_S[1])
+    loop_s: float | None = Field(
+        default=LOOP_AFTER_S,
+        ge=STALE_RANGE_S[0],
+        le=STALE_RANGE_S[1],
+        description="oldest (s) the odometry a command answers may be when the command reaches the bridge, on the "
+        "bridge's own clock: an older command was computed for where the robot was and stops it (with "
+        "rates.agent_mode timer, one agent period more); null: not checked",
+    )
     clock_offset_s: float | None = Field(
         default=None,
         ge=0.0,

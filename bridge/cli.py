@@ -21,7 +21,7 @@ from agent.cli_options import (
     hosted_robots,
 )
 from agent.clock import WallClock, wall_clock
-from agent.fleetfile import Fleet
+from agent.fleetfile import Fleet, FleetSpec
 from agent.runner import Periodic
 from agent.transport import Received, Transport
 
@@ -83,6 +83,7 @@ class BridgeNode:
                 w_max=w_max,
                 command_timeout_s=s.timeouts.command_s,
                 odom_timeout_s=s.timeouts.odom_s,
+                loop_timeout_s=loop_timeout_s(s),
                 bound_m=fleet_bound_m(fleet),
                 point_speed_m_s=point_speed_m_s(entry.model, s.control.L),
                 odom_hz=s.rates.odom_hz,
@@ -194,6 +195,15 @@ class BridgeNode:
             "cpu_s": cpu_seconds(),
             "wall_s": time.monotonic() - self.started,
         }
+
+
+def loop_timeout_s(s: FleetSpec) -> float | None:
+    """``timeouts.loop_s``, plus an agent period where the agent computes on a timer (its command answers the
+    odometry of up to a period before, by design)."""
+    loop = s.timeouts.loop_s
+    if loop is None or s.rates.agent_mode == "arrival":
+        return loop
+    return loop + 1.0 / s.rates.agent_hz
 
 
 def run_bridge(

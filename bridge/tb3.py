@@ -112,6 +112,9 @@ class BridgeSettings:
     w_max: float
     command_timeout_s: float = 0.5
     odom_timeout_s: float = 0.5
+    loop_timeout_s: float | None = None
+    """The oldest (s) the odometry a command was computed from may be when the command arrives, on this bridge's
+    clock (the command names it by ``pose_seq``); an older command stops the robot. ``None``: not checked."""
     bound_m: float = MAX_COORD_M
     """Largest plausible |x|, |y| (m) of the robot's control point in the fleet frame."""
     point_speed_m_s: float | None = None
@@ -164,6 +167,9 @@ class BridgeCounters:
     operator_malformed: int = 0
     commands_held: int = 0
     """Accepted commands of the agent not sent to the robot because it is held at zero (stopped)."""
+    commands_late: int = 0
+    """Commands refused because the odometry they answer arrived more than ``loop_timeout_s`` before them (or is no
+    longer remembered): computed for where the robot was, not where it is."""
     poses_applied: int = 0
     """Map-frame poses that re-anchored the odometry (a pose source configured)."""
 
@@ -366,6 +372,13 @@ class Tb3Bridge:
                 return
             heading = self._heading
             pose = next((q for q in reversed(self._pending) if q[0] == m.pose_seq), None) if m.pose_seq else None
+            late = self._loop_late(m, pose, now)
+            self.counters.commands_late += late
+            if late:
+                self.state = self._refused_or(BRIDGE_AGENT_STALE)
+        if late:
+            self._send(0.0, 0.0, zero=True)  # the robot keeps its last command: the one before this must not stand
+            return
         v, w = saturated_command(m.ux, m.uy, math.cos(heading), math.sin(heading), self.s.L, self.s.v_max, self.s.w_max)
         self._send(v, w, zero=False)
         if pose is not None:
@@ -373,6 +386,15 @@ class Tb3Bridge:
             with self._lock:
                 self.counters.latencies_measured += 1
                 self.counters.latencies.append(sample)
+
+    def _loop_late(self, m: ControlVelocity, pose: tuple[int, int, int] | None, now: int) -> bool:
+        """A moving command whose odometry arrived more than ``loop_timeout_s`` ago on this bridge's clock, or that
+        names odometry no longer remembered (:data:`PENDING_POSES` samples ago) or none at all. Neither clock of
+        the agent nor its stamps enter: a command cannot be fresher than the position it was computed for."""
+        timeout = self.s.loop_timeout_s
+        if timeout is None or m.ux == m.uy == 0.0:
+            return False
+        return pose is None or (now - pose[1]) / NS > timeout
 
     def _send(self, v: float, w: float, *, zero: bool) -> None:
         self.link.send_velocity(VelocityCommand(v, w, self._wall(), f"{self.s.robot}/base_footprint"))
@@ -462,7 +484,7 @@ class Tb3Bridge:
             commands_stamp_refused=cmd.stamp_out_of_window,
             commands_implausible=cmd.out_of_bounds + cmd.rate_limited,
             odom_stamp_refused=odo.stamp_out_of_window,
-            late=cmd.late + odo.late,
+            late=cmd.late + odo.late + c.commands_late,
             odom_implausible=odo.out_of_bounds + odo.implausible_motion + odo.rate_limited,
             agent_offset_s=cmd_offset or 0.0,
             robot_offset_s=odo_offset or 0.0,

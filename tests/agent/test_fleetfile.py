@@ -80,6 +80,8 @@ def test_neighbours_come_from_the_formation_graph() -> None:
         ({"safety": {"sensing_range_m": 0.3}}, "t: safety.sensing_range_m: 0.3 m does not exceed"),
         ({"safety": {"gamma": 30.0}}, "t: safety.gamma: gamma * dt = 30 * 0.05 s = 1.5; it must stay below 1"),
         ({"safety": {"radius": 1.0}}, "t: safety.radius: Extra inputs are not permitted"),
+        ({"timeouts": {"loop_s": 0.0}}, "t: timeouts.loop_s: Input should be greater than or equal to 0.01"),
+        ({"timeouts": {"loop_s": "soon"}}, "t: timeouts.loop_s: Input should be a valid number"),
         (
             {"robots": [{"name": f"r{i}", "start": [i, 0, 0], "cmd_vel": "auto"} for i in range(4)]},
             "t: robots[0]: Value error, cmd_vel: auto needs backend dds or rclpy "

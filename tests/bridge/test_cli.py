@@ -6,11 +6,14 @@ from __future__ import annotations
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
+
+import pytest
 
 from agent.cli_options import Hosted
 from agent.fleetfile import build_fleet, load_fleet
 from agent.runtime_cli import agent_specs
-from bridge.cli import bridge_specs, robot_session
+from bridge.cli import bridge_specs, loop_timeout_s, robot_session
 from simfleet.launch.processes import REPO_ROOT, child_env
 
 
@@ -51,3 +54,28 @@ def test_triform_robot_refuses_a_robot_named_twice_in_one_line(tmp_path: Path) -
     )
     assert res.returncode == 2
     assert res.stderr.strip().splitlines() == ["error: triform robot: --robot: tb3_0 given more than once"]
+
+
+@pytest.mark.parametrize(
+    ("timeouts", "rates", "expected"),
+    [
+        ({}, {}, 0.1),
+        ({"loop_s": 0.25}, {}, 0.25),
+        ({"loop_s": None}, {"agent_mode": "timer"}, None),
+        ({"loop_s": 0.1}, {"agent_mode": "timer", "agent_hz": 40.0}, 0.125),
+    ],
+)
+def test_the_bridges_loop_bound_is_the_fleets_plus_a_timer_agents_period(
+    timeouts: dict[str, Any], rates: dict[str, Any], expected: float | None
+) -> None:
+    fleet = build_fleet(
+        {
+            "name": "sq",
+            "formation": "square",
+            "robots": [{"name": f"tb3_{i}", "start": [float(i), 0.0, 0.0]} for i in range(4)],
+            "timeouts": timeouts,
+            "rates": rates,
+        },
+        "t",
+    )
+    assert loop_timeout_s(fleet.spec) == (None if expected is None else pytest.approx(expected))

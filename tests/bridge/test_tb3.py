@@ -12,7 +12,7 @@ from agent import codec
 from agent.codec import ControlPoint, ControlVelocity
 from agent.kinematics import control_point, unicycle_command
 from bridge.link import LinkStats, OdometryHandler, OdometrySample, VelocityCommand
-from bridge.tb3 import LATENCY_SAMPLES, LATENCY_WINDOW, BridgeSettings, Placement, Tb3Bridge
+from bridge.tb3 import LATENCY_SAMPLES, LATENCY_WINDOW, PENDING_POSES, BridgeSettings, Placement, Tb3Bridge
 
 MS = 1_000_000
 NS = 1_000_000_000
@@ -62,11 +62,22 @@ class Clock:
         self.wall += int(ms * MS)
 
 
-def make(start: tuple[float, float, float] = (1.0, 2.0, math.pi / 2)) -> tuple[Tb3Bridge, FakeLink, list[bytes], Clock]:
+def make(
+    start: tuple[float, float, float] = (1.0, 2.0, math.pi / 2), loop_s: float | None = None
+) -> tuple[Tb3Bridge, FakeLink, list[bytes], Clock]:
     link, clock = FakeLink(), Clock()
     poses: list[bytes] = []
     s = BridgeSettings(
-        "sq", "tb3_0", "fleet", Placement(*start), L=0.05, v_max=0.2, w_max=0.9, bound_m=20.0, point_speed_m_s=0.27
+        "sq",
+        "tb3_0",
+        "fleet",
+        Placement(*start),
+        L=0.05,
+        v_max=0.2,
+        w_max=0.9,
+        bound_m=20.0,
+        point_speed_m_s=0.27,
+        loop_timeout_s=loop_s,
     )
     b = Tb3Bridge(s, link, poses.append, lambda: clock.wall, lambda: clock.mono)
     return b, link, poses, clock
@@ -278,6 +289,53 @@ def test_latency_is_odometry_in_to_command_out_on_the_bridges_clock() -> None:
     p50, p99 = b.latency_quantiles()
     np.testing.assert_allclose([p50, p99], [0.030, 0.030])
     assert b.status(published=3).latency_p50 == pytest.approx(0.030)
+
+
+@pytest.mark.parametrize("skew_ns", [0, MINUTES_10, -MINUTES_10])
+def test_a_command_older_than_the_loop_bound_stops_the_robot_whatever_the_agents_clock(skew_ns: int) -> None:
+    """The command names the odometry it answers; how long ago that odometry arrived is the bridge's own clock's
+    word. The agent's stamps may be minutes off: they decide nothing here."""
+    b, link, poses, clock = make(loop_s=0.1)
+    b.on_odometry(odom(clock))
+    first = codec.decode(poses[-1], ControlPoint).seq
+    clock.advance(60)
+    b.on_command(command(clock, 0.1, 0.0, seq=1, pose_seq=first, skew_ns=skew_ns), clock.mono)
+    assert link.sent[-1].linear_x > 0.0 and b.state == codec.BRIDGE_DRIVING
+    clock.advance(30)
+    b.on_odometry(odom(clock))  # fresh odometry: only the command's own age is at fault below
+    second = codec.decode(poses[-1], ControlPoint).seq
+    clock.advance(20)  # the first odometry is 110 ms old now, the second 20 ms
+    b.on_command(command(clock, 0.1, 0.0, seq=2, pose_seq=first, skew_ns=skew_ns), clock.mono)
+    assert (link.sent[-1].linear_x, link.sent[-1].angular_z) == (0.0, 0.0) and link.sent[-1] is not link.sent[-2]
+    assert b.state == codec.BRIDGE_AGENT_STALE and b.counters.commands_late == 1
+    assert b.tick() == codec.BRIDGE_AGENT_STALE and b.status(published=0).late == 1
+    b.on_command(command(clock, 0.1, 0.0, seq=3, pose_seq=second, skew_ns=skew_ns), clock.mono)
+    assert link.sent[-1].linear_x > 0.0 and b.state == codec.BRIDGE_DRIVING and b.counters.commands_late == 1
+    assert [round(x, 3) for x in b.latencies()] == [0.06, 0.02]
+
+
+def test_a_moving_command_naming_no_remembered_odometry_is_late_and_a_zero_always_passes() -> None:
+    b, link, poses, clock = make(loop_s=0.1)
+    b.on_odometry(odom(clock))
+    old = codec.decode(poses[-1], ControlPoint).seq
+    for _ in range(PENDING_POSES):  # 64 more odometry samples 1 ms apart: the first is forgotten, not 0.1 s old
+        clock.advance(1)
+        b.on_odometry(odom(clock))
+    b.on_command(command(clock, 0.1, 0.0, seq=1, pose_seq=old), clock.mono)
+    b.on_command(command(clock, 0.1, 0.0, seq=2, pose_seq=0), clock.mono)
+    assert b.counters.commands_late == 2 and all(c.linear_x == 0.0 for c in link.sent)
+    b.on_command(command(clock, 0.0, 0.0, seq=3, pose_seq=0), clock.mono)
+    assert b.counters.commands_late == 2 and len(link.sent) == 3
+
+
+def test_without_a_loop_bound_an_old_commands_odometry_is_not_checked() -> None:
+    b, link, poses, clock = make(loop_s=None)
+    b.on_odometry(odom(clock))
+    first = codec.decode(poses[-1], ControlPoint).seq
+    clock.advance(300)
+    b.on_odometry(odom(clock))
+    b.on_command(command(clock, 0.1, 0.0, pose_seq=first), clock.mono)
+    assert link.sent[-1].linear_x > 0.0 and b.counters.commands_late == 0
 
 
 def test_a_long_running_bridge_keeps_the_last_latencies_only_and_counts_them_all() -> None:
