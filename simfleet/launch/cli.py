@@ -206,17 +206,22 @@ def with_backend(fleet: Fleet, backend: str) -> Fleet:
 
 
 def sim_twin(fleet: Fleet, duration_s: float) -> SimResult:
-    """``triform sim`` of the same fleet in one process (unicycles, the first robot's limits)."""
+    """``triform sim`` of the same fleet in one process: unicycles with the first robot's limits and the largest
+    body among the robots' models, the fleet's safety settings, at 20 Hz."""
+    from agent.defaults import ROBOT_MODELS
     from simfleet.sim.engine import run_scenario
     from simfleet.world.scenario import build_scenario
 
     v_max, w_max = fleet.limits(fleet.robot_names[0])
+    body = max((r.model for r in fleet.spec.robots), key=lambda m: ROBOT_MODELS[m].footprint_m)
     pose = fleet.start_pose
+    robot = {"model": "unicycle", "L": fleet.spec.control.L, "v_max": v_max, "w_max": w_max, "turtlebot3": body}
     sc = build_scenario(
         {
             "name": f"{fleet.name}-sim",
             "formation": fleet.formation.to_spec(),
-            "robot": {"model": "unicycle", "L": fleet.spec.control.L, "v_max": v_max, "w_max": w_max},
+            "robot": robot,
+            "safety": fleet.spec.safety.model_dump(mode="json"),
             "start": {"positions": pose[:, :2].tolist(), "headings": pose[:, 2].tolist()},
             "duration": max(duration_s, 1.0),
             "dt": 0.05,

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from agent.errors import ConfigError, TriformError
+from agent.fleetfile import build_fleet
 from agent.metrics import shape_error, shape_tolerance
 from simfleet.launch.cli import resolve_fleet, sim_twin, with_backend, with_faults
 from simfleet.launch.processes import REPO_ROOT, child_env
@@ -121,6 +122,19 @@ def test_the_sim_twin_of_the_square_fleet_forms_the_square() -> None:
     f = resolve_fleet("exp1-square-line")
     twin = sim_twin(f, 30.0)
     assert float(shape_error(twin.points[-1], f.formation.targets)) < shape_tolerance(f.formation.targets)
+
+
+def test_the_sim_twin_keeps_the_fleets_bodies_and_safety_settings() -> None:
+    data = resolve_fleet("exp1-square-line").as_data()
+    for r in data["robots"][1:]:
+        r["model"] = "waffle_pi"
+    data["safety"]["margin_m"] = 0.04
+    f = build_fleet(data, "t")
+    twin = sim_twin(f, 1.0)
+    assert twin.safety and twin.scenario.safety.margin_m == 0.04
+    assert twin.scenario.clearance == pytest.approx(f.clearance("tb3_1", "tb3_2"))  # the larger body for all
+    data["safety"]["enabled"] = False
+    assert not sim_twin(build_fleet(data, "t"), 1.0).safety
 
 
 @pytest.mark.multiprocess
