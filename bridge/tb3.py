@@ -8,7 +8,9 @@
   with the *latest* heading, clipped at the robot's limits (:func:`agent.kinematics.saturated_command`),
   and goes out at once as Twist or TwistStamped through the robot link.
 - A TurtleBot3 keeps its last command forever, so the bridge sends zero velocity itself, every tick, while
-  the agent's command is older than ``command_s`` or odometry is older than ``odom_s``.
+  the agent's command is older than ``command_s`` or odometry is older than ``odom_s``; and, with
+  ``loop_timeout_s``, as soon as the command the robot drives answers odometry older than that (refused on arrival,
+  cut at the next odometry or tick while held): on the bridge's own clock, whatever the agent's stamps say.
 - With a map-frame pose source (AMCL, motion capture; the fleet file's ``pose``), each pose re-anchors the odometry
   frame (:meth:`Placement.anchored`): odometry still gives heading and motion between poses, the position is the
   source's; until the first pose no control point is sent, and a pose older than ``pose_timeout_s`` stops the
@@ -113,8 +115,9 @@ class BridgeSettings:
     command_timeout_s: float = 0.5
     odom_timeout_s: float = 0.5
     loop_timeout_s: float | None = None
-    """The oldest (s) the odometry a command was computed from may be when the command arrives, on this bridge's
-    clock (the command names it by ``pose_seq``); an older command stops the robot. ``None``: not checked."""
+    """The oldest (s) the odometry a command was computed from may be while the robot drives it, on this bridge's
+    clock (the command names it by ``pose_seq``): an older command is refused on arrival, and one the robot holds is
+    cut to zero at the first odometry or tick after it grows that old. ``None``: not checked."""
     bound_m: float = MAX_COORD_M
     """Largest plausible |x|, |y| (m) of the robot's control point in the fleet frame."""
     point_speed_m_s: float | None = None
@@ -169,7 +172,8 @@ class BridgeCounters:
     """Accepted commands of the agent not sent to the robot because it is held at zero (stopped)."""
     commands_late: int = 0
     """Commands refused because the odometry they answer arrived more than ``loop_timeout_s`` before them (or is no
-    longer remembered): computed for where the robot was, not where it is."""
+    longer remembered), or cut while the robot held them once their odometry grew that old: computed for where the
+    robot was, not where it is."""
     poses_applied: int = 0
     """Map-frame poses that re-anchored the odometry (a pose source configured)."""
 
@@ -212,6 +216,7 @@ class Tb3Bridge:
         self._odom_seq = 0
         self._pose_seq = 0
         self._pending: deque[tuple[int, int, int]] = deque(maxlen=PENDING_POSES)
+        self._driving_rx: int | None = None  # odometry receipt (ns) behind the moving command the robot holds
         """(pose seq, odometry arrival, control point handed to the session; ns) of the last control points."""
         self.state = BRIDGE_STARTING
         self._latched = latched
@@ -280,7 +285,10 @@ class Tb3Bridge:
         """New odometry: remember the heading, send the control point to the agent (outside ``_io``: an agent
         beside this bridge may compute its command in this thread and hand it to :meth:`on_command`)."""
         with self._io:
-            raw = None if self._closed else self._on_odometry(o)
+            raw = None
+            if not self._closed:
+                self._expire(self._mono())
+                raw = self._on_odometry(o)
         if raw is not None:
             self._send_pose(raw)
 
@@ -380,6 +388,8 @@ class Tb3Bridge:
             self._send(0.0, 0.0, zero=True)  # the robot keeps its last command: the one before this must not stand
             return
         v, w = saturated_command(m.ux, m.uy, math.cos(heading), math.sin(heading), self.s.L, self.s.v_max, self.s.w_max)
+        with self._lock:
+            self._driving_rx = None if pose is None else pose[1]
         self._send(v, w, zero=False)
         if pose is not None:
             sample = LatencySample(*pose, rx_ns, self._mono())
@@ -396,9 +406,25 @@ class Tb3Bridge:
             return False
         return pose is None or (now - pose[1]) / NS > timeout
 
+    def _expire(self, now: int) -> bool:
+        """Zero the robot if the moving command it holds answers odometry that arrived more than ``loop_timeout_s``
+        before ``now``: no newer command came in time, and a TurtleBot3 would drive on it (caller holds ``_io``)."""
+        timeout = self.s.loop_timeout_s
+        with self._lock:
+            rx = self._driving_rx
+            if timeout is None or rx is None or (now - rx) / NS <= timeout:
+                return False
+            self.counters.commands_late += 1
+        self._send(0.0, 0.0, zero=True)
+        with self._lock:
+            self.state = self._refused_or(BRIDGE_AGENT_STALE)
+        return True
+
     def _send(self, v: float, w: float, *, zero: bool) -> None:
         self.link.send_velocity(VelocityCommand(v, w, self._wall(), f"{self.s.robot}/base_footprint"))
         with self._lock:
+            if zero:
+                self._driving_rx = None
             self.counters.cmd_sent += 1
             self.counters.zero_sent += zero
             if not zero:
@@ -414,6 +440,8 @@ class Tb3Bridge:
         if self.held:
             return self._hold()
         now = self._mono()
+        if self._expire(now):
+            return self.state
         with self._lock:
             odom_ok = self._fresh(self.odometry, self.s.odom_timeout_s, now) and self._pose_fresh(now)
             cmd_ok = self._fresh(self.commands, self.s.command_timeout_s, now)

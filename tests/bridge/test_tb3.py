@@ -328,6 +328,31 @@ def test_a_moving_command_naming_no_remembered_odometry_is_late_and_a_zero_alway
     assert b.counters.commands_late == 2 and len(link.sent) == 3
 
 
+def test_a_held_command_is_cut_once_its_odometry_is_older_than_the_loop_bound() -> None:
+    """No newer command came (an agent stalled): the robot must not drive on for where it was, at the next tick or
+    odometry after the bound, whichever comes first; the next timely command drives again."""
+    b, link, poses, clock = make(loop_s=0.1)
+    b.on_odometry(odom(clock))
+    seq = codec.decode(poses[-1], ControlPoint).seq
+    clock.advance(10)
+    b.on_command(command(clock, 0.1, 0.0, seq=1, pose_seq=seq), clock.mono)
+    clock.advance(90)  # 100 ms since that odometry: still within the bound
+    assert b.tick() == codec.BRIDGE_DRIVING and link.sent[-1].linear_x > 0.0
+    clock.advance(5)
+    assert b.tick() == codec.BRIDGE_AGENT_STALE and link.sent[-1].linear_x == 0.0 and b.counters.commands_late == 1
+    b.tick()
+    assert b.counters.commands_late == 1  # cut once; the watchdog's own zeros follow only if the command goes stale
+    b.on_odometry(odom(clock))
+    seq = codec.decode(poses[-1], ControlPoint).seq
+    b.on_command(command(clock, 0.1, 0.0, seq=2, pose_seq=seq), clock.mono)
+    assert link.sent[-1].linear_x > 0.0 and b.state == codec.BRIDGE_DRIVING
+    for _ in range(2):  # odometry every 60 ms, no command: the second finds the command 120 ms old
+        clock.advance(60)
+        sent = len(link.sent)
+        b.on_odometry(odom(clock))
+    assert len(link.sent) == sent + 1 and link.sent[-1].linear_x == 0.0 and b.counters.commands_late == 2
+
+
 def test_without_a_loop_bound_an_old_commands_odometry_is_not_checked() -> None:
     b, link, poses, clock = make(loop_s=None)
     b.on_odometry(odom(clock))
