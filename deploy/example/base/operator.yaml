@@ -136,6 +136,7 @@ timeouts:
   pose_s: 0.5
   command_s: 0.5
   odom_s: 0.5
+  loop_s: 0.1
   clock_offset_s: null
 ops:
   stop_channel: true
