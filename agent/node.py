@@ -591,7 +591,10 @@ class AgentCore:
                     state, stale = STATE_NEAR_STALE, silent
                 else:
                     speeds = [math.hypot(d.vx, d.vy) if (d := seen[n]) is not None else 0.0 for n in near]
-                    outcome = self._filter(u, here, [pts[n] for n in near], near, speeds, heading, clocks, h, shape)
+                    late = [max(0.0, d.stale_age_s - d.age_s) if (d := seen[n]) is not None else 0.0 for n in near]
+                    outcome = self._filter(
+                        u, here, [pts[n] for n in near], near, speeds, late, heading, clocks, h, shape
+                    )
                     state = STATE_INFEASIBLE if outcome.status.infeasible else STATE_RUNNING
                     if state == STATE_RUNNING:
                         ux, uy = (float(x) for x in outcome.u) if outcome.blocked else u
@@ -641,6 +644,7 @@ class AgentCore:
         p_near: list[tuple[float, float]],
         near: tuple[str, ...],
         speeds: list[float],
+        late_s: list[float],
         heading: float | None,
         clocks: tuple[float, float],
         h: float,
@@ -648,12 +652,16 @@ class AgentCore:
     ) -> AgentFilterStep:
         """The safety filter on the law's ``u`` against the robots ``near`` at ``p_near``, whatever version their
         data carries (collision avoidance must not wait for agreement), moving at ``speeds`` (m/s, as they last
-        said): a delay that no clock shows (``latency_s``) leaves each where it was that much earlier, so its
-        clearance grows by the distance it covers in that time."""
+        said): a delay that no clock shows (``latency_s``) leaves each where it was that much earlier, and so does
+        the delay beyond the fleet's clock bound that its last message shows (``late_s``, s: what the prediction by
+        receipt leaves out), so its clearance grows by the distance it covers in that time."""
         v = shape.view
         assert v.safety is not None
         rel = [(p_i[0] - qx, p_i[1] - qy) for qx, qy in p_near]
-        clearance = [shape.clearance[n] + TIMING_SLACK_M + v.latency_s * s for n, s in zip(near, speeds, strict=True)]
+        clearance = [
+            shape.clearance[n] + TIMING_SLACK_M + (v.latency_s + d) * s
+            for n, s, d in zip(near, speeds, late_s, strict=True)
+        ]
         lateral = None if v.w_max is None else v.L * v.w_max
         u_nom = self._driven(*u, heading)  # the velocity the robot will drive: the law's, clipped by the bridge
         return filter_agent(

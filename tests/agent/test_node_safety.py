@@ -255,3 +255,30 @@ def test_a_robot_coming_closer_is_kept_clear_of_by_what_it_covers_in_the_allowed
     assert holds(plain)
     assert holds(plain + 0.1 * 0.2) == (latency_s > 0) == (core.counters.filter_active == 1)
     assert ((cmd.ux, cmd.uy) == (law.ux, law.uy)) == (latency_s == 0)
+
+
+@pytest.mark.parametrize("bound", [None, 0.0])
+def test_a_near_robots_delay_beyond_the_clock_bound_grows_its_clearance_like_the_allowance(bound: float | None) -> None:
+    """Its message stamped 100 ms before it arrived, on a fleet whose clocks agree within ``bound``: the prediction
+    by receipt leaves those 100 ms out, so the filter keeps what the robot covers in them, as ``safety.latency_s``
+    would; without a bound the delay may be clock offset, and nothing grows (the same geometry as above)."""
+    data = fleet(safety={"latency_s": 0.0, "gamma": 15.0}).as_data()
+    data["timeouts"]["clock_offset_s"] = bound
+    f = build_fleet(data, "test")
+    L, (v_max, w_max) = f.spec.control.L, f.limits(ME)
+
+    def driven(ux: float, uy: float) -> np.ndarray:
+        return control_point_velocity(*unicycle_command(np.array([ux, uy]), np.array(0.0), L, v_max, w_max), 0.0, L)
+
+    law = law_alone(MS)
+    ahead_dir = driven(law.ux, law.uy) / np.linalg.norm(driven(law.ux, law.uy))
+    there = np.array(P1) + 0.437 * ahead_dir
+    core = AgentCore(LocalView.from_fleet(f, ME))
+    feed(core, 0, 1)
+    v = (float(-0.2 * ahead_dir[0]), float(-0.2 * ahead_dir[1]))
+    raw = codec.encode(RelativePosition(FAR, "fleet", wall(0) - 100 * MS, 1, *(float(x) for x in there), *v))
+    assert core.on_neighbour(FAR, raw, 0, wall(0))
+    cmd, _ = core.step(MS, wall(MS))
+    assert cmd.state == codec.STATE_RUNNING
+    assert (core.counters.filter_active == 1) == (bound is not None)
+    assert ((cmd.ux, cmd.uy) == (law.ux, law.uy)) == (bound is None)
