@@ -349,6 +349,10 @@ packed six per process (``bench/bench_runtime.py --sizes 48 --pack 6``, docs/run
 them less than they asked for: a floor, not an estimate."""
 PACK_ABOVE = 24
 """``fleet up`` runs a process per robot and role up to this many robots, and packs them above it."""
+PROCESSES_PER_CORE = 10
+"""``fleet up`` runs a process per robot and role while the fleet's agents, bridges and guards are at most this
+many processes per core: the figure 3 hexagon's 18 on 2 cores kept every pair at its clearance, ten robots' 30 did
+not, their agents starved (docs/safety.md, "Ten robots through the runtime")."""
 PACKED_HOSTS = 8
 """Above :data:`PACK_ABOVE` robots, at most this many agent (and bridge, and guard) processes: on a machine of a
 few cores, hundreds of interpreters spend the CPU on themselves rather than on the robots."""
@@ -431,12 +435,19 @@ def check_fleet_fits(
         )
 
 
-def choose_pack(n_robots: int, simulated: bool, available_mb: float | None = None) -> int:
-    """Robots per agent, bridge and guard process for ``fleet up``: 1 up to :data:`PACK_ABOVE` robots; above, the
-    fewest that keep :data:`PACKED_HOSTS` processes per role or fewer and fit in memory (``available_mb``, MB:
-    default :func:`available_memory_mb`)."""
+def choose_pack(n_robots: int, simulated: bool, available_mb: float | None = None, cores: int | None = None) -> int:
+    """Robots per agent, bridge and guard process for ``fleet up``. Up to :data:`PACK_ABOVE` robots: 1 while that
+    keeps :data:`PROCESSES_PER_CORE` of the fleet's processes per core or fewer (``cores``: default
+    ``os.cpu_count()``), else as many as put one process per role on each core. Above: the fewest that keep
+    :data:`PACKED_HOSTS` processes per role or fewer and fit in memory (``available_mb``, MB: default
+    :func:`available_memory_mb`)."""
+    import os
+
     if n_robots <= PACK_ABOVE:
-        return 1
+        have_cores = (os.cpu_count() or 1) if cores is None else cores
+        if n_robots * PROCESSES_PER_ROBOT <= PROCESSES_PER_CORE * have_cores:
+            return 1
+        return -(-n_robots // have_cores)
     have = available_memory_mb() if available_mb is None else available_mb
     pack = -(-n_robots // PACKED_HOSTS)
     while pack < n_robots and have is not None and fleet_memory_mb(n_robots, simulated, pack)[1] > have:

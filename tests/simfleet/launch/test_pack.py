@@ -19,9 +19,13 @@ from simfleet.launch.fleet import FleetRun, RunOptions
 from tests.simfleet.launch.test_fleet import FORM_TIMEOUT_S, assert_same_formation_as_sim, moving, still
 
 
-def test_fleets_up_to_24_robots_run_a_process_per_robot_and_larger_ones_are_packed_to_fit() -> None:
-    assert choose_pack(4, True, available_mb=500.0) == 1
-    assert choose_pack(24, True, available_mb=64_000.0) == 1
+def test_up_to_24_robots_run_a_process_each_where_the_cores_carry_it_and_larger_fleets_are_packed() -> None:
+    assert choose_pack(4, True, available_mb=500.0, cores=2) == 1
+    assert choose_pack(6, True, cores=2) == 1  # 18 processes on 2 cores: at most 10 per core
+    assert choose_pack(7, True, cores=2) == 4  # 21 would be more: one agent, bridge and guard process per core
+    assert choose_pack(10, True, cores=2) == 5
+    assert choose_pack(24, True, available_mb=64_000.0, cores=8) == 1
+    assert choose_pack(24, True, available_mb=64_000.0, cores=4) == 6
     assert choose_pack(48, True, available_mb=64_000.0) == 6  # 8 processes per role
     assert choose_pack(100, True, available_mb=64_000.0) == 13
     assert choose_pack(100, True, available_mb=2_500.0) == 34  # 3 per role: 11 processes, 2.2 GB
