@@ -473,7 +473,7 @@ def fleet_up(
     interrupted: threading.Event | None = None,
     routers: int = 1,
     router_links: Literal["chain", "mesh"] = "chain",
-    together: bool = False,
+    together: bool | None = None,
 ) -> dict[str, Any]:
     """The demo: run the fleet as processes until the formation holds or the timeout; write the outputs.
 
@@ -488,7 +488,8 @@ def fleet_up(
     ``interrupted``: an event a signal handler sets; the run ends (:class:`KeyboardInterrupt`) at its next wait.
     ``routers``: fleet routers linked as ``router_links`` says, the robots split among them
     (:attr:`simfleet.launch.fleet.RunOptions.routers`).
-    ``together``: each robot's agent and bridge in one process (``triform robot``, :attr:`RunOptions.together`).
+    ``together``: each robot's agent and bridge in one process (``triform robot``, :attr:`RunOptions.together`);
+    ``None``: together where :func:`choose_pack` packs a fleet of up to :data:`PACK_ABOVE` robots onto the cores.
     """
     from rich.console import Console
     from rich.live import Live
@@ -512,7 +513,11 @@ def fleet_up(
     if not safety:
         fleet = fleet.with_safety(False)
     n = len(fleet.robot_names)
-    pack = choose_pack(n, robots == "sim") if pack is None else pack
+    if pack is None:
+        pack = choose_pack(n, robots == "sim")
+        if together is None:  # packed onto the cores: the placement that kept ten robots' clearance (docs/safety.md)
+            together = pack > 1 and n <= PACK_ABOVE
+    together = bool(together)
     check_fleet_fits(n, robots == "sim", pack=pack)
     uses_rclpy = robots != "sim" and any(fleet.robot(r).backend == "rclpy" for r in fleet.robot_names)
     link_python = rclpy_python(ros_python) if uses_rclpy else None
@@ -793,8 +798,10 @@ def register(app: typer.Typer) -> None:
             int | None,
             typer.Option(
                 min=1,
-                help=f"robots per agent, bridge and guard process (default: 1 up to {PACK_ABOVE} robots, above as many "
-                f"as keep {PACKED_HOSTS} processes per role and fit in memory)",
+                help=f"robots per agent, bridge and guard process (default: 1 up to {PACK_ABOVE} robots while that "
+                f"puts at most {PROCESSES_PER_CORE} processes on a core, else one process per role and core, agent "
+                f"and bridge together; above {PACK_ABOVE}, as many as keep {PACKED_HOSTS} processes per role and fit "
+                "in memory)",
             ),
         ] = None,
         routers: Annotated[
@@ -809,14 +816,15 @@ def register(app: typer.Typer) -> None:
             str, typer.Option(help="chain (each router to the one before) | mesh (each to every one before)")
         ] = "chain",
         together: Annotated[
-            bool,
+            bool | None,
             typer.Option(
                 "--together/--apart",
                 help="each robot's agent and bridge in one process (triform robot) on one Zenoh session: its control "
                 "point and command do not cross the router (about half a millisecond less per command); --apart: a "
-                "process each",
+                "process each (default: together where fleet up packs a fleet onto the cores, else apart)",
+                show_default=False,
             ),
-        ] = False,
+        ] = None,
     ) -> None:
         """Start router, simulated fleet, and an agent and a bridge per robot; stop when the formation holds.
 
