@@ -455,6 +455,20 @@ def choose_pack(n_robots: int, simulated: bool, available_mb: float | None = Non
     return pack
 
 
+def choose_placement(
+    n_robots: int, simulated: bool, pack: int | None = None, together: bool | None = None, cores: int | None = None
+) -> tuple[int, bool]:
+    """``fleet up``'s robots per process and whether each robot's agent and bridge share one: ``pack`` as given or
+    :func:`choose_pack`; ``together`` as given, else together exactly where :func:`choose_pack` packs a fleet of up
+    to :data:`PACK_ABOVE` robots onto the cores (the placement that kept ten robots' clearance on 2 cores,
+    docs/safety.md)."""
+    if pack is None:
+        pack = choose_pack(n_robots, simulated, cores=cores)
+        if together is None:
+            together = pack > 1 and n_robots <= PACK_ABOVE
+    return pack, bool(together)
+
+
 def fleet_up(
     name: str,
     out: Path,
@@ -513,11 +527,7 @@ def fleet_up(
     if not safety:
         fleet = fleet.with_safety(False)
     n = len(fleet.robot_names)
-    if pack is None:
-        pack = choose_pack(n, robots == "sim")
-        if together is None:  # packed onto the cores: the placement that kept ten robots' clearance (docs/safety.md)
-            together = pack > 1 and n <= PACK_ABOVE
-    together = bool(together)
+    pack, together = choose_placement(n, robots == "sim", pack, together)
     check_fleet_fits(n, robots == "sim", pack=pack)
     uses_rclpy = robots != "sim" and any(fleet.robot(r).backend == "rclpy" for r in fleet.robot_names)
     link_python = rclpy_python(ros_python) if uses_rclpy else None

@@ -14,7 +14,7 @@ import pytest
 from agent import codec
 from agent.fleetfile import load_fleet
 from simfleet.errors import FleetError
-from simfleet.launch.cli import check_fleet_fits, choose_pack
+from simfleet.launch.cli import check_fleet_fits, choose_pack, choose_placement
 from simfleet.launch.fleet import FleetRun, RunOptions
 from tests.simfleet.launch.test_fleet import FORM_TIMEOUT_S, assert_same_formation_as_sim, moving, still
 
@@ -36,6 +36,15 @@ def test_up_to_24_robots_run_a_process_each_where_the_cores_carry_it_and_larger_
 
 @pytest.mark.multiprocess
 @pytest.mark.timeout(300)
+def test_fleet_up_runs_agent_and_bridge_together_where_it_packs_a_small_fleet_onto_the_cores() -> None:
+    assert choose_placement(10, True, cores=2) == (5, True)
+    assert choose_placement(6, True, cores=2) == (1, False)
+    assert choose_placement(10, True, together=False, cores=2) == (5, False)
+    assert choose_placement(10, True, pack=5, cores=2) == (5, False)  # a pack asked for: apart unless asked
+    assert choose_placement(4, True, pack=1, together=True, cores=2) == (1, True)
+    assert choose_placement(48, True, cores=2)[1] is False  # large fleets: packed to 8 per role, apart as measured
+
+
 def test_a_packed_square_forms_like_the_simulator_and_a_kill_9_of_an_agent_process_stops_its_robots(
     tmp_path: Path,
 ) -> None:
