@@ -331,18 +331,6 @@ class _Seen:
     """The age held against the timeout (:meth:`agent.peers.PeerTrack.stale_age_s`)."""
 
 
-def _closing_speed(here: tuple[float, float], there: tuple[float, float], seen: _Seen | None) -> float:
-    """How fast (m/s) the robot ``seen`` at ``there`` comes toward ``here``, by the velocity it last said (0 when it
-    moves past or away, or is unseen)."""
-    if seen is None:
-        return 0.0
-    lx, ly = here[0] - there[0], here[1] - there[1]
-    d = math.hypot(lx, ly)
-    if d == 0.0:
-        return math.hypot(seen.vx, seen.vy)
-    return max(0.0, (seen.vx * lx + seen.vy * ly) / d)
-
-
 @dataclass(frozen=True)
 class _Shape:
     """The formation an agent computes in: its version and view, its triplets as indices into its neighbours, and
@@ -602,7 +590,7 @@ class AgentCore:
                 if silent:
                     state, stale = STATE_NEAR_STALE, silent
                 else:
-                    speeds = [_closing_speed(here, pts[n], seen[n]) for n in near]
+                    speeds = [math.hypot(d.vx, d.vy) if (d := seen[n]) is not None else 0.0 for n in near]
                     late = [max(0.0, d.stale_age_s - d.age_s) if (d := seen[n]) is not None else 0.0 for n in near]
                     outcome = self._filter(
                         u, here, [pts[n] for n in near], near, speeds, late, heading, clocks, h, shape
@@ -663,11 +651,10 @@ class AgentCore:
         shape: _Shape,
     ) -> AgentFilterStep:
         """The safety filter on the law's ``u`` against the robots ``near`` at ``p_near``, whatever version their
-        data carries (collision avoidance must not wait for agreement), closing in at ``speeds`` (m/s, the part of
-        the velocity they last said that points at this robot): a delay that no clock shows (``latency_s``) leaves
-        each where it was that much earlier, and so does the delay beyond the fleet's clock bound that its last
-        message shows (``late_s``, s: what the prediction by receipt leaves out), so its clearance grows by the
-        distance it closes in that time (one moving past or away closes none of it)."""
+        data carries (collision avoidance must not wait for agreement), moving at ``speeds`` (m/s, as they last
+        said): a delay that no clock shows (``latency_s``) leaves each where it was that much earlier, and so does
+        the delay beyond the fleet's clock bound that its last message shows (``late_s``, s: what the prediction by
+        receipt leaves out), so its clearance grows by the distance it covers in that time."""
         v = shape.view
         assert v.safety is not None
         rel = [(p_i[0] - qx, p_i[1] - qy) for qx, qy in p_near]

@@ -282,27 +282,3 @@ def test_a_near_robots_delay_beyond_the_clock_bound_grows_its_clearance_like_the
     assert cmd.state == codec.STATE_RUNNING
     assert (core.counters.filter_active == 1) == (bound is not None)
     assert ((cmd.ux, cmd.uy) == (law.ux, law.uy)) == (bound is None)
-
-
-@pytest.mark.parametrize(("along", "grows"), [(-1.0, True), (0.0, False), (1.0, False)])
-def test_only_a_robot_closing_in_grows_its_clearance(along: float, grows: bool) -> None:
-    """The same robot and allowance as above, moving at 0.2 m/s toward this one, across its way, or away: only the
-    part of its velocity that closes the gap can take it into the clearance while its message was on its way."""
-    f = fleet(safety={"latency_s": 0.1, "gamma": 15.0})
-    L, (v_max, w_max) = f.spec.control.L, f.limits(ME)
-
-    def driven(ux: float, uy: float) -> np.ndarray:
-        return control_point_velocity(*unicycle_command(np.array([ux, uy]), np.array(0.0), L, v_max, w_max), 0.0, L)
-
-    law = law_alone(MS)
-    ahead = driven(law.ux, law.uy) / np.linalg.norm(driven(law.ux, law.uy))
-    across = np.array([-ahead[1], ahead[0]])
-    there = np.array(P1) + 0.437 * ahead
-    v = 0.2 * (along * ahead if along else across)
-    core = AgentCore(LocalView.from_fleet(f, ME))
-    feed(core, 0, 1)
-    rel(core, FAR, *(float(x) for x in there), 0, 1, v=(float(v[0]), float(v[1])))
-    cmd, _ = core.step(MS, wall(MS))
-    assert cmd.state == codec.STATE_RUNNING
-    assert (core.counters.filter_active == 1) == grows
-    assert ((cmd.ux, cmd.uy) == (law.ux, law.uy)) == (not grows)
