@@ -216,8 +216,9 @@ class Tb3Bridge:
         self._odom_seq = 0
         self._pose_seq = 0
         self._pending: deque[tuple[int, int, int]] = deque(maxlen=PENDING_POSES)
-        self._driving_rx: int | None = None  # odometry receipt (ns) behind the moving command the robot holds
         """(pose seq, odometry arrival, control point handed to the session; ns) of the last control points."""
+        self._driving_rx: int | None = None
+        """Arrival (ns) of the odometry behind the moving command the robot holds (``None``: it holds zero)."""
         self.state = BRIDGE_STARTING
         self._latched = latched
         self._operator_seq = operator_seq
@@ -401,18 +402,21 @@ class Tb3Bridge:
         """A moving command whose odometry arrived more than ``loop_timeout_s`` ago on this bridge's clock, or that
         names odometry no longer remembered (:data:`PENDING_POSES` samples ago) or none at all. Neither clock of
         the agent nor its stamps enter: a command cannot be fresher than the position it was computed for."""
-        timeout = self.s.loop_timeout_s
-        if timeout is None or m.ux == m.uy == 0.0:
+        if m.ux == m.uy == 0.0:
             return False
-        return pose is None or (now - pose[1]) / NS > timeout
+        return self._loop_older(None if pose is None else pose[1], now)
+
+    def _loop_older(self, odom_rx: int | None, now: int) -> bool:
+        """With ``loop_timeout_s``: odometry that arrived at ``odom_rx`` (ns; ``None``: unknown) is older than it."""
+        timeout = self.s.loop_timeout_s
+        return timeout is not None and (odom_rx is None or (now - odom_rx) / NS > timeout)
 
     def _expire(self, now: int) -> bool:
         """Zero the robot if the moving command it holds answers odometry that arrived more than ``loop_timeout_s``
         before ``now``: no newer command came in time, and a TurtleBot3 would drive on it (caller holds ``_io``)."""
-        timeout = self.s.loop_timeout_s
         with self._lock:
             rx = self._driving_rx
-            if timeout is None or rx is None or (now - rx) / NS <= timeout:
+            if rx is None or not self._loop_older(rx, now):
                 return False
             self.counters.commands_late += 1
         self._send(0.0, 0.0, zero=True)

@@ -401,6 +401,13 @@ def fleet_memory_mb(n_robots: int, simulated: bool, pack: int = 1) -> tuple[int,
     return n_procs, n_procs * PROCESS_MB + PROCESSES_PER_ROBOT * (n_robots - hosts) * NODE_MB
 
 
+def machine_cores(cores: int | None = None) -> int:
+    """``cores`` if given, else this machine's (``os.cpu_count()``, at least 1)."""
+    import os
+
+    return (os.cpu_count() or 1) if cores is None else cores
+
+
 def check_fleet_fits(
     n_robots: int, simulated: bool, available_mb: float | None = None, pack: int = 1, cores: int | None = None
 ) -> None:
@@ -411,7 +418,6 @@ def check_fleet_fits(
     ``available_mb`` (MB): default :func:`available_memory_mb`; unknown means no check. ``pack``: robots per
     agent, bridge and guard process. ``cores``: default ``os.cpu_count()``.
     """
-    import os
 
     from simfleet.errors import FleetError
 
@@ -425,7 +431,7 @@ def check_fleet_fits(
             "(triform deploy render)"
         )
 
-    have_cores = (os.cpu_count() or 1) if cores is None else cores
+    have_cores = machine_cores(cores)
     need_cores = n_robots * CORES_PER_ROBOT[simulated]
     if need_cores > have_cores:
         raise FleetError(
@@ -441,10 +447,8 @@ def choose_pack(n_robots: int, simulated: bool, available_mb: float | None = Non
     ``os.cpu_count()``), else as many as put one process per role on each core. Above: the fewest that keep
     :data:`PACKED_HOSTS` processes per role or fewer and fit in memory (``available_mb``, MB: default
     :func:`available_memory_mb`)."""
-    import os
-
     if n_robots <= PACK_ABOVE:
-        have_cores = (os.cpu_count() or 1) if cores is None else cores
+        have_cores = machine_cores(cores)
         if n_robots * PROCESSES_PER_ROBOT <= PROCESSES_PER_CORE * have_cores:
             return 1
         return -(-n_robots // have_cores)
