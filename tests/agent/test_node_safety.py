@@ -4,6 +4,7 @@ infeasible filter stops it, hostile proximity messages are counted and dropped, 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -226,20 +227,29 @@ def test_the_outgoing_message_carries_the_velocity_the_robot_drives() -> None:
     assert math.hypot(out.vx, out.vy) < math.hypot(cmd.ux, cmd.uy)  # the law asks more than the bridge gives
 
 
+def straight_ahead(
+    f: Fleet,
+) -> tuple[Callable[[float, float], np.ndarray], codec.ControlVelocity, np.ndarray, np.ndarray]:
+    """The geometry of the latency tests: ``driven(ux, uy)`` (the control point's velocity at heading 0, as the
+    bridge clips), the law's command alone, the direction it drives, and the point 0.437 m along it (where, at
+    gamma 15, only a clearance grown by 2 cm binds)."""
+    L, (v_max, w_max) = f.spec.control.L, f.limits(ME)
+
+    def driven(ux: float, uy: float) -> np.ndarray:
+        return control_point_velocity(*unicycle_command(np.array([ux, uy]), np.array(0.0), L, v_max, w_max), 0.0, L)
+
+    law = law_alone(MS)
+    ahead_dir = driven(law.ux, law.uy) / np.linalg.norm(driven(law.ux, law.uy))
+    return driven, law, ahead_dir, np.array(P1) + 0.437 * ahead_dir
+
+
 @pytest.mark.parametrize("latency_s", [0.0, 0.1])
 def test_a_robot_coming_closer_is_kept_clear_of_by_what_it_covers_in_the_allowed_latency(latency_s: float) -> None:
     """A constant delay is not measurable (it looks like clock offset): ``safety.latency_s`` grows the clearance
     of a robot moving at ``v`` by ``v * latency_s``. Straight ahead of the driven velocity, at a distance where
     only the grown clearance binds: with 0.1 s the filter holds it, with none the law goes through unchanged."""
     f = fleet(safety={"latency_s": latency_s, "gamma": 15.0})  # the distance below is chosen for this gamma
-    L, (v_max, w_max) = f.spec.control.L, f.limits(ME)
-
-    def driven(ux: float, uy: float) -> np.ndarray:  # the control point's velocity at heading 0, as the bridge clips
-        return control_point_velocity(*unicycle_command(np.array([ux, uy]), np.array(0.0), L, v_max, w_max), 0.0, L)
-
-    law = law_alone(MS)
-    ahead_dir = driven(law.ux, law.uy) / np.linalg.norm(driven(law.ux, law.uy))
-    there = np.array(P1) + 0.437 * ahead_dir
+    driven, law, ahead_dir, there = straight_ahead(f)
     core = AgentCore(LocalView.from_fleet(f, ME))
     feed(core, 0, 1)
     rel(core, FAR, *(float(x) for x in there), 0, 1, v=(float(-0.2 * ahead_dir[0]), float(-0.2 * ahead_dir[1])))
@@ -265,14 +275,7 @@ def test_a_near_robots_delay_beyond_the_clock_bound_grows_its_clearance_like_the
     data = fleet(safety={"latency_s": 0.0, "gamma": 15.0}).as_data()
     data["timeouts"]["clock_offset_s"] = bound
     f = build_fleet(data, "test")
-    L, (v_max, w_max) = f.spec.control.L, f.limits(ME)
-
-    def driven(ux: float, uy: float) -> np.ndarray:
-        return control_point_velocity(*unicycle_command(np.array([ux, uy]), np.array(0.0), L, v_max, w_max), 0.0, L)
-
-    law = law_alone(MS)
-    ahead_dir = driven(law.ux, law.uy) / np.linalg.norm(driven(law.ux, law.uy))
-    there = np.array(P1) + 0.437 * ahead_dir
+    _, law, ahead_dir, there = straight_ahead(f)
     core = AgentCore(LocalView.from_fleet(f, ME))
     feed(core, 0, 1)
     v = (float(-0.2 * ahead_dir[0]), float(-0.2 * ahead_dir[1]))
