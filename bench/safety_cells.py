@@ -1,7 +1,8 @@
 """Every Monte-Carlo cell with the safety filter on and off, side by side, trial for trial.
 
 Each cell runs ``triform experiment montecarlo`` (the four paper formations from random and line starts, holonomic
-point robots for 30 s and TurtleBot3 Burger unicycles for 60 s: L = 0.05 m, 0.22 m/s, 2.84 rad/s) or
+point robots for 30 s and TurtleBot3 Burger unicycles for 60 s: L = 0.05 m, 0.22 m/s, 2.84 rad/s, as points and
+with the Burger's and the Waffle Pi's bodies where they fit the shape) or
 ``triform experiment large`` (triangulated grids and disks of 10 and 30 agents from random starts, 120 s) twice as
 real subprocesses, ``--safety`` and ``--no-safety``, with the same seed, so trial ``t`` starts from the same place
 in both. Per cell and filter: success with its 95% Wilson interval, trials with a pair below its clearance and with
@@ -29,11 +30,20 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from agent.errors import ConfigError
+from agent.formation import Formation
+from simfleet.batch.spec import BatchSpec
 from simfleet.experiments.groups import wilson
+from simfleet.experiments.runs import large_formation, load_named_formation
+from simfleet.world.scenario import RobotSpec
 
 ROOT = Path(__file__).resolve().parents[1]
 FORMATIONS = ("hexagon", "rectangle", "square", "two-triangles")
 BURGER = ["--robot", "unicycle", "--L", "0.05", "--v-max", "0.22", "--w-max", "2.84"]
+BODIES = ("burger", "waffle_pi")
+"""Cells with the robots' bodies (``--turtlebot3``): clearance ``2 (footprint + L) + margin`` between control
+points, footprints overlapping below ``2 footprint`` between axle midpoints; a cell only where the bodies can hold
+the formation's shape at all (a Waffle Pi cannot hold the hexagon's 0.45 m edges)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,17 +54,35 @@ class Cell:
     trials: int
 
 
-def cells(holonomic: int, unicycle: int, large: int, large30: int) -> list[Cell]:
+def fits(formation: Formation, body: str) -> bool:
+    """Whether robots of TurtleBot3 model ``body`` (Burger dynamics) can hold ``formation``'s shape at all."""
+    robot = RobotSpec(model="unicycle", L=0.05, v_max=0.22, w_max=2.84, turtlebot3=body)
+    try:
+        BatchSpec(formation=formation, method="proposed", robot=robot)
+    except ConfigError:
+        return False
+    return True
+
+
+def cells(holonomic: int, unicycle: int, large: int, large30: int, bodies: int) -> list[Cell]:
     out = []
     for f in FORMATIONS:
         for start in ("random", "line"):
             mc = ["montecarlo", f, "--method", "proposed", "--start", start]
             out.append(Cell(f"{f}/{start}/holonomic", mc, holonomic))
             out.append(Cell(f"{f}/{start}/burger", [*mc, *BURGER, "--duration", "60"], unicycle))
+            for body in BODIES:
+                if fits(load_named_formation(f), body):
+                    argv = [*mc, *BURGER, "--turtlebot3", body, "--duration", "60"]
+                    out.append(Cell(f"{f}/{start}/{body}-body", argv, bodies))
     for shape in ("grid", "disk"):
         for n in (10, 30):
             argv = ["large", "--sizes", str(n), "--shapes", shape, "--method", "proposed", "--duration", "120"]
             out.append(Cell(f"{shape}-{n}/random/holonomic", argv, large if n == 10 else large30))
+        for body in BODIES:
+            if fits(large_formation(shape, 10), body):
+                argv = ["large", "--sizes", "10", "--shapes", shape, "--method", "proposed", "--duration", "120"]
+                out.append(Cell(f"{shape}-10/random/{body}-body", [*argv, *BURGER, "--turtlebot3", body], large))
     return out
 
 
@@ -147,12 +175,13 @@ def main() -> None:
     ap.add_argument("--unicycle-trials", type=int, default=2000, help="trials per Burger cell (60 s each)")
     ap.add_argument("--large-trials", type=int, default=100, help="trials per 10-agent cell (120 s each)")
     ap.add_argument("--large30-trials", type=int, default=20, help="trials per 30-agent cell (120 s each)")
+    ap.add_argument("--bodies-trials", type=int, default=2000, help="trials per paper cell with bodies (60 s each)")
     ap.add_argument("--cells", help="comma-separated cell names or prefixes (default: all)")
     ap.add_argument("--workers", type=int, help="worker processes per run (default: the CPU count)")
     ap.add_argument("--runs", type=Path, default=ROOT / "runs" / "safety-cells", help="the experiments' folders")
     ap.add_argument("--out", type=Path, help="write the report (JSON) here")
     a = ap.parse_args()
-    todo = cells(a.trials, a.unicycle_trials, a.large_trials, a.large30_trials)
+    todo = cells(a.trials, a.unicycle_trials, a.large_trials, a.large30_trials, a.bodies_trials)
     if a.cells:
         wanted = a.cells.split(",")
         todo = [c for c in todo if any(c.name.startswith(w) for w in wanted)]

@@ -22,10 +22,12 @@ from agent.metrics import tolerance_of
 from agent.reference import Reference
 from agent.safetyspec import SafetySpec
 from agent.types import FloatArray
-from simfleet.world.scenario import BaselineSpec, Method, RobotSpec, Scenario, robot_clearance
+from simfleet.world.scenario import BaselineSpec, Method, RobotSpec, Scenario, clearance_problems, robot_clearance
 
 DEFAULT_BLOCK = 64
 """Trials per block: the innermost (vectorised) loop length of the kernels."""
+START_GAP_M = 0.02
+"""Robots with bodies start with their control points at least this far (m) outside their clearance."""
 
 
 Prediction = Literal["none", "receipt", "stamp"]
@@ -104,18 +106,16 @@ class BatchSpec:
     def __post_init__(self) -> None:
         if self.order not in (1, 2):
             raise ConfigError("batch", [f"order: {self.order} is not 1 (Euler) or 2 (Heun)"])
-        if self.safety.enabled:
-            problems = [
-                f"safety.{p}"
-                for p in self.safety.params(self.formation.n_agents, self.unicycle).problems(self.dt, self.clearance)
-            ]
-            if self.order != 1:
-                problems.append(
-                    f"order: {self.order} needs the safety filter off (with it on, each substep holds the filtered "
-                    "velocities, as agents do: order 1)"
-                )
-            if problems:
-                raise ConfigError("batch", problems)
+        problems = clearance_problems(self.formation, self.robot, self.safety, self.dt)
+        if not self.safety.enabled:  # the law alone: no filter settings to judge, yet bodies must fit the shape
+            problems = [p for p in problems if p.startswith("formation:")]
+        if self.safety.enabled and self.order != 1:
+            problems.append(
+                f"order: {self.order} needs the safety filter off (with it on, each substep holds the filtered "
+                "velocities, as agents do: order 1)"
+            )
+        if problems:
+            raise ConfigError("batch", problems)
 
     @classmethod
     def from_scenario(
@@ -161,6 +161,15 @@ class BatchSpec:
     def clearance(self) -> float:
         """Clearance (m) between any two control points (``simfleet.world.scenario.robot_clearance``)."""
         return robot_clearance(self.robot, self.formation.delta, self.safety.margin_m)
+
+    @property
+    def start_separation(self) -> float | None:
+        """Separation (m) of the robots' start positions for robots with bodies: their control points (each ``L``
+        ahead, headings random) outside the clearance by :data:`START_GAP_M`; ``None`` for point robots (the
+        starts' own ``1.5 delta``, so their trials are those of before)."""
+        if self.robot.footprint is None:
+            return None
+        return max(1.5 * self.formation.delta, self.clearance + 2.0 * self.robot.offset + START_GAP_M)
 
     @property
     def overlap_m(self) -> float:

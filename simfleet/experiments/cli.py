@@ -13,7 +13,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from agent.cli import formation_group
-from agent.defaults import PAPER_ROBOT, STALE_AFTER_S
+from agent.defaults import PAPER_ROBOT, ROBOT_MODELS, STALE_AFTER_S
 from agent.errors import ConfigError
 from simfleet.world.scenario import Method, RobotSpec
 
@@ -80,10 +80,12 @@ def _methods(text: str) -> list[Method]:
     return _choices(text, "--method", ("proposed", "conventional"))
 
 
-def _robot(model: str, L: float, v_max: float | None, w_max: float | None) -> RobotSpec:
+def _robot(model: str, L: float, v_max: float | None, w_max: float | None, body: str | None = None) -> RobotSpec:
     if model not in ("holonomic", "unicycle"):
         raise ConfigError("--robot", [f"{model!r} is not holonomic or unicycle"])
-    return RobotSpec(model=model, L=L, v_max=v_max, w_max=w_max)
+    if body is not None and body not in ROBOT_MODELS:
+        raise ConfigError("--turtlebot3", [f"{body!r} is not one of {', '.join(ROBOT_MODELS)}"])
+    return RobotSpec(model=model, L=L, v_max=v_max, w_max=w_max, turtlebot3=body)
 
 
 def _command() -> str:
@@ -144,6 +146,14 @@ RobotOpt = Annotated[str, typer.Option(help="holonomic | unicycle")]
 LOpt = Annotated[float, typer.Option("--L", min=1e-4, help="unicycle control-point offset (m)")]
 VMax = Annotated[float | None, typer.Option(help="unicycle |v| limit (m/s); none = no saturation")]
 WMax = Annotated[float | None, typer.Option(help="unicycle |w| limit (rad/s); none = no saturation")]
+BodyOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--turtlebot3",
+        help="burger | waffle_pi: the robots have that model's body (clearance 2 (footprint + L) + margin, starts "
+        "apart by more); none = the paper's point robots",
+    ),
+]
 Workers = Annotated[int | None, typer.Option(help="threads (default NUMBA_NUM_THREADS, i.e. the CPU count)")]
 ClusterOpt = Annotated[
     str | None,
@@ -188,6 +198,7 @@ def register(app: typer.Typer) -> None:
         L: LOpt = PAPER_ROBOT.L,
         v_max: VMax = None,
         w_max: WMax = None,
+        turtlebot3: BodyOpt = None,
         max_failures: Annotated[int, typer.Option(help="failed trials saved as scenario files, per group")] = 50,
         workers: Workers = None,
         fresh: Fresh = False,
@@ -203,7 +214,7 @@ def register(app: typer.Typer) -> None:
 
         starts = _choices(start, "--start", START_KINDS)
         (prediction,) = _choices(predict, "--predict", PREDICTIONS)[:1]
-        robot_spec = _robot(robot, L, v_max, w_max)
+        robot_spec = _robot(robot, L, v_max, w_max, turtlebot3)
         c = Common(trials, seed, duration, dt, order, robot_spec, workers, fresh, _command(), safety, cluster)
         dest = out or Path("runs") / "experiments" / f"montecarlo-{Path(formation).stem}"
         with _progress() as p:
@@ -236,6 +247,7 @@ def register(app: typer.Typer) -> None:
         L: LOpt = PAPER_ROBOT.L,
         v_max: VMax = None,
         w_max: WMax = None,
+        turtlebot3: BodyOpt = None,
         workers: Workers = None,
         fresh: Fresh = False,
         safety: SafetyOpt = True,
@@ -249,7 +261,7 @@ def register(app: typer.Typer) -> None:
 
         (start_kind,) = _choices(start, "--start", START_KINDS)[:1]
         (prediction,) = _choices(predict, "--predict", PREDICTIONS)[:1]
-        robot_spec = _robot(robot, L, v_max, w_max)
+        robot_spec = _robot(robot, L, v_max, w_max, turtlebot3)
         c = Common(trials, seed, duration, dt, order, robot_spec, workers, fresh, _command(), safety, cluster)
         dest = out or Path("runs") / "experiments" / f"sweep-{Path(formation).stem}"
         with _progress() as p:
@@ -269,6 +281,11 @@ def register(app: typer.Typer) -> None:
         duration: Duration = 60.0,
         dt: Dt = 0.01,
         order: Order = 1,
+        robot: RobotOpt = "holonomic",
+        L: LOpt = PAPER_ROBOT.L,
+        v_max: VMax = None,
+        w_max: WMax = None,
+        turtlebot3: BodyOpt = None,
         workers: Workers = None,
         fresh: Fresh = False,
         safety: SafetyOpt = True,
@@ -281,7 +298,8 @@ def register(app: typer.Typer) -> None:
         from simfleet.world.starts import SHAPE_KINDS
 
         ns = [int(x) for x in _floats(sizes, "--sizes")]
-        c = Common(trials, seed, duration, dt, order, RobotSpec(), workers, fresh, _command(), safety, cluster)
+        robot_spec = _robot(robot, L, v_max, w_max, turtlebot3)
+        c = Common(trials, seed, duration, dt, order, robot_spec, workers, fresh, _command(), safety, cluster)
         with _progress() as p:
             res = run(out, c, ns, _choices(shapes, "--shapes", SHAPE_KINDS), _methods(method), "random",
                       _RichBar(p, "large formations"))  # fmt: skip
@@ -391,6 +409,7 @@ def register(app: typer.Typer) -> None:
         L: LOpt = PAPER_ROBOT.L,
         v_max: VMax = None,
         w_max: WMax = None,
+        turtlebot3: BodyOpt = None,
         seed: Seed = 0,
         dt: Dt = 0.01,
         workers: Workers = None,
@@ -405,7 +424,9 @@ def register(app: typer.Typer) -> None:
         kind = _choices(start, "--start", START_KINDS)[0]
         base = load_formation(file)
         with open_cluster(cluster) as cl, _progress() as p:
-            setup = tuning.Setup(_robot(robot, L, v_max, w_max), time_bound, dt, kind, seed, workers, cluster=cl)
+            setup = tuning.Setup(
+                _robot(robot, L, v_max, w_max, turtlebot3), time_bound, dt, kind, seed, workers, cluster=cl
+            )
             bar = _RichBar(p, f"tuning {file.stem}")
             res = tuning.tune(base, setup, trials, final_trials, _floats(gains, "--gains"), bar.advance, bar.total)
         tab = Table(title=f"{file.stem}: success within {time_bound:g} s from {kind} starts (fresh starts)")

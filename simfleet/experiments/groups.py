@@ -325,7 +325,7 @@ def run_groups(
             return None
         g, idx = work[k]
         seeds = trial_seeds(seed, idx)
-        return seeds, start_poses(g.start, g.spec.formation, seeds)
+        return seeds, start_poses(g.start, g.spec.formation, seeds, g.spec.start_separation)
 
     finished: list[tuple[int, BatchRun, np.ndarray, np.ndarray, float, float]] = []
 
@@ -480,6 +480,7 @@ def failure_scenario(group: Group, rec: TrialRecord, pose: np.ndarray) -> dict[s
     if spec.unicycle:
         robot |= {"L": spec.robot.L, "v_max": spec.robot.v_max, "w_max": spec.robot.w_max}
         robot = {k: v for k, v in robot.items() if v is not None}
+    robot |= {k: v for k, v in (("turtlebot3", spec.robot.turtlebot3), ("footprint_m", spec.robot.footprint_m)) if v}
     return {
         "name": f"{f.name}-{rec.method}-{rec.start}-trial{rec.trial}",
         "description": (

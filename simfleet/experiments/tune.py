@@ -201,7 +201,7 @@ def evaluate(
     spec = setup.spec(c.formation)
     idx = np.arange(trials, dtype=np.int64)
     seeds = trial_seeds(seed, idx)
-    poses = start_poses(setup.start, c.formation, seeds)
+    poses = start_poses(setup.start, c.formation, seeds, spec.start_separation)
     run = run_batch(spec, poses, seeds, workers=setup.workers, progress=progress, cluster=setup.cluster)
     recs = records_of(Group("tune", spec, setup.start), run, idx.tolist(), seeds.tolist(), 0.0, 0.0)
     times = [r.convergence_time_s for r in recs if r.success and r.convergence_time_s is not None]

@@ -82,22 +82,40 @@ def _seed_sequence_words(seed: int, trials: NDArray[np.uint32]) -> NDArray[np.ui
     return out
 
 
+BODY_BOX_FACTOR = 0.75
+"""With bodies the box's half-width is at least this times the separation times the square root of the number of
+robots: a box of side ``1.5 sep sqrt(n)``, where ``n`` discs of radius ``sep / 2`` take about a third of it."""
+
+
 def box_half_width(formation: Formation) -> float:
     """Half-width (m) of the random-start box: 1 m, or 1.5 times the formation's radius if that is larger."""
     radius = float(np.hypot(*(formation.targets - formation.targets.mean(axis=0)).T).max())
     return max(1.0, 1.5 * radius)
 
 
-def start_pose(kind: StartKind, formation: Formation, seed: np.uint64) -> FloatArray:
+def start_separation(formation: Formation, separation_m: float | None = None) -> tuple[float, float]:
+    """The random-start box's half-width and the separation (m) between start positions: ``1.5 delta`` for the
+    paper's point robots, else ``separation_m`` (robots with bodies, :attr:`simfleet.batch.spec.BatchSpec.
+    start_separation`), with the box widened until the robots fit at that separation."""
+    half = box_half_width(formation)
+    if separation_m is None:
+        return half, 1.5 * formation.delta
+    return max(half, BODY_BOX_FACTOR * separation_m * np.sqrt(formation.n_agents)), separation_m
+
+
+def start_pose(kind: StartKind, formation: Formation, seed: np.uint64, separation_m: float | None = None) -> FloatArray:
     """One trial's start poses (N, 3) of kind ``kind``, drawn from ``seed`` only."""
     out = np.empty((formation.n_agents, 3))
-    _fill_start(kind, formation.n_agents, box_half_width(formation), 1.5 * formation.delta, int(seed), out)
+    half, sep = start_separation(formation, separation_m)
+    _fill_start(kind, formation.n_agents, half, sep, int(seed), out, 0.0 if separation_m is None else sep)
     return out
 
 
-def _fill_start(kind: StartKind, n: int, s: float, sep: float, seed: int, out: FloatArray) -> None:
+def _fill_start(
+    kind: StartKind, n: int, s: float, sep: float, seed: int, out: FloatArray, min_spacing: float = 0.0
+) -> None:
     """Write the start poses (N, 3) of ``seed`` into ``out``: ``s`` (m) the box half-width, ``sep`` (m) the
-    random start's separation."""
+    random start's separation, ``min_spacing`` (m) the least spacing of a line (robots with bodies)."""
     rng = np.random.default_rng(seed)
     if kind == "random":
         out[:, :2] = _separated_points(n, s, sep, rng)
@@ -105,7 +123,7 @@ def _fill_start(kind: StartKind, n: int, s: float, sep: float, seed: int, out: F
         return
     if kind not in ("line", "shuffled-line"):
         raise ValueError(f"unknown start kind {kind!r}; known: {', '.join(START_KINDS)}")
-    spacing = rng.uniform(*LINE_SPACING_M)
+    spacing = max(rng.uniform(*LINE_SPACING_M), min_spacing)
     angle = rng.uniform(-np.pi, np.pi)
     centre = rng.uniform(-0.5 * s, 0.5 * s, 2)
     along = (np.arange(n) - 0.5 * (n - 1)) * spacing
@@ -135,15 +153,17 @@ def _separated_points(n: int, half: float, sep: float, rng: np.random.Generator)
     raise ValueError(f"cannot place {n} agents {sep:g} m apart in a box of half-width {half:g} m")
 
 
-def start_poses(kind: StartKind, formation: Formation, seeds: NDArray[np.uint64]) -> FloatArray:
+def start_poses(
+    kind: StartKind, formation: Formation, seeds: NDArray[np.uint64], separation_m: float | None = None
+) -> FloatArray:
     """Start poses (T, N, 3) for every seed: trial ``k``'s is :func:`start_pose` of ``seeds[k]``, exactly."""
     out = np.empty((len(seeds), formation.n_agents, 3))
-    half, sep = box_half_width(formation), 1.5 * formation.delta
+    half, sep = start_separation(formation, separation_m)
     if kind == "random":
         _random_starts(formation.n_agents, half, sep, seeds, out)
         return out
     for k, s in enumerate(seeds.tolist()):
-        _fill_start(kind, formation.n_agents, half, sep, s, out[k])
+        _fill_start(kind, formation.n_agents, half, sep, s, out[k], 0.0 if separation_m is None else sep)
     return out
 
 

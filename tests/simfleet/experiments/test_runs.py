@@ -20,7 +20,7 @@ from simfleet.experiments.replay import replay
 from simfleet.experiments.report import report_markdown, write_report
 from simfleet.experiments.runs import Common, large, large_formation, load_named_formation, montecarlo, sweep
 from simfleet.sim.engine import run_scenario
-from simfleet.world.scenario import load_scenario
+from simfleet.world.scenario import RobotSpec, load_scenario
 from simfleet.world.starts import SHAPE_KINDS, START_KINDS, start_poses, trial_seeds
 
 REPO = Path(__file__).resolve().parents[3]
@@ -228,6 +228,27 @@ def test_cli_runs_and_reports_bad_options(tmp_path: Path) -> None:
     )  # fmt: skip
     assert bad.returncode == 2
     assert bad.stderr.strip() == "error: --predict: kalman not among none, receipt, stamp", bad.stderr
+
+
+def test_robots_with_bodies_start_outside_their_clearance_and_keep_it(tmp_path: Path) -> None:
+    burger = RobotSpec(model="unicycle", v_max=0.22, w_max=2.84, turtlebot3="burger")
+    res = montecarlo("disk-10", tmp_path, Common(trials=6, duration=3.0, robot=burger), methods=["proposed"])
+    (cell,) = res["groups"]
+    recs = load_records(tmp_path / "trials.jsonl")
+    assert len(recs) == 6 and all(r.min_clearance_margin_m is not None and r.min_clearance_margin_m >= 0 for r in recs)
+    assert all(r.footprint_overlaps == 0 for r in recs) and cell["summary"]["below_clearance"]["k"] == 0
+    assert json.loads((tmp_path / "experiment.json").read_text())["robot"]["turtlebot3"] == "burger"
+    saved = sorted((tmp_path / "failed").glob("*.yaml"))  # 3 s is too short to form: every trial is kept
+    assert len(saved) == 6 and load_scenario(saved[0]).robot == burger  # replayed with the same bodies
+
+
+def test_an_unknown_body_is_one_error_line(tmp_path: Path) -> None:
+    bad = subprocess.run(
+        [sys.executable, "-m", "triform", "experiment", "large", "--turtlebot3", "roomba", "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=600, cwd=REPO,
+    )  # fmt: skip
+    assert bad.returncode == 2
+    assert bad.stderr.strip() == "error: --turtlebot3: 'roomba' is not one of burger, waffle_pi", bad.stderr
 
 
 def test_a_sweep_with_prediction_names_it_in_its_groups_and_its_experiment(tmp_path: Path) -> None:

@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 
 from agent.formation import load_formation
-from simfleet.world.starts import box_half_width, shape_targets, start_pose, start_poses, trial_seeds
+from simfleet.world.starts import (
+    box_half_width,
+    shape_targets,
+    start_pose,
+    start_poses,
+    start_separation,
+    trial_seeds,
+)
 
 
 def _seed_sequence(seed: int, trials: np.ndarray) -> np.ndarray:
@@ -52,3 +59,23 @@ def test_random_starts_of_many_trials_are_each_trials_own_also_when_crowded(n: i
     poses = start_poses("random", f, seeds)
     for k, s in enumerate(seeds):
         assert poses[k].tobytes() == start_pose("random", f, s).tobytes()
+
+
+@pytest.mark.parametrize("kind", ["random", "line", "shuffled-line"])
+def test_robots_with_bodies_start_apart_by_their_separation_in_a_box_they_fit(kind: str) -> None:
+    f = load_formation(Path("configs/formations/disk-10.yaml"))
+    seeds = trial_seeds(2, np.arange(30))
+    sep = 0.6  # 1.5 m of box for ten robots 0.6 m apart would be too tight: the box grows
+    half, got = start_separation(f, sep)
+    assert got == sep and half > box_half_width(f)
+    poses = start_poses(kind, f, seeds, sep)  # type: ignore[arg-type]
+    for k, s in enumerate(seeds):
+        assert poses[k].tobytes() == start_pose(kind, f, s, sep).tobytes()  # type: ignore[arg-type]
+    d = np.hypot(*(poses[:, :, None, :2] - poses[:, None, :, :2]).transpose(3, 0, 1, 2))
+    d[:, np.arange(f.n_agents), np.arange(f.n_agents)] = np.inf
+    assert d.min() >= sep - 1e-12
+    if kind == "random":
+        assert (np.abs(poses[..., :2]) <= half).all()
+    point = start_poses(kind, f, seeds)  # type: ignore[arg-type]
+    assert start_separation(f) == (box_half_width(f), 1.5 * f.delta)
+    assert point.tobytes() != poses.tobytes()
