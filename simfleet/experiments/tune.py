@@ -278,7 +278,8 @@ def write_tuned(res: TuneResult, out: Path, command: str, setup: Setup) -> None:
     header = [
         f"# {res.before.formation.name}, tuned for its basin: {command}",
         f"# success = formed within {setup.time_bound_s:g} s from {setup.start} starts "
-        f"({setup.robot.model}); measured on fresh starts:",
+        f"({setup.robot.model}{'' if setup.robot.footprint is None else ', ' + setup.robot.describe_body()}); "
+        "measured on fresh starts:",
     ]
     header += [f"#   {r[0]}: {r[1]} edges, {r[2]} triplets, success {r[3]}, median {r[4]} s" for r in table_rows(res)]
     if not res.improved:
