@@ -107,9 +107,6 @@ TIMING_SLACK_M = 0.01
 command for a period that stretches under load (a missed period at 0.22 m/s is 1 cm), which the filter's
 discrete-time argument (every agent holding its velocity from one common instant) does not cover; a crossing pair
 came 1.2 mm inside its clearance with no slack and at 2 mm it kept 0.9 mm, not enough under load."""
-RECENT_SPEEDS = 4
-"""The safety filter grows a near robot's clearance by the fastest of the speeds its last this-many messages carried
-(0.2 s at 20 Hz), not its last alone: pressed against a clearance, a robot stops and goes from step to step."""
 VELOCITY_SLACK_M_S = 0.05
 """A message's velocity may exceed its sender's fastest control-point speed by this much (m/s) and be plausible."""
 LATCH_QUERY_S = 2.0
@@ -175,7 +172,7 @@ class LocalView:
     """Clearance (m) this robot keeps from each of ``peers`` (:meth:`agent.fleetfile.Fleet.clearance`)."""
     latency_s: float = 0.0
     """Delay (s) of the others' messages allowed for beyond their measured age (``safety.latency_s``): each near
-    robot's clearance grows by its recent speed times this and that age (:meth:`AgentCore._reach_m`)."""
+    robot's clearance grows by its speed times this."""
     region: RegionSpec | None = None
     """How it hears the robots near it by region (:mod:`agent.region`); ``None``: on one pattern (or not at all)."""
 
@@ -386,10 +383,6 @@ class AgentCore:
         """Every sender this agent keeps a track for: its neighbours (of every version it took), and with the
         filter on every other robot."""
         self._known = frozenset(view.peers) | frozenset(view.neighbours)
-        self._top_speed = dict(zip(view.peers, view.peer_speed_m_s, strict=False))
-        """Fastest (m/s) each other robot's control point can move, from the fleet file's models."""
-        self._recent: dict[str, deque[float]] = {}
-        """The speeds (m/s) each sender's last :data:`RECENT_SPEEDS` accepted messages carried."""
         lead_max = min(view.point_speed_m_s or MAX_SPEED_M_S, MAX_SPEED_M_S)
         self._leader = PeerTrack(replace(view.policy(keys.OPS), bound=lead_max, v_max_m_s=None))
         """The virtual leader's velocity (m/s, as the track's x and y) a moving formation follows."""
@@ -510,7 +503,6 @@ class AgentCore:
             )  # fmt: skip
             if verdict is Verdict.ACCEPTED:
                 self._vel[sender] = (track.last, m.vx, m.vy)
-                self._recent.setdefault(sender, deque(maxlen=RECENT_SPEEDS)).append(math.hypot(m.vx, m.vy))
                 self._ver[sender] = (track.last, m.version)
         return verdict is Verdict.ACCEPTED
 
@@ -598,11 +590,11 @@ class AgentCore:
                 if silent:
                     state, stale = STATE_NEAR_STALE, silent
                 else:
-                    last = [d for n in near if (d := seen[n]) is not None]
+                    speeds = [math.hypot(d.vx, d.vy) if (d := seen[n]) is not None else 0.0 for n in near]
+                    late = [max(0.0, d.stale_age_s - d.age_s) if (d := seen[n]) is not None else 0.0 for n in near]
                     outcome = self._filter(
-                        u, here, [(d.x, d.y) for d in last], near, [self._reach_m(d, v) for d in last], heading,
-                        clocks, h, shape,
-                    )  # fmt: skip
+                        u, here, [pts[n] for n in near], near, speeds, late, heading, clocks, h, shape
+                    )
                     state = STATE_INFEASIBLE if outcome.status.infeasible else STATE_RUNNING
                     if state == STATE_RUNNING:
                         ux, uy = (float(x) for x in outcome.u) if outcome.blocked else u
@@ -651,39 +643,31 @@ class AgentCore:
         p_i: tuple[float, float],
         p_near: list[tuple[float, float]],
         near: tuple[str, ...],
-        reach_m: list[float],
+        speeds: list[float],
+        late_s: list[float],
         heading: float | None,
         clocks: tuple[float, float],
         h: float,
         shape: _Shape,
     ) -> AgentFilterStep:
-        """The safety filter on the law's ``u`` against the robots ``near`` at ``p_near``, the positions their last
-        messages gave (not predicted: a robot may have turned since), whatever version their data carries (collision
-        avoidance must not wait for agreement); each one's clearance grows by ``reach_m`` (m, :meth:`_reach_m`)."""
+        """The safety filter on the law's ``u`` against the robots ``near`` at ``p_near``, whatever version their
+        data carries (collision avoidance must not wait for agreement), moving at ``speeds`` (m/s, as they last
+        said): a delay that no clock shows (``latency_s``) leaves each where it was that much earlier, and so does
+        the delay beyond the fleet's clock bound that its last message shows (``late_s``, s: what the prediction by
+        receipt leaves out), so its clearance grows by the distance it covers in that time."""
         v = shape.view
         assert v.safety is not None
         rel = [(p_i[0] - qx, p_i[1] - qy) for qx, qy in p_near]
-        clearance = [shape.clearance[n] + TIMING_SLACK_M + r for n, r in zip(near, reach_m, strict=True)]
+        clearance = [
+            shape.clearance[n] + TIMING_SLACK_M + (v.latency_s + d) * s
+            for n, s, d in zip(near, speeds, late_s, strict=True)
+        ]
         lateral = None if v.w_max is None else v.L * v.w_max
         u_nom = self._driven(*u, heading)  # the velocity the robot will drive: the law's, clipped by the bridge
         return filter_agent(
             u_nom, rel, clearance, v.safety, *clocks, h, heading=heading, v_max=v.v_max,
             lateral_max=lateral,
         )  # fmt: skip
-
-    def _reach_m(self, d: _Seen, v: LocalView) -> float:
-        """How far (m) robot ``d`` may have moved from where its last message put it: the fastest it said it moved
-        in its last :data:`RECENT_SPEEDS` messages (at most its model's fastest control point) times that message's
-        age as this agent measures it (since receipt, plus its delay beyond the fastest delivery or beyond the
-        fleet's clock bound) and the delay no clock shows (``safety.latency_s``). Called under the lock.
-
-        A robot holds the velocity it sent only until its next step, and one pressed against a clearance reverses
-        it from step to step, so its last velocity says little about the direction it takes before its next
-        message arrives: no prediction along it, a disc of that speed instead. A robot that said it stood still in
-        all of them may be next to this one at its formation distance, and keeps it."""
-        said = max(self._recent.get(d.name, ()), default=math.hypot(d.vx, d.vy))
-        speed = min(said, self._top_speed.get(d.name, said))
-        return speed * (max(d.stale_age_s, 0.0) + v.latency_s)
 
     def _driven(self, ux: float, uy: float, heading: float | None) -> tuple[float, float]:
         """The control point's velocity (m/s) the command ``(ux, uy)`` drives: the bridge's clipping (eq. 4) and

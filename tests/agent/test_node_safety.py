@@ -246,9 +246,8 @@ def straight_ahead(
 @pytest.mark.parametrize("latency_s", [0.0, 0.1])
 def test_a_robot_coming_closer_is_kept_clear_of_by_what_it_covers_in_the_allowed_latency(latency_s: float) -> None:
     """A constant delay is not measurable (it looks like clock offset): ``safety.latency_s`` grows the clearance
-    of a robot by its fastest control-point speed times ``latency_s``. Straight ahead of the driven velocity, at a
-    distance where only the grown clearance binds: with 0.1 s the filter holds it, with none the law goes through
-    unchanged."""
+    of a robot moving at ``v`` by ``v * latency_s``. Straight ahead of the driven velocity, at a distance where
+    only the grown clearance binds: with 0.1 s the filter holds it, with none the law goes through unchanged."""
     f = fleet(safety={"latency_s": latency_s, "gamma": 15.0})  # the distance below is chosen for this gamma
     driven, law, ahead_dir, there = straight_ahead(f)
     core = AgentCore(LocalView.from_fleet(f, ME))
@@ -286,29 +285,3 @@ def test_a_near_robots_delay_beyond_the_clock_bound_grows_its_clearance_like_the
     assert cmd.state == codec.STATE_RUNNING
     assert (core.counters.filter_active == 1) == (bound is not None)
     assert ((cmd.ux, cmd.uy) == (law.ux, law.uy)) == (bound is None)
-
-
-def test_a_near_robot_is_kept_clear_of_by_its_recent_speed_over_its_messages_age_in_any_direction() -> None:
-    """A robot holds the velocity it sent only until its next step, and pressed against a clearance it stops and
-    goes from step to step: its clearance grows by the fastest speed of its last messages times the last one's
-    age, around the position that message gave (not predicted along its velocity). One that stood still in all
-    of them keeps its formation distance; a fresh message grows nothing (the geometry of the latency tests:
-    only 2 cm more binds)."""
-    f = fleet(safety={"latency_s": 0.0, "gamma": 15.0})
-    _, law, ahead_dir, there = straight_ahead(f)
-    away = (float(0.2 * ahead_dir[0]), float(0.2 * ahead_dir[1]))
-    cases = [  # the velocities its messages said, the last one's age (ms), whether the filter binds
-        ([(0.0, 0.0)], 120, False),
-        ([away], 1, False),
-        ([away], 120, True),  # 2.4 cm at 0.2 m/s, though it said it moves away
-        ([away, (0.0, 0.0)], 120, True),  # it said it stopped, a step ago it moved
-    ]
-    for said, age_ms, binds in cases:
-        core = AgentCore(LocalView.from_fleet(f, ME))
-        for k, v in enumerate(said):
-            rel(core, FAR, *(float(x) for x in there), 0, k + 1, v=v)
-        feed(core, age_ms * MS, 1)  # this robot and its neighbours fresh; tb3_3's last message age_ms old
-        cmd, _ = core.step(age_ms * MS, wall(age_ms * MS))
-        assert cmd.state == codec.STATE_RUNNING
-        assert (core.counters.filter_active == 1) == binds, (said, age_ms)
-        assert ((cmd.ux, cmd.uy) == (law.ux, law.uy)) == (not binds)
