@@ -177,6 +177,7 @@ def main() -> None:
     ap.add_argument("--large30-trials", type=int, default=20, help="trials per 30-agent cell (120 s each)")
     ap.add_argument("--bodies-trials", type=int, default=2000, help="trials per paper cell with bodies (60 s each)")
     ap.add_argument("--cells", help="comma-separated cell names or prefixes (default: all)")
+    ap.add_argument("--bodies-only", action="store_true", help="only the cells whose robots have bodies")
     ap.add_argument("--workers", type=int, help="worker processes per run (default: the CPU count)")
     ap.add_argument("--runs", type=Path, default=ROOT / "runs" / "safety-cells", help="the experiments' folders")
     ap.add_argument("--out", type=Path, help="write the report (JSON) here")
@@ -185,6 +186,8 @@ def main() -> None:
     if a.cells:
         wanted = a.cells.split(",")
         todo = [c for c in todo if any(c.name.startswith(w) for w in wanted)]
+    if a.bodies_only:
+        todo = [c for c in todo if c.name.endswith("-body")]
     rows: dict[str, dict[str, Any]] = {}
     walls: dict[str, dict[str, float]] = {}
     for i, cell in enumerate(todo, 1):
