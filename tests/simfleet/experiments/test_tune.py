@@ -11,7 +11,16 @@ import pytest
 
 from agent.defaults import configs_dir
 from agent.formation import load_formation
-from simfleet.experiments.tune import EDGE_CHOICES, TRIPLET_CHOICES, Setup, candidate, evaluate, given
+from simfleet.experiments.tune import (
+    EDGE_CHOICES,
+    TRIPLET_CHOICES,
+    Setup,
+    candidate,
+    evaluate,
+    given,
+    tune,
+    write_tuned,
+)
 from simfleet.world.scenario import RobotSpec
 
 HEXAGON = configs_dir() / "formations" / "hexagon.yaml"
@@ -71,3 +80,14 @@ def test_tune_refuses_a_broken_file_in_one_line(tmp_path: Path) -> None:
     )
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert r.stderr.strip().startswith(f"error: {bad}: agents")
+
+
+def test_a_tune_with_bodies_starts_them_apart_keeps_them_apart_and_says_so(tmp_path: Path) -> None:
+    burger = RobotSpec(model="unicycle", v_max=0.22, w_max=2.84, turtlebot3="burger")
+    setup = Setup(burger, time_bound_s=2.0)
+    res = tune(load_formation(HEXAGON), setup, trials=10, final_trials=10, gain_scales=[2.0])
+    assert res.before_final.overlaps == res.after_final.overlaps == 0  # footprints, not delta
+    out = tmp_path / "tuned.yaml"
+    write_tuned(res, out, "triform formation tune ...", setup)
+    head = out.read_text().splitlines()[1]
+    assert head.startswith("# success = formed within 2 s from random starts (unicycle, burger footprint 0.135 m")
