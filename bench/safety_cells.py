@@ -30,12 +30,11 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from agent.errors import ConfigError
 from agent.formation import Formation
-from simfleet.batch.spec import BatchSpec
+from agent.safetyspec import SafetySpec
 from simfleet.experiments.groups import wilson
 from simfleet.experiments.runs import large_formation, load_named_formation
-from simfleet.world.scenario import RobotSpec
+from simfleet.world.scenario import RobotSpec, shape_fit_problems
 
 ROOT = Path(__file__).resolve().parents[1]
 FORMATIONS = ("hexagon", "rectangle", "square", "two-triangles")
@@ -57,11 +56,7 @@ class Cell:
 def fits(formation: Formation, body: str) -> bool:
     """Whether robots of TurtleBot3 model ``body`` (Burger dynamics) can hold ``formation``'s shape at all."""
     robot = RobotSpec(model="unicycle", L=0.05, v_max=0.22, w_max=2.84, turtlebot3=body)
-    try:
-        BatchSpec(formation=formation, method="proposed", robot=robot)
-    except ConfigError:
-        return False
-    return True
+    return not shape_fit_problems(formation, robot, SafetySpec())
 
 
 def cells(holonomic: int, unicycle: int, large: int, large30: int, bodies: int) -> list[Cell]:

@@ -22,7 +22,15 @@ from agent.metrics import tolerance_of
 from agent.reference import Reference
 from agent.safetyspec import SafetySpec
 from agent.types import FloatArray
-from simfleet.world.scenario import BaselineSpec, Method, RobotSpec, Scenario, clearance_problems, robot_clearance
+from simfleet.world.scenario import (
+    BaselineSpec,
+    Method,
+    RobotSpec,
+    Scenario,
+    clearance_problems,
+    robot_clearance,
+    shape_fit_problems,
+)
 
 DEFAULT_BLOCK = 64
 """Trials per block: the innermost (vectorised) loop length of the kernels."""
@@ -106,14 +114,15 @@ class BatchSpec:
     def __post_init__(self) -> None:
         if self.order not in (1, 2):
             raise ConfigError("batch", [f"order: {self.order} is not 1 (Euler) or 2 (Heun)"])
-        problems = clearance_problems(self.formation, self.robot, self.safety, self.dt)
         if not self.safety.enabled:  # the law alone: no filter settings to judge, yet bodies must fit the shape
-            problems = [p for p in problems if p.startswith("formation:")]
-        if self.safety.enabled and self.order != 1:
-            problems.append(
-                f"order: {self.order} needs the safety filter off (with it on, each substep holds the filtered "
-                "velocities, as agents do: order 1)"
-            )
+            problems = shape_fit_problems(self.formation, self.robot, self.safety)
+        else:
+            problems = clearance_problems(self.formation, self.robot, self.safety, self.dt)
+            if self.order != 1:
+                problems.append(
+                    f"order: {self.order} needs the safety filter off (with it on, each substep holds the filtered "
+                    "velocities, as agents do: order 1)"
+                )
         if problems:
             raise ConfigError("batch", problems)
 

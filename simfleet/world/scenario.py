@@ -262,6 +262,15 @@ def clearance_problems(formation: Formation, robot: RobotSpec, safety: SafetySpe
     problems = [
         f"safety.{p}" for p in safety.params(formation.n_agents, robot.model == "unicycle").problems(dt, clearance)
     ]
+    return problems + shape_fit_problems(formation, robot, safety)
+
+
+def shape_fit_problems(formation: Formation, robot: RobotSpec, safety: SafetySpec) -> list[str]:
+    """The tightest pair of the target shape closer than the robots' clearance, if any: one line naming the edge
+    (or the unconnected pair) and the robots. Filter or not, robots whose bodies overlap at the targets cannot
+    hold the shape."""
+    clearance = robot_clearance(robot, formation.delta, safety.margin_m)
+    problems: list[str] = []
     t = formation.targets
     d = np.hypot(t[:, None, 0] - t[None, :, 0], t[:, None, 1] - t[None, :, 1])
     np.fill_diagonal(d, np.inf)

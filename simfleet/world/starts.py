@@ -93,27 +93,24 @@ def box_half_width(formation: Formation) -> float:
     return max(1.0, 1.5 * radius)
 
 
-def start_separation(formation: Formation, separation_m: float | None = None) -> tuple[float, float]:
-    """The random-start box's half-width and the separation (m) between start positions: ``1.5 delta`` for the
-    paper's point robots, else ``separation_m`` (robots with bodies, :attr:`simfleet.batch.spec.BatchSpec.
-    start_separation`), with the box widened until the robots fit at that separation."""
+def start_separation(formation: Formation, separation_m: float | None = None) -> tuple[float, float, float]:
+    """The random-start box's half-width, the separation (m) between random start positions and the least spacing
+    (m) of a line: ``1.5 delta`` and none for the paper's point robots, else ``separation_m`` for both (robots with
+    bodies, :attr:`simfleet.batch.spec.BatchSpec.start_separation`), the box widened until they fit."""
     half = box_half_width(formation)
     if separation_m is None:
-        return half, 1.5 * formation.delta
-    return max(half, BODY_BOX_FACTOR * separation_m * np.sqrt(formation.n_agents)), separation_m
+        return half, 1.5 * formation.delta, 0.0
+    return max(half, BODY_BOX_FACTOR * separation_m * np.sqrt(formation.n_agents)), separation_m, separation_m
 
 
 def start_pose(kind: StartKind, formation: Formation, seed: np.uint64, separation_m: float | None = None) -> FloatArray:
     """One trial's start poses (N, 3) of kind ``kind``, drawn from ``seed`` only."""
     out = np.empty((formation.n_agents, 3))
-    half, sep = start_separation(formation, separation_m)
-    _fill_start(kind, formation.n_agents, half, sep, int(seed), out, 0.0 if separation_m is None else sep)
+    _fill_start(kind, formation.n_agents, *start_separation(formation, separation_m), int(seed), out)
     return out
 
 
-def _fill_start(
-    kind: StartKind, n: int, s: float, sep: float, seed: int, out: FloatArray, min_spacing: float = 0.0
-) -> None:
+def _fill_start(kind: StartKind, n: int, s: float, sep: float, min_spacing: float, seed: int, out: FloatArray) -> None:
     """Write the start poses (N, 3) of ``seed`` into ``out``: ``s`` (m) the box half-width, ``sep`` (m) the
     random start's separation, ``min_spacing`` (m) the least spacing of a line (robots with bodies)."""
     rng = np.random.default_rng(seed)
@@ -158,12 +155,12 @@ def start_poses(
 ) -> FloatArray:
     """Start poses (T, N, 3) for every seed: trial ``k``'s is :func:`start_pose` of ``seeds[k]``, exactly."""
     out = np.empty((len(seeds), formation.n_agents, 3))
-    half, sep = start_separation(formation, separation_m)
+    half, sep, min_spacing = start_separation(formation, separation_m)
     if kind == "random":
         _random_starts(formation.n_agents, half, sep, seeds, out)
         return out
     for k, s in enumerate(seeds.tolist()):
-        _fill_start(kind, formation.n_agents, half, sep, s, out[k], 0.0 if separation_m is None else sep)
+        _fill_start(kind, formation.n_agents, half, sep, min_spacing, s, out[k])
     return out
 
 

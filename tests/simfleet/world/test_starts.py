@@ -66,8 +66,8 @@ def test_robots_with_bodies_start_apart_by_their_separation_in_a_box_they_fit(ki
     f = load_formation(Path("configs/formations/disk-10.yaml"))
     seeds = trial_seeds(2, np.arange(30))
     sep = 0.6  # 1.5 m of box for ten robots 0.6 m apart would be too tight: the box grows
-    half, got = start_separation(f, sep)
-    assert got == sep and half > box_half_width(f)
+    half, got, line_min = start_separation(f, sep)
+    assert got == line_min == sep and half > box_half_width(f)
     poses = start_poses(kind, f, seeds, sep)  # type: ignore[arg-type]
     for k, s in enumerate(seeds):
         assert poses[k].tobytes() == start_pose(kind, f, s, sep).tobytes()  # type: ignore[arg-type]
@@ -77,5 +77,5 @@ def test_robots_with_bodies_start_apart_by_their_separation_in_a_box_they_fit(ki
     if kind == "random":
         assert (np.abs(poses[..., :2]) <= half).all()
     point = start_poses(kind, f, seeds)  # type: ignore[arg-type]
-    assert start_separation(f) == (box_half_width(f), 1.5 * f.delta)
+    assert start_separation(f) == (box_half_width(f), 1.5 * f.delta, 0.0)
     assert point.tobytes() != poses.tobytes()
